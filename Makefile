@@ -1,0 +1,54 @@
+# carfuse: the two commands of the README, and a few more for developers.
+#
+#   make reproduce   run the whole default pipeline into results/ (+ the report)
+#   make test        lint + unit/integration tests + the CI regression check
+#
+# Both first create (or reuse) the virtual environment .venv/ from the pinned
+# requirements.lock, so a fresh machine needs only Python >= 3.11, pip and make.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.carfuse-installed
+CORES  ?= 2
+export OPENBLAS_NUM_THREADS := 1
+export MPLBACKEND := Agg
+# numba caches compiled kernels beside the sources; keep them out of the tree.
+export NUMBA_CACHE_DIR := $(CURDIR)/.venv/numba-cache
+
+.PHONY: venv reproduce report test lint unit regression regression-accept bench lock clean test-cluster
+
+venv: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "carfuse needs Python >= 3.11, found " + sys.version.split()[0]'
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip>=23"
+	$(BIN)/python -m pip install --quiet -r requirements.lock
+	$(BIN)/python -m pip install --quiet --no-build-isolation --no-deps -e .
+	touch $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/snakemake --cores $(CORES) --profile workflow/profiles/default
+	$(BIN)/snakemake --cores 1 --profile workflow/profiles/default --report results/report.html
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests workflow benchmarks
+	$(BIN)/ruff format --check src tests workflow benchmarks
+	$(BIN)/snakefmt --check Snakefile workflow/rules
+	$(BIN)/snakemake --lint --cores 1
+
+unit: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+test: lint unit
+
+bench: $(STAMP)
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+lock:
+	$(BIN)/python -m pip freeze --exclude-editable | grep -v '^carfuse' > requirements.lock.new
+	mv requirements.lock.new requirements.lock
+
+clean:
+	rm -rf results/*/ results/metrics.json results/report.html .snakemake

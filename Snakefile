@@ -1,0 +1,19 @@
+# carfuse: reproduction of "Positioning a Four-Wheeled Autonomous Vehicle using
+# Sensor Fusion" (Aminian & Khayatian, 2009) as a Snakemake workflow.
+#
+# This file only loads and validates the config, includes the stage rules and
+# defines the default target. The stages live in workflow/rules/<stage>.smk.
+
+
+configfile: "config/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/simulate.smk"
+include: "workflow/rules/metrics.smk"
+
+
+rule all:
+    input:
+        final_outputs(),
+    default_target: True

@@ -1,0 +1,179 @@
+# carfuse default configuration: the reproduction of Aminian & Khayatian (2009).
+#
+# Every key is validated against workflow/schemas/config.schema.yaml before any job
+# runs; a mistyped key or an out-of-range value is refused with its name.
+# Units are SI unless stated. The paper gives no numeric vehicle or motor values:
+# every physical default below is OURS (a plausible 1/8-scale car-like robot) and is
+# marked as such; the sensor-error defaults follow the paper where it gives numbers.
+
+# Seed of the whole reproduction; each scenario adds its own offset (below), and
+# every noise stream is derived from (seed, stream name).
+seed: 20090101
+
+# Absolute time of the first sample of every simulated bag [ns since the Unix epoch].
+# A fixed value keeps the bags byte-identical from run to run.
+start_time_ns: 1700000000000000000
+
+# ---------------------------------------------------------------------------
+# Vehicle: geometry and the dynamic parameters of (1)-(9). All defaults are ours.
+vehicle:
+  r: 0.05        # wheel radius [m]
+  L: 0.25        # track, left-right wheel distance of one axle [m]
+  a: 0.15        # reference point (centre of mass) to front axle [m]
+  b: 0.15        # rear axle to reference point [m]  (SPEC section 1: b, not a)
+  m: 5.0         # mass [kg]
+  I_z: 0.08      # yaw inertia about the centre of mass [kg m^2]
+  J_d: 1.5e-3    # drive-train inertia reflected to the front-left wheel (incl. motor rotor x gear^2) [kg m^2]
+  c_d: 1.0e-5    # quadratic rolling/air loss N7, torque = c_d w1|w1| [N m s^2/rad^2]
+  Fk_d: 0.02     # drive Coulomb friction torque [N m]
+  Fs_d: 0.03     # drive static (breakaway) friction torque [N m]
+  Fv_d: 0.01     # drive viscous friction, per forward speed [N m s/m]
+  Vs_d: 0.05     # drive Stribeck velocity [m/s]
+  alpha_d: 2.0   # drive Stribeck exponent [-]
+  eps_d: 0.005   # drive smooth-sign width, sgn(v) ~ tanh(v/eps) [m/s]
+  J_s: 2.0e-3    # steering inertia N1 (incl. steering-motor rotor x gear^2) [kg m^2]
+  c_sa: 1.0e-4   # self-aligning moment N4 = c_sa sin(d)cos(d) w1|w1| [N m s^2/rad^2]
+  k_c: 0.5       # steering centring stiffness [N m/rad]
+  Fk_s: 0.01     # steering Coulomb friction [N m]
+  Fs_s: 0.015    # steering static friction [N m]
+  Fv_s: 0.01     # steering viscous friction [N m s/rad]
+  Vs_s: 0.1      # steering Stribeck velocity [rad/s]
+  alpha_s: 2.0   # steering Stribeck exponent [-]
+  eps_s: 0.01    # steering smooth-sign width [rad/s]
+
+# DC motors, equation (10). All defaults are ours. J and K_f are the unloaded
+# rotor's (the motor bench); on the vehicle they are part of J_d/J_s and Fv.
+motors:
+  drive:
+    R: 1.0           # armature resistance [ohm]
+    L: 1.0e-3        # armature inductance [H]  (L/R = 1 ms)
+    K_m: 0.01        # torque constant [N m/A]
+    K_b: 0.01        # back-EMF constant [V s/rad]
+    J: 1.0e-5        # rotor inertia on the bench [kg m^2]
+    K_f: 1.0e-5      # rotor viscous friction on the bench [N m s/rad]
+    gear_ratio: 10.0 # motor turns per wheel turn [-]
+  steer:
+    R: 2.0
+    L: 2.0e-3
+    K_m: 0.02
+    K_b: 0.02
+    J: 2.0e-6
+    K_f: 5.0e-6
+    gear_ratio: 20.0
+
+# Sensor error models, SPEC section 6 (sensors.py documents the equations).
+sensors:
+  accelerometer:          # ADXL202-like, 2 axes at the reference point
+    white_std: 0.02       # white noise per sample [m/s^2]
+    bias_rw_density: 0.005  # random-walk bias (34)-(35), increment std = density*sqrt(dt) [m/s^2/sqrt(s)]
+    bias_init:            # bias at t = 0 [m/s^2]
+      x: 0.0
+      y: 0.0
+  tachometer:             # Gauss-Markov error (43): d(i) = a d(i-1) + k n(i)
+    a: 0.8                # pole at reference_dt_s (the paper: a = 0.8, i.e. -0.2/T)
+    k2: 0.0242            # k^2, driving-noise variance [(rad/s)^2] (the paper's "variance 0.0242")
+    reference_dt_s: 0.048 # sample time at which a, k2 hold [s]
+  compass:                # Gauss-Markov error (45)
+    beta_per_s: 1.0       # 1/time constant [1/s] ((45): d(dtheta_c)/dt = -dtheta_c)
+    stationary_std: 0.01  # standard deviation of the error [rad]
+  potentiometer:
+    white_std: 0.0        # [rad]; the paper takes the potentiometer as error-free
+  current:                # motor current sensors
+    drive:
+      white_std: 0.005    # [A]
+    steer:
+      white_std: 0.002    # [A]
+
+# ---------------------------------------------------------------------------
+# Scenarios: each becomes results/simulate/<name>.mcap (a ROS 2 bag).
+# kind: vehicle (vehicle + motors + all sensors) or bench (one motor, rotor load only).
+# inputs: lists of components that add up (carfuse/sim/inputs.py lists the kinds).
+scenarios:
+  paper:                  # the paper's section-5 run: sawtooth drive voltage
+    kind: vehicle
+    seed_offset: 0
+    duration_s: 20.0
+    sample_time_s: 0.048  # T; the OCR's "0.048 ms" read as seconds (SPEC section 6)
+    inputs:
+      drive_voltage:
+        - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0}   # [V]
+      steer_voltage:
+        - {kind: sine, amplitude: 0.6, period_s: 10.0}             # [V]
+  stationary:             # at rest, for noise characterisation
+    kind: vehicle
+    seed_offset: 1
+    duration_s: 1800.0
+    sample_time_s: 0.048
+    inputs: {}
+  motor_bench_drive:      # drive motor on the bench, rich excitation, 10 kHz
+    kind: bench
+    motor: drive
+    seed_offset: 2
+    duration_s: 2.0
+    sample_time_s: 1.0e-4
+    inputs:
+      voltage:
+        - {kind: random_steps, low: -2.0, high: 2.0, min_hold_s: 0.002, max_hold_s: 0.2}
+  motor_bench_steer:
+    kind: bench
+    motor: steer
+    seed_offset: 3
+    duration_s: 2.0
+    sample_time_s: 1.0e-4
+    inputs:
+      voltage:
+        - {kind: random_steps, low: -1.0, high: 1.0, min_hold_s: 0.002, max_hold_s: 0.2}
+  ident:                  # varied manoeuvres for vehicle identification, 100 Hz
+    kind: vehicle
+    seed_offset: 4
+    duration_s: 60.0
+    sample_time_s: 0.01
+    inputs:
+      drive_voltage:
+        - {kind: random_steps, low: -1.5, high: 5.0, min_hold_s: 0.5, max_hold_s: 3.0}
+        - {kind: chirp, amplitude: 0.8, f0_hz: 0.05, f1_hz: 2.0}
+      steer_voltage:
+        - {kind: random_steps, low: -1.2, high: 1.2, min_hold_s: 0.3, max_hold_s: 2.0}
+  ident_holdout:          # a second, independent manoeuvre log, held out for validation
+    kind: vehicle
+    seed_offset: 5
+    duration_s: 30.0
+    sample_time_s: 0.01
+    inputs:
+      drive_voltage:
+        - {kind: random_steps, low: -1.0, high: 4.5, min_hold_s: 0.5, max_hold_s: 3.0}
+      steer_voltage:
+        - {kind: sine, amplitude: 0.8, period_s: 6.0}
+
+# ---------------------------------------------------------------------------
+# Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes
+# bags with this map and every stage reads through it, so a robot with other
+# topic names or message types is read by editing this section, not code.
+# Optional per signal: scale, offset (value = raw*scale + offset), unit,
+# transform (yaw: quaternion -> heading), stamp (header|log), clock_offset_s.
+topic_map:
+  accel_x: {topic: /imu/data_raw, type: sensor_msgs/msg/Imu, field: linear_acceleration.x, unit: m/s^2}
+  accel_y: {topic: /imu/data_raw, type: sensor_msgs/msg/Imu, field: linear_acceleration.y, unit: m/s^2}
+  tachometer: {topic: /wheel/tachometer, type: sensor_msgs/msg/JointState, field: "velocity[name=front_left_wheel]", unit: rad/s}
+  potentiometer: {topic: /steering/potentiometer, type: sensor_msgs/msg/JointState, field: "position[name=steering]", unit: rad}
+  compass: {topic: /compass/heading, type: sensor_msgs/msg/Imu, field: orientation, transform: yaw, unit: rad}
+  drive_voltage: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}
+  drive_current: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: current, unit: A}
+  steer_voltage: {topic: /motor/steer, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}
+  steer_current: {topic: /motor/steer, type: carfuse_msgs/msg/MotorState, field: current, unit: A}
+  truth_x: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: pose.pose.position.x, unit: m}
+  truth_y: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: pose.pose.position.y, unit: m}
+  truth_theta: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: pose.pose.orientation, transform: yaw, unit: rad}
+  truth_vx: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: twist.twist.linear.x, unit: m/s}
+  truth_vy: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: twist.twist.linear.y, unit: m/s}
+  truth_yaw_rate: {topic: /ground_truth/odom, type: nav_msgs/msg/Odometry, field: twist.twist.angular.z, unit: rad/s}
+  truth_wheel_angle: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "position[name=front_left_wheel]", unit: rad}
+  truth_delta: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "position[name=steering]", unit: rad}
+  truth_omega1: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "velocity[name=front_left_wheel]", unit: rad/s}
+  truth_omega_delta: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "velocity[name=steering]", unit: rad/s}
+  truth_tau_d: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "effort[name=front_left_wheel]", unit: N m}
+  truth_tau_s: {topic: /ground_truth/joint_states, type: sensor_msgs/msg/JointState, field: "effort[name=steering]", unit: N m}
+  truth_accel_x: {topic: /ground_truth/accel, type: sensor_msgs/msg/Imu, field: linear_acceleration.x, unit: m/s^2}
+  truth_accel_y: {topic: /ground_truth/accel, type: sensor_msgs/msg/Imu, field: linear_acceleration.y, unit: m/s^2}
+  truth_motor_speed: {topic: /ground_truth/motor, type: carfuse_msgs/msg/MotorState, field: velocity, unit: rad/s}
+  truth_motor_current: {topic: /ground_truth/motor, type: carfuse_msgs/msg/MotorState, field: current, unit: A}

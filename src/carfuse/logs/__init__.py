@@ -1,0 +1,57 @@
+"""carfuse.logs: ROS 2 MCAP logs through a topic map (docs/contracts.md, "Signals", "Topic map").
+
+Write simulated signals as a bag a real robot would record (:func:`write_bag`), read any
+ROS 2 MCAP bag back into signals (:func:`read_signals`, :func:`read_signal_table`), and
+inspect a bag (:func:`bag_topics`, :func:`read_metadata`).  All errors derive from
+:class:`LogError` (a ``ValueError``).
+"""
+
+from carfuse.logs.errors import (
+    FieldNotFoundError,
+    LogError,
+    LogFormatError,
+    LogWriteError,
+    MessageTypeError,
+    SignalError,
+    TopicMapError,
+    TopicNotFoundError,
+)
+from carfuse.logs.mcap_io import (
+    LOG_RECORD,
+    TOPIC_MAP_RECORD,
+    bag_topics,
+    read_metadata,
+    read_signal_table,
+    read_signals,
+    write_bag,
+)
+from carfuse.logs.msgs import MOTOR_STATE_TYPE, motor_state_msg_text, msgdef_text
+from carfuse.logs.signals import Signal, check_signal, make_signal
+from carfuse.logs.topicmap import SignalSpec, default_topic_map, parse_topic_map
+
+__all__ = [
+    "LOG_RECORD",
+    "MOTOR_STATE_TYPE",
+    "TOPIC_MAP_RECORD",
+    "FieldNotFoundError",
+    "LogError",
+    "LogFormatError",
+    "LogWriteError",
+    "MessageTypeError",
+    "Signal",
+    "SignalError",
+    "SignalSpec",
+    "TopicMapError",
+    "TopicNotFoundError",
+    "bag_topics",
+    "check_signal",
+    "default_topic_map",
+    "make_signal",
+    "motor_state_msg_text",
+    "msgdef_text",
+    "parse_topic_map",
+    "read_metadata",
+    "read_signal_table",
+    "read_signals",
+    "write_bag",
+]

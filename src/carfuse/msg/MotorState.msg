@@ -1,0 +1,5 @@
+# Armature state of a brushed DC motor, as logged by carfuse (motor identification, (10)).
+std_msgs/Header header
+float64 voltage  # V, armature voltage
+float64 current  # A, armature current
+float64 velocity  # rad/s, shaft speed if known, NaN otherwise

@@ -1,0 +1,156 @@
+"""Input profiles for the simulator: motor voltages as sums of simple components.
+
+A profile is a list of components (one mapping each) that are added. Kinds:
+
+``constant``  ``value`` [V]
+``sawtooth``  ``low``, ``high`` [V], ``period_s`` [s], optional ``phase_s`` [s]: rises
+              linearly from ``low`` to ``high`` and drops back (the paper's drive input)
+``sine``      ``amplitude``, ``period_s``, optional ``offset``, ``phase_s``
+``square``    ``amplitude``, ``period_s``, optional ``offset``, ``phase_s``
+``chirp``     ``amplitude``, ``f0_hz``, ``f1_hz``, optional ``offset``: linear sweep over
+              the run
+``random_steps`` ``low``, ``high`` [V], ``min_hold_s``, ``max_hold_s`` [s]: levels drawn
+              uniformly, each held for a uniformly drawn time (needs a generator)
+``ramp``      ``start``, ``end`` [V] linear over the run
+``window``    ``start_s``, ``end_s``: multiplies everything before it in the list by the
+              indicator of ``[start_s, end_s)`` (e.g. to start a run at rest)
+
+Discontinuities (sawtooth drops, steps, square edges, windows) are returned as
+breakpoints so the integrator can restart there instead of stepping across them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["InputProfile", "build_profile", "INPUT_KINDS"]
+
+INPUT_KINDS = (
+    "constant",
+    "sawtooth",
+    "sine",
+    "square",
+    "chirp",
+    "random_steps",
+    "ramp",
+    "window",
+)
+
+
+@dataclass(frozen=True)
+class InputProfile:
+    """A scalar input ``u(t)`` with its discontinuity instants.
+
+    Attributes
+    ----------
+    fn : callable
+        Vectorised ``u(t)`` for ``t`` in seconds.
+    breakpoints : ndarray
+        Sorted instants [s] in ``(0, duration)`` where ``u`` jumps.
+    """
+
+    fn: Callable[[np.ndarray], np.ndarray]
+    breakpoints: np.ndarray
+
+    def __call__(self, t):
+        return self.fn(np.asarray(t, dtype=float))
+
+
+def _req(c: Mapping, key: str, where: str) -> float:
+    if key not in c:
+        raise ValueError(f"{where}: input component of kind '{c.get('kind')}' needs key '{key}'")
+    return float(c[key])
+
+
+def build_profile(
+    components: Sequence[Mapping], duration: float, rng: np.random.Generator | None = None,
+    where: str = "input",
+) -> InputProfile:
+    """Build an :class:`InputProfile` from config components.
+
+    Parameters
+    ----------
+    components : sequence of mapping
+        See the module docstring.
+    duration : float
+        Run length [s] (chirps sweep over it; breakpoints are clipped to it).
+    rng : numpy.random.Generator, optional
+        Needed by ``random_steps``.
+    where : str
+        Named in error messages (e.g. ``scenarios.paper.inputs.drive_voltage``).
+    """
+    fns: list[Callable[[np.ndarray], np.ndarray]] = []
+    bps: list[float] = []
+    for i, c in enumerate(components):
+        w = f"{where}[{i}]"
+        kind = c.get("kind")
+        if kind == "constant":
+            v = _req(c, "value", w)
+            fns.append(lambda t, v=v: np.full_like(t, v))
+        elif kind == "sawtooth":
+            lo, hi, per = _req(c, "low", w), _req(c, "high", w), _req(c, "period_s", w)
+            ph = float(c.get("phase_s", 0.0))
+            fns.append(lambda t, lo=lo, hi=hi, per=per, ph=ph: lo + (hi - lo) * np.mod(t + ph, per) / per)
+            k0 = np.ceil(ph / per)
+            bps.extend(per * k - ph for k in np.arange(k0, k0 + duration / per + 2))
+        elif kind == "sine":
+            A, per = _req(c, "amplitude", w), _req(c, "period_s", w)
+            off, ph = float(c.get("offset", 0.0)), float(c.get("phase_s", 0.0))
+            fns.append(lambda t, A=A, per=per, off=off, ph=ph: off + A * np.sin(2 * np.pi * (t + ph) / per))
+        elif kind == "square":
+            A, per = _req(c, "amplitude", w), _req(c, "period_s", w)
+            off, ph = float(c.get("offset", 0.0)), float(c.get("phase_s", 0.0))
+            fns.append(
+                lambda t, A=A, per=per, off=off, ph=ph: off
+                + A * np.where(np.mod(t + ph, per) < per / 2, 1.0, -1.0)
+            )
+            bps.extend(np.arange(-ph, duration + per, per / 2))
+        elif kind == "chirp":
+            A, f0, f1 = _req(c, "amplitude", w), _req(c, "f0_hz", w), _req(c, "f1_hz", w)
+            off = float(c.get("offset", 0.0))
+            k = (f1 - f0) / duration
+            fns.append(
+                lambda t, A=A, f0=f0, k=k, off=off: off + A * np.sin(2 * np.pi * (f0 * t + 0.5 * k * t**2))
+            )
+        elif kind == "ramp":
+            a0, a1 = _req(c, "start", w), _req(c, "end", w)
+            fns.append(lambda t, a0=a0, a1=a1: a0 + (a1 - a0) * t / duration)
+        elif kind == "random_steps":
+            if rng is None:
+                raise ValueError(f"{w}: kind 'random_steps' needs a random generator")
+            lo, hi = _req(c, "low", w), _req(c, "high", w)
+            hmin, hmax = _req(c, "min_hold_s", w), _req(c, "max_hold_s", w)
+            if not 0 < hmin <= hmax:
+                raise ValueError(f"{w}: need 0 < min_hold_s <= max_hold_s, got {hmin}, {hmax}")
+            edges = [0.0]
+            while edges[-1] < duration:
+                edges.append(edges[-1] + rng.uniform(hmin, hmax))
+            levels = rng.uniform(lo, hi, size=len(edges) - 1)
+            edges_a = np.asarray(edges)
+            fns.append(
+                lambda t, e=edges_a, lv=levels: lv[np.clip(np.searchsorted(e, t, side="right") - 1, 0, lv.size - 1)]
+            )
+            bps.extend(edges_a[1:-1])
+        elif kind == "window":
+            t0, t1 = _req(c, "start_s", w), _req(c, "end_s", w)
+            prev = list(fns)
+            fns = [
+                lambda t, prev=prev, t0=t0, t1=t1: ((t >= t0) & (t < t1))
+                * sum((f(t) for f in prev), np.zeros_like(t))
+            ]
+            bps.extend([t0, t1])
+        else:
+            raise ValueError(f"{w}: unknown input kind {kind!r}; expected one of {list(INPUT_KINDS)}")
+
+    def fn(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        out = np.zeros_like(t)
+        for f in fns:
+            out = out + f(t)
+        return out
+
+    b = np.unique(np.asarray([x for x in bps if 0.0 < x < duration], dtype=float))
+    return InputProfile(fn=fn, breakpoints=b)

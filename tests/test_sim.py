@@ -1,0 +1,108 @@
+"""Simulator: sample grid, solver accuracy, determinism, sensor error statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from carfuse.model.vehicle import VehicleParams
+from carfuse.sim import build_profile, gm_discrete, sample_times, simulate, simulate_vehicle
+from carfuse.sim.scenarios import _motors
+
+
+def _paper(cfg):
+    return cfg["scenarios"]["paper"]
+
+
+def test_paper_scenario_has_417_samples_over_20_s(default_config):
+    res = simulate(_paper(default_config), VehicleParams.from_dict(default_config["vehicle"]),
+                   default_config["motors"], default_config["sensors"], 1, "paper")
+    assert res.info["n_samples"] == 417  # 0, 0.048, ..., 19.968 s
+    for name in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass", "truth_x"):
+        assert len(res.signals[name]) == 417
+    t = res.signals["compass"]["t"].to_numpy()
+    np.testing.assert_allclose(np.diff(t), 0.048, rtol=0, atol=1e-12)
+
+
+def test_solver_error_is_far_below_sensor_noise(default_config):
+    """rtol 1e-10 (the default) against rtol 1e-12: position differs by < 1e-6 m.
+
+    The smallest sensor noise that reaches position (accelerometer, 0.02 m/s² per
+    sample) moves the dead-reckoned position by millimetres within a second, so 1 µm
+    is 'well below' by three orders of magnitude.
+    """
+    cfg = default_config
+    sc = _paper(cfg)
+    p = VehicleParams.from_dict(cfg["vehicle"])
+    drive, steer = _motors(cfg["motors"])
+    t = sample_times(20.0, 0.048)
+    vd = build_profile(sc["inputs"]["drive_voltage"], 20.0)
+    vs = build_profile(sc["inputs"]["steer_voltage"], 20.0)
+    bps = np.union1d(vd.breakpoints, vs.breakpoints)
+    a = simulate_vehicle(p, drive, steer, vd, vs, t, breakpoints=bps)
+    b = simulate_vehicle(p, drive, steer, vd, vs, t, breakpoints=bps, rtol=1e-12, atol=1e-14)
+    for k in ("x", "y"):
+        assert np.abs(a.states[k] - b.states[k]).max() < 1e-6
+    assert np.abs(a.states["theta"] - b.states["theta"]).max() < 1e-7
+    assert np.ptp(a.states["x"]) > 1.0  # the run really goes somewhere
+
+
+def test_same_seed_same_data_other_seed_other_noise(default_config):
+    cfg = default_config
+    p = VehicleParams.from_dict(cfg["vehicle"])
+    r1 = simulate(_paper(cfg), p, cfg["motors"], cfg["sensors"], 5, "paper")
+    r2 = simulate(_paper(cfg), p, cfg["motors"], cfg["sensors"], 5, "paper")
+    r3 = simulate(_paper(cfg), p, cfg["motors"], cfg["sensors"], 6, "paper")
+    for k in r1.signals:
+        np.testing.assert_array_equal(r1.signals[k].to_numpy(), r2.signals[k].to_numpy())
+    assert not np.array_equal(r1.signals["tachometer"]["value"], r3.signals["tachometer"]["value"])
+    # the truth does not depend on the noise seed (inputs here are deterministic)
+    np.testing.assert_array_equal(r1.signals["truth_x"]["value"], r3.signals["truth_x"]["value"])
+
+
+def test_tachometer_error_is_the_configured_gauss_markov(default_config):
+    """Lag-1 autocorrelation of the tachometer error at rest equals a = 0.8.
+
+    N = 37501 samples (the stationary scenario); the standard error of the lag-1
+    sample autocorrelation of an AR(1) is √((1 − a²)/N) ≈ 0.0031; tolerance 4 s.e.
+    The stationary variance k²/(1 − a²) is checked to 4 s.e. of a variance estimate
+    of a correlated series, √(2(1 + a²)/((1 − a²)N)) relative ≈ 0.0137.
+    """
+    cfg = default_config
+    sc = cfg["scenarios"]["stationary"]
+    res = simulate(sc, VehicleParams.from_dict(cfg["vehicle"]), cfg["motors"], cfg["sensors"], 11, "stationary")
+    d = res.signals["tachometer"]["value"].to_numpy()  # truth is 0 at rest
+    n = d.size
+    a = cfg["sensors"]["tachometer"]["a"]
+    r1 = np.dot(d[1:], d[:-1]) / np.dot(d, d)
+    assert abs(r1 - a) < 4 * np.sqrt((1 - a * a) / n)
+    var_true = cfg["sensors"]["tachometer"]["k2"] / (1 - a * a)
+    rel_se = np.sqrt(2 * (1 + a * a) / ((1 - a * a) * n))
+    assert abs(d.var() / var_true - 1) < 4 * rel_se
+    assert res.error_truth["tachometer"]["a"] == pytest.approx(a)
+
+
+def test_gm_conversion_keeps_the_continuous_process():
+    """At another sample time the pole is a^(dt/T) and the stationary variance is kept."""
+    a, k2 = gm_discrete(0.8, 0.0242, 0.048, 0.01)
+    assert a == pytest.approx(0.8 ** (0.01 / 0.048), rel=1e-14)
+    assert k2 / (1 - a * a) == pytest.approx(0.0242 / (1 - 0.64), rel=1e-12)
+
+
+def test_bench_scenario(default_config):
+    cfg = default_config
+    res = simulate(cfg["scenarios"]["motor_bench_drive"], VehicleParams(), cfg["motors"], cfg["sensors"], 3, "b")
+    assert set(res.signals) >= {"drive_voltage", "drive_current", "truth_motor_speed"}
+    assert res.info["n_samples"] == 20001
+    v = res.signals["drive_voltage"]["value"].to_numpy()
+    assert v.min() < -1.0 and v.max() > 1.0  # both signs: rich excitation
+
+
+def test_bad_scenario_values_are_named(default_config):
+    cfg = default_config
+    sc = dict(_paper(cfg), kind="boat")
+    with pytest.raises(ValueError, match="scenarios.paper.kind"):
+        simulate(sc, VehicleParams(), cfg["motors"], cfg["sensors"], 1, "paper")
+    sc = dict(_paper(cfg), inputs={"drive_voltage": [{"kind": "sawtooth", "low": 0}]})
+    with pytest.raises(ValueError, match="needs key 'high'"):
+        simulate(sc, VehicleParams(), cfg["motors"], cfg["sensors"], 1, "paper")

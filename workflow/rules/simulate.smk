@@ -1,0 +1,33 @@
+# Stage simulate: the virtual robot records one ROS 2 bag (MCAP) per scenario.
+
+
+rule simulate:
+    output:
+        bag="results/simulate/{scenario}.mcap",
+        metrics="results/simulate/metrics/{scenario}.json",
+    params:
+        cfg=lambda wc: scenario_params(wc.scenario),
+    log:
+        "results/logs/simulate/{scenario}.log",
+    wildcard_constraints:
+        scenario="|".join(SCENARIOS),
+    resources:
+        mem_mb=1000,
+        runtime=10,
+    script:
+        "../scripts/simulate.py"
+
+
+rule simulate_metrics:
+    input:
+        expand("results/simulate/metrics/{scenario}.json", scenario=SCENARIOS),
+    output:
+        "results/simulate/metrics.json",
+    log:
+        "results/logs/simulate/metrics.log",
+    script:
+        "../scripts/merge_metrics.py"
+
+
+STAGE_METRICS.append("results/simulate/metrics.json")
+FINAL_OUTPUTS.extend(expand("results/simulate/{scenario}.mcap", scenario=SCENARIOS))
