@@ -14,6 +14,6 @@ include: "workflow/rules/metrics.smk"
 
 
 rule all:
-    input:
-        final_outputs(),
     default_target: True
+    input:
+        FINAL_OUTPUTS,

@@ -29,8 +29,14 @@ def test_default_config_is_valid(default_config, schema_path):
         (lambda c: c["vehicle"].__setitem__("r", -0.05), "vehicle.r"),
         (lambda c: c["vehicle"].__setitem__("mass", 5.0), "vehicle"),
         (lambda c: c["sensors"]["tachometer"].__setitem__("a", 1.2), "sensors.tachometer.a"),
-        (lambda c: c["scenarios"]["paper"].__setitem__("sample_time_s", "fast"), "scenarios.paper.sample_time_s"),
-        (lambda c: c["topic_map"]["accel_x"].__setitem__("topic", "imu"), "topic_map.accel_x.topic"),
+        (
+            lambda c: c["scenarios"]["paper"].__setitem__("sample_time_s", "fast"),
+            "scenarios.paper.sample_time_s",
+        ),
+        (
+            lambda c: c["topic_map"]["accel_x"].__setitem__("topic", "imu"),
+            "topic_map.accel_x.topic",
+        ),
     ],
 )
 def test_bad_config_value_names_the_key(default_config, schema_path, mutate, key):
@@ -71,7 +77,9 @@ def test_artifact_round_trip_and_provenance(tmp_path):
 
 def test_metrics_contract(tmp_path):
     prov = provenance("simulate")
-    write_metrics(tmp_path / "a.json", {"simulate.paper.duration_s": 19.968}, prov, stage="simulate")
+    write_metrics(
+        tmp_path / "a.json", {"simulate.paper.duration_s": 19.968}, prov, stage="simulate"
+    )
     write_metrics(tmp_path / "b.json", {"noise.compass.model": "gauss_markov"}, prov, stage="noise")
     merged = merge_metrics([tmp_path / "a.json", tmp_path / "b.json"])
     assert merged == {"noise.compass.model": "gauss_markov", "simulate.paper.duration_s": 19.968}

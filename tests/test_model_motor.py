@@ -22,7 +22,11 @@ def test_bench_current_matches_transfer_function_10():
     dt = 1e-4
     t = sample_times(0.5, dt)
     rng = np.random.default_rng(7)
-    v = build_profile([{"kind": "random_steps", "low": -2, "high": 2, "min_hold_s": 0.002, "max_hold_s": 0.05}], 0.5, rng)(t)
+    v = build_profile(
+        [{"kind": "random_steps", "low": -2, "high": 2, "min_hold_s": 0.002, "max_hold_s": 0.05}],
+        0.5,
+        rng,
+    )(t)
     i_sim, _ = simulate_bench_zoh(M, v, dt)
     c = tf_coefficients(M)
     _, i_ref, _ = signal.lsim((c["num"], c["den"]), v, t, interp=False)

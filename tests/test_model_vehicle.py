@@ -63,13 +63,19 @@ def test_regressor_times_rho_equals_simulated_torques():
     t = sample_times(5.0, 0.01)
     vd = build_profile([{"kind": "sawtooth", "low": 0.5, "high": 4.0, "period_s": 2.0}], 5.0)
     vs = build_profile([{"kind": "sine", "amplitude": 0.8, "period_s": 3.0}], 5.0)
-    tr = simulate_vehicle(P, DRIVE, STEER, vd, vs, t, breakpoints=np.union1d(vd.breakpoints, vs.breakpoints))
+    tr = simulate_vehicle(
+        P, DRIVE, STEER, vd, vs, t, breakpoints=np.union1d(vd.breakpoints, vs.breakpoints)
+    )
     st, de = tr.states, tr.derived
-    Y = regressor(P, st["delta"], st["omega_delta"], de["omega_delta_dot"], st["omega1"], de["omega1_dot"])
+    Y = regressor(
+        P, st["delta"], st["omega_delta"], de["omega_delta_dot"], st["omega1"], de["omega1_dot"]
+    )
     tau = Y @ P.rho
     scale = np.abs(de["tau_d"]).max()
     np.testing.assert_allclose(tau[:, 0], de["tau_d"], atol=1e-12 * scale, rtol=0)
-    np.testing.assert_allclose(tau[:, 1], de["tau_s"], atol=1e-12 * np.abs(de["tau_s"]).max(), rtol=0)
+    np.testing.assert_allclose(
+        tau[:, 1], de["tau_s"], atol=1e-12 * np.abs(de["tau_s"]).max(), rtol=0
+    )
     assert Y.shape == (t.size, 2, len(RHO_NAMES))
 
 

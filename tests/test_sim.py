@@ -15,8 +15,14 @@ def _paper(cfg):
 
 
 def test_paper_scenario_has_417_samples_over_20_s(default_config):
-    res = simulate(_paper(default_config), VehicleParams.from_dict(default_config["vehicle"]),
-                   default_config["motors"], default_config["sensors"], 1, "paper")
+    res = simulate(
+        _paper(default_config),
+        VehicleParams.from_dict(default_config["vehicle"]),
+        default_config["motors"],
+        default_config["sensors"],
+        1,
+        "paper",
+    )
     assert res.info["n_samples"] == 417  # 0, 0.048, ..., 19.968 s
     for name in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass", "truth_x"):
         assert len(res.signals[name]) == 417
@@ -70,7 +76,9 @@ def test_tachometer_error_is_the_configured_gauss_markov(default_config):
     """
     cfg = default_config
     sc = cfg["scenarios"]["stationary"]
-    res = simulate(sc, VehicleParams.from_dict(cfg["vehicle"]), cfg["motors"], cfg["sensors"], 11, "stationary")
+    res = simulate(
+        sc, VehicleParams.from_dict(cfg["vehicle"]), cfg["motors"], cfg["sensors"], 11, "stationary"
+    )
     d = res.signals["tachometer"]["value"].to_numpy()  # truth is 0 at rest
     n = d.size
     a = cfg["sensors"]["tachometer"]["a"]
@@ -91,7 +99,14 @@ def test_gm_conversion_keeps_the_continuous_process():
 
 def test_bench_scenario(default_config):
     cfg = default_config
-    res = simulate(cfg["scenarios"]["motor_bench_drive"], VehicleParams(), cfg["motors"], cfg["sensors"], 3, "b")
+    res = simulate(
+        cfg["scenarios"]["motor_bench_drive"],
+        VehicleParams(),
+        cfg["motors"],
+        cfg["sensors"],
+        3,
+        "b",
+    )
     assert set(res.signals) >= {"drive_voltage", "drive_current", "truth_motor_speed"}
     assert res.info["n_samples"] == 20001
     v = res.signals["drive_voltage"]["value"].to_numpy()
@@ -106,3 +121,22 @@ def test_bad_scenario_values_are_named(default_config):
     sc = dict(_paper(cfg), inputs={"drive_voltage": [{"kind": "sawtooth", "low": 0}]})
     with pytest.raises(ValueError, match="needs key 'high'"):
         simulate(sc, VehicleParams(), cfg["motors"], cfg["sensors"], 1, "paper")
+
+
+def test_fast_rhs_equals_the_model_rhs():
+    """The scalar fast right-hand side agrees with the one built from carfuse.model.vehicle.
+
+    Two independent codings of (1)–(10); tolerance 1e-12 relative (rounding only).
+    """
+    from carfuse.model.motor import MotorParams
+    from carfuse.sim.vehicle_sim import _make_fast_rhs, vehicle_rhs
+
+    p = VehicleParams()
+    dm = MotorParams(R=1.0, L=1e-3, K_m=0.01, K_b=0.01, J=1e-5, K_f=1e-5, gear_ratio=10)
+    sm = MotorParams(R=2.0, L=2e-3, K_m=0.02, K_b=0.02, J=2e-6, K_f=5e-6, gear_ratio=20)
+    rng = np.random.default_rng(0)
+    fast = _make_fast_rhs(p, dm, sm, lambda t: 3.0, lambda t: -0.5)
+    for _ in range(50):
+        x = rng.normal(size=9) * [1, 1, 2, 0.3, 20, 1, 1, 0.2, 5]
+        ref = vehicle_rhs(0.1, x, p, dm, sm, lambda t: 3.0, lambda t: -0.5)
+        np.testing.assert_allclose(fast(0.1, x), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())

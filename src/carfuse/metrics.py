@@ -34,7 +34,9 @@ class MetricsError(ValueError):
     """A metric key or value breaks the contract."""
 
 
-def validate_metrics(metrics: Mapping[str, Any], stage: str | None = None, source: str = "") -> dict:
+def validate_metrics(
+    metrics: Mapping[str, Any], stage: str | None = None, source: str = ""
+) -> dict:
     """Check keys and values; return a plain dict with Python scalars.
 
     Parameters

@@ -9,5 +9,7 @@ rule metrics:
         "results/metrics.json",
     log:
         "results/logs/metrics.log",
+    conda:
+        "../envs/carfuse.yaml"
     script:
         "../scripts/merge_metrics.py"

@@ -5,15 +5,17 @@ rule simulate:
     output:
         bag="results/simulate/{scenario}.mcap",
         metrics="results/simulate/metrics/{scenario}.json",
-    params:
-        cfg=lambda wc: scenario_params(wc.scenario),
     log:
         "results/logs/simulate/{scenario}.log",
     wildcard_constraints:
         scenario="|".join(SCENARIOS),
+    conda:
+        "../envs/carfuse.yaml"
     resources:
         mem_mb=1000,
         runtime=10,
+    params:
+        cfg=lambda wc: P.scenario_params(config, wc.scenario),
     script:
         "../scripts/simulate.py"
 
@@ -25,6 +27,8 @@ rule simulate_metrics:
         "results/simulate/metrics.json",
     log:
         "results/logs/simulate/metrics.log",
+    conda:
+        "../envs/carfuse.yaml"
     script:
         "../scripts/merge_metrics.py"
 

@@ -74,7 +74,9 @@ class MotorParams:
         for name in ("R", "L", "K_m", "K_b", "J", "gear_ratio"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"MotorParams.{name} must be a positive finite number, got {value!r}")
+                raise ValueError(
+                    f"MotorParams.{name} must be a positive finite number, got {value!r}"
+                )
         if not np.isfinite(self.K_f) or self.K_f < 0:
             raise ValueError(f"MotorParams.K_f must be >= 0 and finite, got {self.K_f!r}")
 

@@ -176,7 +176,9 @@ class VehicleParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"unknown vehicle parameter(s) {unknown}; expected a subset of {sorted(known)}")
+            raise ValueError(
+                f"unknown vehicle parameter(s) {unknown}; expected a subset of {sorted(known)}"
+            )
         return cls(**{k: float(v) for k, v in d.items()})
 
     def to_dict(self) -> dict:
@@ -264,7 +266,7 @@ def stribeck_basis(v, Vs: float, alpha: float, eps: float):
         Same shape as ``v``.
     """
     v = np.asarray(v, dtype=float)
-    e = np.exp(-np.abs(v / Vs) ** alpha)
+    e = np.exp(-(np.abs(v / Vs) ** alpha))
     sg = np.tanh(v / eps)
     return sg * (1.0 - e), sg * e, v
 

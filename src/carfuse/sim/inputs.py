@@ -66,7 +66,9 @@ def _req(c: Mapping, key: str, where: str) -> float:
 
 
 def build_profile(
-    components: Sequence[Mapping], duration: float, rng: np.random.Generator | None = None,
+    components: Sequence[Mapping],
+    duration: float,
+    rng: np.random.Generator | None = None,
     where: str = "input",
 ) -> InputProfile:
     """Build an :class:`InputProfile` from config components.
@@ -93,19 +95,24 @@ def build_profile(
         elif kind == "sawtooth":
             lo, hi, per = _req(c, "low", w), _req(c, "high", w), _req(c, "period_s", w)
             ph = float(c.get("phase_s", 0.0))
-            fns.append(lambda t, lo=lo, hi=hi, per=per, ph=ph: lo + (hi - lo) * np.mod(t + ph, per) / per)
+            fns.append(
+                lambda t, lo=lo, hi=hi, per=per, ph=ph: lo + (hi - lo) * np.mod(t + ph, per) / per
+            )
             k0 = np.ceil(ph / per)
             bps.extend(per * k - ph for k in np.arange(k0, k0 + duration / per + 2))
         elif kind == "sine":
             A, per = _req(c, "amplitude", w), _req(c, "period_s", w)
             off, ph = float(c.get("offset", 0.0)), float(c.get("phase_s", 0.0))
-            fns.append(lambda t, A=A, per=per, off=off, ph=ph: off + A * np.sin(2 * np.pi * (t + ph) / per))
+            fns.append(
+                lambda t, A=A, per=per, off=off, ph=ph: off + A * np.sin(2 * np.pi * (t + ph) / per)
+            )
         elif kind == "square":
             A, per = _req(c, "amplitude", w), _req(c, "period_s", w)
             off, ph = float(c.get("offset", 0.0)), float(c.get("phase_s", 0.0))
             fns.append(
-                lambda t, A=A, per=per, off=off, ph=ph: off
-                + A * np.where(np.mod(t + ph, per) < per / 2, 1.0, -1.0)
+                lambda t, A=A, per=per, off=off, ph=ph: (
+                    off + A * np.where(np.mod(t + ph, per) < per / 2, 1.0, -1.0)
+                )
             )
             bps.extend(np.arange(-ph, duration + per, per / 2))
         elif kind == "chirp":
@@ -113,7 +120,9 @@ def build_profile(
             off = float(c.get("offset", 0.0))
             k = (f1 - f0) / duration
             fns.append(
-                lambda t, A=A, f0=f0, k=k, off=off: off + A * np.sin(2 * np.pi * (f0 * t + 0.5 * k * t**2))
+                lambda t, A=A, f0=f0, k=k, off=off: (
+                    off + A * np.sin(2 * np.pi * (f0 * t + 0.5 * k * t**2))
+                )
             )
         elif kind == "ramp":
             a0, a1 = _req(c, "start", w), _req(c, "end", w)
@@ -131,19 +140,24 @@ def build_profile(
             levels = rng.uniform(lo, hi, size=len(edges) - 1)
             edges_a = np.asarray(edges)
             fns.append(
-                lambda t, e=edges_a, lv=levels: lv[np.clip(np.searchsorted(e, t, side="right") - 1, 0, lv.size - 1)]
+                lambda t, e=edges_a, lv=levels: lv[
+                    np.clip(np.searchsorted(e, t, side="right") - 1, 0, lv.size - 1)
+                ]
             )
             bps.extend(edges_a[1:-1])
         elif kind == "window":
             t0, t1 = _req(c, "start_s", w), _req(c, "end_s", w)
             prev = list(fns)
             fns = [
-                lambda t, prev=prev, t0=t0, t1=t1: ((t >= t0) & (t < t1))
-                * sum((f(t) for f in prev), np.zeros_like(t))
+                lambda t, prev=prev, t0=t0, t1=t1: (
+                    ((t >= t0) & (t < t1)) * sum((f(t) for f in prev), np.zeros_like(t))
+                )
             ]
             bps.extend([t0, t1])
         else:
-            raise ValueError(f"{w}: unknown input kind {kind!r}; expected one of {list(INPUT_KINDS)}")
+            raise ValueError(
+                f"{w}: unknown input kind {kind!r}; expected one of {list(INPUT_KINDS)}"
+            )
 
     def fn(t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)

@@ -103,12 +103,22 @@ def simulate(
         raise ValueError(f"scenarios.{name}.kind: expected 'vehicle' or 'bench', got {kind!r}")
     drive, steer = _motors(motors)
     inputs = scenario.get("inputs", {})
-    vd = build_profile(inputs.get("drive_voltage", []), duration, stream(seed, "drive_input"),
-                       where=f"scenarios.{name}.inputs.drive_voltage")
-    vs = build_profile(inputs.get("steer_voltage", []), duration, stream(seed, "steer_input"),
-                       where=f"scenarios.{name}.inputs.steer_voltage")
+    vd = build_profile(
+        inputs.get("drive_voltage", []),
+        duration,
+        stream(seed, "drive_input"),
+        where=f"scenarios.{name}.inputs.drive_voltage",
+    )
+    vs = build_profile(
+        inputs.get("steer_voltage", []),
+        duration,
+        stream(seed, "steer_input"),
+        where=f"scenarios.{name}.inputs.steer_voltage",
+    )
     bps = np.union1d(vd.breakpoints, vs.breakpoints)
-    traj = simulate_vehicle(vehicle, drive, steer, vd, vs, t, x0=scenario.get("initial", {}), breakpoints=bps)
+    traj = simulate_vehicle(
+        vehicle, drive, steer, vd, vs, t, x0=scenario.get("initial", {}), breakpoints=bps
+    )
     st, de = traj.states, traj.derived
     truth_for_sensors = {
         "accel_x": de["accel_x"],
@@ -146,7 +156,12 @@ def simulate(
         "truth_accel_y": de["accel_y"],
     }
     signals = {k: signal_frame(t, v) for k, v in sig.items()}
-    info = {"kind": "vehicle", "duration_s": float(t[-1] - t[0]), "sample_time_s": dt, "n_samples": int(t.size)}
+    info = {
+        "kind": "vehicle",
+        "duration_s": float(t[-1] - t[0]),
+        "sample_time_s": dt,
+        "n_samples": int(t.size),
+    }
     return SimResult(signals=signals, error_truth=etruth, info=info)
 
 
@@ -157,8 +172,15 @@ def _simulate_bench(scenario, motors, sensors, seed, name, t, dt, duration) -> S
     mp = MotorParams.from_dict(motors[motor])
     comps = scenario.get("inputs", {}).get("voltage")
     if not comps:
-        raise ValueError(f"scenarios.{name}.inputs.voltage: a bench scenario needs a voltage profile")
-    prof = build_profile(comps, duration, stream(seed, f"{motor}_bench_input"), where=f"scenarios.{name}.inputs.voltage")
+        raise ValueError(
+            f"scenarios.{name}.inputs.voltage: a bench scenario needs a voltage profile"
+        )
+    prof = build_profile(
+        comps,
+        duration,
+        stream(seed, f"{motor}_bench_input"),
+        where=f"scenarios.{name}.inputs.voltage",
+    )
     v = prof(t)  # held between samples (ZOH), as a DAC does
     current, speed = simulate_bench_zoh(mp, v, dt)
     std = float(sensors["current"][motor]["white_std"])
@@ -169,8 +191,16 @@ def _simulate_bench(scenario, motors, sensors, seed, name, t, dt, duration) -> S
         "truth_motor_speed": signal_frame(t, speed),
         "truth_motor_current": signal_frame(t, current),
     }
-    info = {"kind": "bench", "motor": motor, "duration_s": float(t[-1]), "sample_time_s": dt, "n_samples": int(t.size)}
-    return SimResult(signals=signals, error_truth={f"{motor}_current": {"white_std": std}}, info=info)
+    info = {
+        "kind": "bench",
+        "motor": motor,
+        "duration_s": float(t[-1]),
+        "sample_time_s": dt,
+        "n_samples": int(t.size),
+    }
+    return SimResult(
+        signals=signals, error_truth={f"{motor}_current": {"white_std": std}}, info=info
+    )
 
 
 def resimulate(

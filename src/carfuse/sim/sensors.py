@@ -130,19 +130,27 @@ def apply_sensor_models(
         }
     tach = sensors["tachometer"]
     a, k2 = gm_discrete(float(tach["a"]), float(tach["k2"]), float(tach["reference_dt_s"]), dt)
-    out["tachometer"] = np.asarray(truth["omega1"]) + gauss_markov(stream(seed, "tachometer"), n, a, k2)  # (36), (43)
+    out["tachometer"] = np.asarray(truth["omega1"]) + gauss_markov(
+        stream(seed, "tachometer"), n, a, k2
+    )  # (36), (43)
     etruth["tachometer"] = {"model": "gauss_markov", "a": a, "k2": k2}
     comp = sensors["compass"]
     ac = float(np.exp(-float(comp["beta_per_s"]) * dt))
     k2c = float(comp["stationary_std"]) ** 2 * (1.0 - ac**2)
-    out["compass"] = np.asarray(truth["theta"]) + gauss_markov(stream(seed, "compass"), n, ac, k2c)  # (44)–(45)
+    out["compass"] = np.asarray(truth["theta"]) + gauss_markov(
+        stream(seed, "compass"), n, ac, k2c
+    )  # (44)–(45)
     etruth["compass"] = {"model": "gauss_markov", "a": ac, "k2": k2c}
     pot_std = float(sensors["potentiometer"]["white_std"])
-    out["potentiometer"] = np.asarray(truth["delta"]) + pot_std * stream(seed, "potentiometer").standard_normal(n)
+    out["potentiometer"] = np.asarray(truth["delta"]) + pot_std * stream(
+        seed, "potentiometer"
+    ).standard_normal(n)
     etruth["potentiometer"] = {"model": "white", "a": 0.0, "k2": pot_std**2}
     for motor in ("drive", "steer"):
         key = f"{motor}_current"
         if key in truth:
             std = float(sensors["current"][motor]["white_std"])
-            out[key] = np.asarray(truth[key]) + std * stream(seed, key).standard_normal(len(truth[key]))
+            out[key] = np.asarray(truth[key]) + std * stream(seed, key).standard_normal(
+                len(truth[key])
+            )
     return out, etruth

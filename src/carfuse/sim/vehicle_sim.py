@@ -23,6 +23,7 @@ discontinuity; the test suite checks the result against a run at ``rtol = 1e-12`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -40,7 +41,17 @@ from carfuse.model.vehicle import (
 
 __all__ = ["STATE_NAMES", "VehicleTrajectory", "simulate_vehicle", "vehicle_rhs"]
 
-STATE_NAMES = ("x", "y", "theta", "delta", "omega1", "omega_delta", "drive_current", "steer_current", "wheel_angle")
+STATE_NAMES = (
+    "x",
+    "y",
+    "theta",
+    "delta",
+    "omega1",
+    "omega_delta",
+    "drive_current",
+    "steer_current",
+    "wheel_angle",
+)
 
 
 def vehicle_rhs(
@@ -52,7 +63,11 @@ def vehicle_rhs(
     vd: Callable,
     vs: Callable,
 ) -> np.ndarray:
-    """Right-hand side of the coupled vehicle + motors ODE (see module docstring)."""
+    """Right-hand side of the coupled vehicle + motors ODE (see module docstring).
+
+    Vectorised-model form: built from :mod:`carfuse.model.vehicle`, it is the
+    reference that the scalar fast path :func:`_make_fast_rhs` is tested against.
+    """
     X, Y, th, d, w, wd, Id, Is, _ = x
     tau_d = drive.gear_ratio * drive.K_m * Id
     tau_s = steer.gear_ratio * steer.K_m * Is
@@ -61,6 +76,55 @@ def vehicle_rhs(
     Id_dot = (vd(t) - drive.R * Id - drive.K_b * drive.gear_ratio * w) / drive.L  # (10) armature
     Is_dot = (vs(t) - steer.R * Is - steer.K_b * steer.gear_ratio * wd) / steer.L
     return np.array([xd, yd, thd, wd, w_dot, wd_dot, Id_dot, Is_dot, w])
+
+
+def _make_fast_rhs(p: VehicleParams, drive: MotorParams, steer: MotorParams, vd: Callable, vs: Callable):
+    """The same right-hand side in scalar ``math`` (numpy on scalars is ~10x slower).
+
+    Equations as in :func:`vehicle_rhs`; ``tests/test_sim.py`` checks the two agree.
+    """
+    wb = p.a + p.b
+    r, r2 = p.r, p.r * p.r
+    kd = drive.gear_ratio * drive.K_m
+    ks = steer.gear_ratio * steer.K_m
+    ebd = drive.K_b * drive.gear_ratio
+    ebs = steer.K_b * steer.gear_ratio
+    sin, cos, exp, tanh = math.sin, math.cos, math.exp, math.tanh
+
+    def fric(v, Fk, Fs, Fv, Vs, al, eps):
+        e = exp(-(abs(v / Vs) ** al))
+        return (Fk + (Fs - Fk) * e) * tanh(v / eps) + Fv * v
+
+    def rhs(t, x):
+        _, _, th, d, w, wd, Id, Is, _ = x
+        sd, cd = sin(d), cos(d)
+        g1 = cd + p.L * sd / (2 * wb)  # (1)–(2)
+        g2 = p.b * sd / wb
+        h = sd / wb  # (3)
+        dg1 = -sd + p.L * cd / (2 * wb)
+        dg2 = p.b * cd / wb
+        dh = cd / wb
+        n5 = p.m * r2 * (g1 * g1 + g2 * g2) + p.I_z * r2 * h * h + p.J_d  # N5
+        n6 = p.m * r2 * (g1 * dg1 + g2 * dg2) + p.I_z * r2 * h * dh  # N6 = ½ M'
+        fd = fric(r * w, p.Fk_d, p.Fs_d, p.Fv_d, p.Vs_d, p.alpha_d, p.eps_d)
+        fs = fric(wd, p.Fk_s, p.Fs_s, p.Fv_s, p.Vs_s, p.alpha_s, p.eps_s)
+        w_dot = (kd * Id - n6 * w * wd - p.c_d * w * abs(w) - fd) / n5  # (5), (7)
+        wd_dot = (ks * Is - p.c_sa * sd * cd * w * abs(w) - p.k_c * d - fs) / p.J_s  # (6), (8)
+        vx, vy = r * w * g1, r * w * g2
+        c, s = cos(th), sin(th)
+        return [
+            vx * c - vy * s,  # (1)
+            vx * s + vy * c,  # (2)
+            r * w * h,  # (3)
+            wd,  # (4)
+            w_dot,
+            wd_dot,
+            (vd(t) - drive.R * Id - ebd * w) / drive.L,  # (10) armature, drive
+            (vs(t) - steer.R * Is - ebs * wd) / steer.L,  # (10) armature, steering
+            w,
+        ]
+
+    return rhs
 
 
 @dataclass
@@ -115,7 +179,9 @@ def simulate_vehicle(
     x = np.zeros(len(STATE_NAMES))
     for k, v in (x0 or {}).items():
         if k not in STATE_NAMES:
-            raise ValueError(f"unknown initial-state key {k!r}; expected one of {list(STATE_NAMES)}")
+            raise ValueError(
+                f"unknown initial-state key {k!r}; expected one of {list(STATE_NAMES)}"
+            )
         x[STATE_NAMES.index(k)] = float(v)
 
     def vd(t):
@@ -124,6 +190,7 @@ def simulate_vehicle(
     def vs(t):
         return float(steer_voltage(np.asarray(t, dtype=float)))
 
+    rhs = _make_fast_rhs(p, drive, steer, vd, vs)
     t0, t1 = t_samples[0], t_samples[-1]
     bps = np.asarray([] if breakpoints is None else breakpoints, dtype=float)
     edges = np.unique(np.concatenate([[t0], bps[(bps > t0) & (bps < t1)], [t1]]))
@@ -133,16 +200,7 @@ def simulate_vehicle(
         sel = (t_samples > a) & (t_samples <= b)
         # Always evaluate at b too, so the next segment restarts from the exact state there.
         t_eval = np.unique(np.append(t_samples[sel], b))
-        sol = solve_ivp(
-            vehicle_rhs,
-            (a, b),
-            x,
-            method="LSODA",
-            t_eval=t_eval,
-            rtol=rtol,
-            atol=atol,
-            args=(p, drive, steer, vd, vs),
-        )
+        sol = solve_ivp(rhs, (a, b), x, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"vehicle integration failed on [{a}, {b}] s: {sol.message}")
         n_sel = int(sel.sum())
@@ -154,7 +212,9 @@ def simulate_vehicle(
     Vs = np.array([vs(t) for t in t_samples])
     tau_d = drive.gear_ratio * drive.K_m * states["drive_current"]
     tau_s = steer.gear_ratio * steer.K_m * states["steer_current"]
-    w_dot, wd_dot = accelerations(p, states["delta"], states["omega1"], states["omega_delta"], tau_d, tau_s)
+    w_dot, wd_dot = accelerations(
+        p, states["delta"], states["omega1"], states["omega_delta"], tau_d, tau_s
+    )
     ax, ay = specific_force(p, states["delta"], states["omega1"], states["omega_delta"], w_dot)
     r = p.r * states["omega1"]
     g1, g2, h, *_ = kinematic_factors(p, states["delta"])

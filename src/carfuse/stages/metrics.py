@@ -36,6 +36,8 @@ def run_merge_metrics(
         if stage is not None:
             write_metrics(output, merged, prov, stage=stage)
         else:
-            write_json_artifact(output, "metrics", validate_metrics(merged, source=os.fspath(output)), prov)
+            write_json_artifact(
+                output, "metrics", validate_metrics(merged, source=os.fspath(output)), prov
+            )
         logger.info("merged %d metrics from %d files into %s", len(merged), len(inputs), output)
         return merged

@@ -90,7 +90,9 @@ def run_simulate(
             start_time_ns=int(params["start_time_ns"]),
             metadata=metadata,
         )
-        logger.info("wrote %s (%d signals, %d samples)", out_bag, len(res.signals), res.info["n_samples"])
+        logger.info(
+            "wrote %s (%d signals, %d samples)", out_bag, len(res.signals), res.info["n_samples"]
+        )
         metrics = {
             f"simulate.{name}.duration_s": res.info["duration_s"],
             f"simulate.{name}.sample_time_s": res.info["sample_time_s"],

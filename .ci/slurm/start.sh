@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# Start a single-node SLURM (Debian packages, munge, slurmctld, slurmd) as root,
+# without systemd, for `make test-cluster`. Everything lives under $STATE (default
+# /tmp/carfuse-slurm); the daemons' process ids are written to $STATE/pids so that
+# stop.sh ends exactly what this script started.
+#
+# Exit codes: 0 started; 3 cannot start here (not root, no apt, install failed) —
+# the caller reports that plainly and skips the cluster test.
+set -euo pipefail
+STATE=${CARFUSE_SLURM_STATE:-/tmp/carfuse-slurm}
+mkdir -p "$STATE"
+log() { printf '[slurm-start] %s\n' "$*"; }
+
+if [[ $(id -u) -ne 0 ]]; then log "not root: cannot install or start SLURM"; exit 3; fi
+if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! command -v munged >/dev/null; then
+  if ! command -v apt-get >/dev/null; then log "no apt-get: cannot install SLURM"; exit 3; fi
+  log "installing slurmctld slurmd slurm-client munge (Debian packages)"
+  if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurmctld slurmd slurm-client munge; } >"$STATE/apt.log" 2>&1; then
+    log "apt-get install failed (see $STATE/apt.log)"; exit 3
+  fi
+fi
+
+HOST=$(hostname -s)
+CPUS=$(nproc)
+MEM_MB=$(( $(awk '/MemTotal/ {print $2}' /proc/meminfo) / 1024 - 1024 ))
+mkdir -p /etc/slurm /var/spool/slurmctld /var/spool/slurmd /var/log/slurm /run/munge /var/lib/munge /var/log/munge /etc/munge
+: > "$STATE/pids"
+
+# munge: a fresh key, then the daemon (socket in /run/munge).
+if [[ ! -s /etc/munge/munge.key ]]; then
+  dd if=/dev/urandom bs=1 count=1024 of=/etc/munge/munge.key status=none
+fi
+chown -R munge:munge /etc/munge /var/lib/munge /var/log/munge /run/munge 2>/dev/null || true
+chmod 0700 /etc/munge; chmod 0400 /etc/munge/munge.key
+if ! pgrep -x munged >/dev/null; then
+  if id munge >/dev/null 2>&1; then
+    runuser -u munge -- /usr/sbin/munged --force
+  else
+    /usr/sbin/munged --force
+  fi
+  sleep 0.5
+  echo "munged $(pgrep -xo munged)" >> "$STATE/pids"
+fi
+
+cat > /etc/slurm/slurm.conf <<CONF
+# Written by carfuse .ci/slurm/start.sh: a single-node test cluster.
+ClusterName=carfuse
+SlurmctldHost=$HOST
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+StateSaveLocation=/var/spool/slurmctld
+SlurmdSpoolDir=/var/spool/slurmd
+SlurmctldPidFile=/run/slurmctld.pid
+SlurmdPidFile=/run/slurmd.pid
+SlurmctldLogFile=/var/log/slurm/slurmctld.log
+SlurmdLogFile=/var/log/slurm/slurmd.log
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core_Memory
+AccountingStorageType=accounting_storage/none
+JobAcctGatherType=jobacct_gather/none
+JobCompType=jobcomp/none
+MpiDefault=none
+ReturnToService=2
+SchedulerType=sched/backfill
+InactiveLimit=0
+KillWait=5
+MinJobAge=300
+NodeName=$HOST CPUs=$CPUS RealMemory=$MEM_MB State=UNKNOWN
+PartitionName=debug Nodes=$HOST Default=YES MaxTime=INFINITE State=UP
+CONF
+
+if ! pgrep -x slurmctld >/dev/null; then
+  /usr/sbin/slurmctld -c -i
+  echo "slurmctld $(pgrep -xo slurmctld)" >> "$STATE/pids"
+fi
+if ! pgrep -x slurmd >/dev/null; then
+  /usr/sbin/slurmd -c
+  echo "slurmd $(pgrep -xo slurmd)" >> "$STATE/pids"
+fi
+
+for _ in $(seq 1 60); do
+  if sinfo -h -o '%T' 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
+    log "node $HOST up: $(sinfo -h -o '%P %T %c CPUs')"
+    exit 0
+  fi
+  scontrol update nodename="$HOST" state=resume >/dev/null 2>&1 || true
+  sleep 1
+done
+log "SLURM did not come up within 60 s; see /var/log/slurm/"
+exit 3

@@ -1,0 +1,25 @@
+"""What each rule passes as ``params``: the config slices that determine its output.
+
+Snakemake reruns a job when its params change, so each function returns exactly the
+configuration a stage depends on, no more (a change elsewhere does not rerun it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["scenario_params"]
+
+
+def scenario_params(config: Mapping[str, Any], name: str) -> dict[str, Any]:
+    """Everything that determines the simulated scenario ``name``."""
+    return {
+        "scenario": config["scenarios"][name],
+        "vehicle": config["vehicle"],
+        "motors": config["motors"],
+        "sensors": config["sensors"],
+        "topic_map": config["topic_map"],
+        "seed": config["seed"],
+        "start_time_ns": config["start_time_ns"],
+    }
