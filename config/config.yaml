@@ -146,6 +146,29 @@ scenarios:
         - {kind: sine, amplitude: 0.8, period_s: 6.0}
 
 # ---------------------------------------------------------------------------
+# Stage simulate: which scenarios to record (a profile for a real robot may record
+# none), and whether the paper's trajectory simulation uses the identified model.
+simulate:
+  scenarios: [paper, stationary, motor_bench_drive, motor_bench_steer, ident, ident_holdout]
+  use_identified: false        # true: simulate `identified_scenarios` with results/vehicle_id/params.json
+  identified_scenarios: [paper]
+
+# ---------------------------------------------------------------------------
+# Logs: which bag plays which role for the stages. The defaults are the simulated
+# bags above (outputs of the rule simulate); a profile for a real robot points
+# them at recorded ROS 2 bags (data/raw/...) or at bags imported from CSV
+# (results/import/<name>.mcap). The stages' rules are the same either way.
+logs:
+  motor_bench:                 # voltage in, current out, sampled fast (motor_id)
+    drive: results/simulate/motor_bench_drive.mcap
+    steer: results/simulate/motor_bench_steer.mcap
+  stationary: results/simulate/stationary.mcap   # the vehicle at rest (noise)
+  ident:                       # manoeuvres for vehicle identification (vehicle_id)
+    - results/simulate/ident.mcap
+  ident_holdout: results/simulate/ident_holdout.mcap  # held out for validation
+  evaluation: results/simulate/paper.mcap        # the run the estimators are compared on (fusion)
+
+# ---------------------------------------------------------------------------
 # Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes
 # bags with this map and every stage reads through it, so a robot with other
 # topic names or message types is read by editing this section, not code.

@@ -13,7 +13,13 @@ validate_config(
     source="config",
 )
 
-SCENARIOS = sorted(config["scenarios"])
+SCENARIOS = list(config["simulate"]["scenarios"])
+_unknown = sorted(set(SCENARIOS) - set(config["scenarios"]))
+if _unknown:
+    raise ValueError(
+        f"config: key 'simulate.scenarios': {_unknown} are not defined under 'scenarios' "
+        f"(defined: {sorted(config['scenarios'])})"
+    )
 
 # Each stage's rule file appends its stage metrics file here; the rule `metrics`
 # (included last) merges them into results/metrics.json.

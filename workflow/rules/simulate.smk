@@ -33,5 +33,6 @@ rule simulate_metrics:
         "../scripts/merge_metrics.py"
 
 
-STAGE_METRICS.append("results/simulate/metrics.json")
-FINAL_OUTPUTS.extend(expand("results/simulate/{scenario}.mcap", scenario=SCENARIOS))
+if SCENARIOS:
+    STAGE_METRICS.append("results/simulate/metrics.json")
+    FINAL_OUTPUTS.extend(expand("results/simulate/{scenario}.mcap", scenario=SCENARIOS))

@@ -5,7 +5,7 @@ description: >-
   stage's own section lives in sections/<stage>.schema.yaml.
 type: object
 additionalProperties: false
-required: [seed, start_time_ns, vehicle, motors, sensors, scenarios, topic_map]
+required: [seed, start_time_ns, vehicle, motors, sensors, scenarios, simulate, logs, topic_map]
 $defs:
   posnum: {type: number, exclusiveMinimum: 0}
   nonneg: {type: number, minimum: 0}
@@ -186,6 +186,31 @@ properties:
             drive_voltage: {$ref: "#/$defs/input_list"}
             steer_voltage: {$ref: "#/$defs/input_list"}
             voltage: {$ref: "#/$defs/input_list"}
+  simulate:
+    type: object
+    additionalProperties: false
+    required: [scenarios, use_identified, identified_scenarios]
+    properties:
+      scenarios: {type: array, items: {type: string}, uniqueItems: true}
+      use_identified: {type: boolean}
+      identified_scenarios: {type: array, items: {type: string}, uniqueItems: true}
+  logs:
+    type: object
+    additionalProperties: false
+    description: which bag plays which role (paths relative to the working directory)
+    properties:
+      motor_bench:
+        type: object
+        additionalProperties: false
+        properties:
+          drive: {type: string, pattern: "\\.mcap$"}
+          steer: {type: string, pattern: "\\.mcap$"}
+      stationary: {type: string, pattern: "\\.mcap$"}
+      ident:
+        type: array
+        items: {type: string, pattern: "\\.mcap$"}
+      ident_holdout: {type: string, pattern: "\\.mcap$"}
+      evaluation: {type: string, pattern: "\\.mcap$"}
   topic_map:
     type: object
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}

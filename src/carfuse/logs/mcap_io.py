@@ -36,6 +36,7 @@ from mcap.writer import Writer as McapWriter
 from carfuse.logs import _cdr
 from carfuse.logs.errors import (
     FieldNotFoundError,
+    LogError,
     LogFormatError,
     LogWriteError,
     MessageTypeError,
@@ -159,7 +160,9 @@ def _plan_topic(
             if part not in named:
                 msg[f"{part}_covariance"][0] = -1.0
     if type_name == "carfuse_msgs/msg/MotorState":
-        msg["velocity"] = math.nan  # "NaN otherwise" (MotorState.msg)
+        # MotorState.msg: a quantity not measured is NaN (0 V or 0 A would be a reading).
+        for key in ("voltage", "current", "velocity"):
+            msg[key] = math.nan
     # [key=X] selections: the key array lists the selected names in map order (pass 1);
     # every array selected into gets one entry per name, 0 where no signal writes (pass 2).
     for fill in (False, True):
@@ -342,7 +345,13 @@ def write_bag(
     Messages are written in time order across topics (ties: topic order of the map,
     then sample order).  Identical inputs give identical bytes.  ``sensor_msgs/Imu``
     covariances follow REP 145: element 0 is -1 for each of orientation, angular
-    velocity and linear acceleration that no signal fills.
+    velocity and linear acceleration that no signal fills.  ``MotorState`` fields no
+    signal fills are NaN.
+
+    Each topic's message is serialized once by the reference encoder (``mcap_ros2``) and
+    the samples are patched into copies of those bytes (every message of a topic has the
+    same layout), which is ~10x faster than encoding message by message; the test suite
+    decodes the result with plain ``mcap_ros2``.
     """
     path = Path(path)
     specs = parse_topic_map(topic_map)
@@ -469,11 +478,7 @@ class _Bag:
         except Exception as exc:
             raise self.fail("cannot read the summary", exc) from exc
         self._scan: dict[int, list[tuple[int, bytes]]] | None = None
-        if self.summary is None or (
-            not self.summary.chunk_indexes
-            and self.summary.statistics is not None
-            and self.summary.statistics.message_count > 0
-        ):
+        if self._needs_scan():
             self._full_scan()
         else:
             self.channels = dict(self.summary.channels)
@@ -482,12 +487,32 @@ class _Bag:
             if ch.schema_id != 0 and ch.schema_id not in self.schemas:
                 raise self.fail(f"channel {ch.topic!r} refers to a missing schema {ch.schema_id}")
 
+    def _needs_scan(self) -> bool:
+        """Whether the summary is too thin to find every message through chunk indexes."""
+        summ = self.summary
+        if summ is None:
+            return True
+        stats = summ.statistics
+        if not summ.chunk_indexes:
+            # Unchunked messages (or no index): only a scan finds them, unless the
+            # statistics say there are none.
+            return stats is None or stats.message_count > 0
+        indexed = {cid for ci in summ.chunk_indexes for cid in ci.message_index_offsets}
+        if any(cid not in summ.channels for cid in indexed) or not summ.channels:
+            return True  # channels not repeated in the summary
+        if stats is not None and stats.channel_count > len(summ.channels):
+            return True
+        return any(
+            ch.schema_id != 0 and ch.schema_id not in summ.schemas for ch in summ.channels.values()
+        )
+
     def _full_scan(self) -> None:
         """Read every record in order (files without summary or chunk index)."""
-        from mcap.records import Channel, Message, Schema
+        from mcap.records import Channel, Message, Metadata, Schema
         from mcap.stream_reader import StreamReader
 
         self.channels, self.schemas = {}, {}
+        self._scan_meta: dict[str, dict[str, str]] = {}
         scan: dict[int, list[tuple[int, bytes]]] = {}
         self.fh.seek(0)
         try:
@@ -498,6 +523,8 @@ class _Bag:
                     self.channels[rec.id] = rec
                 elif isinstance(rec, Message):
                     scan.setdefault(rec.channel_id, []).append((rec.log_time, rec.data))
+                elif isinstance(rec, Metadata):
+                    self._scan_meta[rec.name] = dict(rec.metadata)
         except Exception as exc:
             raise self.fail("corrupt record", exc) from exc
         self._scan = scan
@@ -546,6 +573,8 @@ class _Bag:
         return 0
 
     def metadata(self) -> dict[str, dict[str, str]]:
+        if self._scan is not None:
+            return dict(self._scan_meta)
         try:
             self.fh.seek(0)
             return {m.name: dict(m.metadata) for m in self.reader.iter_metadata()}
@@ -653,6 +682,8 @@ class _Bag:
         rec_len = _cdr.gather(records, offsets, _cdr.Leaf(1, "uint64"))
         chan = _cdr.gather(records, offsets, _cdr.Leaf(9, "uint16"))
         log_t = _cdr.gather(records, offsets, _cdr.Leaf(15, "uint64"))
+        if np.any(log_t < 0):
+            raise self.fail("message log time beyond 2**63 ns (year 2262)")
         if (
             np.any(ops != 0x05)
             or np.any(chan != cid)
@@ -678,6 +709,8 @@ class _Bag:
                     st.append(p + 31)
                     ln.append(length - 22)
                     (t,) = _U64.unpack_from(raw, p + 15)
+                    if t >= 2**63:
+                        raise self.fail("message log time beyond 2**63 ns (year 2262)")
                     tt.append(t)
             p += 9 + length
         for cid, (st, ln, tt) in sorted(found.items()):
@@ -702,7 +735,8 @@ class _TopicData:
 
 def _yaw(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Heading of a quaternion (rad, in (-pi, pi]): ZYX yaw."""
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite quaternions give NaN
+        return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _obj_get(obj: Any, spec: SignalSpec) -> Any:
@@ -727,48 +761,77 @@ def _obj_get(obj: Any, spec: SignalSpec) -> Any:
     return obj
 
 
-def _decode_topic(bag: _Bag, topic: str, specs: list[SignalSpec], need_header: bool) -> _TopicData:
-    from mcap_ros2.decoder import DecoderFactory
+def _has_std_header(defs: FieldDefs, type_name: str) -> bool:
+    """Whether ``type_name`` starts with a standard ``std_msgs/Header header``."""
+    fields = dict(defs[type_name][1])
+    hdr = fields.get("header")
+    if hdr is None or hdr[1] != HEADER_TYPE or HEADER_TYPE not in defs:
+        return False
+    stamp = dict(defs[HEADER_TYPE][1]).get("stamp")
+    if stamp is None or stamp[1] != TIME_TYPE or TIME_TYPE not in defs:
+        return False
+    time_fields = dict(defs[TIME_TYPE][1])
+    return (
+        time_fields.get("sec", (0, ("",)))[1][0] == "int32"
+        and time_fields.get("nanosec", (0, ("",)))[1][0] == "uint32"
+    )
 
-    cids = bag.topics()[topic]
-    defs_by_cid: dict[int, tuple[str, FieldDefs, list[Terminal]]] = {}
-    for cid in cids:
-        ch = bag.channels[cid]
-        if ch.message_encoding != "cdr":
-            raise LogFormatError(
-                f"{bag.path}: topic {topic} is encoded as {ch.message_encoding!r}, expected cdr"
-            )
-        schema = bag.schemas.get(ch.schema_id)
-        if schema is None or schema.encoding != "ros2msg":
-            enc = schema.encoding if schema is not None else "none"
-            raise LogFormatError(
-                f"{bag.path}: topic {topic} has schema encoding {enc!r}, expected ros2msg"
-            )
-        try:
-            text = schema.data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise LogFormatError(f"{bag.path}: schema of {topic} is not UTF-8") from exc
-        defs = parse_schema(schema.name, text, path=bag.path)
-        if schema.name not in defs:
-            raise LogFormatError(f"{bag.path}: schema {schema.name!r} does not define itself")
-        terms = [resolve_path(defs, s, type_name=schema.name) for s in specs]
-        if need_header:
-            fields = dict(defs[schema.name][1])
-            hdr = fields.get("header")
-            if hdr is None or hdr[1] != HEADER_TYPE or TIME_TYPE not in defs:
+
+def _norm_type(name: str) -> str:
+    """``pkg/Name`` (ROS 1 style, seen in converted bags) → ``pkg/msg/Name``."""
+    return name if name.count("/") != 1 else name.replace("/", "/msg/", 1)
+
+
+class _TopicDecoder:
+    """Decodes the signals of one topic from the segments fed to it (one pass over chunks)."""
+
+    def __init__(self, bag: _Bag, topic: str, specs: list[SignalSpec], need_header: bool):
+        from mcap_ros2.decoder import DecoderFactory
+
+        self.bag, self.topic, self.specs, self.need_header = bag, topic, specs, need_header
+        self.cids = cids = bag.topics()[topic]
+        self.defs_by_cid: dict[int, tuple[str, FieldDefs, list[Terminal]]] = {}
+        for cid in cids:
+            ch = bag.channels[cid]
+            if ch.message_encoding != "cdr":
+                raise LogFormatError(
+                    f"{bag.path}: topic {topic} is encoded as {ch.message_encoding!r}, expected cdr"
+                )
+            schema = bag.schemas.get(ch.schema_id)
+            if schema is None or schema.encoding != "ros2msg":
+                enc = schema.encoding if schema is not None else "none"
+                raise LogFormatError(
+                    f"{bag.path}: topic {topic} has schema encoding {enc!r}, expected ros2msg"
+                )
+            try:
+                text = schema.data.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise LogFormatError(f"{bag.path}: schema of {topic} is not UTF-8") from exc
+            tname = _norm_type(schema.name)
+            defs = parse_schema(tname, text, path=bag.path)
+            if tname not in defs:
+                raise LogFormatError(f"{bag.path}: schema {schema.name!r} does not define itself")
+            try:
+                terms = [resolve_path(defs, s, type_name=tname) for s in specs]
+            except (FieldNotFoundError, TopicMapError) as exc:
+                raise type(exc)(f"{bag.path}: topic {topic}: {exc}") from exc
+            if need_header and not _has_std_header(defs, tname):
                 raise FieldNotFoundError(
                     f"signal {specs[0].name!r}: message type {schema.name} on {topic} has no "
                     "std_msgs/Header 'header'; set 'stamp: log' in the topic map"
                 )
-        defs_by_cid[cid] = (schema.name, defs, terms)
+            self.defs_by_cid[cid] = (tname, defs, terms)
 
-    logs: list[np.ndarray] = []
-    hdrs: list[np.ndarray] = []
-    vals: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
-    pres: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
-    factory = DecoderFactory()
-    for cid, seg in bag.segments(cids):
-        type_name, defs, terms = defs_by_cid[cid]
+        self.logs: list[np.ndarray] = []
+        self.hdrs: list[np.ndarray] = []
+        self.vals: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
+        self.pres: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
+        self.factory = DecoderFactory()
+
+    def feed(self, cid: int, seg: _Segment) -> None:
+        """Decode one segment of channel ``cid``."""
+        bag, topic, specs, need_header = self.bag, self.topic, self.specs, self.need_header
+        type_name, defs, terms = self.defs_by_cid[cid]
         n = seg.starts.size
         hdr = np.zeros(n, np.int64)
         v = {s.name: np.full(n, np.nan) for s in specs}
@@ -810,7 +873,7 @@ def _decode_topic(bag: _Bag, topic: str, specs: list[SignalSpec], need_header: b
         if rest:
             schema = bag.schemas[bag.channels[cid].schema_id]
             try:
-                decoder = factory.decoder_for("cdr", schema)
+                decoder = self.factory.decoder_for("cdr", schema)
             except Exception as exc:
                 raise LogFormatError(
                     f"{bag.path}: cannot build a decoder for {type_name} on {topic} ({exc})"
@@ -834,21 +897,26 @@ def _decode_topic(bag: _Bag, topic: str, specs: list[SignalSpec], need_header: b
                         f"{bag.path}: cannot decode the {type_name} message on {topic} logged "
                         f"at {int(seg.log_times[i])} ns ({type(exc).__name__}: {exc})"
                     ) from exc
-        logs.append(seg.log_times)
-        hdrs.append(hdr)
+        self.logs.append(seg.log_times)
+        self.hdrs.append(hdr)
         for s in specs:
-            vals[s.name].append(v[s.name])
-            pres[s.name].append(p[s.name])
+            self.vals[s.name].append(v[s.name])
+            self.pres[s.name].append(p[s.name])
 
-    def cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
-        return np.concatenate(parts) if parts else np.zeros(0, dtype)
+    def result(self) -> _TopicData:
+        """All decoded messages, in the order fed."""
+        logs, hdrs, vals, pres = self.logs, self.hdrs, self.vals, self.pres
+        need_header = self.need_header
 
-    return _TopicData(
-        log_ns=cat(logs, np.int64),
-        header_ns=cat(hdrs, np.int64) if need_header else None,
-        values={k: cat(x, np.float64) for k, x in vals.items()},
-        present={k: cat(x, bool) for k, x in pres.items()},
-    )
+        def cat(parts: list[np.ndarray], dtype: Any) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+        return _TopicData(
+            log_ns=cat(logs, np.int64),
+            header_ns=cat(hdrs, np.int64) if need_header else None,
+            values={k: cat(x, np.float64) for k, x in vals.items()},
+            present={k: cat(x, bool) for k, x in pres.items()},
+        )
 
 
 def _resolve_specs(
@@ -891,8 +959,7 @@ def _check_topics(
             )
         for cid in topics[spec.topic]:
             got = bag.schema_name(cid)
-            got_norm = got if got.count("/") == 2 else got.replace("/", "/msg/", 1)
-            if got_norm != spec.type:
+            if _norm_type(got) != spec.type:
                 raise MessageTypeError(
                     f"{bag.path}: signal {name!r} expects {spec.type} on {spec.topic}, "
                     f"but the bag's topic carries {got or 'no schema'}"
@@ -903,14 +970,21 @@ def _check_topics(
 
 def _t0(bag: _Bag, t0_ns: int | None) -> int:
     if t0_ns is not None:
-        return int(t0_ns)
-    rec = bag.metadata().get(LOG_RECORD)
-    if rec is not None and "start_time_ns" in rec:
-        try:
-            return int(rec["start_time_ns"])
-        except ValueError as exc:
-            raise LogFormatError(f"{bag.path}: corrupt {LOG_RECORD!r} record") from exc
-    return bag.start_time()
+        if isinstance(t0_ns, bool) or not isinstance(t0_ns, int | np.integer):
+            raise LogError(f"t0_ns: expected an int (ns), got {t0_ns!r}")
+        t0 = int(t0_ns)
+    else:
+        rec = bag.metadata().get(LOG_RECORD)
+        if rec is not None and "start_time_ns" in rec:
+            try:
+                t0 = int(rec["start_time_ns"])
+            except ValueError as exc:
+                raise LogFormatError(f"{bag.path}: corrupt {LOG_RECORD!r} record") from exc
+        else:
+            t0 = bag.start_time()
+    if not -(2**62) < t0 < 2**62:
+        raise LogFormatError(f"{bag.path}: time origin {t0} ns is out of range")
+    return t0
 
 
 def _read(
@@ -926,11 +1000,19 @@ def _read(
         specs, strict = _resolve_specs(bag, topic_map, names)
         specs = _check_topics(bag, specs, strict)
         t0 = _t0(bag, t0_ns)
+        groups = topics_of(specs)
+        decoders = {
+            topic: _TopicDecoder(bag, topic, group, (stamp or group[0].stamp) == "header")
+            for topic, group in groups.items()
+        }
+        by_cid = {cid: dec for dec in decoders.values() for cid in dec.cids}
+        # One pass over the chunks for all topics: each chunk is decompressed once.
+        for cid, seg in bag.segments(sorted(by_cid)):
+            by_cid[cid].feed(cid, seg)
         out: dict[str, tuple[_TopicData, np.ndarray]] = {}
-        for topic, group in topics_of(specs).items():
-            source = stamp or group[0].stamp
-            data = _decode_topic(bag, topic, group, need_header=source == "header")
-            base = data.header_ns if source == "header" else data.log_ns
+        for topic, group in groups.items():
+            data = decoders[topic].result()
+            base = data.header_ns if decoders[topic].need_header else data.log_ns
             c_ns = int(round(group[0].clock_offset_s * 1e9))
             out[topic] = (data, base + np.int64(c_ns))  # type: ignore[operator]
     return specs, out, t0

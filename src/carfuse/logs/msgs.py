@@ -25,11 +25,18 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from carfuse.logs.errors import FieldNotFoundError, LogFormatError, TopicMapError
-from carfuse.logs.topicmap import FieldStep, SignalSpec
+from carfuse.logs.topicmap import SignalSpec
 
 __all__ = [
+    "ARRAY",
+    "BASE",
+    "HEADER_TYPE",
     "MOTOR_STATE_TYPE",
+    "NAME",
+    "NUMERIC_TYPES",
     "QUATERNION_TYPE",
+    "SEQUENCE",
+    "TIME_TYPE",
     "FieldDefs",
     "Terminal",
     "message_template",
@@ -265,6 +272,12 @@ def resolve_path(defs: FieldDefs, spec: SignalSpec, *, type_name: str | None = N
             )
         return Terminal("number", node[1][0])
     if node[0] == NAME and node[1] == QUATERNION_TYPE:
+        comps = dict(_fields(defs, QUATERNION_TYPE, top, spec.field))
+        if any(comps.get(k, (0, ("",)))[1][0] not in NUMERIC_TYPES for k in "xyzw"):
+            raise FieldNotFoundError(
+                f"signal {spec.name!r}: {QUATERNION_TYPE} in the schema of {top} lacks "
+                "numeric x, y, z, w"
+            )
         if spec.transform != "yaw":
             raise TopicMapError(
                 f"topic_map.{spec.name}: {top} field {spec.field!r} is a {QUATERNION_TYPE}; "
@@ -305,8 +318,3 @@ def message_template(defs: FieldDefs, type_name: str) -> dict[str, Any]:
     if type_name == QUATERNION_TYPE:
         out["w"] = 1.0
     return out
-
-
-def step_str(path: tuple[FieldStep, ...]) -> str:
-    """Format a parsed path back to its text form."""
-    return "".join(("." if s.kind == "attr" and i else "") + str(s) for i, s in enumerate(path))

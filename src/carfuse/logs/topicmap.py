@@ -381,7 +381,8 @@ def default_topic_map() -> dict[str, dict[str, Any]]:
     ``/imu/data_raw``, wheel tachometer and steering potentiometer as
     ``sensor_msgs/JointState``, the compass as an orientation-only ``sensor_msgs/Imu``,
     motor voltage/current as ``carfuse_msgs/MotorState``, and the ground truth on
-    ``/ground_truth/*`` topics (``nav_msgs/Odometry``, ``JointState``, ``Imu``).
+    ``/ground_truth/*`` topics (``nav_msgs/Odometry``, ``JointState``, ``Imu``, and
+    ``MotorState`` for the bench logs' true motor speed and current).
     ``config/config.yaml`` carries a copy; at run time the config is the source of truth.
 
     Returns
@@ -409,8 +410,6 @@ def default_topic_map() -> dict[str, dict[str, Any]]:
         "drive_current": e("/motor/drive", motor, "current", "A"),
         "steer_voltage": e("/motor/steer", motor, "voltage", "V"),
         "steer_current": e("/motor/steer", motor, "current", "A"),
-        # Bench logs only: the drive motor's shaft speed.
-        "truth_motor_speed": e("/motor/drive", motor, "velocity", "rad/s"),
         # Ground truth (the simulator's state; a real robot would use mocap/RTK here).
         "truth_x": e("/ground_truth/odom", odom, "pose.pose.position.x", "m"),
         "truth_y": e("/ground_truth/odom", odom, "pose.pose.position.y", "m"),
@@ -430,4 +429,7 @@ def default_topic_map() -> dict[str, dict[str, Any]]:
         "truth_tau_s": e("/ground_truth/joint_states", js, f"effort[name={steer}]", "N m"),
         "truth_accel_x": e("/ground_truth/accel", imu, "linear_acceleration.x", "m/s^2"),
         "truth_accel_y": e("/ground_truth/accel", imu, "linear_acceleration.y", "m/s^2"),
+        # Bench logs only: the benched motor's true shaft speed and noise-free current.
+        "truth_motor_speed": e("/ground_truth/motor", motor, "velocity", "rad/s"),
+        "truth_motor_current": e("/ground_truth/motor", motor, "current", "A"),
     }
