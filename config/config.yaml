@@ -169,6 +169,22 @@ logs:
   evaluation: results/simulate/paper.mcap        # the run the estimators are compared on (fusion)
 
 # ---------------------------------------------------------------------------
+# Stage motor_id: fit (10) to each bench log in logs.motor_bench (SPEC section 3).
+motor_id:
+  motors: [drive, steer]       # which motors to identify (a car may have no steering motor)
+  structure: second_order      # second_order = (10); first_order = its L -> 0 limit (slow logs)
+  validation_fraction: 0.3     # last 30 % of the log held out for validation (MATLAB `compare`)
+  n_starts: 3                  # extra output-error starts from a pole grid
+  max_lag: 25                  # lags of the residual ACF / cross-correlation tests
+  input_delay_samples: 0       # current sampled before the voltage acts (bench DAC convention)
+  fastest_time_constant_s: null  # declared electrical L/R [s] to refuse too-slow logs early; null: check after the fit
+  resample_dt: null            # [s] resample a jittery log onto this grid; null: require a uniform log
+  max_gap_s: null              # [s] split at gaps longer than this when resampling
+  known:                       # extra facts that make the physical parameters identifiable
+    drive: {K_m_equals_K_b: true, J: 1.0e-5, gear_ratio: 10.0}   # J from the motor's datasheet [kg m^2]
+    steer: {K_m_equals_K_b: true, J: 2.0e-6, gear_ratio: 20.0}
+
+# ---------------------------------------------------------------------------
 # Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes
 # bags with this map and every stage reads through it, so a robot with other
 # topic names or message types is read by editing this section, not code.

@@ -26,6 +26,10 @@ def _inline_refs(node: Any, base: Path) -> Any:
         ref = node.get("$ref")
         if isinstance(ref, str) and not ref.startswith("#") and len(node) == 1:
             sub = yaml.safe_load((base / ref).read_text(encoding="utf-8"))
+            if isinstance(sub, dict):
+                # An embedded resource of its own, so the section's internal
+                # "#/$defs/..." references resolve within the section file.
+                sub.setdefault("$id", f"urn:carfuse:schema:{Path(ref).stem}")
             return _inline_refs(sub, (base / ref).parent)
         return {k: _inline_refs(v, base) for k, v in node.items()}
     if isinstance(node, list):

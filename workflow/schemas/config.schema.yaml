@@ -42,6 +42,11 @@ $defs:
       start_s: {type: number}
       end_s: {type: number}
     additionalProperties: false
+  log_path:
+    description: a bag (.mcap), a folder of bags, or null (no such log)
+    anyOf:
+      - {type: string, minLength: 1}
+      - {type: "null"}
   input_list:
     type: array
     items: {$ref: "#/$defs/input_component"}
@@ -197,20 +202,27 @@ properties:
   logs:
     type: object
     additionalProperties: false
-    description: which bag plays which role (paths relative to the working directory)
+    description: >-
+      which bag plays which role (paths relative to the working directory): an .mcap
+      file or a folder of split bags (rosbag2); null = the robot has no such log (a
+      profile cannot delete a key of the default config, only set it to null)
     properties:
       motor_bench:
         type: object
         additionalProperties: false
         properties:
-          drive: {type: string, pattern: "\\.mcap$"}
-          steer: {type: string, pattern: "\\.mcap$"}
-      stationary: {type: string, pattern: "\\.mcap$"}
+          drive: {$ref: "#/$defs/log_path"}
+          steer: {$ref: "#/$defs/log_path"}
+      stationary: {$ref: "#/$defs/log_path"}
       ident:
         type: array
-        items: {type: string, pattern: "\\.mcap$"}
-      ident_holdout: {type: string, pattern: "\\.mcap$"}
-      evaluation: {type: string, pattern: "\\.mcap$"}
+        items: {type: string, minLength: 1}
+      ident_holdout: {$ref: "#/$defs/log_path"}
+      evaluation: {$ref: "#/$defs/log_path"}
+  data_dir: {type: string, minLength: 1, description: "base folder of recorded logs to import (import.csv)"}
+  import: {$ref: "sections/import.schema.yaml"}
+  log_policy: {$ref: "sections/log_policy.schema.yaml"}
+  motor_id: {$ref: "sections/motor_id.schema.yaml"}
   topic_map:
     type: object
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}

@@ -23,3 +23,11 @@ def scenario_params(config: Mapping[str, Any], name: str) -> dict[str, Any]:
         "seed": config["seed"],
         "start_time_ns": config["start_time_ns"],
     }
+
+
+def stage_params(config: Mapping[str, Any], stage: str) -> dict[str, Any]:
+    """The config section of ``stage`` plus the topic map its reader needs."""
+    return {stage: config[stage], "topic_map": config["topic_map"]}
+
+
+__all__.append("stage_params")
