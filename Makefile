@@ -43,6 +43,17 @@ unit: $(STAMP)
 
 test: lint unit
 
+# The CI configuration (config/ci.yaml) in a temp work dir against
+# tests/regression/baseline_metrics.json; prints the table on failure. `make test`
+# runs the same check through pytest (tests/test_regression_ci.py).
+regression: $(STAMP)
+	$(BIN)/python -m carfuse.regression check --cores $(CORES)
+
+# Accept the current CI metrics as the new baseline on purpose (keeps the
+# seed-derived tolerances, records the commit); see tests/regression/README.md.
+regression-accept: $(STAMP)
+	$(BIN)/python -m carfuse.regression accept --cores $(CORES)
+
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 

@@ -63,19 +63,24 @@ motors:
 
 # Sensor error models, SPEC section 6 (sensors.py documents the equations).
 sensors:
+  # The paper gives variances without units; the values below are set so that the
+  # sensor-only errors of the `paper` run grow like the paper's (SPEC section 9, rows
+  # 3, 4, 6, 7, within +-30 %), measured by benchmarks/bench_fusion.py over 100 seeds.
   accelerometer:          # ADXL202-like, 2 axes at the reference point
-    white_std: 0.02       # white noise per sample [m/s^2]
-    bias_rw_density: 0.005  # random-walk bias (34)-(35), increment std = density*sqrt(dt) [m/s^2/sqrt(s)]
+    white_std: 0.003      # white noise per sample [m/s^2]
+    bias_rw_density: 5.0e-5 # random-walk bias (34)-(35), increment std = density*sqrt(dt) [m/s^2/sqrt(s)]
     bias_init:            # bias at t = 0 [m/s^2]
       x: 0.0
       y: 0.0
   tachometer:             # Gauss-Markov error (43): d(i) = a d(i-1) + k n(i)
     a: 0.8                # pole at reference_dt_s (the paper: a = 0.8, i.e. -0.2/T)
-    k2: 0.0242            # k^2, driving-noise variance [(rad/s)^2] (the paper's "variance 0.0242")
+    k2: 0.12              # k^2, driving-noise variance [(rad/s)^2]. The paper prints 0.0242 (no unit);
+                          # on this vehicle (|delta| <= 0.2 rad) that gives only half the paper's
+                          # 0.04 rad odometry heading drift, so we use 5x (SPEC 9: match the drifts)
     reference_dt_s: 0.048 # sample time at which a, k2 hold [s]
   compass:                # Gauss-Markov error (45)
     beta_per_s: 1.0       # 1/time constant [1/s] ((45): d(dtheta_c)/dt = -dtheta_c)
-    stationary_std: 0.01  # standard deviation of the error [rad]
+    stationary_std: 0.0065 # standard deviation of the error [rad]
   potentiometer:
     white_std: 0.0        # [rad]; the paper takes the potentiometer as error-free
   current:                # motor current sensors
@@ -183,6 +188,49 @@ motor_id:
   known:                       # extra facts that make the physical parameters identifiable
     drive: {K_m_equals_K_b: true, J: 1.0e-5, gear_ratio: 10.0}   # J from the motor's datasheet [kg m^2]
     steer: {K_m_equals_K_b: true, J: 2.0e-6, gear_ratio: 20.0}
+
+# ---------------------------------------------------------------------------
+# Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).
+noise:
+  channels: [accel_x, accel_y, tachometer, compass]   # the fusion stage needs these four
+  options:                     # carfuse.noise.NoiseOptions
+    criterion: bic             # information criterion among the models that pass (bic | aic)
+    ar1_method: mle            # the inverse shaping filter's fit (mle | ols | yule_walker)
+    max_ar_order: 5            # richest AR(p) tried when AR(1) is rejected
+    ljung_box_lags: [5, 10, 20, 50]  # [samples]
+    alpha_whiteness: 0.01      # family-wise level of the whiteness tests
+    alpha_unit_root: 0.05      # ADF / KPSS level (random-walk detection)
+    alpha_stationarity: 1.0e-5 # per check of the not-stationary detectors (moving, step, trend)
+    on_nonstationary: raise    # raise | trim (keep the longest still segment)
+    min_samples: 200
+    target_a_se: null          # required standard error of a; a shorter log is refused saying how long it must be
+
+# ---------------------------------------------------------------------------
+# Stage fusion: the estimators on logs.evaluation (SPEC sections 4-9). The filters'
+# Q and R come from the noise stage's artifacts (results/noise/<sensor>.json).
+fusion:
+  use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
+  noise_settings:              # filter settings of the error model beyond the sensor noise
+    r_position_m: 1.0e-4       # std of the position-difference "measurement" noise e1, e2 [m]
+    r_heading_rad: 1.0e-5      # std of the heading-difference noise e3 [rad]
+  estimators_config:           # carfuse.fusion.FusionConfig (documented there)
+    estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
+    nav_method: spline         # integration of the navigation equations (spline | trapezoid | euler)
+    nav_substeps: 8            # internal substeps per sample of the navigation integration
+    linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate)
+    relinearise_passes: 1
+    accel_step_noise: true     # model the sampling error of specific-force jumps (sawtooth resets)
+    observability: true        # rank (51)-(53) and windowed Gramian along the run
+    obs_window: 50             # samples per Gramian window
+    obs_stride: 10             # samples between windows
+    observable_recompute_y: true  # the paper's (64)-(65) recomputation of dY_o, dY_a
+    nees_confidence: 0.95      # two-sided chi^2 band of the NEES/NIS checks
+  mc:                          # Monte-Carlo campaign: truth kept, sensor noise redrawn per seed
+    n_runs: 100                # runs per noise level (0: no campaign)
+    runs_per_shard: 25         # seeds per Snakemake job (a job should be seconds to minutes)
+    base_seed: 1               # seed s draws from SeedSequence(base_seed, spawn_key=(s,))
+    noise_scales: [1.0]        # grid of sensor-noise multipliers (the filters keep the nominal model)
+    estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]  # the UKF is 10x slower
 
 # ---------------------------------------------------------------------------
 # Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes

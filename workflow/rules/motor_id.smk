@@ -12,33 +12,33 @@ rule motor_id:
         validation=report(
             "results/motor_id/{motor}_validation.png",
             caption="../report/motor_id_validation.rst",
-            category="Motor identification",
+            category="2. Motor identification",
             subcategory="{motor}",
         ),
         residuals=report(
             "results/motor_id/{motor}_residuals.png",
             caption="../report/motor_id_residuals.rst",
-            category="Motor identification",
+            category="2. Motor identification",
             subcategory="{motor}",
         ),
         bode=report(
             "results/motor_id/{motor}_bode.png",
             caption="../report/motor_id_bode.rst",
-            category="Motor identification",
+            category="2. Motor identification",
             subcategory="{motor}",
         ),
         metrics="results/motor_id/metrics/{motor}.json",
-    params:
-        cfg=lambda wc: P.stage_params(config, "motor_id"),
     log:
         "results/logs/motor_id/{motor}.log",
     wildcard_constraints:
         motor="drive|steer",
+    conda:
+        "../envs/carfuse.yaml"
     resources:
         mem_mb=1000,
         runtime=10,
-    conda:
-        "../envs/carfuse.yaml"
+    params:
+        cfg=lambda wc: P.stage_params(config, "motor_id"),
     script:
         "../scripts/motor_id.py"
 

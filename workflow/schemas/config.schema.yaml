@@ -223,6 +223,8 @@ properties:
   import: {$ref: "sections/import.schema.yaml"}
   log_policy: {$ref: "sections/log_policy.schema.yaml"}
   motor_id: {$ref: "sections/motor_id.schema.yaml"}
+  noise: {$ref: "sections/noise.schema.yaml"}
+  fusion: {$ref: "sections/fusion.schema.yaml"}
   topic_map:
     type: object
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}

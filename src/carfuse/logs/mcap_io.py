@@ -1073,7 +1073,8 @@ def read_signals(
         stamps plus the clock offset, ns); one row per message that carries the field
         (a ``[name=X]`` absent from a message skips it), sorted by ``t`` (stable).
         ``attrs``: ``topic``, ``type``, ``field``, ``unit``, ``stamp``,
-        ``clock_offset_s``, ``t0_ns``.
+        ``clock_offset_s``, ``t0_ns``, and ``n_unsorted`` (how many samples were
+        stamped earlier than their predecessor in the file, before the sort).
 
     Raises
     ------
@@ -1100,6 +1101,9 @@ def read_signals(
                 f"{spec.field!r} (index or [name=...] entry absent from every message)"
             )
         st = stamps[keep]
+        # Messages stamped earlier than their predecessor in the file: counted before the
+        # sort so that carfuse.logs.timebase.clean_signals can report the repair.
+        n_unsorted = int(np.count_nonzero(np.diff(st) < 0))
         order = np.argsort(st, kind="stable")
         st = st[order]
         df = pd.DataFrame(
@@ -1110,6 +1114,7 @@ def read_signals(
             }
         )
         df.attrs.update(_frame_attrs(spec, stamp or spec.stamp, t0))
+        df.attrs["n_unsorted"] = n_unsorted
         out[name] = df
     return out
 

@@ -78,7 +78,9 @@ def vehicle_rhs(
     return np.array([xd, yd, thd, wd, w_dot, wd_dot, Id_dot, Is_dot, w])
 
 
-def _make_fast_rhs(p: VehicleParams, drive: MotorParams, steer: MotorParams, vd: Callable, vs: Callable):
+def _make_fast_rhs(
+    p: VehicleParams, drive: MotorParams, steer: MotorParams, vd: Callable, vs: Callable
+):
     """The same right-hand side in scalar ``math`` (numpy on scalars is ~10x slower).
 
     Equations as in :func:`vehicle_rhs`; ``tests/test_sim.py`` checks the two agree.

@@ -31,3 +31,21 @@ def stage_params(config: Mapping[str, Any], stage: str) -> dict[str, Any]:
 
 
 __all__.append("stage_params")
+
+
+#: The sensors whose noise-stage artifacts the fusion stage reads.
+NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
+
+
+def fusion_params(config: Mapping[str, Any]) -> dict[str, Any]:
+    """What the fusion stage depends on (the sensors section: to redraw Monte-Carlo noise)."""
+    return {
+        "fusion": config["fusion"],
+        "vehicle": config["vehicle"],
+        "sensors": config["sensors"],
+        "topic_map": config["topic_map"],
+        "start_time_ns": config["start_time_ns"],
+    }
+
+
+__all__ += ["NOISE_SENSORS", "fusion_params"]

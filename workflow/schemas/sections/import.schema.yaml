@@ -41,6 +41,15 @@ properties:
             signal: {type: string}
             reference: {type: string}
             window_s: {type: number, exclusiveMinimum: 0}
+        resample:
+          type: object
+          description: every topic on one uniform grid k*dt from the log's start
+          additionalProperties: false
+          required: [dt]
+          properties:
+            dt: {type: number, exclusiveMinimum: 0}
+            method: {enum: [linear, zoh, nearest]}
+            max_gap_s: {type: [number, "null"], exclusiveMinimum: 0}
         files:
           type: object
           minProperties: 1

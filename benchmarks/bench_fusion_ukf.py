@@ -1,0 +1,79 @@
+"""Monte-Carlo figures of the direct vehicle filters (UKF, EKF) against dead reckoning.
+
+Uses the synthetic scenario of ``tests/test_fusion_ukf.py`` (20 s, T = 0.048 s, the
+simulator's sensor defaults) and prints, over ``--runs`` seeds: the median and 95th
+percentile of the maximum |error| in x, y, θ; the time-averaged NEES of the pose (3
+dof) and of the 2-D position; the time-averaged NIS per measurement; the run time.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion_ukf.py --runs 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import test_fusion_ukf as scen  # noqa: E402
+
+from carfuse.fusion.ukf import filter_vehicle  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument("--seed0", type=int, default=5000)
+    args = ap.parse_args()
+    truth = scen.make_truth()
+    pose = truth["pose"]
+    rows: dict[str, dict[str, list]] = {
+        m: {"maxerr": [], "nees3": [], "nees2": [], "nis": [], "sec": []} for m in ("ukf", "ekf")
+    }
+    dr_max = []
+    for i in range(args.runs):
+        sig = scen.make_sensors(truth, seed=args.seed0 + i)
+        dr_max.append(np.abs(scen.dead_reckoning(sig) - pose).max(axis=0))
+        for m, acc in rows.items():
+            t0 = time.perf_counter()
+            r = filter_vehicle(sig, scen.P, scen.NOISE, method=m)
+            acc["sec"].append(time.perf_counter() - t0)
+            e = r.x[:, :3] - pose
+            acc["maxerr"].append(np.abs(e).max(axis=0))
+            acc["nees3"].append(
+                np.mean(
+                    np.einsum("ki,ki->k", e, np.linalg.solve(r.P[:, :3, :3], e[..., None])[..., 0])
+                )
+            )
+            e2 = e[:, :2]
+            acc["nees2"].append(
+                np.mean(
+                    np.einsum(
+                        "ki,ki->k", e2, np.linalg.solve(r.P[:, :2, :2], e2[..., None])[..., 0]
+                    )
+                )
+            )
+            ok = r.n_z > 0
+            acc["nis"].append(np.sum(r.nis[ok]) / np.sum(r.n_z[ok]))
+    np.set_printoptions(precision=4, suppress=True)
+    print(f"{args.runs} runs, seeds {args.seed0}..{args.seed0 + args.runs - 1}")
+    dr = np.array(dr_max)
+    print(
+        f"dead reckoning  max|err| x,y [m], theta [rad]: median {np.median(dr, 0)}, "
+        f"p95 {np.percentile(dr, 95, 0)}"
+    )
+    for m, acc in rows.items():
+        me = np.array(acc["maxerr"])
+        print(
+            f"{m.upper()}  max|err| median {np.median(me, 0)}, p95 {np.percentile(me, 95, 0)}; "
+            f"NEES pose {np.mean(acc['nees3']):.2f} (3), position {np.mean(acc['nees2']):.2f} (2); "
+            f"NIS/dim {np.mean(acc['nis']):.2f} (1); {np.median(acc['sec']):.3f} s/run"
+        )
+
+
+if __name__ == "__main__":
+    main()

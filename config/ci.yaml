@@ -1,0 +1,42 @@
+# carfuse CI profile: the whole chain, small but real (issue 9).
+#
+#   snakemake -s <repo>/Snakefile -d <workdir> --configfile <repo>/config/ci.yaml
+#
+# How Snakemake 9 combines the files (checked in snakemake 9.27.1,
+# snakemake/workflow.py `Workflow.configfile` and settings/types.py
+# `ConfigSettings._get_overwrite_config`): the Snakefile's `configfile:
+# "config/config.yaml"` (resolved relative to the WORK directory, so copy it into
+# <workdir>/config/) is loaded first; then every `--configfile` in command-line order,
+# then `--config KEY=VALUE`, are applied on top with `snakemake.utils.update_config`,
+# which merges nested mappings key by key (recursively) but REPLACES lists and
+# scalars whole. So this file only names what it changes; an `inputs:` list given
+# here would replace the default list, not extend it; and an entry of `scenarios`
+# cannot be deleted from here (deselect it with the list `simulate.scenarios`). (`--config` parses nested values as strings,
+# so perturbations of nested numbers go in an extra `--configfile` instead.)
+#
+# Budget: one CI run <= 2-3 min on 2 cores from a warm environment, so that
+# `python -m carfuse.regression derive-tolerances --seeds 8` stays feasible.
+# Only sections that exist in config/config.yaml appear here (the schema refuses
+# unknown keys). When a stage's section lands with something long in it, add its
+# short version here, then regenerate the baseline (tests/regression/README.md).
+# `derive-tolerances` shifts every integer seed key of the merged config (`seed`,
+# `fusion.mc.base_seed`, ...) per run, so a stage seeded from its own key varies too.
+
+scenarios:
+  # The paper's section-5 run is 20 s at T = 0.048 s already: kept whole, it is the
+  # run the fusion stage is scored on.
+  stationary:
+    duration_s: 300.0     # [s] 6250 samples at 0.048 s (default 1800 s)
+  motor_bench_drive:
+    duration_s: 0.5       # [s] 5000 samples at 10 kHz (default 2 s)
+  motor_bench_steer:
+    duration_s: 0.5       # [s]
+  ident:
+    duration_s: 30.0      # [s] 3000 samples at 100 Hz (default 60 s)
+  ident_holdout:
+    duration_s: 15.0      # [s] (default 30 s)
+
+fusion:
+  mc:
+    n_runs: 24            # a few dozen Monte-Carlo seeds (default 100)
+    runs_per_shard: 12    # two shards, one per core

@@ -1,0 +1,1009 @@
+r"""Continuous–discrete Kalman filter (11)–(18) and the Rauch–Tung–Striebel smoother.
+
+Model: :math:`\dot x = A(t) x + v`, :math:`E[v v^T] = Σ_1 δ(t-s)` (11), measured at the
+sample instants :math:`y_k = C x_k + e_k`, :math:`E[e e^T] = R_2` (12), R₂ diagonal.
+
+Propagation (13)–(14) over each interval :math:`[t_k, t_{k+1}]` with A taken as the
+average :math:`\bar A = (A(t_k) + A(t_{k+1}))/2` (``average=True``, the first Magnus term
+for a linearly varying A; ``False`` freezes :math:`A(t_k)`):
+
+.. math::
+
+    F_k = e^{\bar A h},\qquad Q_k = \int_0^h e^{\bar A s} Σ_1 e^{\bar A^T s}\, ds
+
+which is Van Loan's result, computed here by its Taylor series
+:math:`Q_k = \sum_{j≥1} M_j h^j/j!`, :math:`M_1 = Σ_1`, :math:`M_{j+1} = \bar A M_j + M_j \bar A^T`
+(the derivatives at 0 of the Lyapunov flow :math:`\dot P = \bar A P + P \bar A^T + Σ_1`),
+with the number of terms fixed from :math:`x = \|\bar A h\|_∞` so that the remainder
+is below 1e-16 (F) and 1e-12 (Q) relative, and scaling and squaring
+(:math:`F(2h) = F(h)^2`, :math:`Q(2h) = Q(h) + F(h) Q(h) F(h)^T`) when
+:math:`\|\bar A h\|_∞ > 1/2`. Tested against ``scipy.linalg.expm`` of Van Loan's block
+matrix (agreement ~1e-15). The error of averaging A over the interval is measured
+in ``tests/test_fusion_cdkf.py`` against a 64-sub-step product on the paper run.
+An optional per-interval diagonal ``qd_add`` adds discrete process noise (used for the
+sampling error of a specific force that jumps between samples, see
+:mod:`carfuse.fusion.pipeline`).
+
+Update (15)–(18) in Joseph form
+:math:`P ← (I-KC)P(I-KC)^T + K R_2 K^T`, processed one measurement component at a time
+(exact for a diagonal R₂: the sequential and the joint update give the same x and P),
+skipping NaN components (gaps: predict through, no update). The normalised
+innovation squared :math:`ν^T S^{-1} ν` is recorded (the sum of the sequential
+:math:`ν_i^2/s_i`, equal to the joint value), with its number of degrees of freedom.
+P is symmetrised after every step.
+
+For the 11-state error model the propagation has a closed form (used by default):
+with :math:`φ_1(s) = \int_0^s e^{-βr}dr`, :math:`φ_2(s) = \int_0^s φ_1`, the odometry
+block gives ``F[θ,ω] = A₃₄ φ₁``, ``F[X,ω] = A₁₃A₃₄ φ₂ + A₁₄ φ₁``, ``F[X,θ] = A₁₃ h``,
+``F[ω,ω] = e^{-βh}`` (likewise for Y), and the accelerometer block
+``F[V,a] = B φ₁``, ``F[X_a,a] = B φ₂``, ``F[X_a,V] = h`` with B the 2×3 matrix of
+(28)–(29); then :math:`Q = \int_0^h F(s) Σ_1 F(s)^T ds` by 6-point Gauss–Legendre
+(integrand: polynomials × exponentials; ≤ 1e-12 relative for βh ≤ 1, tested against
+Van Loan). Other models (e.g. the reduced observable filter) use the series.
+
+The kernel is compiled with numba (``cache=True``; explicit loops that skip the
+structural zeros of A, F and C). A and Σ₁ of the error model have two decoupled blocks
+(odometry: δX_o, δY_o, δθ_o, δω₁; accelerometer/compass: the other seven): only the
+measurements couple them, so F and Q are block-diagonal and are computed block by
+block (connected components of the pattern of A and Σ₁, found once per run).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from scipy.linalg import expm
+
+from carfuse.fusion.error_model import A_PATTERN
+from carfuse.fusion.errors import FusionInputError
+
+__all__ = [
+    "KFResult",
+    "run_cdkf",
+    "discretize",
+    "discretize_error_model",
+    "discretize_error_model_sequence",
+    "discretize_van_loan",
+    "rts_smooth",
+]
+
+# Gauss–Legendre nodes/weights on [0, 1] for Q of the closed form: 6 points integrate the
+# integrand (polynomials × e^{−2βs}) to ~(2βh)^12/12!·… ≈ 1e-12 relative at βh = 1.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
+_GL_X = 0.5 * (_GL_X + 1.0)
+_ODO_MODELS = ("continuous", "ar1_linear")
+_GL_W = 0.5 * _GL_W
+
+
+@nb.njit(cache=True)
+def _n_terms(x, tol, growth):
+    # smallest J with growth^(J-1) x^J / J! <= tol (x = ||A h||_inf <= 1/2)
+    j = 1
+    bound = x
+    while bound > tol and j < 40:
+        j += 1
+        bound *= growth * x / j
+    return j
+
+
+@nb.njit(cache=True)
+def _series(A, rows, cols, vals, S, h, F, Q, x):
+    # F = sum_j (A h)^j / j!  to 1e-16 relative; Q = sum_j M_j h^j / j! to 1e-12 relative
+    # (||M_j|| <= (2||A||)^(j-1) ||S||): term counts fixed a priori from x = ||A h||.
+    n = A.shape[0]
+    nnz = rows.size
+    jf = _n_terms(x, 1e-16, 1.0)
+    jq = _n_terms(2.0 * x, 1e-12, 1.0)
+    jm = max(jf, jq)
+    term = np.eye(n)
+    M = S.copy()
+    tmp = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            F[a, b] = term[a, b]
+            Q[a, b] = S[a, b] * h
+    coef = h
+    for j in range(1, jm + 1):
+        if j <= jf:
+            tmp[:, :] = 0.0
+            for z in range(nnz):
+                r = rows[z]
+                c = cols[z]
+                v = vals[z] * h / j
+                for b in range(n):
+                    tmp[r, b] += v * term[c, b]
+            for a in range(n):
+                for b in range(n):
+                    term[a, b] = tmp[a, b]
+                    F[a, b] += tmp[a, b]
+        if j < jq:
+            # M <- A M + (A M)^T (symmetric), coefficient h^(j+1)/(j+1)!
+            tmp[:, :] = 0.0
+            for z in range(nnz):
+                r = rows[z]
+                c = cols[z]
+                v = vals[z]
+                for b in range(n):
+                    tmp[r, b] += v * M[c, b]
+            coef = coef * h / (j + 1)
+            for a in range(n):
+                for b in range(a, n):
+                    m = tmp[a, b] + tmp[b, a]
+                    M[a, b] = m
+                    M[b, a] = m
+                    q = Q[a, b] + coef * m
+                    Q[a, b] = q
+                    Q[b, a] = q
+
+
+@nb.njit(cache=True)
+def _sparse_mm(F, P, out):
+    # out = F P, skipping zeros of F
+    n = F.shape[0]
+    for i in range(n):
+        for b in range(n):
+            out[i, b] = 0.0
+        for k in range(n):
+            f = F[i, k]
+            if f != 0.0:
+                for b in range(n):
+                    out[i, b] += f * P[k, b]
+
+
+@nb.njit(cache=True)
+def _discretize_nb(rows, cols, vals, S, h, F, Q):
+    n = S.shape[0]
+    A = np.zeros((n, n))
+    for z in range(rows.size):
+        A[rows[z], cols[z]] += vals[z]
+    norm = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += abs(A[i, j])
+        if s > norm:
+            norm = s
+    sq = 0
+    x = norm * h
+    while x > 0.5:
+        x *= 0.5
+        sq += 1
+    hh = h / (2.0**sq)
+    _series(A, rows, cols, vals, S, hh, F, Q, x)
+    if sq > 0:
+        FQ = np.zeros((n, n))
+        FF = np.zeros((n, n))
+        for _ in range(sq):
+            _sparse_mm(F, Q, FQ)
+            for a in range(n):
+                for b in range(n):
+                    s = 0.0
+                    for k in range(n):
+                        s += FQ[a, k] * F[b, k]
+                    FF[a, b] = s
+            for a in range(n):
+                for b in range(n):
+                    Q[a, b] = Q[a, b] + 0.5 * (FF[a, b] + FF[b, a])
+            _sparse_mm(F, F, FF)
+            for a in range(n):
+                for b in range(n):
+                    F[a, b] = FF[a, b]
+
+
+@nb.njit(cache=True)
+def _series_w(rows, cols, vals, S, m, h, F, Q, x, term, M, tmp):
+    # allocation-free _series on the leading m×m block of the n×n work arrays
+    nnz = rows.size
+    jf = _n_terms(x, 1e-16, 1.0)
+    jq = _n_terms(2.0 * x, 1e-12, 1.0)
+    jm = max(jf, jq)
+    for a in range(m):
+        for b in range(m):
+            term[a, b] = 0.0
+            F[a, b] = 0.0
+            M[a, b] = S[a, b]
+            Q[a, b] = S[a, b] * h
+        term[a, a] = 1.0
+        F[a, a] = 1.0
+    coef = h
+    for j in range(1, jm + 1):
+        if j <= jf:
+            for a in range(m):
+                for b in range(m):
+                    tmp[a, b] = 0.0
+            for z in range(nnz):
+                r = rows[z]
+                c = cols[z]
+                v = vals[z] * h / j
+                for b in range(m):
+                    tmp[r, b] += v * term[c, b]
+            for a in range(m):
+                for b in range(m):
+                    term[a, b] = tmp[a, b]
+                    F[a, b] += tmp[a, b]
+        if j < jq:
+            for a in range(m):
+                for b in range(m):
+                    tmp[a, b] = 0.0
+            for z in range(nnz):
+                r = rows[z]
+                c = cols[z]
+                v = vals[z]
+                for b in range(m):
+                    tmp[r, b] += v * M[c, b]
+            coef = coef * h / (j + 1)
+            for a in range(m):
+                for b in range(a, m):
+                    mm = tmp[a, b] + tmp[b, a]
+                    M[a, b] = mm
+                    M[b, a] = mm
+                    q = Q[a, b] + coef * mm
+                    Q[a, b] = q
+                    Q[b, a] = q
+
+
+@nb.njit(cache=True)
+def _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work):
+    # F, Q of a block-diagonal (A, S): each block on its own indices, no allocation
+    n = perm.size
+    vb, rs, Sb, Fb, Qb, term, M, tmp, W1, W2 = work
+    for a in range(n):
+        for b in range(n):
+            F[a, b] = 0.0
+            Q[a, b] = 0.0
+    for blk in range(bstart.size - 1):
+        s0 = bstart[blk]
+        m = bstart[blk + 1] - s0
+        z0 = zstart[blk]
+        z1 = zstart[blk + 1]
+        for i in range(m):
+            rs[i] = 0.0
+            for j in range(m):
+                Sb[i, j] = Sp[s0 + i, s0 + j]
+        for k in range(z0, z1):
+            val = v[zorder[k]]
+            vb[k - z0] = val
+            rs[lrows[k]] += abs(val)
+        norm = 0.0
+        for i in range(m):
+            if rs[i] > norm:
+                norm = rs[i]
+        sq = 0
+        x = norm * h
+        while x > 0.5:
+            x *= 0.5
+            sq += 1
+        hh = h / (2.0**sq)
+        _series_w(lrows[z0:z1], lcols[z0:z1], vb[: z1 - z0], Sb, m, hh, Fb, Qb, x, term, M, tmp)
+        for _ in range(sq):
+            # Q(2h) = Q(h) + F Q Fᵀ, F(2h) = F²
+            for i in range(m):
+                for j in range(m):
+                    acc = 0.0
+                    for k in range(m):
+                        acc += Fb[i, k] * Qb[k, j]
+                    W1[i, j] = acc
+            for i in range(m):
+                for j in range(m):
+                    acc = 0.0
+                    for k in range(m):
+                        acc += W1[i, k] * Fb[j, k]
+                    W2[i, j] = acc
+            for i in range(m):
+                for j in range(m):
+                    Qb[i, j] += 0.5 * (W2[i, j] + W2[j, i])
+            for i in range(m):
+                for j in range(m):
+                    acc = 0.0
+                    for k in range(m):
+                        acc += Fb[i, k] * Fb[k, j]
+                    W1[i, j] = acc
+            for i in range(m):
+                for j in range(m):
+                    Fb[i, j] = W1[i, j]
+        for i in range(m):
+            gi = perm[s0 + i]
+            for j in range(m):
+                gj = perm[s0 + j]
+                F[gi, gj] = Fb[i, j]
+                Q[gi, gj] = Qb[i, j]
+
+
+@nb.njit(cache=True)
+def _phi12(beta, s):
+    # φ₁(s) = ∫₀ˢ e^{−βr} dr, φ₂(s) = ∫₀ˢ φ₁, without cancellation for small βs
+    x = beta * s
+    if x == 0.0:
+        return s, 0.5 * s * s
+    phi1 = -math.expm1(-x) / beta
+    if abs(x) < 0.1:
+        acc = 0.0
+        fact = 2.0
+        term = 1.0
+        for k in range(12):
+            acc += term / fact
+            term *= -x
+            fact *= k + 3
+        phi2 = s * s * acc
+    else:
+        phi2 = (s - phi1) / beta
+    return phi1, phi2
+
+
+@nb.njit(cache=True)
+def _em_F(v, s, F):
+    # closed-form e^{A s} of the 11-state error model on its structural entries
+    # (A_PATTERN order of v); entries outside the pattern of F are never written
+    p, q, u, w, c = v[0], v[1], v[2], v[3], v[4]
+    bw = -v[5]
+    e_w = math.exp(-bw * s)
+    f1, f2 = _phi12(bw, s)
+    F[0, 0] = 1.0
+    F[1, 1] = 1.0
+    F[2, 2] = 1.0
+    F[0, 2] = p * s  # X_o ← θ_o  (40)
+    F[1, 2] = u * s  # Y_o ← θ_o  (41)
+    F[0, 3] = p * c * f2 + q * f1  # X_o ← ω₁ through θ_o and directly
+    F[1, 3] = u * c * f2 + w * f1
+    F[2, 3] = c * f1  # θ_o ← ω₁  (42)
+    F[3, 3] = e_w  # (43)
+    v46, v57 = v[6], v[7]
+    F[4, 4] = 1.0
+    F[5, 5] = 1.0
+    F[6, 6] = 1.0
+    F[7, 7] = 1.0
+    F[4, 6] = v46 * s
+    F[5, 7] = v57 * s
+    for i in range(3):
+        beta = -v[14 + i]
+        g1, g2 = _phi12(beta, s)
+        j = 8 + i
+        F[j, j] = math.exp(-beta * s)
+        F[6, j] = v[8 + i] * g1  # (28)
+        F[7, j] = v[11 + i] * g1  # (29)
+        F[4, j] = v46 * v[8 + i] * g2  # (30) through (28)
+        F[5, j] = v57 * v[11 + i] * g2  # (31) through (29)
+
+
+@nb.njit(cache=True)
+def _odo_ar1_linear(v, q_w, h, F, Q):
+    # Odometry block {δX_o, δY_o, δθ_o, δω₁} when δω₁ is the AR(1) d_{k+1} = a d_k + w_k at
+    # the samples, linear in between (how the navigation integrates the tachometer with
+    # omega_interp="linear"); exact for A frozen at its interval average v.
+    p, qq, u, ww, c = v[0], v[1], v[2], v[3], v[4]
+    beta = -v[5]
+    if beta > 0.0:
+        a = math.exp(-beta * h)
+        k2 = q_w / (2.0 * beta) * (1.0 - a * a)  # same stationary variance as the GM (43)
+    else:
+        a = 1.0
+        k2 = q_w * h  # random walk
+    F[0, 0] = 1.0
+    F[1, 1] = 1.0
+    F[2, 2] = 1.0
+    F[0, 2] = p * h  # (40)
+    F[1, 2] = u * h  # (41)
+    F[3, 3] = a  # (43) at the samples
+    # ∫ of the linear d over [0, h]: h (d_k + d_{k+1})/2; of θ: through ∫∫ d
+    F[2, 3] = c * h * (1.0 + a) / 2.0  # (42)
+    F[0, 3] = p * c * h * h * (2.0 + a) / 6.0 + qq * h * (1.0 + a) / 2.0
+    F[1, 3] = u * c * h * h * (2.0 + a) / 6.0 + ww * h * (1.0 + a) / 2.0
+    g0 = p * c * h * h / 6.0 + qq * h / 2.0  # coefficients of w_k
+    g1 = u * c * h * h / 6.0 + ww * h / 2.0
+    g2 = c * h / 2.0
+    g = (g0, g1, g2, 1.0)
+    for i in range(4):
+        for j in range(4):
+            Q[i, j] = k2 * g[i] * g[j]
+
+
+@nb.njit(cache=True)
+def _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1=False):
+    # F = e^{Ā h} in closed form; Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre on [0, h]
+    # (Σ₁ diagonal). The two blocks {0..3}, {4..10} of A never mix. odo_ar1: the
+    # odometry block is the discrete AR(1)-between-samples model of _odo_ar1_linear.
+    n = F.shape[0]
+    for a in range(n):
+        for b in range(n):
+            F[a, b] = 0.0
+            Q[a, b] = 0.0
+    _em_F(v, h, F)
+    if odo_ar1:
+        _odo_ar1_linear(v, sdiag[3], h, F, Q)
+    for k in range(gx.size):
+        s = h * gx[k]
+        _em_F(v, s, Fn)
+        wk = h * gw[k]
+        for j in range(n):
+            sj = sdiag[j]
+            if sj == 0.0 or (odo_ar1 and j < 4):
+                continue
+            lo = 0 if j < 4 else 4
+            hi = 4 if j < 4 else n
+            ws = wk * sj
+            for a in range(lo, hi):
+                fa = Fn[a, j]
+                if fa == 0.0:
+                    continue
+                for b in range(a, hi):
+                    Q[a, b] += ws * fa * Fn[b, j]
+    for a in range(n):
+        for b in range(a + 1, n):
+            Q[b, a] = Q[a, b]
+
+
+@nb.njit(cache=True)
+def _cdkf_kernel(
+    t,
+    rows,
+    cols,
+    vals,
+    S,
+    qd_add,
+    H,
+    rdiag,
+    Y,
+    x0,
+    P0,
+    store_cov,
+    store_F,
+    average,
+    blocks,
+    fast,
+    gx,
+    gw,
+    odo_ar1,
+    use_pre,
+    Fpre,
+    Qpre,
+):
+    N = t.size
+    n = x0.size
+    m = H.shape[0]
+    nnz = rows.size
+    xf = np.zeros((N, n))
+    xp = np.zeros((N, n))
+    nc = N if store_cov else 1
+    nF = (N - 1 if N > 1 else 1) if store_F else 1
+    Pf = np.zeros((nc, n, n))
+    Pp = np.zeros((nc, n, n))
+    Fs = np.zeros((nF, n, n))
+    nis = np.full(N, np.nan)
+    dof = np.zeros(N, dtype=np.int64)
+    x = x0.copy()
+    P = P0.copy()
+    F = np.zeros((n, n))
+    Q = np.zeros((n, n))
+    FP = np.zeros((n, n))
+    Pn = np.zeros((n, n))
+    ph = np.zeros(n)
+    K = np.zeros(n)
+    wh = np.zeros(n)
+    xn = np.zeros(n)
+    v = np.zeros(nnz)
+    fi = np.zeros(n * n, dtype=np.int64)
+    fc = np.zeros(n * n, dtype=np.int64)
+    fv = np.zeros(n * n)
+    hstart = np.zeros(m + 1, dtype=np.int64)
+    hcol = np.zeros(m * n, dtype=np.int64)
+    hval = np.zeros(m * n)
+    nzh = 0
+    for i in range(m):
+        for c in range(n):
+            if H[i, c] != 0.0:
+                hcol[nzh] = c
+                hval[nzh] = H[i, c]
+                nzh += 1
+        hstart[i + 1] = nzh
+    perm, bstart, zorder, zstart, lrows, lcols = blocks
+    Sp = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            Sp[a, b] = S[perm[a], perm[b]]
+    work = (
+        np.zeros(max(nnz, 1)),
+        np.zeros(n),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+    )
+    sdiag = np.zeros(n)
+    for a in range(n):
+        sdiag[a] = S[a, a]
+    Fn = np.zeros((n, n))
+    bmax = 0.0
+    if fast:
+        for z in (5, 14, 15, 16):
+            for k in range(N):
+                if abs(vals[k, z]) > bmax:
+                    bmax = abs(vals[k, z])
+    for k in range(N):
+        if k > 0:
+            h = t[k] - t[k - 1]
+            if average:
+                for z in range(nnz):
+                    v[z] = 0.5 * (vals[k - 1, z] + vals[k, z])
+            else:
+                for z in range(nnz):
+                    v[z] = vals[k - 1, z]
+            if use_pre:
+                for a in range(n):
+                    for b in range(n):
+                        F[a, b] = Fpre[k - 1, a, b]
+                        Q[a, b] = Qpre[k - 1, a, b]
+            elif fast and (odo_ar1 or bmax * h <= 1.0):
+                _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1)
+            else:
+                _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
+            for a in range(n):
+                Q[a, a] += qd_add[k - 1, a]
+            if store_F:
+                for a in range(n):
+                    for b in range(n):
+                        Fs[k - 1, a, b] = F[a, b]
+            # non-zeros of F, once per step
+            nf = 0
+            for i in range(n):
+                for c in range(n):
+                    if F[i, c] != 0.0:
+                        fi[nf] = i
+                        fc[nf] = c
+                        fv[nf] = F[i, c]
+                        nf += 1
+            # x <- F x   (13)
+            for i in range(n):
+                xn[i] = 0.0
+            for z in range(nf):
+                xn[fi[z]] += fv[z] * x[fc[z]]
+            for i in range(n):
+                x[i] = xn[i]
+            # P <- F P Fᵀ + Q   (14), upper triangle then mirrored
+            for i in range(n):
+                for b in range(n):
+                    FP[i, b] = 0.0
+            for z in range(nf):
+                i = fi[z]
+                c = fc[z]
+                f = fv[z]
+                for b in range(n):
+                    FP[i, b] += f * P[c, b]
+            for i in range(n):
+                for j in range(i, n):
+                    Pn[i, j] = Q[i, j]
+            for z in range(nf):
+                j = fi[z]
+                c = fc[z]
+                f = fv[z]
+                for i in range(j + 1):
+                    Pn[i, j] += FP[i, c] * f
+            for i in range(n):
+                for j in range(i, n):
+                    P[i, j] = Pn[i, j]
+                    P[j, i] = Pn[i, j]
+        ci = k if store_cov else 0
+        for a in range(n):
+            xp[k, a] = x[a]
+        if store_cov:
+            for a in range(n):
+                for b in range(n):
+                    Pp[ci, a, b] = P[a, b]
+        nis_k = 0.0
+        d = 0
+        for i in range(m):
+            yi = Y[k, i]
+            if np.isnan(yi):
+                continue
+            # ph = P hᵀ, s = h P hᵀ + r   (15), on the non-zeros of h
+            h0 = hstart[i]
+            h1 = hstart[i + 1]
+            for a in range(n):
+                acc = 0.0
+                for z in range(h0, h1):
+                    acc += P[a, hcol[z]] * hval[z]
+                ph[a] = acc
+            s = rdiag[i]
+            inn = yi
+            for z in range(h0, h1):
+                s += hval[z] * ph[hcol[z]]
+                inn -= hval[z] * x[hcol[z]]  # (16)
+            for a in range(n):
+                K[a] = ph[a] / s
+                x[a] += K[a] * inn  # (17)
+            # Joseph form of (18): W = (I − K h) P, P ← W (I − K h)ᵀ + r K Kᵀ, with
+            # W hᵀ = ph − K (h ph) = ph − K (s − r) (exact algebra, no product needed)
+            hp = s - rdiag[i]
+            for a in range(n):
+                wh[a] = ph[a] - K[a] * hp
+            ri = rdiag[i]
+            for a in range(n):
+                for b in range(a, n):
+                    pab = P[a, b] - K[a] * ph[b] - wh[a] * K[b] + ri * K[a] * K[b]
+                    P[a, b] = pab
+                    P[b, a] = pab
+            nis_k += inn * inn / s
+            d += 1
+        if d > 0:
+            nis[k] = nis_k
+        dof[k] = d
+        for a in range(n):
+            xf[k, a] = x[a]
+        if store_cov:
+            for a in range(n):
+                for b in range(n):
+                    Pf[ci, a, b] = P[a, b]
+    if not store_cov:
+        for a in range(n):
+            for b in range(n):
+                Pf[0, a, b] = P[a, b]
+    return xf, xp, Pf, Pp, Fs, nis, dof
+
+
+@dataclass
+class KFResult:
+    """Output of :func:`run_cdkf`.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+    x_filt, x_pred : ndarray, shape (N, n)
+        A-posteriori and a-priori state estimates.
+    P_filt, P_pred : ndarray, shape (N, n, n) (or (1, n, n): the last one, when
+        covariances were not stored)
+    F : ndarray, shape (N−1, n, n) (or (1, n, n) when not stored)
+        Transition matrices F_k from t_k to t_{k+1}.
+    nis : ndarray, shape (N,)
+        Normalised innovation squared (NaN where no measurement).
+    nis_dof : ndarray of int, shape (N,)
+        Number of measurement components used at each step.
+    """
+
+    t: np.ndarray
+    x_filt: np.ndarray
+    x_pred: np.ndarray
+    P_filt: np.ndarray
+    P_pred: np.ndarray
+    F: np.ndarray
+    nis: np.ndarray
+    nis_dof: np.ndarray
+
+
+def _blocks(rows, cols, S, n):
+    """Connected components of the graph of A's pattern and S (they never mix: F, Q are
+    block-diagonal), as index arrays for :func:`_discretize_blocks`."""
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    edges = list(zip(rows.tolist(), cols.tolist(), strict=True))
+    edges += [(int(i), int(j)) for i, j in zip(*np.nonzero(S), strict=True)]
+    for i, j in edges:
+        ri, rj = find(i), find(j)
+        if ri != rj:
+            parent[ri] = rj
+    comp = np.array([find(i) for i in range(n)])
+    labels = {c: k for k, c in enumerate(dict.fromkeys(comp.tolist()))}
+    lab = np.array([labels[c] for c in comp])
+    perm = np.argsort(lab, kind="stable").astype(np.int64)
+    local = np.empty(n, dtype=np.int64)
+    local[perm] = np.arange(n) - np.searchsorted(lab[perm], lab[perm])
+    nb_ = len(labels)
+    bstart = np.searchsorted(lab[perm], np.arange(nb_ + 1)).astype(np.int64)
+    zlab = lab[rows] if rows.size else np.zeros(0, dtype=np.int64)
+    zorder = np.argsort(zlab, kind="stable").astype(np.int64)
+    zstart = np.searchsorted(zlab[zorder], np.arange(nb_ + 1)).astype(np.int64)
+    lrows = local[rows[zorder]].astype(np.int64)
+    lcols = local[cols[zorder]].astype(np.int64)
+    return perm, bstart, zorder, zstart, lrows, lcols
+
+
+def _f64(a, shape, name):
+    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    if shape is not None and a.shape != shape:
+        raise FusionInputError(f"run_cdkf: '{name}' must have shape {shape}, got {a.shape}")
+    return a
+
+
+def run_cdkf(
+    t,
+    a_values,
+    pattern,
+    S,
+    H,
+    r_diag,
+    Y,
+    x0,
+    P0,
+    qd_add=None,
+    store_cov: bool = True,
+    store_F: bool = True,
+    average: bool = True,
+    closed_form: bool = True,
+    odometry_model: str = "continuous",
+    fq: tuple[np.ndarray, np.ndarray] | None = None,
+) -> KFResult:
+    """Run the continuous–discrete Kalman filter (13)–(18).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample instants [s], strictly increasing.
+    a_values : array_like, shape (N, nnz)
+        Values of A(t_k) on ``pattern``.
+    pattern : sequence of (row, col), length nnz
+        Positions of the (possibly) non-zero entries of A.
+    S : array_like, shape (n, n)
+        Continuous process-noise matrix Σ₁ (11).
+    H : array_like, shape (m, n)
+        Measurement matrix C (12).
+    r_diag : array_like, shape (m,)
+        Diagonal of R₂, all > 0.
+    Y : array_like, shape (N, m)
+        Measurements; NaN marks a missing component.
+    x0, P0 : array_like, shapes (n,), (n, n)
+        Estimate and covariance at t₀ before the first update.
+    qd_add : array_like, shape (N−1, n), optional
+        Extra diagonal discrete process noise per interval.
+    store_cov, store_F : bool
+        Keep every P (needed for the smoother and NEES) and every F (smoother).
+    average : bool
+        Average A over each interval (True) or freeze it at the interval's start.
+    closed_form : bool
+        For the 11-state error model (``pattern`` = :data:`A_PATTERN`, diagonal S) use
+        the closed-form F and Gauss–Legendre Q (see the module docstring) when
+        β·h ≤ 1 for every β; otherwise, or when False, the series.
+    odometry_model : {"continuous", "ar1_linear"}
+        Model of δω₁ in the 11-state error model. ``continuous``: the Gauss–Markov
+        process (43) in continuous time. ``ar1_linear``: the AR(1) d_{k+1} = a d_k + w_k
+        at the sample instants (a = e^{−βh}, Var w = q(1 − a²)/(2β)), linear in between,
+        which is what the navigation integrates with ``omega_interp="linear"`` (the
+        module docstring); needs the closed form.
+    fq : (F, Q), optional
+        Precomputed transition and process-noise matrices per interval, shapes
+        (N−1, n, n); when given, A, S and ``qd_add`` are not used for the propagation.
+
+    Returns
+    -------
+    KFResult
+    """
+    t = _f64(t, None, "t").reshape(-1)
+    N = t.size
+    if N < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
+    rows = np.array([p[0] for p in pattern], dtype=np.int64)
+    cols = np.array([p[1] for p in pattern], dtype=np.int64)
+    x0 = _f64(x0, None, "x0").reshape(-1)
+    n = x0.size
+    if rows.size and (rows.max() >= n or cols.max() >= n or rows.min() < 0 or cols.min() < 0):
+        raise FusionInputError(f"run_cdkf: pattern indices must lie in [0, {n})")
+    vals = _f64(a_values, (N, rows.size), "a_values")
+    S = _f64(S, (n, n), "S")
+    P0 = _f64(P0, (n, n), "P0")
+    H = _f64(H, None, "H")
+    if H.ndim != 2 or H.shape[1] != n:
+        raise FusionInputError(f"run_cdkf: 'H' must have shape (m, {n}), got {H.shape}")
+    m = H.shape[0]
+    r_diag = _f64(r_diag, (m,), "r_diag")
+    if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
+        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
+    Y = _f64(Y, (N, m), "Y")
+    qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
+    for name, arr in (
+        ("a_values", vals),
+        ("S", S),
+        ("P0", P0),
+        ("H", H),
+        ("x0", x0),
+        ("qd_add", qd),
+    ):
+        if not np.all(np.isfinite(arr)):
+            raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
+    blocks = _blocks(rows, cols, S, n)
+    fast = bool(
+        closed_form
+        and n == 11
+        and tuple(tuple(int(i) for i in p) for p in pattern) == A_PATTERN
+        and np.count_nonzero(S - np.diag(np.diag(S))) == 0
+    )
+    if odometry_model not in _ODO_MODELS:
+        raise FusionInputError(
+            f"run_cdkf: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
+        )
+    odo_ar1 = odometry_model == "ar1_linear"
+    if odo_ar1 and not fast and fq is None:
+        raise FusionInputError(
+            "run_cdkf: odometry_model='ar1_linear' needs the 11-state error model "
+            "(pattern A_PATTERN, diagonal S) and closed_form=True"
+        )
+    if fq is None:
+        Fpre = Qpre = np.zeros((1, n, n))
+    else:
+        shp = (max(N - 1, 1), n, n) if N > 1 else None
+        Fpre = _f64(fq[0], shp, "fq[0]")
+        Qpre = _f64(fq[1], shp, "fq[1]")
+        if not (np.all(np.isfinite(Fpre)) and np.all(np.isfinite(Qpre))):
+            raise FusionInputError("run_cdkf: 'fq' has non-finite entries")
+    xf, xp, Pf, Pp, Fs, nis, dof = _cdkf_kernel(
+        t,
+        rows,
+        cols,
+        vals,
+        S,
+        qd,
+        H,
+        r_diag,
+        Y,
+        x0,
+        P0,
+        store_cov,
+        store_F,
+        average,
+        blocks,
+        fast,
+        _GL_X,
+        _GL_W,
+        odo_ar1,
+        fq is not None,
+        Fpre,
+        Qpre,
+    )
+    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof)
+
+
+def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``F = e^{A h}`` and ``Q = ∫₀ʰ e^{As} S e^{Aᵀs} ds`` by the filter's own series (numba).
+
+    Parameters
+    ----------
+    A, S : array_like, shape (n, n)
+    h : float
+        Interval [s].
+    """
+    A = np.asarray(A, dtype=np.float64)
+    S = np.ascontiguousarray(np.asarray(S, dtype=np.float64))
+    rows, cols = np.nonzero(A)
+    n = A.shape[0]
+    F = np.zeros((n, n))
+    Q = np.zeros((n, n))
+    _discretize_nb(
+        rows.astype(np.int64), cols.astype(np.int64), A[rows, cols].copy(), S, float(h), F, Q
+    )
+    return F, Q
+
+
+def discretize_error_model(
+    a_values, S, h: float, odometry_model: str = "continuous"
+) -> tuple[np.ndarray, np.ndarray]:
+    """F, Q of the 11-state error model by the filter's closed form (numba).
+
+    Parameters
+    ----------
+    a_values : array_like, shape (17,)
+        A on :data:`carfuse.fusion.error_model.A_PATTERN`.
+    S : array_like, shape (11, 11)
+        Diagonal Σ₁.
+    h : float
+    odometry_model : {"continuous", "ar1_linear"}
+        See :func:`run_cdkf`.
+    """
+    v = np.ascontiguousarray(np.asarray(a_values, dtype=np.float64))
+    S = np.asarray(S, dtype=np.float64)
+    if v.shape != (len(A_PATTERN),) or S.shape != (11, 11):
+        raise FusionInputError("discretize_error_model: needs a_values (17,) and S (11, 11)")
+    if odometry_model not in _ODO_MODELS:
+        raise FusionInputError(
+            f"discretize_error_model: odometry_model must be one of {_ODO_MODELS}, "
+            f"got {odometry_model!r}"
+        )
+    F = np.zeros((11, 11))
+    Q = np.zeros((11, 11))
+    _discretize_em(
+        v,
+        np.ascontiguousarray(np.diag(S)),
+        float(h),
+        F,
+        Q,
+        _GL_X,
+        _GL_W,
+        np.zeros((11, 11)),
+        odometry_model == "ar1_linear",
+    )
+    return F, Q
+
+
+def discretize_error_model_sequence(
+    t, a_values, S, qd_add=None, average: bool = True, odometry_model: str = "continuous"
+) -> tuple[np.ndarray, np.ndarray]:
+    """F_k, Q_k of every interval, exactly as :func:`run_cdkf` propagates the error model.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    a_values : array_like, shape (N, 17)
+    S : array_like, shape (11, 11)
+        Diagonal Σ₁.
+    qd_add : array_like, shape (N−1, 11), optional
+        Added to the diagonal of Q_k.
+    average, odometry_model : see :func:`run_cdkf`.
+
+    Returns
+    -------
+    F, Q : ndarray, shape (N−1, 11, 11)
+    """
+    t = np.asarray(t, float).reshape(-1)
+    vals = np.asarray(a_values, float)
+    if vals.shape != (t.size, len(A_PATTERN)):
+        raise FusionInputError(
+            f"discretize_error_model_sequence: a_values must have shape {(t.size, 17)}"
+        )
+    v = 0.5 * (vals[1:] + vals[:-1]) if average else vals[:-1]
+    h = np.diff(t)
+    F = np.zeros((h.size, 11, 11))
+    Q = np.zeros((h.size, 11, 11))
+    for k in range(h.size):
+        F[k], Q[k] = discretize_error_model(v[k], S, h[k], odometry_model)
+    if qd_add is not None:
+        qd = np.asarray(qd_add, float)
+        idx = np.arange(11)
+        Q[:, idx, idx] += qd
+    return F, Q
+
+
+def discretize_van_loan(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Reference discretisation by Van Loan's block matrix exponential (``scipy.linalg.expm``).
+
+    ``expm([[-A, S], [0, Aᵀ]] h) = [[·, F⁻¹Q], [0, Fᵀ]]``.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -A
+    M[:n, n:] = S
+    M[n:, n:] = A.T
+    E = expm(M * h)
+    F = E[n:, n:].T
+    Q = F @ E[:n, n:]
+    return F, 0.5 * (Q + Q.T)
+
+
+def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
+    """Rauch–Tung–Striebel smoother of a :func:`run_cdkf` run (stored P and F needed).
+
+    ``G_k = P_{k|k} F_kᵀ P_{k+1|k}⁻¹``, ``x_{k|N} = x_{k|k} + G_k (x_{k+1|N} − x_{k+1|k})``,
+    ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``.
+
+    Returns
+    -------
+    x_smooth : ndarray, shape (N, n)
+    P_smooth : ndarray, shape (N, n, n)
+    """
+    N = res.x_filt.shape[0]
+    if res.P_filt.shape[0] != N or (N > 1 and res.F.shape[0] != N - 1):
+        raise FusionInputError("rts_smooth: the filter run must store covariances and F")
+    xs = res.x_filt.copy()
+    Ps = res.P_filt.copy()
+    for k in range(N - 2, -1, -1):
+        Pp = res.P_pred[k + 1]
+        FP = res.F[k] @ res.P_filt[k]
+        w = np.linalg.eigvalsh(Pp)
+        if w[0] > 1e-12 * w[-1]:
+            G = np.linalg.solve(Pp, FP).T
+        else:
+            # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
+            # in its first steps): the pseudo-inverse gives the smoother on P's range
+            G = (np.linalg.pinv(Pp, rcond=1e-12, hermitian=True) @ FP).T
+        xs[k] = res.x_filt[k] + G @ (xs[k + 1] - res.x_pred[k + 1])
+        Pk = res.P_filt[k] + G @ (Ps[k + 1] - Pp) @ G.T
+        Ps[k] = 0.5 * (Pk + Pk.T)
+    return xs, Ps

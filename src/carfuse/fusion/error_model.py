@@ -1,0 +1,268 @@
+r"""The fused 11-state error model (40)–(50) of SPEC §7, evaluated along the navigation.
+
+State (errors are *measured minus true*, e.g. :math:`δX_o = X_o - X`):
+
+.. math::
+
+    δX = [δX_o, δY_o, δθ_o, δω_1, δX_a, δY_a, δV_{xa}, δV_{ya}, δa_x, δa_y, δθ_c]^T  (49)
+
+Dynamics :math:`δ\dot X = A(t)\,δX + v` with the non-zero entries (0-based indices)
+
+* odometry (40)–(42), linearised at the odometry solution :math:`(θ_o, ω_{1,m}, δ_m)`:
+  ``A[0,2] = -r ω (g₁ sin θ + g₂ cos θ)``, ``A[0,3] = r (g₁ cos θ − g₂ sin θ)``,
+  ``A[1,2] = r ω (g₁ cos θ − g₂ sin θ)``, ``A[1,3] = r (g₁ sin θ + g₂ cos θ)``,
+  ``A[2,3] = r sin δ/(a+b)``; tachometer error (43) ``A[3,3] = −β_tach``;
+* accelerometer (28)–(31), linearised at :math:`(θ_c, a_{x,mf}, a_{y,mf})`:
+  ``A[4,6] = A[5,7] = 1``, ``A[6,8] = cos θ``, ``A[6,9] = −sin θ``,
+  ``A[6,10] = −(sin θ a_x + cos θ a_y)``, ``A[7,8] = sin θ``, ``A[7,9] = cos θ``,
+  ``A[7,10] = cos θ a_x − sin θ a_y``; bias (34)–(35) ``A[8,8] = −β_ax``, ``A[9,9] = −β_ay``
+  (0 for the random walk);
+* compass (45): ``A[10,10] = −β_c`` (−1 in the paper).
+
+Signs of (28)–(29). With :math:`θ_m = θ + δθ` (26) and :math:`a_m = a + δa` (19)–(20),
+:math:`δ\dot V = R(θ_m) a_m - R(θ) a = R(θ_m) a_m - R(θ_m - δθ)(a_m - δa)
+= R(θ_m)δa + R'(θ_m) a_m δθ + O(δ^2)` with
+:math:`R'(θ) a = [-\sin θ a_x - \cos θ a_y,\ \cos θ a_x - \sin θ a_y]^T`: the signs of
+SPEC §6 (not the OCR's). This module uses them; ``tests/test_fusion_error_model.py``
+checks them against finite differences of the nonlinear navigation equations.
+
+Measurements (46)–(48): ``C`` is 3×11 with +1 at (0,0), (1,1), (2,2) and −1 at (0,4),
+(1,5), (2,10): :math:`y = [X_o - X_a,\ Y_o - Y_a,\ θ_o - θ_c] = C\,δX + e`.
+
+A(t) is stored sparsely: the fixed pattern :data:`A_PATTERN` (row, column pairs)
+and per-sample values, shape (N, nnz).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from carfuse.model.vehicle import VehicleParams, kinematic_factors
+
+__all__ = [
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "MEAS_NAMES",
+    "N_STATES",
+    "N_MEAS",
+    "IX_O",
+    "IY_O",
+    "ITH_O",
+    "IW",
+    "IX_A",
+    "IY_A",
+    "IVX",
+    "IVY",
+    "IAX",
+    "IAY",
+    "ITH_C",
+    "A_PATTERN",
+    "measurement_matrix",
+    "a_matrix_values",
+    "dense_from_values",
+    "a_matrix",
+    "error_rates_nonlinear",
+]
+
+#: Names of the 11 error states, in order (49).
+STATE_NAMES: tuple[str, ...] = (
+    "dX_o",
+    "dY_o",
+    "dtheta_o",
+    "domega1",
+    "dX_a",
+    "dY_a",
+    "dVx_a",
+    "dVy_a",
+    "dax",
+    "day",
+    "dtheta_c",
+)
+#: SI units of the error states.
+STATE_UNITS: tuple[str, ...] = (
+    "m",
+    "m",
+    "rad",
+    "rad/s",
+    "m",
+    "m",
+    "m/s",
+    "m/s",
+    "m/s^2",
+    "m/s^2",
+    "rad",
+)
+#: Names of the three measurements (46)–(48).
+MEAS_NAMES: tuple[str, ...] = ("X_o-X_a", "Y_o-Y_a", "theta_o-theta_c")
+N_STATES = 11
+N_MEAS = 3
+IX_O, IY_O, ITH_O, IW, IX_A, IY_A, IVX, IVY, IAX, IAY, ITH_C = range(N_STATES)
+
+#: Structural non-zeros of A(t), (row, column), 0-based; order of the value columns.
+A_PATTERN: tuple[tuple[int, int], ...] = (
+    (IX_O, ITH_O),  # (40) δθ_o term
+    (IX_O, IW),  # (40) δω₁ term
+    (IY_O, ITH_O),  # (41)
+    (IY_O, IW),  # (41)
+    (ITH_O, IW),  # (42) A₃₄ = r sin δ/(a+b)
+    (IW, IW),  # (43) −0.2/T in the paper
+    (IX_A, IVX),  # (30)
+    (IY_A, IVY),  # (31)
+    (IVX, IAX),  # (28)
+    (IVX, IAY),  # (28)
+    (IVX, ITH_C),  # (28) δθ term, δθ = δθ_c
+    (IVY, IAX),  # (29)
+    (IVY, IAY),  # (29)
+    (IVY, ITH_C),  # (29)
+    (IAX, IAX),  # (34) 0 for the random walk
+    (IAY, IAY),  # (35)
+    (ITH_C, ITH_C),  # (45) −1 in the paper
+)
+
+
+def measurement_matrix() -> np.ndarray:
+    """``C`` of (50), shape (3, 11): rows y₁ = δX_o − δX_a, y₂ = δY_o − δY_a, y₃ = δθ_o − δθ_c."""
+    C = np.zeros((N_MEAS, N_STATES))
+    C[0, IX_O], C[0, IX_A] = 1.0, -1.0  # (46)
+    C[1, IY_O], C[1, IY_A] = 1.0, -1.0  # (47)
+    C[2, ITH_O], C[2, ITH_C] = 1.0, -1.0  # (48)
+    return C
+
+
+def a_matrix_values(
+    vehicle: VehicleParams,
+    theta_o,
+    omega_m,
+    delta_m,
+    theta_c,
+    ax_m,
+    ay_m,
+    betas: dict[str, float],
+) -> np.ndarray:
+    """Values of A(t) on :data:`A_PATTERN` along the navigation solution.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+        Geometry ``r, L, a, b``.
+    theta_o : array_like, shape (N,)
+        Odometry heading θ_o [rad].
+    omega_m, delta_m : array_like, shape (N,)
+        Measured wheel rate [rad/s] and steering angle [rad].
+    theta_c : array_like, shape (N,)
+        Compass heading used in the mechanisation (21) [rad].
+    ax_m, ay_m : array_like, shape (N,)
+        (Pre-filtered) measured specific force, body axes [m/s²].
+    betas : dict
+        β [1/s] of ``tachometer``, ``accel_x``, ``accel_y``, ``compass``.
+
+    Returns
+    -------
+    ndarray, shape (N, 17)
+        Columns in the order of :data:`A_PATTERN`.
+    """
+    th = np.atleast_1d(np.asarray(theta_o, dtype=float))
+    w = np.broadcast_to(np.asarray(omega_m, dtype=float), th.shape)
+    g1, g2, h, *_ = kinematic_factors(
+        vehicle, np.broadcast_to(np.asarray(delta_m, float), th.shape)
+    )
+    tc = np.broadcast_to(np.asarray(theta_c, dtype=float), th.shape)
+    ax = np.broadcast_to(np.asarray(ax_m, dtype=float), th.shape)
+    ay = np.broadcast_to(np.asarray(ay_m, dtype=float), th.shape)
+    r = vehicle.r
+    c, s = np.cos(th), np.sin(th)
+    cc, sc = np.cos(tc), np.sin(tc)
+    fx = g1 * c - g2 * s  # forward factor of (1)
+    fy = g1 * s + g2 * c  # forward factor of (2)
+    vals = np.empty((th.size, len(A_PATTERN)))
+    vals[:, 0] = -r * w * fy  # (40) r ω [−g₁ sin θ − g₂ cos θ]
+    vals[:, 1] = r * fx  # (40) r [g₁ cos θ − g₂ sin θ]
+    vals[:, 2] = r * w * fx  # (41) r ω [g₁ cos θ − g₂ sin θ]
+    vals[:, 3] = r * fy  # (41) r [g₁ sin θ + g₂ cos θ]
+    vals[:, 4] = r * h  # (42) r sin δ/(a+b)
+    vals[:, 5] = -float(betas["tachometer"])  # (43)
+    vals[:, 6] = 1.0  # (30)
+    vals[:, 7] = 1.0  # (31)
+    vals[:, 8] = cc  # (28)
+    vals[:, 9] = -sc  # (28)
+    vals[:, 10] = -(sc * ax + cc * ay)  # (28), sign derived in the module docstring
+    vals[:, 11] = sc  # (29)
+    vals[:, 12] = cc  # (29)
+    vals[:, 13] = cc * ax - sc * ay  # (29)
+    vals[:, 14] = -float(betas["accel_x"])  # (34)
+    vals[:, 15] = -float(betas["accel_y"])  # (35)
+    vals[:, 16] = -float(betas["compass"])  # (45)
+    return vals
+
+
+def dense_from_values(values: np.ndarray, pattern=A_PATTERN, n: int = N_STATES) -> np.ndarray:
+    """Dense matrices from pattern values: shape (N, n, n) for values (N, nnz), or (n, n)."""
+    v = np.asarray(values, dtype=float)
+    single = v.ndim == 1
+    v = np.atleast_2d(v)
+    A = np.zeros((v.shape[0], n, n))
+    for j, (r, c) in enumerate(pattern):
+        A[:, r, c] += v[:, j]
+    return A[0] if single else A
+
+
+def a_matrix(vehicle: VehicleParams, theta_o, omega_m, delta_m, theta_c, ax_m, ay_m, betas):
+    """Dense A(t) of (49), shape (N, 11, 11); see :func:`a_matrix_values`."""
+    return dense_from_values(
+        a_matrix_values(vehicle, theta_o, omega_m, delta_m, theta_c, ax_m, ay_m, betas)
+    )
+
+
+def error_rates_nonlinear(
+    vehicle: VehicleParams,
+    nav_point: dict[str, float],
+    dx: np.ndarray,
+    betas: dict[str, float],
+) -> np.ndarray:
+    """Exact time derivative of the error state, from the nonlinear navigation equations.
+
+    With the navigation solution ``nav_point`` (``theta_o, omega_m, delta_m, theta_c,
+    ax_m, ay_m``) fixed and the truth defined as navigation minus error, the error
+    rate is ``f(nav) − f(nav − δX)`` for the kinematics (1)–(3) and the mechanisation
+    (21); the sensor-error rows follow their linear models (43), (34)–(35), (45).
+    Its Jacobian in ``dx`` at 0 is A(t) (the test of the linearisation).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    nav_point : dict of float
+    dx : ndarray, shape (11,)
+    betas : dict of float
+
+    Returns
+    -------
+    ndarray, shape (11,)
+    """
+    r = vehicle.r
+    th, w, d = nav_point["theta_o"], nav_point["omega_m"], nav_point["delta_m"]
+    tc, ax, ay = nav_point["theta_c"], nav_point["ax_m"], nav_point["ay_m"]
+    g1, g2, h, *_ = (float(x) for x in kinematic_factors(vehicle, d))
+
+    def odo(theta, omega):  # (1)–(3)
+        return np.array(
+            [
+                r * omega * (g1 * np.cos(theta) - g2 * np.sin(theta)),
+                r * omega * (g1 * np.sin(theta) + g2 * np.cos(theta)),
+                r * omega * h,
+            ]
+        )
+
+    def acc(theta, a_x, a_y):  # (21)
+        c, s = np.cos(theta), np.sin(theta)
+        return np.array([c * a_x - s * a_y, s * a_x + c * a_y])
+
+    out = np.zeros(N_STATES)
+    out[[IX_O, IY_O, ITH_O]] = odo(th, w) - odo(th - dx[ITH_O], w - dx[IW])
+    out[IX_A] = dx[IVX]  # (30): V_a − V, exactly
+    out[IY_A] = dx[IVY]  # (31)
+    out[[IVX, IVY]] = acc(tc, ax, ay) - acc(tc - dx[ITH_C], ax - dx[IAX], ay - dx[IAY])
+    out[IW] = -betas["tachometer"] * dx[IW]  # (43)
+    out[IAX] = -betas["accel_x"] * dx[IAX]  # (34)
+    out[IAY] = -betas["accel_y"] * dx[IAY]  # (35)
+    out[ITH_C] = -betas["compass"] * dx[ITH_C]  # (45)
+    return out

@@ -1,0 +1,315 @@
+r"""Monte-Carlo comparison of the estimators over many noise seeds, in shards.
+
+The trajectory (the truth) is simulated once; for each seed only the sensor noise is
+redrawn (:func:`carfuse.sim.sensors.apply_sensor_models` on the fixed truth), all
+estimators run (:func:`carfuse.fusion.estimators.run_estimators`) and one row of
+scalar metrics is kept. Seeds are independent of the sharding: seed ``s`` of a run
+with base seed ``b`` always draws its sensor noise from
+``SeedSequence(b, spawn_key=(s,))``, so ``run_mc_shard(…, 0, 50)`` and
+``run_mc_shard(…, 50, 100)`` merged by :func:`aggregate_mc` equal one shard
+``[0, 100)``.
+
+A shard also returns, per filter, the per-instant sums of the NEES (and NIS) over
+its runs, so that the run-averaged NEES can be tested against the χ² band of
+``n_runs · dof`` degrees of freedom after merging.
+
+Statistics: ``mean``, ``median`` and ``p95`` (95th percentile, linear interpolation)
+of every per-seed metric, as ``fusion.mc.<estimator>.<metric>_<stat>``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.estimators import FusionConfig, in_band_fraction, run_estimators
+from carfuse.fusion.noise_model import NoiseModel
+from carfuse.model.vehicle import VehicleParams
+
+__all__ = [
+    "MC_TRUTH_SIGNALS",
+    "seed_for",
+    "redraw_sensors",
+    "run_mc_shard",
+    "aggregate_mc",
+    "mc_envelopes",
+]
+
+#: Truth signals a Monte-Carlo run needs (the sensors are redrawn from them).
+MC_TRUTH_SIGNALS = ("truth_accel_x", "truth_accel_y", "truth_omega1", "truth_theta", "truth_delta")
+_STATS = ("mean", "median", "p95")
+
+
+def seed_for(base_seed: int, index: int) -> int:
+    """The sensor-noise seed of Monte-Carlo run ``index`` (a 32-bit integer)."""
+    ss = np.random.SeedSequence(int(base_seed), spawn_key=(int(index),))
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def redraw_sensors(
+    truth_signals: Mapping[str, pd.DataFrame], sensors_cfg: Mapping, seed: int
+) -> dict[str, pd.DataFrame]:
+    """A new log on the same truth: the five sensors redrawn with ``seed``.
+
+    Parameters
+    ----------
+    truth_signals : mapping of DataFrame
+        Needs :data:`MC_TRUTH_SIGNALS` on one time base; every ``truth_*`` entry is
+        passed through.
+    sensors_cfg : mapping
+        The config section ``sensors``.
+    seed : int
+
+    Returns
+    -------
+    dict of DataFrame
+    """
+    from carfuse.sim.sensors import apply_sensor_models
+
+    missing = [k for k in MC_TRUTH_SIGNALS if k not in truth_signals]
+    if missing:
+        raise FusionInputError(f"redraw_sensors: truth signals {missing} are required")
+    t = np.asarray(truth_signals["truth_omega1"]["t"], float)
+    for k in MC_TRUTH_SIGNALS:
+        if not np.array_equal(np.asarray(truth_signals[k]["t"], float), t):
+            raise FusionInputError(f"redraw_sensors: '{k}' is not on the time base of truth_omega1")
+    if t.size < 2:
+        raise FusionInputError("redraw_sensors: need at least 2 samples")
+    dt = float(np.median(np.diff(t)))
+    truth = {
+        "accel_x": truth_signals["truth_accel_x"]["value"].to_numpy(float),
+        "accel_y": truth_signals["truth_accel_y"]["value"].to_numpy(float),
+        "omega1": truth_signals["truth_omega1"]["value"].to_numpy(float),
+        "theta": truth_signals["truth_theta"]["value"].to_numpy(float),
+        "delta": truth_signals["truth_delta"]["value"].to_numpy(float),
+    }
+    meas, _ = apply_sensor_models(truth, dt, sensors_cfg, int(seed))
+    out = {k: v for k, v in truth_signals.items() if k.startswith("truth_")}
+    for k in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass"):
+        out[k] = pd.DataFrame({"t": t, "value": meas[k]})
+    return out
+
+
+def run_mc_shard(
+    truth_signals: Mapping[str, pd.DataFrame],
+    vehicle: VehicleParams,
+    noise: NoiseModel,
+    cfg: FusionConfig | Mapping | None,
+    sensors_cfg: Mapping,
+    s0: int,
+    s1: int,
+    base_seed: int,
+    redraw: Callable[[Mapping, Mapping, int], Mapping] | None = None,
+    keep_errors: bool = False,
+) -> dict:
+    """Run Monte-Carlo seeds ``[s0, s1)``.
+
+    Parameters
+    ----------
+    truth_signals : mapping of DataFrame
+        A simulated log (its ``truth_*`` signals are used).
+    vehicle : VehicleParams
+    noise : NoiseModel
+        The filters' noise model.
+    cfg : FusionConfig or mapping
+        The observability analysis is switched off per seed (it does not depend on
+        the noise draw beyond the linearisation point).
+    sensors_cfg : mapping
+        The config section ``sensors`` used to redraw the sensors.
+    s0, s1 : int
+        Seed indices, ``0 <= s0 < s1``.
+    base_seed : int
+    redraw : callable, optional
+        ``redraw(truth_signals, sensors_cfg, seed) -> signals``; default
+        :func:`redraw_sensors`.
+    keep_errors : bool
+        Also return every run's error time series (for the Monte-Carlo envelopes):
+        key ``"errors"``, a DataFrame with columns ``seed, estimator, t, err_x,
+        err_y, err_theta`` (not JSON-able; the caller stores it as a table).
+
+    Returns
+    -------
+    dict
+        ``{"s0", "s1", "rows": [per-seed metric dicts with "seed"], "series": {filter:
+        {"nees_sum", "nees_dof", "nis_sum", "nis_dof", "n"}}}`` (JSON-able).
+    """
+    if not (0 <= int(s0) < int(s1)):
+        raise FusionInputError(f"run_mc_shard: need 0 <= s0 < s1, got s0={s0}, s1={s1}")
+    if not isinstance(cfg, FusionConfig):
+        cfg = FusionConfig.from_dict(cfg)
+    d = cfg.to_dict()
+    d["observability"] = False
+    d["estimators"] = tuple(d["estimators"])
+    cfg = FusionConfig(**d)
+    redraw = redraw_sensors if redraw is None else redraw
+    pf = cfg.metric_prefix + "."
+    rows: list[dict] = []
+    series: dict[str, dict] = {}
+    errors: list[pd.DataFrame] = []
+    for s in range(int(s0), int(s1)):
+        sig = redraw(truth_signals, sensors_cfg, seed_for(base_seed, s))
+        est, metrics, rep = run_estimators(sig, vehicle, noise, cfg)
+        if keep_errors:
+            errors.extend(_error_frames(est, s))
+        row = {"seed": s}
+        row.update({k[len(pf) :]: v for k, v in metrics.items() if k.startswith(pf)})
+        rows.append(row)
+        for name, ser in rep["series"].items():
+            acc = series.setdefault(name, {"n": 0})
+            for key in ("nees", "nis"):
+                if key not in ser:
+                    continue
+                v = np.nan_to_num(np.asarray(ser[key], float), nan=0.0)
+                dof = np.asarray(ser[f"{key}_dof"], int)
+                if f"{key}_sum" not in acc:
+                    acc[f"{key}_sum"] = np.zeros_like(v)
+                    acc[f"{key}_dof"] = dof.copy()
+                elif not np.array_equal(acc[f"{key}_dof"], dof):
+                    # dof differ between runs (e.g. a gap): keep the smallest, mark it
+                    acc[f"{key}_dof"] = np.minimum(acc[f"{key}_dof"], dof)
+                acc[f"{key}_sum"] = acc[f"{key}_sum"] + v
+            acc["n"] += 1
+    for acc in series.values():
+        for k in list(acc):
+            if isinstance(acc[k], np.ndarray):
+                acc[k] = acc[k].tolist()
+    out = {"s0": int(s0), "s1": int(s1), "rows": rows, "series": series}
+    if keep_errors:
+        out["errors"] = pd.concat(errors, ignore_index=True) if errors else pd.DataFrame()
+    return out
+
+
+def _error_frames(estimates: Mapping[str, pd.DataFrame], seed: int) -> list[pd.DataFrame]:
+    """Per-estimator error series of one run (heading error wrapped to (−π, π])."""
+    frames = []
+    for name, df in estimates.items():
+        if name == "truth" or "truth_x" not in df:
+            continue
+        dth = np.angle(
+            np.exp(1j * (df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float)))
+        )
+        frames.append(
+            pd.DataFrame(
+                {
+                    "seed": np.int32(seed),
+                    "estimator": name,
+                    "t": df["t"].to_numpy(float),
+                    "err_x": (df["x"] - df["truth_x"]).to_numpy(np.float32),
+                    "err_y": (df["y"] - df["truth_y"]).to_numpy(np.float32),
+                    "err_theta": dth.astype(np.float32),
+                }
+            )
+        )
+    return frames
+
+
+def mc_envelopes(errors: pd.DataFrame, quantiles=(0.5, 0.95)) -> pd.DataFrame:
+    """Median and 95 % envelopes of the absolute errors over the runs, per estimator and instant.
+
+    Parameters
+    ----------
+    errors : DataFrame
+        Columns ``seed, estimator, t, err_x, err_y, err_theta`` (all shards concatenated).
+
+    Returns
+    -------
+    DataFrame
+        ``estimator, t, err_x_median, err_x_p95, err_y_median, ..., n_runs``.
+    """
+    if errors.empty:
+        raise FusionInputError("mc_envelopes: no error series")
+    rows = []
+    for (name, t), g in errors.groupby(["estimator", "t"], sort=True):
+        row = {"estimator": name, "t": float(t), "n_runs": int(g["seed"].nunique())}
+        for q in ("x", "y", "theta"):
+            v = np.abs(g[f"err_{q}"].to_numpy(float))
+            v = v[np.isfinite(v)]
+            for qq in quantiles:
+                tag = "median" if qq == 0.5 else f"p{round(qq * 100)}"
+                row[f"err_{q}_{tag}"] = float(np.quantile(v, qq)) if v.size else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def aggregate_mc(
+    shards: Sequence[Mapping], prefix: str = "fusion", confidence: float = 0.95
+) -> tuple[dict[str, float], pd.DataFrame]:
+    """Merge shards and compute the Monte-Carlo statistics.
+
+    Parameters
+    ----------
+    shards : sequence of dict
+        Outputs of :func:`run_mc_shard` (any order; seed ranges must not overlap).
+    prefix : str
+        Metric prefix.
+    confidence : float
+        Two-sided probability of the χ² bands.
+
+    Returns
+    -------
+    metrics : dict
+        ``<prefix>.mc.n_runs``; ``<prefix>.mc.<estimator>.<metric>_{mean,median,p95}``
+        for every per-seed metric; ``<prefix>.mc.<filter>.anees_in_bounds_fraction``
+        (run-averaged NEES against the χ² band of n·dof) and likewise ``anis``;
+        ``<prefix>.mc.checks.rts_rms_not_worse_fraction`` (share of seeds where the
+        smoother's RMS errors are all ≤ the filter's) and
+        ``<prefix>.mc.checks.rts_mean_rms_not_worse`` (on the means).
+    table : DataFrame
+        One row per seed, sorted by seed.
+    """
+    rows = [r for sh in shards for r in sh["rows"]]
+    if not rows:
+        raise FusionInputError("aggregate_mc: no rows in the shards")
+    table = pd.DataFrame(rows).sort_values("seed").reset_index(drop=True)
+    if table["seed"].duplicated().any():
+        dup = sorted(set(table.loc[table["seed"].duplicated(), "seed"]))
+        raise FusionInputError(f"aggregate_mc: seeds {dup[:5]} appear in more than one shard")
+    out: dict[str, float] = {f"{prefix}.mc.n_runs": int(len(table))}
+    for col in table.columns:
+        if col == "seed":
+            continue
+        v = table[col]
+        if v.dtype == bool:
+            out[f"{prefix}.mc.{col}_fraction"] = float(v.mean())
+            continue
+        x = v.to_numpy(float)
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            continue
+        out[f"{prefix}.mc.{col}_mean"] = float(np.mean(x))
+        out[f"{prefix}.mc.{col}_median"] = float(np.median(x))
+        out[f"{prefix}.mc.{col}_p95"] = float(np.percentile(x, 95))
+    merged: dict[str, dict] = {}
+    for sh in shards:
+        for name, acc in sh["series"].items():
+            m = merged.setdefault(name, {"n": 0})
+            m["n"] += acc["n"]
+            for key in ("nees", "nis"):
+                if f"{key}_sum" not in acc:
+                    continue
+                s = np.asarray(acc[f"{key}_sum"], float)
+                dof = np.asarray(acc[f"{key}_dof"], int)
+                if f"{key}_sum" in m:
+                    if m[f"{key}_sum"].shape != s.shape:
+                        raise FusionInputError(
+                            f"aggregate_mc: shards disagree on the length of {name}.{key}"
+                        )
+                    m[f"{key}_sum"] = m[f"{key}_sum"] + s
+                    m[f"{key}_dof"] = np.minimum(m[f"{key}_dof"], dof)
+                else:
+                    m[f"{key}_sum"], m[f"{key}_dof"] = s, dof
+    for name, m in merged.items():
+        for key in ("nees", "nis"):
+            if f"{key}_sum" in m:
+                avg = m[f"{key}_sum"] / m["n"]
+                out[f"{prefix}.mc.{name}.a{key}_in_bounds_fraction"] = in_band_fraction(
+                    avg, m[f"{key}_dof"], confidence, n_runs=m["n"]
+                )
+    rms = ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
+    if all(f"rts.{k}" in table and f"kf_full.{k}" in table for k in rms):
+        ok_means = all(table[f"rts.{k}"].mean() <= table[f"kf_full.{k}"].mean() for k in rms)
+        out[f"{prefix}.mc.checks.rts_mean_rms_not_worse"] = bool(ok_means)
+    return out, table

@@ -1,0 +1,435 @@
+r"""Navigation from each sensor alone: odometry (1)–(3), accelerometer (21), compass.
+
+Each position source integrates its sensors' samples (period T = 0.048 s):
+
+* **odometry** (dead reckoning): :math:`\dot θ_o = r ω_m \sin δ_m/(a+b)` (3), then
+  :math:`\dot X_o, \dot Y_o` of (1)–(2) with :math:`θ_o`;
+* **accelerometer** mechanisation (21): :math:`\dot V_a = R(θ_c)\, a_{mf}`,
+  :math:`\dot X_a = V_a` with the compass heading :math:`θ_c`;
+* **compass**: :math:`θ_c`, unwrapped.
+
+Integration. The notes (``measured-here.md``) found that Euler at 48 ms leaves 0.01
+rad and 0.16 m of pure integration error, and that whatever integration error is
+left is an error no term of the error model (49) carries (it shows in the NEES). The
+default ``method="spline"`` makes it negligible instead of modelling it: each sampled
+input is interpolated by a not-a-knot cubic spline, the rates are evaluated on a grid
+``n_sub`` times finer and integrated by the exact antiderivative of the cubic spline
+through them. Both are fourth-order, so for a smooth trajectory the error is
+:math:`O(T^4)` (measured in the tests: below 1e-5 m / 1e-6 rad on the 20 s paper-like run
+where trapezoid leaves ~1e-3 m). The sensor noise is integrated essentially as by the
+trapezoidal rule (a spline's integral is the trapezoid's plus end corrections), which
+is what the continuous error model assumes. ``"trapezoid"`` and ``"euler"`` on the
+samples are available for comparison.
+
+Gaps. All signals are put on the time grid of one signal (``tachometer`` by default)
+by linear interpolation over their valid samples; a grid point is a *gap* of a
+signal when that signal's nearest sample is NaN or farther than half a sample
+period. The navigation integrates through gaps (with the interpolated inputs); the
+filter takes no measurement that depends on a gapped sample.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicSpline
+
+from carfuse.fusion.errors import FusionInputError
+from carfuse.model.vehicle import VehicleParams, kinematic_factors, pose_rates
+
+__all__ = [
+    "NAV_SIGNALS",
+    "NavSolution",
+    "signal_arrays",
+    "align_signals",
+    "cumulative_integral",
+    "dead_reckon_odometry",
+    "mechanise_accelerometer",
+    "compass_heading",
+    "navigate",
+    "wrap_angle",
+]
+
+#: Sensor signals the navigation needs.
+NAV_SIGNALS = ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
+_METHODS = ("spline", "trapezoid", "euler")
+
+
+def wrap_angle(a):
+    """Wrap an angle [rad] to [−π, π)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def signal_arrays(signals: Mapping[str, pd.DataFrame], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``t`` and ``value`` of one signal as float arrays (validates the signal).
+
+    Raises
+    ------
+    FusionInputError
+        If the signal is missing, lacks ``t``/``value``, or ``t`` is not finite and
+        strictly increasing.
+    """
+    if name not in signals:
+        raise FusionInputError(
+            f"signals: '{name}' is required by the fusion; got {sorted(signals)}"
+        )
+    s = signals[name]
+    try:
+        t = np.asarray(s["t"], dtype=float).reshape(-1)
+        v = np.asarray(s["value"], dtype=float).reshape(-1)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FusionInputError(
+            f"signal '{name}': needs numeric columns 't' and 'value' ({exc})"
+        ) from exc
+    if t.size != v.size:
+        raise FusionInputError(f"signal '{name}': t has {t.size} samples, value {v.size}")
+    if t.size < 2:
+        raise FusionInputError(f"signal '{name}': needs at least 2 samples, got {t.size}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise FusionInputError(f"signal '{name}': 't' must be finite and strictly increasing")
+    return t, v
+
+
+def _to_grid(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, name: str):
+    ok = np.isfinite(vs)
+    if ok.sum() < 2:
+        raise FusionInputError(f"signal '{name}': fewer than 2 finite samples")
+    same = ts.size == grid.size and np.array_equal(ts, grid)
+    if same:
+        vals = vs.copy()
+        gap = ~ok
+        if gap.any():
+            vals[gap] = np.interp(grid[gap], ts[ok], vs[ok])
+        return vals, gap
+    vals = np.interp(grid, ts[ok], vs[ok])
+    idx = np.clip(np.searchsorted(ts, grid), 1, ts.size - 1)
+    left_closer = (grid - ts[idx - 1]) <= (ts[idx] - grid)
+    nearest = np.where(left_closer, idx - 1, idx)
+    half = 0.5 * float(np.median(np.diff(ts)))
+    gap = (~ok[nearest]) | (np.abs(ts[nearest] - grid) > half * (1 + 1e-9))
+    return vals, gap
+
+
+def align_signals(
+    signals: Mapping[str, pd.DataFrame],
+    names: tuple[str, ...] = NAV_SIGNALS,
+    grid_signal: str = "tachometer",
+    unwrap: tuple[str, ...] = ("compass",),
+) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Put signals on the time grid of ``grid_signal``.
+
+    Parameters
+    ----------
+    signals : mapping of DataFrame
+        Contracts signals (columns ``t``, ``value``).
+    names : tuple of str
+        Signals to align.
+    grid_signal : str
+        The signal whose sample times form the grid.
+    unwrap : tuple of str
+        Angle signals unwrapped before interpolation.
+
+    Returns
+    -------
+    t : ndarray, shape (N,)
+        Grid [s].
+    values : dict of ndarray, shape (N,)
+        Aligned values (gaps filled by linear interpolation).
+    gaps : dict of ndarray of bool, shape (N,)
+        True where the signal had no valid sample near the grid point.
+    """
+    grid, _ = signal_arrays(signals, grid_signal)
+    values, gaps = {}, {}
+    for n in names:
+        ts, vs = signal_arrays(signals, n)
+        if n in unwrap:
+            ok = np.isfinite(vs)
+            vs = vs.copy()
+            vs[ok] = np.unwrap(vs[ok])
+        values[n], gaps[n] = _to_grid(ts, vs, grid, n)
+    return grid, values, gaps
+
+
+def _fine_grid(t: np.ndarray, n_sub: int) -> np.ndarray:
+    frac = np.arange(n_sub) / n_sub
+    tf = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).reshape(-1)
+    return np.append(tf, t[-1])
+
+
+def cumulative_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Cumulative integral of samples ``f(t)`` by the not-a-knot cubic spline through them.
+
+    Returns an array of the same shape as ``t``, starting at 0. Fourth-order accurate
+    for smooth ``f``.
+    """
+    if t.size < 4:
+        return np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (f[1:] + f[:-1]))])
+    return CubicSpline(t, f).antiderivative()(t) - 0.0
+
+
+def _check_method(method: str, n_sub: int) -> None:
+    if method not in _METHODS:
+        raise FusionInputError(f"navigation method must be one of {_METHODS}, got {method!r}")
+    if int(n_sub) < 1:
+        raise FusionInputError(f"navigation n_sub must be >= 1, got {n_sub!r}")
+
+
+def _interp_inputs(t, arrays, n_sub):
+    tf = _fine_grid(t, n_sub)
+    if t.size < 4:
+        return tf, [np.interp(tf, t, a) for a in arrays]
+    return tf, [CubicSpline(t, a)(tf) for a in arrays]
+
+
+def dead_reckon_odometry(
+    t,
+    omega,
+    delta,
+    vehicle: VehicleParams,
+    pose0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    method: str = "spline",
+    n_sub: int = 8,
+    omega_interp: str = "spline",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Odometry dead reckoning (1)–(3) from tachometer ω [rad/s] and potentiometer δ [rad].
+
+    Parameters
+    ----------
+    t, omega, delta : array_like, shape (N,)
+    vehicle : VehicleParams
+    pose0 : (X₀ [m], Y₀ [m], θ₀ [rad])
+    method : {"spline", "trapezoid", "euler"}
+    n_sub : int
+        Sub-steps per sample interval for ``spline``.
+    omega_interp : {"spline", "linear"}
+        Interpolation of the tachometer between its samples for ``spline`` (δ is always
+        spline-interpolated). ``linear`` makes the tachometer's error enter exactly as
+        the AR(1)-between-samples model of :func:`carfuse.fusion.cdkf.run_cdkf`
+        (``odometry_model="ar1_linear"``) assumes; a spline through the rough AR(1)
+        samples integrates them with weights that depend on all samples, which no
+        causal error model reproduces. The price on the true ω is an O(T²) error that
+        does not accumulate (∫(ω − ω_lin) = −T²/12 [ω'] + O(T⁴)).
+
+    Returns
+    -------
+    X_o, Y_o, θ_o : ndarray, shape (N,)
+    """
+    _check_method(method, n_sub)
+    if omega_interp not in ("spline", "linear"):
+        raise FusionInputError(
+            f"navigation omega_interp must be 'spline' or 'linear', got {omega_interp!r}"
+        )
+    t = np.asarray(t, float)
+    w = np.asarray(omega, float)
+    d = np.asarray(delta, float)
+    x0, y0, th0 = (float(v) for v in pose0)
+    if method == "spline":
+        tf, (wf, df) = _interp_inputs(t, (w, d), n_sub)
+        if omega_interp == "linear":
+            wf = np.interp(tf, t, w)
+        _, _, hf, *_ = kinematic_factors(vehicle, df)
+        thf = th0 + cumulative_integral(tf, vehicle.r * wf * hf)  # (3)
+        xd, yd, _ = pose_rates(vehicle, thf, df, wf)  # (1)–(2)
+        xf = x0 + cumulative_integral(tf, xd)
+        yf = y0 + cumulative_integral(tf, yd)
+        sl = slice(None, None, n_sub)
+        return xf[sl], yf[sl], thf[sl]
+    dt = np.diff(t)
+    _, _, h, *_ = kinematic_factors(vehicle, d)
+    thd = vehicle.r * w * h  # (3)
+    if method == "euler":
+        th = th0 + np.concatenate([[0.0], np.cumsum(dt * thd[:-1])])
+        xd, yd, _ = pose_rates(vehicle, th, d, w)
+        x = x0 + np.concatenate([[0.0], np.cumsum(dt * xd[:-1])])
+        y = y0 + np.concatenate([[0.0], np.cumsum(dt * yd[:-1])])
+        return x, y, th
+    th = th0 + np.concatenate([[0.0], np.cumsum(0.5 * dt * (thd[1:] + thd[:-1]))])
+    xd, yd, _ = pose_rates(vehicle, th, d, w)
+    x = x0 + np.concatenate([[0.0], np.cumsum(0.5 * dt * (xd[1:] + xd[:-1]))])
+    y = y0 + np.concatenate([[0.0], np.cumsum(0.5 * dt * (yd[1:] + yd[:-1]))])
+    return x, y, th
+
+
+def mechanise_accelerometer(
+    t,
+    ax,
+    ay,
+    theta,
+    pos0: tuple[float, float] = (0.0, 0.0),
+    vel0: tuple[float, float] = (0.0, 0.0),
+    method: str = "spline",
+    n_sub: int = 8,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Accelerometer mechanisation (21), (30)–(31) with a given heading.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    ax, ay : array_like, shape (N,)
+        Body-frame specific force (pre-filtered) [m/s²].
+    theta : array_like, shape (N,)
+        Heading used for the rotation (the compass's, unwrapped) [rad].
+    pos0, vel0 : initial navigation-frame position [m] and velocity [m/s].
+    method, n_sub : see :func:`dead_reckon_odometry`.
+
+    Returns
+    -------
+    X_a, Y_a, V_xa, V_ya : ndarray, shape (N,)
+    """
+    _check_method(method, n_sub)
+    t = np.asarray(t, float)
+    arrays = [np.asarray(a, float) for a in (ax, ay, theta)]
+    if method == "spline":
+        tf, (axf, ayf, thf) = _interp_inputs(t, arrays, n_sub)
+    else:
+        tf, (axf, ayf, thf) = t, arrays
+    c, s = np.cos(thf), np.sin(thf)
+    anx = c * axf - s * ayf  # (21)
+    any_ = s * axf + c * ayf
+    if method == "spline":
+        vx = vel0[0] + cumulative_integral(tf, anx)
+        vy = vel0[1] + cumulative_integral(tf, any_)
+        xf = pos0[0] + cumulative_integral(tf, vx)
+        yf = pos0[1] + cumulative_integral(tf, vy)
+        sl = slice(None, None, n_sub)
+        return xf[sl], yf[sl], vx[sl], vy[sl]
+    dt = np.diff(tf)
+    if method == "euler":
+        vx = vel0[0] + np.concatenate([[0.0], np.cumsum(dt * anx[:-1])])
+        vy = vel0[1] + np.concatenate([[0.0], np.cumsum(dt * any_[:-1])])
+        x = pos0[0] + np.concatenate([[0.0], np.cumsum(dt * vx[:-1])])
+        y = pos0[1] + np.concatenate([[0.0], np.cumsum(dt * vy[:-1])])
+        return x, y, vx, vy
+
+    def trap(f, f0):
+        return f0 + np.concatenate([[0.0], np.cumsum(0.5 * dt * (f[1:] + f[:-1]))])
+
+    vx, vy = trap(anx, vel0[0]), trap(any_, vel0[1])
+    return trap(vx, pos0[0]), trap(vy, pos0[1]), vx, vy
+
+
+def compass_heading(compass) -> np.ndarray:
+    """Compass heading, unwrapped [rad]."""
+    return np.unwrap(np.asarray(compass, dtype=float))
+
+
+@dataclass
+class NavSolution:
+    """The three single-sensor navigation solutions on a common grid (all shape (N,)).
+
+    Attributes
+    ----------
+    t : time grid [s]
+    omega_m, delta_m : tachometer [rad/s], potentiometer [rad]
+    ax_m, ay_m : (pre-filtered) accelerometer, body axes [m/s²]
+    theta_c : compass heading, unwrapped [rad]
+    x_o, y_o, theta_o : odometry pose [m, m, rad]
+    x_a, y_a, vx_a, vy_a : accelerometer position [m] and velocity [m/s]
+    gaps : signal name → bool mask of gapped samples
+    meas_gap : bool mask (N, 3) of the measurements y₁, y₂, y₃ that are unavailable
+    """
+
+    t: np.ndarray
+    omega_m: np.ndarray
+    delta_m: np.ndarray
+    ax_m: np.ndarray
+    ay_m: np.ndarray
+    theta_c: np.ndarray
+    x_o: np.ndarray
+    y_o: np.ndarray
+    theta_o: np.ndarray
+    x_a: np.ndarray
+    y_a: np.ndarray
+    vx_a: np.ndarray
+    vy_a: np.ndarray
+    gaps: dict[str, np.ndarray] = field(default_factory=dict)
+    meas_gap: np.ndarray | None = None
+
+    def measurements(self) -> np.ndarray:
+        """y = [X_o − X_a, Y_o − Y_a, θ_o − θ_c] (46)–(48), shape (N, 3), NaN at gaps."""
+        y = np.column_stack(
+            [self.x_o - self.x_a, self.y_o - self.y_a, wrap_angle(self.theta_o - self.theta_c)]
+        )
+        if self.meas_gap is not None:
+            y[self.meas_gap] = np.nan
+        return y
+
+
+def navigate(
+    signals: Mapping[str, pd.DataFrame],
+    vehicle: VehicleParams,
+    pose0: tuple[float, float, float] | None = None,
+    vel0: tuple[float, float] | None = None,
+    prefilter: Callable | None = None,
+    method: str = "spline",
+    n_sub: int = 8,
+    grid_signal: str = "tachometer",
+    omega_interp: str = "spline",
+) -> NavSolution:
+    """Run the three single-sensor navigations on a log.
+
+    Parameters
+    ----------
+    signals : mapping of DataFrame
+        Needs ``accel_x``, ``accel_y``, ``tachometer``, ``potentiometer``, ``compass``.
+    vehicle : VehicleParams
+    pose0 : (X₀, Y₀, θ₀), optional
+        Initial pose of both position sources; default ``(0, 0, compass[0])``.
+    vel0 : (V_x0, V_y0), optional
+        Initial navigation-frame velocity of the mechanisation; default (0, 0) (start
+        at rest).
+    prefilter : callable, optional
+        ``prefilter(t, ax, ay) -> (ax_f, ay_f)`` applied before the mechanisation
+        (SPEC §5); ``None`` integrates the raw accelerometer.
+    method, n_sub : integration (see the module docstring).
+    grid_signal : str
+        The signal whose sample times form the grid.
+    omega_interp : {"spline", "linear"}
+        Tachometer interpolation of the odometry (:func:`dead_reckon_odometry`).
+    """
+    t, v, gaps = align_signals(signals, NAV_SIGNALS, grid_signal)
+    theta_c = v["compass"]
+    if pose0 is None:
+        pose0 = (0.0, 0.0, float(theta_c[0]))
+    if vel0 is None:
+        vel0 = (0.0, 0.0)
+    ax, ay = v["accel_x"], v["accel_y"]
+    if prefilter is not None:
+        ax, ay = prefilter(t, ax, ay)
+        ax, ay = np.asarray(ax, float), np.asarray(ay, float)
+        if ax.shape != t.shape or ay.shape != t.shape:
+            raise FusionInputError(
+                f"prefilter returned shapes {ax.shape}, {ay.shape}; expected {t.shape}"
+            )
+    # keep the compass and the odometry on the same 2π branch as pose0's heading
+    theta_c = theta_c - 2 * np.pi * np.round((theta_c[0] - pose0[2]) / (2 * np.pi))
+    x_o, y_o, th_o = dead_reckon_odometry(
+        t, v["tachometer"], v["potentiometer"], vehicle, pose0, method, n_sub, omega_interp
+    )
+    x_a, y_a, vx_a, vy_a = mechanise_accelerometer(
+        t, ax, ay, theta_c, pose0[:2], vel0, method, n_sub
+    )
+    g = {k: gaps[k] for k in NAV_SIGNALS}
+    odo_gap = g["tachometer"] | g["potentiometer"]
+    acc_gap = g["accel_x"] | g["accel_y"] | g["compass"]
+    mg = np.column_stack([odo_gap | acc_gap, odo_gap | acc_gap, odo_gap | g["compass"]])
+    return NavSolution(
+        t=t,
+        omega_m=v["tachometer"],
+        delta_m=v["potentiometer"],
+        ax_m=ax,
+        ay_m=ay,
+        theta_c=theta_c,
+        x_o=x_o,
+        y_o=y_o,
+        theta_o=th_o,
+        x_a=x_a,
+        y_a=y_a,
+        vx_a=vx_a,
+        vy_a=vy_a,
+        gaps=g,
+        meas_gap=mg,
+    )

@@ -1,0 +1,381 @@
+r"""Observability of the time-varying error model (51)–(53) and its Kalman decomposition (54)–(63).
+
+Two independent computations along a trajectory:
+
+**Recursion** (51)–(53): :math:`Q_o^T(t) = [q_0, …, q_{p-1}]`, :math:`q_0 = C^T`,
+:math:`q_{k+1} = A^T(t) q_k + \dot q_k`, with :math:`\dot q_k` by second-order finite
+differences along the sampled trajectory (``numpy.gradient``). Each block
+:math:`q_k^T` is normalised to unit Frobenius norm before the SVD (the blocks grow like
+:math:`(1/T)^k` through the differences; normalising a row block does not change the
+null space) and the columns are scaled by the state scale ``D``.
+
+**Windowed discrete Gramian**: :math:`W(t_j) = \sum_{k=j}^{j+w} Φ_{k,j}^T C^T R^{-1} C Φ_{k,j}`
+with the filter's own transition matrices :math:`Φ_{k,j} = F_{k-1}\cdots F_j`, in the
+scaled coordinates :math:`D W D`.
+
+In both, the rank is the number of singular values above ``rel_tol`` times the
+largest; the null space is spanned by the right singular vectors of the others
+(mapped back to unscaled coordinates and orthonormalised), and its time dependence is
+the largest principal angle between the null spaces at different instants.
+
+Structural fact (checked by the tests): column 0 and column 4 of A are zero and
+C e₀ = −C e₄, so :math:`e(δX_o) + e(δX_a)` (and likewise :math:`e(δY_o) + e(δY_a)`) lies
+in the null space of every :math:`q_k^T`: a position error common to both sources is
+unobservable, whatever the trajectory.
+
+Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
+:math:`O` of its orthogonal complement, :math:`T = [O, N]`, :math:`Z = T^{-1} δX` and
+:math:`\bar A = T^{-1} A T - T^{-1}\dot T = [[A_1, 0], [A_2, A_3]]`, :math:`\bar C = C T = [C_1, 0]`
+(62)–(63). When the null space is constant, :math:`\dot T = 0`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import subspace_angles
+
+from carfuse.fusion.error_model import N_STATES, STATE_NAMES
+from carfuse.fusion.errors import FusionInputError
+
+__all__ = [
+    "observability_matrix",
+    "windowed_gramians",
+    "rank_and_nullspace",
+    "describe_vector",
+    "spec_null_space",
+    "decomposition_basis",
+    "transformed_system",
+    "analyse_observability",
+]
+
+
+def observability_matrix(t, A_seq, C, n_blocks: int | None = None) -> np.ndarray:
+    """Time-varying observability matrix (51)–(53) along a sampled trajectory.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    A_seq : array_like, shape (N, n, n)
+        A(t_k).
+    C : array_like, shape (m, n)
+    n_blocks : int, optional
+        Number of blocks p (default n).
+
+    Returns
+    -------
+    ndarray, shape (N, p, m, n)
+        ``Qo[k, j] = q_jᵀ(t_k)`` (unnormalised).
+    """
+    t = np.asarray(t, float)
+    A_seq = np.asarray(A_seq, float)
+    C = np.asarray(C, float)
+    N, n, _ = A_seq.shape
+    p = n if n_blocks is None else int(n_blocks)
+    if t.size != N or N < 3:
+        raise FusionInputError("observability_matrix: need N >= 3 samples with t of length N")
+    q = np.broadcast_to(C.T, (N, n, C.shape[0])).copy()  # q₀ = Cᵀ  (52)
+    out = np.empty((N, p, C.shape[0], n))
+    out[:, 0] = np.transpose(q, (0, 2, 1))
+    AT = np.transpose(A_seq, (0, 2, 1))
+    for j in range(1, p):
+        qdot = np.gradient(q, t, axis=0, edge_order=2)
+        q = AT @ q + qdot  # (53) q_{k+1} = Aᵀ q_k + q̇_k
+        out[:, j] = np.transpose(q, (0, 2, 1))
+    return out
+
+
+def windowed_gramians(
+    F_seq, C, r_diag, window: int, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete observability Gramians over windows of ``window`` samples.
+
+    Parameters
+    ----------
+    F_seq : array_like, shape (N−1, n, n)
+        Transition matrices F_k (t_k → t_{k+1}).
+    C : array_like, shape (m, n)
+    r_diag : array_like, shape (m,)
+        Measurement noise variances (weights R⁻¹).
+    window : int
+        Samples per window (≥ 2).
+    stride : int
+        Step between window starts.
+
+    Returns
+    -------
+    starts : ndarray of int, shape (K,)
+        Index of each window's first sample.
+    W : ndarray, shape (K, n, n)
+    """
+    F_seq = np.asarray(F_seq, float)
+    C = np.asarray(C, float)
+    Ri = 1.0 / np.asarray(r_diag, float)
+    n = F_seq.shape[1]
+    N = F_seq.shape[0] + 1
+    if window < 2 or window > N:
+        raise FusionInputError(f"windowed_gramians: window must be in [2, {N}], got {window}")
+    CtRC = C.T @ (Ri[:, None] * C)
+    starts = np.arange(0, N - window + 1, max(1, int(stride)))
+    W = np.zeros((starts.size, n, n))
+    for i, s in enumerate(starts):
+        Phi = np.eye(n)
+        Wi = CtRC.copy()
+        for k in range(s, s + window - 1):
+            Phi = F_seq[k] @ Phi
+            Wi += Phi.T @ CtRC @ Phi
+        W[i] = 0.5 * (Wi + Wi.T)
+    return starts, W
+
+
+def rank_and_nullspace(M, scale=None, rel_tol: float = 1e-9, gram: bool = False):
+    """Rank, singular values and null space of an observability matrix or Gramian.
+
+    Parameters
+    ----------
+    M : array_like, shape (r, n) or (n, n)
+        The matrix (rows: observations) or, with ``gram=True``, a Gramian.
+    scale : array_like, shape (n,), optional
+        State scale D (typical error magnitudes); columns are multiplied by it.
+    rel_tol : float
+        A singular value counts when above ``rel_tol`` × the largest (for a Gramian
+        the test is on the square roots of its eigenvalues).
+    gram : bool
+
+    Returns
+    -------
+    rank : int
+    sv : ndarray, shape (n,)
+        Singular values, descending (square roots of the eigenvalues for a Gramian).
+    null : ndarray, shape (n, n − rank)
+        Orthonormal basis of the null space in unscaled coordinates.
+    """
+    M = np.asarray(M, float)
+    n = M.shape[1]
+    D = np.ones(n) if scale is None else np.asarray(scale, float)
+    if gram:
+        Ms = D[:, None] * M * D[None, :]
+        w, V = np.linalg.eigh(0.5 * (Ms + Ms.T))
+        order = np.argsort(w)[::-1]
+        sv = np.sqrt(np.clip(w[order], 0.0, None))
+        V = V[:, order]
+    else:
+        Ms = M * D[None, :]
+        _, sv, Vt = np.linalg.svd(Ms)
+        sv = np.concatenate([sv, np.zeros(n - sv.size)]) if sv.size < n else sv
+        V = Vt.T
+    rank = int(np.sum(sv > rel_tol * sv[0])) if sv[0] > 0 else 0
+    null_s = V[:, rank:]
+    if null_s.shape[1] == 0:
+        return rank, sv, np.zeros((n, 0))
+    # a null vector v of M D maps to D v in the original coordinates
+    Q, _ = np.linalg.qr(D[:, None] * null_s)
+    return rank, sv, Q
+
+
+def describe_vector(v, names=STATE_NAMES, tol: float = 1e-6) -> str:
+    """A readable form of a direction, e.g. ``"0.707 e(dX_o) + 0.707 e(dX_a)"``."""
+    v = np.asarray(v, float)
+    k = int(np.argmax(np.abs(v)))
+    v = v * np.sign(v[k])
+    parts = [f"{c:+.3f} e({nm})" for c, nm in zip(v, names, strict=True) if abs(c) > tol]
+    return " ".join(parts).lstrip("+")
+
+
+def spec_null_space() -> np.ndarray:
+    """SPEC §8's claimed null space: span{e(δX_o)+e(δX_a), e(δY_o)+e(δY_a)}, shape (11, 2)."""
+    N = np.zeros((N_STATES, 2))
+    N[[0, 4], 0] = 1 / np.sqrt(2)
+    N[[1, 5], 1] = 1 / np.sqrt(2)
+    return N
+
+
+def decomposition_basis(null_basis) -> np.ndarray:
+    """Orthogonal T = [O, N] (54)–(61) from an orthonormal null-space basis N.
+
+    O is built by Gram–Schmidt on the unit vectors e₀, e₁, … projected on the
+    complement of N, taking at each step the one with the largest remaining norm, so
+    that it stays as close to the natural error coordinates as possible (for the
+    SPEC §8 null space: (e(δX_o) − e(δX_a))/√2, (e(δY_o) − e(δY_a))/√2 and the other
+    unit vectors).
+
+    Returns
+    -------
+    T : ndarray, shape (n, n), orthogonal; the last ``N.shape[1]`` columns are N.
+    """
+    Nb = np.asarray(null_basis, float)
+    n, u = Nb.shape
+    basis = [Nb[:, j] for j in range(u)]
+    obs = []
+    cand = list(range(n))
+    while len(obs) < n - u:
+        best, best_norm, best_vec = None, -1.0, None
+        for i in cand:
+            v = np.zeros(n)
+            v[i] = 1.0
+            for b in basis + obs:
+                v -= (b @ v) * b
+            nv = np.linalg.norm(v)
+            if nv > best_norm + 1e-12:
+                best, best_norm, best_vec = i, nv, v
+        if best_norm < 1e-9:
+            raise FusionInputError("decomposition_basis: the null-space basis is degenerate")
+        cand.remove(best)
+        vec = best_vec / best_norm
+        vec[np.abs(vec) < 1e-15] = 0.0
+        obs.append(vec)
+    # keep O in state order (by the index of each vector's largest entry) for readability
+    obs.sort(key=lambda v: int(np.argmax(np.abs(v) > 1e-9)))
+    return np.column_stack(obs + basis)
+
+
+def transformed_system(t, T_seq, A_seq, C):
+    """Ā = T⁻¹ A T − T⁻¹ Ṫ and C̄ = C T (62)–(63) along a trajectory.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    T_seq : array_like, shape (n, n) (constant) or (N, n, n)
+        T(t), invertible; Ṫ by finite differences when it varies.
+    A_seq : array_like, shape (N, n, n)
+    C : array_like, shape (m, n)
+
+    Returns
+    -------
+    Abar : ndarray, shape (N, n, n)
+    Cbar : ndarray, shape (N, m, n) or (m, n) for constant T
+    """
+    A_seq = np.asarray(A_seq, float)
+    T_seq = np.asarray(T_seq, float)
+    C = np.asarray(C, float)
+    if T_seq.ndim == 2:
+        Ti = np.linalg.inv(T_seq)
+        return Ti @ A_seq @ T_seq, C @ T_seq
+    Ti = np.linalg.inv(T_seq)
+    Tdot = np.gradient(T_seq, np.asarray(t, float), axis=0, edge_order=2)
+    return Ti @ A_seq @ T_seq - Ti @ Tdot, C @ T_seq
+
+
+def analyse_observability(
+    t,
+    A_seq,
+    C,
+    F_seq=None,
+    r_diag=None,
+    scale=None,
+    n_blocks: int | None = None,
+    rel_tol_recursion: float = 1e-8,
+    rel_tol_gramian: float = 1e-7,
+    window: int = 50,
+    stride: int = 10,
+) -> dict:
+    """Rank, singular values and unobservable directions of the error model along a run.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    A_seq : array_like, shape (N, n, n)
+    C : array_like, shape (m, n)
+    F_seq : array_like, shape (N−1, n, n), optional
+        The filter's transition matrices; enables the windowed Gramian.
+    r_diag : array_like, shape (m,), optional
+        Measurement variances for the Gramian's weights (default ones).
+    scale : array_like, shape (n,), optional
+        State scale D (typical error magnitudes, the units of the singular values).
+    n_blocks : int, optional
+        Blocks of the recursion (default n).
+    rel_tol_recursion, rel_tol_gramian : float
+        Relative rank tolerances (on singular values; for the Gramian on the square
+        roots of its eigenvalues).
+    window, stride : int
+        Gramian window length and spacing [samples].
+
+    Returns
+    -------
+    dict
+        JSON-able report: ``recursion`` and ``gramian`` sections (rank min/max, the
+        median singular values, the null space basis at the first instant and its
+        readable form, the largest principal angle between null spaces over time and
+        the one to SPEC §8's span) and ``structural_null_space_ok``.
+    """
+    t = np.asarray(t, float)
+    A_seq = np.asarray(A_seq, float)
+    C = np.asarray(C, float)
+    n = A_seq.shape[1]
+    spec = spec_null_space() if n == N_STATES else None
+    rep: dict = {
+        "n_states": int(n),
+        "state_names": list(STATE_NAMES[:n]) if n == N_STATES else None,
+    }
+
+    def summarise(ranks, svs, nulls, tol, extra):
+        ranks = np.asarray(ranks)
+        sec = {
+            "rel_tol": tol,
+            "rank_min": int(ranks.min()),
+            "rank_max": int(ranks.max()),
+            "rank_mode": int(np.bincount(ranks).argmax()),
+            "fraction_rank_mode": float(np.mean(ranks == np.bincount(ranks).argmax())),
+            "singular_values_median": np.median(np.asarray(svs), axis=0).tolist(),
+            "singular_values_min": np.min(np.asarray(svs), axis=0).tolist(),
+            **extra,
+        }
+        dims = {nb.shape[1] for nb in nulls}
+        if len(dims) == 1 and dims.pop() > 0:
+            ref = nulls[0]
+            sec["null_space_basis"] = ref.T.tolist()
+            sec["null_space_readable"] = (
+                [describe_vector(v) for v in ref.T] if n == N_STATES else None
+            )
+            sec["null_space_max_angle_over_time_rad"] = float(
+                max(np.max(subspace_angles(ref, nb)) for nb in nulls)
+            )
+            if spec is not None and ref.shape[1] == spec.shape[1]:
+                sec["null_space_angle_to_spec_rad"] = float(
+                    max(np.max(subspace_angles(spec, nb)) for nb in nulls)
+                )
+        return sec
+
+    Qo = observability_matrix(t, A_seq, C, n_blocks)
+    # normalise each block: growth through the finite differences is not information
+    norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
+    Qn = Qo / np.where(norms > 0, norms, 1.0)
+    Qn = Qn.reshape(Qn.shape[0], -1, n)
+    # the ends of np.gradient are one-sided; skip the p outermost samples each side
+    p = Qo.shape[1]
+    idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
+    ranks, svs, nulls = [], [], []
+    for k in idx:
+        r, sv, nb = rank_and_nullspace(Qn[k], scale, rel_tol_recursion)
+        ranks.append(r)
+        svs.append(sv)
+        nulls.append(nb)
+    rep["recursion"] = summarise(
+        ranks, svs, nulls, rel_tol_recursion, {"n_blocks": int(p), "n_instants": int(idx.size)}
+    )
+    if F_seq is not None:
+        rd = np.ones(C.shape[0]) if r_diag is None else np.asarray(r_diag, float)
+        w = int(min(window, t.size))
+        starts, W = windowed_gramians(F_seq, C, rd, w, stride)
+        ranks, svs, nulls = [], [], []
+        for Wi in W:
+            r, sv, nb = rank_and_nullspace(Wi, scale, rel_tol_gramian, gram=True)
+            ranks.append(r)
+            svs.append(sv)
+            nulls.append(nb)
+        rep["gramian"] = summarise(
+            ranks,
+            svs,
+            nulls,
+            rel_tol_gramian,
+            {
+                "window_samples": w,
+                "window_s": float(t[w - 1] - t[0]),
+                "n_windows": int(starts.size),
+            },
+        )
+    if spec is not None:
+        # exact structural check: A spec = 0 and C spec = 0 at every instant
+        rep["structural_null_space_ok"] = bool(
+            np.max(np.abs(A_seq @ spec)) == 0.0 and np.max(np.abs(C @ spec)) == 0.0
+        )
+    return rep

@@ -1,0 +1,1576 @@
+r"""Identification of the vehicle's dynamic parameters ρ of (9) and the Stribeck shapes.
+
+Model: :mod:`carfuse.model.vehicle` (``τ = Y(δ, δ̇, δ̈, ω₁, ω̇₁) ρ`` (9), with the drive
+row (7) and the steering row (8); the Stribeck velocities ``V_s`` and exponents ``α``
+enter nonlinearly, the smooth-sign widths ``ε`` are known).
+
+Pipeline (:func:`identify_vehicle`)
+-----------------------------------
+1. **Alignment.** Each log (the contracts' signal dict) is put on one uniform grid:
+   the potentiometer's median interval unless ``settings.dt`` is given, over the span
+   common to ``potentiometer``, ``tachometer``, ``drive_current``, ``steer_current``;
+   signals on another time base are linearly interpolated; a signal sampled more
+   coarsely than the grid, with gaps, non-increasing or non-finite times, or with
+   ``t`` and ``value`` of different lengths is refused with a :class:`VehicleIdError`
+   naming it.
+2. **State reconstruction** (:mod:`carfuse.ident.differentiate`): Savitzky–Golay
+   (zero phase) ``δ̂, δ̂̇, δ̂̈`` from the potentiometer and ``ω̂₁, ω̂̇₁`` from the tachometer.
+3. **Torques**: ``τ_d = n_d K_{m,d} I_d`` and ``τ_s = n_s K_{m,s} I_s`` from the motor-ID
+   models (``gear_ratio``, ``K_m``).
+4. **Filtered regressor.** Both sides of each row of (9) are filtered with the same
+   zero-phase Gaussian kernel ``f`` (std ``σ_F`` per row). Every inertial column is
+   rewritten so that the derivative falls on the kernel, which makes the filtered
+   equation exact without pointwise second derivatives of noisy signals:
+
+   .. math::
+
+       f * [m\,r^2(G ω̇_1 + \tfrac12 G' δ̇ ω_1)] = m\,r^2\,[f' * (G ω_1) - f * (\tfrac12 G' δ̇ ω_1)],
+       \qquad G = g_1^2 + g_2^2,
+
+   likewise for ``I_z`` (``G → h²``), ``J_d``: ``f' * ω₁``, ``J_s``: ``f'' * δ``,
+   ``k_c``: ``f * δ``; the friction, drag and self-aligning columns are ``f`` applied to
+   the model's basis functions (:func:`carfuse.model.vehicle.stribeck_basis`) evaluated
+   at the reconstructed states. Why: a Savitzky–Golay second derivative of a 100 Hz
+   potentiometer smears the steering transients (a 26 ms mode) and biases ``J_s`` by
+   percents even without noise; filtering both sides identically removes that bias
+   (``tests/test_ident_vehicle.py`` checks the rewritten columns against
+   :func:`carfuse.model.vehicle.regressor`).
+5. **Weighted least squares** per row type (drive rows and steering rows have disjoint
+   parameters, different units and noise): the weights are the inverse of a
+   variance function of the row's (filtered) speed, estimated from the residuals in
+   quantile bins and iterated (IRLS). Rows near zero speed, where the friction
+   basis is most sensitive to velocity noise, get the weight their scatter earns.
+6. **Stribeck shapes** by variable projection: for each side, ``(V_s, α)`` minimise
+   the weighted residual with ρ solved inside — a bounded grid search followed by
+   :func:`scipy.optimize.least_squares` (``trf``) from the best grid point.
+7. **Uncertainty.** The covariance of ``[ρ, V_{s,d}, α_d, V_{s,s}, α_s]`` is the
+   sandwich ``B⁻¹ S B⁻¹`` with the Gauss–Newton Jacobian (shape derivatives by central
+   differences) and a Newey–West (Bartlett) ``S``: the filtered residuals are
+   autocorrelated, and the classical ``σ² (JᵀWJ)⁻¹`` would understate the errors.
+8. **Identifiability.** (a) *Numerical*: singular values of the **column-scaled**
+   (unit-norm columns) weighted regressor (13 columns of ρ at the fitted shapes,
+   each row type divided by its residual rms); a direction with
+   ``s_i < sv_rtol · s_max`` (default ``1e-6``) is not identified at all, and
+   ``condition_number = s_max / s_min`` of that matrix. (b) *Excitation against
+   sensor noise*: for each parameter, the part of its column that the other columns
+   do not explain is compared with the change of that part under another draw of
+   the sensor noise (Monte Carlo at the estimated or given noise levels); a ratio
+   below ``excitation_min_ratio`` (default 10) means the parameter would be fitted to
+   noise — the case of a straight-line log, whose potentiometer carries noise only:
+   its columns are not zero, only meaningless. (c) *Statistical*: a parameter is
+   identified when its relative standard error is at most ``rse_max`` (default
+   ``0.05 / 3``: its 3σ interval within ±5 %); the eigen-decomposition of the
+   relative covariance ``D⁻¹ C D⁻¹`` (``D = diag|θ̂|``; eigenvalue = squared relative
+   standard error of the combination) names the poorly and the well determined
+   combinations. (a) or (b) failing for a required parameter (default: all of ρ)
+   raises :class:`IdentifiabilityError` naming the parameters and the condition
+   number; (c) and shapes stuck at a search bound give an
+   :class:`IdentifiabilityWarning` and ``identified: false`` in the result.
+
+The result is a JSON-ready dict (:func:`identify_vehicle`); :func:`vehicle_params_from_result`
+loads it back into :class:`~carfuse.model.vehicle.VehicleParams`;
+:func:`validate_resimulation` re-simulates a held-out log through a ``simulate_fn``
+callback (the simulator's ``carfuse.sim.resimulate``) and scores ``ω₁`` and ``δ`` by
+fit % NRMSE; :func:`vehicle_id_metrics` gives the ``vehicle_id.*`` metrics.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from carfuse.ident.differentiate import (
+    filter_same,
+    gaussian_kernels,
+    savgol_derivatives,
+    select_savgol_window,
+    white_noise_std,
+    window_samples,
+)
+from carfuse.model.vehicle import (
+    RHO_NAMES,
+    RHO_UNITS,
+    VehicleParams,
+    kinematic_factors,
+    regressor,
+    stribeck_basis,
+)
+
+__all__ = [
+    "VehicleIdError",
+    "IdentifiabilityError",
+    "IdentifiabilityWarning",
+    "VehicleIdSettings",
+    "REQUIRED_SIGNALS",
+    "SHAPE_NAMES",
+    "SHAPE_UNITS",
+    "DRIVE_PARAMS",
+    "STEER_PARAMS",
+    "align_log",
+    "prepare_log",
+    "PreparedLog",
+    "filtered_rows",
+    "identify_vehicle",
+    "vehicle_params_from_result",
+    "predict_torques",
+    "fit_percent",
+    "validate_resimulation",
+    "vehicle_id_metrics",
+]
+
+#: Signals every identification log must carry (docs/contracts.md names).
+REQUIRED_SIGNALS: tuple[str, ...] = (
+    "potentiometer",
+    "tachometer",
+    "drive_current",
+    "steer_current",
+)
+#: The nonlinear friction-shape parameters, in covariance order after ρ.
+SHAPE_NAMES: tuple[str, ...] = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
+SHAPE_UNITS: dict[str, str] = {"Vs_d": "m/s", "alpha_d": "-", "Vs_s": "rad/s", "alpha_s": "-"}
+#: ρ entries on the drive row (7) and on the steering row (8).
+DRIVE_PARAMS: tuple[str, ...] = RHO_NAMES[:7]
+STEER_PARAMS: tuple[str, ...] = RHO_NAMES[7:]
+_SIDES = ("drive", "steer")
+_SIDE_RHO = {"drive": slice(0, 7), "steer": slice(7, 13)}
+_SIDE_SHAPE = {"drive": ("Vs_d", "alpha_d", "eps_d"), "steer": ("Vs_s", "alpha_s", "eps_s")}
+
+
+class VehicleIdError(ValueError):
+    """Unusable input for vehicle identification (names the log, the signal and the field)."""
+
+
+class IdentifiabilityError(VehicleIdError):
+    """The logs do not excite the parameters enough; names them and the condition number."""
+
+    def __init__(self, message: str, parameters: Sequence[str] = (), condition_number=None):
+        super().__init__(message)
+        self.parameters = tuple(parameters)
+        self.condition_number = condition_number
+
+
+class IdentifiabilityWarning(UserWarning):
+    """Some parameters (or combinations) are poorly determined by the logs."""
+
+
+@dataclass(frozen=True)
+class VehicleIdSettings:
+    """Settings of :func:`identify_vehicle` (config section ``vehicle_id``).
+
+    Attributes
+    ----------
+    dt : float or None
+        Common grid interval [s]; ``None``: the potentiometer's median interval.
+    sg_polyorder : int
+        Savitzky–Golay polynomial degree.
+    delta_window_s : float or None
+        SG window for the potentiometer (δ, δ̇, δ̈) [s]; ``None``: per log, the
+        candidate of ``delta_window_candidates_s`` minimising the estimated mean squared
+        error of δ̇ (:func:`carfuse.ident.differentiate.select_savgol_window`).
+    delta_window_candidates_s : tuple of float
+        Candidate windows [s] for the automatic choice.
+    omega_window_s : float
+        SG window for the tachometer (ω₁, ω̇₁) [s].
+    prefilter_sigma_drive_s, prefilter_sigma_steer_s : float
+        Std of the Gaussian prefilter of the drive / steering rows [s] (≥ 2 dt).
+    step_threshold : float or None
+        Rows whose prefilter window contains a step of the motor current (a first
+        difference above this many robust stds of all first differences) are dropped
+        (``None``: keep all). Why: 100 Hz samples cannot resolve the millisecond
+        current transient after a voltage step.
+    max_interp_ratio : float
+        A signal whose median interval exceeds this × the grid interval is refused
+        (interpolation would invent the samples the derivatives need).
+    max_gap_ratio : float
+        A gap longer than this × the signal's median interval is refused.
+    variance_bins : int
+        Quantile bins of the speed for the residual variance function (IRLS weights).
+    irls_iterations : int
+        Re-weighting passes after the unweighted fit.
+    fit_shape : bool
+        Estimate ``(V_s, α)`` per side; ``False`` keeps those of the ``vehicle`` argument.
+    shape_bounds : dict
+        ``name -> (low, high)`` for ``Vs_d`` [m/s], ``alpha_d``, ``Vs_s`` [rad/s], ``alpha_s``.
+    shape_grid : int
+        Points per axis of the coarse (V_s, α) grid (V_s log-spaced).
+    sv_rtol : float
+        Relative singular-value threshold of the numerical rank test.
+    rse_max : float
+        Largest relative standard error of a parameter called identified.
+    required : tuple of str or None
+        Parameters whose numerical unidentifiability or lack of excitation raises
+        (default: all of ρ).
+    noise_std_potentiometer, noise_std_tachometer : float or None
+        Sensor white-noise / Gauss–Markov stationary std [rad, rad/s] for the excitation
+        test; ``None``: estimated per log as white noise
+        (:func:`carfuse.ident.differentiate.white_noise_std`; underestimates a
+        correlated tachometer error — pass the noise stage's value).
+    noise_corr_time_tachometer_s : float
+        Correlation time of the tachometer error [s] (0: white).
+    excitation_min_ratio : float
+        A parameter whose excitation ratio (see ``_excitation``) is below this is
+        reported as fitted to sensor noise.
+    excitation_fail_ratio : float
+        Below this excitation ratio a required parameter raises (pure sensor noise
+        gives ratios near or below 1).
+    collinearity_max : float
+        Largest collinearity index ``1 / s_i`` (Brun et al. 2001: singular values
+        ``s_i`` of the weighted Jacobian of ρ and the shapes with unit-norm columns) of
+        a direction whose parameters are still called identified: above it, a 1/γ
+        relative change of the fitted torque is absorbed by an O(1) relative change of
+        the combination, so model or sampling errors far below the noise decide it.
+    excitation_draws : int
+        Noise draws of the excitation test.
+    excitation_seed : int
+        Seed of those draws (deterministic results).
+    on_unidentifiable : {"raise", "warn"}
+        What a failed identifiability test does.
+    hac_max_lag_s : float
+        Upper bound of the Newey–West lag [s].
+    """
+
+    dt: float | None = None
+    sg_polyorder: int = 3
+    delta_window_s: float | None = None
+    delta_window_candidates_s: tuple = (0.05, 0.07, 0.09, 0.11, 0.15, 0.21, 0.31, 0.41)
+    omega_window_s: float = 0.05
+    prefilter_sigma_drive_s: float = 0.05
+    prefilter_sigma_steer_s: float = 0.02
+    step_threshold: float | None = 10.0
+    max_interp_ratio: float = 1.5
+    max_gap_ratio: float = 5.0
+    variance_bins: int = 10
+    irls_iterations: int = 2
+    fit_shape: bool = True
+    shape_bounds: dict = field(
+        default_factory=lambda: {
+            "Vs_d": (0.01, 1.0),
+            "alpha_d": (0.5, 4.0),
+            "Vs_s": (0.02, 2.0),
+            "alpha_s": (0.5, 4.0),
+        }
+    )
+    shape_grid: int = 7
+    sv_rtol: float = 1e-6
+    rse_max: float = 0.05 / 3.0
+    required: tuple[str, ...] | None = None
+    noise_std_potentiometer: float | None = None
+    noise_std_tachometer: float | None = None
+    noise_corr_time_tachometer_s: float = 0.0
+    excitation_min_ratio: float = 10.0
+    excitation_fail_ratio: float = 2.0
+    collinearity_max: float = 1000.0
+    excitation_draws: int = 3
+    excitation_seed: int = 0
+    on_unidentifiable: str = "raise"
+    hac_max_lag_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.on_unidentifiable not in ("raise", "warn"):
+            raise VehicleIdError(
+                "vehicle_id.on_unidentifiable must be 'raise' or 'warn', "
+                f"got {self.on_unidentifiable!r}"
+            )
+        for name in SHAPE_NAMES:
+            if name not in self.shape_bounds:
+                raise VehicleIdError(f"vehicle_id.shape_bounds lacks {name!r}")
+            lo, hi = self.shape_bounds[name]
+            if not (0 < lo < hi and math.isfinite(hi)):
+                raise VehicleIdError(
+                    f"vehicle_id.shape_bounds[{name!r}] must be 0 < low < high, got {(lo, hi)!r}"
+                )
+        unknown = set(self.required or ()) - set(RHO_NAMES) - set(SHAPE_NAMES)
+        if unknown:
+            raise VehicleIdError(f"vehicle_id.required names unknown parameters {sorted(unknown)}")
+        if self.shape_grid < 2 or self.variance_bins < 1 or self.irls_iterations < 0:
+            raise VehicleIdError(
+                "vehicle_id.shape_grid >= 2, variance_bins >= 1, irls_iterations >= 0"
+            )
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None) -> VehicleIdSettings:
+        """Build from a config mapping; an unknown key raises naming it."""
+        if d is None:
+            return cls()
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise VehicleIdError(
+                f"unknown vehicle_id setting(s) {unknown}; expected a subset of {sorted(known)}"
+            )
+        kw = dict(d)
+        if "shape_bounds" in kw:
+            base = cls().shape_bounds
+            base.update({k: tuple(v) for k, v in kw["shape_bounds"].items()})
+            kw["shape_bounds"] = base
+        if "delta_window_candidates_s" in kw:
+            kw["delta_window_candidates_s"] = tuple(kw["delta_window_candidates_s"])
+        if kw.get("required") is not None:
+            kw["required"] = tuple(kw["required"])
+        return cls(**kw)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        d = asdict(self)
+        d["shape_bounds"] = {k: list(v) for k, v in self.shape_bounds.items()}
+        d["required"] = None if self.required is None else list(self.required)
+        d["delta_window_candidates_s"] = list(self.delta_window_candidates_s)
+        return d
+
+
+# --------------------------------------------------------------------------- input handling
+
+
+def _where(source: str | None) -> str:
+    return f"log {source!r}: " if source else ""
+
+
+def _signal_arrays(log: Mapping, name: str, source: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, value)`` of one signal: a DataFrame with ``t``/``value`` or a mapping of arrays."""
+    if name not in log:
+        raise VehicleIdError(
+            f"{_where(source)}signal {name!r} is missing; vehicle identification needs "
+            f"{list(REQUIRED_SIGNALS)}, the log has {sorted(map(str, log))}"
+        )
+    sig = log[name]
+    try:
+        t = np.asarray(sig["t"], dtype=float)
+        v = np.asarray(sig["value"], dtype=float)
+    except (KeyError, TypeError, IndexError, ValueError) as exc:
+        raise VehicleIdError(
+            f"{_where(source)}signal {name!r} must have numeric columns 't' and 'value' ({exc})"
+        ) from None
+    if t.ndim != 1 or v.ndim != 1:
+        raise VehicleIdError(f"{_where(source)}signal {name!r}: 't' and 'value' must be 1-D")
+    if t.size != v.size:
+        raise VehicleIdError(
+            f"{_where(source)}signal {name!r}: 't' has {t.size} samples but 'value' has {v.size}"
+        )
+    if t.size < 2:
+        raise VehicleIdError(f"{_where(source)}signal {name!r} has {t.size} sample(s)")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+        bad = int(np.count_nonzero(~(np.isfinite(t) & np.isfinite(v))))
+        raise VehicleIdError(f"{_where(source)}signal {name!r} has {bad} non-finite sample(s)")
+    dts = np.diff(t)
+    if np.any(dts <= 0):
+        k = int(np.argmax(dts <= 0))
+        raise VehicleIdError(
+            f"{_where(source)}signal {name!r}: times must increase strictly "
+            f"(t[{k}] = {t[k]!r}, t[{k + 1}] = {t[k + 1]!r})"
+        )
+    return t, v
+
+
+def align_log(
+    log: Mapping,
+    names: Sequence[str] = REQUIRED_SIGNALS,
+    dt: float | None = None,
+    *,
+    source: str | None = None,
+    max_interp_ratio: float = 1.5,
+    max_gap_ratio: float = 5.0,
+    min_duration_s: float = 1.0,
+) -> tuple[np.ndarray, dict[str, np.ndarray], list[str]]:
+    """Put the named signals of one log on a common uniform grid.
+
+    Parameters
+    ----------
+    log : mapping
+        Signal dict (``name -> DataFrame`` with ``t`` [s] and ``value``).
+    names : sequence of str
+        Signals to align; the first sets the grid when ``dt`` is None.
+    dt : float, optional
+        Grid interval [s].
+    source : str, optional
+        Log name for the error messages.
+
+    Returns
+    -------
+    t : ndarray, shape (N,)
+        Grid [s], starting at the latest start of the signals.
+    values : dict of str to ndarray, shape (N,)
+        Each signal on the grid.
+    interpolated : list of str
+        Signals whose own samples were not on the grid (linearly interpolated).
+    """
+    raw = {n: _signal_arrays(log, n, source) for n in names}
+    med = {n: float(np.median(np.diff(t))) for n, (t, _) in raw.items()}
+    grid_dt = float(dt) if dt is not None else med[names[0]]
+    if not (math.isfinite(grid_dt) and grid_dt > 0):
+        raise VehicleIdError(f"{_where(source)}grid interval dt must be > 0, got {grid_dt!r}")
+    for n, (t, _) in raw.items():
+        if med[n] > max_interp_ratio * grid_dt:
+            raise VehicleIdError(
+                f"{_where(source)}signal {n!r} is sampled every {med[n]:.6g} s, coarser than the "
+                f"common grid ({grid_dt:.6g} s) by more than {max_interp_ratio}x: resample it "
+                f"upstream or set vehicle_id.dt"
+            )
+        gaps = np.diff(t)
+        if gaps.max() > max_gap_ratio * med[n]:
+            k = int(np.argmax(gaps))
+            raise VehicleIdError(
+                f"{_where(source)}signal {n!r} has a gap of {gaps[k]:.6g} s at t = {t[k]:.6g} s "
+                f"(its median interval is {med[n]:.6g} s)"
+            )
+    start = max(t[0] for t, _ in raw.values())
+    stop = min(t[-1] for t, _ in raw.values())
+    if stop - start < min_duration_s:
+        spans = {n: (float(t[0]), float(t[-1])) for n, (t, _) in raw.items()}
+        raise VehicleIdError(
+            f"{_where(source)}the signals overlap for {max(stop - start, 0):.6g} s only "
+            f"(need {min_duration_s} s); spans: {spans}"
+        )
+    n_grid = int(math.floor((stop - start) / grid_dt + 1e-9)) + 1
+    grid = start + grid_dt * np.arange(n_grid)
+    values: dict[str, np.ndarray] = {}
+    interpolated: list[str] = []
+    for n, (t, v) in raw.items():
+        i0 = int(np.searchsorted(t, start - 1e-9 * grid_dt))
+        seg = t[i0 : i0 + n_grid]
+        if seg.size == n_grid and np.allclose(seg, grid, rtol=0, atol=1e-6 * grid_dt):
+            values[n] = v[i0 : i0 + n_grid].copy()
+        else:
+            values[n] = np.interp(grid, t, v)
+            interpolated.append(n)
+    return grid, values, interpolated
+
+
+def _motor_gain(motors: Mapping, key: str) -> float:
+    """``gear_ratio · K_m`` [N m/A] of motor ``key`` (mapping or object with attributes)."""
+    aliases = {"drive": ("drive",), "steer": ("steer", "steering")}[key]
+    m = next((motors[a] for a in aliases if a in motors), None)
+    if m is None:
+        raise VehicleIdError(
+            f"motors must give the {key!r} motor model ({{'gear_ratio': ..., 'K_m': ...}}); "
+            f"got keys {sorted(map(str, motors))}"
+        )
+    out = []
+    for attr in ("gear_ratio", "K_m"):
+        val = m.get(attr) if isinstance(m, Mapping) else getattr(m, attr, None)
+        if val is None or not np.isfinite(float(val)) or float(val) <= 0:
+            raise VehicleIdError(
+                f"motors[{key!r}][{attr!r}] must be a positive number, got {val!r}"
+            )
+        out.append(float(val))
+    return out[0] * out[1]
+
+
+@dataclass
+class PreparedLog:
+    """One aligned log with reconstructed states and torques (all shape (N,)).
+
+    ``delta_raw``/``omega_raw`` are the sensor samples; ``delta``, ``delta_dot``,
+    ``delta_ddot`` [rad, rad/s, rad/s²] and ``omega``, ``omega_dot`` [rad/s, rad/s²]
+    the Savitzky–Golay reconstructions; ``tau_d``, ``tau_s`` [N m] the motor torques.
+    """
+
+    name: str
+    t: np.ndarray
+    dt: float
+    delta_raw: np.ndarray
+    omega_raw: np.ndarray
+    delta: np.ndarray
+    delta_dot: np.ndarray
+    delta_ddot: np.ndarray
+    omega: np.ndarray
+    omega_dot: np.ndarray
+    tau_d: np.ndarray
+    tau_s: np.ndarray
+    sg_half: int
+    interpolated: list
+    delta_window: int = 0
+    omega_window: int = 0
+    noise_std_pot: float = 0.0
+    noise_std_tach: float = 0.0
+
+
+def prepare_log(
+    log: Mapping, motors: Mapping, settings: VehicleIdSettings | None = None, name: str = "log0"
+) -> PreparedLog:
+    """Align one log, reconstruct ``δ, δ̇, δ̈, ω₁, ω̇₁`` and convert currents to torques."""
+    s = settings or VehicleIdSettings()
+    t, v, interp = align_log(
+        log,
+        REQUIRED_SIGNALS,
+        s.dt,
+        source=name,
+        max_interp_ratio=s.max_interp_ratio,
+        max_gap_ratio=s.max_gap_ratio,
+    )
+    dt = float(t[1] - t[0])
+    if s.delta_window_s is None:
+        wd, _ = select_savgol_window(
+            v["potentiometer"], dt, s.sg_polyorder, 1, tuple(s.delta_window_candidates_s)
+        )
+    else:
+        wd = window_samples(s.delta_window_s, dt, s.sg_polyorder)
+    ww = window_samples(s.omega_window_s, dt, s.sg_polyorder)
+    if t.size < 4 * max(wd, ww):
+        raise VehicleIdError(f"{_where(name)}{t.size} samples are too few for the SG windows")
+    lg = _reconstruct(
+        name,
+        t,
+        v["potentiometer"],
+        v["tachometer"],
+        _motor_gain(motors, "drive") * v["drive_current"],
+        _motor_gain(motors, "steer") * v["steer_current"],
+        wd,
+        ww,
+        s.sg_polyorder,
+        interp,
+    )
+    lg.noise_std_pot = (
+        float(s.noise_std_potentiometer)
+        if s.noise_std_potentiometer is not None
+        else white_noise_std(lg.delta_raw)
+    )
+    lg.noise_std_tach = (
+        float(s.noise_std_tachometer)
+        if s.noise_std_tachometer is not None
+        else white_noise_std(lg.omega_raw)
+    )
+    return lg
+
+
+def _reconstruct(name, t, pot, tach, tau_d, tau_s, wd, ww, polyorder, interp) -> PreparedLog:
+    """Savitzky–Golay state reconstruction on an aligned grid (windows in samples)."""
+    dt = float(t[1] - t[0])
+    d0, d1, d2 = savgol_derivatives(pot, dt, wd, polyorder, (0, 1, 2))
+    w0, w1 = savgol_derivatives(tach, dt, ww, polyorder, (0, 1))
+    return PreparedLog(
+        name=name,
+        t=t,
+        dt=dt,
+        delta_raw=pot,
+        omega_raw=tach,
+        delta=d0,
+        delta_dot=d1,
+        delta_ddot=d2,
+        omega=w0,
+        omega_dot=w1,
+        tau_d=tau_d,
+        tau_s=tau_s,
+        sg_half=max(wd, ww) // 2,
+        interpolated=interp,
+        delta_window=wd,
+        omega_window=ww,
+    )
+
+
+# --------------------------------------------------------------------------- filtered rows
+
+
+def _step_distance(tau: np.ndarray, threshold: float) -> tuple[np.ndarray, int]:
+    """Distance [samples] of every sample to the nearest step of the sampled torque.
+
+    A step is a first difference larger than ``threshold`` robust standard deviations
+    (1.4826 × MAD) of all first differences: the motor current follows a voltage step
+    in ``L/R`` (milliseconds), far below the sample interval, so neither the sampled
+    current nor the states resolve it and the sampled convolutions of the filtered
+    equation are only first-order accurate across it.
+
+    Returns
+    -------
+    distance : ndarray of float, shape (N,)
+        ``inf`` where the log has no step.
+    n_steps : int
+        Number of steps (runs of consecutive large differences count once).
+    """
+    d = np.diff(tau)
+    med = float(np.median(d))
+    scale = 1.4826 * float(np.median(np.abs(d - med)))
+    scale = max(scale, 1e-12 * max(float(np.max(np.abs(tau))), 1e-300))
+    jump = np.abs(d - med) > threshold * scale
+    n_steps = int(np.count_nonzero(jump & ~np.concatenate([[False], jump[:-1]])))
+    pos = np.nonzero(jump)[0] + 0.5  # a step lies between samples k and k + 1
+    if pos.size == 0:
+        return np.full(tau.size, np.inf), 0
+    k = np.arange(tau.size)
+    i = (
+        np.clip(np.searchsorted(pos, k), 1, pos.size - 1)
+        if pos.size > 1
+        else np.zeros(tau.size, int)
+    )
+    dist = np.abs(k - pos[i])
+    if pos.size > 1:
+        dist = np.minimum(dist, np.abs(k - pos[i - 1]))
+    return dist, n_steps
+
+
+class _SideRows:
+    """Filtered regression rows of one side (drive or steer) for all logs.
+
+    Holds the columns that do not depend on the friction shape; :meth:`matrix` adds
+    the three filtered friction columns for a given ``(V_s, α)``.
+    """
+
+    def __init__(
+        self,
+        side: str,
+        logs: list[PreparedLog],
+        p: VehicleParams,
+        sigma: float,
+        step_threshold: float | None = None,
+    ):
+        self.side = side
+        self.p = p
+        self.fixed: list[np.ndarray] = []
+        self.target: list[np.ndarray] = []
+        self.covariate: list[np.ndarray] = []
+        self.vel: list[np.ndarray] = []
+        self.kernels: list[np.ndarray] = []
+        self.valid: list[np.ndarray] = []
+        self.group: list[np.ndarray] = []
+        self.classes: list[np.ndarray] = []
+        self.n_steps = 0
+        r2 = p.r**2
+        next_group = 0
+        for lg in logs:
+            half, k0, k1, k2 = gaussian_kernels(sigma, lg.dt)
+            cut = half + lg.sg_half + 1
+            if lg.t.size <= 2 * cut + 10:
+                raise VehicleIdError(
+                    f"{_where(lg.name)}{lg.t.size} samples are too few for a prefilter of "
+                    f"sigma {sigma} s"
+                )
+            w, d, dd = lg.omega, lg.delta, lg.delta_dot
+            raw_tau = lg.tau_d if side == "drive" else lg.tau_s
+            valid = np.zeros(lg.t.size, dtype=bool)
+            valid[cut : lg.t.size - cut] = True
+            row_class = np.zeros(lg.t.size, dtype=int)
+            if step_threshold is not None:
+                dist, n_steps = _step_distance(raw_tau, step_threshold)
+                valid &= dist > cut
+                self.n_steps += n_steps
+                if side == "drive":
+                    # the drive row's coupling term N6 ω₁ δ̇ sees the steering steps too:
+                    # δ̇ then moves on the steering's fast mode (tens of ms, a few
+                    # samples), which the sampled convolutions resolve only roughly. Those
+                    # rows are kept, in variance classes by distance to the step, so the
+                    # IRLS weights give them what their scatter earns.
+                    dist_s, _ = _step_distance(lg.tau_s, step_threshold)
+                    quarter = max(cut / 4.0, 1.0)
+                    row_class = np.where(dist_s <= cut, np.ceil(dist_s / quarter), 0).astype(int)
+            if side == "drive":
+                g1, g2, h, dg1, dg2, dh = kinematic_factors(p, d)
+                G = g1**2 + g2**2
+                Gh = g1 * dg1 + g2 * dg2  # ½ G'
+                # (7) inertial columns, derivative moved onto the kernel (module docstring)
+                cols = [
+                    r2 * (filter_same(G * w, k1) - filter_same(Gh * w * dd, k0)),  # m
+                    r2 * (filter_same(h**2 * w, k1) - filter_same(h * dh * w * dd, k0)),  # I_z
+                    filter_same(w, k1),  # J_d
+                    filter_same(w * np.abs(w), k0),  # c_d = N7
+                ]
+                vel = p.r * w  # V = r ω₁, the drive friction's argument
+            else:
+                cols = [
+                    filter_same(lg.delta_raw, k2),  # J_s = N1 (f'' * δ)
+                    filter_same(np.sin(d) * np.cos(d) * w * np.abs(w), k0),  # c_sa (N4)
+                    filter_same(lg.delta_raw, k0),  # k_c
+                ]
+                vel = dd  # δ̇, the steering friction's argument
+            tau = filter_same(raw_tau, k0)
+            self.fixed.append(np.column_stack(cols)[valid])
+            self.target.append(tau[valid])
+            self.covariate.append(filter_same(np.abs(vel), k0)[valid])
+            self.classes.append(row_class[valid])
+            self.vel.append(vel)
+            self.kernels.append(k0)
+            self.valid.append(valid)
+            # contiguous runs of valid rows are the groups of the HAC covariance
+            idx = np.nonzero(valid)[0]
+            seg = np.concatenate([[0], np.cumsum(np.diff(idx) > 1)]) if idx.size else idx
+            self.group.append(next_group + seg)
+            next_group += int(seg[-1]) + 1 if idx.size else 0
+        if sum(v.sum() for v in self.valid) < 50:
+            raise IdentifiabilityError(
+                f"only {sum(int(v.sum()) for v in self.valid)} {side} rows are left after removing "
+                "the log ends and the input steps; the logs are too short or the steps too dense",
+                DRIVE_PARAMS if side == "drive" else STEER_PARAMS,
+            )
+        self.A0 = np.vstack(self.fixed)
+        self.b = np.concatenate(self.target)
+        self.cov = np.concatenate(self.covariate)
+        self.cls = np.concatenate(self.classes)
+        self.groups = np.concatenate(self.group)
+        self.eps = getattr(p, _SIDE_SHAPE[side][2])
+
+    def friction_columns(self, Vs: float, alpha: float) -> np.ndarray:
+        out = []
+        for vel, k0, sl in zip(self.vel, self.kernels, self.valid, strict=True):
+            basis = stribeck_basis(vel, Vs, alpha, self.eps)  # F_k, F_s, F_v columns
+            out.append(np.column_stack([filter_same(b, k0)[sl] for b in basis]))  # sl: mask
+        return np.vstack(out)
+
+    def matrix(self, Vs: float, alpha: float) -> np.ndarray:
+        return np.hstack([self.A0, self.friction_columns(Vs, alpha)])
+
+
+def filtered_rows(
+    logs: PreparedLog | Sequence[PreparedLog],
+    vehicle: VehicleParams,
+    side: str,
+    sigma_s: float,
+    step_threshold: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The Gaussian-prefiltered regression rows of one row type of (9).
+
+    Parameters
+    ----------
+    logs : PreparedLog or sequence of them
+        From :func:`prepare_log`.
+    vehicle : VehicleParams
+        Geometry and friction shapes (``Vs``, ``alpha``, ``eps``) used for the columns.
+    side : {"drive", "steer"}
+        Row (7) or row (8).
+    sigma_s : float
+        Prefilter std [s].
+    step_threshold : float, optional
+        Drop rows near current steps (see :class:`VehicleIdSettings`).
+
+    Returns
+    -------
+    A : ndarray, shape (M, 7) or (M, 6)
+        Filtered columns of the side's parameters (:data:`DRIVE_PARAMS` /
+        :data:`STEER_PARAMS`).
+    b : ndarray, shape (M,)
+        Filtered torque [N m].
+    masks : list of ndarray of bool
+        Per log, which samples the rows are.
+    """
+    if side not in _SIDES:
+        raise VehicleIdError(f"side must be 'drive' or 'steer', got {side!r}")
+    lst = [logs] if isinstance(logs, PreparedLog) else list(logs)
+    rows = _SideRows(side, lst, vehicle, sigma_s, step_threshold)
+    names = _SIDE_SHAPE[side][:2]
+    return rows.matrix(getattr(vehicle, names[0]), getattr(vehicle, names[1])), rows.b, rows.valid
+
+
+def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted LS with column equilibration; returns (x, residual b − A x)."""
+    sw = np.sqrt(w)
+    Aw = A * sw[:, None]
+    norms = np.linalg.norm(Aw, axis=0)
+    norms[norms == 0] = 1.0
+    x, *_ = np.linalg.lstsq(Aw / norms, b * sw, rcond=None)
+    x = x / norms
+    return x, b - A @ x
+
+
+def _variance_function(cov: np.ndarray, res: np.ndarray, bins: int, cls: np.ndarray) -> np.ndarray:
+    """Residual variance per row: mean squared residual in quantile bins of the covariate.
+
+    Bins are formed separately within each class of rows (``cls``: near the other
+    row type's input steps or not); each bin's variance is floored at 1e-6 of the
+    overall mean square so that no row gets an unbounded weight.
+    """
+    out = np.empty(res.size)
+    overall = float(np.mean(res**2))
+    floor = 1e-6 * overall + 1e-300
+    for c in np.unique(cls):
+        m = cls == c
+        cc, rr = cov[m], res[m]
+        nb = max(1, min(bins, rr.size // 20))
+        edges = np.quantile(cc, np.linspace(0.0, 1.0, nb + 1))
+        idx = np.clip(np.searchsorted(edges, cc, side="right") - 1, 0, nb - 1)
+        var = np.array(
+            [np.mean(rr[idx == k] ** 2) if np.any(idx == k) else np.nan for k in range(nb)]
+        )
+        var = np.where(np.isfinite(var), var, float(np.mean(rr**2)))
+        out[m] = np.maximum(var, floor)[idx]
+    return out
+
+
+def _shape_search(rows: _SideRows, w: np.ndarray, bounds, n_grid: int) -> tuple[float, float]:
+    """Variable projection over (V_s, α): ρ solved inside, bounded grid + least_squares."""
+    (vlo, vhi), (alo, ahi) = bounds
+    sw = np.sqrt(w)
+
+    def resid(z):
+        A = rows.matrix(math.exp(z[0]), z[1])
+        _, r = _wls(A, rows.b, w)
+        return r * sw
+
+    grid_v = np.linspace(math.log(vlo), math.log(vhi), n_grid)
+    grid_a = np.linspace(alo, ahi, n_grid)
+    best, z0 = np.inf, None
+    for lv in grid_v:
+        for al in grid_a:
+            c = float(np.sum(resid((lv, al)) ** 2))
+            if c < best:
+                best, z0 = c, (lv, al)
+    sol = least_squares(
+        resid,
+        np.array(z0),
+        bounds=([math.log(vlo), alo], [math.log(vhi), ahi]),
+        method="trf",
+        x_scale=[0.3, 0.3],
+        diff_step=1e-4,
+        xtol=1e-10,
+        ftol=1e-12,
+        gtol=1e-10,
+    )
+    return float(math.exp(sol.x[0])), float(sol.x[1])
+
+
+def _hac_meat(
+    J: np.ndarray, e: np.ndarray, groups: np.ndarray, max_lag: int
+) -> tuple[np.ndarray, int]:
+    """Newey–West (Bartlett) long-run covariance of the scores ``J_t e_t``, per group.
+
+    The lag is twice the first lag at which the residual autocorrelation drops below
+    0.05, capped by ``max_lag`` (filtered residuals are correlated over about the
+    kernel width).
+    """
+    acf_lag = 1
+    for g in np.unique(groups):
+        eg = e[groups == g]
+        eg = eg - eg.mean()
+        den = float(eg @ eg)
+        if den <= 0:
+            continue
+        for lag in range(1, min(max_lag, eg.size // 4)):
+            if float(eg[lag:] @ eg[:-lag]) / den < 0.05:
+                break
+        acf_lag = max(acf_lag, lag)
+    L = int(min(max_lag, 2 * acf_lag))
+    S = np.zeros((J.shape[1], J.shape[1]))
+    for g in np.unique(groups):
+        sc = J[groups == g] * e[groups == g][:, None]
+        S += sc.T @ sc
+        for lag in range(1, min(L, sc.shape[0] - 1) + 1):
+            G = sc[lag:].T @ sc[:-lag]
+            S += (1.0 - lag / (L + 1.0)) * (G + G.T)
+    return S, L
+
+
+# --------------------------------------------------------------------------- identification
+
+
+def _as_log_list(logs) -> list[tuple[str, Mapping]]:
+    if isinstance(logs, Mapping):
+        return [("log0", logs)]
+    if isinstance(logs, Sequence) and not isinstance(logs, (str, bytes)):
+        if len(logs) == 0:
+            raise VehicleIdError("no identification logs given")
+        out = []
+        for i, lg in enumerate(logs):
+            if not isinstance(lg, Mapping):
+                raise VehicleIdError(f"log {i} must be a signal dict, got {type(lg).__name__}")
+            out.append((f"log{i}", lg))
+        return out
+    raise VehicleIdError(f"logs must be a signal dict or a list of them, got {type(logs).__name__}")
+
+
+def _fit_side(rows: _SideRows, shape: tuple[float, float], w: np.ndarray):
+    A = rows.matrix(*shape)
+    x, r = _wls(A, rows.b, w)
+    return A, x, r
+
+
+def identify_vehicle(
+    logs,
+    motors: Mapping,
+    vehicle: VehicleParams,
+    settings: VehicleIdSettings | Mapping | None = None,
+) -> dict:
+    """Identify ρ of (9) and the Stribeck shapes from one or several logs.
+
+    Parameters
+    ----------
+    logs : signal dict or list of signal dicts
+        Each with ``potentiometer`` [rad], ``tachometer`` [rad/s], ``drive_current``
+        and ``steer_current`` [A] (DataFrames with ``t`` [s] and ``value``).
+    motors : mapping
+        ``{"drive": {"gear_ratio": n, "K_m": K}, "steer": {...}}`` (motor-ID model
+        dicts or :class:`~carfuse.model.motor.MotorParams`); torque = ``n K_m I``.
+    vehicle : VehicleParams
+        Supplies the known geometry ``r, L, a, b`` and smooth-sign widths ``eps_d,
+        eps_s``, and the Stribeck shapes when ``settings.fit_shape`` is False. Its ρ
+        values are **not** used.
+    settings : VehicleIdSettings or mapping, optional
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``rho`` (name → estimate, std_error, ci95, rel_std_error, unit,
+        identified), ``shape`` (same for ``Vs_d, alpha_d, Vs_s, alpha_s``; ``eps_*``
+        known), ``parameter_names``, ``covariance``, ``correlation``, ``geometry``,
+        ``identifiability`` (condition number and how it is computed, singular values,
+        numerical rank, weak/well-determined combinations, lists of identified and
+        not identified parameters, warnings), ``fit`` (per side: rows, residual rms,
+        R²), ``settings``, ``logs`` (grid, duration, interpolated signals).
+
+    Raises
+    ------
+    VehicleIdError
+        Malformed input (names the log, signal, field).
+    IdentifiabilityError
+        The logs do not identify the required parameters (``settings.on_unidentifiable
+        = "raise"``); names them and the condition number.
+    """
+    s = (
+        settings
+        if isinstance(settings, VehicleIdSettings)
+        else VehicleIdSettings.from_dict(settings)
+    )
+    if not isinstance(vehicle, VehicleParams):
+        raise VehicleIdError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
+    if not isinstance(motors, Mapping):
+        raise VehicleIdError(f"motors must be a mapping with 'drive' and 'steer', got {motors!r}")
+    prepared = [prepare_log(lg, motors, s, name) for name, lg in _as_log_list(logs)]
+    dts = {lg.dt for lg in prepared}
+    if max(dts) - min(dts) > 1e-9 * max(dts):
+        raise VehicleIdError(
+            f"the logs have different sample intervals {sorted(dts)}; "
+            "set vehicle_id.dt to align them"
+        )
+    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    rows = {
+        side: _SideRows(side, prepared, vehicle, sig[side], s.step_threshold) for side in _SIDES
+    }
+    shape = {
+        "drive": (vehicle.Vs_d, vehicle.alpha_d),
+        "steer": (vehicle.Vs_s, vehicle.alpha_s),
+    }
+    weights = {side: np.ones(rows[side].b.size) for side in _SIDES}
+    for _ in range(s.irls_iterations + 1):
+        for side in _SIDES:
+            names = _SIDE_SHAPE[side][:2]
+            if s.fit_shape:
+                shape[side] = _shape_search(
+                    rows[side], weights[side], [s.shape_bounds[n] for n in names], s.shape_grid
+                )
+            _, _, r = _fit_side(rows[side], shape[side], weights[side])
+            var = _variance_function(rows[side].cov, r, s.variance_bins, rows[side].cls)
+            weights[side] = 1.0 / var
+    return _assemble(prepared, rows, shape, weights, vehicle, s)
+
+
+def _shape_jacobian(rows: _SideRows, shape, x) -> np.ndarray:
+    """d(A(θ) x)/d(V_s, α) by central differences (relative step 1e-5)."""
+    cols = []
+    for i in range(2):
+        h = 1e-5 * max(abs(shape[i]), 1e-3)
+        up, dn = list(shape), list(shape)
+        up[i] += h
+        dn[i] -= h
+        fu = rows.friction_columns(*up) @ x[-3:]
+        fd = rows.friction_columns(*dn) @ x[-3:]
+        cols.append((fu - fd) / (2 * h))
+    return np.column_stack(cols)
+
+
+def _at_bound(value: float, bounds) -> bool:
+    lo, hi = bounds
+    return bool(value <= lo * (1 + 1e-3) or value >= hi * (1 - 1e-3))
+
+
+def _perturbed_logs(prepared, s: VehicleIdSettings, rng) -> list[PreparedLog]:
+    """The logs with one more draw of sensor noise at the estimated (or given) levels."""
+    out = []
+    for lg in prepared:
+        sd_p = lg.noise_std_pot
+        sd_w = lg.noise_std_tach
+        n = lg.t.size
+        pot = lg.delta_raw + sd_p * rng.standard_normal(n)
+        tc = s.noise_corr_time_tachometer_s
+        if tc > 0:  # first-order Gauss–Markov (AR(1)) with stationary std sd_w
+            a = math.exp(-lg.dt / tc)
+            e = np.empty(n)
+            z = rng.standard_normal(n)
+            e[0] = sd_w * z[0]
+            q = sd_w * math.sqrt(1.0 - a * a)
+            for k in range(1, n):
+                e[k] = a * e[k - 1] + q * z[k]
+        else:
+            e = sd_w * rng.standard_normal(n)
+        p = _reconstruct(
+            lg.name,
+            lg.t,
+            pot,
+            lg.omega_raw + e,
+            lg.tau_d,
+            lg.tau_s,
+            lg.delta_window,
+            lg.omega_window,
+            s.sg_polyorder,
+            lg.interpolated,
+        )
+        p.noise_std_pot, p.noise_std_tach = sd_p, sd_w
+        out.append(p)
+    return out
+
+
+def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) -> dict[str, float]:
+    """Per-parameter excitation ratio μ_j against sensor noise.
+
+    For parameter j, ``u_j`` is the part of its (weighted) column not explained by the
+    other columns of its row type, and ``ν_j`` the same projection of the change of
+    that column when the logs get another draw of sensor noise (potentiometer white,
+    tachometer white or Gauss–Markov, at the levels in ``result["noise"]``). Because
+    the logs already carry one such draw, ``μ_j = ‖u_j‖² / mean ‖ν_j‖² ≈ 1`` when the
+    unique part of the column is sensor noise only (the parameter is fitted to noise),
+    and ``≫ 1`` when the logs excite it.
+    """
+    rng = np.random.default_rng(s.excitation_seed)
+    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    base = {
+        side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
+    }
+    noise_energy = {side: np.zeros(base[side].shape[1]) for side in _SIDES}
+    proj = {}
+    for side in _SIDES:
+        A = base[side]
+        proj[side] = []
+        for j in range(A.shape[1]):
+            others = np.delete(A, j, axis=1)
+            nrm = np.linalg.norm(others, axis=0)
+            others = others[:, nrm > 0] / nrm[nrm > 0]  # zero columns span nothing
+            q = np.linalg.qr(others)[0] if others.shape[1] else np.zeros((A.shape[0], 0))
+            proj[side].append(q)
+    for _ in range(s.excitation_draws):
+        pert = _perturbed_logs(prepared, s, rng)
+        for side in _SIDES:
+            Ap = _SideRows(side, pert, vehicle, sig[side], s.step_threshold).matrix(*shape[side])
+            dA = Ap * np.sqrt(weights[side])[:, None] - base[side]
+            for j, q in enumerate(proj[side]):
+                v = dA[:, j] - q @ (q.T @ dA[:, j])
+                noise_energy[side][j] += float(v @ v) / s.excitation_draws
+    out: dict[str, float] = {}
+    for side in _SIDES:
+        pnames = DRIVE_PARAMS if side == "drive" else STEER_PARAMS
+        A = base[side]
+        for j, n in enumerate(pnames):
+            q = proj[side][j]
+            u = A[:, j] - q @ (q.T @ A[:, j])
+            sig_e = float(u @ u)
+            ne = noise_energy[side][j]
+            out[n] = sig_e / ne if ne > 0 else (math.inf if sig_e > 0 else 0.0)
+    return out
+
+
+def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: VehicleIdSettings) -> dict:
+    dt = prepared[0].dt
+    max_lag = max(1, int(round(s.hac_max_lag_s / dt)))
+    n_rho = len(RHO_NAMES)
+    names = list(RHO_NAMES) + (list(SHAPE_NAMES) if s.fit_shape else [])
+    n_par = len(names)
+    theta = np.zeros(n_par)
+    cov = np.zeros((n_par, n_par))
+    fit: dict[str, dict] = {}
+    scaled_blocks = []
+    singular_dirs: list[tuple[str, list[str], float, np.ndarray]] = []
+    collinear: list[tuple[str, list[str], float, np.ndarray]] = []
+    at_bound: list[str] = []
+    for side in _SIDES:
+        A, x, r = _fit_side(rows[side], shape[side], weights[side])
+        w = weights[side]
+        rho_idx = list(range(n_rho))[_SIDE_RHO[side]]
+        pnames = list(DRIVE_PARAMS if side == "drive" else STEER_PARAMS)
+        theta[rho_idx] = x
+        if s.fit_shape:
+            sh_names = list(_SIDE_SHAPE[side][:2])
+            sh_idx = [n_rho + SHAPE_NAMES.index(n) for n in sh_names]
+            theta[sh_idx] = shape[side]
+            J = np.hstack([A, _shape_jacobian(rows[side], shape[side], x)])
+            idx, jnames = rho_idx + sh_idx, pnames + sh_names
+            at_bound += [
+                n
+                for n, v in zip(sh_names, shape[side], strict=True)
+                if _at_bound(v, s.shape_bounds[n])
+            ]
+        else:
+            J, idx, jnames = A, rho_idx, pnames
+        sw = np.sqrt(w)
+        Jw, ew = J * sw[:, None], r * sw
+        # sandwich B⁻¹ S B⁻¹ in column-scaled coordinates; directions of B below
+        # sv_rtol² (relative) are not identified and get infinite variance, not the
+        # zero variance a pseudo-inverse would give them
+        cn = np.linalg.norm(Jw, axis=0)
+        cn = np.where(cn > 0, cn, 1.0)
+        Js = Jw / cn
+        _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+        keep = sv >= s.sv_rtol * sv.max()
+        for k in np.nonzero(~keep)[0]:
+            singular_dirs.append((side, jnames, float(sv[k] / sv.max()), vt[k]))
+        for k in np.nonzero(keep & (sv < 1.0 / s.collinearity_max))[0]:
+            collinear.append((side, jnames, float(1.0 / sv[k]), vt[k]))
+        Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
+        Binv_s = Vk @ Vk.T
+        S, L = _hac_meat(Js, ew, rows[side].groups, max_lag)
+        C_s = Binv_s @ S @ Binv_s
+        C = C_s / np.outer(cn, cn)
+        for k in np.nonzero(~keep)[0]:
+            bad = np.abs(vt[k]) >= 1e-3
+            C[np.ix_(bad, bad)] = np.inf
+        cov[np.ix_(idx, idx)] = C
+        sigma_w = float(np.sqrt(np.mean(ew**2)))
+        scaled_blocks.append((side, pnames, (A * sw[:, None]) / max(sigma_w, 1e-300)))
+        b = rows[side].b
+        fit[side] = {
+            "rows": int(b.size),
+            "residual_rms": float(np.sqrt(np.mean(r**2))),
+            "r2": float(1.0 - np.sum(r**2) / max(np.sum((b - b.mean()) ** 2), 1e-300)),
+            "hac_lag_samples": int(L),
+            "steps_excluded": int(rows[side].n_steps),
+        }
+    with np.errstate(invalid="ignore"):
+        cov = 0.5 * (cov + cov.T)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    for n in at_bound:  # a bound-limited estimate has no meaningful standard error
+        se[names.index(n)] = np.inf
+    excitation = _excitation(prepared, rows, shape, weights, vehicle, s)
+    ident = _identifiability(
+        scaled_blocks, singular_dirs, collinear, theta, cov, se, names, at_bound, excitation, s
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov / np.outer(se, se)
+    corr = np.where(np.isfinite(corr), corr, np.nan)
+    np.fill_diagonal(corr, 1.0)
+
+    def entry(j, unit):
+        est, e = float(theta[j]), float(se[j])
+        rse = e / abs(est) if est != 0 else math.inf
+        return {
+            "estimate": est,
+            "std_error": e if math.isfinite(e) else None,
+            "ci95": [est - 1.96 * e, est + 1.96 * e] if math.isfinite(e) else None,
+            "rel_std_error": rse if math.isfinite(rse) else None,
+            "unit": unit,
+            "identified": bool(names[j] in ident["identified"]),
+        }
+
+    rho_out = {n: entry(j, RHO_UNITS[n]) for j, n in enumerate(RHO_NAMES)}
+    shape_out: dict[str, Any] = {}
+    for side in _SIDES:
+        for k, n in enumerate(_SIDE_SHAPE[side][:2]):
+            if s.fit_shape:
+                shape_out[n] = entry(names.index(n), SHAPE_UNITS[n])
+                shape_out[n]["at_bound"] = n in at_bound
+                shape_out[n]["bounds"] = list(s.shape_bounds[n])
+            else:
+                shape_out[n] = {
+                    "estimate": float(shape[side][k]),
+                    "std_error": None,
+                    "ci95": None,
+                    "rel_std_error": None,
+                    "unit": SHAPE_UNITS[n],
+                    "identified": False,
+                    "fixed": True,
+                }
+    shape_out["eps_d"] = {"estimate": vehicle.eps_d, "unit": "m/s", "known": True}
+    shape_out["eps_s"] = {"estimate": vehicle.eps_s, "unit": "rad/s", "known": True}
+    result = {
+        "model": "carfuse.model.vehicle regressor (9), Gaussian-prefiltered equation error",
+        "rho": rho_out,
+        "shape": shape_out,
+        "parameter_names": names,
+        "covariance": _nan_to_none(cov),
+        "correlation": _nan_to_none(corr),
+        "geometry": {k: getattr(vehicle, k) for k in ("r", "L", "a", "b")},
+        "identifiability": ident,
+        "fit": fit,
+        "noise": {
+            "potentiometer_std": [lg.noise_std_pot for lg in prepared],
+            "tachometer_std": [lg.noise_std_tach for lg in prepared],
+            "tachometer_corr_time_s": s.noise_corr_time_tachometer_s,
+            "source": {
+                "potentiometer": "settings"
+                if s.noise_std_potentiometer is not None
+                else "estimated (white)",
+                "tachometer": "settings"
+                if s.noise_std_tachometer is not None
+                else "estimated (white)",
+            },
+        },
+        "settings": s.to_dict(),
+        "logs": [
+            {
+                "name": lg.name,
+                "samples": int(lg.t.size),
+                "dt": lg.dt,
+                "duration_s": float(lg.t[-1] - lg.t[0]),
+                "interpolated_signals": list(lg.interpolated),
+                "delta_window_samples": int(lg.delta_window),
+                "omega_window_samples": int(lg.omega_window),
+            }
+            for lg in prepared
+        ],
+    }
+    _enforce(result, s)
+    return result
+
+
+def _nan_to_none(a: np.ndarray) -> list:
+    return [[(float(v) if np.isfinite(v) else None) for v in row] for row in np.asarray(a)]
+
+
+def _combination(names, v, tol=0.1) -> dict[str, float]:
+    v = np.asarray(v, dtype=float)
+    v = v / max(float(np.linalg.norm(v)), 1e-300)
+    return {names[i]: round(float(v[i]), 4) for i in np.argsort(-np.abs(v)) if abs(v[i]) >= tol}
+
+
+def _identifiability(
+    scaled_blocks,
+    singular_dirs,
+    collinear,
+    theta,
+    cov,
+    se,
+    names,
+    at_bound,
+    excitation,
+    s: VehicleIdSettings,
+) -> dict:
+    # (a) numerical: SVD of the column-scaled weighted regressor (block diagonal by side)
+    svals = []
+    for _side, _pnames, Aw in scaled_blocks:
+        cn = np.linalg.norm(Aw, axis=0)
+        zero = cn <= 1e-300
+        As = Aw / np.where(zero, 1.0, cn)
+        As[:, zero] = 0.0
+        svals += [float(v) for v in np.linalg.svd(As, compute_uv=False)]
+    svals_a = np.array(svals)
+    smax = float(svals_a.max()) if svals_a.size else 0.0
+    smin = float(svals_a.min()) if svals_a.size else 0.0
+    cond = smax / smin if smin > 0 else math.inf
+    unid_dirs = [
+        {"row_type": side, "singular_value_ratio": ratio, "combination": _combination(jn, v)}
+        for side, jn, ratio, v in singular_dirs
+    ]
+    num_unid = sorted({n for d in unid_dirs for n in d["combination"]}, key=names.index)
+    coll_dirs = [
+        {"row_type": side, "collinearity_index": gamma, "combination": _combination(jn, v)}
+        for side, jn, gamma, v in collinear
+    ]
+    # a parameter is "collinear" when it carries a large share (|loading| >= 0.3) of a
+    # direction whose collinearity index exceeds collinearity_max
+    coll_par = sorted(
+        {n for d in coll_dirs for n, c in d["combination"].items() if abs(c) >= 0.3},
+        key=names.index,
+    )
+    not_excited = [n for n, mu in excitation.items() if mu < s.excitation_min_ratio]
+    # (b) statistical: relative standard errors and the relative covariance's eigenvectors
+    scale = np.abs(theta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rse = np.where(scale > 0, se / scale, np.inf)
+    for n in set(num_unid) | set(not_excited) | set(at_bound):
+        rse[names.index(n)] = np.inf if n in num_unid or n in at_bound else rse[names.index(n)]
+    identified = [
+        n
+        for j, n in enumerate(names)
+        if rse[j] <= s.rse_max and n not in not_excited and n not in coll_par
+    ]
+    weak = [n for n in names if n not in identified]
+    finite = np.all(np.isfinite(cov), axis=0) & (scale > 0)
+    fi = np.nonzero(finite)[0]
+    poorly, well = [], []
+    if fi.size:
+        C_rel = cov[np.ix_(fi, fi)] / np.outer(scale[fi], scale[fi])
+        lam, vec = np.linalg.eigh(0.5 * (C_rel + C_rel.T))
+        fnames = [names[i] for i in fi]
+        for k in range(lam.size):
+            comb = _combination(fnames, vec[:, k])
+            rel = float(np.sqrt(max(lam[k], 0.0)))
+            item = {"rel_std_error": rel, "combination": comb}
+            if rel > s.rse_max:
+                poorly.append(item)
+            elif len(comb) >= 2 and any(n in weak for n in comb):
+                well.append(item)  # a determined combination of individually weak parameters
+    warn = []
+    if weak:
+        parts = []
+        for n in weak:
+            j = names.index(n)
+            why = []
+            if n in num_unid:
+                why.append("numerically unidentifiable")
+            if n in not_excited:
+                why.append(f"excitation ratio {excitation[n]:.3g} < {s.excitation_min_ratio:g}")
+            if n in at_bound:
+                why.append("at a search bound")
+            if n in coll_par:
+                why.append(f"collinear (index > {s.collinearity_max:g})")
+            if not why:
+                why.append(f"relative standard error {rse[j]:.3g}")
+            parts.append(f"{n} ({', '.join(why)})")
+        warn.append(
+            f"not identified to a relative standard error <= {s.rse_max:.3g}: " + "; ".join(parts)
+        )
+    return {
+        "condition_number": cond if math.isfinite(cond) else None,
+        "condition_number_of": (
+            "column-scaled (unit 2-norm columns) weighted regressor of the 13 rho "
+            "parameters at the fitted shapes, each row type divided by its residual rms"
+        ),
+        "singular_values": sorted(svals, reverse=True),
+        "sv_rtol": s.sv_rtol,
+        "numerical_rank": int(np.sum(svals_a >= s.sv_rtol * smax)) if smax > 0 else 0,
+        "numerically_unidentified": unid_dirs,
+        "collinearity_max": s.collinearity_max,
+        "collinear_combinations": coll_dirs,
+        "collinear_parameters": coll_par,
+        "excitation_ratio": {
+            n: (float(v) if math.isfinite(v) else None) for n, v in excitation.items()
+        },
+        "excitation_min_ratio": s.excitation_min_ratio,
+        "not_excited": not_excited,
+        "at_bound": list(at_bound),
+        "rse_max": s.rse_max,
+        "rel_std_errors": {
+            n: (float(rse[j]) if np.isfinite(rse[j]) else None) for j, n in enumerate(names)
+        },
+        "identified": identified,
+        "not_identified": weak,
+        "poorly_determined_combinations": poorly,
+        "well_determined_combinations": well,
+        "warnings": warn,
+    }
+
+
+def _fmt_cond(c) -> str:
+    return "inf" if c is None else f"{c:.3g}"
+
+
+def _enforce(result: dict, s: VehicleIdSettings) -> None:
+    ident = result["identifiability"]
+    required = list(s.required) if s.required is not None else list(RHO_NAMES)
+    numerically = [
+        n for n in required if any(n in d["combination"] for d in ident["numerically_unidentified"])
+    ]
+    not_excited = [
+        n
+        for n in required
+        if n in ident["excitation_ratio"]
+        and (ident["excitation_ratio"][n] or 0.0) < s.excitation_fail_ratio
+    ]
+    if numerically or not_excited:
+        order = list(RHO_NAMES + SHAPE_NAMES)
+        bad = sorted(set(numerically) | set(not_excited), key=order.index)
+        msg = (
+            "the identification logs do not identify "
+            + ", ".join(bad)
+            + f" (condition number {_fmt_cond(ident['condition_number'])} of the column-scaled "
+            f"weighted regressor; numerically unidentifiable (singular value < {s.sv_rtol:g} "
+            "x largest): "
+            f"{numerically or 'none'}; fitted to sensor noise (excitation ratio < "
+            f"{s.excitation_fail_ratio:g}): {not_excited or 'none'}). Excite the vehicle more "
+            "(steering sweeps, speed changes, reversals) or add logs."
+        )
+        if s.on_unidentifiable == "raise":
+            raise IdentifiabilityError(msg, bad, ident["condition_number"])
+        ident["warnings"].append(msg)
+    if ident["warnings"]:
+        warnings.warn(IdentifiabilityWarning("; ".join(ident["warnings"])), stacklevel=3)
+
+
+# --------------------------------------------------------------------------- loading and use
+
+
+def vehicle_params_from_result(
+    result: Mapping, base: VehicleParams | None = None, *, unidentified: str = "estimate"
+) -> VehicleParams:
+    """Load an identification result back into :class:`VehicleParams`.
+
+    Parameters
+    ----------
+    result : mapping
+        The dict of :func:`identify_vehicle` (or its JSON round trip).
+    base : VehicleParams, optional
+        Supplies values the result lacks (and, with ``unidentified="base"``, replaces
+        the estimates of the parameters the result marks as not identified).
+    unidentified : {"estimate", "base"}
+
+    Returns
+    -------
+    VehicleParams
+    """
+    if unidentified not in ("estimate", "base"):
+        raise VehicleIdError(f"unidentified must be 'estimate' or 'base', got {unidentified!r}")
+    try:
+        d = dict(base.to_dict()) if base is not None else {}
+        d.update({k: float(v) for k, v in result["geometry"].items()})
+        for n in RHO_NAMES:
+            e = result["rho"][n]
+            if unidentified == "base" and base is not None and not e.get("identified", True):
+                continue
+            d[n] = float(e["estimate"])
+        for n in (*SHAPE_NAMES, "eps_d", "eps_s"):
+            e = result["shape"][n]
+            if (
+                unidentified == "base"
+                and base is not None
+                and n in SHAPE_NAMES
+                and not e.get("identified", True)
+            ):
+                continue
+            d[n] = float(e["estimate"])
+    except (KeyError, TypeError) as exc:
+        raise VehicleIdError(f"not a vehicle identification result: missing field {exc}") from None
+    return VehicleParams.from_dict(d)
+
+
+def predict_torques(
+    result: Mapping, log: Mapping, motors: Mapping, *, filtered: bool = True
+) -> dict[str, np.ndarray]:
+    """Measured and predicted torques of a log with the identified parameters.
+
+    ``filtered=True`` gives both sides of the filtered equation used by the fit
+    (rows in the interior only); ``False`` the raw motor torques against ``Y ρ`` of
+    (9) built from the Savitzky–Golay states.
+
+    Returns
+    -------
+    dict
+        ``t`` [s] and ``tau_d_measured``, ``tau_d_predicted``, ``tau_s_measured``,
+        ``tau_s_predicted`` [N m] (arrays of one length per side: ``t_d``, ``t_s``
+        when filtered).
+    """
+    p = vehicle_params_from_result(result)
+    s = VehicleIdSettings.from_dict(result["settings"])
+    lg = prepare_log(log, motors, s, "prediction")
+    rho = p.rho
+    if not filtered:
+        Y = regressor(p, lg.delta, lg.delta_dot, lg.delta_ddot, lg.omega, lg.omega_dot)
+        pred = Y @ rho
+        return {
+            "t": lg.t,
+            "tau_d_measured": lg.tau_d,
+            "tau_d_predicted": pred[:, 0],
+            "tau_s_measured": lg.tau_s,
+            "tau_s_predicted": pred[:, 1],
+        }
+    out: dict[str, np.ndarray] = {}
+    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    for side, key in (("drive", "d"), ("steer", "s")):
+        rows = _SideRows(side, [lg], p, sig[side], s.step_threshold)
+        names = _SIDE_SHAPE[side][:2]
+        A = rows.matrix(getattr(p, names[0]), getattr(p, names[1]))
+        out[f"t_{key}"] = lg.t[rows.valid[0]]
+        out[f"tau_{key}_measured"] = rows.b
+        out[f"tau_{key}_predicted"] = A @ rho[_SIDE_RHO[side]]
+    return out
+
+
+def fit_percent(y, y_hat) -> float:
+    """Fit % NRMSE ``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)`` (100 = perfect, can be negative)."""
+    y = np.asarray(y, dtype=float)
+    y_hat = np.asarray(y_hat, dtype=float)
+    if y.shape != y_hat.shape:
+        raise VehicleIdError(f"fit_percent: shapes differ, {y.shape} vs {y_hat.shape}")
+    den = float(np.linalg.norm(y - y.mean()))
+    if den == 0:
+        raise VehicleIdError("fit_percent: the reference signal is constant")
+    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / den)
+
+
+SimulateFn = Callable[[Mapping, VehicleParams, Any], Mapping]
+
+
+def validate_resimulation(
+    result_or_params: Mapping | VehicleParams,
+    heldout: Mapping,
+    motors: Any,
+    simulate_fn: SimulateFn,
+    *,
+    reference: str = "measured",
+) -> dict:
+    """Re-simulate a held-out log with the identified vehicle and score ``ω₁`` and ``δ``.
+
+    Parameters
+    ----------
+    result_or_params : dict or VehicleParams
+        An identification result (loaded with :func:`vehicle_params_from_result`) or
+        parameters.
+    heldout : signal dict
+        A log not used in the fit, with the inputs ``simulate_fn`` needs (voltages)
+        and ``tachometer``/``potentiometer`` (or ``truth_omega1``/``truth_delta`` with
+        ``reference="truth"``).
+    motors : any
+        Passed through to ``simulate_fn``.
+    simulate_fn : callable
+        ``simulate_fn(heldout, vehicle, motors) -> signal dict`` with ``truth_omega1``
+        [rad/s] and ``truth_delta`` [rad] (``carfuse.sim.resimulate``).
+    reference : {"measured", "truth"}
+
+    Returns
+    -------
+    dict
+        ``fit_percent_omega``, ``fit_percent_delta`` (floats) and the arrays ``t``,
+        ``omega1_reference``, ``omega1_simulated``, ``delta_reference``,
+        ``delta_simulated`` for the figure.
+    """
+    p = (
+        result_or_params
+        if isinstance(result_or_params, VehicleParams)
+        else vehicle_params_from_result(result_or_params)
+    )
+    ref_names = {
+        "measured": ("tachometer", "potentiometer"),
+        "truth": ("truth_omega1", "truth_delta"),
+    }
+    if reference not in ref_names:
+        raise VehicleIdError(f"reference must be 'measured' or 'truth', got {reference!r}")
+    sim = simulate_fn(heldout, p, motors)
+    if not isinstance(sim, Mapping):
+        raise VehicleIdError(f"simulate_fn must return a signal dict, got {type(sim).__name__}")
+    out: dict[str, Any] = {}
+    for key, ref_name, sim_name in (
+        ("omega", ref_names[reference][0], "truth_omega1"),
+        ("delta", ref_names[reference][1], "truth_delta"),
+    ):
+        t_ref, y_ref = _signal_arrays(heldout, ref_name, "held-out")
+        t_sim, y_sim = _signal_arrays(sim, sim_name, "simulated")
+        lo, hi = max(t_ref[0], t_sim[0]), min(t_ref[-1], t_sim[-1])
+        m = (t_ref >= lo) & (t_ref <= hi)
+        y_hat = np.interp(t_ref[m], t_sim, y_sim)
+        out[f"fit_percent_{key}"] = fit_percent(y_ref[m], y_hat)
+        label = "omega1" if key == "omega" else "delta"
+        out["t"] = t_ref[m]
+        out[f"{label}_reference"] = y_ref[m]
+        out[f"{label}_simulated"] = y_hat
+    out["reference"] = reference
+    return out
+
+
+def _cond_metric(c):
+    return "inf" if c is None else float(c)
+
+
+def vehicle_id_metrics(
+    result: Mapping, validation: Mapping | None = None, truth: VehicleParams | None = None
+) -> dict[str, float]:
+    """The stage's flat metrics (``vehicle_id.*``).
+
+    ``vehicle_id.param_max_rel_error`` (only with ``truth``): the largest
+    ``|estimate/truth − 1|`` over the parameters the result marks identified.
+    """
+    m: dict[str, float] = {
+        "vehicle_id.condition_number": _cond_metric(result["identifiability"]["condition_number"]),
+        "vehicle_id.n_identified": float(len(result["identifiability"]["identified"])),
+    }
+    if validation is not None:
+        m["vehicle_id.fit_percent_validation_omega"] = float(validation["fit_percent_omega"])
+        m["vehicle_id.fit_percent_validation_delta"] = float(validation["fit_percent_delta"])
+    if truth is not None:
+        errs = []
+        for n in result["identifiability"]["identified"]:
+            est = (
+                result["rho"][n]["estimate"]
+                if n in result["rho"]
+                else result["shape"][n]["estimate"]
+            )
+            ref = getattr(truth, n)
+            if ref != 0:
+                errs.append(abs(est / ref - 1.0))
+        m["vehicle_id.param_max_rel_error"] = float(max(errs)) if errs else float("nan")
+    return m

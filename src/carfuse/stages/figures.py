@@ -1,0 +1,289 @@
+"""Stage ``figures``: draw one figure from the artifacts and save it byte-reproducibly.
+
+The registry :data:`FIGURES` maps a figure id (the output file's stem, e.g.
+``fig05_steer_current``) to what it draws from and how. The paper's figures keep
+their number (``figNN_``, figures 5–16); figures beyond the paper have none.
+Figures are drawn from artifacts only (docs/contracts.md, "Stage artifacts"), never
+by re-running a stage.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from carfuse.artifacts import provenance, read_json_artifact
+from carfuse.plots import diagnostics, estimates, signals
+from carfuse.plots.style import PlotInputError, plot_style, save_figure
+from carfuse.stages.common import stage_logging
+
+__all__ = ["FigureSpec", "FIGURES", "load_figure_input", "draw_figure", "run_figure"]
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """A figure of the registry.
+
+    Attributes
+    ----------
+    number : int or None
+        The paper's figure number (None beyond the paper).
+    title : str
+        What it shows (PNG/PDF ``Title``).
+    source : {"bag", "estimates", "observability", "mc_envelopes", "nees"}
+        The input it draws from (also the name of the rule's input).
+    draw : callable
+        ``draw(data, params, source_name) -> Figure``.
+    """
+
+    number: int | None
+    title: str
+    source: str
+    draw: Callable[[Any, Mapping[str, Any], str], Any]
+
+
+def _est(params: Mapping[str, Any], key: str, default: Sequence[str]) -> tuple[str, ...]:
+    return tuple(params.get("estimators", {}).get(key, default))
+
+
+_K = estimates.PAPER_KALMAN
+
+#: Every figure the workflow draws, by id (= output file stem).
+FIGURES: Mapping[str, FigureSpec] = {
+    "fig05_steer_current": FigureSpec(
+        5,
+        "steering-motor current",
+        "bag",
+        lambda d, p, s: signals.plot_motor_current(d, "steer", source=s),
+    ),
+    "fig06_drive_current": FigureSpec(
+        6,
+        "drive-motor current",
+        "bag",
+        lambda d, p, s: signals.plot_motor_current(d, "drive", source=s),
+    ),
+    "fig07_tachometer": FigureSpec(
+        7,
+        "simulated tachometer output",
+        "bag",
+        lambda d, p, s: signals.plot_tachometer(d, source=s),
+    ),
+    "fig08_accel_x": FigureSpec(
+        8,
+        "simulated accelerometer output, X",
+        "bag",
+        lambda d, p, s: signals.plot_accelerometer(d, "x", source=s),
+    ),
+    "fig09_accel_y": FigureSpec(
+        9,
+        "simulated accelerometer output, Y",
+        "bag",
+        lambda d, p, s: signals.plot_accelerometer(d, "y", source=s),
+    ),
+    "fig10_compass": FigureSpec(
+        10,
+        "simulated compass output",
+        "bag",
+        lambda d, p, s: signals.plot_compass(d, source=s),
+    ),
+    "fig11_position_x": FigureSpec(
+        11,
+        "position X: truth, sensors alone, Kalman estimate",
+        "estimates",
+        lambda d, p, s: estimates.plot_position(
+            d, "x", _est(p, "position", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
+        ),
+    ),
+    "fig12_position_error_x": FigureSpec(
+        12,
+        "position error X: sensors alone vs Kalman",
+        "estimates",
+        lambda d, p, s: estimates.plot_position_error(
+            d,
+            "x",
+            _est(p, "position_error", (*estimates.POSITION_SENSORS, _K)),
+            sigma=float(p.get("sigma", 2.0)),
+            source=s,
+        ),
+    ),
+    "fig13_position_y": FigureSpec(
+        13,
+        "position Y: truth, sensors alone, Kalman estimate",
+        "estimates",
+        lambda d, p, s: estimates.plot_position(
+            d, "y", _est(p, "position", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
+        ),
+    ),
+    "fig14_position_error_y": FigureSpec(
+        14,
+        "position error Y: sensors alone vs Kalman",
+        "estimates",
+        lambda d, p, s: estimates.plot_position_error(
+            d,
+            "y",
+            _est(p, "position_error", (*estimates.POSITION_SENSORS, _K)),
+            sigma=float(p.get("sigma", 2.0)),
+            source=s,
+        ),
+    ),
+    "fig15_heading": FigureSpec(
+        15,
+        "heading: compass, tachometer, Kalman",
+        "estimates",
+        lambda d, p, s: estimates.plot_heading(
+            d, _est(p, "heading", ("truth", *estimates.HEADING_SENSORS, _K)), source=s
+        ),
+    ),
+    "fig16_heading_error": FigureSpec(
+        16,
+        "heading error: compass, tachometer, Kalman",
+        "estimates",
+        lambda d, p, s: estimates.plot_heading_error(
+            d,
+            _est(p, "heading_error", (*estimates.HEADING_SENSORS, _K)),
+            sigma=float(p.get("sigma", 2.0)),
+            source=s,
+        ),
+    ),
+    "estimator_errors": FigureSpec(
+        None,
+        "errors of every estimator, single run",
+        "estimates",
+        lambda d, p, s: estimates.plot_estimator_errors(d, source=s),
+    ),
+    "trajectory": FigureSpec(
+        None,
+        "path of the reference point",
+        "estimates",
+        lambda d, p, s: estimates.plot_trajectory(
+            d, _est(p, "trajectory", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
+        ),
+    ),
+    "observability": FigureSpec(
+        None,
+        "observability rank and singular values along the run",
+        "observability",
+        lambda d, p, s: diagnostics.plot_observability(d, source=s),
+    ),
+    "mc_envelopes": FigureSpec(
+        None,
+        "Monte-Carlo error envelopes",
+        "mc_envelopes",
+        lambda d, p, s: diagnostics.plot_mc_envelopes(d, source=s),
+    ),
+    "nees_nis": FigureSpec(
+        None,
+        "NEES and NIS with chi-square bands",
+        "nees",
+        lambda d, p, s: diagnostics.plot_nees(
+            d, level=float(p.get("level", 0.95)), nis_dof=int(p.get("nis_dof", 3)), source=s
+        ),
+    ),
+}
+
+
+def load_figure_input(source: str, path: str | os.PathLike, params: Mapping[str, Any]) -> Any:
+    """Read the artifact a figure draws from.
+
+    Parameters
+    ----------
+    source : str
+        :attr:`FigureSpec.source`.
+    path : path-like
+    params : mapping
+        ``topic_map`` for a bag.
+
+    Raises
+    ------
+    PlotInputError, carfuse.artifacts.ArtifactError, carfuse.logs.LogError
+        Naming the file.
+    """
+    if source == "bag":
+        from carfuse.logs import read_signals  # heavy import, only for bag figures
+
+        if "topic_map" not in params:
+            raise PlotInputError(f"{path}: a bag figure needs params['topic_map']")
+        return read_signals(path, params["topic_map"])
+    if source == "estimates":
+        return estimates.read_estimates(path)
+    if source == "observability":
+        return read_json_artifact(path, kind="observability")["data"]
+    if source in ("mc_envelopes", "nees"):
+        try:
+            return pd.read_parquet(path)
+        except FileNotFoundError as exc:
+            raise PlotInputError(f"{path}: file not found") from exc
+        except Exception as exc:  # pyarrow raises several types for a corrupt file
+            raise PlotInputError(f"{path}: not a readable parquet file ({exc})") from exc
+    raise PlotInputError(f"unknown figure source {source!r}")
+
+
+def draw_figure(figure: str, data: Any, params: Mapping[str, Any] | None = None, source: str = ""):
+    """Draw registry figure ``figure`` from already loaded ``data`` (inside ``plot_style``).
+
+    Numbered figures get the paper's number in front of their first title.
+    """
+    spec = _spec(figure)
+    fig = spec.draw(data, params or {}, source or spec.source)
+    if spec.number is not None and fig.axes:
+        ax = fig.axes[0]
+        ax.set_title(f"Fig. {spec.number}: {ax.get_title()}")
+    return fig
+
+
+def _spec(figure: str) -> FigureSpec:
+    if figure not in FIGURES:
+        raise PlotInputError(f"unknown figure {figure!r}; known: {sorted(FIGURES)}")
+    return FIGURES[figure]
+
+
+def run_figure(
+    figure: str,
+    inputs: Mapping[str, str | os.PathLike],
+    outputs: Sequence[str | os.PathLike],
+    params: Mapping[str, Any] | None = None,
+    log: str | os.PathLike | None = None,
+) -> list[Path]:
+    """Draw ``figure`` from its input artifact and write every output file.
+
+    Parameters
+    ----------
+    figure : str
+        Key of :data:`FIGURES` (the outputs' stem).
+    inputs : mapping
+        Must hold the figure's :attr:`FigureSpec.source` (e.g. ``{"bag": ...}``).
+    outputs : sequence of path-like
+        ``.png`` / ``.pdf`` / ``.svg`` files; each file's stem must be ``figure``.
+    params : mapping, optional
+        ``topic_map`` (bag figures), ``estimators`` (per-figure estimator lists),
+        ``sigma``, ``level``, ``nis_dof``; all go into the provenance.
+    log : path-like, optional
+
+    Returns
+    -------
+    list of Path
+    """
+    params = dict(params or {})
+    with stage_logging(log, "figures") as logger:
+        spec = _spec(figure)
+        if spec.source not in inputs:
+            raise PlotInputError(
+                f"figure {figure!r} draws from input {spec.source!r}; got inputs {sorted(inputs)}"
+            )
+        for o in outputs:
+            if Path(o).stem != figure:
+                raise PlotInputError(f"{o}: output file stem must be the figure id {figure!r}")
+        path = inputs[spec.source]
+        data = load_figure_input(spec.source, path, params)
+        prov = provenance("figures", [path], {"figure": figure, **params})
+        title = (f"Fig. {spec.number}: " if spec.number else "") + spec.title
+        with plot_style():
+            fig = draw_figure(figure, data, params, source=os.fspath(path))
+            written = save_figure(fig, outputs, prov, title=title)
+        logger.info("figure %s from %s -> %s", figure, path, ", ".join(map(str, written)))
+        return written

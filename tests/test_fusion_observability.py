@@ -1,0 +1,125 @@
+"""Tests of the observability analysis (51)–(53) and the Kalman decomposition (54)–(63)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import subspace_angles
+
+from carfuse.fusion.cdkf import run_cdkf
+from carfuse.fusion.error_model import A_PATTERN, a_matrix, measurement_matrix
+from carfuse.fusion.observability import (
+    analyse_observability,
+    decomposition_basis,
+    describe_vector,
+    observability_matrix,
+    rank_and_nullspace,
+    spec_null_space,
+    transformed_system,
+)
+from carfuse.fusion.synthetic import KinematicProfile, kinematic_truth
+from carfuse.model.vehicle import VehicleParams
+
+VP = VehicleParams()
+BETAS = {"tachometer": 4.65, "accel_x": 0.0, "accel_y": 0.0, "compass": 1.0}
+SCALE = np.array([0.02, 0.02, 0.005, 0.2, 0.02, 0.02, 0.005, 0.005, 0.005, 0.005, 0.005])
+
+
+@pytest.fixture(scope="module")
+def traj():
+    tr = kinematic_truth(VP, KinematicProfile(), 12.0, 0.048)
+    A = a_matrix(
+        VP, tr["theta"], tr["omega1"], tr["delta"], tr["theta"], tr["accel_x"], tr["accel_y"], BETAS
+    )
+    return tr["t"], A
+
+
+def test_recursion_rank_is_9_and_null_space_is_the_common_position_error(traj):
+    t, A = traj
+    rep = analyse_observability(t, A, measurement_matrix(), scale=SCALE)
+    rec = rep["recursion"]
+    assert rec["rank_min"] == rec["rank_max"] == 9
+    # SPEC §8: span{e(δX_o)+e(δX_a), e(δY_o)+e(δY_a)}, constant in time (angles at rounding)
+    assert rec["null_space_angle_to_spec_rad"] < 1e-8
+    assert rec["null_space_max_angle_over_time_rad"] < 1e-8
+    assert sorted(rec["null_space_readable"]) == [
+        "0.707 e(dX_o) +0.707 e(dX_a)",
+        "0.707 e(dY_o) +0.707 e(dY_a)",
+    ]
+    # a clear gap: the 9th singular value is ≫ 1e-8 × the first, the 10th is at rounding
+    sv = np.array(rec["singular_values_min"])
+    assert sv[8] > 1e-5 * sv[0] and sv[9] < 1e-12 * sv[0]
+    assert rep["structural_null_space_ok"]
+
+
+def test_gramian_agrees(traj):
+    t, A = traj
+    C = measurement_matrix()
+    N = t.size
+    res = run_cdkf(
+        t,
+        np.stack([A[:, r, c] for r, c in A_PATTERN], 1),
+        A_PATTERN,
+        np.zeros((11, 11)),
+        C,
+        np.ones(3),
+        np.full((N, 3), np.nan),
+        np.zeros(11),
+        np.eye(11),
+        store_cov=False,
+    )
+    rep = analyse_observability(t, A, C, F_seq=res.F, scale=SCALE, window=50, stride=25)
+    g = rep["gramian"]
+    assert g["rank_min"] == g["rank_max"] == 9
+    assert g["null_space_angle_to_spec_rad"] < 1e-6
+
+
+def test_at_rest_rank_depends_on_the_compass_dynamics():
+    # Standing still (ω = 0, a = 0, δ = 0) the heading errors decouple from the positions.
+    # δθ_o is then constant and δθ_c decays (β = 1): y₃ still separates them, rank 9.
+    # With β_c = 0 both are constant and only their difference is seen: rank 8.
+    n = 40
+    t = np.arange(n) * 0.048
+    z = np.zeros(n)
+    C = measurement_matrix()
+    A = a_matrix(VP, z, z, z, z, z, z, BETAS)
+    assert analyse_observability(t, A, C, scale=SCALE)["recursion"]["rank_max"] == 9
+    A0 = a_matrix(VP, z, z, z, z, z, z, {**BETAS, "compass": 0.0})
+    rep = analyse_observability(t, A0, C, scale=SCALE)["recursion"]
+    assert rep["rank_min"] == rep["rank_max"] == 8
+
+
+def test_recursion_by_hand_for_a_constant_system():
+    # For constant A the recursion is q_k = (Aᵀ)^k Cᵀ (q̇ = 0): the Kalman rank test.
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(4, 4))
+    C = rng.normal(size=(1, 4))
+    t = np.arange(10) * 0.1
+    Qo = observability_matrix(t, np.broadcast_to(A, (10, 4, 4)), C)
+    expected = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(4)])
+    np.testing.assert_allclose(Qo[5].reshape(4, 4), expected, rtol=1e-10, atol=1e-12)
+    r, sv, null = rank_and_nullspace(expected)
+    assert r == 4 and null.shape == (4, 0)
+
+
+def test_decomposition_is_block_triangular(traj):
+    t, A = traj
+    T = decomposition_basis(spec_null_space())
+    np.testing.assert_allclose(T.T @ T, np.eye(11), atol=1e-15)
+    Abar, Cbar = transformed_system(t, T, A, measurement_matrix())
+    assert np.max(np.abs(Abar[:, :9, 9:])) == 0.0  # (62) upper-right block
+    assert np.max(np.abs(Abar[:, 9:, 9:])) == 0.0  # A₃ = 0 exactly for this model
+    assert np.max(np.abs(Cbar[:, 9:])) == 0.0  # (63)
+    # the observable basis is the natural one: differences of positions, other unit vectors
+    assert describe_vector(T[:, 0]) == "0.707 e(dX_o) -0.707 e(dX_a)"
+    assert describe_vector(T[:, 2]) == "1.000 e(dtheta_o)"
+
+
+def test_time_varying_T_term():
+    # Ā = T⁻¹AT − T⁻¹Ṫ: for T(t) = rotation by t, A = 0, Ā = −T⁻¹Ṫ = −[[0,−1],[1,0]].
+    t = np.linspace(0, 1, 201)
+    T = np.array([[[np.cos(s), -np.sin(s)], [np.sin(s), np.cos(s)]] for s in t])
+    Abar, _ = transformed_system(t, T, np.zeros((t.size, 2, 2)), np.eye(2))
+    # second-order differences on a 5 ms grid: error ~ h²/6 ≈ 4e-6
+    np.testing.assert_allclose(Abar[100], [[0.0, 1.0], [-1.0, 0.0]], atol=1e-5)
+    assert subspace_angles(np.eye(2)[:, :1], np.eye(2)[:, :1])[0] == 0.0

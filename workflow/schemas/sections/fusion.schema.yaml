@@ -1,0 +1,36 @@
+description: Stage fusion (estimators, observability, Monte-Carlo).
+type: object
+additionalProperties: false
+required: [use_identified, noise_settings, estimators_config, mc]
+$defs:
+  estimator: {enum: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf, ekf]}
+properties:
+  use_identified: {type: boolean}
+  noise_settings:
+    type: object
+    description: extra carfuse.fusion.NoiseModel fields (checked by the library)
+  estimators_config:
+    type: object
+    description: carfuse.fusion.FusionConfig fields (unknown keys are refused by the library)
+    properties:
+      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, minItems: 1}
+      nav_method: {enum: [spline, trapezoid, euler]}
+      nav_substeps: {type: integer, minimum: 1}
+      linearisation: {enum: [navigation, midpoint]}
+      relinearise_passes: {type: integer, minimum: 0}
+      accel_step_noise: {type: boolean}
+      observability: {type: boolean}
+      obs_window: {type: integer, minimum: 2}
+      obs_stride: {type: integer, minimum: 1}
+      observable_recompute_y: {type: boolean}
+      nees_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+  mc:
+    type: object
+    additionalProperties: false
+    required: [n_runs, runs_per_shard, base_seed, noise_scales]
+    properties:
+      n_runs: {type: integer, minimum: 0}
+      runs_per_shard: {type: integer, minimum: 1}
+      base_seed: {type: integer, minimum: 0}
+      noise_scales: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
+      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true}
