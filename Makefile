@@ -30,7 +30,13 @@ $(STAMP): requirements.lock pyproject.toml
 
 reproduce: $(STAMP)
 	$(BIN)/snakemake --cores $(CORES) --profile workflow/profiles/default
+	@$(MAKE) --no-print-directory results/report.html
+
+# The report is rebuilt only when the run produced something new (so a second
+# `make reproduce` does nothing), then checked: every figure embedded and non-blank.
+results/report.html: results/metrics.json
 	$(BIN)/snakemake --cores 1 --profile workflow/profiles/default --report results/report.html
+	$(BIN)/python workflow/scripts/check_report.py results/report.html --expect-dir results/figures --expect-dir results/tables
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests workflow benchmarks
