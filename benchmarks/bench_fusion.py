@@ -15,7 +15,8 @@ Usage::
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion.py [--quick]
 
 The paper scenario and sensors come from ``config/config.yaml`` unless
-``--sensors-json`` overrides sensor keys (e.g. '{"accelerometer.white_std": 0.003}').
+``--sensors-json`` overrides sensor keys (e.g. '{"accelerometer.white_std": 0.003}'),
+and ``--fusion-json`` FusionConfig keys (e.g. '{"tach_model": "continuous"}').
 """
 
 from __future__ import annotations
@@ -155,11 +156,13 @@ def _shard(args):
     return run_mc_shard(sim.signals, vp, noise, fcfg, sens, s0, s1, base_seed)
 
 
-def bench_mc(cfg, sens, runs: int, workers: int, ukf: bool) -> None:
+def bench_mc(cfg, sens, runs: int, workers: int, ukf: bool, fusion_json: str | None = None) -> None:
     est = ["odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts"]
     if ukf:
         est.append("ukf")
-    fcfg = {"estimators": est}
+    fcfg = {"estimators": est, **json.loads(fusion_json or "{}")}
+    over = {k: v for k, v in fcfg.items() if k != "estimators"}
+    print(f"\nFusionConfig overrides: {json.dumps(over)}")
     edges = np.linspace(0, runs, workers + 1).astype(int)
     jobs = [
         (cfg, sens, fcfg, int(a), int(b), 20090101)
@@ -241,16 +244,32 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ukf", action="store_true", help="include the UKF in the Monte-Carlo")
     ap.add_argument("--sensors-json", default=None)
+    ap.add_argument(
+        "--fusion-json",
+        default=None,
+        help='FusionConfig overrides, e.g. \'{"tach_model": "continuous"}\'',
+    )
+    ap.add_argument(
+        "--sawtooth-fall-s",
+        type=float,
+        default=None,
+        help="set fall_s [s] of the paper scenario's sawtooth (carfuse.sim.inputs; default 0)",
+    )
     ap.add_argument("--skip-throughput", action="store_true")
     ap.add_argument("--quick", action="store_true", help="0.1 h log, 20 MC runs")
     a = ap.parse_args(argv)
     if a.quick:
         a.hours, a.mc_runs, a.filterpy_steps = 0.1, 20, 5000
     cfg, sens = _config(a.sensors_json)
+    if a.sawtooth_fall_s is not None:
+        for comp in cfg["scenarios"]["paper"]["inputs"]["drive_voltage"]:
+            if comp.get("kind") == "sawtooth":
+                comp["fall_s"] = a.sawtooth_fall_s
+        print(f"paper scenario: sawtooth fall_s = {a.sawtooth_fall_s} s")
     if not a.skip_throughput:
         bench_throughput(a.hours, 1.0 / a.rate_hz, a.filterpy_steps, sens)
     if a.mc_runs > 0:
-        bench_mc(cfg, sens, a.mc_runs, a.workers, a.ukf)
+        bench_mc(cfg, sens, a.mc_runs, a.workers, a.ukf, a.fusion_json)
     return 0
 
 

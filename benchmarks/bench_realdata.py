@@ -91,7 +91,8 @@ def f1tenth(tmp: Path) -> None:
         rates = {k: round(v["median_rate_hz"], 1) for k, v in res.files.items()}
         rep = {k: v for k, v in res.repairs.items() if v}
         print(
-            f"import {name}: {res.duration_s:.1f} s, {time.perf_counter() - t0:.2f} s wall, rates {rates} Hz, repairs {rep}, aligned {res.aligned}"
+            f"import {name}: {res.duration_s:.1f} s, {time.perf_counter() - t0:.2f} s wall, "
+            f"rates {rates} Hz, repairs {rep}, aligned {res.aligned}"
         )
     print("-- still segments (|tachometer| <= 0.01 rad/s, >= 1 s)")
     for name in ("ds1", "ds2", "ds3", "ds4", "ds5"):
@@ -116,7 +117,8 @@ def f1tenth(tmp: Path) -> None:
         try:
             r = characterise_signals(sig, [ch], source="ds2_still")[0][ch]
             print(
-                f"  {ch}: model {r['model']}, a = {r['a']:.3f}, k2 = {r['k2']:.3g}, bias {r['dc_bias']:.3f}"
+                f"  {ch}: model {r['model']}, a = {r['a']:.3f}, k2 = {r['k2']:.3g}, "
+                f"bias {r['dc_bias']:.3f}"
             )
         except ValueError as exc:
             print(f"  {ch}: {type(exc).__name__}: {str(exc)[:160]}")
@@ -172,7 +174,8 @@ def f1tenth(tmp: Path) -> None:
                     None if px is None else round(math.hypot(px, py), 2),
                 )
             print(
-                f"{name} [{label}] {time.perf_counter() - t0:.1f} s: (heading rms rad, position rms m) {row}"
+                f"{name} [{label}] {time.perf_counter() - t0:.1f} s: "
+                f"(heading rms rad, position rms m) {row}"
             )
 
 
@@ -182,6 +185,10 @@ def husky() -> None:
     print("== Husky (config/husky.yaml)")
     s, rep = clean_signals(read_signals(path, cfg["topic_map"]), source=str(path))
     print("signals", {k: len(v) for k, v in s.items()}, "repairs", rep)
+    from carfuse.logs import stamp_delays
+
+    for topic, d in stamp_delays(path, cfg["topic_map"]).items():
+        print(f"log time - header stamp on {topic}: median {d['median_s'] * 1e3:.1f} ms")
     print(
         "accel means (gravity must not leak into the body axes):",
         {k: round(float(s[k]["value"].mean()), 3) for k in ("accel_x", "accel_y")},
@@ -202,7 +209,9 @@ def husky() -> None:
     for name in ("odom_yaw_rate", "gyro_z"):
         e = wrap(integ(tab[name].to_numpy()) - ref)
         print(
-            f"heading from {name} vs IMU orientation over {t[-1] - t[0]:.0f} s: final {e[-1]:+.3f} rad, max |e| {np.abs(e).max():.3f}, rms {np.sqrt(np.mean(e**2)):.3f}"
+            f"heading from {name} vs IMU orientation over {t[-1] - t[0]:.0f} s: "
+            f"final {e[-1]:+.3f} rad, max |e| {np.abs(e).max():.3f}, "
+            f"rms {np.sqrt(np.mean(e**2)):.3f}"
         )
     x, y = tab["truth_x"].to_numpy(), tab["truth_y"].to_numpy()
     v = cfg["vehicle"]["r"] * tab["tachometer"].to_numpy()
@@ -218,7 +227,8 @@ def husky() -> None:
         py = y[0] + integ(v * np.sin(th))
         e = np.hypot(px - x, py - y)
         print(
-            f"dead reckoning with {name} vs GPS: final {e[-1]:.1f} m, max {e.max():.1f} m, rms {np.sqrt(np.mean(e**2)):.1f} m over {integ(v)[-1]:.0f} m"
+            f"dead reckoning with {name} vs GPS: final {e[-1]:.1f} m, max {e.max():.1f} m, "
+            f"rms {np.sqrt(np.mean(e**2)):.1f} m over {integ(v)[-1]:.0f} m"
         )
 
 

@@ -204,11 +204,15 @@ noise:
     on_nonstationary: raise    # raise | trim (keep the longest still segment)
     min_samples: 200
     target_a_se: null          # required standard error of a; a shorter log is refused saying how long it must be
+  fallback: {}                 # per-sensor models used when there is no still log (logs.stationary: null)
+                               # or a channel cannot be characterised, e.g.
+                               # tachometer: {model: gauss_markov, a: 0.8, k2: 0.12, sample_time_s: 0.048}
 
 # ---------------------------------------------------------------------------
 # Stage fusion: the estimators on logs.evaluation (SPEC sections 4-9). The filters'
 # Q and R come from the noise stage's artifacts (results/noise/<sensor>.json).
 fusion:
+  enabled: true                # false: no fusion (e.g. a robot without the paper's sensor set)
   use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
   noise_settings:              # filter settings of the error model beyond the sensor noise
     r_position_m: 1.0e-4       # std of the position-difference "measurement" noise e1, e2 [m]

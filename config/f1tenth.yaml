@@ -41,7 +41,7 @@ logs:
     drive: results/import/ds5_motor.mcap  # VESC telemetry at 18 Hz while driving: far too
                                           # slow for L/R (only the first-order (10) fits)
     steer: null                           # a servo steers the car: no steering motor logged
-  stationary: results/import/ds2_still.mcap   # the longest still segment (6.6 s, DS2's end)
+  stationary: results/import/ds2_still.mcap   # the longest still segment (4.8 s, DS2's end)
   ident: [results/import/ds5.mcap]            # the only run with motor current (drive side)
   ident_holdout: null
   evaluation: results/import/ds4.mcap         # no sampling gap (DS5 has a 1.8 s IMU gap)
@@ -56,8 +56,21 @@ motor_id:
   max_gap_s: 0.3         # [s] longest interval accepted (0.28 s occurs at 56.4 s)
 
 # A recorded log has no noise-free truth of the sensors to redraw noise around: no
-# Monte-Carlo campaign (it is a property of the simulated scenario).
+# Monte-Carlo campaign (it is a property of the simulated scenario). The direct UKF
+# loses positive definiteness on DS4 (19 s in, with the config's noise model): left
+# out here, reported in config/README.md.
+# Noise: the still segment characterises the accelerometer; the VESC speed reads exactly
+# 0 at rest and the IMU yaw drifts at rest (refused as non-stationary), so those two
+# channels use declared models (ASSUMED, not measured: a Gauss-Markov speed error like
+# the simulator's, and the yaw's drift as a random walk of 7 mrad/s over the run).
+noise:
+  fallback:
+    tachometer: {model: gauss_markov, a: 0.8, k2: 0.12, sample_time_s: 0.048}
+    compass: {model: random_walk, a: 1.0, k2: 2.5e-6, sample_time_s: 0.048}
+
 fusion:
+  estimators_config:
+    estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]
   mc:
     n_runs: 0
 
@@ -183,3 +196,7 @@ log_policy:
   max_drop_fraction: 0.01
   gaps: flag
   gap_factor: 5.0
+
+# The evaluation bag carries no motor voltages/currents: no figures 5-6 from it.
+figures:
+  skip: [fig05_steer_current, fig06_drive_current]

@@ -66,3 +66,13 @@ topic_map:
 # No motor telemetry in the bag: no motor to identify.
 motor_id:
   motors: []
+
+# The Husky is skid-steer with no steering angle: the paper's car-like odometry and
+# error model do not apply, so the fusion stage is off; tests/test_realdata.py
+# evaluates the heading/odometry paths of this bag through the topic map.
+fusion:
+  enabled: false
+
+# The evaluation bag carries no motor voltages/currents: no figures 5-6 from it.
+figures:
+  skip: [fig05_steer_current, fig06_drive_current]

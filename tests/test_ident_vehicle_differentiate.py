@@ -151,9 +151,9 @@ def test_white_noise_std_recovers_sensor_noise():
     """The local-polynomial residual estimator finds the std of white noise on a smooth signal.
 
     Reference: the std used to draw the noise. Tolerance: 5 standard errors of a
-    MAD-based scale estimate of n = 20 000 samples, ≈ 1.17 σ / sqrt(n) (37 % efficiency
-    of the MAD; the 6th differences are correlated, which the factor 1.17 → the test
-    margin absorbs).
+    MAD-based scale estimate from n = 20 000 samples, ≈ 1.17 σ / sqrt(n) (the MAD's
+    37 % efficiency). The 6th differences are correlated, so the true standard error
+    is somewhat larger; the factor 5 leaves room for that.
     """
     rng = np.random.default_rng(3)
     t = np.arange(20_000) * DT

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -496,3 +496,47 @@ def test_resample_puts_every_topic_on_one_uniform_grid(tmp_path):
     )
     assert np.abs(d).max() < 1e-9
     assert res.repairs["unfilled_grid_points"] == 0
+
+
+@CSV_SETTINGS
+@given(
+    body=st.one_of(
+        st.binary(max_size=300),
+        st.lists(
+            st.lists(
+                st.one_of(
+                    st.integers(-(10**12), 10**19).map(str),
+                    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                    st.sampled_from(["", "nan", "inf", "1e400", "3.2A", "x", '"', ",", "-"]),
+                ),
+                min_size=1,
+                max_size=5,
+            ),
+            max_size=12,
+        ).map(lambda rows: "s,ns,v\n" + "\n".join(",".join(r) for r in rows)),
+    )
+)
+@example(body="s,ns,v\n")  # header only: found by this test (an IndexError, now an error)
+@example(body=b"")
+def test_property_any_file_imports_or_raises_a_log_error(tmp_path, body):
+    """Arbitrary bytes or broken tables: either a bag or a LogError (never anything else)."""
+    from carfuse.logs import LogError
+
+    sub = Path(tempfile.mkdtemp(dir=tmp_path))
+    data = body if isinstance(body, bytes) else body.encode()
+    (sub / "f.csv").write_bytes(data)
+    spec = {
+        "files": {
+            "f": {
+                "path": "f.csv",
+                "time": {"sec": "s", "nsec": "ns"},
+                "signals": {"truth_x": {"column": "v"}},
+            }
+        }
+    }
+    try:
+        import_csv_log(spec, TOPIC_MAP, sub / "o.mcap", data_dir=sub)
+    except LogError:
+        assert not (sub / "o.mcap").exists()
+    else:
+        assert len(read_signals(sub / "o.mcap", TOPIC_MAP)["truth_x"]) >= 1

@@ -312,3 +312,10 @@ def test_read_log_of_a_folder_of_split_bags(tmp_path):
         bag_files(tmp_path / "empty")
     with pytest.raises(TimebaseError, match="no such bag or folder"):
         bag_files(tmp_path / "absent.mcap")
+
+
+def test_clean_empty_and_single_sample_signals():
+    out, rep = clean_signals({"e": frame([], []), "one": frame([1.0], [2.0])})
+    assert len(out["e"]) == 0 and len(out["one"]) == 1 and not any(rep.values())
+    out, rep = clean_signals({"nan": frame([0.0, 1.0], [np.nan, np.nan])})
+    assert len(out["nan"]) == 0 and rep["nonfinite"] == 2

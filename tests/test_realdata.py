@@ -28,6 +28,7 @@ from carfuse.logs import (
     import_csv_log,
     read_signals,
     resample_signals,
+    stamp_delays,
     table_to_signals,
 )
 
@@ -229,6 +230,11 @@ def test_husky_read_through_the_topic_map_only(husky):
     # (|mean| < 0.3 m/s^2 = 3 % of g; a wrong axis would show +-9.8).
     for k in ("accel_x", "accel_y"):
         assert abs(sig[k]["value"].mean()) < 0.3
+    # Header stamps vs log times: the IMU's messages are logged 25 ms after their stamps
+    # (its latency), odometry and GPS within 1 ms: header stamps are the ones to use.
+    d = stamp_delays(HUSKY, cfg["topic_map"])
+    assert d["/imu/data"]["median_s"] == pytest.approx(0.0252, abs=0.002)
+    assert abs(d["/husky_velocity_controller/odom"]["median_s"]) < 0.001
     # GPS in the local plane: starts at the origin (lat0, lon0 = the first fix, rounded
     # to 1e-6 deg = 0.1 m) and spans the ~150 m of the run.
     assert math.hypot(sig["truth_x"]["value"].iloc[0], sig["truth_y"]["value"].iloc[0]) < 0.2

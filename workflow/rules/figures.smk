@@ -469,18 +469,24 @@ FIGURE_SOURCES_READY["evaluation"] = bool(EVALUATION_BAG) and (
     any(r.is_producer(EVALUATION_BAG) for r in workflow.rules)
     or os.path.exists(EVALUATION_BAG)
 )
+# config figures.skip: figures a log cannot feed (e.g. no motor currents recorded).
+FIGURES_SKIP = set(config.get("figures", {}).get("skip", []))
 FINAL_OUTPUTS.extend(
     expand(
         "results/figures/{name}.{ext}",
-        name=(
-            (SIGNAL_FIGURES if FIGURE_SOURCES_READY["evaluation"] else [])
-            + (
-                FUSION_FIGURES
-                if FIGURE_SOURCES_READY["results/fusion/estimates.parquet"]
-                else []
+        name=[
+            n
+            for n in (
+                (SIGNAL_FIGURES if FIGURE_SOURCES_READY["evaluation"] else [])
+                + (
+                    FUSION_FIGURES
+                    if FIGURE_SOURCES_READY["results/fusion/estimates.parquet"]
+                    else []
+                )
+                + [n for n, src in EXTRA_FIGURES.items() if FIGURE_SOURCES_READY[src]]
             )
-            + [n for n, src in EXTRA_FIGURES.items() if FIGURE_SOURCES_READY[src]]
-        ),
+            if n not in FIGURES_SKIP
+        ],
         ext=FIGURE_FORMATS,
     )
 )

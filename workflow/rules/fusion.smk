@@ -1,6 +1,12 @@
 # Stage fusion: every estimator on the evaluation log, and the Monte-Carlo campaign
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
+FUSION_ON = bool(config["fusion"]["enabled"] and config["logs"]["evaluation"])
+if FUSION_ON and not NOISE_ON:
+    raise ValueError(
+        "config: key 'fusion.enabled' is true but the filters have no noise models: "
+        "set logs.stationary (a still log) or noise.fallback, or fusion.enabled: false"
+    )
 MC = config["fusion"]["mc"]
 MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
@@ -9,112 +15,114 @@ FUSION_VEHICLE = (
 )
 
 
-rule fusion:
-    input:
-        bag=config["logs"]["evaluation"],
-        noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
-        vehicle=FUSION_VEHICLE,
-    output:
-        estimates="results/fusion/estimates.parquet",
-        bag="results/fusion/estimates.mcap",
-        observability="results/fusion/observability.json",
-        nees="results/fusion/nees.parquet",
-        metrics="results/fusion/metrics/single.json",
-    log:
-        "results/logs/fusion/single.log",
-    conda:
-        "../envs/carfuse.yaml"
-    resources:
-        mem_mb=2000,
-        runtime=20,
-    params:
-        cfg=lambda wc: P.fusion_params(config),
-    script:
-        "../scripts/fusion.py"
+if FUSION_ON:
+
+    rule fusion:
+        input:
+            bag=config["logs"]["evaluation"] or [],
+            noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
+            vehicle=FUSION_VEHICLE,
+        output:
+            estimates="results/fusion/estimates.parquet",
+            bag="results/fusion/estimates.mcap",
+            observability="results/fusion/observability.json",
+            nees="results/fusion/nees.parquet",
+            metrics="results/fusion/metrics/single.json",
+        log:
+            "results/logs/fusion/single.log",
+        conda:
+            "../envs/carfuse.yaml"
+        resources:
+            mem_mb=2000,
+            runtime=20,
+        params:
+            cfg=lambda wc: P.fusion_params(config),
+        script:
+            "../scripts/fusion.py"
+
+    rule fusion_metrics:
+        input:
+            "results/fusion/metrics/single.json",
+            expand("results/fusion/metrics/mc_level{level}.json", level=MC_LEVELS)
+            if int(MC["n_runs"]) > 0
+            else [],
+        output:
+            "results/fusion/metrics.json",
+        log:
+            "results/logs/fusion/metrics.log",
+        conda:
+            "../envs/carfuse.yaml"
+        script:
+            "../scripts/merge_metrics.py"
 
 
-rule fusion_mc:
-    input:
-        bag=config["logs"]["evaluation"],
-        noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
-        vehicle=FUSION_VEHICLE,
-    output:
-        shard="results/fusion/mc/level{level}/shard_{shard}.json",
-        errors="results/fusion/mc/level{level}/shard_{shard}_errors.parquet",
-    log:
-        "results/logs/fusion/mc/level{level}_shard_{shard}.log",
-    wildcard_constraints:
-        level=r"\d+",
-        shard=r"\d+",
-    conda:
-        "../envs/carfuse.yaml"
-    resources:
-        mem_mb=1500,
-        runtime=30,
-    params:
-        cfg=lambda wc: P.fusion_params(config),
-    script:
-        "../scripts/fusion_mc.py"
+if FUSION_ON and int(MC["n_runs"]) > 0:
+
+    rule fusion_mc:
+        input:
+            bag=config["logs"]["evaluation"] or [],
+            noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
+            vehicle=FUSION_VEHICLE,
+        output:
+            shard="results/fusion/mc/level{level}/shard_{shard}.json",
+            errors="results/fusion/mc/level{level}/shard_{shard}_errors.parquet",
+        log:
+            "results/logs/fusion/mc/level{level}_shard_{shard}.log",
+        wildcard_constraints:
+            level=r"\d+",
+            shard=r"\d+",
+        conda:
+            "../envs/carfuse.yaml"
+        resources:
+            mem_mb=1500,
+            runtime=30,
+        params:
+            cfg=lambda wc: P.fusion_params(config),
+        script:
+            "../scripts/fusion_mc.py"
+
+    rule fusion_mc_merge:
+        input:
+            shards=expand(
+                "results/fusion/mc/level{{level}}/shard_{shard}.json", shard=MC_SHARDS
+            ),
+            errors=expand(
+                "results/fusion/mc/level{{level}}/shard_{shard}_errors.parquet",
+                shard=MC_SHARDS,
+            ),
+        output:
+            table="results/fusion/mc/level{level}/runs.parquet",
+            envelopes="results/fusion/mc/level{level}/envelopes.parquet",
+            metrics="results/fusion/metrics/mc_level{level}.json",
+        log:
+            "results/logs/fusion/mc/level{level}_merge.log",
+        wildcard_constraints:
+            level=r"\d+",
+        conda:
+            "../envs/carfuse.yaml"
+        params:
+            cfg=lambda wc: P.fusion_params(config),
+        script:
+            "../scripts/fusion_mc_merge.py"
+
+    rule fusion_mc_nominal:
+        input:
+            table="results/fusion/mc/level0/runs.parquet",
+            envelopes="results/fusion/mc/level0/envelopes.parquet",
+        output:
+            table="results/fusion/mc.parquet",
+            envelopes="results/fusion/mc_envelopes.parquet",
+        log:
+            "results/logs/fusion/mc/nominal.log",
+        conda:
+            "../envs/carfuse.yaml"
+        shell:
+            "(cp {input.table} {output.table} && cp {input.envelopes} {output.envelopes}) > {log} 2>&1"
 
 
-rule fusion_mc_merge:
-    input:
-        shards=expand(
-            "results/fusion/mc/level{{level}}/shard_{shard}.json", shard=MC_SHARDS
-        ),
-        errors=expand(
-            "results/fusion/mc/level{{level}}/shard_{shard}_errors.parquet",
-            shard=MC_SHARDS,
-        ),
-    output:
-        table="results/fusion/mc/level{level}/runs.parquet",
-        envelopes="results/fusion/mc/level{level}/envelopes.parquet",
-        metrics="results/fusion/metrics/mc_level{level}.json",
-    log:
-        "results/logs/fusion/mc/level{level}_merge.log",
-    wildcard_constraints:
-        level=r"\d+",
-    conda:
-        "../envs/carfuse.yaml"
-    params:
-        cfg=lambda wc: P.fusion_params(config),
-    script:
-        "../scripts/fusion_mc_merge.py"
-
-
-rule fusion_mc_nominal:
-    input:
-        table="results/fusion/mc/level0/runs.parquet",
-        envelopes="results/fusion/mc/level0/envelopes.parquet",
-    output:
-        table="results/fusion/mc.parquet",
-        envelopes="results/fusion/mc_envelopes.parquet",
-    log:
-        "results/logs/fusion/mc/nominal.log",
-    conda:
-        "../envs/carfuse.yaml"
-    shell:
-        "(cp {input.table} {output.table} && cp {input.envelopes} {output.envelopes}) > {log} 2>&1"
-
-
-rule fusion_metrics:
-    input:
-        "results/fusion/metrics/single.json",
-        expand("results/fusion/metrics/mc_level{level}.json", level=MC_LEVELS)
-        if int(MC["n_runs"]) > 0
-        else [],
-    output:
-        "results/fusion/metrics.json",
-    log:
-        "results/logs/fusion/metrics.log",
-    conda:
-        "../envs/carfuse.yaml"
-    script:
-        "../scripts/merge_metrics.py"
-
-
-STAGE_METRICS.append("results/fusion/metrics.json")
-FINAL_OUTPUTS.extend(
-    ["results/fusion/estimates.parquet", "results/fusion/estimates.mcap"]
-    + (["results/fusion/mc_envelopes.parquet"] if int(MC["n_runs"]) > 0 else [])
-)
+if FUSION_ON:
+    STAGE_METRICS.append("results/fusion/metrics.json")
+    FINAL_OUTPUTS.extend(
+        ["results/fusion/estimates.parquet", "results/fusion/estimates.mcap"]
+        + (["results/fusion/mc_envelopes.parquet"] if int(MC["n_runs"]) > 0 else [])
+    )

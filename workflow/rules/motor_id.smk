@@ -1,6 +1,9 @@
 # Stage motor_id: the DC motors' transfer functions (10) from bench logs (SPEC section 3).
 
-MOTORS = list(config["motor_id"]["motors"])
+# Motors to identify: those listed that have a bench log (a car may have none).
+MOTORS = [
+    m for m in config["motor_id"]["motors"] if config["logs"]["motor_bench"].get(m)
+]
 
 
 rule motor_id:

@@ -1,32 +1,53 @@
 # Stage noise: inverse shaping filter, whiteness tests and Allan deviation per sensor
 # from the stationary log (SPEC section 6); writes the Q and R the fusion stage loads.
+# Without a still log (logs.stationary: null) the artifacts come from the config's
+# noise.fallback models, flagged as such in the artifacts and the metrics.
 
 NOISE_CHANNELS = list(config["noise"]["channels"])
 
 
-rule noise:
-    input:
-        bag=config["logs"]["stationary"],
-    output:
-        models=expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS),
-        figures=report(
-            expand("results/noise/{sensor}.png", sensor=NOISE_CHANNELS),
-            caption="../report/noise.rst",
-            category="4. Noise models",
-        ),
-        metrics="results/noise/metrics.json",
-    log:
-        "results/logs/noise/noise.log",
-    conda:
-        "../envs/carfuse.yaml"
-    resources:
-        mem_mb=2000,
-        runtime=20,
-    params:
-        cfg=lambda wc: P.stage_params(config, "noise"),
-    script:
-        "../scripts/noise.py"
+if config["logs"]["stationary"]:
+
+    rule noise:
+        input:
+            bag=config["logs"]["stationary"],
+        output:
+            models=expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS),
+            figures=report(
+                expand("results/noise/{sensor}.png", sensor=NOISE_CHANNELS),
+                caption="../report/noise.rst",
+                category="4. Noise models",
+            ),
+            metrics="results/noise/metrics.json",
+        log:
+            "results/logs/noise/noise.log",
+        conda:
+            "../envs/carfuse.yaml"
+        resources:
+            mem_mb=2000,
+            runtime=20,
+        params:
+            cfg=lambda wc: P.stage_params(config, "noise"),
+        script:
+            "../scripts/noise.py"
+
+elif config["noise"].get("fallback"):
+
+    rule noise_fallback:
+        output:
+            models=expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS),
+            metrics="results/noise/metrics.json",
+        log:
+            "results/logs/noise/noise.log",
+        conda:
+            "../envs/carfuse.yaml"
+        params:
+            cfg=lambda wc: P.stage_params(config, "noise"),
+        script:
+            "../scripts/noise.py"
 
 
-STAGE_METRICS.append("results/noise/metrics.json")
-FINAL_OUTPUTS.extend(expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS))
+NOISE_ON = bool(config["logs"]["stationary"] or config["noise"].get("fallback"))
+if NOISE_ON:
+    STAGE_METRICS.append("results/noise/metrics.json")
+    FINAL_OUTPUTS.extend(expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS))

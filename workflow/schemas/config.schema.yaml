@@ -225,6 +225,14 @@ properties:
   motor_id: {$ref: "sections/motor_id.schema.yaml"}
   noise: {$ref: "sections/noise.schema.yaml"}
   fusion: {$ref: "sections/fusion.schema.yaml"}
+  figures:
+    type: object
+    additionalProperties: false
+    properties:
+      skip:
+        type: array
+        items: {type: string, pattern: "^[a-z0-9_]+$"}
+        description: figure ids (results/figures/<id>.png) a log cannot feed
   topic_map:
     type: object
     propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}

@@ -41,6 +41,21 @@ block gives ``F[θ,ω] = A₃₄ φ₁``, ``F[X,ω] = A₁₃A₃₄ φ₂ + A�
 (integrand: polynomials × exponentials; ≤ 1e-12 relative for βh ≤ 1, tested against
 Van Loan). Other models (e.g. the reduced observable filter) use the series.
 
+Tachometer between samples (``odometry_model="ar1_linear"``). A tachometer log is the
+AR(1) :math:`d_{k+1} = a d_k + w_k` (32) at its sample instants; the continuous
+Gauss–Markov form (43) has the same samples but wanders between them. With the
+odometry interpolating the tachometer linearly between samples
+(:func:`carfuse.fusion.navigation.dead_reckon_odometry`, ``omega_interp="linear"``),
+the exact discrete model of the odometry block over an interval h, A frozen at its
+average (c = A₃₄, p = A₁₃, q = A₁₄, likewise u, w for Y), is
+``F[ω,ω] = a``, ``F[θ,ω] = c h (1+a)/2``, ``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2``,
+``F[X,θ] = p h`` and ``Q = k² g gᵀ`` with ``g = [p c h²/6 + q h/2, u c h²/6 + w h/2,
+c h/2, 1]``, :math:`a = e^{-βh}`, :math:`k^2 = q_ω (1-a^2)/(2β)` (the same stationary
+variance; ``k² = q_ω h`` for a random walk). Q is of rank 1 on that block, so the
+predicted covariance can be singular in the first steps: the smoother then uses the
+pseudo-inverse. Precomputed per-interval F, Q (``fq``) can replace the discretisation
+(the reduced observable filter of a discrete model uses Oᵀ F O, Oᵀ Q O).
+
 The kernel is compiled with numba (``cache=True``; explicit loops that skip the
 structural zeros of A, F and C). A and Σ₁ of the error model have two decoupled blocks
 (odometry: δX_o, δY_o, δθ_o, δω₁; accelerometer/compass: the other seven): only the
@@ -543,8 +558,9 @@ def _cdkf_kernel(
                 _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1)
             else:
                 _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
-            for a in range(n):
-                Q[a, a] += qd_add[k - 1, a]
+            if not use_pre:
+                for a in range(n):
+                    Q[a, a] += qd_add[k - 1, a]
             if store_F:
                 for a in range(n):
                     for b in range(n):

@@ -197,9 +197,14 @@ class FusionConfig:
         simulator draws), linear in between, and the odometry interpolates the
         tachometer linearly (``omega_interp="linear"``), so that the filter's model of
         the heading and position errors it induces is exact. Measured on the paper
-        scenario (100 runs): the normalised squared error of δω₁ 0.64 → 1.0 (the
-        continuous model's inter-sample wander hides how precisely the exact
-        position differences y₁, y₂ pin each interval's mean δω₁).
+        scenario (benchmarks/bench_fusion.py, 100 runs): NEES in band 0.918 / 0.941 /
+        0.926 (kf_full / kf_observable / rts) against 0.921 / 0.944 / 0.921 with
+        ``continuous``; the normalised squared error of δω₁ stays ≈ 0.7 with either
+        (its cause is the regulariser ``r_position_m`` of R₂, not the tachometer
+        model: y₁, y₂ are exact, the filter believes them to 1e-4 m); the
+        kf_observable Y RMS error 0.0084 → 0.0096 m. Hence the default stays
+        ``continuous``. With the compass error made negligible ``ar1_linear`` pins
+        δω₁ 4× better (MSE 0.024 → 0.005 (rad/s)²), which is why it is kept.
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -227,7 +232,7 @@ class FusionConfig:
     nees_confidence: float = 0.95
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
-    tach_model: str = "ar1_linear"
+    tach_model: str = "continuous"
 
     def __post_init__(self) -> None:
         est = tuple(self.estimators)

@@ -210,8 +210,10 @@ def dead_reckon_odometry(
         the AR(1)-between-samples model of :func:`carfuse.fusion.cdkf.run_cdkf`
         (``odometry_model="ar1_linear"``) assumes; a spline through the rough AR(1)
         samples integrates them with weights that depend on all samples, which no
-        causal error model reproduces. The price on the true ω is an O(T²) error that
-        does not accumulate (∫(ω − ω_lin) = −T²/12 [ω'] + O(T⁴)).
+        causal error model reproduces. The price on the true ω is an O(T²) error
+        (∫(ω − ω_lin) = −T²/12 [ω'] + O(T⁴) on the heading; measured on the noise-free
+        20 s test run: 5e-4 m and 1e-4 rad, as the trapezoid, against 1e-8 m for
+        ``spline``).
 
     Returns
     -------

@@ -150,7 +150,8 @@ def white_noise_std(x, order: int = 6) -> float:
     and attenuates a sinusoid of angular frequency ω by ``(2 sin(ωΔ/2))^m`` (1.5 % at
     8 Hz sampled at 100 Hz for m = 6), while white noise of std σ gives it the variance
     ``σ² C(2m, m)``, which is divided out. A median-based scale (``1.4826 MAD``) keeps
-    rare transients (input steps) from inflating it.
+    rare transients (input steps) from inflating it. A signal component close to the
+    Nyquist frequency is indistinguishable from noise and is counted as noise.
 
     Parameters
     ----------

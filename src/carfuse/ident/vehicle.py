@@ -14,7 +14,9 @@ Pipeline (:func:`identify_vehicle`)
    ``t`` and ``value`` of different lengths is refused with a :class:`VehicleIdError`
    naming it.
 2. **State reconstruction** (:mod:`carfuse.ident.differentiate`): Savitzky–Golay
-   (zero phase) ``δ̂, δ̂̇, δ̂̈`` from the potentiometer and ``ω̂₁, ω̂̇₁`` from the tachometer.
+   (zero phase) ``δ̂, δ̂̇, δ̂̈`` from the potentiometer (window chosen per log by an
+   estimated-MSE rule unless ``delta_window_s`` is set) and ``ω̂₁, ω̂̇₁`` from the
+   tachometer. ``δ̂̈`` and ``ω̂̇₁`` serve the unfiltered torque prediction only.
 3. **Torques**: ``τ_d = n_d K_{m,d} I_d`` and ``τ_s = n_s K_{m,s} I_s`` from the motor-ID
    models (``gear_ratio``, ``K_m``).
 4. **Filtered regressor.** Both sides of each row of (9) are filtered with the same
@@ -35,11 +37,19 @@ Pipeline (:func:`identify_vehicle`)
    percents even without noise; filtering both sides identically removes that bias
    (``tests/test_ident_vehicle.py`` checks the rewritten columns against
    :func:`carfuse.model.vehicle.regressor`).
-5. **Weighted least squares** per row type (drive rows and steering rows have disjoint
+5. **Input steps.** A voltage step moves the motor current within ``L/R`` (1–2 ms),
+   far below the 10 ms sample interval; the sampled convolutions are then only
+   first-order accurate (``J_s`` was 6 % off on the noise-free config scenario).
+   Rows whose prefilter window contains a step of their own current (a first
+   difference above ``step_threshold`` robust stds) are dropped; drive rows near a
+   *steering* step (the coupling ``N6 ω₁ δ̇`` follows the steering's fast mode) are
+   kept in their own variance classes, by distance to the step.
+   **Weighted least squares** per row type (drive rows and steering rows have disjoint
    parameters, different units and noise): the weights are the inverse of a
-   variance function of the row's (filtered) speed, estimated from the residuals in
-   quantile bins and iterated (IRLS). Rows near zero speed, where the friction
-   basis is most sensitive to velocity noise, get the weight their scatter earns.
+   variance function of the row's (filtered) speed and class, estimated from the
+   residuals in quantile bins and iterated (IRLS). Rows near zero speed, where the
+   friction basis is most sensitive to velocity noise, get the weight their scatter
+   earns.
 6. **Stribeck shapes** by variable projection: for each side, ``(V_s, α)`` minimise
    the weighted residual with ρ solved inside — a bounded grid search followed by
    :func:`scipy.optimize.least_squares` (``trf``) from the best grid point.
@@ -49,23 +59,39 @@ Pipeline (:func:`identify_vehicle`)
    autocorrelated, and the classical ``σ² (JᵀWJ)⁻¹`` would understate the errors.
 8. **Identifiability.** (a) *Numerical*: singular values of the **column-scaled**
    (unit-norm columns) weighted regressor (13 columns of ρ at the fitted shapes,
-   each row type divided by its residual rms); a direction with
-   ``s_i < sv_rtol · s_max`` (default ``1e-6``) is not identified at all, and
-   ``condition_number = s_max / s_min`` of that matrix. (b) *Excitation against
-   sensor noise*: for each parameter, the part of its column that the other columns
-   do not explain is compared with the change of that part under another draw of
-   the sensor noise (Monte Carlo at the estimated or given noise levels); a ratio
-   below ``excitation_min_ratio`` (default 10) means the parameter would be fitted to
-   noise — the case of a straight-line log, whose potentiometer carries noise only:
-   its columns are not zero, only meaningless. (c) *Statistical*: a parameter is
-   identified when its relative standard error is at most ``rse_max`` (default
-   ``0.05 / 3``: its 3σ interval within ±5 %); the eigen-decomposition of the
-   relative covariance ``D⁻¹ C D⁻¹`` (``D = diag|θ̂|``; eigenvalue = squared relative
-   standard error of the combination) names the poorly and the well determined
-   combinations. (a) or (b) failing for a required parameter (default: all of ρ)
-   raises :class:`IdentifiabilityError` naming the parameters and the condition
-   number; (c) and shapes stuck at a search bound give an
+   each row type divided by its residual rms); ``condition_number = s_max / s_min``
+   of that matrix; the same SVD of the Jacobian of ``[ρ, shapes]`` per row type
+   gives the directions with ``s_i < sv_rtol · s_max`` (default ``1e-6``): not
+   identified at all. (b) *Collinearity* (Brun et al. 2001): a direction of that
+   Jacobian with collinearity index ``1/s_i > collinearity_max`` (default 1000) can
+   absorb a 0.1 % change of the fitted torque by an O(1) change of the combination,
+   so sampling and model errors far below the noise decide it; parameters carrying
+   ``|loading| ≥ 0.3`` of such a direction are not called identified. (c)
+   *Excitation against sensor noise*: for each parameter, the part of its column
+   that the other columns do not explain is compared with the change of that part
+   under another draw of the sensor noise (Monte Carlo at the estimated or given
+   noise levels); a ratio below ``excitation_min_ratio`` (default 30) means the
+   parameter is largely fitted to noise, and its estimate is attenuated by about
+   ``1/ratio`` (errors in variables) — the extreme case is a straight-line log, whose
+   potentiometer carries noise only: its columns are not zero, only meaningless.
+   (d) *Statistical*: a parameter is identified when its relative standard error is
+   at most ``rse_max`` (default ``0.05 / 3``: its 3σ interval within ±5 %) and (b),
+   (c) do not exclude it; the eigen-decomposition of the relative covariance
+   ``D⁻¹ C D⁻¹`` (``D = diag|θ̂|``; eigenvalue = squared relative standard error of
+   the combination) names the poorly and the well determined combinations.
+   Numerical rank loss, or an excitation ratio below ``excitation_fail_ratio``
+   (default 1), for a required parameter (default: the inertias and the steering's
+   restoring moments, :data:`REQUIRED_PARAMS`) raises
+   :class:`IdentifiabilityError` naming the parameters and the condition number;
+   everything else not identified is listed, with its reason, in an
    :class:`IdentifiabilityWarning` and ``identified: false`` in the result.
+
+Known limitation: with the tachometer's Gauss–Markov error (std ≈ 0.26 rad/s,
+correlation time 0.24 s) the drive row's equation error is dominated by
+``N5 · f' * (tachometer error)``; the drive friction and the split of ``m``, ``I_z``,
+``J_d`` are then determined only as combinations (reported as such). An output-error
+refinement (fitting the simulated ``ω₁`` to the tachometer) would not differentiate
+that error; it is not implemented.
 
 The result is a JSON-ready dict (:func:`identify_vehicle`); :func:`vehicle_params_from_result`
 loads it back into :class:`~carfuse.model.vehicle.VehicleParams`;
@@ -108,6 +134,7 @@ __all__ = [
     "IdentifiabilityWarning",
     "VehicleIdSettings",
     "REQUIRED_SIGNALS",
+    "REQUIRED_PARAMS",
     "SHAPE_NAMES",
     "SHAPE_UNITS",
     "DRIVE_PARAMS",
@@ -131,6 +158,8 @@ REQUIRED_SIGNALS: tuple[str, ...] = (
     "drive_current",
     "steer_current",
 )
+#: Parameters whose numerical unidentifiability or lack of excitation raises by default.
+REQUIRED_PARAMS: tuple[str, ...] = ("m", "I_z", "J_d", "J_s", "k_c", "c_sa")
 #: The nonlinear friction-shape parameters, in covariance order after ρ.
 SHAPE_NAMES: tuple[str, ...] = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
 SHAPE_UNITS: dict[str, str] = {"Vs_d": "m/s", "alpha_d": "-", "Vs_s": "rad/s", "alpha_s": "-"}
@@ -174,7 +203,10 @@ class VehicleIdSettings:
         candidate of ``delta_window_candidates_s`` minimising the estimated mean squared
         error of δ̇ (:func:`carfuse.ident.differentiate.select_savgol_window`).
     delta_window_candidates_s : tuple of float
-        Candidate windows [s] for the automatic choice.
+        Candidate windows [s] for the automatic choice. Short on purpose: longer
+        windows smear δ̇ across the steering transients, which biased ``J_s`` by
+        1–3 % in the benchmark, more than the noise they remove (the prefilter removes
+        most of that noise anyway).
     omega_window_s : float
         SG window for the tachometer (ω₁, ω̇₁) [s].
     prefilter_sigma_drive_s, prefilter_sigma_steer_s : float
@@ -205,7 +237,11 @@ class VehicleIdSettings:
         Largest relative standard error of a parameter called identified.
     required : tuple of str or None
         Parameters whose numerical unidentifiability or lack of excitation raises
-        (default: all of ρ).
+        (default :data:`REQUIRED_PARAMS`: the inertias ``m, I_z, J_d, J_s`` and the
+        steering's restoring moments ``k_c, c_sa``, which set each axis' dynamics; the
+        friction terms are reported but not required, because with a realistic
+        tachometer their columns can sit at the sensor-noise level in a sound log —
+        in the benchmark the drive's viscous friction did).
     noise_std_potentiometer, noise_std_tachometer : float or None
         Sensor white-noise / Gauss–Markov stationary std [rad, rad/s] for the excitation
         test; ``None``: estimated per log as white noise
@@ -214,11 +250,18 @@ class VehicleIdSettings:
     noise_corr_time_tachometer_s : float
         Correlation time of the tachometer error [s] (0: white).
     excitation_min_ratio : float
-        A parameter whose excitation ratio (see ``_excitation``) is below this is
-        reported as fitted to sensor noise.
+        A parameter whose excitation ratio μ (see ``_excitation``) is below this is not
+        called identified. Why 30: sensor noise in the part of a column that the other
+        columns do not explain attenuates that parameter's estimate by up to about
+        ``1/μ`` (errors in variables), so μ ≥ 30 keeps that bias near or below 3 %, inside
+        the 5 % the identified parameters promise. It needs the right
+        noise levels: pass the tachometer's (Gauss–Markov) error, which the white-noise
+        estimate from the log understates several-fold.
     excitation_fail_ratio : float
-        Below this excitation ratio a required parameter raises (pure sensor noise
-        gives ratios near or below 1).
+        Below this excitation ratio a required parameter raises: the column's unique
+        part is no larger than another draw of the sensor noise would make it (pure
+        noise gave 0.02–0.7 in the straight-line tests; the weakest parameter of a
+        sound log, the static steering friction, about 2).
     collinearity_max : float
         Largest collinearity index ``1 / s_i`` (Brun et al. 2001: singular values
         ``s_i`` of the weighted Jacobian of ρ and the shapes with unit-norm columns) of
@@ -238,7 +281,7 @@ class VehicleIdSettings:
     dt: float | None = None
     sg_polyorder: int = 3
     delta_window_s: float | None = None
-    delta_window_candidates_s: tuple = (0.05, 0.07, 0.09, 0.11, 0.15, 0.21, 0.31, 0.41)
+    delta_window_candidates_s: tuple = (0.05, 0.07)
     omega_window_s: float = 0.05
     prefilter_sigma_drive_s: float = 0.05
     prefilter_sigma_steer_s: float = 0.02
@@ -263,8 +306,8 @@ class VehicleIdSettings:
     noise_std_potentiometer: float | None = None
     noise_std_tachometer: float | None = None
     noise_corr_time_tachometer_s: float = 0.0
-    excitation_min_ratio: float = 10.0
-    excitation_fail_ratio: float = 2.0
+    excitation_min_ratio: float = 30.0
+    excitation_fail_ratio: float = 1.0
     collinearity_max: float = 1000.0
     excitation_draws: int = 3
     excitation_seed: int = 0
@@ -426,6 +469,9 @@ def align_log(
             f"{_where(source)}the signals overlap for {max(stop - start, 0):.6g} s only "
             f"(need {min_duration_s} s); spans: {spans}"
         )
+    # anchor the grid on the first signal's own samples, so that it is not interpolated
+    t_ref = raw[names[0]][0]
+    start = float(t_ref[np.searchsorted(t_ref, start - 1e-9 * grid_dt)])
     n_grid = int(math.floor((stop - start) / grid_dt + 1e-9)) + 1
     grid = start + grid_dt * np.arange(n_grid)
     values: dict[str, np.ndarray] = {}
@@ -767,9 +813,9 @@ def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.nd
 def _variance_function(cov: np.ndarray, res: np.ndarray, bins: int, cls: np.ndarray) -> np.ndarray:
     """Residual variance per row: mean squared residual in quantile bins of the covariate.
 
-    Bins are formed separately within each class of rows (``cls``: near the other
-    row type's input steps or not); each bin's variance is floored at 1e-6 of the
-    overall mean square so that no row gets an unbounded weight.
+    Bins are formed separately within each class of rows (``cls``: 0 away from the
+    other row type's input steps, 1–4 by distance to one); each bin's variance is
+    floored at 1e-6 of the overall mean square so that no row gets an unbounded weight.
     """
     out = np.empty(res.size)
     overall = float(np.mean(res**2))
@@ -904,9 +950,12 @@ def identify_vehicle(
         identified), ``shape`` (same for ``Vs_d, alpha_d, Vs_s, alpha_s``; ``eps_*``
         known), ``parameter_names``, ``covariance``, ``correlation``, ``geometry``,
         ``identifiability`` (condition number and how it is computed, singular values,
-        numerical rank, weak/well-determined combinations, lists of identified and
-        not identified parameters, warnings), ``fit`` (per side: rows, residual rms,
-        R²), ``settings``, ``logs`` (grid, duration, interpolated signals).
+        numerical rank, numerically unidentified and collinear directions, excitation
+        ratios, poorly and well determined combinations, lists of identified and not
+        identified parameters, warnings), ``fit`` (per row type: rows, residual rms,
+        R², Newey–West lag, steps excluded), ``noise`` (sensor noise levels used and
+        where they came from), ``settings``, ``logs`` (samples, dt, duration,
+        interpolated signals, SG windows). Infinite values are ``None``.
 
     Raises
     ------
@@ -1098,9 +1147,10 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
         cn = np.where(cn > 0, cn, 1.0)
         Js = Jw / cn
         _, sv, vt = np.linalg.svd(Js, full_matrices=False)
-        keep = sv >= s.sv_rtol * sv.max()
+        smax = float(sv.max())
+        keep = sv >= s.sv_rtol * smax if smax > 0 else np.zeros(sv.size, dtype=bool)
         for k in np.nonzero(~keep)[0]:
-            singular_dirs.append((side, jnames, float(sv[k] / sv.max()), vt[k]))
+            singular_dirs.append((side, jnames, float(sv[k] / smax) if smax > 0 else 0.0, vt[k]))
         for k in np.nonzero(keep & (sv < 1.0 / s.collinearity_max))[0]:
             collinear.append((side, jnames, float(1.0 / sv[k]), vt[k]))
         Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
@@ -1343,7 +1393,7 @@ def _fmt_cond(c) -> str:
 
 def _enforce(result: dict, s: VehicleIdSettings) -> None:
     ident = result["identifiability"]
-    required = list(s.required) if s.required is not None else list(RHO_NAMES)
+    required = list(s.required) if s.required is not None else list(REQUIRED_PARAMS)
     numerically = [
         n for n in required if any(n in d["combination"] for d in ident["numerically_unidentified"])
     ]

@@ -671,6 +671,11 @@ def read_csv_file(
     """
     path = os.fspath(path)
     df = _read_frame(path, file_spec)
+    if len(df) == 0:
+        raise CsvImportError(
+            f"{path}: no data row below the header (columns {list(df.columns)}); "
+            "expected one row per sample"
+        )
     stamp, ok = _stamps(df, file_spec, path)
     cache: dict[str, np.ndarray] = {}
 

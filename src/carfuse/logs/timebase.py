@@ -323,6 +323,8 @@ def clean_rows(
             idx = idx[~dup]
 
     # 5. Gaps (counted, never filled).
+    if idx.size < 2:
+        return idx, rep
     tt = t[idx] if key is None else (key[idx] - key[idx][0]).astype(np.float64) / 1e9
     d = np.diff(tt)
     if d.size:

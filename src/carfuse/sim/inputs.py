@@ -4,7 +4,10 @@ A profile is a list of components (one mapping each) that are added. Kinds:
 
 ``constant``  ``value`` [V]
 ``sawtooth``  ``low``, ``high`` [V], ``period_s`` [s], optional ``phase_s`` [s]: rises
-              linearly from ``low`` to ``high`` and drops back (the paper's drive input)
+              linearly from ``low`` to ``high`` and drops back (the paper's drive input);
+              optional ``fall_s`` [s] (default 0: an instantaneous drop): the drop is a
+              linear ramp of that duration at the end of each period, so the input is
+              continuous (rise over ``period_s − fall_s``)
 ``sine``      ``amplitude``, ``period_s``, optional ``offset``, ``phase_s``
 ``square``    ``amplitude``, ``period_s``, optional ``offset``, ``phase_s``
 ``chirp``     ``amplitude``, ``f0_hz``, ``f1_hz``, optional ``offset``: linear sweep over
@@ -21,6 +24,7 @@ breakpoints so the integrator can restart there instead of stepping across them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -95,11 +99,30 @@ def build_profile(
         elif kind == "sawtooth":
             lo, hi, per = _req(c, "low", w), _req(c, "high", w), _req(c, "period_s", w)
             ph = float(c.get("phase_s", 0.0))
-            fns.append(
-                lambda t, lo=lo, hi=hi, per=per, ph=ph: lo + (hi - lo) * np.mod(t + ph, per) / per
-            )
+            fall = float(c.get("fall_s", 0.0))
+            if not (math.isfinite(fall) and 0.0 <= fall < per):
+                raise ValueError(f"{w}: 'fall_s' must be in [0, period_s), got {fall!r}")
             k0 = np.ceil(ph / per)
-            bps.extend(per * k - ph for k in np.arange(k0, k0 + duration / per + 2))
+            starts = [per * k - ph for k in np.arange(k0, k0 + duration / per + 2)]
+            if fall == 0.0:
+                fns.append(
+                    lambda t, lo=lo, hi=hi, per=per, ph=ph: (
+                        lo + (hi - lo) * np.mod(t + ph, per) / per
+                    )
+                )
+                bps.extend(starts)
+            else:
+                rise = per - fall
+
+                def _saw(t, lo=lo, hi=hi, per=per, ph=ph, rise=rise, fall=fall):
+                    m = np.mod(t + ph, per)
+                    up = lo + (hi - lo) * np.minimum(m, rise) / rise
+                    return np.where(m < rise, up, hi - (hi - lo) * (m - rise) / fall)
+
+                fns.append(_saw)
+                # the kinks (start and end of each drop) as restart instants
+                bps.extend(starts)
+                bps.extend(s0 - fall for s0 in starts)
         elif kind == "sine":
             A, per = _req(c, "amplitude", w), _req(c, "period_s", w)
             off, ph = float(c.get("offset", 0.0)), float(c.get("phase_s", 0.0))

@@ -23,6 +23,7 @@ no covariance is typed by hand for the default scenario.
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -55,9 +56,36 @@ def load_noise_dicts(paths: Mapping[str, str | os.PathLike]) -> dict[str, dict]:
         if sensor not in paths:
             raise ValueError(f"fusion: no noise artifact given for sensor '{sensor}'")
         doc = read_json_artifact(paths[sensor], kind="noise_model")
-        data = doc["data"]
-        out[sensor] = dict(data.get("filter", data))
+        data = dict(doc["data"])
+        out[sensor] = _first_order(data, sensor)
     return out
+
+
+def _first_order(d: dict, sensor: str) -> dict:
+    """An AR(p > 1) noise model as the Gauss-Markov process of the same variance and lag-1 pole.
+
+    The 11-state error model carries one state per sensor error (SPEC §7), so a richer
+    model chosen by the noise stage (recorded logs) enters the filter through its
+    first-order approximation; the substitution is logged and recorded in the dict.
+    """
+    model = str(d.get("model", ""))
+    if not (model.startswith("ar") and model[2:].isdigit()):
+        return d
+    a = float(np.clip(float(d.get("a") or 0.0), 0.0, 0.999))
+    var = float(d["stationary_std"]) ** 2
+    logging.getLogger("carfuse.fusion").warning(
+        "%s: noise model %s approximated by a Gauss-Markov process (a = %.3f, same variance)",
+        sensor,
+        model,
+        a,
+    )
+    return {
+        "model": "gauss_markov",
+        "a": a,
+        "k2": var * (1.0 - a * a),
+        "sample_time_s": d["sample_time_s"],
+        "approximated_from": model,
+    }
 
 
 def load_vehicle(params: Mapping[str, Any], identified: str | os.PathLike | None):

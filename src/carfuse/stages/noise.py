@@ -21,6 +21,36 @@ from carfuse.stages.common import stage_logging
 __all__ = ["run_noise"]
 
 
+def _fallback_figure(sig, res):
+    """The raw still-log channel, titled with why the fallback model was used."""
+    from carfuse.plots.style import new_figure
+
+    fig, ax = new_figure()
+    ax.plot(sig["t"].to_numpy(float), sig["value"].to_numpy(float), lw=0.8)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel(f"{res['channel']} at rest [{res.get('unit', 'SI')}]")
+    ax.set_title(
+        f"{res['channel']}: fallback model ({res['model']}); not characterised", fontsize=9
+    )
+    return fig
+
+
+def _write_fallback(channels, fallback, params, out_models, out_metrics, logger) -> dict:
+    """Artifacts from the config's fallback models (no still log); no figures to draw."""
+    prov = provenance("noise", [], params)
+    metrics: dict[str, Any] = {}
+    for ch in channels:
+        res = {**fallback[ch], "channel": ch, "source": "config noise.fallback"}
+        write_json_artifact(
+            out_models[ch], "noise_model", {**res, "parameters": _parameters(res)}, prov
+        )
+        metrics[f"noise.{ch}.model"] = str(res["model"])
+        metrics[f"noise.{ch}.from_fallback"] = True
+        logger.warning("%s: no still log; using the configured fallback model %s", ch, res)
+    write_metrics(out_metrics, metrics, prov, stage="noise")
+    return metrics
+
+
 def _parameters(res: Mapping[str, Any]) -> dict[str, dict]:
     """The fitted parameters as ``{name: {value, se, ci95, unit}}`` (for the tables)."""
     unit = res.get("unit", "")
@@ -49,7 +79,7 @@ def _parameters(res: Mapping[str, Any]) -> dict[str, dict]:
 
 
 def run_noise(
-    bag: str | os.PathLike,
+    bag: str | os.PathLike | None,
     params: Mapping[str, Any],
     out_models: Mapping[str, str | os.PathLike],
     out_figures: Mapping[str, str | os.PathLike],
@@ -70,7 +100,7 @@ def run_noise(
     out_metrics : path-like
     """
     from carfuse.logs import read_signals
-    from carfuse.noise import characterise_signals, whiten
+    from carfuse.noise import NoiseError, characterise_signals, whiten
     from carfuse.noise.plots import channel_figure
     from carfuse.plots.style import save_figure
     from carfuse.stages.motor_id import bag_truth
@@ -78,16 +108,46 @@ def run_noise(
     with stage_logging(log, "noise") as logger:
         cfg = params["noise"]
         channels = list(out_models)
+        fallback = dict(cfg.get("fallback") or {})
+        if bag is None:
+            missing = [ch for ch in channels if ch not in fallback]
+            if missing:
+                raise ValueError(
+                    f"noise: no still log (logs.stationary is null) and no noise.fallback "
+                    f"model for {missing}; give one per channel"
+                )
+            return _write_fallback(channels, fallback, params, out_models, out_metrics, logger)
         signals = read_signals(bag, params["topic_map"], names=channels)
         truth_rec = bag_truth(bag)
         truth = truth_rec.get("sensor_errors") if truth_rec else None
-        results, metrics = characterise_signals(
-            signals,
-            channels,
-            truth=truth,
-            options=cfg.get("options") or None,
-            source=os.fspath(bag),
-        )
+        results: dict[str, dict] = {}
+        metrics: dict[str, Any] = {}
+        for ch in channels:
+            try:
+                res, met = characterise_signals(
+                    {ch: signals[ch]},
+                    [ch],
+                    truth=truth,
+                    options=cfg.get("options") or None,
+                    source=os.fspath(bag),
+                )
+            except NoiseError as exc:
+                if ch not in fallback:
+                    raise
+                # A recorded still log may not fit any model (a sensor that reads exactly
+                # 0 at rest, a drifting heading): use the declared model, say so.
+                logger.warning("%s: %s; using the configured fallback model", ch, exc)
+                results[ch] = {
+                    **fallback[ch],
+                    "channel": ch,
+                    "source": "config noise.fallback",
+                    "fallback_reason": str(exc),
+                }
+                metrics[f"noise.{ch}.model"] = str(fallback[ch]["model"])
+                metrics[f"noise.{ch}.from_fallback"] = True
+                continue
+            results.update(res)
+            metrics.update(met)
         prov = provenance("noise", [bag], params)
         for ch in channels:
             res = results[ch]
@@ -96,9 +156,15 @@ def run_noise(
             write_json_artifact(
                 out_models[ch], "noise_model", {**res, "parameters": _parameters(res)}, prov
             )
-            fig = channel_figure(whiten(signals[ch]["value"].to_numpy(float), res), res)
-            png = os.fspath(out_figures[ch])
-            save_figure(fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"noise model: {ch}")
+            if ch in out_figures:
+                if "fallback_reason" in res:
+                    fig = _fallback_figure(signals[ch], res)
+                else:
+                    fig = channel_figure(whiten(signals[ch]["value"].to_numpy(float), res), res)
+                png = os.fspath(out_figures[ch])
+                save_figure(
+                    fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"noise model: {ch}"
+                )
             logger.info(
                 "%s: model %s, a = %s, k2 = %s", ch, res["model"], res.get("a"), res.get("k2")
             )

@@ -1,10 +1,11 @@
 description: Stage fusion (estimators, observability, Monte-Carlo).
 type: object
 additionalProperties: false
-required: [use_identified, noise_settings, estimators_config, mc]
+required: [enabled, use_identified, noise_settings, estimators_config, mc]
 $defs:
   estimator: {enum: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf, ekf]}
 properties:
+  enabled: {type: boolean}
   use_identified: {type: boolean}
   noise_settings:
     type: object

@@ -3,6 +3,15 @@ type: object
 additionalProperties: false
 required: [channels, options]
 properties:
+  fallback:
+    type: object
+    description: per-sensor noise models used without a still log (keys as in a noise artifact)
+    propertyNames: {enum: [accel_x, accel_y, tachometer, compass, potentiometer]}
+    additionalProperties:
+      type: object
+      required: [model]
+      properties:
+        model: {enum: [white, gauss_markov, random_walk, random_walk_plus_white, gauss_markov_plus_white]}
   channels:
     type: array
     items: {enum: [accel_x, accel_y, tachometer, compass, potentiometer]}
