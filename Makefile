@@ -60,6 +60,16 @@ regression: $(STAMP)
 regression-accept: $(STAMP)
 	$(BIN)/python -m carfuse.regression accept --cores $(CORES)
 
+# The SLURM end-to-end test (issue 10): starts a single-node SLURM with
+# .ci/slurm/start.sh (root; installs Debian's packages on a fresh machine), runs a
+# small Monte-Carlo campaign through workflow/profiles/slurm and locally
+# (tests/cluster), then stops, by process id, what start.sh started. ~3-4 min here.
+test-cluster: $(STAMP)
+	@.ci/slurm/start.sh || { rc=$$?; .ci/slurm/stop.sh; \
+	  echo "SLURM could not be started here (start.sh exit $$rc): cluster test not run"; exit $$rc; }
+	CARFUSE_CLUSTER_TEST=1 $(BIN)/python -m pytest -q tests/cluster; \
+	  rc=$$?; .ci/slurm/stop.sh; exit $$rc
+
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 

@@ -190,6 +190,15 @@ motor_id:
     steer: {K_m_equals_K_b: true, J: 2.0e-6, gear_ratio: 20.0}
 
 # ---------------------------------------------------------------------------
+# Stage vehicle_id: rho of (9) by weighted least squares from logs.ident, the Stribeck
+# shapes by separable least squares, validated on logs.ident_holdout (SPEC section 2).
+vehicle_id:
+  enabled: true                # false: no vehicle identification (e.g. no steering motor)
+  settings: {}                 # carfuse.ident.vehicle.VehicleIdSettings fields (documented there);
+                               # {} = the defaults (Savitzky-Golay differentiation, IRLS weights,
+                               # (V_s, alpha) fitted, singular-value threshold for identifiability)
+
+# ---------------------------------------------------------------------------
 # Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).
 noise:
   channels: [accel_x, accel_y, tachometer, compass]   # the fusion stage needs these four

@@ -217,6 +217,10 @@ def test_warn_mode_returns_flags_instead_of_raising():
         assert n in ident["not_identified"]
         assert res["rho"][n]["identified"] is False
     assert {"J_s", "k_c"} <= set(ident["not_excited"])
+    # the steering group is at the noise level; the drive's total inertia is excited
+    # by the speed changes, only its split into m, I_z, J_d is not
+    assert ident["group_excitation_ratio"]["J_s+k_c+c_sa"] < ident["excitation_fail_ratio"]
+    assert ident["group_excitation_ratio"]["m+I_z+J_d"] > ident["excitation_fail_ratio"]
 
 
 # ----------------------------------------------------------------------------- the result

@@ -342,3 +342,16 @@ def test_every_integer_seed_key_is_shifted():
     keys = seed_keys(cfg)
     assert keys == ["f.mc.base_seed", "seed"]  # seed_offset is an offset, not a seed
     assert _seed_overlay(cfg, keys, 1000) == {"seed": 1005, "f": {"mc": {"base_seed": 1001}}}
+
+
+def test_failed_seed_reason_is_the_jobs_exception():
+    from carfuse.regression import _failure_reason
+
+    log = (
+        "Traceback (most recent call last):\n  File 'x.py', line 1\n"
+        "carfuse.noise.errors.NonStationaryError: channel 'accel_x' is not stationary\n"
+        "RuleException:\nCalledProcessError in file 'noise.smk', line 32:\n"
+        "WorkflowError:\nAt least one job did not complete successfully.\n"
+    )
+    assert _failure_reason(log).startswith("carfuse.noise.errors.NonStationaryError: channel")
+    assert _failure_reason("no exception here\nlast line") == "last line"

@@ -68,11 +68,15 @@ def test_ci_profile_overrides_key_by_key(ci_run):
     assert cfg["duration_s"] < 1800.0
 
 
-# (perturbation file, metric prefixes it must move). A perturbation whose prefixes
-# no baseline metric has is skipped with the reason: e.g. while only the simulate
-# stage writes metrics, nothing downstream can see the tachometer noise.
+# (perturbation file, metric prefixes of which at least one must fail). A
+# perturbation whose prefixes no baseline metric has is skipped with the reason
+# (e.g. a profile without the fusion stage cannot see a filter gain).
 CASES = [
-    pytest.param("paper_duration_halved.yaml", ("simulate.paper.",), id="paper_duration_halved"),
+    pytest.param(
+        "filter_gain_r_position_x100.yaml",
+        ("fusion.",),
+        id="filter_gain_r_position_x100",  # reruns only the fusion stage and what follows
+    ),
     pytest.param(
         "tachometer_noise_x2.yaml",
         ("noise.tachometer.", "fusion."),

@@ -6,10 +6,23 @@
 #
 # Exit codes: 0 started; 3 cannot start here (not root, no apt, install failed) —
 # the caller reports that plainly and skips the cluster test.
+#
+# Idempotent: a SLURM that already answers (started by an earlier call, or a real
+# site's) is used as it is and nothing is recorded, so stop.sh leaves it alone; a
+# nested call (`.ci/run` starts, then `make test-cluster` starts again) keeps the
+# first call's record. slurm.conf is written only when absent or written by us.
 set -euo pipefail
 STATE=${CARFUSE_SLURM_STATE:-/tmp/carfuse-slurm}
 mkdir -p "$STATE"
+touch "$STATE/pids"
 log() { printf '[slurm-start] %s\n' "$*"; }
+MARK="# Written by carfuse .ci/slurm/start.sh"
+
+slurm_up() { sinfo -h -o '%T' 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; }
+if command -v sinfo >/dev/null && slurm_up; then
+  log "SLURM already up: $(sinfo -h -o '%P %T %c CPUs' | head -n1) (left as it is)"
+  exit 0
+fi
 
 if [[ $(id -u) -ne 0 ]]; then log "not root: cannot install or start SLURM"; exit 3; fi
 if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! command -v munged >/dev/null; then
@@ -18,13 +31,13 @@ if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! comm
   if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq slurmctld slurmd slurm-client munge; } >"$STATE/apt.log" 2>&1; then
     log "apt-get install failed (see $STATE/apt.log)"; exit 3
   fi
+  INSTALLED=1
 fi
 
 HOST=$(hostname -s)
 CPUS=$(nproc)
 MEM_MB=$(( $(awk '/MemTotal/ {print $2}' /proc/meminfo) / 1024 - 1024 ))
 mkdir -p /etc/slurm /var/spool/slurmctld /var/spool/slurmd /var/log/slurm /run/munge /var/lib/munge /var/log/munge /etc/munge
-: > "$STATE/pids"
 
 # munge: a fresh key, then the daemon (socket in /run/munge).
 if [[ ! -s /etc/munge/munge.key ]]; then
@@ -32,7 +45,10 @@ if [[ ! -s /etc/munge/munge.key ]]; then
 fi
 chown -R munge:munge /etc/munge /var/lib/munge /var/log/munge /run/munge 2>/dev/null || true
 chmod 0700 /etc/munge; chmod 0400 /etc/munge/munge.key
-if ! pgrep -x munged >/dev/null; then
+if pgrep -x munged >/dev/null; then
+  # A munged started by the packages' install scripts just now is ours to stop too.
+  if [[ ${INSTALLED:-0} -eq 1 ]]; then echo "munged $(pgrep -xo munged)" >> "$STATE/pids"; fi
+else
   if id munge >/dev/null 2>&1; then
     runuser -u munge -- /usr/sbin/munged --force
   else
@@ -42,8 +58,11 @@ if ! pgrep -x munged >/dev/null; then
   echo "munged $(pgrep -xo munged)" >> "$STATE/pids"
 fi
 
+if [[ -s /etc/slurm/slurm.conf ]] && ! grep -qF "$MARK" /etc/slurm/slurm.conf; then
+  log "/etc/slurm/slurm.conf exists and is not ours: not overwriting a site's SLURM"; exit 3
+fi
 cat > /etc/slurm/slurm.conf <<CONF
-# Written by carfuse .ci/slurm/start.sh: a single-node test cluster.
+$MARK: a single-node test cluster.
 ClusterName=carfuse
 SlurmctldHost=$HOST
 SlurmUser=root
@@ -82,7 +101,7 @@ if ! pgrep -x slurmd >/dev/null; then
 fi
 
 for _ in $(seq 1 60); do
-  if sinfo -h -o '%T' 2>/dev/null | grep -qE '^(idle|mixed|allocated)'; then
+  if slurm_up; then
     log "node $HOST up: $(sinfo -h -o '%P %T %c CPUs')"
     exit 0
   fi

@@ -963,6 +963,18 @@ def _cmd_accept(args) -> int:
     return 0
 
 
+def _failure_reason(text: str) -> str:
+    """The most telling line of a failed run's log: the last Python exception of a job
+    (not Snakemake's own wrappers), else the last line."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    for ln in reversed(lines):
+        if re.match(r"^[A-Za-z_][\w.]*(Error|Exception)\b.*:", ln) and not re.match(
+            r"^(WorkflowError|CalledProcessError|RuleException)", ln
+        ):
+            return ln[:300]
+    return lines[-1][:300] if lines else "unknown"
+
+
 def _cmd_derive(args) -> int:
     repo = args.repo or default_repo()
     bpath = _baseline_path(args, repo)
@@ -979,21 +991,44 @@ def _cmd_derive(args) -> int:
     keys = seed_keys(cfg)
     if "seed" not in keys:
         raise RegressionError("the CI configuration has no integer top-level 'seed'")
-    seeds = seed_list(int(cfg["seed"]), args.seeds, args.seed_step)
-    runs = []
+    seed_list(int(cfg["seed"]), args.seeds, args.seed_step)  # checks K and the step
+    base = int(cfg["seed"])
+    seeds: list[int] = []
+    runs: list[dict[str, Any]] = []
+    failed: list[dict[str, Any]] = []
     t_all = time.perf_counter()
     root = Path(args.workdir) if args.workdir else None
-    for i, s in enumerate(seeds):
+    i = 0
+    # Seeds in order until K runs succeeded; a seed whose run fails is recorded (it is
+    # a finding about the pipeline) and replaced by the next, up to --max-failures.
+    while len(runs) < args.seeds:
+        s = base + i * args.seed_step
+        i += 1
         t0 = time.perf_counter()
         wd_arg = str(root / f"seed_{s}") if root else None
-        with _workdir(wd_arg, args.keep, f"carfuse-ci-seed{s}-") as wd:
-            # Every seed key moves by the same shift (nested values need a configfile).
-            overlay = wd / "seed_overlay.yaml"
-            overlay.write_text(yaml.safe_dump(_seed_overlay(cfg, keys, s - seeds[0])))
-            out = run_ci(wd, repo, [*args.configfile, overlay], extra, args.cores)
-            runs.append(read_metrics(out))
+        try:
+            with _workdir(wd_arg, args.keep, f"carfuse-ci-seed{s}-") as wd:
+                # Every seed key moves by the same shift (nested values need a configfile).
+                overlay = wd / "seed_overlay.yaml"
+                overlay.write_text(yaml.safe_dump(_seed_overlay(cfg, keys, s - base)))
+                out = run_ci(wd, repo, [*args.configfile, overlay], extra, args.cores)
+                metrics = read_metrics(out)
+        except RegressionError as exc:
+            if s == base:
+                raise RegressionError(f"the CI configuration's own seed {s} fails: {exc}") from exc
+            reason = _failure_reason(str(exc))
+            failed.append({"seed": s, "error": reason})
+            print(f"seed {s}: FAILED ({reason})", file=sys.stderr)
+            if len(failed) > args.max_failures:
+                raise RegressionError(
+                    f"{len(failed)} seeds failed (more than --max-failures "
+                    f"{args.max_failures}): {failed}"
+                ) from exc
+            continue
+        seeds.append(s)
+        runs.append(metrics)
         print(
-            f"seed {s} ({i + 1}/{len(seeds)}): {len(runs[-1])} metrics, "
+            f"seed {s} ({len(runs)}/{args.seeds}): {len(metrics)} metrics, "
             f"{time.perf_counter() - t0:.1f} s",
             file=sys.stderr,
         )
@@ -1007,6 +1042,7 @@ def _cmd_derive(args) -> int:
     data["tolerance_rule"].update(
         seed_keys=keys,
         seed_shifts=[s - seeds[0] for s in seeds],
+        failed_seeds=failed,
         git_commit=prov["git_commit"],
         git_dirty=prov["git_dirty"],
         command=cmd,
@@ -1014,6 +1050,8 @@ def _cmd_derive(args) -> int:
     write_baseline(bpath, data, prov)
     for n in data["tolerance_rule"]["notes"]:
         print("note: " + n)
+    for f in failed:
+        print(f"WARNING: seed {f['seed']} failed and was replaced: {f['error']}")
     print(
         f"wrote {bpath}: {len(data['metrics'])} metrics from {len(seeds)} seeds "
         f"(seed keys {keys}) in {time.perf_counter() - t_all:.0f} s, commit "
@@ -1060,6 +1098,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--baseline", default=None, help="output file (default: tests/regression/)")
     p.add_argument("--seeds", type=int, default=8, help="K, number of master seeds (>= 2)")
     p.add_argument("--seed-step", type=int, default=DEFAULT_SEED_STEP)
+    p.add_argument(
+        "--max-failures",
+        type=int,
+        default=2,
+        help="seeds whose run fails are recorded and replaced by the next, up to this many",
+    )
     p.add_argument("--k-sigma", type=float, default=DEFAULT_K_SIGMA)
     p.add_argument("--abs-floor", type=float, default=DEFAULT_ABS_FLOOR)
     p.add_argument("--rel-floor", type=float, default=DEFAULT_REL_FLOOR)

@@ -2,6 +2,13 @@
 
 
 rule simulate:
+    input:
+        identified=lambda wc: (
+            ["results/vehicle_id/params.json"]
+            if config["simulate"]["use_identified"]
+            and wc.scenario in config["simulate"]["identified_scenarios"]
+            else []
+        ),
     output:
         bag="results/simulate/{scenario}.mcap",
         metrics="results/simulate/metrics/{scenario}.json",

@@ -223,6 +223,13 @@ properties:
   import: {$ref: "sections/import.schema.yaml"}
   log_policy: {$ref: "sections/log_policy.schema.yaml"}
   motor_id: {$ref: "sections/motor_id.schema.yaml"}
+  vehicle_id:
+    type: object
+    additionalProperties: false
+    required: [enabled, settings]
+    properties:
+      enabled: {type: boolean}
+      settings: {type: object, description: "carfuse.ident.vehicle.VehicleIdSettings fields (checked by the library)"}
   noise: {$ref: "sections/noise.schema.yaml"}
   fusion: {$ref: "sections/fusion.schema.yaml"}
   figures:

@@ -79,9 +79,10 @@ Pipeline (:func:`identify_vehicle`)
    (c) do not exclude it; the eigen-decomposition of the relative covariance
    ``D⁻¹ C D⁻¹`` (``D = diag|θ̂|``; eigenvalue = squared relative standard error of
    the combination) names the poorly and the well determined combinations.
-   Numerical rank loss, or an excitation ratio below ``excitation_fail_ratio``
-   (default 1), for a required parameter (default: the inertias and the steering's
-   restoring moments, :data:`REQUIRED_PARAMS`) raises
+   Numerical rank loss of a member of a required group, or a group whose
+   best-excited combination has an excitation ratio below ``excitation_fail_ratio``
+   (default 5; groups: the drive inertias, the steering's inertia and restoring
+   moments) raises
    :class:`IdentifiabilityError` naming the parameters and the condition number;
    everything else not identified is listed, with its reason, in an
    :class:`IdentifiabilityWarning` and ``identified: false`` in the result.
@@ -109,6 +110,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
+from scipy.linalg import eigh
 from scipy.optimize import least_squares
 
 from carfuse.ident.differentiate import (
@@ -134,7 +136,6 @@ __all__ = [
     "IdentifiabilityWarning",
     "VehicleIdSettings",
     "REQUIRED_SIGNALS",
-    "REQUIRED_PARAMS",
     "SHAPE_NAMES",
     "SHAPE_UNITS",
     "DRIVE_PARAMS",
@@ -158,8 +159,6 @@ REQUIRED_SIGNALS: tuple[str, ...] = (
     "drive_current",
     "steer_current",
 )
-#: Parameters whose numerical unidentifiability or lack of excitation raises by default.
-REQUIRED_PARAMS: tuple[str, ...] = ("m", "I_z", "J_d", "J_s", "k_c", "c_sa")
 #: The nonlinear friction-shape parameters, in covariance order after ρ.
 SHAPE_NAMES: tuple[str, ...] = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
 SHAPE_UNITS: dict[str, str] = {"Vs_d": "m/s", "alpha_d": "-", "Vs_s": "rad/s", "alpha_s": "-"}
@@ -235,13 +234,17 @@ class VehicleIdSettings:
         Relative singular-value threshold of the numerical rank test.
     rse_max : float
         Largest relative standard error of a parameter called identified.
-    required : tuple of str or None
-        Parameters whose numerical unidentifiability or lack of excitation raises
-        (default :data:`REQUIRED_PARAMS`: the inertias ``m, I_z, J_d, J_s`` and the
-        steering's restoring moments ``k_c, c_sa``, which set each axis' dynamics; the
-        friction terms are reported but not required, because with a realistic
-        tachometer their columns can sit at the sensor-noise level in a sound log —
-        in the benchmark the drive's viscous friction did).
+    required_groups : tuple of tuple of str
+        Groups of ρ parameters of one row type that the logs must excite: numerical
+        rank loss of a member, or a group excitation ratio (the best-excited
+        combination of the group, see ``_excitation``) below ``excitation_fail_ratio``,
+        raises. Default: the drive inertias ``(m, I_z, J_d)`` and the steering's inertia
+        and restoring moments ``(J_s, k_c, c_sa)``, which set each axis' dynamics. Groups,
+        not single parameters: with a realistic tachometer ``m`` and ``J_d`` are not
+        separable (each alone sits at the noise level) while their sum is excited; the
+        friction terms are reported but never required, because their columns can sit
+        at the sensor-noise level in a sound log (the drive's viscous friction did in
+        the benchmark).
     noise_std_potentiometer, noise_std_tachometer : float or None
         Sensor white-noise / Gauss–Markov stationary std [rad, rad/s] for the excitation
         test; ``None``: estimated per log as white noise
@@ -258,10 +261,10 @@ class VehicleIdSettings:
         noise levels: pass the tachometer's (Gauss–Markov) error, which the white-noise
         estimate from the log understates several-fold.
     excitation_fail_ratio : float
-        Below this excitation ratio a required parameter raises: the column's unique
-        part is no larger than another draw of the sensor noise would make it (pure
-        noise gave 0.02–0.7 in the straight-line tests; the weakest parameter of a
-        sound log, the static steering friction, about 2).
+        A required group whose excitation ratio (that of its best-excited combination)
+        is below this raises. Pure sensor noise gives about 1 (0.9 for the steering
+        group of a straight-line log in the tests); sound logs gave 300–700 (drive)
+        and above 1e5 (steering) in the benchmark, so 5 separates them safely.
     collinearity_max : float
         Largest collinearity index ``1 / s_i`` (Brun et al. 2001: singular values
         ``s_i`` of the weighted Jacobian of ρ and the shapes with unit-norm columns) of
@@ -302,12 +305,12 @@ class VehicleIdSettings:
     shape_grid: int = 7
     sv_rtol: float = 1e-6
     rse_max: float = 0.05 / 3.0
-    required: tuple[str, ...] | None = None
+    required_groups: tuple = (("m", "I_z", "J_d"), ("J_s", "k_c", "c_sa"))
     noise_std_potentiometer: float | None = None
     noise_std_tachometer: float | None = None
     noise_corr_time_tachometer_s: float = 0.0
     excitation_min_ratio: float = 30.0
-    excitation_fail_ratio: float = 1.0
+    excitation_fail_ratio: float = 5.0
     collinearity_max: float = 1000.0
     excitation_draws: int = 3
     excitation_seed: int = 0
@@ -328,9 +331,13 @@ class VehicleIdSettings:
                 raise VehicleIdError(
                     f"vehicle_id.shape_bounds[{name!r}] must be 0 < low < high, got {(lo, hi)!r}"
                 )
-        unknown = set(self.required or ()) - set(RHO_NAMES) - set(SHAPE_NAMES)
-        if unknown:
-            raise VehicleIdError(f"vehicle_id.required names unknown parameters {sorted(unknown)}")
+        for grp in self.required_groups:
+            unknown = set(grp) - set(RHO_NAMES)
+            if unknown or not (set(grp) <= set(DRIVE_PARAMS) or set(grp) <= set(STEER_PARAMS)):
+                raise VehicleIdError(
+                    f"vehicle_id.required_groups: {list(grp)} must name ρ parameters of one row "
+                    f"type (drive {list(DRIVE_PARAMS)} or steer {list(STEER_PARAMS)})"
+                )
         if self.shape_grid < 2 or self.variance_bins < 1 or self.irls_iterations < 0:
             raise VehicleIdError(
                 "vehicle_id.shape_grid >= 2, variance_bins >= 1, irls_iterations >= 0"
@@ -354,15 +361,15 @@ class VehicleIdSettings:
             kw["shape_bounds"] = base
         if "delta_window_candidates_s" in kw:
             kw["delta_window_candidates_s"] = tuple(kw["delta_window_candidates_s"])
-        if kw.get("required") is not None:
-            kw["required"] = tuple(kw["required"])
+        if "required_groups" in kw:
+            kw["required_groups"] = tuple(tuple(g) for g in kw["required_groups"])
         return cls(**kw)
 
     def to_dict(self) -> dict:
         """JSON-ready form."""
         d = asdict(self)
         d["shape_bounds"] = {k: list(v) for k, v in self.shape_bounds.items()}
-        d["required"] = None if self.required is None else list(self.required)
+        d["required_groups"] = [list(g) for g in self.required_groups]
         d["delta_window_candidates_s"] = list(self.delta_window_candidates_s)
         return d
 
@@ -1058,52 +1065,75 @@ def _perturbed_logs(prepared, s: VehicleIdSettings, rng) -> list[PreparedLog]:
     return out
 
 
-def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) -> dict[str, float]:
-    """Per-parameter excitation ratio μ_j against sensor noise.
+def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings):
+    """Excitation ratios against sensor noise, per parameter and per required group.
 
-    For parameter j, ``u_j`` is the part of its (weighted) column not explained by the
-    other columns of its row type, and ``ν_j`` the same projection of the change of
-    that column when the logs get another draw of sensor noise (potentiometer white,
-    tachometer white or Gauss–Markov, at the levels in ``result["noise"]``). Because
-    the logs already carry one such draw, ``μ_j = ‖u_j‖² / mean ‖ν_j‖² ≈ 1`` when the
-    unique part of the column is sensor noise only (the parameter is fitted to noise),
-    and ``≫ 1`` when the logs excite it.
+    For a set ``g`` of parameters of one row type, ``U`` is the part of their
+    (weighted) columns that the other columns do not explain, and ``V`` the same
+    projection of the change of those columns when the logs get another draw of
+    sensor noise (potentiometer white, tachometer white or Gauss–Markov, at the levels
+    in ``result["noise"]``). The ratio is the largest generalised eigenvalue of
+    ``(UᵀU, mean VᵀV)``: for one parameter ``‖u‖² / mean ‖v‖²``. Because the logs
+    already carry one such draw, it is ≈ 1 (or less) when the unique part is sensor
+    noise only (the parameters are fitted to noise) and ``≫ 1`` when the logs excite
+    them; for a group, when the logs excite *some* combination of it (the drive's
+    total inertia, say, even if ``m`` and ``J_d`` are not separable).
+
+    Returns
+    -------
+    per_parameter : dict of str to float
+    per_group : dict of str to float
+        Keyed ``"m+I_z+J_d"`` etc.
     """
     rng = np.random.default_rng(s.excitation_seed)
     sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
     base = {
         side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
     }
-    noise_energy = {side: np.zeros(base[side].shape[1]) for side in _SIDES}
-    proj = {}
+    units: dict[str, list[tuple[str, list[int]]]] = {side: [] for side in _SIDES}
+    for side in _SIDES:
+        pnames = list(DRIVE_PARAMS if side == "drive" else STEER_PARAMS)
+        units[side] += [(n, [j]) for j, n in enumerate(pnames)]
+        for grp in s.required_groups:
+            if all(n in pnames for n in grp):
+                units[side].append(("+".join(grp), [pnames.index(n) for n in grp]))
+    proj, noise = {}, {}
     for side in _SIDES:
         A = base[side]
-        proj[side] = []
-        for j in range(A.shape[1]):
-            others = np.delete(A, j, axis=1)
+        for key, idx in units[side]:
+            others = np.delete(A, idx, axis=1)
             nrm = np.linalg.norm(others, axis=0)
             others = others[:, nrm > 0] / nrm[nrm > 0]  # zero columns span nothing
             q = np.linalg.qr(others)[0] if others.shape[1] else np.zeros((A.shape[0], 0))
-            proj[side].append(q)
+            proj[(side, key)] = q
+            noise[(side, key)] = np.zeros((len(idx), len(idx)))
     for _ in range(s.excitation_draws):
         pert = _perturbed_logs(prepared, s, rng)
         for side in _SIDES:
             Ap = _SideRows(side, pert, vehicle, sig[side], s.step_threshold).matrix(*shape[side])
             dA = Ap * np.sqrt(weights[side])[:, None] - base[side]
-            for j, q in enumerate(proj[side]):
-                v = dA[:, j] - q @ (q.T @ dA[:, j])
-                noise_energy[side][j] += float(v @ v) / s.excitation_draws
-    out: dict[str, float] = {}
+            for key, idx in units[side]:
+                q = proj[(side, key)]
+                v = dA[:, idx] - q @ (q.T @ dA[:, idx])
+                noise[(side, key)] += (v.T @ v) / s.excitation_draws
+    per_param: dict[str, float] = {}
+    per_group: dict[str, float] = {}
     for side in _SIDES:
-        pnames = DRIVE_PARAMS if side == "drive" else STEER_PARAMS
         A = base[side]
-        for j, n in enumerate(pnames):
-            q = proj[side][j]
-            u = A[:, j] - q @ (q.T @ A[:, j])
-            sig_e = float(u @ u)
-            ne = noise_energy[side][j]
-            out[n] = sig_e / ne if ne > 0 else (math.inf if sig_e > 0 else 0.0)
-    return out
+        for key, idx in units[side]:
+            q = proj[(side, key)]
+            u = A[:, idx] - q @ (q.T @ A[:, idx])
+            S_u, S_n = u.T @ u, noise[(side, key)]
+            if len(idx) == 1:
+                su, sn = float(S_u[0, 0]), float(S_n[0, 0])
+                mu = su / sn if sn > 0 else (math.inf if su > 0 else 0.0)
+            else:
+                d = np.sqrt(np.maximum(np.diag(S_n), 1e-300))
+                Sn = S_n / np.outer(d, d) + 1e-12 * np.eye(len(idx))
+                Su = S_u / np.outer(d, d)
+                mu = float(np.max(eigh(Su, Sn, eigvals_only=True)))
+            (per_param if len(idx) == 1 else per_group)[key] = mu
+    return per_param, per_group
 
 
 def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: VehicleIdSettings) -> dict:
@@ -1177,10 +1207,14 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     for n in at_bound:  # a bound-limited estimate has no meaningful standard error
         se[names.index(n)] = np.inf
-    excitation = _excitation(prepared, rows, shape, weights, vehicle, s)
+    excitation, group_excitation = _excitation(prepared, rows, shape, weights, vehicle, s)
     ident = _identifiability(
         scaled_blocks, singular_dirs, collinear, theta, cov, se, names, at_bound, excitation, s
     )
+    ident["group_excitation_ratio"] = {
+        k: (float(v) if math.isfinite(v) else None) for k, v in group_excitation.items()
+    }
+    ident["excitation_fail_ratio"] = s.excitation_fail_ratio
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov / np.outer(se, se)
     corr = np.where(np.isfinite(corr), corr, np.nan)
@@ -1393,28 +1427,29 @@ def _fmt_cond(c) -> str:
 
 def _enforce(result: dict, s: VehicleIdSettings) -> None:
     ident = result["identifiability"]
-    required = list(s.required) if s.required is not None else list(REQUIRED_PARAMS)
+    order = list(RHO_NAMES + SHAPE_NAMES)
+    required = sorted({n for g in s.required_groups for n in g}, key=order.index)
     numerically = [
         n for n in required if any(n in d["combination"] for d in ident["numerically_unidentified"])
     ]
-    not_excited = [
-        n
-        for n in required
-        if n in ident["excitation_ratio"]
-        and (ident["excitation_ratio"][n] or 0.0) < s.excitation_fail_ratio
-    ]
+    not_excited_groups = {
+        k: v
+        for k, v in ident["group_excitation_ratio"].items()
+        if (v or 0.0) < s.excitation_fail_ratio
+    }
+    not_excited = sorted({n for k in not_excited_groups for n in k.split("+")}, key=order.index)
     if numerically or not_excited:
-        order = list(RHO_NAMES + SHAPE_NAMES)
         bad = sorted(set(numerically) | set(not_excited), key=order.index)
+        groups = ", ".join(f"{k} ({v:.3g})" for k, v in not_excited_groups.items()) or "none"
         msg = (
             "the identification logs do not identify "
             + ", ".join(bad)
             + f" (condition number {_fmt_cond(ident['condition_number'])} of the column-scaled "
             f"weighted regressor; numerically unidentifiable (singular value < {s.sv_rtol:g} "
-            "x largest): "
-            f"{numerically or 'none'}; fitted to sensor noise (excitation ratio < "
-            f"{s.excitation_fail_ratio:g}): {not_excited or 'none'}). Excite the vehicle more "
-            "(steering sweeps, speed changes, reversals) or add logs."
+            f"x largest): {numerically or 'none'}; groups whose best-excited combination is "
+            f"at the sensor-noise level (excitation ratio < {s.excitation_fail_ratio:g}): "
+            f"{groups}). Excite the vehicle more (steering sweeps, speed changes, reversals) "
+            "or add logs."
         )
         if s.on_unidentifiable == "raise":
             raise IdentifiabilityError(msg, bad, ident["condition_number"])

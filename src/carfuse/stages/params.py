@@ -49,3 +49,16 @@ def fusion_params(config: Mapping[str, Any]) -> dict[str, Any]:
 
 
 __all__ += ["NOISE_SENSORS", "fusion_params"]
+
+
+def vehicle_id_params(config: Mapping[str, Any]) -> dict[str, Any]:
+    """What the vehicle identification depends on."""
+    return {
+        "vehicle_id": config["vehicle_id"],
+        "vehicle": config["vehicle"],
+        "motors": config["motors"],
+        "topic_map": config["topic_map"],
+    }
+
+
+__all__.append("vehicle_id_params")

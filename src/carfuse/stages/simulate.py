@@ -70,6 +70,13 @@ def run_simulate(
         scenario = params["scenario"]
         seed = scenario_seed(params["seed"], scenario)
         vehicle = VehicleParams.from_dict(params["vehicle"])
+        identified = [p for p in inputs if os.fspath(p).endswith("vehicle_id/params.json")]
+        if identified:
+            # The paper's trajectory simulation with the identified model (SPEC §9).
+            from carfuse.stages.vehicle_id import load_identified_vehicle
+
+            vehicle = load_identified_vehicle(identified[0], params["vehicle"])
+            params = {**params, "vehicle_source": os.fspath(identified[0])}
         logger.info("scenario %s: kind %s, seed %d", name, scenario.get("kind"), seed)
         res = simulate(scenario, vehicle, params["motors"], params["sensors"], seed, name=name)
         prov = provenance("simulate", inputs, params, seed=seed)

@@ -1,0 +1,172 @@
+"""Stage ``vehicle_id``: least-squares identification of ρ of (9) from manoeuvre logs.
+
+Reads the identification logs and the held-out log through the topic map, turns the
+motor currents into torques with the identified motor models (``motor_id/<motor>.json``:
+torque = gear_ratio · K_m · current), solves (9) by weighted least squares with the
+Stribeck shapes by separable least squares (:func:`carfuse.ident.vehicle.identify_vehicle`),
+re-simulates the held-out log with the identified parameters
+(:func:`carfuse.sim.resimulate`) and writes
+
+* ``params.json`` (kind ``vehicle_params``): ρ with covariance, shapes, identifiability;
+* figures: measured vs predicted torques, held-out re-simulation, identifiability;
+* the metrics ``vehicle_id.*`` (scored against the simulator's truth when the logs carry it).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from carfuse.artifacts import provenance, read_json_artifact, write_json_artifact
+from carfuse.metrics import write_metrics
+from carfuse.stages.common import stage_logging
+
+__all__ = [
+    "IDENT_SIGNALS",
+    "motor_params_for_simulation",
+    "load_identified_vehicle",
+    "run_vehicle_id",
+]
+
+#: Signals the identification reads from each log.
+IDENT_SIGNALS = (
+    "potentiometer",
+    "tachometer",
+    "drive_current",
+    "steer_current",
+    "drive_voltage",
+    "steer_voltage",
+)
+
+
+def motor_params_for_simulation(models: Mapping[str, Mapping], config_motors: Mapping) -> dict:
+    """Motor parameters for re-simulation: identified R, L, K_m, K_b where known.
+
+    The rotor's J and K_f do not enter the vehicle simulation (they are part of the
+    vehicle's J_d, F_v), so the config's values fill them.
+    """
+    out = {}
+    for m, cfg in config_motors.items():
+        d = dict(cfg)
+        phys = (models.get(m) or {}).get("physical", {}).get("parameters", {})
+        for k in ("R", "L", "K_m", "K_b"):
+            if k in phys and phys[k].get("value") is not None:
+                d[k] = float(phys[k]["value"])
+        if m in models and models[m].get("gear_ratio"):
+            d["gear_ratio"] = float(models[m]["gear_ratio"])
+        out[m] = d
+    return out
+
+
+def load_identified_vehicle(path: str | os.PathLike, base: Mapping):
+    """:class:`~carfuse.model.vehicle.VehicleParams` from a ``vehicle_params`` artifact."""
+    from carfuse.ident.vehicle import vehicle_params_from_result
+    from carfuse.model.vehicle import VehicleParams
+
+    doc = read_json_artifact(path, kind="vehicle_params")
+    return vehicle_params_from_result(doc["data"], base=VehicleParams.from_dict(base))
+
+
+def run_vehicle_id(
+    ident_bags: Sequence[str | os.PathLike],
+    holdout_bag: str | os.PathLike | None,
+    motor_models: Mapping[str, str | os.PathLike],
+    params: Mapping[str, Any],
+    out_params: str | os.PathLike,
+    out_figures: Mapping[str, str | os.PathLike],
+    out_metrics: str | os.PathLike,
+    log: str | os.PathLike | None = None,
+) -> dict[str, Any]:
+    """Identify the vehicle and validate on the held-out log.
+
+    Parameters
+    ----------
+    ident_bags : sequence of path-like
+        Identification logs (``logs.ident``).
+    holdout_bag : path-like or None
+        Held-out log (``logs.ident_holdout``) for the re-simulation check.
+    motor_models : mapping
+        ``drive``/``steer`` → ``motor_model`` artifact.
+    params : mapping
+        ``vehicle_id`` (settings), ``vehicle`` (geometry and, for a simulated log, the
+        base values), ``motors`` (config; J/K_f for re-simulation), ``topic_map``.
+    out_figures : mapping
+        ``torques``, ``resimulation``, ``identifiability`` → PNG paths.
+    """
+    from carfuse.ident.vehicle import (
+        identify_vehicle,
+        predict_torques,
+        validate_resimulation,
+        vehicle_id_metrics,
+        vehicle_params_from_result,
+    )
+    from carfuse.ident.vehicle_plots import (
+        plot_identifiability,
+        plot_resimulation,
+        plot_torque_fit,
+    )
+    from carfuse.logs import read_signals
+    from carfuse.model.vehicle import VehicleParams
+    from carfuse.plots.style import plot_style, save_figure
+    from carfuse.sim import resimulate
+    from carfuse.stages.motor_id import bag_truth
+
+    with stage_logging(log, "vehicle_id") as logger:
+        tmap = params["topic_map"]
+        logs = [
+            (os.fspath(b), read_signals(b, tmap, names=list(IDENT_SIGNALS))) for b in ident_bags
+        ]
+        models = {
+            m: read_json_artifact(p, kind="motor_model")["data"] for m, p in motor_models.items()
+        }
+        base = VehicleParams.from_dict(params["vehicle"])
+        result = identify_vehicle(
+            [sig for _, sig in logs], models, base, params["vehicle_id"].get("settings") or None
+        )
+        ident = result["identifiability"]
+        logger.info(
+            "identified %s; condition number %s",
+            ident.get("identified"),
+            ident.get("condition_number"),
+        )
+        validation = None
+        inputs = [*ident_bags, *motor_models.values()]
+        sim_motors = motor_params_for_simulation(models, params["motors"])
+        if holdout_bag:
+            inputs.append(holdout_bag)
+            heldout = read_signals(holdout_bag, tmap, names=list(IDENT_SIGNALS))
+            validation = validate_resimulation(
+                result, heldout, sim_motors, lambda h, p, m: resimulate(h, p, m)
+            )
+            logger.info(
+                "held-out re-simulation: fit %.2f %% (omega1), %.2f %% (delta)",
+                validation["fit_percent_omega"],
+                validation["fit_percent_delta"],
+            )
+        truth_rec = bag_truth(ident_bags[0])
+        truth = (
+            VehicleParams.from_dict(truth_rec["vehicle"])
+            if truth_rec and "vehicle" in truth_rec
+            else None
+        )
+        prov = provenance("vehicle_id", inputs, params)
+        write_json_artifact(out_params, "vehicle_params", result, prov)
+        with plot_style():
+            figs = {
+                "torques": plot_torque_fit(predict_torques(result, logs[0][1], models)),
+                "identifiability": plot_identifiability(result),
+            }
+            if validation is not None:
+                figs["resimulation"] = plot_resimulation(validation)
+            for key, fig in figs.items():
+                if key in out_figures:
+                    png = os.fspath(out_figures[key])
+                    save_figure(
+                        fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"vehicle id: {key}"
+                    )
+        metrics = vehicle_id_metrics(result, validation, truth)
+        write_metrics(out_metrics, metrics, prov, stage="vehicle_id")
+        # The identified parameters load back (what simulate/fusion will do).
+        vehicle_params_from_result(result, base=base)
+        return metrics

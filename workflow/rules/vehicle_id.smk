@@ -1,0 +1,49 @@
+# Stage vehicle_id: least-squares identification of the dynamic and friction
+# parameters rho of (9) from manoeuvre logs (SPEC section 2).
+
+VEHICLE_ID_ON = bool(config["vehicle_id"]["enabled"] and config["logs"]["ident"])
+
+
+if VEHICLE_ID_ON:
+
+    rule vehicle_id:
+        input:
+            ident=config["logs"]["ident"],
+            holdout=(
+                [config["logs"]["ident_holdout"]]
+                if config["logs"]["ident_holdout"]
+                else []
+            ),
+            motors=expand("results/motor_id/{motor}.json", motor=["drive", "steer"]),
+        output:
+            params="results/vehicle_id/params.json",
+            torques=report(
+                "results/vehicle_id/torques.png",
+                caption="../report/vehicle_id_torques.rst",
+                category="3. Vehicle identification",
+            ),
+            identifiability=report(
+                "results/vehicle_id/identifiability.png",
+                caption="../report/vehicle_id_identifiability.rst",
+                category="3. Vehicle identification",
+            ),
+            resimulation=report(
+                "results/vehicle_id/resimulation.png",
+                caption="../report/vehicle_id_resimulation.rst",
+                category="3. Vehicle identification",
+            ),
+            metrics="results/vehicle_id/metrics.json",
+        log:
+            "results/logs/vehicle_id/vehicle_id.log",
+        conda:
+            "../envs/carfuse.yaml"
+        resources:
+            mem_mb=2000,
+            runtime=20,
+        params:
+            cfg=lambda wc: P.vehicle_id_params(config),
+        script:
+            "../scripts/vehicle_id.py"
+
+    STAGE_METRICS.append("results/vehicle_id/metrics.json")
+    FINAL_OUTPUTS.append("results/vehicle_id/params.json")
