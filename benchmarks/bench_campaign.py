@@ -108,6 +108,12 @@ def job_count(out: str) -> dict[str, int]:
     return {ln.split()[0]: int(ln.split()[1]) for ln in m.group(1).splitlines()} if m else {}
 
 
+def requested(out: str, rule: str) -> tuple[str, str]:
+    """(mem_mb, runtime) that Snakemake printed for the first job of ``rule``."""
+    m = re.search(rf"\n(?:local)?rule {rule}:\n(?:.*\n)*?\s+resources: .*?mem_mb=(\d+).*?runtime=(\d+)", out)
+    return (m.group(1), m.group(2)) if m else ("?", "?")
+
+
 def fusion_params(workdir: Path, configs) -> dict:
     """The rule's params (carfuse.stages.params.fusion_params) of the merged config."""
     from snakemake.utils import update_config
@@ -215,13 +221,12 @@ def run(args, root: Path) -> None:
     t_shard = t_fixed + args.runs_per_shard * t_run
     print(
         f"\nper-run cost (median of {args.repeats}, slope {small_n} -> {large_n} seeds, "
-        f"6 estimators, no UKF): {t_run:.3f} s/run"
+        f"estimators {params['fusion']['mc']['estimators']}): {t_run:.3f} s/run"
     )
     print(f"fixed cost of a shard job's script (imports, bag, noise model): {t_fixed:.2f} s")
     print(
         f"a shard of {args.runs_per_shard} runs: {t_shard:.1f} s of computation; peak memory "
-        f"{rss[small_n]:.0f} MB ({small_n} runs), {rss[large_n]:.0f} MB ({large_n} runs); "
-        "rule fusion_mc declares mem_mb=1000"
+        f"{rss[small_n]:.0f} MB ({small_n} runs), {rss[large_n]:.0f} MB ({large_n} runs)"
     )
 
     # 2. The campaign locally, through the rules.
@@ -229,6 +234,7 @@ def run(args, root: Path) -> None:
     t_loc, out = snakemake(loc, CAMPAIGN_TARGETS, [big], "--cores", str(args.cores))
     jobs = job_count(out)
     n_jobs = sum(jobs.values())
+    req = {r: requested(out, r) for r in ("fusion_mc", "fusion_mc_merge")}
     print(
         f"\nlocal campaign, {args.runs} runs in {jobs.get('fusion_mc', 0)} shards of "
         f"{args.runs_per_shard}, --cores {args.cores}: {t_loc:.1f} s wall ({t_loc / 60:.1f} min; "
@@ -242,6 +248,8 @@ def run(args, root: Path) -> None:
     )
     m = in_process(loc, _MERGE, params, "merge")
     print(f"  merge of {m['shards']} shards: {m['wall']:.1f} s, peak memory {m['rss_mb']:.0f} MB")
+    for r, (mem, rt) in req.items():
+        print(f"  rule {r} requests mem_mb={mem}, runtime={rt} min (first attempt)")
     fig = loc / "results" / "figures" / "mc_envelopes.png"
     print(f"  figure: {fig} ({fig.stat().st_size} bytes)" + (" [kept]" if args.keep else ""))
 
@@ -289,34 +297,44 @@ def run(args, root: Path) -> None:
                 f"beyond the computation {per_job:5.1f} slot-s"
             )
         t_job_slurm = (rows["slurm"][0] * par - compute) / rows["slurm"][1]
-        t_job_fast = (rows["slurm_fast_poll"][0] * par - compute) / rows["slurm_fast_poll"][1]
         print(
             "  (the profile's status polling waits 40 s after a job ends, +10 s per check "
             "that sees none end: with jobs of seconds it dominates; with jobs of minutes "
             "it is a few per cent)"
         )
 
-    # 4. ESTIMATE on N nodes.
+    # 4. ESTIMATE on N nodes: waves of shard jobs, then the merge.
     c = args.cores_per_node
     overhead = t_job_slurm if t_job_slurm is not None else 30.0
     src = "measured above" if t_job_slurm is not None else "ASSUMED, not measured here"
+    merge_mb_per_run = max(m["rss_mb"] - rss[small_n], 0.0) / args.runs
     print(
-        f"\nESTIMATE (not measured): campaign wall time on N nodes of {c} cores, per-run "
-        f"{t_run:.3f} s, per-job overhead {overhead:.0f} s ({src}), plus one merge; "
-        "queue waits and file-system contention not included"
+        f"\nESTIMATE (not measured): campaign wall time on N nodes of {c} cores =\n"
+        f"  ceil(shards / (N x {c})) x (overhead + {t_fixed:.1f} s + runs/shard x {t_run:.3f} s)"
+        f" + merge,\n  per-job overhead {overhead:.0f} s ({src}); merge time scaled "
+        f"linearly from {args.runs} runs; queue waits and file-system contention not included"
     )
     print(
         f"  {'runs':>8s} {'per shard':>9s} {'jobs':>6s} "
-        + " ".join(f"N={n:<6d}" for n in (1, 4, 16, 64))
+        + " ".join(f"{'N=' + str(n):>9s}" for n in (1, 4, 16, 64))
+        + "  merge memory"
     )
-    for runs, per in ((args.runs, args.runs_per_shard), (100_000, 1000), (1_000_000, 2000)):
+    for runs, per in (
+        (args.runs, args.runs_per_shard),
+        (args.runs, 250),
+        (10_000, 250),
+        (100_000, 1000),
+    ):
         shards = math.ceil(runs / per)
         t_sh = overhead + t_fixed + per * t_run
-        cells = []
-        for n in (1, 4, 16, 64):
-            waves = math.ceil(shards / (n * c))
-            cells.append(_fmt(waves * t_sh + overhead + m["wall"] * max(1.0, runs / args.runs)))
-        print(f"  {runs:8d} {per:9d} {shards:6d} " + " ".join(f"{x:8s}" for x in cells))
+        t_merge = overhead + m["wall"] * runs / args.runs
+        cells = [_fmt(math.ceil(shards / (n * c)) * t_sh + t_merge) for n in (1, 4, 16, 64)]
+        mem = rss[small_n] + merge_mb_per_run * runs
+        print(
+            f"  {runs:8d} {per:9d} {shards:6d} "
+            + " ".join(f"{x:>9s}" for x in cells)
+            + f"  ~{mem / 1024:.1f} GB"
+        )
 
 
 def _fmt(seconds: float) -> str:

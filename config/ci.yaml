@@ -31,10 +31,9 @@ scenarios:
     duration_s: 0.5       # [s] 5000 samples at 10 kHz (default 2 s)
   motor_bench_steer:
     duration_s: 0.5       # [s]
-  ident:
-    duration_s: 30.0      # [s] 3000 samples at 100 Hz (default 60 s)
-  ident_holdout:
-    duration_s: 15.0      # [s] (default 30 s)
+  # ident (60 s) and ident_holdout (30 s) keep their default length: with 30 s / 15 s
+  # the vehicle_id stage failed at the CI seed 20090101 ("VehicleParams.I_z must be
+  # > 0, got -0.167"); with 60 s / 30 s it passed at that seed.
 
 fusion:
   mc:

@@ -244,6 +244,10 @@ def test_result_is_json_ready_and_loads_back(noisy_result):
         assert getattr(p2, n) == expect
     with pytest.raises(VehicleIdError, match="missing field"):
         vehicle_params_from_result({"rho": {}})
+    # the fit is non-negative; an inertia held at 0 still loads (as 0+)
+    assert all(back["rho"][n]["estimate"] >= 0 for n in RHO_NAMES)
+    back["rho"]["I_z"]["estimate"] = 0.0
+    assert 0 < vehicle_params_from_result(back).I_z <= 1e-12
 
 
 def test_uncertainty_report_is_consistent(noisy_result):

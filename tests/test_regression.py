@@ -231,11 +231,24 @@ def test_derived_tolerance_catches_a_shift_and_tolerates_fresh_seeds():
     assert not compare_metrics(m, {"s.err_m": runs[0]["s.err_m"] + 10.0}).passed
 
 
-def test_derive_refuses_seed_dependent_metric_sets_and_types():
-    with pytest.raises(RegressionError, match="seed 2.*extra.*s.b"):
-        derive_baseline([{"s.a": 1.0}, {"s.a": 1.0, "s.b": 2.0}], [1, 2])
-    with pytest.raises(RegressionError, match="changes type"):
-        derive_baseline([{"s.a": 1.0}, {"s.a": "x"}], [1, 2])
+def test_derive_notes_seed_dependent_metric_sets_and_types():
+    runs = [
+        {"s.a_err": 1.0, "s.b": 2.0, "s.m": "x"},
+        {"s.a_err": 1.1, "s.m": "y", "s.extra": 1.0},
+        {"s.a_err": 0.9, "s.b": "oops", "s.m": 3},
+    ]
+    data = derive_baseline(runs, [1, 2, 3])
+    m, notes = data["metrics"], "\n".join(data["tolerance_rule"]["notes"])
+    assert set(m) == {"s.a_err", "s.b", "s.m"}  # s.extra: not at the baseline seed
+    assert m["s.a_err"]["spread"]["n"] == 3
+    assert m["s.b"]["spread"]["n"] == 1 and m["s.b"]["tolerance"]["abs"] == pytest.approx(2e-6)
+    assert m["s.m"]["tolerance"]["allowed"] == ["x", "y"]
+    assert "s.extra: not written at the baseline seed, only at seeds [2]" in notes
+    assert "s.b: not written at seeds [2]" in notes and "s.b: another type at seeds [3]" in notes
+    assert "s.m: another type at seeds [3]" in notes
+
+
+def test_derive_needs_two_runs():
     with pytest.raises(RegressionError, match="K >= 2"):
         derive_baseline([{"s.a": 1.0}], [1])
     with pytest.raises(RegressionError, match="at least 2"):
@@ -355,3 +368,37 @@ def test_failed_seed_reason_is_the_jobs_exception():
     )
     assert _failure_reason(log).startswith("carfuse.noise.errors.NonStationaryError: channel")
     assert _failure_reason("no exception here\nlast line") == "last line"
+
+
+def test_cli_derive_from_saved_runs(tmp_path, repo, capsys):
+    """derive-tolerances end to end without running: K = 3 saved runs -> baseline file."""
+    base_seed = ci_config(repo)["seed"]
+    runs = [{"s.err_m": v, "s.model": "ar1"} for v in (1.0, 1.1, 0.95)]
+    saved = tmp_path / "runs.json"
+    saved.write_text(
+        json.dumps(
+            {
+                "seeds": [base_seed, base_seed + 1000, base_seed + 2000],
+                "runs": runs,
+                "failed_seeds": [{"seed": base_seed + 3000, "error": "XError: boom"}],
+                "seed_keys": ["seed"],
+                "git": {"git_commit": "abc", "git_dirty": False},
+            }
+        )
+    )
+    out = tmp_path / "baseline.json"
+    argv = ["derive-tolerances", "--seeds", "3", "--from-runs", str(saved), "--baseline", str(out)]
+    assert main(argv) == 0
+    doc = read_baseline(out)
+    assert doc["provenance"]["git_commit"] == "abc"  # the commit the runs came from
+    rule = doc["data"]["tolerance_rule"]
+    assert rule["n_seeds"] == 3 and rule["failed_seeds"][0]["seed"] == base_seed + 3000
+    # tol = max(3 * std(1.0, 1.1, 0.95), max dev 0.1) = 3 * 0.0764 = 0.229
+    assert doc["data"]["metrics"]["s.err_m"]["tolerance"]["abs"] == pytest.approx(
+        3 * np.std([1.0, 1.1, 0.95], ddof=1)
+    )
+    assert "WARNING: seed" in capsys.readouterr().out
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"seeds": [1], "runs": [{}]}))
+    assert main(["derive-tolerances", "--from-runs", str(bad), "--baseline", str(out)]) == 2
+    assert "failed_seeds" in capsys.readouterr().err

@@ -41,6 +41,7 @@ import argparse
 import contextlib
 import copy
 import dataclasses
+import json
 import os
 import re
 import shutil
@@ -59,7 +60,9 @@ import yaml
 from carfuse import __version__
 from carfuse.artifacts import (
     ArtifactError,
+    atomic_write,
     config_sha256,
+    dumps_canonical,
     git_state,
     package_versions,
     read_json_artifact,
@@ -610,6 +613,11 @@ def compare_metrics(
 
 
 # --------------------------------------------------------------- baseline building
+def _like(v: Any, b: Any) -> bool:
+    """Whether ``v`` is of the baseline value ``b``'s kind (same type, or both numbers)."""
+    return type(v) is type(b) if _categorical(b) else _is_number(v)
+
+
 def _jsonkey(v: Any) -> str:
     return _fmt(v) if not isinstance(v, str) else v
 
@@ -645,11 +653,16 @@ def derive_baseline(
         The baseline's ``data``: ``tolerance_rule`` (K, seeds, the rule) and
         ``metrics`` (``key -> {"value", "direction", "why", "tolerance", "spread"}``).
 
+    A metric that some seeds do not write, or write with another type, is derived
+    from the seeds that write it like the baseline run does; a metric the baseline
+    run does not write is left out. Both are listed in ``tolerance_rule["notes"]``:
+    a seed-dependent metric set is a finding about the stage, not a reason to lose
+    the derivation.
+
     Raises
     ------
     RegressionError
-        When the runs do not have the same metric keys or a metric changes type
-        between seeds (the check would then flap on the metric set itself).
+        When K < 2 or the seeds do not match the runs.
     """
     k = len(runs)
     if k < 2 or len(seeds) != k:
@@ -658,23 +671,26 @@ def derive_baseline(
         )
     if not 0 <= base_index < k:
         raise RegressionError(f"base_index {base_index} outside 0..{k - 1}")
-    keys = set(runs[base_index])
-    for s, r in zip(seeds, runs, strict=True):
-        if set(r) != keys:
-            extra, lost = sorted(set(r) - keys), sorted(keys - set(r))
-            raise RegressionError(
-                f"seed {s}: metric set differs from the baseline seed's "
-                f"(extra {extra}, missing {lost}); a metric must not depend on the seed"
-            )
+    base = runs[base_index]
     metrics: dict[str, Any] = {}
     notes: list[str] = []
-    for key in sorted(keys):
-        vals = [r[key] for r in runs]
-        b = vals[base_index]
+    others = sorted({key for r in runs for key in r} - set(base))
+    for key in others:
+        by = [int(s) for s, r in zip(seeds, runs, strict=True) if key in r]
+        notes.append(f"{key}: not written at the baseline seed, only at seeds {by}: left out")
+    for key in sorted(base):
+        b = base[key]
+        absent = [int(s) for s, r in zip(seeds, runs, strict=True) if key not in r]
+        other = [
+            int(s) for s, r in zip(seeds, runs, strict=True) if key in r and not _like(r[key], b)
+        ]
+        vals = [r[key] for r in runs if key in r and _like(r[key], b)]
+        if absent:
+            notes.append(f"{key}: not written at seeds {absent}; spread from {len(vals)} seeds")
+        if other:
+            notes.append(f"{key}: another type at seeds {other}; spread from {len(vals)} seeds")
         direction, why = direction_for(key, b)
         if _categorical(b):
-            if any(type(v) is not type(b) for v in vals):
-                raise RegressionError(f"metric {key!r} changes type between seeds: {vals!r}")
             seen: list[Any] = []
             counts: dict[str, int] = {}
             for v in vals:
@@ -688,13 +704,11 @@ def derive_baseline(
                 "direction": direction,
                 "why": why,
                 "tolerance": {"allowed": sorted(seen, key=_jsonkey)},
-                "spread": {"n": k, "counts": dict(sorted(counts.items()))},
+                "spread": {"n": len(vals), "counts": dict(sorted(counts.items()))},
             }
             continue
-        if not all(_is_number(v) for v in vals):
-            raise RegressionError(f"metric {key!r} changes type between seeds: {vals!r}")
         x = np.asarray(vals, dtype=float)
-        std = float(np.std(x, ddof=1))
+        std = float(np.std(x, ddof=1)) if x.size > 1 else 0.0
         max_dev = float(np.max(np.abs(x - float(b))))
         tol = max(k_sigma * std, max_dev, abs_floor, rel_floor * abs(float(b)))
         if k_sigma * std > max(abs_floor, rel_floor * abs(float(b))) and direction == "equal":
@@ -705,7 +719,7 @@ def derive_baseline(
             "why": why,
             "tolerance": {"abs": tol},
             "spread": {
-                "n": k,
+                "n": int(x.size),
                 "mean": float(np.mean(x)),
                 "std": std,
                 "min": float(np.min(x)),
@@ -935,6 +949,11 @@ def _cmd_check(args) -> int:
             f"{', dirty' if baseline['provenance'].get('git_dirty') else ''}); if the change is "
             "intended: make regression-accept (see tests/regression/README.md)"
         )
+        if any(r.verdict == "new" for r in report.rows):
+            print(
+                "new metrics have no measured seed spread: python -m carfuse.regression "
+                "derive-tolerances --seeds 8"
+            )
     return 0 if report.passed else 1
 
 
@@ -975,28 +994,35 @@ def _failure_reason(text: str) -> str:
     return lines[-1][:300] if lines else "unknown"
 
 
-def _cmd_derive(args) -> int:
-    repo = args.repo or default_repo()
-    bpath = _baseline_path(args, repo)
-    extra = _overrides(args.config)
-    if "seed" in extra:
-        raise RegressionError("derive-tolerances sets the master seed itself; drop --config seed=")
-    cfg = ci_config(repo, args.configfile, extra)
-    offsets = [int(s.get("seed_offset", 0)) for s in cfg.get("scenarios", {}).values()]
-    if offsets and args.seed_step <= max(offsets):
-        raise RegressionError(
-            f"--seed-step {args.seed_step} must exceed the largest scenario seed_offset "
-            f"({max(offsets)}), or two runs would share a scenario seed"
-        )
-    keys = seed_keys(cfg)
-    if "seed" not in keys:
-        raise RegressionError("the CI configuration has no integer top-level 'seed'")
-    seed_list(int(cfg["seed"]), args.seeds, args.seed_step)  # checks K and the step
+def _save_runs(path: Path | None, doc: Mapping[str, Any]) -> None:
+    if path is not None:
+        with atomic_write(path, "w") as fh:
+            fh.write(dumps_canonical(doc))
+
+
+def _load_runs(path: Path) -> dict[str, Any]:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RegressionError(f"{path}: cannot read saved runs ({exc})") from exc
+    for field in ("seeds", "runs", "failed_seeds"):
+        if field not in doc:
+            raise RegressionError(f"{path}: field '{field}' missing; not a --save-runs file")
+    if len(doc["seeds"]) != len(doc["runs"]):
+        raise RegressionError(f"{path}: 'seeds' and 'runs' differ in length")
+    return doc
+
+
+def _run_seeds(args, repo: Path, cfg: Mapping[str, Any], keys: list[str], extra: dict):
+    """Run the CI configuration at K seeds; return (seeds, runs, failed)."""
+    save = Path(args.save_runs) if args.save_runs else None
+    git = git_state(repo)
+    if save is not None:
+        print(f"saving each seed's metrics to {save} (re-derive: --from-runs)", file=sys.stderr)
     base = int(cfg["seed"])
     seeds: list[int] = []
     runs: list[dict[str, Any]] = []
     failed: list[dict[str, Any]] = []
-    t_all = time.perf_counter()
     root = Path(args.workdir) if args.workdir else None
     i = 0
     # Seeds in order until K runs succeeded; a seed whose run fails is recorded (it is
@@ -1024,14 +1050,61 @@ def _cmd_derive(args) -> int:
                     f"{len(failed)} seeds failed (more than --max-failures "
                     f"{args.max_failures}): {failed}"
                 ) from exc
+            _save_runs(
+                save,
+                {
+                    "seeds": seeds,
+                    "runs": runs,
+                    "failed_seeds": failed,
+                    "seed_keys": keys,
+                    "git": git,
+                },
+            )
             continue
         seeds.append(s)
         runs.append(metrics)
+        _save_runs(
+            save,
+            {"seeds": seeds, "runs": runs, "failed_seeds": failed, "seed_keys": keys, "git": git},
+        )
         print(
             f"seed {s} ({len(runs)}/{args.seeds}): {len(metrics)} metrics, "
             f"{time.perf_counter() - t0:.1f} s",
             file=sys.stderr,
         )
+    return seeds, runs, failed
+
+
+def _cmd_derive(args) -> int:
+    repo = args.repo or default_repo()
+    bpath = _baseline_path(args, repo)
+    extra = _overrides(args.config)
+    if "seed" in extra:
+        raise RegressionError("derive-tolerances sets the master seed itself; drop --config seed=")
+    cfg = ci_config(repo, args.configfile, extra)
+    offsets = [int(s.get("seed_offset", 0)) for s in cfg.get("scenarios", {}).values()]
+    if offsets and args.seed_step <= max(offsets):
+        raise RegressionError(
+            f"--seed-step {args.seed_step} must exceed the largest scenario seed_offset "
+            f"({max(offsets)}), or two runs would share a scenario seed"
+        )
+    keys = seed_keys(cfg)
+    if "seed" not in keys:
+        raise RegressionError("the CI configuration has no integer top-level 'seed'")
+    seed_list(int(cfg["seed"]), args.seeds, args.seed_step)  # checks K and the step
+    t_all = time.perf_counter()
+    if args.from_runs:
+        saved = _load_runs(Path(args.from_runs))
+        seeds, runs, failed = saved["seeds"], saved["runs"], saved["failed_seeds"]
+        keys = saved.get("seed_keys", keys)
+        if not seeds or seeds[0] != int(cfg["seed"]):
+            raise RegressionError(
+                f"{args.from_runs}: first seed {seeds[:1]} is not the CI configuration's "
+                f"seed {cfg['seed']}"
+            )
+    else:
+        seeds, runs, failed = _run_seeds(args, repo, cfg, keys, extra)
+        saved = {}
     data = derive_baseline(runs, seeds, 0, args.k_sigma, args.abs_floor, args.rel_floor)
     cmd = (
         f"python -m carfuse.regression derive-tolerances --seeds {args.seeds} "
@@ -1039,6 +1112,7 @@ def _cmd_derive(args) -> int:
         f"--abs-floor {args.abs_floor:g} --rel-floor {args.rel_floor:g}"
     )
     prov = baseline_provenance(repo, cfg, cmd, seeds[0])
+    prov.update(saved.get("git", {}))  # the commit the runs came from
     data["tolerance_rule"].update(
         seed_keys=keys,
         seed_shifts=[s - seeds[0] for s in seeds],
@@ -1058,6 +1132,10 @@ def _cmd_derive(args) -> int:
         f"{prov['git_commit']}{' (dirty)' if prov['git_dirty'] else ''}"
     )
     return 0
+
+
+def _sigterm(signum, frame):
+    raise SystemExit(128 + signum)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1099,6 +1177,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=8, help="K, number of master seeds (>= 2)")
     p.add_argument("--seed-step", type=int, default=DEFAULT_SEED_STEP)
     p.add_argument(
+        "--save-runs",
+        default=os.path.join(tempfile.gettempdir(), "carfuse-derive-runs.json"),
+        help="write each seed's metrics here as they come (default: %(default)s; '' = off)",
+    )
+    p.add_argument(
+        "--from-runs", default=None, help="derive from a --save-runs file instead of running"
+    )
+    p.add_argument(
         "--max-failures",
         type=int,
         default=2,
@@ -1110,6 +1196,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.set_defaults(func=_cmd_derive)
 
     args = ap.parse_args(argv)
+    # SIGTERM unwinds like Ctrl-C, so that run_ci stops the Snakemake run it started.
+    signal.signal(signal.SIGTERM, _sigterm)
     try:
         return int(args.func(args))
     except (RegressionError, ValueError) as exc:

@@ -10,6 +10,15 @@ if FUSION_ON and not NOISE_ON:
 MC = config["fusion"]["mc"]
 MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
+# Cluster requests of one shard / one merge job (doubled on each retry, so a job
+# killed for memory or time gets more). Measured by benchmarks/bench_campaign.py: a
+# shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-370 MB for 5-100 runs;
+# so ~2x that memory and 1 s per run (room for the UKF, ~10x slower). The merge holds
+# every run's error series: 674 MB peak and 4 s for 1000 runs.
+MC_SHARD_MEM_MB = 800 + int(MC["runs_per_shard"])  # [MB]
+MC_SHARD_RUNTIME_MIN = 5 + -(-int(MC["runs_per_shard"]) // 60)  # [min]
+MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"])  # [MB]
+MC_MERGE_RUNTIME_MIN = 10 + int(MC["n_runs"]) // 1000  # [min]
 FUSION_VEHICLE = (
     ["results/vehicle_id/params.json"] if config["fusion"]["use_identified"] else []
 )
@@ -74,8 +83,8 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
         conda:
             "../envs/carfuse.yaml"
         resources:
-            mem_mb=1500,
-            runtime=30,
+            mem_mb=lambda wc, attempt: attempt * MC_SHARD_MEM_MB,
+            runtime=lambda wc, attempt: attempt * MC_SHARD_RUNTIME_MIN,
         params:
             cfg=lambda wc: P.fusion_params(config),
         script:
@@ -100,6 +109,9 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             level=r"\d+",
         conda:
             "../envs/carfuse.yaml"
+        resources:
+            mem_mb=lambda wc, attempt: attempt * MC_MERGE_MEM_MB,
+            runtime=lambda wc, attempt: attempt * MC_MERGE_RUNTIME_MIN,
         params:
             cfg=lambda wc: P.fusion_params(config),
         script:

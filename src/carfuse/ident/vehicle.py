@@ -44,7 +44,9 @@ Pipeline (:func:`identify_vehicle`)
    difference above ``step_threshold`` robust stds) are dropped; drive rows near a
    *steering* step (the coupling ``N6 ω₁ δ̇`` follows the steering's fast mode) are
    kept in their own variance classes, by distance to the step.
-   **Weighted least squares** per row type (drive rows and steering rows have disjoint
+   **Non-negative weighted least squares** (every entry of ρ is a physical
+   magnitude; an entry held at 0 is reported as at its bound, not identified) per
+   row type (drive rows and steering rows have disjoint
    parameters, different units and noise): the weights are the inverse of a
    variance function of the row's (filtered) speed and class, estimated from the
    residuals in quantile bins and iterated (IRLS). Rows near zero speed, where the
@@ -111,7 +113,7 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import eigh
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
 from carfuse.ident.differentiate import (
     filter_same,
@@ -807,12 +809,20 @@ def filtered_rows(
 
 
 def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted LS with column equilibration; returns (x, residual b − A x)."""
+    """Non-negative weighted LS with column equilibration; returns (x, residual b − A x).
+
+    Every entry of ρ is a physical magnitude (mass, inertia, loss or friction
+    coefficient, stiffness), so the solution is constrained to ``x ≥ 0``; when the
+    unconstrained solution already is (every identified case), it is returned as is.
+    """
     sw = np.sqrt(w)
     Aw = A * sw[:, None]
     norms = np.linalg.norm(Aw, axis=0)
     norms[norms == 0] = 1.0
-    x, *_ = np.linalg.lstsq(Aw / norms, b * sw, rcond=None)
+    As, bs = Aw / norms, b * sw
+    x, *_ = np.linalg.lstsq(As, bs, rcond=None)
+    if np.any(x < 0):
+        x = lsq_linear(As, bs, bounds=(0.0, np.inf), method="bvls").x
     x = x / norms
     return x, b - A @ x
 
@@ -1205,6 +1215,7 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
     with np.errstate(invalid="ignore"):
         cov = 0.5 * (cov + cov.T)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    at_bound += [n for j, n in enumerate(RHO_NAMES) if theta[j] == 0.0]  # held at ρ ≥ 0
     for n in at_bound:  # a bound-limited estimate has no meaningful standard error
         se[names.index(n)] = np.inf
     excitation, group_excitation = _excitation(prepared, rows, shape, weights, vehicle, s)
@@ -1461,6 +1472,10 @@ def _enforce(result: dict, s: VehicleIdSettings) -> None:
 # --------------------------------------------------------------------------- loading and use
 
 
+#: Value given to ``m``, ``I_z`` or ``J_s`` held at the bound 0 by the non-negative fit.
+_POSITIVE_FLOOR = 1e-12
+
+
 def vehicle_params_from_result(
     result: Mapping, base: VehicleParams | None = None, *, unidentified: str = "estimate"
 ) -> VehicleParams:
@@ -1478,6 +1493,8 @@ def vehicle_params_from_result(
     Returns
     -------
     VehicleParams
+        ``m``, ``I_z`` or ``J_s`` held at the bound 0 by the non-negative fit (never an
+        identified parameter) are set to 1e-12, since VehicleParams needs them > 0.
     """
     if unidentified not in ("estimate", "base"):
         raise VehicleIdError(f"unidentified must be 'estimate' or 'base', got {unidentified!r}")
@@ -1501,6 +1518,12 @@ def vehicle_params_from_result(
             d[n] = float(e["estimate"])
     except (KeyError, TypeError) as exc:
         raise VehicleIdError(f"not a vehicle identification result: missing field {exc}") from None
+    for n in ("m", "I_z", "J_s"):
+        # VehicleParams needs these > 0; the non-negative fit may hold an unidentified
+        # one at its bound 0, whose limit 0+ the simulator handles (N5, N1 stay > 0 as
+        # long as the identified combinations do)
+        if n in d and d[n] <= 0.0:
+            d[n] = _POSITIVE_FLOOR
     return VehicleParams.from_dict(d)
 
 

@@ -59,6 +59,23 @@ def motor_params_for_simulation(models: Mapping[str, Mapping], config_motors: Ma
     return out
 
 
+def _table(result: Mapping) -> dict[str, dict]:
+    """ρ and the Stribeck shapes as ``{name: {value, se, ci95, unit, identified}}`` (tables)."""
+    out = {}
+    for group in ("rho", "shape"):
+        for name, e in result.get(group, {}).items():
+            if not isinstance(e, Mapping) or "estimate" not in e:
+                continue
+            out[name] = {
+                "value": e["estimate"],
+                "se": e.get("std_error"),
+                "ci95": e.get("ci95"),
+                "unit": e.get("unit", ""),
+                "identified": e.get("identified", True),
+            }
+    return out
+
+
 def load_identified_vehicle(path: str | os.PathLike, base: Mapping):
     """:class:`~carfuse.model.vehicle.VehicleParams` from a ``vehicle_params`` artifact."""
     from carfuse.ident.vehicle import vehicle_params_from_result
@@ -151,7 +168,9 @@ def run_vehicle_id(
             else None
         )
         prov = provenance("vehicle_id", inputs, params)
-        write_json_artifact(out_params, "vehicle_params", result, prov)
+        write_json_artifact(
+            out_params, "vehicle_params", {**result, "parameters": _table(result)}, prov
+        )
         with plot_style():
             figs = {
                 "torques": plot_torque_fit(predict_torques(result, logs[0][1], models)),
