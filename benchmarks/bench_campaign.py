@@ -110,8 +110,9 @@ def job_count(out: str) -> dict[str, int]:
 
 def requested(out: str, rule: str) -> tuple[str, str]:
     """(mem_mb, runtime) that Snakemake printed for the first job of ``rule``."""
-    m = re.search(rf"\n(?:local)?rule {rule}:\n(?:.*\n)*?\s+resources: .*?mem_mb=(\d+).*?runtime=(\d+)", out)
-    return (m.group(1), m.group(2)) if m else ("?", "?")
+    m = re.search(rf"\n(?:local)?rule {rule}:\n(?:.*\n)*?\s+resources: (.*)\n", out)
+    res = dict(kv.split("=", 1) for kv in m.group(1).split(", ")) if m else {}
+    return res.get("mem_mb", "?"), res.get("runtime", "?")
 
 
 def fusion_params(workdir: Path, configs) -> dict:

@@ -238,15 +238,18 @@ def test_result_is_json_ready_and_loads_back(noisy_result):
     assert (p.r, p.L, p.a, p.b) == (TRUTH.r, TRUTH.L, TRUTH.a, TRUTH.b)
     # fall back to a base for what the logs do not identify
     base = VehicleParams(m=4.0)
-    p2 = vehicle_params_from_result(back, base, unidentified="base")
+    p2 = vehicle_params_from_result(back, base, unidentified="base", stribeck="estimate")
     for n in RHO_NAMES:
         expect = back["rho"][n]["estimate"] if back["rho"][n]["identified"] else getattr(base, n)
         assert getattr(p2, n) == expect
+    # an unidentified Stribeck peak loads as Coulomb friction (Fs = Fk) by default
+    for fs, fk in (("Fs_d", "Fk_d"), ("Fs_s", "Fk_s")):
+        if not back["rho"][fs]["identified"]:
+            assert getattr(p, fs) == getattr(p, fk)
     with pytest.raises(VehicleIdError, match="missing field"):
         vehicle_params_from_result({"rho": {}})
-    # the fit is non-negative; an inertia held at 0 still loads (as 0+)
-    assert all(back["rho"][n]["estimate"] >= 0 for n in RHO_NAMES)
-    back["rho"]["I_z"]["estimate"] = 0.0
+    # an unidentified inertia estimated <= 0 still loads (as 0+)
+    back["rho"]["I_z"]["estimate"] = -0.01
     assert 0 < vehicle_params_from_result(back).I_z <= 1e-12
 
 

@@ -15,6 +15,16 @@ set -euo pipefail
 STATE=${CARFUSE_SLURM_STATE:-/tmp/carfuse-slurm}
 mkdir -p "$STATE"
 touch "$STATE/pids"
+# The daemons fork into the background: their pid is the one in their pid file (or,
+# failing that, the newest process of that name once the fork has happened).
+daemon_pid() {
+  local name=$1 file=$2
+  for _ in $(seq 1 40); do
+    if [[ -s $file ]] && kill -0 "$(cat "$file")" 2>/dev/null; then cat "$file"; return; fi
+    sleep 0.25
+  done
+  pgrep -xn "$name"
+}
 log() { printf '[slurm-start] %s\n' "$*"; }
 MARK="# Written by carfuse .ci/slurm/start.sh"
 
@@ -47,7 +57,7 @@ chown -R munge:munge /etc/munge /var/lib/munge /var/log/munge /run/munge 2>/dev/
 chmod 0700 /etc/munge; chmod 0400 /etc/munge/munge.key
 if pgrep -x munged >/dev/null; then
   # A munged started by the packages' install scripts just now is ours to stop too.
-  if [[ ${INSTALLED:-0} -eq 1 ]]; then echo "munged $(pgrep -xo munged)" >> "$STATE/pids"; fi
+  if [[ ${INSTALLED:-0} -eq 1 ]]; then echo "munged $(daemon_pid munged /run/munge/munged.pid)" >> "$STATE/pids"; fi
 else
   if id munge >/dev/null 2>&1; then
     runuser -u munge -- /usr/sbin/munged --force
@@ -55,7 +65,7 @@ else
     /usr/sbin/munged --force
   fi
   sleep 0.5
-  echo "munged $(pgrep -xo munged)" >> "$STATE/pids"
+  echo "munged $(daemon_pid munged /run/munge/munged.pid)" >> "$STATE/pids"
 fi
 
 if [[ -s /etc/slurm/slurm.conf ]] && ! grep -qF "$MARK" /etc/slurm/slurm.conf; then
@@ -93,11 +103,11 @@ CONF
 
 if ! pgrep -x slurmctld >/dev/null; then
   /usr/sbin/slurmctld -c -i
-  echo "slurmctld $(pgrep -xo slurmctld)" >> "$STATE/pids"
+  echo "slurmctld $(daemon_pid slurmctld /run/slurmctld.pid)" >> "$STATE/pids"
 fi
 if ! pgrep -x slurmd >/dev/null; then
   /usr/sbin/slurmd -c
-  echo "slurmd $(pgrep -xo slurmd)" >> "$STATE/pids"
+  echo "slurmd $(daemon_pid slurmd /run/slurmd.pid)" >> "$STATE/pids"
 fi
 
 for _ in $(seq 1 60); do

@@ -326,6 +326,7 @@ def run_ci(
     overrides: Mapping[str, Any] | None = None,
     cores: int = 2,
     timeout_s: float | None = 1800.0,
+    targets: Sequence[str] = (),
 ) -> Path:
     """Run the CI configuration in ``workdir``; return the path of ``results/metrics.json``.
 
@@ -350,6 +351,10 @@ def run_ci(
         ``--cores``.
     timeout_s : float, optional
         Wall-clock limit of the run [s].
+    targets : sequence of str
+        Snakemake targets; empty (default) = the default target, the whole chain
+        (figures, tables and report included). ``["results/metrics.json"]`` runs
+        only what the metrics need.
 
     Raises
     ------
@@ -375,6 +380,8 @@ def run_ci(
     ]
     if overrides:
         cmd += ["--config", *(_format_override(k, v) for k, v in overrides.items())]
+    if targets:
+        cmd += ["--", *targets]
     env = dict(os.environ)
     # Small-matrix loops are slower with two BLAS threads on a shared 2-core machine.
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -1037,7 +1044,9 @@ def _run_seeds(args, repo: Path, cfg: Mapping[str, Any], keys: list[str], extra:
                 # Every seed key moves by the same shift (nested values need a configfile).
                 overlay = wd / "seed_overlay.yaml"
                 overlay.write_text(yaml.safe_dump(_seed_overlay(cfg, keys, s - base)))
-                out = run_ci(wd, repo, [*args.configfile, overlay], extra, args.cores)
+                out = run_ci(
+                    wd, repo, [*args.configfile, overlay], extra, args.cores, targets=args.target
+                )
                 metrics = read_metrics(out)
         except RegressionError as exc:
             if s == base:
@@ -1092,6 +1101,8 @@ def _cmd_derive(args) -> int:
     if "seed" not in keys:
         raise RegressionError("the CI configuration has no integer top-level 'seed'")
     seed_list(int(cfg["seed"]), args.seeds, args.seed_step)  # checks K and the step
+    if args.target is None:
+        args.target = ["results/metrics.json"]
     t_all = time.perf_counter()
     if args.from_runs:
         saved = _load_runs(Path(args.from_runs))
@@ -1176,6 +1187,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--baseline", default=None, help="output file (default: tests/regression/)")
     p.add_argument("--seeds", type=int, default=8, help="K, number of master seeds (>= 2)")
     p.add_argument("--seed-step", type=int, default=DEFAULT_SEED_STEP)
+    p.add_argument(
+        "--target",
+        action="append",
+        default=None,
+        help="Snakemake target of each seed's run (repeatable; default: results/metrics.json, "
+        "only what the metrics need, not the figures)",
+    )
     p.add_argument(
         "--save-runs",
         default=os.path.join(tempfile.gettempdir(), "carfuse-derive-runs.json"),

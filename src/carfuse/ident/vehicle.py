@@ -44,9 +44,7 @@ Pipeline (:func:`identify_vehicle`)
    difference above ``step_threshold`` robust stds) are dropped; drive rows near a
    *steering* step (the coupling ``N6 ω₁ δ̇`` follows the steering's fast mode) are
    kept in their own variance classes, by distance to the step.
-   **Non-negative weighted least squares** (every entry of ρ is a physical
-   magnitude; an entry held at 0 is reported as at its bound, not identified) per
-   row type (drive rows and steering rows have disjoint
+   **Weighted least squares** per row type (drive rows and steering rows have disjoint
    parameters, different units and noise): the weights are the inverse of a
    variance function of the row's (filtered) speed and class, estimated from the
    residuals in quantile bins and iterated (IRLS). Rows near zero speed, where the
@@ -113,7 +111,7 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import eigh
-from scipy.optimize import least_squares, lsq_linear
+from scipy.optimize import least_squares
 
 from carfuse.ident.differentiate import (
     filter_same,
@@ -170,6 +168,8 @@ STEER_PARAMS: tuple[str, ...] = RHO_NAMES[7:]
 _SIDES = ("drive", "steer")
 _SIDE_RHO = {"drive": slice(0, 7), "steer": slice(7, 13)}
 _SIDE_SHAPE = {"drive": ("Vs_d", "alpha_d", "eps_d"), "steer": ("Vs_s", "alpha_s", "eps_s")}
+_SIDE_FS = {"drive": "Fs_d", "steer": "Fs_s"}
+_SIDE_FK = {"drive": "Fk_d", "steer": "Fk_s"}
 
 
 class VehicleIdError(ValueError):
@@ -277,6 +277,20 @@ class VehicleIdSettings:
         Noise draws of the excitation test.
     excitation_seed : int
         Seed of those draws (deterministic results).
+    bias_compensation : bool
+        Subtract the sensor-noise Gram from the normal equations (bias-compensated
+        LS): removes the errors-in-variables attenuation, chiefly of the drive inertia
+        by the tachometer error (10–25 % without it on the config scenario). Needs the
+        right noise levels (``noise_std_tachometer`` …).
+    bias_compensation_min_ratio : float
+        Directions whose excitation ratio is below this are not compensated.
+    reduce_unidentified_stribeck : bool
+        When a row type's Stribeck peak ``Fs − Fk`` is not distinguishable from zero
+        (2σ of the full model), refit that row type with Coulomb + viscous friction
+        only (``Fs = Fk``; the shape then plays no part and is reported as such). Why: the
+        Stribeck peak is seen only near zero speed, where the velocity noise
+        dominates; left free, it traded against ``Fk``, ``Fv``, ``c_d`` (20x and sign
+        flips in the benchmark) and wrecked the re-simulation.
     on_unidentifiable : {"raise", "warn"}
         What a failed identifiability test does.
     hac_max_lag_s : float
@@ -315,6 +329,9 @@ class VehicleIdSettings:
     excitation_fail_ratio: float = 5.0
     collinearity_max: float = 1000.0
     excitation_draws: int = 3
+    bias_compensation: bool = True
+    reduce_unidentified_stribeck: bool = True
+    bias_compensation_min_ratio: float = 3.0
     excitation_seed: int = 0
     on_unidentifiable: str = "raise"
     hac_max_lag_s: float = 2.0
@@ -684,6 +701,8 @@ class _SideRows:
         self.group: list[np.ndarray] = []
         self.classes: list[np.ndarray] = []
         self.n_steps = 0
+        self.reduced = False  # Coulomb + viscous only (Fs = Fk), see identify_vehicle
+        self.weights: np.ndarray | None = None
         r2 = p.r**2
         next_group = 0
         for lg in logs:
@@ -761,6 +780,8 @@ class _SideRows:
         out = []
         for vel, k0, sl in zip(self.vel, self.kernels, self.valid, strict=True):
             basis = stribeck_basis(vel, Vs, alpha, self.eps)  # F_k, F_s, F_v columns
+            if self.reduced:  # Fs = Fk: one Coulomb column sgn_ε(v), the Fs column zero
+                basis = (basis[0] + basis[1], np.zeros_like(basis[1]), basis[2])
             out.append(np.column_stack([filter_same(b, k0)[sl] for b in basis]))  # sl: mask
         return np.vstack(out)
 
@@ -809,20 +830,18 @@ def filtered_rows(
 
 
 def _wls(A: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Non-negative weighted LS with column equilibration; returns (x, residual b − A x).
+    """Weighted LS with column equilibration; returns (x, residual b − A x).
 
-    Every entry of ρ is a physical magnitude (mass, inertia, loss or friction
-    coefficient, stiffness), so the solution is constrained to ``x ≥ 0``; when the
-    unconstrained solution already is (every identified case), it is returned as is.
+    Unconstrained on purpose: bounding ρ ≥ 0 moved the *identified* combinations
+    (the drive's total inertia by 10–25 % in the benchmark) to make room for
+    unidentified friction terms held at zero; a negative estimate of a parameter the
+    logs do not identify is reported as such instead.
     """
     sw = np.sqrt(w)
     Aw = A * sw[:, None]
     norms = np.linalg.norm(Aw, axis=0)
     norms[norms == 0] = 1.0
-    As, bs = Aw / norms, b * sw
-    x, *_ = np.linalg.lstsq(As, bs, rcond=None)
-    if np.any(x < 0):
-        x = lsq_linear(As, bs, bounds=(0.0, np.inf), method="bvls").x
+    x, *_ = np.linalg.lstsq(Aw / norms, b * sw, rcond=None)
     x = x / norms
     return x, b - A @ x
 
@@ -1006,18 +1025,57 @@ def identify_vehicle(
         "drive": (vehicle.Vs_d, vehicle.alpha_d),
         "steer": (vehicle.Vs_s, vehicle.alpha_s),
     }
-    weights = {side: np.ones(rows[side].b.size) for side in _SIDES}
+    _fit_loop(rows, shape, s)
+    if not s.reduce_unidentified_stribeck:
+        return _assemble(prepared, rows, shape, vehicle, s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        first = _assemble(prepared, rows, shape, vehicle, s, enforce=False)
+    reduce = [side for side in _SIDES if not _stribeck_peak_significant(first, side)]
+    if not reduce:
+        _enforce(first, s)
+        return first
+    for side in reduce:
+        rows[side].reduced = True
+    _fit_loop(rows, shape, s, sides=reduce)
+    return _assemble(prepared, rows, shape, vehicle, s)
+
+
+def _stribeck_peak_significant(result: Mapping, side: str) -> bool:
+    """Is the Stribeck peak ``Fs − Fk`` of a row type distinguishable from zero (2σ)?
+
+    Uses the full model's covariance; an infinite or undefined variance counts as
+    not significant. A real peak is kept even when its shape is poorly determined
+    (reducing a model that has one would bias the identified parameters).
+    """
+    names = result["parameter_names"]
+    i, j = names.index(_SIDE_FS[side]), names.index(_SIDE_FK[side])
+    C = result["covariance"]
+    vals = (C[i][i], C[j][j], C[i][j])
+    if any(v is None for v in vals):
+        return False
+    var = vals[0] + vals[1] - 2.0 * vals[2]
+    d = result["rho"][_SIDE_FS[side]]["estimate"] - result["rho"][_SIDE_FK[side]]["estimate"]
+    return bool(var >= 0 and math.isfinite(var) and abs(d) > 2.0 * math.sqrt(var))
+
+
+def _fit_loop(rows, shape, s: VehicleIdSettings, sides=_SIDES) -> None:
+    """IRLS with the variable-projection shape search; sets ``rows[side].weights``."""
+    for side in sides:
+        rows[side].weights = np.ones(rows[side].b.size)
     for _ in range(s.irls_iterations + 1):
-        for side in _SIDES:
+        for side in sides:
             names = _SIDE_SHAPE[side][:2]
-            if s.fit_shape:
+            if s.fit_shape and not rows[side].reduced:
                 shape[side] = _shape_search(
-                    rows[side], weights[side], [s.shape_bounds[n] for n in names], s.shape_grid
+                    rows[side],
+                    rows[side].weights,
+                    [s.shape_bounds[n] for n in names],
+                    s.shape_grid,
                 )
-            _, _, r = _fit_side(rows[side], shape[side], weights[side])
+            _, _, r = _fit_side(rows[side], shape[side], rows[side].weights)
             var = _variance_function(rows[side].cov, r, s.variance_bins, rows[side].cls)
-            weights[side] = 1.0 / var
-    return _assemble(prepared, rows, shape, weights, vehicle, s)
+            rows[side].weights = 1.0 / var
 
 
 def _shape_jacobian(rows: _SideRows, shape, x) -> np.ndarray:
@@ -1032,6 +1090,67 @@ def _shape_jacobian(rows: _SideRows, shape, x) -> np.ndarray:
         fd = rows.friction_columns(*dn) @ x[-3:]
         cols.append((fu - fd) / (2 * h))
     return np.column_stack(cols)
+
+
+def _gen_eig(M: np.ndarray, N: np.ndarray):
+    """Generalised eigenpairs of ``(M, N + δ I)``: ``Wᵀ (N + δI) W = I``, ``Wᵀ M W = Λ``.
+
+    ``δ = 1e-9 · trace(M)/k`` keeps the pencil definite where a column carries no
+    sensor noise (the shape columns, or noise-free logs): there λ is huge and the
+    compensation vanishes.
+    """
+    k = M.shape[0]
+    delta = 1e-9 * max(float(np.trace(M)) / k, 1e-300)
+    lam, W = eigh(M, N + delta * np.eye(k))
+    return lam, W
+
+
+def _hybrid_inverse(M, N, min_ratio, keep=None, vt=None) -> np.ndarray:
+    """``(M − N)⁻¹`` on directions with excitation ratio λ ≥ ``min_ratio``, ``M⁻¹`` elsewhere.
+
+    In the eigenbasis of :func:`_gen_eig`, ``M − N = W⁻ᵀ (Λ − I) W⁻¹``, so the
+    bias-compensated inverse divides by ``λ − 1``; where λ is small the noise
+    dominates and compensating would amplify it, so those directions keep ``1/λ``.
+    Numerically null directions of ``M`` (``keep`` False in the SVD ``vt``) are
+    projected out first.
+    """
+    if keep is not None and vt is not None and not np.all(keep):
+        P = vt[keep].T  # basis of the numerically supported subspace
+        Mr, Nr = P.T @ M @ P, P.T @ N @ P
+        return P @ _hybrid_inverse(Mr, Nr, min_ratio) @ P.T if P.shape[1] else M * 0.0
+    lam, W = _gen_eig(M, N)
+    f = np.where(
+        lam >= min_ratio, 1.0 / np.maximum(lam - 1.0, 1e-300), 1.0 / np.maximum(lam, 1e-300)
+    )
+    f = np.where(lam > 0, f, 0.0)
+    return (W * f) @ W.T
+
+
+def _compensated_ls(A, b, w, N, s: VehicleIdSettings) -> tuple[np.ndarray, dict]:
+    """Bias-compensated weighted LS: ``x = (AᵀWA − N)⁻¹ AᵀW b`` on the excited directions.
+
+    Sensor noise in the regressor (the tachometer's error in ``f' * ω₁`` above all)
+    attenuates LS estimates by ``1/λ`` along a direction of excitation ratio λ
+    (errors in variables); ``N`` is the noise Gram from extra noise draws, so
+    subtracting it removes that attenuation to first order (bias-compensated least
+    squares, Stoica & Söderström). Directions with ``λ < bias_compensation_min_ratio``
+    are left uncompensated (and are not called identified anyway).
+    """
+    sw = np.sqrt(w)
+    Aw = A * sw[:, None]
+    d = np.linalg.norm(Aw, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    As = Aw / d
+    M, Ns = As.T @ As, N / np.outer(d, d)
+    c = As.T @ (b * sw)
+    H = _hybrid_inverse(M, Ns, s.bias_compensation_min_ratio)
+    x = (H @ c) / d
+    lam, _ = _gen_eig(M, Ns)
+    info = {
+        "direction_excitation_ratios": sorted(float(v) for v in lam),
+        "compensated_directions": int(np.sum(lam >= s.bias_compensation_min_ratio)),
+    }
+    return x, info
 
 
 def _at_bound(value: float, bounds) -> bool:
@@ -1075,7 +1194,29 @@ def _perturbed_logs(prepared, s: VehicleIdSettings, rng) -> list[PreparedLog]:
     return out
 
 
-def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings):
+def _noise_draws(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) -> dict:
+    """Change of the weighted regressor under extra draws of sensor noise, per side.
+
+    Returns ``{side: [dA_1, ..., dA_K]}`` with ``K = excitation_draws``; each ``dA`` has
+    the shape of the side's regressor. For columns linear in the sensor signals,
+    ``E[dAᵀ dA]`` is the noise part of ``AᵀA`` itself (used by the excitation test and
+    the bias compensation).
+    """
+    rng = np.random.default_rng(s.excitation_seed)
+    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    out: dict[str, list[np.ndarray]] = {side: [] for side in _SIDES}
+    base = {
+        side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
+    }
+    for _ in range(s.excitation_draws):
+        pert = _perturbed_logs(prepared, s, rng)
+        for side in _SIDES:
+            Ap = _SideRows(side, pert, vehicle, sig[side], s.step_threshold).matrix(*shape[side])
+            out[side].append(Ap * np.sqrt(weights[side])[:, None] - base[side])
+    return out
+
+
+def _excitation(rows, shape, weights, draws, s: VehicleIdSettings):
     """Excitation ratios against sensor noise, per parameter and per required group.
 
     For a set ``g`` of parameters of one row type, ``U`` is the part of their
@@ -1095,8 +1236,6 @@ def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings):
     per_group : dict of str to float
         Keyed ``"m+I_z+J_d"`` etc.
     """
-    rng = np.random.default_rng(s.excitation_seed)
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
     base = {
         side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
     }
@@ -1117,15 +1256,12 @@ def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings):
             q = np.linalg.qr(others)[0] if others.shape[1] else np.zeros((A.shape[0], 0))
             proj[(side, key)] = q
             noise[(side, key)] = np.zeros((len(idx), len(idx)))
-    for _ in range(s.excitation_draws):
-        pert = _perturbed_logs(prepared, s, rng)
-        for side in _SIDES:
-            Ap = _SideRows(side, pert, vehicle, sig[side], s.step_threshold).matrix(*shape[side])
-            dA = Ap * np.sqrt(weights[side])[:, None] - base[side]
+    for side in _SIDES:
+        for dA in draws[side]:
             for key, idx in units[side]:
                 q = proj[(side, key)]
                 v = dA[:, idx] - q @ (q.T @ dA[:, idx])
-                noise[(side, key)] += (v.T @ v) / s.excitation_draws
+                noise[(side, key)] += (v.T @ v) / len(draws[side])
     per_param: dict[str, float] = {}
     per_group: dict[str, float] = {}
     for side in _SIDES:
@@ -1146,7 +1282,10 @@ def _excitation(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings):
     return per_param, per_group
 
 
-def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: VehicleIdSettings) -> dict:
+def _assemble(
+    prepared, rows, shape, vehicle: VehicleParams, s: VehicleIdSettings, enforce: bool = True
+) -> dict:
+    weights = {side: rows[side].weights for side in _SIDES}
     dt = prepared[0].dt
     max_lag = max(1, int(round(s.hac_max_lag_s / dt)))
     n_rho = len(RHO_NAMES)
@@ -1159,17 +1298,36 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
     singular_dirs: list[tuple[str, list[str], float, np.ndarray]] = []
     collinear: list[tuple[str, list[str], float, np.ndarray]] = []
     at_bound: list[str] = []
+    reduced_params: list[str] = []
+    draws = _noise_draws(prepared, rows, shape, weights, vehicle, s)
+    compensation: dict[str, dict] = {}
     for side in _SIDES:
         A, x, r = _fit_side(rows[side], shape[side], weights[side])
         w = weights[side]
+        N_rho = sum(dA.T @ dA for dA in draws[side]) / max(len(draws[side]), 1)
+        if s.bias_compensation:
+            x, compensation[side] = _compensated_ls(A, rows[side].b, w, N_rho, s)
+            r = rows[side].b - A @ x
         rho_idx = list(range(n_rho))[_SIDE_RHO[side]]
         pnames = list(DRIVE_PARAMS if side == "drive" else STEER_PARAMS)
         theta[rho_idx] = x
-        if s.fit_shape:
+        if rows[side].reduced:
+            # Fs = Fk: drop the (zero) Fs column; its estimate and (co)variances are
+            # Fk's, filled in below
+            j_fs = pnames.index(_SIDE_FS[side])
+            A = np.delete(A, j_fs, axis=1)
+            x = np.delete(x, j_fs)
+            N_rho = np.delete(np.delete(N_rho, j_fs, axis=0), j_fs, axis=1)
+            rho_idx = [i for i in rho_idx if RHO_NAMES[i] != _SIDE_FS[side]]
+            pnames = [n for n in pnames if n != _SIDE_FS[side]]
+            theta[RHO_NAMES.index(_SIDE_FS[side])] = theta[RHO_NAMES.index(_SIDE_FK[side])]
+            reduced_params += [_SIDE_FS[side], *(_SIDE_SHAPE[side][:2] if s.fit_shape else ())]
+        if s.fit_shape and not rows[side].reduced:
             sh_names = list(_SIDE_SHAPE[side][:2])
             sh_idx = [n_rho + SHAPE_NAMES.index(n) for n in sh_names]
             theta[sh_idx] = shape[side]
             J = np.hstack([A, _shape_jacobian(rows[side], shape[side], x)])
+            # (the shape Jacobian uses the last three entries of x: F_k, F_s, F_v)
             idx, jnames = rho_idx + sh_idx, pnames + sh_names
             at_bound += [
                 n
@@ -1178,6 +1336,8 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
             ]
         else:
             J, idx, jnames = A, rho_idx, pnames
+            if s.fit_shape:  # reduced side: shapes play no part
+                theta[[n_rho + SHAPE_NAMES.index(n) for n in _SIDE_SHAPE[side][:2]]] = shape[side]
         sw = np.sqrt(w)
         Jw, ew = J * sw[:, None], r * sw
         # sandwich B⁻¹ S B⁻¹ in column-scaled coordinates; directions of B below
@@ -1193,8 +1353,15 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
             singular_dirs.append((side, jnames, float(sv[k] / smax) if smax > 0 else 0.0, vt[k]))
         for k in np.nonzero(keep & (sv < 1.0 / s.collinearity_max))[0]:
             collinear.append((side, jnames, float(1.0 / sv[k]), vt[k]))
-        Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
-        Binv_s = Vk @ Vk.T
+        if s.bias_compensation:
+            # (JᵀWJ − N)⁻¹ on the excited directions (noise Gram N on the ρ block)
+            Ns = np.zeros((J.shape[1], J.shape[1]))
+            k = A.shape[1]
+            Ns[:k, :k] = N_rho / np.outer(cn[:k], cn[:k])
+            Binv_s = _hybrid_inverse(Js.T @ Js, Ns, s.bias_compensation_min_ratio, keep, vt)
+        else:
+            Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
+            Binv_s = Vk @ Vk.T
         S, L = _hac_meat(Js, ew, rows[side].groups, max_lag)
         C_s = Binv_s @ S @ Binv_s
         C = C_s / np.outer(cn, cn)
@@ -1202,6 +1369,16 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
             bad = np.abs(vt[k]) >= 1e-3
             C[np.ix_(bad, bad)] = np.inf
         cov[np.ix_(idx, idx)] = C
+        if rows[side].reduced:
+            i_fs, i_fk = RHO_NAMES.index(_SIDE_FS[side]), RHO_NAMES.index(_SIDE_FK[side])
+            cov[i_fs, :] = cov[i_fk, :]
+            cov[:, i_fs] = cov[:, i_fk]
+            cov[i_fs, i_fs] = cov[i_fk, i_fk]
+            if s.fit_shape:
+                for n in _SIDE_SHAPE[side][:2]:
+                    j = n_rho + SHAPE_NAMES.index(n)
+                    cov[j, :] = cov[:, j] = 0.0
+                    cov[j, j] = np.inf
         sigma_w = float(np.sqrt(np.mean(ew**2)))
         scaled_blocks.append((side, pnames, (A * sw[:, None]) / max(sigma_w, 1e-300)))
         b = rows[side].b
@@ -1211,16 +1388,26 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
             "r2": float(1.0 - np.sum(r**2) / max(np.sum((b - b.mean()) ** 2), 1e-300)),
             "hac_lag_samples": int(L),
             "steps_excluded": int(rows[side].n_steps),
+            "bias_compensation": compensation.get(side),
         }
     with np.errstate(invalid="ignore"):
         cov = 0.5 * (cov + cov.T)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    at_bound += [n for j, n in enumerate(RHO_NAMES) if theta[j] == 0.0]  # held at ρ ≥ 0
     for n in at_bound:  # a bound-limited estimate has no meaningful standard error
         se[names.index(n)] = np.inf
-    excitation, group_excitation = _excitation(prepared, rows, shape, weights, vehicle, s)
+    excitation, group_excitation = _excitation(rows, shape, weights, draws, s)
     ident = _identifiability(
-        scaled_blocks, singular_dirs, collinear, theta, cov, se, names, at_bound, excitation, s
+        scaled_blocks,
+        singular_dirs,
+        collinear,
+        theta,
+        cov,
+        se,
+        names,
+        at_bound,
+        excitation,
+        s,
+        reduced_params,
     )
     ident["group_excitation_ratio"] = {
         k: (float(v) if math.isfinite(v) else None) for k, v in group_excitation.items()
@@ -1244,12 +1431,16 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
         }
 
     rho_out = {n: entry(j, RHO_UNITS[n]) for j, n in enumerate(RHO_NAMES)}
+    for side in _SIDES:
+        if rows[side].reduced:
+            rho_out[_SIDE_FS[side]]["reduced_to"] = _SIDE_FK[side]
     shape_out: dict[str, Any] = {}
     for side in _SIDES:
         for k, n in enumerate(_SIDE_SHAPE[side][:2]):
             if s.fit_shape:
                 shape_out[n] = entry(names.index(n), SHAPE_UNITS[n])
                 shape_out[n]["at_bound"] = n in at_bound
+                shape_out[n]["reduced"] = bool(rows[side].reduced)
                 shape_out[n]["bounds"] = list(s.shape_bounds[n])
             else:
                 shape_out[n] = {
@@ -1300,7 +1491,8 @@ def _assemble(prepared, rows, shape, weights, vehicle: VehicleParams, s: Vehicle
             for lg in prepared
         ],
     }
-    _enforce(result, s)
+    if enforce:
+        _enforce(result, s)
     return result
 
 
@@ -1325,6 +1517,7 @@ def _identifiability(
     at_bound,
     excitation,
     s: VehicleIdSettings,
+    reduced_params=(),
 ) -> dict:
     # (a) numerical: SVD of the column-scaled weighted regressor (block diagonal by side)
     svals = []
@@ -1363,7 +1556,10 @@ def _identifiability(
     identified = [
         n
         for j, n in enumerate(names)
-        if rse[j] <= s.rse_max and n not in not_excited and n not in coll_par
+        if rse[j] <= s.rse_max
+        and n not in not_excited
+        and n not in coll_par
+        and n not in reduced_params
     ]
     weak = [n for n in names if n not in identified]
     finite = np.all(np.isfinite(cov), axis=0) & (scale > 0)
@@ -1395,6 +1591,8 @@ def _identifiability(
                 why.append("at a search bound")
             if n in coll_par:
                 why.append(f"collinear (index > {s.collinearity_max:g})")
+            if n in reduced_params:
+                why = ["Stribeck peak not identified: model reduced to Fs = Fk"]
             if not why:
                 why.append(f"relative standard error {rse[j]:.3g}")
             parts.append(f"{n} ({', '.join(why)})")
@@ -1420,6 +1618,7 @@ def _identifiability(
         "excitation_min_ratio": s.excitation_min_ratio,
         "not_excited": not_excited,
         "at_bound": list(at_bound),
+        "reduced_to_coulomb": sorted({side for side in _SIDES if _SIDE_FS[side] in reduced_params}),
         "rse_max": s.rse_max,
         "rel_std_errors": {
             n: (float(rse[j]) if np.isfinite(rse[j]) else None) for j, n in enumerate(names)
@@ -1472,12 +1671,16 @@ def _enforce(result: dict, s: VehicleIdSettings) -> None:
 # --------------------------------------------------------------------------- loading and use
 
 
-#: Value given to ``m``, ``I_z`` or ``J_s`` held at the bound 0 by the non-negative fit.
+#: Value given to an estimate of ``m``, ``I_z`` or ``J_s`` that came out <= 0.
 _POSITIVE_FLOOR = 1e-12
 
 
 def vehicle_params_from_result(
-    result: Mapping, base: VehicleParams | None = None, *, unidentified: str = "estimate"
+    result: Mapping,
+    base: VehicleParams | None = None,
+    *,
+    unidentified: str = "estimate",
+    stribeck: str = "coulomb_if_unidentified",
 ) -> VehicleParams:
     """Load an identification result back into :class:`VehicleParams`.
 
@@ -1489,15 +1692,27 @@ def vehicle_params_from_result(
         Supplies values the result lacks (and, with ``unidentified="base"``, replaces
         the estimates of the parameters the result marks as not identified).
     unidentified : {"estimate", "base"}
+    stribeck : {"coulomb_if_unidentified", "estimate"}
+        With the default, a side whose static friction ``Fs`` is not identified *and*
+        whose Stribeck peak ``Fs − Fk`` is not significant (2σ) gets ``Fs = Fk``
+        (Coulomb + viscous friction; ``V_s``, ``α`` then do not matter) — what the fit
+        itself does with ``reduce_unidentified_stribeck``, applied here for results
+        fitted without it. Why: an unidentified peak estimate can be many times the
+        truth (20x in one benchmark seed) and makes a re-simulation stick at rest.
+        ``"estimate"`` loads the estimates as they are.
 
     Returns
     -------
     VehicleParams
-        ``m``, ``I_z`` or ``J_s`` held at the bound 0 by the non-negative fit (never an
-        identified parameter) are set to 1e-12, since VehicleParams needs them > 0.
+        Estimates of ``m``, ``I_z`` or ``J_s`` <= 0 (never identified ones) are set to
+        1e-12, since VehicleParams needs them > 0.
     """
     if unidentified not in ("estimate", "base"):
         raise VehicleIdError(f"unidentified must be 'estimate' or 'base', got {unidentified!r}")
+    if stribeck not in ("coulomb_if_unidentified", "estimate"):
+        raise VehicleIdError(
+            f"stribeck must be 'coulomb_if_unidentified' or 'estimate', got {stribeck!r}"
+        )
     try:
         d = dict(base.to_dict()) if base is not None else {}
         d.update({k: float(v) for k, v in result["geometry"].items()})
@@ -1518,10 +1733,17 @@ def vehicle_params_from_result(
             d[n] = float(e["estimate"])
     except (KeyError, TypeError) as exc:
         raise VehicleIdError(f"not a vehicle identification result: missing field {exc}") from None
+    if stribeck == "coulomb_if_unidentified":
+        for side in _SIDES:
+            fs, fk = _SIDE_FS[side], _SIDE_FK[side]
+            if not result["rho"][fs].get("identified", True) and not _stribeck_peak_significant(
+                result, side
+            ):
+                d[fs] = d[fk]
     for n in ("m", "I_z", "J_s"):
-        # VehicleParams needs these > 0; the non-negative fit may hold an unidentified
-        # one at its bound 0, whose limit 0+ the simulator handles (N5, N1 stay > 0 as
-        # long as the identified combinations do)
+        # VehicleParams needs these > 0; an unidentified one may come out <= 0 (the fit
+        # is unconstrained). Its limit 0+ is simulated instead: N5 and N1 stay > 0 as
+        # long as the identified combinations do.
         if n in d and d[n] <= 0.0:
             d[n] = _POSITIVE_FLOOR
     return VehicleParams.from_dict(d)
@@ -1591,6 +1813,9 @@ def validate_resimulation(
     simulate_fn: SimulateFn,
     *,
     reference: str = "measured",
+    base: VehicleParams | None = None,
+    unidentified: str = "estimate",
+    stribeck: str = "coulomb_if_unidentified",
 ) -> dict:
     """Re-simulate a held-out log with the identified vehicle and score ``ω₁`` and ``δ``.
 
@@ -1609,6 +1834,8 @@ def validate_resimulation(
         ``simulate_fn(heldout, vehicle, motors) -> signal dict`` with ``truth_omega1``
         [rad/s] and ``truth_delta`` [rad] (``carfuse.sim.resimulate``).
     reference : {"measured", "truth"}
+    base, unidentified, stribeck
+        Passed to :func:`vehicle_params_from_result`.
 
     Returns
     -------
@@ -1620,7 +1847,9 @@ def validate_resimulation(
     p = (
         result_or_params
         if isinstance(result_or_params, VehicleParams)
-        else vehicle_params_from_result(result_or_params)
+        else vehicle_params_from_result(
+            result_or_params, base, unidentified=unidentified, stribeck=stribeck
+        )
     )
     ref_names = {
         "measured": ("tachometer", "potentiometer"),
