@@ -26,7 +26,10 @@ scenarios:
   # The paper's section-5 run is 20 s at T = 0.048 s already: kept whole, it is the
   # run the fusion stage is scored on.
   stationary:
-    duration_s: 300.0     # [s] 6250 samples at 0.048 s (default 1800 s)
+    # [s] 18750 samples at 0.048 s (default 1800 s). Not shorter: with 300 s the noise
+    # stage refused the accelerometer log as not stationary (its random-walk bias
+    # looked like a trend) at 2 of 9 master seeds; with 900 s at 0 of 12 (measured).
+    duration_s: 900.0
   motor_bench_drive:
     duration_s: 0.5       # [s] 5000 samples at 10 kHz (default 2 s)
   motor_bench_steer:

@@ -242,10 +242,11 @@ def test_result_is_json_ready_and_loads_back(noisy_result):
     for n in RHO_NAMES:
         expect = back["rho"][n]["estimate"] if back["rho"][n]["identified"] else getattr(base, n)
         assert getattr(p2, n) == expect
-    # an unidentified Stribeck peak loads as Coulomb friction (Fs = Fk) by default
-    for fs, fk in (("Fs_d", "Fk_d"), ("Fs_s", "Fk_s")):
-        if not back["rho"][fs]["identified"]:
+    # a Stribeck peak the fit found insignificant was reduced to Coulomb (Fs = Fk)
+    for side, fs, fk in (("drive", "Fs_d", "Fk_d"), ("steer", "Fs_s", "Fk_s")):
+        if side in back["identifiability"]["reduced_to_coulomb"]:
             assert getattr(p, fs) == getattr(p, fk)
+            assert back["rho"][fs]["reduced_to"] == fk and not back["rho"][fs]["identified"]
     with pytest.raises(VehicleIdError, match="missing field"):
         vehicle_params_from_result({"rho": {}})
     # an unidentified inertia estimated <= 0 still loads (as 0+)

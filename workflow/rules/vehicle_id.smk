@@ -15,6 +15,8 @@ if VEHICLE_ID_ON:
                 else []
             ),
             motors=expand("results/motor_id/{motor}.json", motor=["drive", "steer"]),
+            # the tachometer's error model (std and correlation time) from the noise stage
+            tachometer_noise=["results/noise/tachometer.json"] if NOISE_ON else [],
         output:
             params="results/vehicle_id/params.json",
             torques=report(

@@ -11,5 +11,8 @@ run_vehicle_id(
     out_params=out.params,
     out_figures={k: out[k] for k in ("torques", "identifiability", "resimulation")},
     out_metrics=out.metrics,
+    tachometer_noise=(
+        snakemake.input.tachometer_noise[0] if snakemake.input.tachometer_noise else None
+    ),
     log=snakemake.log[0],
 )

@@ -28,3 +28,27 @@ __all__ = [
     "motor_model_from_dict",
     "physical_parameters",
 ]
+
+from carfuse.ident.vehicle import (  # noqa: E402 (grouped by topic: motor, then vehicle)
+    IdentifiabilityError,
+    IdentifiabilityWarning,
+    VehicleIdError,
+    VehicleIdSettings,
+    identify_vehicle,
+    predict_torques,
+    validate_resimulation,
+    vehicle_id_metrics,
+    vehicle_params_from_result,
+)
+
+__all__ += [
+    "IdentifiabilityError",
+    "IdentifiabilityWarning",
+    "VehicleIdError",
+    "VehicleIdSettings",
+    "identify_vehicle",
+    "predict_torques",
+    "validate_resimulation",
+    "vehicle_id_metrics",
+    "vehicle_params_from_result",
+]

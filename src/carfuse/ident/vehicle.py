@@ -53,6 +53,14 @@ Pipeline (:func:`identify_vehicle`)
 6. **Stribeck shapes** by variable projection: for each side, ``(V_s, α)`` minimise
    the weighted residual with ρ solved inside — a bounded grid search followed by
    :func:`scipy.optimize.least_squares` (``trf``) from the best grid point.
+   **Bias compensation**: sensor noise in the regressor (the tachometer's error in
+   ``f' * ω₁`` above all) attenuates LS estimates (errors in variables; the drive
+   inertia by 10–25 % on the config scenario); the noise Gram of the regressor,
+   from extra draws of sensor noise at the given levels, is subtracted from the
+   normal equations on the directions it does not dominate (bias-compensated LS).
+   **Model reduction**: a row type whose Stribeck peak ``Fs − Fk`` is not
+   significant (2σ) is refitted with Coulomb + viscous friction (``Fs = Fk``); its
+   shape is then reported as not identified.
 7. **Uncertainty.** The covariance of ``[ρ, V_{s,d}, α_d, V_{s,s}, α_s]`` is the
    sandwich ``B⁻¹ S B⁻¹`` with the Gauss–Newton Jacobian (shape derivatives by central
    differences) and a Newey–West (Bartlett) ``S``: the filtered residuals are

@@ -93,6 +93,7 @@ def run_vehicle_id(
     out_params: str | os.PathLike,
     out_figures: Mapping[str, str | os.PathLike],
     out_metrics: str | os.PathLike,
+    tachometer_noise: str | os.PathLike | None = None,
     log: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Identify the vehicle and validate on the held-out log.
@@ -110,6 +111,11 @@ def run_vehicle_id(
         base values), ``motors`` (config; J/K_f for re-simulation), ``topic_map``.
     out_figures : mapping
         ``torques``, ``resimulation``, ``identifiability`` → PNG paths.
+    tachometer_noise : path-like, optional
+        The noise stage's tachometer model: its stationary std and correlation time
+        set ``noise_std_tachometer``/``noise_corr_time_tachometer_s`` unless the
+        settings give them (the identifier's own white-noise estimate understates a
+        Gauss–Markov error about tenfold, which would defeat its bias compensation).
     """
     from carfuse.ident.vehicle import (
         identify_vehicle,
@@ -138,9 +144,20 @@ def run_vehicle_id(
             m: read_json_artifact(p, kind="motor_model")["data"] for m, p in motor_models.items()
         }
         base = VehicleParams.from_dict(params["vehicle"])
-        result = identify_vehicle(
-            [sig for _, sig in logs], models, base, params["vehicle_id"].get("settings") or None
-        )
+        settings = dict(params["vehicle_id"].get("settings") or {})
+        if tachometer_noise is not None:
+            tn = read_json_artifact(tachometer_noise, kind="noise_model")["data"]
+            if tn.get("stationary_std") is not None:
+                settings.setdefault("noise_std_tachometer", float(tn["stationary_std"]))
+            if tn.get("correlation_time_s") is not None:
+                settings.setdefault("noise_corr_time_tachometer_s", float(tn["correlation_time_s"]))
+            logger.info(
+                "tachometer noise from %s: std %s rad/s, correlation time %s s",
+                tachometer_noise,
+                settings.get("noise_std_tachometer"),
+                settings.get("noise_corr_time_tachometer_s"),
+            )
+        result = identify_vehicle([sig for _, sig in logs], models, base, settings or None)
         ident = result["identifiability"]
         logger.info(
             "identified %s; condition number %s",
@@ -148,7 +165,9 @@ def run_vehicle_id(
             ident.get("condition_number"),
         )
         validation = None
-        inputs = [*ident_bags, *motor_models.values()]
+        inputs = [*ident_bags, *motor_models.values()] + (
+            [tachometer_noise] if tachometer_noise else []
+        )
         sim_motors = motor_params_for_simulation(models, params["motors"])
         if holdout_bag:
             inputs.append(holdout_bag)
