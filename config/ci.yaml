@@ -11,8 +11,9 @@
 # which merges nested mappings key by key (recursively) but REPLACES lists and
 # scalars whole. So this file only names what it changes; an `inputs:` list given
 # here would replace the default list, not extend it; and an entry of `scenarios`
-# cannot be deleted from here (deselect it with the list `simulate.scenarios`). (`--config` parses nested values as strings,
-# so perturbations of nested numbers go in an extra `--configfile` instead.)
+# cannot be deleted from here (deselect it with the list `simulate.scenarios`).
+# `--config` parses nested values as strings, so perturbations of nested numbers go
+# in an extra `--configfile` instead.
 #
 # Budget: one CI run <= 2-3 min on 2 cores from a warm environment, so that
 # `python -m carfuse.regression derive-tolerances --seeds 8` stays feasible.

@@ -402,3 +402,16 @@ def test_cli_derive_from_saved_runs(tmp_path, repo, capsys):
     bad.write_text(json.dumps({"seeds": [1], "runs": [{}]}))
     assert main(["derive-tolerances", "--from-runs", str(bad), "--baseline", str(out)]) == 2
     assert "failed_seeds" in capsys.readouterr().err
+
+
+def test_scale_config_multiplies_the_named_values():
+    from carfuse.regression import scale_config
+
+    cfg = {"sensors": {"tachometer": {"k2": 0.12, "a": 0.8}}, "name": "x"}
+    assert scale_config(cfg, {"sensors": {"tachometer": {"k2": 4.0}}}) == {
+        "sensors": {"tachometer": {"k2": pytest.approx(0.48)}}
+    }
+    with pytest.raises(RegressionError, match="'k3' is not in"):
+        scale_config(cfg, {"sensors": {"tachometer": {"k3": 2.0}}})
+    with pytest.raises(RegressionError, match="'name'"):
+        scale_config(cfg, {"name": 2.0})

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from carfuse.metrics import read_metrics
 from carfuse.regression import (
@@ -23,6 +24,7 @@ from carfuse.regression import (
     main,
     read_baseline,
     run_ci,
+    scale_config,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,8 +61,8 @@ def test_ci_run_matches_baseline(ci_run, baseline):
 
 
 def test_ci_profile_overrides_key_by_key(ci_run):
-    """Snakemake merged ci.yaml into config.yaml recursively: the stationary log is
-    300 s (ci.yaml) at T = 0.048 s (config.yaml only), not the default 1800 s."""
+    """Snakemake merged ci.yaml into config.yaml recursively: the stationary log has
+    ci.yaml's duration (900 s) at config.yaml's T = 0.048 s, not the default 1800 s."""
     now = read_metrics(ci_run / "results" / "metrics.json")
     cfg = ci_config(REPO)["scenarios"]["stationary"]
     assert now["simulate.stationary.duration_s"] == pytest.approx(cfg["duration_s"], abs=1e-9)
@@ -97,7 +99,12 @@ def test_deliberate_regression_fails_with_table(
     # A copy of the unperturbed run (mtimes and .snakemake metadata kept): Snakemake
     # reruns only the jobs whose params the perturbation changes, and what follows.
     shutil.copytree(ci_run, wd, symlinks=True)
-    out = run_ci(wd, REPO, configfiles=[PERTURBATIONS / perturbation], cores=2)
+    # The file holds factors on the CI configuration's values (it follows the defaults).
+    factors = yaml.safe_load((PERTURBATIONS / perturbation).read_text())
+    overlay = tmp_path / "perturbation.yaml"
+    overlay.write_text(yaml.safe_dump(scale_config(ci_config(REPO), factors)))
+    # Only what the metrics need: the figures of a perturbed run are not compared.
+    out = run_ci(wd, REPO, configfiles=[overlay], cores=2, targets=["results/metrics.json"])
     report = compare_metrics(keys, read_metrics(out), source=str(BASELINE))
     failing = [r.metric for r in report.rows if r.fails]
     assert not report.passed, f"{perturbation} went unnoticed:\n{report.table()}"

@@ -91,6 +91,7 @@ __all__ = [
     "baseline_provenance",
     "seed_list",
     "seed_keys",
+    "scale_config",
     "main",
 ]
 
@@ -298,6 +299,42 @@ def _seed_overlay(config: Mapping[str, Any], keys: Sequence[str], shift: int) ->
             dst = dst.setdefault(p, {})
         dst[parts[-1]] = int(src[parts[-1]]) + int(shift)
     return overlay
+
+
+def scale_config(config: Mapping[str, Any], factors: Mapping[str, Any]) -> dict[str, Any]:
+    """A config fragment multiplying numbers of ``config`` by ``factors``.
+
+    Parameters
+    ----------
+    config : mapping
+        The configuration (e.g. :func:`ci_config`).
+    factors : mapping
+        Same nesting as ``config``, numbers at the leaves: the factor for that key.
+
+    Returns
+    -------
+    dict
+        ``factors`` with every leaf replaced by ``factor * config value``, ready to be
+        written as a ``--configfile`` (a perturbation stays relative to the defaults).
+
+    Raises
+    ------
+    RegressionError
+        When a key is absent from ``config`` or its value is not a number.
+    """
+    out: dict[str, Any] = {}
+    for k, f in factors.items():
+        if not isinstance(config, Mapping) or k not in config:
+            raise RegressionError(f"scale: key {k!r} is not in the configuration")
+        if isinstance(f, Mapping):
+            out[k] = scale_config(config[k], f)
+        elif _is_number(f) and _is_number(config[k]):
+            out[k] = float(f) * config[k]
+        else:
+            raise RegressionError(
+                f"scale: key {k!r}: factor {f!r} and value {config[k]!r} must both be numbers"
+            )
+    return out
 
 
 def _snakemake_exe() -> str:

@@ -1,7 +1,8 @@
-# Deliberate regression for tests/test_regression_ci.py: twice the tachometer
-# noise. The Gauss-Markov error (43) d(i) = a d(i-1) + k n(i) has standard
-# deviation proportional to k, so doubling it multiplies k^2 by 4:
-# 0.0242 -> 0.0968 [(rad/s)^2]. Applied after config/ci.yaml (--configfile).
+# Deliberate regression for tests/test_regression_ci.py: twice the tachometer noise.
+# MULTIPLICATIVE FACTORS on the CI configuration's values
+# (carfuse.regression.scale_config), so the perturbation follows the defaults.
+# The Gauss-Markov error (43) d(i) = a d(i-1) + k n(i) has a standard deviation
+# proportional to k: doubling it multiplies k^2 by 4.
 sensors:
   tachometer:
-    k2: 0.0968
+    k2: 4.0
