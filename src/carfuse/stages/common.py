@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["stage_logging"]
+__all__ = ["stage_logging", "bag_truth", "save_png_and_pdf"]
 
 
 @contextlib.contextmanager
@@ -41,3 +41,24 @@ def stage_logging(log_path: str | os.PathLike | None, name: str) -> Iterator[log
         root.removeHandler(handler)
         logging.getLogger("py.warnings").removeHandler(handler)
         handler.close()
+
+
+def bag_truth(bag: str | os.PathLike) -> dict | None:
+    """The simulator's truth record of a bag (metadata ``carfuse.truth``), or ``None``.
+
+    A recorded log simply has no such record; stages then write no truth-scored metrics.
+    """
+    import json
+
+    from carfuse.logs import read_metadata
+
+    rec = read_metadata(bag).get("carfuse.truth")
+    return json.loads(rec["json"]) if rec and "json" in rec else None
+
+
+def save_png_and_pdf(fig, png: str | os.PathLike, prov, title: str) -> None:
+    """Save a stage figure as ``<name>.png`` (the rule's output) and ``<name>.pdf`` beside it."""
+    from carfuse.plots.style import save_figure
+
+    png = os.fspath(png)
+    save_figure(fig, [png, png[: -len(".png")] + ".pdf"], prov, title=title)

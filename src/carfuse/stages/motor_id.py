@@ -15,25 +15,15 @@ output error (:func:`carfuse.ident.motor.fit_motor_from_signals`), and writes
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping
 from typing import Any
 
 from carfuse.artifacts import provenance, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import stage_logging
+from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
 
 __all__ = ["bag_truth", "run_motor_id"]
-
-
-def bag_truth(bag: str | os.PathLike) -> dict[str, Any] | None:
-    """The simulator's truth record of a bag, or ``None`` for a recorded log."""
-    from carfuse.logs import read_metadata
-
-    md = read_metadata(bag)
-    rec = md.get("carfuse.truth")
-    return json.loads(rec["json"]) if rec and "json" in rec else None
 
 
 def run_motor_id(
@@ -65,7 +55,7 @@ def run_motor_id(
     from carfuse.ident.motor_plots import plot_bode, plot_residual_tests, plot_validation
     from carfuse.logs import read_signals
     from carfuse.model.motor import MotorParams
-    from carfuse.plots.style import plot_style, save_figure
+    from carfuse.plots.style import plot_style
 
     with stage_logging(log, "motor_id") as logger:
         cfg = params["motor_id"]
@@ -102,10 +92,7 @@ def run_motor_id(
                 "bode": plot_bode(fit.model),
             }
             for key, fig in figs.items():
-                png = os.fspath(out_figures[key])
-                save_figure(
-                    fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"{motor} motor: {key}"
-                )
+                save_png_and_pdf(fig, out_figures[key], prov, f"{motor} motor: {key}")
         metrics = motor_metrics(fit, motor=motor, truth=truth)
         write_metrics(out_metrics, metrics, prov, stage="motor_id")
         logger.info(

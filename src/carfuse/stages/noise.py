@@ -16,7 +16,7 @@ from typing import Any
 
 from carfuse.artifacts import provenance, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import stage_logging
+from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
 
 __all__ = ["run_noise"]
 
@@ -102,8 +102,6 @@ def run_noise(
     from carfuse.logs import read_signals
     from carfuse.noise import NoiseError, characterise_signals, whiten
     from carfuse.noise.plots import channel_figure
-    from carfuse.plots.style import save_figure
-    from carfuse.stages.motor_id import bag_truth
 
     with stage_logging(log, "noise") as logger:
         cfg = params["noise"]
@@ -161,10 +159,7 @@ def run_noise(
                     fig = _fallback_figure(signals[ch], res)
                 else:
                     fig = channel_figure(whiten(signals[ch]["value"].to_numpy(float), res), res)
-                png = os.fspath(out_figures[ch])
-                save_figure(
-                    fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"noise model: {ch}"
-                )
+                save_png_and_pdf(fig, out_figures[ch], prov, f"noise model: {ch}")
             logger.info(
                 "%s: model %s, a = %s, k2 = %s", ch, res["model"], res.get("a"), res.get("k2")
             )

@@ -20,7 +20,7 @@ from typing import Any
 
 from carfuse.artifacts import provenance, read_json_artifact, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import stage_logging
+from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
 
 __all__ = [
     "IDENT_SIGNALS",
@@ -131,9 +131,8 @@ def run_vehicle_id(
     )
     from carfuse.logs import read_signals
     from carfuse.model.vehicle import VehicleParams
-    from carfuse.plots.style import plot_style, save_figure
+    from carfuse.plots.style import plot_style
     from carfuse.sim import resimulate
-    from carfuse.stages.motor_id import bag_truth
 
     with stage_logging(log, "vehicle_id") as logger:
         tmap = params["topic_map"]
@@ -199,10 +198,7 @@ def run_vehicle_id(
                 figs["resimulation"] = plot_resimulation(validation)
             for key, fig in figs.items():
                 if key in out_figures:
-                    png = os.fspath(out_figures[key])
-                    save_figure(
-                        fig, [png, png[: -len(".png")] + ".pdf"], prov, title=f"vehicle id: {key}"
-                    )
+                    save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
         metrics = vehicle_id_metrics(result, validation, truth)
         write_metrics(out_metrics, metrics, prov, stage="vehicle_id")
         # The identified parameters load back (what simulate/fusion will do).
