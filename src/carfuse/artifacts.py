@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from carfuse import __version__
+from carfuse.errors import CarfuseError
 
 __all__ = [
     "ARTIFACT_SCHEMA_VERSION",
@@ -64,7 +65,7 @@ TRACKED_PACKAGES = (
 )
 
 
-class ArtifactError(ValueError):
+class ArtifactError(CarfuseError):
     """An artifact is missing, malformed, of the wrong kind or of an unknown version."""
 
 

@@ -14,10 +14,12 @@ from typing import Any
 import jsonschema
 import yaml
 
+from carfuse.errors import CarfuseError
+
 __all__ = ["ConfigError", "load_schema", "validate_config", "load_config"]
 
 
-class ConfigError(ValueError):
+class ConfigError(CarfuseError):
     """The configuration breaks the schema; the message names the key."""
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from carfuse.artifacts import read_json_artifact, write_json_artifact
+from carfuse.errors import CarfuseError
 
 __all__ = [
     "METRIC_KEY_RE",
@@ -30,7 +31,7 @@ METRIC_KEY_RE = re.compile(r"^[a-z][a-z0-9_]*(\.[a-z0-9_]+)+$")
 _MAX_STR = 64
 
 
-class MetricsError(ValueError):
+class MetricsError(CarfuseError):
     """A metric key or value breaks the contract."""
 
 

@@ -68,6 +68,7 @@ from carfuse.artifacts import (
     read_json_artifact,
     write_json_artifact,
 )
+from carfuse.errors import CarfuseError
 from carfuse.metrics import METRIC_KEY_RE, read_metrics
 
 __all__ = [
@@ -148,7 +149,7 @@ _RULE_TEXT = (
 )
 
 
-class RegressionError(ValueError):
+class RegressionError(CarfuseError):
     """A baseline or metrics file is malformed, or the CI run failed."""
 
 

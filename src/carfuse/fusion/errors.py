@@ -8,10 +8,12 @@ parameter involved and what was expected.
 
 from __future__ import annotations
 
+from carfuse.errors import CarfuseError
+
 __all__ = ["FusionError", "FusionInputError", "FusionConfigError"]
 
 
-class FusionError(ValueError):
+class FusionError(CarfuseError):
     """Base class of every error of :mod:`carfuse.fusion` (except the pre-filter's)."""
 
 

@@ -43,6 +43,8 @@ import math
 import numpy as np
 from scipy.signal import savgol_coeffs, savgol_filter
 
+from carfuse.errors import CarfuseError
+
 __all__ = [
     "DifferentiatorError",
     "window_samples",
@@ -59,7 +61,7 @@ __all__ = [
 ]
 
 
-class DifferentiatorError(ValueError):
+class DifferentiatorError(CarfuseError):
     """A differentiator was asked for something it cannot do (names the argument)."""
 
 

@@ -68,6 +68,7 @@ from scipy.linalg import expm, logm
 from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
+from carfuse.errors import CarfuseError
 from carfuse.model.motor import MotorParams, tf_coefficients
 
 __all__ = [
@@ -131,7 +132,7 @@ _MODEL_FORMAT = "carfuse.motor_model/1"
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
-class IdentificationError(ValueError):
+class IdentificationError(CarfuseError):
     """A log cannot be identified; the message names the source, the field and why."""
 
 

@@ -121,6 +121,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.optimize import least_squares
 
+from carfuse.errors import CarfuseError
 from carfuse.ident.differentiate import (
     filter_same,
     gaussian_kernels,
@@ -180,7 +181,7 @@ _SIDE_FS = {"drive": "Fs_d", "steer": "Fs_s"}
 _SIDE_FK = {"drive": "Fk_d", "steer": "Fk_s"}
 
 
-class VehicleIdError(ValueError):
+class VehicleIdError(CarfuseError):
     """Unusable input for vehicle identification (names the log, the signal and the field)."""
 
 

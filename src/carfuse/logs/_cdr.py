@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from carfuse.errors import CarfuseError
 from carfuse.logs.msgs import ARRAY, BASE, NAME, NUMERIC_TYPES, FieldDefs
 from carfuse.logs.topicmap import FieldStep
 
@@ -47,7 +48,7 @@ _U32 = struct.Struct("<I")
 _MAX_COUNT = 1 << 24
 
 
-class CdrLayoutError(Exception):
+class CdrLayoutError(CarfuseError):
     """A prototype message cannot be walked (truncated, corrupt or not LE CDR)."""
 
 

@@ -7,6 +7,8 @@ map is unusable" and get a message naming the file, signal, topic and field invo
 
 from __future__ import annotations
 
+from carfuse.errors import CarfuseError
+
 __all__ = [
     "FieldNotFoundError",
     "LogError",
@@ -19,7 +21,7 @@ __all__ = [
 ]
 
 
-class LogError(ValueError):
+class LogError(CarfuseError):
     """Base class of every error of :mod:`carfuse.logs`."""
 
 

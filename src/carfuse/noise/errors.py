@@ -7,10 +7,12 @@ the quantity that was checked and what was expected.
 
 from __future__ import annotations
 
+from carfuse.errors import CarfuseError
+
 __all__ = ["LogTooShortError", "NoiseError", "NonStationaryError"]
 
 
-class NoiseError(ValueError):
+class NoiseError(CarfuseError):
     """Bad input to, or impossible request of, the noise characterisation."""
 
 

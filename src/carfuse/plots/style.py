@@ -31,6 +31,7 @@ from matplotlib.figure import Figure
 
 from carfuse import __version__
 from carfuse.artifacts import atomic_path, dumps_canonical, write_sidecar
+from carfuse.errors import CarfuseError
 
 __all__ = [
     "ESTIMATORS",
@@ -51,7 +52,7 @@ __all__ = [
 ]
 
 
-class PlotInputError(ValueError):
+class PlotInputError(CarfuseError):
     """A figure or table got input it cannot draw (names the file and the field)."""
 
 
