@@ -17,8 +17,12 @@ Examples
 True
 """
 
-__all__ = ["CarfuseError"]
+__all__ = ["CarfuseError", "ParameterError"]
 
 
 class CarfuseError(ValueError):
     """Base of every error carfuse raises on purpose (bad input, refused data)."""
+
+
+class ParameterError(CarfuseError):
+    """A physical model parameter (vehicle, motor) is missing, unknown or out of range."""

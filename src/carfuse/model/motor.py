@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from carfuse.errors import ParameterError
+
 __all__ = [
     "MotorParams",
     "tf_coefficients",
@@ -74,11 +76,11 @@ class MotorParams:
         for name in ("R", "L", "K_m", "K_b", "J", "gear_ratio"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(
+                raise ParameterError(
                     f"MotorParams.{name} must be a positive finite number, got {value!r}"
                 )
         if not np.isfinite(self.K_f) or self.K_f < 0:
-            raise ValueError(f"MotorParams.K_f must be >= 0 and finite, got {self.K_f!r}")
+            raise ParameterError(f"MotorParams.K_f must be >= 0 and finite, got {self.K_f!r}")
 
     @classmethod
     def from_dict(cls, d: dict) -> MotorParams:
@@ -104,6 +106,13 @@ def tf_coefficients(p: MotorParams) -> dict[str, float]:
         ``I(s)/V(s) = (b1 s + b0) / (s^2 + a1 s + a0)``; also the unnormalised
         numerator ``num = [J, K_f]`` and denominator
         ``den = [L J, R J + K_f L, K_m K_b + R K_f]`` of (10).
+
+    Examples
+    --------
+    >>> from carfuse.model.motor import MotorParams, tf_coefficients
+    >>> c = tf_coefficients(MotorParams(R=1.0, L=1e-3, K_m=0.01, K_b=0.01, J=1e-5, K_f=0.0))
+    >>> round(c["b1"], 6), round(c["a1"], 6), round(c["a0"], 6)   # 1/L, R/L, K_m K_b/(L J)
+    (1000.0, 1000.0, 10000.0)
     """
     LJ = p.L * p.J
     num = [p.J, p.K_f]  # (10) numerator

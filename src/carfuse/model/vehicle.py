@@ -73,6 +73,8 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from carfuse.errors import ParameterError
+
 __all__ = [
     "VehicleParams",
     "RHO_NAMES",
@@ -165,10 +167,12 @@ class VehicleParams:
         for f in fields(self):
             v = getattr(self, f.name)
             if not np.isfinite(v):
-                raise ValueError(f"VehicleParams.{f.name} must be finite, got {v!r}")
+                raise ParameterError(f"VehicleParams.{f.name} must be finite, got {v!r}")
         for name in ("r", "L", "a", "b", "m", "I_z", "J_s", "Vs_d", "Vs_s", "eps_d", "eps_s"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"VehicleParams.{name} must be > 0, got {getattr(self, name)!r}")
+                raise ParameterError(
+                    f"VehicleParams.{name} must be > 0, got {getattr(self, name)!r}"
+                )
 
     @classmethod
     def from_dict(cls, d: dict) -> VehicleParams:
@@ -176,7 +180,7 @@ class VehicleParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(
+            raise ParameterError(
                 f"unknown vehicle parameter(s) {unknown}; expected a subset of {sorted(known)}"
             )
         return cls(**{k: float(v) for k, v in d.items()})
@@ -239,7 +243,18 @@ def body_velocity(p: VehicleParams, delta, omega1):
 
 
 def pose_rates(p: VehicleParams, theta, delta, omega1):
-    """Navigation-frame rates Ẋ, Ẏ, θ̇ of equations (1)–(3) [m/s, m/s, rad/s]."""
+    """Navigation-frame rates Ẋ, Ẏ, θ̇ of equations (1)–(3) [m/s, m/s, rad/s].
+
+    Examples
+    --------
+    Heading north (θ = π/2) with the wheel at 10 rad/s (r = 0.05 m): 0.5 m/s along Y.
+
+    >>> import math
+    >>> from carfuse.model.vehicle import VehicleParams, pose_rates
+    >>> xd, yd, thd = pose_rates(VehicleParams(), math.pi / 2, 0.0, 10.0)
+    >>> round(float(xd), 12), round(float(yd), 12), float(thd)
+    (0.0, 0.5, 0.0)
+    """
     vx, vy, yaw_rate = body_velocity(p, delta, omega1)
     c, s = np.cos(theta), np.sin(theta)
     return vx * c - vy * s, vx * s + vy * c, yaw_rate  # (1), (2), (3)
