@@ -4,8 +4,27 @@
 # This file only loads and validates the config, includes the stage rules and
 # defines the default target. The stages live in workflow/rules/<stage>.smk.
 
+import os
 
-configfile: "config/config.yaml"
+from snakemake.exceptions import WorkflowError
+
+from carfuse.config import workflow_config
+from carfuse.errors import CarfuseError
+
+# config/config.yaml beside this Snakefile (not in the working directory), so
+# `snakemake -d DIR` works from anywhere; then every --configfile and --config on
+# top, merged as Snakemake merges them, all read by carfuse's YAML loader (syntax
+# errors name file, line and column; 1.0e12 is a number). See workflow_config.
+try:
+    _config = workflow_config(
+        os.path.join(workflow.basedir, "config", "config.yaml"),
+        [str(f) for f in workflow.overwrite_configfiles],
+        workflow.config_settings.config,
+    )
+except CarfuseError as exc:
+    raise WorkflowError(str(exc)) from None
+config.clear()
+config.update(_config)
 
 
 report: "workflow/report/workflow.rst"

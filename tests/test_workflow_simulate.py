@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -26,6 +27,7 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
             "OPENBLAS_NUM_THREADS": "1",
             "PATH": f"{SNAKEMAKE.parent}:/usr/bin:/bin",
             "HOME": str(workdir),
+            **({"PYTHONPATH": os.environ["PYTHONPATH"]} if "PYTHONPATH" in os.environ else {}),
         },
     )
 

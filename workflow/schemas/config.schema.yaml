@@ -5,7 +5,8 @@ description: >-
   stage's own section lives in sections/<stage>.schema.yaml.
 type: object
 additionalProperties: false
-required: [seed, start_time_ns, vehicle, motors, sensors, scenarios, simulate, logs, topic_map]
+required: [seed, start_time_ns, vehicle, motors, sensors, scenarios, simulate, logs, topic_map,
+           motor_id, vehicle_id, noise, fusion]
 $defs:
   posnum: {type: number, exclusiveMinimum: 0}
   nonneg: {type: number, minimum: 0}
@@ -67,7 +68,38 @@ $defs:
       frame_id: {type: string}
 properties:
   seed: {type: integer, minimum: 0, description: "master seed of the run"}
-  start_time_ns: {type: integer, minimum: 0, description: "absolute time of the first sample [ns]"}
+  start_time_ns:
+    type: integer
+    minimum: 0
+    maximum: 9223372036854775807
+    description: "absolute time of the first sample [ns]; a ROS 2 stamp is int64 ns"
+  limits:
+    type: object
+    additionalProperties: false
+    description: >-
+      sizes a config may imply, checked before any job (carfuse.config.check_sizes);
+      the defaults are declarations about the machine a run is for
+    properties:
+      max_memory_mb:
+        type: number
+        exclusiveMinimum: 0
+        default: 8000
+        description: "[MB] memory one job may take (a laptop's 8 GB); a simulated scenario or Monte-Carlo merge estimated above it is refused"
+      max_samples:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0e+8
+        description: "samples per simulated scenario (duration_s / sample_time_s)"
+      max_mc_runs:
+        type: integer
+        minimum: 0
+        default: 100000
+        description: "fusion.mc.n_runs"
+      max_jobs:
+        type: integer
+        minimum: 1
+        default: 10000
+        description: "Monte-Carlo shard jobs (shards x noise levels) Snakemake is asked to schedule"
   vehicle:
     type: object
     additionalProperties: false

@@ -3,7 +3,8 @@ type: object
 additionalProperties: false
 required: [enabled, use_identified, noise_settings, estimators_config, mc]
 $defs:
-  estimator: {enum: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf, ekf]}
+  # carfuse.fusion.estimators.ESTIMATORS (tests/test_config_schema.py keeps them equal)
+  estimator: {enum: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]}
 properties:
   enabled: {type: boolean}
   use_identified: {type: boolean}
@@ -18,10 +19,10 @@ properties:
       nav_method: {enum: [spline, trapezoid, euler]}
       nav_substeps: {type: integer, minimum: 1}
       linearisation: {enum: [navigation, midpoint]}
-      relinearise_passes: {type: integer, minimum: 0}
+      relinearise_passes: {type: integer, minimum: 1}
       accel_step_noise: {type: boolean}
       observability: {type: boolean}
-      obs_window: {type: integer, minimum: 2}
+      obs_window: {type: integer, minimum: 1}
       obs_stride: {type: integer, minimum: 1}
       observable_recompute_y: {type: boolean}
       nees_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
