@@ -293,8 +293,8 @@ def test_bad_signals_raise_named_errors(truth):
     with pytest.raises(FilterInputError, match=r"lacks \['compass'\]"):
         run_ukf({k: v for k, v in sig.items() if k != "compass"}, P, NOISE)
     bad = dict(sig)
-    bad["tachometer"] = sig["tachometer"].assign(
-        value=np.r_[np.nan, sig["tachometer"]["value"][1:]]
+    bad["tachometer"] = sig["tachometer"].assign(  # NaN is a missing sample; inf is wrong
+        value=np.r_[np.inf, sig["tachometer"]["value"][1:]]
     )
     with pytest.raises(FilterInputError, match=r"signals\['tachometer'\]\.value must be finite"):
         run_ukf(bad, P, NOISE)

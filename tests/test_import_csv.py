@@ -466,7 +466,9 @@ def test_property_any_table_round_trips(tmp_path, n, data, scale, offset):
             }
         }
     }
-    import_csv_log(spec, TOPIC_MAP, sub / "o.mcap", data_dir=sub)
+    # Stamps are drawn anywhere in 1000 s: a jump threshold beyond that keeps every row
+    # (the default would cut off a lone stamp far from the others as an outlier).
+    import_csv_log(spec, TOPIC_MAP, sub / "o.mcap", data_dir=sub, policy={"max_jump_s": 2000.0})
     got = read_signals(sub / "o.mcap", TOPIC_MAP)["truth_x"]
     np.testing.assert_array_equal(got["stamp_ns"], stamp)
     ref = np.array(vals) * scale + offset

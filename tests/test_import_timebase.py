@@ -179,6 +179,7 @@ def test_clean_counts_and_repairs_each_defect():
         "non_monotonic": 1,
         "stamp_outliers": 0,
         "gaps": 0,
+        "outliers": 0,
     }
     np.testing.assert_array_equal(out["x"]["t"], [0.0, 0.1, 0.2, 0.3, 0.5])
     np.testing.assert_array_equal(out["x"]["value"], [0.0, 1.0, 2.0, 3.0, 5.0])
@@ -214,7 +215,7 @@ def test_stamp_jump_of_years_dropped_when_rare_error_when_not():
     sig = {"ax": frame((st_half - START) / 1e9, np.ones(n), st_half)}
     with pytest.raises(TimebaseError, match=r"signal 'ax': 200 of 400 .*clock change"):
         clean_signals(sig)
-    with pytest.raises(TimebaseError, match="stamp_jumps is 'error'"):
+    with pytest.raises(TimebaseError, match="log_policy.stamp_jumps: error"):
         clean_signals(
             {"ax": frame((st_bad - START) / 1e9, np.ones(n), st_bad)}, {"stamp_jumps": "error"}
         )

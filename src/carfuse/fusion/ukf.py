@@ -620,6 +620,8 @@ def _check_signals(signals: Mapping) -> dict[str, tuple[np.ndarray, np.ndarray]]
             )
         t = df["t"].to_numpy(dtype=float)
         v = df["value"].to_numpy(dtype=float)
+        keep = ~np.isnan(v)  # a NaN sample is a missing one (a marked gap): no update
+        t, v = t[keep], v[keep]
         if t.size < 2:
             raise FilterInputError(f"signals[{name!r}] needs at least 2 samples, got {t.size}")
         for col, a in (("t", t), ("value", v)):

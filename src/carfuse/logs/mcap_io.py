@@ -943,10 +943,23 @@ def _resolve_specs(
     return {n: specs[n] for n in dict.fromkeys(names)}, True
 
 
+def _written_fields(bag: _Bag) -> set[tuple[str, str]] | None:
+    """(topic, field) pairs a carfuse-written bag carries; None for any other bag."""
+    embedded = bag.metadata().get(TOPIC_MAP_RECORD)
+    if embedded is None:
+        return None
+    try:
+        entries = [json.loads(v) for v in embedded.values()]
+        return {(str(e["topic"]), str(e["field"])) for e in entries}
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise LogFormatError(f"{bag.path}: corrupt {TOPIC_MAP_RECORD!r} record") from exc
+
+
 def _check_topics(
     bag: _Bag, specs: Mapping[str, SignalSpec], strict: bool
 ) -> dict[str, SignalSpec]:
     topics = bag.topics()
+    written = None if strict else _written_fields(bag)
     kept: dict[str, SignalSpec] = {}
     for name, spec in specs.items():
         if spec.topic not in topics:
@@ -964,6 +977,10 @@ def _check_topics(
                     f"{bag.path}: signal {name!r} expects {spec.type} on {spec.topic}, "
                     f"but the bag's topic carries {got or 'no schema'}"
                 )
+        if written is not None and (spec.topic, spec.field) not in written:
+            # Absent, never zeros: carfuse wrote that topic without this field (its
+            # message would carry a filler 0, e.g. an imported pose-only truth's twist).
+            continue
         kept[name] = spec
     return kept
 

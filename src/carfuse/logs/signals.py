@@ -16,7 +16,42 @@ import pandas as pd
 
 from carfuse.logs.errors import SignalError
 
-__all__ = ["Signal", "check_signal", "make_signal"]
+__all__ = ["PLAUSIBLE_RANGES", "Signal", "check_signal", "make_signal", "plausible_range"]
+
+#: Standard gravity [m/s^2] (the unit of the accelerometer limit).
+_G = 9.80665
+
+#: Physical range of each contracts signal (docs/contracts.md): a sample outside is
+#: not a measurement of that quantity (a spike, a wrong scale, an uninitialised field)
+#: and is an *outlier* to the log policy.  ``None`` bounds come from the policy (the
+#: user's declaration about the robot).  Why each bound:
+#: accelerometer: 50 g of specific force, beyond any car's (crash sensors aside);
+#: compass: a heading, wrapped or unwrapped over ~1600 turns; potentiometer: a
+#: steering angle past +-90 deg does not steer; tachometer: ``max_wheel_rate_rad_s``.
+PLAUSIBLE_RANGES: dict[str, tuple[float, float] | None] = {
+    "accel_x": (-50.0 * _G, 50.0 * _G),
+    "accel_y": (-50.0 * _G, 50.0 * _G),
+    "compass": (-1.0e4, 1.0e4),
+    "potentiometer": (-np.pi / 2, np.pi / 2),
+    "tachometer": None,
+}
+
+
+def plausible_range(name: str, max_wheel_rate_rad_s: float) -> tuple[float, float] | None:
+    """The range of signal ``name`` [SI], or None when it has none (e.g. ``truth_*``).
+
+    Examples
+    --------
+    >>> plausible_range("tachometer", 1000.0)
+    (-1000.0, 1000.0)
+    >>> plausible_range("truth_x", 1000.0) is None
+    True
+    """
+    if name not in PLAUSIBLE_RANGES:
+        return None
+    rng = PLAUSIBLE_RANGES[name]
+    return rng if rng is not None else (-float(max_wheel_rate_rad_s), float(max_wheel_rate_rad_s))
+
 
 #: A signal is a DataFrame with columns ``t``, ``value`` and optionally ``stamp_ns``.
 Signal = pd.DataFrame

@@ -47,7 +47,7 @@ import numpy as np
 import pandas as pd
 
 from carfuse.logs.errors import LogError
-from carfuse.logs.signals import make_signal
+from carfuse.logs.signals import make_signal, plausible_range
 
 __all__ = [
     "DEFAULT_POLICY",
@@ -60,7 +60,9 @@ __all__ = [
     "common_span",
     "find_gaps",
     "find_still_segments",
+    "mark_gaps",
     "merge_events",
+    "read_clean_log",
     "read_log",
     "resample_signals",
     "stamp_delays",
@@ -76,6 +78,7 @@ REPAIR_KEYS = (
     "non_monotonic",  # samples found earlier than their predecessor (then sorted)
     "stamp_outliers",  # samples dropped: stamp farther than max_jump_s from the median
     "gaps",  # intervals longer than the gap threshold (flagged, not filled)
+    "outliers",  # samples dropped: value outside the signal's physical range
 )
 
 
@@ -99,15 +102,20 @@ class CleanPolicy:
         reorders them (stable).  Bags read by :func:`carfuse.logs.read_signals` are
         already sorted; their count comes from the frame attribute ``n_unsorted``.
     stamp_jumps : {"drop", "error"}
-        Samples farther than ``max_jump_s`` from the signal's median stamp (a clock
-        reset or an uninitialised stamp, e.g. years away).  ``drop`` removes them when
+        Samples cut off from the rest by stamp jumps (a clock reset, an uninitialised
+        stamp, one row an hour off; see ``max_jump_s``).  ``drop`` removes them when
         they are at most ``max_drop_fraction`` of the signal; more than that is a
         clock change of a large part of the log, which no rule can undo: an error.
-    max_jump_s : float
-        Threshold of a stamp jump [s].  Default one day: far beyond any recording's
-        length, far below the years of a reset clock.
+    max_jump_s : float or None
+        Threshold of a stamp jump [s]: consecutive stamps (recording order) farther
+        apart split the log into pieces; a piece of at most ``max_drop_fraction`` of
+        the samples is dropped as outliers, a step back or a step forward longer than
+        the data around it is a clock change (an error), a shorter step forward a gap.
+        None (default): 1 s or 20 median sample intervals, whichever is longer (a
+        logger's pause is a gap, not a jump; see ``gaps``).
     max_drop_fraction : float
-        Largest fraction of a signal's samples ``stamp_jumps: drop`` may remove.
+        Largest fraction of a signal's samples ``stamp_jumps: drop`` may remove (at
+        least one sample).
     gaps : {"flag", "error"}
         Intervals longer than the gap threshold: counted (and left for
         :func:`resample_signals` to flag as NaN), or an error.
@@ -115,17 +123,26 @@ class CleanPolicy:
         Gap threshold [s]; None: ``gap_factor`` times the signal's median interval.
     gap_factor : float
         See ``max_gap_s``.
+    outliers : {"drop", "error"}
+        Samples outside their signal's physical range
+        (:data:`carfuse.logs.signals.PLAUSIBLE_RANGES`): dropped (never fed to a
+        filter) or an error.
+    max_wheel_rate_rad_s : float
+        The tachometer's range [rad/s], the user's declaration about the robot.
+        Default 1000 rad/s: a 5 cm wheel at 50 m/s.
     """
 
     nonfinite: str = "drop"
     duplicates: str = "drop"
     non_monotonic: str = "sort"
     stamp_jumps: str = "drop"
-    max_jump_s: float = 86400.0
+    max_jump_s: float | None = None
     max_drop_fraction: float = 0.01
     gaps: str = "flag"
     max_gap_s: float | None = None
     gap_factor: float = 5.0
+    outliers: str = "drop"
+    max_wheel_rate_rad_s: float = 1000.0
 
     _CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {
         "nonfinite": ("drop", "error"),
@@ -133,6 +150,7 @@ class CleanPolicy:
         "non_monotonic": ("sort", "error"),
         "stamp_jumps": ("drop", "error"),
         "gaps": ("flag", "error"),
+        "outliers": ("drop", "error"),
     }
 
     def __post_init__(self) -> None:
@@ -141,10 +159,16 @@ class CleanPolicy:
                 raise TimebaseError(
                     f"log_policy.{key}: expected one of {list(allowed)}, got {getattr(self, key)!r}"
                 )
-        for key in ("max_jump_s", "gap_factor"):
+        for key in ("max_jump_s", "gap_factor", "max_wheel_rate_rad_s"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
-                raise TimebaseError(f"log_policy.{key}: expected a number > 0, got {v!r}")
+            if v is None and key == "max_jump_s":
+                continue
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not (v > 0 and math.isfinite(v))
+            ):
+                raise TimebaseError(f"log_policy.{key}: expected a finite number > 0, got {v!r}")
         f = self.max_drop_fraction
         if isinstance(f, bool) or not isinstance(f, int | float) or not 0 <= f <= 1:
             raise TimebaseError(f"log_policy.max_drop_fraction: expected 0..1, got {f!r}")
@@ -180,10 +204,6 @@ def _empty_repairs() -> dict[str, int]:
     return dict.fromkeys(REPAIR_KEYS, 0)
 
 
-def _fmt_ns(ns: int) -> str:
-    return pd.Timestamp(int(ns), unit="ns").isoformat() if abs(ns) < 2**62 else str(ns)
-
-
 def clean_rows(
     t: np.ndarray,
     values: Mapping[str, np.ndarray],
@@ -192,6 +212,7 @@ def clean_rows(
     stamp_ns: np.ndarray | None = None,
     n_unsorted: int | None = None,
     what: str = "<signal>",
+    valid_range: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, dict[str, int]]:
     """Clean the rows of one time series carrying one or several values per sample.
 
@@ -214,6 +235,8 @@ def clean_rows(
         records the count); None: counted here.
     what : str
         Named in error messages (``file: signal``).
+    valid_range : (float, float), optional
+        Physical range of every value; finite values outside are ``outliers``.
 
     Returns
     -------
@@ -254,40 +277,33 @@ def clean_rows(
         rep["nonfinite"] = n_bad
         idx = idx[ok]
 
-    # 2. Stamp jumps: samples far from the median stamp.
-    if idx.size:
-        # The median *sample* (lower median): an actual stamp of the log, exact in int64,
-        # and inside one of the two halves when a clock change splits the log evenly.
-        if key is not None:
-            k = key[idx]
-            med = int(np.partition(k, (k.size - 1) // 2)[(k.size - 1) // 2])
-            far = np.abs(k - med) > np.int64(round(p.max_jump_s * 1e9))
-        else:
-            tt = t[idx]
-            med = float(np.partition(tt, (tt.size - 1) // 2)[(tt.size - 1) // 2])
-            far = np.abs(tt - med) > p.max_jump_s
-        n_far = int(far.sum())
-        if n_far:
-            j = int(np.flatnonzero(far)[0])
-            if key is not None:
-                where = f"stamp {_fmt_ns(int(k[j]))} vs median {_fmt_ns(med)}"
-            else:
-                where = f"t = {t[idx][j]:.9g} s vs median {med:.9g} s"
-            if p.stamp_jumps == "error" or n_far > p.max_drop_fraction * idx.size:
+    # 1b. Values outside the physical range (a spike of 1e30, a wrong scale).
+    if valid_range is not None and idx.size:
+        lo, hi = valid_range
+        out = np.zeros(idx.size, dtype=bool)
+        for v in values.values():
+            vv = np.asarray(v, dtype=np.float64).reshape(-1)[idx]
+            out |= (vv < lo) | (vv > hi)
+        n_out = int(out.sum())
+        if n_out:
+            j = int(idx[np.flatnonzero(out)[0]])
+            if p.outliers == "error":
                 raise TimebaseError(
-                    f"{what}: {n_far} of {idx.size} sample(s) lie more than "
-                    f"{p.max_jump_s:g} s from the median stamp (first: sample {int(idx[j])}, "
-                    f"{where}); expected stamps of one recording. "
-                    + (
-                        "log_policy.stamp_jumps is 'error'"
-                        if p.stamp_jumps == "error"
-                        else f"More than max_drop_fraction = {p.max_drop_fraction:g} of the "
-                        "signal: a clock change, not an outlier; fix the clock "
-                        "(topic map clock_offset_s) or cut the log"
-                    )
+                    f"{what}: {n_out} sample(s) outside the physical range [{lo:g}, {hi:g}] "
+                    f"(first at sample {j}); expected values in range (log_policy.outliers: "
+                    "error)"
                 )
-            rep["stamp_outliers"] = n_far
-            idx = idx[~far]
+            rep["outliers"] = n_out
+            idx = idx[~out]
+
+    # 2. Stamp jumps: runs of samples cut off from the rest by a step beyond max_jump_s.
+    if idx.size > 1:
+        k = key[idx] if key is not None else t[idx]
+        jump = _jump_threshold(k, p, key is not None)
+        drop = _stamp_jumps(k, jump, p, what, idx, key is not None)
+        if drop.any():
+            rep["stamp_outliers"] = int(drop.sum())
+            idx = idx[~drop]
 
     # 3. Order.
     order_key = key[idx] if key is not None else t[idx]
@@ -343,6 +359,76 @@ def clean_rows(
     return idx, rep
 
 
+#: A step forward longer than this many times the recorded data's own span is a clock
+#: change, not a pause: a logger that recorded 10 s does not pause for 100 s, while an
+#: hour's or a year's offset (a clock set mid-log) is far beyond it.
+_CLOCK_FACTOR = 10.0
+
+
+def _jump_threshold(k: np.ndarray, p: CleanPolicy, is_ns: bool) -> float:
+    """``max_jump_s`` (in the units of ``k``); None: max(1 s, 20 median intervals)."""
+    if p.max_jump_s is not None:
+        thr = float(p.max_jump_s)
+    else:
+        d = np.abs(np.diff(k.astype(np.float64) / (1e9 if is_ns else 1.0)))
+        pos = d[d > 0]
+        thr = max(1.0, 20.0 * float(np.median(pos))) if pos.size else 1.0
+    return thr * 1e9 if is_ns else thr
+
+
+def _stamp_jumps(
+    k: np.ndarray, thr: float, p: CleanPolicy, what: str, idx: np.ndarray, is_ns: bool
+) -> np.ndarray:
+    """Which samples (in recording order) a stamp jump cut off; raise for a clock change.
+
+    The recording is split where consecutive stamps differ by more than ``thr``.  A
+    piece of at most ``max_drop_fraction`` of the samples (at least one) is an outlier
+    (a stamp from an unset clock, one row an hour off): dropped.  What remains must
+    be one recording: a step back by more than ``thr`` (a clock reset), or a step
+    forward longer than all the data around it (a clock change, not a pause of the
+    logger), is an error; a shorter step forward is a gap (counted later).
+    """
+    n = k.size
+    kf = k.astype(np.float64)
+    cuts = np.flatnonzero(np.abs(np.diff(kf)) > thr) + 1
+    drop = np.zeros(n, dtype=bool)
+    if not cuts.size:
+        return drop
+    unit = 1e9 if is_ns else 1.0
+    small = max(1, int(p.max_drop_fraction * n))
+    bounds = np.concatenate([[0], cuts, [n]])
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        if b - a <= small:
+            drop[a:b] = True
+    n_drop = int(drop.sum())
+    kept = kf[~drop]
+    steps = np.diff(kept)
+    span = float(np.sum(np.abs(steps[np.abs(steps) <= thr]))) if steps.size else 0.0
+    bad = np.flatnonzero((steps < -thr) | (steps > max(thr, _CLOCK_FACTOR * span)))
+    if p.stamp_jumps == "error" and n_drop:
+        j = int(np.flatnonzero(drop)[0])
+        raise TimebaseError(
+            f"{what}: {n_drop} of {n} sample(s) cut off by stamp jumps of more than "
+            f"{thr / unit:g} s (first: sample {int(idx[j])}); expected stamps of one "
+            "recording (log_policy.stamp_jumps: error)"
+        )
+    if n_drop > small or bad.size or n_drop == n:
+        if bad.size:
+            j = int(bad[0])
+            after = int(kept.size - j - 1)
+            step = steps[j] / unit
+            detail = f"{min(after, kept.size - after)} of {n} sample(s) lie across a stamp "
+            detail += f"jump of {step:+.6g} s (after {j + 1} samples)"
+        else:
+            detail = f"{n_drop} of {n} sample(s) lie in pieces cut off by jumps > {thr / unit:g} s"
+        raise TimebaseError(
+            f"{what}: {detail}; expected stamps of one recording. That is a clock change, "
+            "not an outlier or a pause of the logger: fix the clock (topic map "
+            "clock_offset_s) or cut the log (log_policy.max_jump_s, import crop_s)"
+        )
+    return drop
+
+
 def _gap_threshold(d: np.ndarray, max_gap_s: float | None, gap_factor: float) -> float:
     if max_gap_s is not None:
         return float(max_gap_s)
@@ -364,9 +450,10 @@ def clean_signals(
 ) -> tuple[dict[str, pd.DataFrame], dict[str, int]]:
     """Repair the time stamps and values of each signal under ``policy``.
 
-    In order, per signal: drop non-finite samples; drop stamps farther than
-    ``max_jump_s`` from the median (bounded by ``max_drop_fraction``); sort
-    (stable); drop repeated stamps (keeping the first); count gaps.  See
+    In order, per signal: drop non-finite samples; drop values outside the signal's
+    physical range (:data:`carfuse.logs.signals.PLAUSIBLE_RANGES`); drop pieces cut
+    off by stamp jumps (bounded by ``max_drop_fraction``); sort (stable); drop
+    repeated stamps (keeping the first); count gaps.  See
     :class:`CleanPolicy` for the choices and defaults.
 
     Parameters
@@ -412,6 +499,7 @@ def clean_signals(
             stamp_ns=stamp,
             n_unsorted=n_uns,
             what=f"{source}: signal {name!r}",
+            valid_range=plausible_range(name, p.max_wheel_rate_rad_s),
         )
         new = df.iloc[keep].reset_index(drop=True)
         new.attrs = dict(df.attrs)
@@ -423,6 +511,119 @@ def clean_signals(
         if any(rep.values()):
             _log.info("%s: signal %s: repairs %s", source, name, rep)
     return out, total
+
+
+def mark_gaps(
+    signals: Mapping[str, pd.DataFrame],
+    policy: CleanPolicy | Mapping[str, Any] | None = None,
+    *,
+    source: str = "<signals>",
+) -> tuple[dict[str, pd.DataFrame], list[tuple[str, float, float]]]:
+    """Fill each gap of each (cleaned) signal with NaN samples, so nothing bridges it.
+
+    A consumer that interpolates between samples (the navigation's alignment, a
+    resampler) then finds NaN inside the gap -- a missing measurement -- instead of a
+    value drawn across it.  The NaN samples sit on the signal's median interval
+    inside the gap; the gap threshold is the policy's (``max_gap_s`` or ``gap_factor``
+    median intervals).
+
+    Returns
+    -------
+    marked : dict of str to DataFrame
+        Columns ``t``, ``value`` (and ``stamp_ns`` when present); ``attrs`` kept.
+    gaps : list of (signal, start, end)
+        Each gap [s] (the samples on either side).
+    """
+    p = CleanPolicy.from_dict(policy)
+    out: dict[str, pd.DataFrame] = {}
+    found: list[tuple[str, float, float]] = []
+    for name, df in signals.items():
+        t = df["t"].to_numpy(np.float64)
+        d = np.diff(t)
+        if d.size == 0:
+            out[name] = df
+            continue
+        thr = _gap_threshold(d, p.max_gap_s, p.gap_factor)
+        step = float(np.median(d[d > 0])) if np.any(d > 0) else thr
+        holes = np.flatnonzero(d > thr)
+        if not holes.size:
+            out[name] = df
+            continue
+        # strictly inside the gap, at least half a step from the sample that ends it
+        fill_t = [t[j] + step * np.arange(1, int(np.floor(d[j] / step - 0.5)) + 1) for j in holes]
+        fill = np.concatenate(fill_t) if fill_t else np.zeros(0)
+        extra = pd.DataFrame({"t": fill, "value": np.full(fill.size, np.nan)})
+        if "stamp_ns" in df:
+            t0 = int(df["stamp_ns"].iloc[0]) - int(round(t[0] * 1e9))
+            extra["stamp_ns"] = (t0 + np.round(fill * 1e9)).astype(np.int64)
+        new = pd.concat([df[list(extra.columns)], extra], ignore_index=True)
+        new = new.sort_values("t", kind="stable").reset_index(drop=True)
+        new.attrs = dict(df.attrs)
+        out[name] = new
+        for j in holes:
+            found.append((name, float(t[j]), float(t[j + 1])))
+            _log.warning(
+                "%s: signal %s: gap of %.3f s from t = %.3f s (marked missing, not bridged)",
+                source,
+                name,
+                d[j],
+                t[j],
+            )
+    return out, found
+
+
+def read_clean_log(
+    path: str | os.PathLike[str],
+    topic_map: Mapping[str, Any] | None,
+    names: Sequence[str] | None = None,
+    *,
+    policy: CleanPolicy | Mapping[str, Any] | None = None,
+    stamp: str | None = None,
+    gaps_missing: bool = False,
+) -> tuple[dict[str, pd.DataFrame], dict[str, int]]:
+    """Read a log (:func:`read_log`) and apply the log policy: the one reader of the stages.
+
+    Parameters
+    ----------
+    path, topic_map, names, stamp
+        As :func:`read_log`.
+    policy : CleanPolicy or mapping, optional
+        Config key ``log_policy`` (:func:`clean_signals`).
+    gaps_missing : bool
+        Fill gaps with NaN samples (:func:`mark_gaps`), for consumers that would
+        otherwise interpolate across them.
+
+    Returns
+    -------
+    signals : dict of str to DataFrame
+        Cleaned signals.
+    repairs : dict of str to int
+        Counts per :data:`REPAIR_KEYS`; stages write them as ``<stage>.repairs.<what>``.
+
+    Raises
+    ------
+    LogError
+        From the reader (the file, topic or field) or the policy (:class:`TimebaseError`).
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> from carfuse.logs import write_bag
+    >>> t = np.r_[np.arange(0, 5, 0.1), np.arange(9, 12, 0.1)]  # no data in 5-9 s
+    >>> sig = {"truth_x": pd.DataFrame({"t": t, "value": t})}
+    >>> tm = {"truth_x": {"topic": "/p", "type": "nav_msgs/msg/Odometry",
+    ...                   "field": "pose.pose.position.x"}}
+    >>> d = tempfile.mkdtemp()
+    >>> _ = write_bag(os.path.join(d, "g.mcap"), sig, tm, start_time_ns=10**18)
+    >>> out, rep = read_clean_log(os.path.join(d, "g.mcap"), tm, gaps_missing=True)
+    >>> rep["gaps"], int(out["truth_x"]["value"].isna().sum())
+    (1, 40)
+    """
+    raw = read_log(path, topic_map, names, stamp=stamp)
+    cleaned, repairs = clean_signals(raw, policy, source=os.fspath(path))
+    if gaps_missing:
+        cleaned, _ = mark_gaps(cleaned, policy, source=os.fspath(path))
+    return cleaned, repairs
 
 
 def find_gaps(t: np.ndarray, max_gap_s: float) -> np.ndarray:

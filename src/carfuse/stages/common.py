@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["stage_logging", "bag_truth", "save_png_and_pdf"]
+__all__ = ["stage_logging", "bag_truth", "read_stage_log", "save_png_and_pdf"]
 
 
 @contextlib.contextmanager
@@ -41,6 +41,42 @@ def stage_logging(log_path: str | os.PathLike | None, name: str) -> Iterator[log
         root.removeHandler(handler)
         logging.getLogger("py.warnings").removeHandler(handler)
         handler.close()
+
+
+def read_stage_log(
+    bag: str | os.PathLike,
+    params: dict,
+    names=None,
+    *,
+    prefix: str,
+    gaps_missing: bool = False,
+) -> tuple[dict, dict[str, int]]:
+    """Read a stage's log under the one log policy (config ``log_policy``).
+
+    Every stage reads its bags through here (:func:`carfuse.logs.read_clean_log`):
+    NaN/inf samples, out-of-range values, duplicates, disorder and stamp jumps are
+    repaired or refused by the policy, gaps are counted (and, with ``gaps_missing``,
+    filled with NaN samples so no consumer bridges them).
+
+    Returns
+    -------
+    signals : dict of str to DataFrame
+    repairs : dict of str to int
+        ``<prefix>.repairs.<what>`` for every key of :data:`carfuse.logs.REPAIR_KEYS`,
+        for the stage's metrics.
+    """
+    from carfuse.logs import read_clean_log
+
+    signals, rep = read_clean_log(
+        bag,
+        params["topic_map"],
+        names,
+        policy=params.get("log_policy"),
+        gaps_missing=gaps_missing,
+    )
+    if any(rep.values()):
+        logging.getLogger("carfuse.stages").warning("%s: log repairs %s", os.fspath(bag), rep)
+    return signals, {f"{prefix}.repairs.{k}": int(v) for k, v in rep.items()}
 
 
 def bag_truth(bag: str | os.PathLike) -> dict | None:

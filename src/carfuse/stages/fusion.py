@@ -101,15 +101,26 @@ def load_vehicle(params: Mapping[str, Any], identified: str | os.PathLike | None
     return VehicleParams.from_dict(params["vehicle"])
 
 
-def read_evaluation_log(bag: str | os.PathLike, topic_map: Mapping) -> dict[str, pd.DataFrame]:
-    """All mapped signals present in ``bag``, headings unwrapped (the reader wraps them)."""
-    from carfuse.logs import read_signals
+def read_evaluation_log(
+    bag: str | os.PathLike, params: Mapping
+) -> tuple[dict[str, pd.DataFrame], dict[str, int]]:
+    """All mapped signals present in ``bag`` under the log policy, and its repair counts.
 
-    signals = read_signals(bag, topic_map)
+    Headings are unwrapped (the reader wraps them). A gap is filled with NaN samples
+    (:func:`carfuse.logs.mark_gaps`): the navigation marks the grid points there as
+    gapped, so the filters take no measurement update across it (they predict, their
+    covariance grows) instead of one built from values interpolated over the gap.
+    """
+    from carfuse.stages.common import read_stage_log
+
+    signals, repairs = read_stage_log(bag, params, prefix="fusion", gaps_missing=True)
     for name in ("compass", "truth_theta"):
         if name in signals:
             df = signals[name].copy()
-            df["value"] = np.unwrap(df["value"].to_numpy(float))
+            v = df["value"].to_numpy(float, copy=True)
+            ok = np.isfinite(v)
+            v[ok] = np.unwrap(v[ok])
+            df["value"] = v
             signals[name] = df
     missing = [
         s
@@ -120,7 +131,7 @@ def read_evaluation_log(bag: str | os.PathLike, topic_map: Mapping) -> dict[str,
         raise ValueError(
             f"{bag}: the evaluation log lacks the sensor signal(s) {missing} (topic map)"
         )
-    return signals
+    return signals, repairs
 
 
 def _sample_time(signals: Mapping[str, pd.DataFrame]) -> float:
@@ -239,10 +250,11 @@ def run_fusion(
 
     with stage_logging(log, "fusion") as logger:
         fcfg = params["fusion"]
-        signals = read_evaluation_log(bag, params["topic_map"])
+        signals, repairs = read_evaluation_log(bag, params)
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
         est, metrics, reports = run_estimators(signals, vehicle, noise, fcfg["estimators_config"])
+        metrics.update(repairs)
         inputs = [bag, *noise_paths.values()] + ([vehicle_path] if vehicle_path else [])
         prov = provenance("fusion", inputs, params)
         _write_parquet(_long_table(est), outputs["estimates"])
@@ -304,7 +316,7 @@ def run_fusion_mc_shard(
             raise ValueError(
                 f"fusion_mc: shard {shard} is empty for n_runs={n}, runs_per_shard={per}"
             )
-        signals = read_evaluation_log(bag, params["topic_map"])
+        signals, _ = read_evaluation_log(bag, params)  # repairs: in the single run's metrics
         if "truth_x" not in signals:
             raise ValueError(f"{bag}: Monte-Carlo needs a simulated log with truth_* signals")
         vehicle = load_vehicle(params, vehicle_path)

@@ -21,7 +21,7 @@ from typing import Any
 
 from carfuse.artifacts import provenance, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
+from carfuse.stages.common import bag_truth, read_stage_log, save_png_and_pdf, stage_logging
 
 __all__ = ["bag_truth", "run_motor_id"]
 
@@ -53,14 +53,13 @@ def run_motor_id(
     """
     from carfuse.ident.motor import fit_motor_from_signals, motor_metrics
     from carfuse.ident.motor_plots import plot_bode, plot_residual_tests, plot_validation
-    from carfuse.logs import read_signals
     from carfuse.model.motor import MotorParams
     from carfuse.plots.style import plot_style
 
     with stage_logging(log, "motor_id") as logger:
         cfg = params["motor_id"]
         names = [f"{motor}_voltage", f"{motor}_current"]
-        signals = read_signals(bag, params["topic_map"], names=names)
+        signals, repairs = read_stage_log(bag, params, names, prefix=f"motor_id.{motor}")
         known = dict(cfg.get("known", {}).get(motor, {}))
         fit = fit_motor_from_signals(
             signals,
@@ -93,7 +92,7 @@ def run_motor_id(
             }
             for key, fig in figs.items():
                 save_png_and_pdf(fig, out_figures[key], prov, f"{motor} motor: {key}")
-        metrics = motor_metrics(fit, motor=motor, truth=truth)
+        metrics = {**motor_metrics(fit, motor=motor, truth=truth), **repairs}
         write_metrics(out_metrics, metrics, prov, stage="motor_id")
         logger.info(
             "%s: validation fit %.2f %%, coefficients %s",

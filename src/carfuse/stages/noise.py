@@ -16,7 +16,7 @@ from typing import Any
 
 from carfuse.artifacts import provenance, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
+from carfuse.stages.common import bag_truth, read_stage_log, save_png_and_pdf, stage_logging
 
 __all__ = ["run_noise"]
 
@@ -99,7 +99,6 @@ def run_noise(
         Channel → JSON artifact path / PNG path (a PDF is written beside each PNG).
     out_metrics : path-like
     """
-    from carfuse.logs import read_signals
     from carfuse.noise import NoiseError, characterise_signals, whiten
     from carfuse.noise.plots import channel_figure
 
@@ -115,11 +114,11 @@ def run_noise(
                     f"model for {missing}; give one per channel"
                 )
             return _write_fallback(channels, fallback, params, out_models, out_metrics, logger)
-        signals = read_signals(bag, params["topic_map"], names=channels)
+        signals, repairs = read_stage_log(bag, params, channels, prefix="noise")
         truth_rec = bag_truth(bag)
         truth = truth_rec.get("sensor_errors") if truth_rec else None
         results: dict[str, dict] = {}
-        metrics: dict[str, Any] = {}
+        metrics: dict[str, Any] = dict(repairs)
         for ch in channels:
             try:
                 res, met = characterise_signals(

@@ -27,7 +27,11 @@ def scenario_params(config: Mapping[str, Any], name: str) -> dict[str, Any]:
 
 def stage_params(config: Mapping[str, Any], stage: str) -> dict[str, Any]:
     """The config section of ``stage`` plus the topic map its reader needs."""
-    return {stage: config[stage], "topic_map": config["topic_map"]}
+    return {
+        stage: config[stage],
+        "topic_map": config["topic_map"],
+        "log_policy": config.get("log_policy"),
+    }
 
 
 __all__.append("stage_params")
@@ -45,6 +49,7 @@ def fusion_params(config: Mapping[str, Any]) -> dict[str, Any]:
         "sensors": config["sensors"],
         "topic_map": config["topic_map"],
         "start_time_ns": config["start_time_ns"],
+        "log_policy": config.get("log_policy"),
     }
 
 
@@ -58,6 +63,7 @@ def vehicle_id_params(config: Mapping[str, Any]) -> dict[str, Any]:
         "vehicle": config["vehicle"],
         "motors": config["motors"],
         "topic_map": config["topic_map"],
+        "log_policy": config.get("log_policy"),
     }
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from carfuse.artifacts import provenance, read_json_artifact, write_json_artifact
 from carfuse.metrics import write_metrics
-from carfuse.stages.common import bag_truth, save_png_and_pdf, stage_logging
+from carfuse.stages.common import bag_truth, read_stage_log, save_png_and_pdf, stage_logging
 
 __all__ = [
     "IDENT_SIGNALS",
@@ -129,16 +129,20 @@ def run_vehicle_id(
         plot_resimulation,
         plot_torque_fit,
     )
-    from carfuse.logs import read_signals
     from carfuse.model.vehicle import VehicleParams
     from carfuse.plots.style import plot_style
     from carfuse.sim import resimulate
 
     with stage_logging(log, "vehicle_id") as logger:
-        tmap = params["topic_map"]
-        logs = [
-            (os.fspath(b), read_signals(b, tmap, names=list(IDENT_SIGNALS))) for b in ident_bags
-        ]
+        repairs: dict[str, int] = {}
+
+        def read(bag):
+            sig, rep = read_stage_log(bag, params, list(IDENT_SIGNALS), prefix="vehicle_id")
+            for k, v in rep.items():
+                repairs[k] = repairs.get(k, 0) + v  # summed over the stage's logs
+            return sig
+
+        logs = [(os.fspath(b), read(b)) for b in ident_bags]
         models = {
             m: read_json_artifact(p, kind="motor_model")["data"] for m, p in motor_models.items()
         }
@@ -170,7 +174,7 @@ def run_vehicle_id(
         sim_motors = motor_params_for_simulation(models, params["motors"])
         if holdout_bag:
             inputs.append(holdout_bag)
-            heldout = read_signals(holdout_bag, tmap, names=list(IDENT_SIGNALS))
+            heldout = read(holdout_bag)
             validation = validate_resimulation(
                 result, heldout, sim_motors, lambda h, p, m: resimulate(h, p, m)
             )
@@ -199,7 +203,7 @@ def run_vehicle_id(
             for key, fig in figs.items():
                 if key in out_figures:
                     save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
-        metrics = vehicle_id_metrics(result, validation, truth)
+        metrics = {**vehicle_id_metrics(result, validation, truth), **repairs}
         write_metrics(out_metrics, metrics, prov, stage="vehicle_id")
         # The identified parameters load back (what simulate/fusion will do).
         vehicle_params_from_result(result, base=base)
