@@ -2,7 +2,10 @@
 # Sensor Fusion" (Aminian & Khayatian, 2009) as a Snakemake workflow.
 #
 # This file only loads and validates the config, includes the stage rules and
-# defines the default target. The stages live in workflow/rules/<stage>.smk.
+# defines the default target. The stages live in workflow/rules/<stage>.smk; what
+# the workflow builds (stages, figures, tables) is declared once, in
+# carfuse.stages.registry (a light module: no numerics are imported at start-up),
+# and turned into targets by workflow/rules/targets.smk.
 
 
 configfile: "config/config.yaml"
@@ -12,6 +15,7 @@ report: "workflow/report/workflow.rst"
 
 
 include: "workflow/rules/common.smk"
+include: "workflow/rules/targets.smk"
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/import.smk"
 include: "workflow/rules/motor_id.smk"
@@ -26,4 +30,4 @@ include: "workflow/rules/metrics.smk"
 rule all:
     default_target: True
     input:
-        FINAL_OUTPUTS,
+        lambda wc: get_final_outputs(),

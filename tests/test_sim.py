@@ -30,27 +30,58 @@ def test_paper_scenario_has_417_samples_over_20_s(default_config):
     np.testing.assert_allclose(np.diff(t), 0.048, rtol=0, atol=1e-12)
 
 
+def _integrate_scenario(cfg, name, duration, **kw):
+    sc = cfg["scenarios"][name]
+    p = VehicleParams.from_dict(cfg["vehicle"])
+    drive, steer = _motors(cfg["motors"])
+    t = sample_times(duration, sc["sample_time_s"])
+    rng = np.random.default_rng(7)
+    vd = build_profile(sc["inputs"]["drive_voltage"], duration, rng)
+    vs = build_profile(sc["inputs"]["steer_voltage"], duration, rng)
+    bps = np.union1d(vd.breakpoints, vs.breakpoints)
+    return simulate_vehicle(p, drive, steer, vd, vs, t, breakpoints=bps, **kw)
+
+
+@pytest.mark.parametrize(("name", "duration"), [("paper", 20.0), ("ident", 15.0)])
+def test_compiled_integrator_error_is_far_below_sensor_noise(default_config, name, duration):
+    """The default (compiled Dormand–Prince, rtol 1e-9) against LSODA at rtol 1e-10.
+
+    LSODA at 1e-10 is the simulator's former integrator, itself within 1e-6 m of a
+    run at 1e-12 (below). The bounds are 1e-3 of the smallest noise that reaches
+    each quantity in one sample: accelerometer white 3e-3 m/s² (→ accel 3e-6), the
+    drive/steering current sensors 5e-3 / 2e-3 A (→ 2e-6 A), the tachometer error
+    (k = √0.12 ≈ 0.35 rad/s; 1e-4 rad/s is below 1e-3 of it); position 1e-6 m and
+    heading 1e-7 rad as in the LSODA self-check. ``ident`` has random steps and a
+    chirp: many restarts.
+    """
+    a = _integrate_scenario(default_config, name, duration)
+    b = _integrate_scenario(default_config, name, duration, method="lsoda")
+    bound = {"x": 1e-6, "y": 1e-6, "theta": 1e-7, "omega1": 1e-4}
+    bound |= {"drive_current": 2e-6, "steer_current": 2e-6}
+    for k, tol in bound.items():
+        assert np.abs(a.states[k] - b.states[k]).max() < tol, k
+    for k in ("accel_x", "accel_y"):
+        assert np.abs(a.derived[k] - b.derived[k]).max() < 3e-6, k
+    assert np.ptp(a.states["x"]) > 1.0  # the run really goes somewhere
+
+
 def test_solver_error_is_far_below_sensor_noise(default_config):
-    """rtol 1e-10 (the default) against rtol 1e-12: position differs by < 1e-6 m.
+    """LSODA at rtol 1e-10 (the reference above) against rtol 1e-12: < 1e-6 m.
 
     The smallest sensor noise that reaches position (accelerometer, 0.02 m/s² per
     sample) moves the dead-reckoned position by millimetres within a second, so 1 µm
     is 'well below' by three orders of magnitude.
     """
-    cfg = default_config
-    sc = _paper(cfg)
-    p = VehicleParams.from_dict(cfg["vehicle"])
-    drive, steer = _motors(cfg["motors"])
-    t = sample_times(20.0, 0.048)
-    vd = build_profile(sc["inputs"]["drive_voltage"], 20.0)
-    vs = build_profile(sc["inputs"]["steer_voltage"], 20.0)
-    bps = np.union1d(vd.breakpoints, vs.breakpoints)
-    a = simulate_vehicle(p, drive, steer, vd, vs, t, breakpoints=bps)
-    b = simulate_vehicle(p, drive, steer, vd, vs, t, breakpoints=bps, rtol=1e-12, atol=1e-14)
+    a = _integrate_scenario(default_config, "paper", 20.0, method="lsoda")
+    b = _integrate_scenario(default_config, "paper", 20.0, method="lsoda", rtol=1e-12, atol=1e-14)
     for k in ("x", "y"):
         assert np.abs(a.states[k] - b.states[k]).max() < 1e-6
     assert np.abs(a.states["theta"] - b.states["theta"]).max() < 1e-7
-    assert np.ptp(a.states["x"]) > 1.0  # the run really goes somewhere
+
+
+def test_unknown_integrator_is_refused(default_config):
+    with pytest.raises(ValueError, match="method must be one of"):
+        _integrate_scenario(default_config, "paper", 1.0, method="euler")
 
 
 def test_same_seed_same_data_other_seed_other_noise(default_config):

@@ -1,5 +1,5 @@
 # Shared set-up of every rule file: config validation (before any job runs) and
-# the lists the stage rule files extend.
+# the scenarios the simulate rules make.
 
 import os
 
@@ -20,10 +20,3 @@ if _unknown:
         f"config: key 'simulate.scenarios': {_unknown} are not defined under 'scenarios' "
         f"(defined: {sorted(config['scenarios'])})"
     )
-
-# Each stage's rule file appends its stage metrics file here; the rule `metrics`
-# (included last) merges them into results/metrics.json.
-STAGE_METRICS = []
-
-# Each stage's rule file appends its final outputs (figures, tables, ...) here.
-FINAL_OUTPUTS = ["results/metrics.json"]

@@ -130,11 +130,3 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             "../envs/carfuse.yaml"
         shell:
             "(cp {input.table} {output.table} && cp {input.envelopes} {output.envelopes}) > {log} 2>&1"
-
-
-if FUSION_ON:
-    STAGE_METRICS.append("results/fusion/metrics.json")
-    FINAL_OUTPUTS.extend(
-        ["results/fusion/estimates.parquet", "results/fusion/estimates.mcap"]
-        + (["results/fusion/mc_envelopes.parquet"] if int(MC["n_runs"]) > 0 else [])
-    )

@@ -40,8 +40,3 @@ rule import_metrics:
         "../envs/carfuse.yaml"
     script:
         "../scripts/merge_metrics.py"
-
-
-if IMPORTS:
-    STAGE_METRICS.append("results/import/metrics.json")
-    FINAL_OUTPUTS.extend(expand("results/import/{name}.mcap", name=IMPORTS))

@@ -1,10 +1,11 @@
-# Stage metrics: merge every stage's metrics.json into results/metrics.json.
-# Included last, so STAGE_METRICS holds every stage.
+# Stage metrics: merge every stage's metrics.json into results/metrics.json. The
+# stages are carfuse.stages.registry.STAGES; those a rule of this workflow produces
+# are merged (asked when the DAG is built, so the include order does not matter).
 
 
 rule metrics:
     input:
-        STAGE_METRICS,
+        get_stage_metrics,
     output:
         "results/metrics.json",
     log:

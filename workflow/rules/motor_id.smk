@@ -57,8 +57,3 @@ rule motor_id_metrics:
         "../envs/carfuse.yaml"
     script:
         "../scripts/merge_metrics.py"
-
-
-if MOTORS:
-    STAGE_METRICS.append("results/motor_id/metrics.json")
-    FINAL_OUTPUTS.extend(expand("results/motor_id/{motor}.json", motor=MOTORS))

@@ -48,6 +48,3 @@ elif config["noise"].get("fallback"):
 
 
 NOISE_ON = bool(config["logs"]["stationary"] or config["noise"].get("fallback"))
-if NOISE_ON:
-    STAGE_METRICS.append("results/noise/metrics.json")
-    FINAL_OUTPUTS.extend(expand("results/noise/{sensor}.json", sensor=NOISE_CHANNELS))

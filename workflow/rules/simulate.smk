@@ -38,8 +38,3 @@ rule simulate_metrics:
         "../envs/carfuse.yaml"
     script:
         "../scripts/merge_metrics.py"
-
-
-if SCENARIOS:
-    STAGE_METRICS.append("results/simulate/metrics.json")
-    FINAL_OUTPUTS.extend(expand("results/simulate/{scenario}.mcap", scenario=SCENARIOS))

@@ -46,6 +46,3 @@ if VEHICLE_ID_ON:
             cfg=lambda wc: P.vehicle_id_params(config),
         script:
             "../scripts/vehicle_id.py"
-
-    STAGE_METRICS.append("results/vehicle_id/metrics.json")
-    FINAL_OUTPUTS.append("results/vehicle_id/params.json")

@@ -1,11 +1,12 @@
-"""Thin adapter: rules fig*/extra figures → carfuse.stages.figures.run_figure."""
+"""Thin adapter: rules figures_<job> → carfuse.stages.figures.run_figures.
 
-from carfuse.stages.figures import run_figure
+Output names are ``<figure id>_<format>``; the files of one figure share its id.
+"""
 
-run_figure(
-    snakemake.params.figure,
-    dict(snakemake.input.items()),
-    list(snakemake.output),
-    params={k: v for k, v in snakemake.params.items() if k != "figure"},
-    log=snakemake.log[0],
-)
+from carfuse.stages.figures import run_figures
+
+outputs = {}
+for name, path in snakemake.output.items():
+    outputs.setdefault(name.rsplit("_", 1)[0], []).append(path)
+params = {"topic_map": snakemake.params.topic_map} if snakemake.params.topic_map else {}
+run_figures(outputs, dict(snakemake.input.items()), params, log=snakemake.log[0])

@@ -136,8 +136,14 @@ def image_is_blank(arr: np.ndarray, min_fraction: float = 0.005) -> bool:
         a = a[:, :, None]
     a = a[:, :, :3].astype(np.int16)
     flat = a.reshape(-1, a.shape[2])
-    vals, counts = np.unique(flat, axis=0, return_counts=True)
-    bg = vals[np.argmax(counts)]
+    # The most common colour, from the channels packed into one integer: a 1-D
+    # unique is ~100x faster than np.unique(axis=0) (which sorts row views) and
+    # orders colours the same way, so ties resolve to the same colour.
+    code = np.zeros(flat.shape[0], dtype=np.int64)
+    for c in range(flat.shape[1]):
+        code = (code << 16) | flat[:, c].astype(np.int64)
+    vals, first, counts = np.unique(code, return_index=True, return_counts=True)
+    bg = flat[first[np.argmax(counts)]]
     ink = np.any(np.abs(flat - bg) > 24, axis=1)
     return bool(ink.mean() < min_fraction)
 

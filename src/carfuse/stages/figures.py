@@ -1,7 +1,8 @@
 """Stage ``figures``: draw one figure from the artifacts and save it byte-reproducibly.
 
-The registry :data:`FIGURES` maps a figure id (the output file's stem, e.g.
-``fig05_steer_current``) to what it draws from and how. The paper's figures keep
+:data:`FIGURES` maps a figure id (the output file's stem, e.g.
+``fig05_steer_current``) to what it draws from (declared in
+:data:`carfuse.stages.registry.FIGURES`, with its report entry) and how. The paper's figures keep
 their number (``figNN_``, figures 5–16); figures beyond the paper have none.
 Figures are drawn from artifacts only (docs/contracts.md, "Stage artifacts"), never
 by re-running a stage.
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +22,21 @@ from carfuse.artifacts import provenance, read_json_artifact
 from carfuse.plots import diagnostics, estimates, signals
 from carfuse.plots.style import PlotInputError, plot_style, save_figure
 from carfuse.stages.common import stage_logging
+from carfuse.stages.registry import FIGURES as REGISTRY
 
-__all__ = ["FigureSpec", "FIGURES", "load_figure_input", "draw_figure", "run_figure"]
+__all__ = [
+    "FigureSpec",
+    "FIGURES",
+    "load_figure_input",
+    "draw_figure",
+    "run_figure",
+    "run_figures",
+]
 
 
 @dataclass(frozen=True)
 class FigureSpec:
-    """A figure of the registry.
+    """A figure: its :class:`~carfuse.stages.registry.FigureInfo` and how to draw it.
 
     Attributes
     ----------
@@ -36,15 +45,18 @@ class FigureSpec:
     title : str
         What it shows (PNG/PDF ``Title``).
     source : {"bag", "estimates", "observability", "mc_envelopes", "nees"}
-        The input it draws from (also the name of the rule's input).
+        The input it draws from (also the name of its job's input).
     draw : callable
         ``draw(data, params, source_name) -> Figure``.
+    params : mapping
+        The registry's drawing parameters (defaults under the caller's).
     """
 
     number: int | None
     title: str
     source: str
     draw: Callable[[Any, Mapping[str, Any], str], Any]
+    params: Mapping[str, Any] = field(default_factory=dict)
 
 
 def _est(params: Mapping[str, Any], key: str, default: Sequence[str]) -> tuple[str, ...]:
@@ -52,138 +64,54 @@ def _est(params: Mapping[str, Any], key: str, default: Sequence[str]) -> tuple[s
 
 
 _K = estimates.PAPER_KALMAN
+_POS = ("truth", *estimates.POSITION_SENSORS, _K)
+_POS_ERR = (*estimates.POSITION_SENSORS, _K)
 
-#: Every figure the workflow draws, by id (= output file stem).
+#: How each figure of :data:`carfuse.stages.registry.FIGURES` is drawn, by id.
+_DRAW: Mapping[str, Callable[[Any, Mapping[str, Any], str], Any]] = {
+    "fig05_steer_current": lambda d, p, s: signals.plot_motor_current(d, "steer", source=s),
+    "fig06_drive_current": lambda d, p, s: signals.plot_motor_current(d, "drive", source=s),
+    "fig07_tachometer": lambda d, p, s: signals.plot_tachometer(d, source=s),
+    "fig08_accel_x": lambda d, p, s: signals.plot_accelerometer(d, "x", source=s),
+    "fig09_accel_y": lambda d, p, s: signals.plot_accelerometer(d, "y", source=s),
+    "fig10_compass": lambda d, p, s: signals.plot_compass(d, source=s),
+    "fig11_position_x": lambda d, p, s: estimates.plot_position(
+        d, "x", _est(p, "position", _POS), source=s
+    ),
+    "fig12_position_error_x": lambda d, p, s: estimates.plot_position_error(
+        d, "x", _est(p, "position_error", _POS_ERR), sigma=float(p["sigma"]), source=s
+    ),
+    "fig13_position_y": lambda d, p, s: estimates.plot_position(
+        d, "y", _est(p, "position", _POS), source=s
+    ),
+    "fig14_position_error_y": lambda d, p, s: estimates.plot_position_error(
+        d, "y", _est(p, "position_error", _POS_ERR), sigma=float(p["sigma"]), source=s
+    ),
+    "fig15_heading": lambda d, p, s: estimates.plot_heading(
+        d, _est(p, "heading", ("truth", *estimates.HEADING_SENSORS, _K)), source=s
+    ),
+    "fig16_heading_error": lambda d, p, s: estimates.plot_heading_error(
+        d,
+        _est(p, "heading_error", (*estimates.HEADING_SENSORS, _K)),
+        sigma=float(p["sigma"]),
+        source=s,
+    ),
+    "estimator_errors": lambda d, p, s: estimates.plot_estimator_errors(d, source=s),
+    "trajectory": lambda d, p, s: estimates.plot_trajectory(
+        d, _est(p, "trajectory", _POS), source=s
+    ),
+    "observability": lambda d, p, s: diagnostics.plot_observability(d, source=s),
+    "mc_envelopes": lambda d, p, s: diagnostics.plot_mc_envelopes(d, source=s),
+    "nees_nis": lambda d, p, s: diagnostics.plot_nees(
+        d, level=float(p["level"]), nis_dof=int(p["nis_dof"]), source=s
+    ),
+}
+if set(_DRAW) != set(REGISTRY):  # pragma: no cover - a registry edit without its drawing
+    raise ImportError(f"figures without a drawing: {sorted(set(REGISTRY) ^ set(_DRAW))}")
+
+#: Every figure the workflow draws, by id (= output file stem), in registry order.
 FIGURES: Mapping[str, FigureSpec] = {
-    "fig05_steer_current": FigureSpec(
-        5,
-        "steering-motor current",
-        "bag",
-        lambda d, p, s: signals.plot_motor_current(d, "steer", source=s),
-    ),
-    "fig06_drive_current": FigureSpec(
-        6,
-        "drive-motor current",
-        "bag",
-        lambda d, p, s: signals.plot_motor_current(d, "drive", source=s),
-    ),
-    "fig07_tachometer": FigureSpec(
-        7,
-        "simulated tachometer output",
-        "bag",
-        lambda d, p, s: signals.plot_tachometer(d, source=s),
-    ),
-    "fig08_accel_x": FigureSpec(
-        8,
-        "simulated accelerometer output, X",
-        "bag",
-        lambda d, p, s: signals.plot_accelerometer(d, "x", source=s),
-    ),
-    "fig09_accel_y": FigureSpec(
-        9,
-        "simulated accelerometer output, Y",
-        "bag",
-        lambda d, p, s: signals.plot_accelerometer(d, "y", source=s),
-    ),
-    "fig10_compass": FigureSpec(
-        10,
-        "simulated compass output",
-        "bag",
-        lambda d, p, s: signals.plot_compass(d, source=s),
-    ),
-    "fig11_position_x": FigureSpec(
-        11,
-        "position X: truth, sensors alone, Kalman estimate",
-        "estimates",
-        lambda d, p, s: estimates.plot_position(
-            d, "x", _est(p, "position", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
-        ),
-    ),
-    "fig12_position_error_x": FigureSpec(
-        12,
-        "position error X: sensors alone vs Kalman",
-        "estimates",
-        lambda d, p, s: estimates.plot_position_error(
-            d,
-            "x",
-            _est(p, "position_error", (*estimates.POSITION_SENSORS, _K)),
-            sigma=float(p.get("sigma", 2.0)),
-            source=s,
-        ),
-    ),
-    "fig13_position_y": FigureSpec(
-        13,
-        "position Y: truth, sensors alone, Kalman estimate",
-        "estimates",
-        lambda d, p, s: estimates.plot_position(
-            d, "y", _est(p, "position", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
-        ),
-    ),
-    "fig14_position_error_y": FigureSpec(
-        14,
-        "position error Y: sensors alone vs Kalman",
-        "estimates",
-        lambda d, p, s: estimates.plot_position_error(
-            d,
-            "y",
-            _est(p, "position_error", (*estimates.POSITION_SENSORS, _K)),
-            sigma=float(p.get("sigma", 2.0)),
-            source=s,
-        ),
-    ),
-    "fig15_heading": FigureSpec(
-        15,
-        "heading: compass, tachometer, Kalman",
-        "estimates",
-        lambda d, p, s: estimates.plot_heading(
-            d, _est(p, "heading", ("truth", *estimates.HEADING_SENSORS, _K)), source=s
-        ),
-    ),
-    "fig16_heading_error": FigureSpec(
-        16,
-        "heading error: compass, tachometer, Kalman",
-        "estimates",
-        lambda d, p, s: estimates.plot_heading_error(
-            d,
-            _est(p, "heading_error", (*estimates.HEADING_SENSORS, _K)),
-            sigma=float(p.get("sigma", 2.0)),
-            source=s,
-        ),
-    ),
-    "estimator_errors": FigureSpec(
-        None,
-        "errors of every estimator, single run",
-        "estimates",
-        lambda d, p, s: estimates.plot_estimator_errors(d, source=s),
-    ),
-    "trajectory": FigureSpec(
-        None,
-        "path of the reference point",
-        "estimates",
-        lambda d, p, s: estimates.plot_trajectory(
-            d, _est(p, "trajectory", ("truth", *estimates.POSITION_SENSORS, _K)), source=s
-        ),
-    ),
-    "observability": FigureSpec(
-        None,
-        "observability rank and singular values along the run",
-        "observability",
-        lambda d, p, s: diagnostics.plot_observability(d, source=s),
-    ),
-    "mc_envelopes": FigureSpec(
-        None,
-        "Monte-Carlo error envelopes",
-        "mc_envelopes",
-        lambda d, p, s: diagnostics.plot_mc_envelopes(d, source=s),
-    ),
-    "nees_nis": FigureSpec(
-        None,
-        "NEES and NIS with chi-square bands",
-        "nees",
-        lambda d, p, s: diagnostics.plot_nees(
-            d, level=float(p.get("level", 0.95)), nis_dof=int(p.get("nis_dof", 3)), source=s
-        ),
-    ),
+    k: FigureSpec(i.number, i.title, i.source, _DRAW[k], i.params) for k, i in REGISTRY.items()
 }
 
 
@@ -229,7 +157,7 @@ def draw_figure(figure: str, data: Any, params: Mapping[str, Any] | None = None,
     Numbered figures get the paper's number in front of their first title.
     """
     spec = _spec(figure)
-    fig = spec.draw(data, params or {}, source or spec.source)
+    fig = spec.draw(data, {**spec.params, **(params or {})}, source or spec.source)
     if spec.number is not None and fig.axes:
         ax = fig.axes[0]
         ax.set_title(f"Fig. {spec.number}: {ax.get_title()}")
@@ -240,6 +168,25 @@ def _spec(figure: str) -> FigureSpec:
     if figure not in FIGURES:
         raise PlotInputError(f"unknown figure {figure!r}; known: {sorted(FIGURES)}")
     return FIGURES[figure]
+
+
+def _check_outputs(figure: str, outputs: Sequence[str | os.PathLike]) -> None:
+    for o in outputs:
+        if Path(o).stem != figure:
+            raise PlotInputError(f"{o}: output file stem must be the figure id {figure!r}")
+
+
+def _draw_and_save(
+    figure: str, data: Any, path: str | os.PathLike, params: Mapping[str, Any], outputs
+) -> list[Path]:
+    """Draw one figure from loaded ``data`` and write its files (PNG/PDF metadata included)."""
+    spec = _spec(figure)
+    params = {**spec.params, **params}
+    prov = provenance("figures", [path], {"figure": figure, **params})
+    title = (f"Fig. {spec.number}: " if spec.number else "") + spec.title
+    with plot_style():
+        fig = draw_figure(figure, data, params, source=os.fspath(path))
+        return save_figure(fig, outputs, prov, title=title)
 
 
 def run_figure(
@@ -261,29 +208,69 @@ def run_figure(
         ``.png`` / ``.pdf`` / ``.svg`` files; each file's stem must be ``figure``.
     params : mapping, optional
         ``topic_map`` (bag figures), ``estimators`` (per-figure estimator lists),
-        ``sigma``, ``level``, ``nis_dof``; all go into the provenance.
+        ``sigma``, ``level``, ``nis_dof`` (over the registry's); all go into the
+        provenance.
     log : path-like, optional
 
     Returns
     -------
     list of Path
     """
+    return run_figures({figure: outputs}, inputs, params, log)[figure]
+
+
+def run_figures(
+    outputs: Mapping[str, Sequence[str | os.PathLike]],
+    inputs: Mapping[str, str | os.PathLike],
+    params: Mapping[str, Any] | None = None,
+    log: str | os.PathLike | None = None,
+) -> dict[str, list[Path]]:
+    """Draw several figures in one process, reading each input artifact once.
+
+    Parameters
+    ----------
+    outputs : mapping
+        Figure id (key of :data:`FIGURES`) → its files (stem = the id).
+    inputs : mapping
+        Source name → artifact; must hold the source of every figure.
+    params : mapping, optional
+        As :func:`run_figure`; ``topic_map`` goes to the bag figures only.
+    log : path-like, optional
+
+    Returns
+    -------
+    dict
+        Figure id → written files.
+
+    Examples
+    --------
+    >>> try:
+    ...     run_figures({"fig99": []}, {})
+    ... except PlotInputError as exc:
+    ...     print(str(exc).split(";")[0])
+    unknown figure 'fig99'
+    """
     params = dict(params or {})
+    shared = {k: v for k, v in params.items() if k != "topic_map"}
+    written: dict[str, list[Path]] = {}
     with stage_logging(log, "figures") as logger:
-        spec = _spec(figure)
-        if spec.source not in inputs:
-            raise PlotInputError(
-                f"figure {figure!r} draws from input {spec.source!r}; got inputs {sorted(inputs)}"
+        for figure, outs in outputs.items():
+            spec = _spec(figure)
+            if spec.source not in inputs:
+                raise PlotInputError(
+                    f"figure {figure!r} draws from input {spec.source!r}; "
+                    f"got inputs {sorted(inputs)}"
+                )
+            _check_outputs(figure, outs)
+        loaded: dict[str, Any] = {}
+        for figure, outs in outputs.items():
+            spec = FIGURES[figure]
+            path = inputs[spec.source]
+            if spec.source not in loaded:
+                loaded[spec.source] = load_figure_input(spec.source, path, params)
+            fparams = params if spec.source == "bag" else shared
+            written[figure] = _draw_and_save(figure, loaded[spec.source], path, fparams, outs)
+            logger.info(
+                "figure %s from %s -> %s", figure, path, ", ".join(map(str, written[figure]))
             )
-        for o in outputs:
-            if Path(o).stem != figure:
-                raise PlotInputError(f"{o}: output file stem must be the figure id {figure!r}")
-        path = inputs[spec.source]
-        data = load_figure_input(spec.source, path, params)
-        prov = provenance("figures", [path], {"figure": figure, **params})
-        title = (f"Fig. {spec.number}: " if spec.number else "") + spec.title
-        with plot_style():
-            fig = draw_figure(figure, data, params, source=os.fspath(path))
-            written = save_figure(fig, outputs, prov, title=title)
-        logger.info("figure %s from %s -> %s", figure, path, ", ".join(map(str, written)))
-        return written
+    return written

@@ -33,8 +33,9 @@ def stage_params(config: Mapping[str, Any], stage: str) -> dict[str, Any]:
 __all__.append("stage_params")
 
 
-#: The sensors whose noise-stage artifacts the fusion stage reads.
-NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
+# The sensors whose noise-stage artifacts the fusion stage reads (declared once, in
+# the workflow's registry).
+from carfuse.stages.registry import NOISE_SENSORS  # noqa: E402
 
 
 def fusion_params(config: Mapping[str, Any]) -> dict[str, Any]:
