@@ -25,6 +25,14 @@ power spectral density of the driving noise [unit²/s for first-order kinds]):
 ``rate_ramp``
     :math:`\ddot d = w`: an integrated random walk (two states ``[d, \dot d]``); q in
     unit²/s³.
+``ramp``
+    :math:`\ddot d = 0`: IEEE 952's rate ramp, a drift :math:`d = d_0 + R t` whose slope
+    R is a random constant of spread ``slope_std_per_s`` [unit/s] (two states
+    ``[d, \dot d]``, no driving noise); Allan variance :math:`R^2 τ^2 / 2`.
+
+Bias instability (flicker noise, Allan deviation flat at :math:`0.664 B`) has no
+finite-state form; :func:`bias_instability` approximates it by 1–3 Gauss–Markov
+components, the usual state-space approximation.
 
 This module is where the AR(1) ↔ Gauss–Markov conversion (32) ↔ (33) and the stationary
 variance :math:`k^2/(1-a^2) = q/(2β)` live, once: the simulator draws from a
@@ -68,12 +76,14 @@ __all__ = [
     "SensorError",
     "SensorErrorConfigError",
     "ar1_to_gm",
+    "bias_instability",
+    "flicker_avar_factor",
     "gm_to_ar1",
     "stationary_var_gm",
 ]
 
 #: Component kinds and their number of filter states.
-KINDS = {"gauss_markov": 1, "random_walk": 1, "rate_ramp": 2}
+KINDS = {"gauss_markov": 1, "random_walk": 1, "rate_ramp": 2, "ramp": 2}
 
 #: Names accepted for a kind, in config files and artifacts (the one alias table).
 KIND_ALIASES = {
@@ -85,6 +95,8 @@ KIND_ALIASES = {
     "rw": "random_walk",
     "random_walk_plus_white": "random_walk",
     "rate_ramp": "rate_ramp",
+    "ramp": "ramp",
+    "drift": "ramp",
     "white": "white",
     "none": "none",
 }
@@ -166,6 +178,8 @@ class Component:
     init_std : float or None
         Standard deviation of the error at the first sample [unit]; ``None``: the
         stationary one for ``gauss_markov``, 0 otherwise.
+    slope_std_per_s : float
+        ``ramp`` only: spread (RMS) of the drift rate R [unit/s]; 0 for the other kinds.
     """
 
     kind: str
@@ -173,6 +187,7 @@ class Component:
     q_continuous: float = 0.0
     init_mean: float = 0.0
     init_std: float | None = None
+    slope_std_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         where = f"component {self.kind!r}"
@@ -186,6 +201,11 @@ class Component:
             raise SensorErrorConfigError(f"{where}.init_mean: expected a finite number")
         if self.init_std is not None:
             _finite(self.init_std, f"{where}.init_std")
+        slope = _finite(self.slope_std_per_s, f"{where}.slope_std_per_s")
+        if slope > 0.0 and self.kind != "ramp":
+            raise SensorErrorConfigError(f"{where}.slope_std_per_s: only a ramp has a slope")
+        if self.kind == "ramp" and self.q_continuous != 0.0:
+            raise SensorErrorConfigError(f"{where}.q_continuous: a ramp has no driving noise")
         if (self.kind == "gauss_markov") != (beta > 0.0):
             raise SensorErrorConfigError(
                 f"{where}.beta_per_s: must be > 0 for gauss_markov and 0 for {self.kind}, "
@@ -194,7 +214,7 @@ class Component:
 
     @property
     def n_states(self) -> int:
-        """Number of filter states (1, or 2 for ``rate_ramp``)."""
+        """Number of filter states (1, or 2 for ``rate_ramp`` and ``ramp``)."""
         return KINDS[self.kind]
 
     @property
@@ -204,7 +224,7 @@ class Component:
 
     def continuous(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``F`` (n, n) [1/s], ``Qc`` (n, n) driving PSD matrix, ``h`` (n,) output row."""
-        if self.kind == "rate_ramp":
+        if self.kind in ("rate_ramp", "ramp"):
             F = np.array([[0.0, 1.0], [0.0, 0.0]])
             Qc = np.array([[0.0, 0.0], [0.0, self.q_continuous]])
             return F, Qc, np.array([1.0, 0.0])
@@ -213,7 +233,7 @@ class Component:
     def discrete(self, T: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact discretisation over ``T`` [s]: transition Φ and process covariance Qd."""
         q, beta = self.q_continuous, self.beta_per_s
-        if self.kind == "rate_ramp":
+        if self.kind in ("rate_ramp", "ramp"):
             Phi = np.array([[1.0, T], [0.0, 1.0]])
             Qd = q * np.array([[T**3 / 3.0, T**2 / 2.0], [T**2 / 2.0, T]])
             return Phi, Qd
@@ -231,6 +251,8 @@ class Component:
             std = 0.0
         P = np.zeros((n, n))
         P[0, 0] = std * std
+        if self.kind == "ramp":
+            P[1, 1] = self.slope_std_per_s**2
         return P
 
     def allan_var(self, tau: np.ndarray, T: float) -> np.ndarray:
@@ -245,13 +267,20 @@ class Component:
         (:math:`σ^2(1-a)` at m = 1; the IEEE 952 continuous form
         :math:`\frac{qT_c^2}{τ}[1 - \frac{T_c}{2τ}(3 - 4e^{-τ/T_c} + e^{-2τ/T_c})]` for
         τ ≫ T); random walk :math:`k^2 (2m^2 + 1)/(6m)` (→ :math:`qτ/3`); rate ramp
-        (integrated random walk), the continuous :math:`qτ^3/20`.
+        (integrated random walk), the continuous :math:`qτ^3/20`; ramp :math:`R^2τ^2/2`.
+        Where :math:`1 - a < 10^{-5}` the discrete form loses its digits to cancellation
+        and the continuous form (series for small :math:`τ/T_c`) is used: they differ by
+        :math:`O(βT)`.
         """
         tau = np.asarray(tau, float)
         m = tau / T
         a, k2 = gm_to_ar1(self.beta_per_s, self.q_continuous, T)
         if self.kind == "rate_ramp":
             return self.q_continuous * tau**3 / 20.0
+        if self.kind == "ramp":
+            return self.slope_std_per_s**2 * tau**2 / 2.0
+        if self.kind == "gauss_markov" and -math.expm1(-self.beta_per_s * T) < 1e-5:
+            return _gm_allan_continuous(self.stationary_var, self.beta_per_s * tau)
         if self.kind == "random_walk":
             return k2 * (2.0 * m * m + 1.0) / (6.0 * m)
         var, am, om = k2 / (1.0 - a * a), a**m, 1.0 - a
@@ -402,6 +431,10 @@ class SensorError:
             std0 = math.sqrt(c.initial_cov()[0, 0])
             if c.n_states == 1:
                 out += _ar1_series(float(Phi[0, 0]), float(Qd[0, 0]), c.init_mean, std0, g, n)
+            elif c.kind == "ramp":
+                e = g.standard_normal(2)
+                slope = c.slope_std_per_s * e[1]
+                out += c.init_mean + std0 * e[0] + slope * T * np.arange(n)
             else:
                 out += _ramp_series(Phi, Qd, c.init_mean, std0, n, g)
         r = self.white_var_at(T)
@@ -420,6 +453,7 @@ class SensorError:
                     "q_continuous": c.q_continuous,
                     "init_mean": c.init_mean,
                     "init_std": c.init_std,
+                    **({"slope_std_per_s": c.slope_std_per_s} if c.kind == "ramp" else {}),
                 }
                 for c in self.components
             ],
@@ -467,6 +501,7 @@ class SensorError:
                     float(c.get("q_continuous", 0.0)),
                     float(c.get("init_mean", 0.0)),
                     None if c.get("init_std") is None else float(c["init_std"]),
+                    float(c.get("slope_std_per_s", 0.0)),
                 )
             )
         return cls(
@@ -511,6 +546,89 @@ class SensorError:
         if kind == "gauss_markov" and beta == 0.0:
             kind = "random_walk"  # a = 1: the unit root makes it a random walk
         return cls((Component(kind, beta, q, **init),), **extra)
+
+
+def flicker_avar_factor() -> float:
+    r""":math:`2\ln 2/π`: Allan variance of flicker noise of coefficient B is this times B²."""
+    return 2.0 * math.log(2.0) / math.pi
+
+
+def _gm_allan_continuous(var: float, u: np.ndarray) -> np.ndarray:
+    r"""IEEE 952 Allan variance of a Gauss–Markov process, :math:`u = τ/T_c` (stable).
+
+    :math:`σ^2 f(u)/u^2`, :math:`f(u) = 2u - 3 + 4e^{-u} - e^{-2u}`; below u = 0.1 the
+    series :math:`f = \sum_{k\ge 3} (-1)^k (4 - 2^k) u^k / k!` (the closed form cancels).
+    """
+    u = np.asarray(u, float)
+    small = u < 0.1
+    us = np.where(small, u, 0.0)
+    series = np.zeros_like(u)
+    for k in range(3, 14):
+        series += (-1) ** k * (4.0 - 2.0**k) / math.factorial(k) * us**k
+    ul = np.where(small, 1.0, u)
+    closed = 2.0 * ul - 3.0 + 4.0 * np.exp(-ul) - np.exp(-2.0 * ul)
+    f = np.where(small, series, closed)
+    return var * f / (np.where(small, np.maximum(us, 1e-300), ul) ** 2)
+
+
+def bias_instability(
+    B: float, tau_min_s: float, tau_max_s: float, n_gm: int = 3
+) -> tuple[Component, ...]:
+    r"""Gauss–Markov components whose summed Allan deviation is ≈ ``0.664 B`` on a τ range.
+
+    Flicker noise (IEEE 952 bias instability B, Allan deviation
+    :math:`B\sqrt{2\ln 2/π}`) has no finite state space; ``n_gm`` first-order
+    Gauss–Markov processes with correlation times spread log-evenly over
+    [``tau_min_s``, ``tau_max_s``] approximate it there, each of stationary variance
+    chosen so that the sum's Allan variance matches the flicker level at the component's
+    own peak (solved as a small non-negative least-squares problem on a τ grid).
+
+    Parameters
+    ----------
+    B : float
+        Bias-instability coefficient [unit].
+    tau_min_s, tau_max_s : float
+        Averaging times between which the Allan deviation should be flat [s].
+    n_gm : int
+        Number of components, 1–6 (about one per decade of the range holds the flat
+        level within a few per cent; 1–3 is the usual approximation).
+
+    Returns
+    -------
+    tuple of Component
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> comps = bias_instability(0.01, 10.0, 1000.0, 3)
+    >>> err = SensorError(comps)
+    >>> tau = np.logspace(1, 3, 9)
+    >>> adev = np.sqrt(err.allan_var(tau, 0.01))
+    >>> bool(np.all(np.abs(adev / (0.664 * 0.01) - 1) < 0.15))
+    True
+    """
+    from scipy.optimize import nnls
+
+    B = _finite(B, "B")
+    if not (isinstance(n_gm, int) and 1 <= n_gm <= 6):
+        raise SensorErrorConfigError(f"n_gm: expected an integer in 1..6, got {n_gm!r}")
+    if not 0.0 < tau_min_s < tau_max_s:
+        raise SensorErrorConfigError(
+            f"bias_instability: need 0 < tau_min_s < tau_max_s, got {tau_min_s!r}, {tau_max_s!r}"
+        )
+    # A GM's Allan deviation peaks at τ ≈ 1.89 T_c: place the peaks across the range.
+    peaks = np.geomspace(tau_min_s, tau_max_s, n_gm) if n_gm > 1 else np.array([
+        math.sqrt(tau_min_s * tau_max_s)
+    ])
+    tcs = peaks / 1.89
+    grid = np.geomspace(tau_min_s, tau_max_s, 25)
+    A = np.column_stack([_gm_allan_continuous(1.0, grid / tc) for tc in tcs])
+    target = flicker_avar_factor() * B * B
+    var, _ = nnls(A / target, np.ones(grid.size))
+    return tuple(
+        Component("gauss_markov", 1.0 / tc, 2.0 * v / tc) for tc, v in zip(tcs, var, strict=True)
+        if v > 0.0
+    )
 
 
 def _ar1_series(

@@ -8,8 +8,12 @@ time-and-frequency literature: with the phase ``x(j) = T * sum_{i<j} (y(i) - mea
     sigma^2(tau) = sum_j (x(j+2m) - 2 x(j+m) + x(j))^2 / (2 tau^2 (N + 1 - 2m))
 
 (NIST SP 1065 eq. (11)), i.e. half the mean square difference of adjacent ``m``-sample
-averages, in ``u^2``. This is the convention of :func:`allantools.oadev` with
-``data_type="freq"``, against which it is tested.
+averages, in ``u^2``. :func:`allan_deviation` computes it with :func:`allantools.oadev`
+(``data_type="freq"``; 0.5 s of CPU and ~25 B per sample for 8.6 M samples and 60 τ,
+measured) and its equivalent degrees of freedom with Greenhall's algorithm
+(:func:`allantools.edf_greenhall`, exact for power-law noise, where NIST Table 5's
+simple forms of :func:`edf_overlapping` are approximations). :func:`overlapping_avar`
+is the plain-numpy form, kept as the reference it is tested against.
 
 The analytic Allan variances below are exact for the *discrete* models of
 :mod:`carfuse.noise.models` (expectation of the estimator above).
@@ -36,6 +40,7 @@ __all__ = [
     "avar_random_walk",
     "avar_white",
     "default_m",
+    "edf_greenhall",
     "edf_overlapping",
     "ieee952_terms",
     "noise_type_from_slope",
@@ -183,6 +188,32 @@ def edf_overlapping(n_phase: int, m, alpha) -> np.ndarray:
     return out
 
 
+def edf_greenhall(n_phase: int, m, alpha) -> np.ndarray:
+    """Greenhall's equivalent degrees of freedom of the overlapping Allan variance.
+
+    :func:`allantools.edf_greenhall` (``d = 2``, overlapping), per averaging factor.
+
+    Parameters
+    ----------
+    n_phase : int
+        Number of phase samples (``N + 1`` for ``N`` rate samples).
+    m : array_like of int
+        Averaging factors.
+    alpha : int or array_like of int
+        Noise type ``S_y ~ f^alpha`` per ``m``, in ``{2, 1, 0, -1, -2}``.
+    """
+    import allantools
+
+    m = np.atleast_1d(np.asarray(m)).astype(int)
+    al = np.broadcast_to(np.asarray(alpha, dtype=int), m.shape)
+    return np.array(
+        [
+            float(allantools.edf_greenhall(int(a), 2, int(mj), int(n_phase), overlapping=True))
+            for mj, a in zip(m, al, strict=True)
+        ]
+    )
+
+
 def _local_slope(tau: np.ndarray, dev: np.ndarray, half: int = 1) -> np.ndarray:
     """d log(dev) / d log(tau) by a least-squares line over ``2 half + 1`` points."""
     lt, ld = np.log(tau), np.log(dev)
@@ -216,8 +247,9 @@ def allan_deviation(
     alpha=None,
     per_decade: int = 10,
     max_fraction: float = 0.25,
+    edf_method: str = "greenhall",
 ) -> AllanDeviation:
-    """Overlapping Allan deviation with chi-square confidence intervals.
+    """Overlapping Allan deviation (:func:`allantools.oadev`) with chi-square intervals.
 
     Parameters
     ----------
@@ -235,22 +267,50 @@ def allan_deviation(
         fitted model's prediction for steadier intervals.
     per_decade, max_fraction
         Passed to :func:`default_m`.
+    edf_method : {"greenhall", "simple"}
+        Greenhall's degrees of freedom (:func:`edf_greenhall`) or NIST Table 5
+        (:func:`edf_overlapping`).
 
     Returns
     -------
     AllanDeviation
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> y = np.random.default_rng(0).standard_normal(10_000)
+    >>> ad = allan_deviation(y, 0.01, [1, 10])
+    >>> np.round(ad.adev * np.sqrt(ad.m), 1)            # white: sigma / sqrt(m)
+    array([1., 1.])
     """
+    import allantools
+
     y = np.asarray(y, dtype=float)
     if m is None:
         m = default_m(y.size, per_decade, max_fraction)
     m = np.atleast_1d(np.asarray(m)).astype(int)
-    avar, nt = overlapping_avar(y, T, m)
-    adev = np.sqrt(avar)
+    if y.ndim != 1 or y.size < 3 or np.any(m < 1) or np.any(2 * m > y.size):
+        raise NoiseError(
+            f"allan_deviation: need a 1-D series of >= 3 samples and averaging factors in "
+            f"[1, {y.size // 2}], got shape {y.shape} and m = {m.min()}..{m.max()}"
+        )
+    # Mean removed first: allantools' phase is a cumulative sum, exact only when small.
+    taus, adev, _, _ = allantools.oadev(y - y.mean(), rate=1.0 / T, data_type="freq", taus=m * T)
+    if taus.size != m.size:
+        raise NoiseError(f"allan_deviation: allantools dropped averaging times ({m} -> {taus})")
+    nt = y.size + 1 - 2 * m
     tau = m * T
     if alpha is None:
         alpha = noise_type_from_slope(_local_slope(tau, np.maximum(adev, 1e-300), 2))
     alpha = np.broadcast_to(np.asarray(alpha, dtype=int), m.shape).copy()
-    edf = edf_overlapping(y.size + 1, m, alpha)
+    if edf_method == "greenhall":
+        edf = edf_greenhall(y.size + 1, m, alpha)
+    elif edf_method == "simple":
+        edf = edf_overlapping(y.size + 1, m, alpha)
+    else:
+        raise NoiseError(
+            f"allan_deviation: edf_method must be 'greenhall' or 'simple', got {edf_method!r}"
+        )
     edf = np.maximum(edf, 1.0)
     lo_q, hi_q = (1.0 - ci) / 2.0, (1.0 + ci) / 2.0
     lo = adev * np.sqrt(edf / stats.chi2.ppf(hi_q, edf))  # NIST SP 1065 eq. (45)
