@@ -1,4 +1,4 @@
-"""Tests of carfuse.noise.plots: figures build, draw into given axes, render
+"""Tests of carfuse.plots.noise: figures build, draw into given axes, render
 reproducibly, and write nothing themselves."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from carfuse.noise import characterise_channel, whiten  # noqa: E402
 from carfuse.noise import models as M  # noqa: E402
-from carfuse.noise import plots as P  # noqa: E402
+from carfuse.plots import noise as P  # noqa: E402
 
 T = 0.048
 

@@ -7,7 +7,10 @@
 * :mod:`carfuse.noise.allan` -- overlapping Allan deviation, IEEE 952 terms, analytic
   Allan variances of the models.
 * :mod:`carfuse.noise.analysis` -- the per-channel pipeline and the stage metrics.
-* :mod:`carfuse.noise.plots` -- the stage figures (imported on demand: matplotlib).
+* :mod:`carfuse.noise.composite` -- the composite model (white, quantiser, bias
+  instability as Gauss-Markov states, random walk, ramp) fitted to the Allan variance.
+* :mod:`carfuse.noise.synth` -- synthetic still logs with known IEEE 952 terms.
+* the stage figures are in :mod:`carfuse.plots.noise` (matplotlib, imported on demand).
 """
 
 from carfuse.noise.allan import AllanDeviation, allan_deviation, ieee952_terms, predicted_adev

@@ -28,7 +28,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from carfuse.model.sensor_error import SensorError
 from carfuse.noise import allan as _allan
+from carfuse.noise import composite as _composite_mod
 from carfuse.noise import diagnostics as _diag
 from carfuse.noise import models as _models
 from carfuse.noise.errors import LogTooShortError, NoiseError, NonStationaryError
@@ -48,13 +50,20 @@ __all__ = [
 #: Channels analysed by default (the potentiometer is optional: pass it explicitly).
 DEFAULT_CHANNELS = ("accel_x", "accel_y", "tachometer", "compass")
 
-#: SI units of the canonical signals (docs/contracts.md).
+#: SI units of the channels the noise stage characterises (docs/contracts.md).
 CHANNEL_UNITS = {
     "accel_x": "m/s^2",
     "accel_y": "m/s^2",
+    "accel_z": "m/s^2",
+    "gyro_x": "rad/s",
+    "gyro_y": "rad/s",
+    "gyro_z": "rad/s",
     "tachometer": "rad/s",
     "compass": "rad",
     "potentiometer": "rad",
+    "mag_x": "T",
+    "mag_y": "T",
+    "mag_z": "T",
 }
 
 #: Angle channels, unwrapped before the analysis (a heading near +-pi must not jump).
@@ -109,6 +118,11 @@ class NoiseOptions:
         Largest averaging factor as a fraction of the log length.
     allan_ci : float
         Confidence level of the Allan-deviation intervals.
+    time_domain_max_samples : int
+        Longest leading part of the log the time-domain fits, unit-root and whiteness
+        tests run on (their cost grows with N; 2^18 samples pin the short-τ parameters
+        far better than the Allan variance does); the Allan variance, the composite fit
+        and the step/burst checks always use the whole log.
     """
 
     criterion: str = "bic"
@@ -127,6 +141,7 @@ class NoiseOptions:
     allan_per_decade: int = 10
     allan_max_fraction: float = 0.25
     allan_ci: float = 0.95
+    time_domain_max_samples: int = 1 << 18
 
     def __post_init__(self):
         def bad(key, expected):
@@ -157,6 +172,8 @@ class NoiseOptions:
             bad("allan_max_fraction", "a number in (0, 0.5]")
         if not self.max_dt_jitter > 0:
             bad("max_dt_jitter", "a number > 0")
+        if not (isinstance(self.time_domain_max_samples, int) and self.time_domain_max_samples >= 1000):
+            bad("time_domain_max_samples", "an integer >= 1000")
 
     @classmethod
     def from_mapping(cls, mapping: dict | None, where: str = "noise") -> NoiseOptions:
@@ -282,11 +299,8 @@ def _pick(cands: list[dict]) -> tuple[dict, bool]:
 # ---------------------------------------------------------------------- analysis
 
 
-def _analyse(t, y, T, channel, unit, opts, source):
-    msgs: list[str] = []
-    N = y.size
-    dc = float(np.mean(y))
-    d = y - dc
+def _time_domain(d, T, opts: NoiseOptions, msgs: list) -> dict:
+    """Unit-root class and the time-domain candidates; the paper's (32) always reported."""
     ur = _diag.unit_root_tests(d, opts.alpha_unit_root, "c")
     classes = {"stationary": [_STATIONARY_CLASS], "integrated": [_INTEGRATED_CLASS]}.get(
         ur["decision"], [_STATIONARY_CLASS, _INTEGRATED_CLASS]
@@ -295,8 +309,7 @@ def _analyse(t, y, T, channel, unit, opts, source):
     for cls in classes:
         cands += [_assess(f, cls, opts) for f in _candidates(d, T, cls, opts)]
     if ur["decision"] == "inconclusive":
-        best, _ = _pick(cands)
-        chosen_class = best["class"]
+        chosen_class = _pick(cands)[0]["class"]
         class_how = (
             f"unit-root tests inconclusive ({ur['reason']}); class {chosen_class!r} chosen "
             f"by {opts.criterion.upper()} over both classes"
@@ -307,60 +320,156 @@ def _analyse(t, y, T, channel, unit, opts, source):
         class_how = f"unit-root tests: {ur['reason']} -> {chosen_class}"
     in_class = [c for c in cands if c["class"] == chosen_class]
     sel, any_white = _pick(in_class)
-    fit = sel["fit"]
-    model = fit.model
-    if not any_white:
-        msgs.append(
-            f"no candidate model whitens the innovations (best min Ljung-Box p = "
-            f"{max(c['whiteness']['ljung_box_min_p'] for c in in_class):.2g}); reporting "
-            f"{model.name} as the best by {opts.criterion.upper()}"
-        )
-
-    # The paper's inverse shaping filter (32), always reported with its verdict.
     ar1 = next((c for c in cands if c["fit"].model.name == "gauss_markov"), None)
     if ar1 is None:
         ar1 = _assess(_models.fit_ar1(d, T, opts.ar1_method), _STATIONARY_CLASS, opts)
-    ar1_accepted = model.name == "gauss_markov"
-    if ar1_accepted:
-        msgs.append(
+    return {
+        "ur": ur,
+        "cands": cands,
+        "in_class": in_class,
+        "class": chosen_class,
+        "class_how": class_how,
+        "sel": sel,
+        "any_white": any_white,
+        "ar1": ar1,
+        "criterion": opts.criterion,
+    }
+
+
+def _ar1_message(td: dict, opts: NoiseOptions, accepted: bool) -> str:
+    """What became of the paper's inverse shaping filter (32), from its tests."""
+    ar1, model, sel = td["ar1"], td["sel"]["fit"].model, td["sel"]
+    w = ar1["whiteness"]
+    if accepted:
+        return (
             f"AR(1) inverse shaping filter (32) accepted: a = {model.a:.6g} +- "
-            f"{fit.se['a']:.2g}, innovations white (min Ljung-Box p = "
-            f"{sel['whiteness']['ljung_box_min_p']:.3g})"
+            f"{sel['fit'].se['a']:.2g}, innovations white (min Ljung-Box p = "
+            f"{w['ljung_box_min_p']:.3g}) and its Allan deviation inside the measured band"
         )
-    elif chosen_class == _INTEGRATED_CLASS:
-        msgs.append(
-            f"AR(1) rejected: unit root ({ur['reason']}; the AR(1) fit would give "
+    if td["class"] == _INTEGRATED_CLASS:
+        return (
+            f"AR(1) rejected: unit root ({td['ur']['reason']}; the AR(1) fit would give "
             f"a = {ar1['fit'].model.a:.6g}); modelled as {model.name} (34)-(35)"
         )
-    elif not ar1["whiteness"]["white"]:
-        msgs.append(
+    if not w["white"]:
+        return (
             f"AR(1) rejected: its innovations are not white (min Ljung-Box p = "
-            f"{ar1['whiteness']['ljung_box_min_p']:.2g}, ACF band p = "
-            f"{ar1['whiteness']['acf_band_p']:.2g}); chose {model.name} by "
-            f"{opts.criterion.upper()}"
+            f"{w['ljung_box_min_p']:.2g}, ACF band p = {w['acf_band_p']:.2g})"
         )
-    else:
-        msgs.append(
+    if model.name != "gauss_markov":
+        return (
             f"AR(1) passes the whiteness tests but {opts.criterion.upper()} prefers "
             f"{model.name} (by {ar1['ic'] - sel['ic']:.1f})"
         )
+    return "AR(1) passes the whiteness tests but its Allan deviation leaves the measured band"
 
-    # Is the log stationary, given the chosen model?
-    integrated = model.integrated
+
+#: Time-domain models with an exact SensorError form (AR(p), p >= 2, has none).
+_SENSOR_ERROR_MODELS = frozenset(
+    {"white", "gauss_markov", "gauss_markov_plus_white", "random_walk", "random_walk_plus_white"}
+)
+
+
+def _td_error(model: _models.NoiseModel, quant: dict, unit: str) -> SensorError:
+    """The time-domain model as the one sensor-error model (white part net of a quantiser)."""
+    q = quant["step"] if quant["detected"] else 0.0
+    qv = q * q / 12.0
+    if model.name == "white":
+        return SensorError((), max(model.k2 - qv, 0.0), model.T, q, unit)
+    return SensorError.from_ar1(
+        model.a, model.k2, model.T, max(model.r - qv, 0.0), quant_step=q, unit=unit
+    )
+
+
+def _allan_first(y, T, model, opts: NoiseOptions):
+    """Model-free Allan deviation (noise types from the time-domain model's slope)."""
+    m = _allan.default_m(y.size, opts.allan_per_decade, opts.allan_max_fraction)
+    pred = _allan.predicted_adev(model, m)
+    alpha = _allan.noise_type_from_slope(_allan._local_slope(m * T, pred, 1))
+    ad = _allan.allan_deviation(y, T, m, ci=opts.allan_ci, alpha=alpha)
+    return ad, pred
+
+
+def _familywise_band(ad) -> tuple[np.ndarray, np.ndarray]:
+    """The Allan-deviation band at family-wise level ``ci`` over all τ (Bonferroni).
+
+    Each τ's χ² interval at level ``1 - (1 - ci)/K``: a true model leaves the per-τ 95 %
+    band somewhere on a 40-point curve in about half of the logs, so a per-τ band would
+    refuse correct models; Bonferroni is conservative here (neighbouring τ are
+    correlated).
+    """
+    from scipy import stats
+
+    q = (1.0 - ad.ci) / ad.tau.size
+    lo = ad.adev * np.sqrt(ad.edf / stats.chi2.ppf(1.0 - q / 2.0, ad.edf))
+    hi = ad.adev * np.sqrt(ad.edf / stats.chi2.ppf(q / 2.0, ad.edf))
+    return lo, hi
+
+
+def _inside(ad, model_adev, familywise: bool = True) -> np.ndarray:
+    lo, hi = _familywise_band(ad) if familywise else (ad.lo, ad.hi)
+    return (model_adev >= lo * (1 - 1e-9)) & (model_adev <= hi * (1 + 1e-9))
+
+
+def _td_consistent(ad, fit) -> np.ndarray:
+    """Per τ: does the time-domain model's Allan deviation, within ±2 standard errors of
+    each of its parameters, meet the family-wise band? (Its k² is known to a few per cent
+    only from a short log; the long-τ Allan points are that precise too.)"""
+    from dataclasses import replace
+
+    model = fit.model
+    lo, hi = _familywise_band(ad)
+    curves = [_allan.predicted_adev(model, ad.m)]
+    for key, attr in (("k2", "k2"), ("r", "r"), ("a", "a")):
+        se = fit.se.get(key)
+        if not se or model.name == "white" and key != "k2":
+            continue
+        for sgn in (-2.0, 2.0):
+            v = getattr(model, attr) + sgn * se
+            if attr in ("k2", "r") and v <= 0 or attr == "a" and not 0.0 < v < 1.0:
+                continue
+            kw = {attr: v, **({"ar": (v,)} if attr == "a" else {})}
+            curves.append(_allan.predicted_adev(replace(model, **kw), ad.m))
+    env_lo, env_hi = np.min(curves, axis=0), np.max(curves, axis=0)
+    return (env_hi >= lo * (1 - 1e-9)) & (env_lo <= hi * (1 + 1e-9))
+
+
+def _composite(y, d_td, T, ad, quant, opts: NoiseOptions, unit: str) -> dict:
+    """Composite model on the whole Allan variance, edf refreshed from its own slope."""
+    step = quant["step"] if quant["detected"] else 0.0
+    lo, hi = _familywise_band(ad)
+    fit = _composite_mod.fit_allan_variance(
+        ad.tau, ad.adev**2, ad.edf, T, lo=lo, hi=hi, quant_step=step, unit=unit
+    )
+    alpha = _allan.noise_type_from_slope(_allan._local_slope(ad.tau, np.sqrt(fit.model_avar), 1))
+    ad = _allan.allan_deviation(y, T, ad.m, ci=opts.allan_ci, alpha=alpha)
+    lo, hi = _familywise_band(ad)
+    fit = _composite_mod.fit_allan_variance(
+        ad.tau, ad.adev**2, ad.edf, T, lo=lo, hi=hi, quant_step=step, unit=unit
+    )
+    n = _composite_mod.innovations(fit.error, d_td, T)
+    w = _diag.whiteness_tests(n, opts.ljung_box_lags, 0, opts.alpha_whiteness)
+    return {"fit": fit, "ad": ad, "innovations": n, "whiteness": w}
+
+
+def _td_checks(d, td, t0, T, opts: NoiseOptions) -> list:
+    """The time-domain model's stationarity checks (unchanged from the paper's path)."""
+    fit = td["sel"]["fit"]
+    model = fit.model
     checks = _diag.stationarity_checks(
         d,
         fit.innovations,
         T,
-        integrated=integrated,
-        long_run_var=None if integrated else _models.long_run_variance(model),
+        integrated=model.integrated,
+        long_run_var=None if model.integrated else _models.long_run_variance(model),
         q=model.k2,
         r=model.r,
         alpha=opts.alpha_stationarity,
-        t0=float(t[0]),
+        t0=t0,
     )
-    ur_ct = None
-    if integrated:
-        ur_ct = _diag.unit_root_tests(d, opts.alpha_unit_root, "ct")
+    td["ur_ct"] = None
+    if model.integrated:
+        ur_ct = td["ur_ct"] = _diag.unit_root_tests(d, opts.alpha_unit_root, "ct")
         if ur_ct["decision"] == "stationary":
             checks.append(
                 {
@@ -374,12 +483,17 @@ def _analyse(t, y, T, channel, unit, opts, source):
                     f"(around a line: {ur_ct['reason']})",
                 }
             )
+    return checks
 
-    # Precision requested of the log.
+
+def _precision_needs(td, N, opts: NoiseOptions, msgs: list) -> list:
+    """Samples the log would need for the requested precision of the time-domain fit."""
+    fit, ar1 = td["sel"]["fit"], td["ar1"]
+    model = fit.model
     need = []
     if opts.target_a_se is not None:
         a_se = fit.se.get("a") if model.name != "white" else ar1["fit"].se["a"]
-        if integrated:
+        if model.integrated:
             msgs.append("target_a_se does not apply: a = 1 is fixed by the unit-root tests")
         elif a_se is not None and a_se > opts.target_a_se:
             a_ref = model.a if model.name != "white" else ar1["fit"].model.a
@@ -404,43 +518,119 @@ def _analyse(t, y, T, channel, unit, opts, source):
                     f"relative se(k2) = {opts.target_k2_rel_se:g} (it is {rel:.3g})",
                 )
             )
+    return need
 
-    # Allan deviation, IEEE 952 terms, prediction of the model.
-    m = _allan.default_m(N, opts.allan_per_decade, opts.allan_max_fraction)
-    pred = _allan.predicted_adev(model, m)
-    alpha = _allan.noise_type_from_slope(_allan._local_slope(m * T, pred, 1))
-    ad = _allan.allan_deviation(y, T, m, ci=opts.allan_ci, alpha=alpha)
-    terms = _allan.ieee952_terms(ad.tau, ad.adev, ad.edf)
 
+def _analyse(t, y, T, channel, unit, opts, source):
+    msgs: list[str] = []
+    N = y.size
+    dc = float(np.mean(y))
+    d = y - dc
+    quant = _diag.quantisation(y)
+    n_td = min(N, opts.time_domain_max_samples)
+    if n_td < N:
+        msgs.append(
+            f"time-domain fits and tests on the first {n_td} of {N} samples "
+            f"(time_domain_max_samples); the Allan variance on all of them"
+        )
+    td = _time_domain(d[:n_td], T, opts, msgs)
+    model = td["sel"]["fit"].model
+    ad, td_pred = _allan_first(y, T, model, opts)
+    td_inside = _td_consistent(ad, td["sel"]["fit"])
+    td_ok = td["any_white"] and bool(np.all(td_inside)) and model.name in _SENSOR_ERROR_MODELS
+    comp = None
+    if td_ok:
+        err = _td_error(model, quant, unit)
+        checks = _td_checks(d[:n_td], td, float(t[0]), T, opts)
+        accepted, family = True, "time_domain"
+        w = td["sel"]["whiteness"]
+        model_adev = td_pred
+    else:
+        comp = _composite(y, d[:n_td], T, ad, quant, opts, unit)
+        ad, err, w = comp["ad"], comp["fit"].error, comp["whiteness"]
+        model_adev = np.sqrt(comp["fit"].model_avar)
+        checks = _diag.model_change_checks(
+            y, T, lambda tau: err.allan_var(tau, T), opts.alpha_stationarity, float(t[0])
+        )
+        td["ur_ct"] = None
+        accepted, family = bool(comp["fit"].inside_all and w["white"]), "composite"
+        msgs.append(_composite_message(td, comp, td_inside, accepted))
+    ar1_accepted = td_ok and model.name == "gauss_markov"
+    msgs.append(_ar1_message(td, opts, ar1_accepted))
+    if quant["detected"]:
+        msgs.append(_quant_message(quant, err, T))
+    need = _precision_needs(td, N, opts, msgs)
+    result = _result(
+        channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs
+    )
+    result.update(accepted=accepted, model_family=family, time_domain_samples=n_td)
+    result["ar1"]["accepted"] = ar1_accepted
+    result["ar1"]["allan_inside_fraction"] = float(np.mean(td_inside))
+    result["allan"]["familywise_lo"], result["allan"]["familywise_hi"] = _familywise_band(ad)
+    result["stationarity"] = checks
+    return result, [c for c in checks if not c["passed"]], need
+
+
+def _composite_message(td, comp, td_inside, accepted) -> str:
+    fit, w = comp["fit"], comp["whiteness"]
+    why = (
+        "no time-domain model whitens the innovations"
+        if not td["any_white"]
+        else f"the time-domain model {td['sel']['fit'].model.name} leaves the measured Allan "
+        f"band at {int(np.sum(~td_inside))} of {td_inside.size} averaging times"
+    )
+    t = fit.terms
+    verdict = "accepted" if accepted else "NOT accepted"
+    return (
+        f"{why}: composite model fitted to the whole Allan variance ({verdict}: inside the "
+        f"family-wise band at {int(np.sum(fit.inside))} of {fit.inside.size} averaging times, "
+        f"innovations "
+        f"white = {w['white']} (min Ljung-Box p = {w['ljung_box_min_p']:.3g})); "
+        f"N = {t['N']:.4g}, B = {t['B']:.4g} ({t['n_gm_bias_instability']} Gauss-Markov "
+        f"states), K = {t['K']:.4g}, R = {t['R']:.4g}, {t['n_gm_free']} free Gauss-Markov"
+    )
+
+
+def _quant_message(quant, err: SensorError, T: float) -> str:
+    white = err.white_var * (err.sample_time_s or T) / T
+    share = quant["var"] / (quant["var"] + white) if quant["var"] + white > 0 else 1.0
+    dom = "dominates" if share >= 0.5 else "does not dominate"
+    return (
+        f"quantised: {quant['n_levels']} distinct levels on a step of {quant['step']:.6g}; "
+        f"its step^2/12 = {quant['var']:.3g} is {100 * share:.0f} % of the white noise "
+        f"({dom}) and is modelled as such"
+    )
+
+
+def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs):
+    """The JSON-ready channel result (the old keys, plus the one sensor-error model)."""
+    fit, ar1 = td["sel"]["fit"], td["ar1"]
+    model = fit.model
+    composite = comp is not None
     ct = _models.continuous_time(model, unit)
-    w = sel["whiteness"]
+    D = err.at(T)
     u, u2 = unit, f"({unit})^2"
-    result = {
+    out = {
         "channel": channel,
         "source": source,
         "unit": unit,
-        "model": model.name,
-        "a": model.a,
-        "a_se": fit.se.get("a"),
-        "ar": list(model.ar) if model.name.startswith("ar") else None,
-        "k2": model.k2,
-        "k2_se": fit.se.get("k2"),
-        "k2_ci95": list(fit.k2_ci95),
-        "r_white": ct["r_white"],
-        "r_white_se": fit.se.get("r"),
-        "dc_bias": dc,
+        "model": "composite" if composite else model.name,
+        "sensor_error": err.to_dict(),
+        "discrete": {
+            "T": T,
+            "Phi": D.Phi,
+            "Qd": D.Qd,
+            "h": D.h,
+            "r": D.r,
+            "x0": D.x0,
+            "P0": D.P0,
+            "n_states": err.n_states,
+        },
         "sample_time_s": T,
         "n_samples": N,
         "duration_s": N * T,
-        "beta_per_s": ct["beta_per_s"],
-        "q_continuous": ct["q_continuous"],
-        "beta_paper_per_s": ct["beta_paper_per_s"],
-        "q_continuous_paper": ct["q_continuous_paper"],
-        "q_discrete": ct["q_discrete"],
-        "state": ct["state"],
-        "state_dim": ct["state_dim"],
-        "stationary_std": ct["stationary_std"],
-        "correlation_time_s": ct["correlation_time_s"],
+        "dc_bias": dc,
+        "quantisation": quant,
         "ljung_box_p": w["ljung_box_p"],
         "ljung_box_min_p": w["ljung_box_min_p"],
         "normality_p": w["normality_p"],
@@ -458,21 +648,27 @@ def _analyse(t, y, T, channel, unit, opts, source):
             "method": ar1["fit"].method,
             "white": ar1["whiteness"]["white"],
             "ljung_box_min_p": ar1["whiteness"]["ljung_box_min_p"],
-            "accepted": ar1_accepted,
         },
-        "unit_root": {"level": ur, "trend": ur_ct, "class": chosen_class, "how": class_how},
+        "unit_root": {
+            "level": td["ur"],
+            "trend": td.get("ur_ct"),
+            "class": td["class"],
+            "how": td["class_how"],
+        },
         "selection": {
-            "criterion": opts.criterion,
+            "criterion": td["criterion"],
             "chosen_by": "smallest criterion among candidates with white innovations"
-            if any_white
+            if td["any_white"]
             else "smallest criterion (no candidate passed the whiteness tests)",
-            "candidates": [_summary(c) for c in cands],
+            "candidates": [_summary(c) for c in td["cands"]],
         },
-        "stationarity": checks,
         "allan": {
             **ad.to_dict(),
-            "model_adev": pred.tolist(),
-            "ieee952": terms,
+            "model_adev": np.asarray(model_adev).tolist(),
+            "ieee952": _allan.ieee952_terms(ad.tau, ad.adev, ad.edf),
+            "model_terms": _composite_mod.model_terms(err, ad.tau, T)
+            if not composite
+            else comp["fit"].terms,
         },
         "fit_notes": list(fit.notes),
         "messages": msgs,
@@ -480,17 +676,8 @@ def _analyse(t, y, T, channel, unit, opts, source):
             "value": u,
             "dc_bias": u,
             "a": "1",
-            "a_se": "1",
             "k2": u2,
-            "k2_ci95": u2,
             "r_white": u2,
-            "q_discrete": u2,
-            "q_continuous": f"{u2}/s",
-            "q_continuous_paper": f"{u2}/s",
-            "beta_per_s": "1/s",
-            "beta_paper_per_s": "1/s",
-            "stationary_std": u,
-            "correlation_time_s": "s",
             "sample_time_s": "s",
             "duration_s": "s",
             "acf_band": "1",
@@ -499,9 +686,32 @@ def _analyse(t, y, T, channel, unit, opts, source):
             "ieee952.N": f"{u}*s^0.5",
             "ieee952.B": u,
             "ieee952.K": f"{u}/s^0.5",
+            "ieee952.R": f"{u}/s",
+            **ct["units"],
         },
     }
-    return result, [c for c in checks if not c["passed"]], need
+    if composite:
+        out["composite"] = {
+            "candidates": comp["fit"].candidates,
+            "inside": comp["fit"].inside,
+            "z": comp["fit"].z,
+            "time_domain_model": model.name,
+        }
+        out.update({k: None for k in ("a", "a_se", "ar", "k2", "k2_se")})
+        out.update(k2_ci95=[None, None], r_white=D.r, r_white_se=None, state=True)
+        out.update(state_dim=err.n_states, q_discrete=None, stationary_std=None)
+        return out
+    out.update(
+        a=model.a,
+        a_se=fit.se.get("a"),
+        ar=list(model.ar) if model.name.startswith("ar") else None,
+        k2=model.k2,
+        k2_se=fit.se.get("k2"),
+        k2_ci95=list(fit.k2_ci95),
+        r_white_se=fit.se.get("r"),
+        **{k: ct[k] for k in ct if k != "units"},
+    )
+    return out
 
 
 def characterise_channel(
@@ -600,8 +810,8 @@ def characterise_channel(
             break
         cuttable = [f for f in failed if f["index"] is not None]
         if opts.on_nonstationary != "trim" or not cuttable or len(trims) >= opts.max_trims:
-            raise NonStationaryError(channel, failed, source)
-        order = {"outlier": 0, "level_shift": 1, "variance_change": 2}
+            raise _refusal(channel, failed, source, opts, trims, result)
+        order = {"outlier": 0, "burst": 0, "level_shift": 1, "step": 1, "variance_change": 2}
         f = min(cuttable, key=lambda f: order.get(f["test"], 9))
         # Cut at the change and leave a guard band either side: the innovations of a
         # step stay large for a few samples while the filter catches up.
@@ -609,7 +819,7 @@ def characterise_channel(
         g = _TRIM_GUARD
         new = (lo, max(lo, k - g)) if k - lo >= hi - k else (min(hi, k + g), hi)
         if new[1] - new[0] < opts.min_samples:
-            raise NonStationaryError(channel, failed, source)
+            raise _refusal(channel, failed, source, opts, trims, result)
         trims.append(f"trimmed to t = {t[new[0]]:.2f}..{t[new[1] - 1]:.2f} s: {f['description']}")
         lo, hi = new
     if need:
@@ -624,6 +834,22 @@ def characterise_channel(
     }
     result["messages"] = trims + result["messages"]
     return _clean(result)
+
+
+def _refusal(channel, failed, source, opts, trims, result) -> NonStationaryError:
+    """The refusal, carrying the model-free Allan terms of the last segment analysed."""
+    exc = NonStationaryError(channel, failed, source, opts.on_nonstationary, len(trims))
+    exc.partial = _clean(
+        {
+            "allan": {k: v for k, v in result["allan"].items() if k != "model_terms"},
+            "quantisation": result["quantisation"],
+            "trims": trims,
+            "sample_time_s": result["sample_time_s"],
+            "n_samples": result["n_samples"],
+            "unit": result["unit"],
+        }
+    )
+    return exc
 
 
 def model_from_result(result: dict) -> _models.NoiseModel:
@@ -668,6 +894,10 @@ def whiten(values, result: dict) -> np.ndarray:
             f"was computed on samples {seg['start_index']}..{seg['stop_index'] - 1}"
         )
     d = y[seg["start_index"] : seg["stop_index"]] - result["dc_bias"]
+    if result["model"] == "composite":
+        d = d[: result.get("time_domain_samples", d.size)]
+        err = SensorError.from_dict(result["sensor_error"])
+        return _composite_mod.innovations(err, d, float(result["sample_time_s"]))
     return _models.standardized_innovations(model_from_result(result), d)
 
 
@@ -767,14 +997,29 @@ def noise_metrics(results: dict, truth: dict | None = None) -> dict:
         put("adev_n", terms["N"])
         put("adev_b", terms["B"])
         put("adev_k", terms["K"])
+        put("accepted", bool(r["accepted"]))
+        put("model_family", r["model_family"])
+        put("quantised", bool(r["quantisation"]["detected"]))
+        put("quant_step", r["quantisation"]["step"])
+        put("n_states", int(r["discrete"]["n_states"]))
+        mt = r["allan"]["model_terms"]
+        for k in ("N", "B", "K", "R"):
+            put(f"model_{k.lower()}", mt[k])
+        inside = np.asarray(r["allan"]["model_adev"]) >= np.asarray(r["allan"]["ci_lo"]) * (
+            1 - 1e-9
+        )
+        inside &= np.asarray(r["allan"]["model_adev"]) <= np.asarray(r["allan"]["ci_hi"]) * (
+            1 + 1e-9
+        )
+        put("allan_inside_fraction", float(np.mean(inside)))
         tr = (truth or {}).get(ch)
         if tr:
-            if tr.get("a") is not None:
+            if tr.get("a") is not None and r["a"] is not None:
                 err = abs(r["a"] - float(tr["a"]))
                 put("a_abs_error", err)
                 if r["a_se"]:
                     put("a_error_se", err / r["a_se"])
-            if tr.get("k2") is not None and float(tr["k2"]) > 0:
+            if tr.get("k2") is not None and float(tr["k2"]) > 0 and r["k2"] is not None:
                 k2t = float(tr["k2"])
                 put("k2_rel_error", abs(r["k2"] - k2t) / k2t)
                 lo, hi = r["k2_ci95"]

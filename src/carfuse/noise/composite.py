@@ -308,3 +308,79 @@ def fit_allan_variance(
             for x in cands
         ],
     )
+
+
+def _kalman_kernel():
+    """The numba-compiled Kalman innovations loop (compiled once, cached)."""
+    import numba
+
+    @numba.njit(cache=True)
+    def run(y, Phi, Qd, h, r, x, P):  # pragma: no cover - compiled
+        n, k = y.size, x.size
+        e = np.empty(n)
+        F = np.empty(n)
+        Ph = np.empty(k)
+        for i in range(n):
+            for a in range(k):
+                s = 0.0
+                for b in range(k):
+                    s += P[a, b] * h[b]
+                Ph[a] = s
+            f = r
+            pred = 0.0
+            for a in range(k):
+                f += h[a] * Ph[a]
+                pred += h[a] * x[a]
+            ei = y[i] - pred
+            e[i] = ei
+            F[i] = f
+            for a in range(k):  # update: x += K e, P -= K Ph'
+                x[a] += Ph[a] / f * ei
+            for a in range(k):
+                for b in range(k):
+                    P[a, b] -= Ph[a] * Ph[b] / f
+            x = Phi @ x  # predict
+            P = Phi @ P @ Phi.T + Qd
+            for a in range(k):
+                for b in range(a):
+                    v = 0.5 * (P[a, b] + P[b, a])
+                    P[a, b] = v
+                    P[b, a] = v
+        return e, F
+
+    return run
+
+
+def innovations(err: SensorError, d, T: float) -> np.ndarray:
+    """Standardised one-step prediction errors of a zero-mean log under a composite model.
+
+    A Kalman filter on :meth:`SensorError.at` ``(T)`` (exact Φ, Q_d, h, r); the levels of
+    the random walks and ramps are unknown at the start (prior variance: the log's
+    variance, slopes: the ramp's spread), the Gauss–Markov states start stationary.
+    Loops compiled with numba (a 5-state filter over 2.6·10⁵ samples takes ~0.1 s).
+
+    Parameters
+    ----------
+    err : SensorError
+    d : array_like, shape (N,)
+        The log with its mean removed [unit].
+    T : float
+        Sample time [s].
+
+    Returns
+    -------
+    ndarray, shape (N - 1,)
+        ``e_i / sqrt(F_i)`` for i = 1..N-1 (the first, from the prior, is dropped).
+    """
+    d = np.ascontiguousarray(d, dtype=float)
+    D = err.at(T)
+    P0 = D.P0.copy()
+    i = 0
+    for c in err.components:
+        if c.kind in ("random_walk", "ramp", "rate_ramp"):
+            P0[i, i] = max(P0[i, i], float(np.var(d)))
+        i += c.n_states
+    if D.Phi.shape[0] == 0:
+        return d[1:] / math.sqrt(D.r)
+    e, F = _kalman_kernel()(d, D.Phi, D.Qd, D.h, float(D.r), D.x0.copy(), P0)
+    return e[1:] / np.sqrt(F[1:])

@@ -24,6 +24,8 @@ from carfuse.noise.errors import NoiseError
 
 __all__ = [
     "acf",
+    "model_change_checks",
+    "quantisation",
     "adf_autolag",
     "adf_test",
     "kpss_test",
@@ -37,8 +39,8 @@ _Z975 = float(stats.norm.ppf(0.975))
 
 
 def acf(x, nlags: int) -> np.ndarray:
-    """Sample autocorrelation ``rho(0..nlags)`` (mean removed, biased ``1/N`` estimator,
-    as :func:`statsmodels.tsa.stattools.acf`), by FFT.
+    """Sample autocorrelation ``rho(0..nlags)`` (mean removed, biased ``1/N`` estimator):
+    :func:`statsmodels.tsa.stattools.acf` by FFT.
 
     Parameters
     ----------
@@ -46,21 +48,16 @@ def acf(x, nlags: int) -> np.ndarray:
     nlags : int
         ``< N``.
     """
-    x = np.asarray(x, dtype=float)
-    x = x - x.mean()
-    n = x.size
-    nfft = 1 << int(math.ceil(math.log2(2 * n - 1)))
-    f = np.fft.rfft(x, nfft)
-    c = np.fft.irfft(f * np.conj(f), nfft)[: nlags + 1]
-    return c / c[0]
+    from statsmodels.tsa.stattools import acf as sm_acf
+
+    return np.asarray(sm_acf(np.asarray(x, dtype=float), nlags=int(nlags), fft=True))
 
 
 def ljung_box(n, lags, model_df: int = 0) -> dict[int, tuple[float, float]]:
     """Ljung-Box portmanteau test of whiteness at several lags.
 
     ``Q(h) = M (M + 2) sum_{j<=h} rho_j^2 / (M - j)``, compared with a chi-square on
-    ``h - model_df`` degrees of freedom (same as
-    :func:`statsmodels.stats.diagnostic.acorr_ljungbox`).
+    ``h - model_df`` degrees of freedom: :func:`statsmodels.stats.diagnostic.acorr_ljungbox`.
 
     Parameters
     ----------
@@ -75,17 +72,25 @@ def ljung_box(n, lags, model_df: int = 0) -> dict[int, tuple[float, float]]:
     -------
     dict
         ``{h: (Q, p)}``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> out = ljung_box(np.random.default_rng(0).standard_normal(2000), [5, 10])
+    >>> sorted(out), all(p > 0.01 for _, p in out.values())
+    ([5, 10], True)
     """
+    from statsmodels.stats.diagnostic import acorr_ljungbox
+
     n = np.asarray(n, dtype=float)
     M = n.size
     lags = sorted({int(h) for h in lags if model_df < int(h) < M})
     if not lags:
         return {}
-    rho = acf(n, max(lags))
-    j = np.arange(1, max(lags) + 1)
-    terms = np.cumsum(rho[1:] ** 2 / (M - j)) * M * (M + 2.0)
+    res = acorr_ljungbox(n, lags=lags, model_df=int(model_df))
     return {
-        h: (float(terms[h - 1]), float(stats.chi2.sf(terms[h - 1], h - model_df))) for h in lags
+        h: (float(q), float(p))
+        for h, q, p in zip(lags, res["lb_stat"], res["lb_pvalue"], strict=True)
     }
 
 
@@ -437,7 +442,7 @@ def stationarity_checks(
         _p_sup_bridge(stat),
         off + k,
         f"noise level changes near t = {t0 + (off + k) * T:.2f} s (CUSUM of squares "
-        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g}), e.g. the vehicle moved",
+        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g}): the sensor was disturbed or moved",
     )
 
     k = int(np.argmax(np.abs(n)))
@@ -498,3 +503,133 @@ def stationarity_checks(
             f"linear trend of {slope / T:.3g} per s ({z:.1f} standard errors, p = {p:.2g})",
         )
     return out
+
+
+# ------------------------------------------------------- checks against a fitted model
+
+
+def quantisation(y, max_levels: int = 65536) -> dict:
+    """Is the reading quantised: how many distinct levels, and on what step?
+
+    Quantised when the distinct values are at most ``max_levels`` and fewer than a
+    tenth of the samples, and all of them sit on one grid: every difference of distinct
+    levels is an integer multiple (within 1e-6 of a step) of the smallest. For long
+    logs the first 2²⁰ samples are inspected (the levels of a still sensor are visited
+    within seconds).
+
+    Returns
+    -------
+    dict
+        ``detected``, ``n_levels``, ``step`` [unit] (``None`` if not quantised),
+        ``var`` (step²/12, [unit²]), ``samples_inspected``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> y = 0.5 * np.round(np.random.default_rng(0).standard_normal(5000) / 0.5)
+    >>> q = quantisation(y)
+    >>> q["detected"], q["step"]
+    (True, 0.5)
+    """
+    y = np.asarray(y, dtype=float)[: 1 << 20]
+    levels = np.unique(y)
+    out = {"detected": False, "n_levels": int(levels.size), "step": None, "var": 0.0}
+    out["samples_inspected"] = int(y.size)
+    if levels.size < 2 or levels.size > max_levels or levels.size > y.size // 10:
+        return out
+    gaps = np.diff(levels)
+    step = float(gaps.min())
+    k = (levels - levels[0]) / step
+    if np.max(np.abs(k - np.round(k))) > 1e-6 * max(1.0, float(k.max())):
+        return out
+    out.update(detected=True, step=step, var=step * step / 12.0)
+    return out
+
+
+def _step_check(y, T, avar_fn, alpha, t0):
+    """Largest difference of adjacent window means against the model's ``2 σ²_A(τ)``."""
+    N = y.size
+    c = np.concatenate(([0.0], np.cumsum(y - y.mean())))
+    ms = [m for m in (10 ** np.arange(1, 8)).astype(int) if 8 * m <= N]
+    best = None
+    n_tests = sum(N / m for m in ms)
+    for m in ms:
+        means = (c[m:] - c[:-m]) / m  # mean of y[j : j + m]
+        D = means[m:] - means[:-m]
+        sd = math.sqrt(2.0 * float(avar_fn(np.array([m * T]))[0]))
+        j = int(np.argmax(np.abs(D)))
+        z = float(abs(D[j]) / sd)
+        if best is None or z > best[0]:
+            best = (z, j + m, m)
+    z, k, m = best
+    p = float(min(1.0, n_tests * 2.0 * stats.norm.sf(z)))
+    return {
+        "test": "step",
+        "statistic": z,
+        "p": p,
+        "index": k,
+        "t_s": float(t0 + k * T),
+        "passed": bool(p >= alpha),
+        "description": f"level step at t = {t0 + k * T:.2f} s: adjacent {m * T:.3g} s means "
+        f"differ by {z:.1f} times the fitted model's Allan deviation sqrt(2) (p = {p:.2g} "
+        f"over {n_tests:.0f} windows)",
+    }
+
+
+def _burst_check(y, T, avar_fn, alpha, t0):
+    """Windows whose short-τ noise power exceeds the model's ``σ²_A(T)`` (motion, bumps)."""
+    N = y.size
+    W = int(min(max(100, round(1.0 / T)), max(N // 20, 10)))
+    nw = (N - 1) // W
+    dy2 = np.diff(y[: nw * W + 1]) ** 2 / 2.0
+    ratio = dy2.reshape(nw, W).mean(axis=1) / float(avar_fn(np.array([T]))[0])
+    nu = W / 1.5  # squared differences of white noise: lag-1 correlation -1/2
+    j = int(np.argmax(ratio))
+    p = float(min(1.0, nw * stats.chi2.sf(nu * ratio[j], nu)))
+    return {
+        "test": "burst",
+        "statistic": float(ratio[j]),
+        "p": p,
+        "index": j * W,
+        "t_s": float(t0 + j * W * T),
+        "passed": bool(p >= alpha),
+        "description": f"noise burst at t = {t0 + j * W * T:.2f}..{t0 + (j + 1) * W * T:.2f} s: "
+        f"{ratio[j]:.2f} times the fitted model's short-term Allan variance (p = {p:.2g} "
+        f"over {nw} windows): the sensor was disturbed or moved",
+    }
+
+
+def model_change_checks(y, T: float, avar_fn, alpha: float = 1e-5, t0: float = 0.0) -> list:
+    r"""Steps and bursts beyond what a fitted error model predicts (issue 15 item 2).
+
+    The wander of a fitted bias instability or random walk is *in* the model: under it
+    the difference of two adjacent ``m``-sample means has variance exactly
+    :math:`2σ^2_A(mT)` (the definition of the Allan variance), and half a squared
+    first difference has mean :math:`σ^2_A(T)`. So
+
+    * ``step``: the largest ``|difference of adjacent means|`` over all positions and
+      window lengths 10, 100, … samples, against :math:`\sqrt{2σ^2_A}`, Gaussian,
+      Bonferroni over the ``Σ N/m`` nearly independent windows;
+    * ``burst``: 1-s windows (≥ 100 samples) of half squared first differences against
+      :math:`σ^2_A(T)`, χ² on ``W/1.5`` degrees of freedom, Bonferroni over windows.
+
+    Parameters
+    ----------
+    y : array_like, shape (N,)
+        The log [unit].
+    T : float
+        Sample time [s].
+    avar_fn : callable
+        ``tau -> Allan variance`` of the fitted model [unit²].
+    alpha : float
+        Level of each check.
+    t0 : float
+        Time of ``y[0]`` [s].
+
+    Returns
+    -------
+    list of dict
+        As :func:`stationarity_checks`.
+    """
+    y = np.asarray(y, dtype=float)
+    return [_step_check(y, T, avar_fn, alpha, t0), _burst_check(y, T, avar_fn, alpha, t0)]

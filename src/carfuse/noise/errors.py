@@ -28,16 +28,35 @@ class NonStationaryError(NoiseError):
         seconds since the log's start, or ``None``) and ``description``.
     """
 
-    def __init__(self, channel: str, findings: list[dict], source: str | None = None):
+    def __init__(
+        self,
+        channel: str,
+        findings: list[dict],
+        source: str | None = None,
+        on_nonstationary: str = "raise",
+        n_trims: int = 0,
+    ):
         self.channel = channel
         self.findings = findings
         self.source = source
+        #: What was computed before the refusal (model-free Allan terms), or None.
+        self.partial: dict | None = None
         where = f" in {source}" if source else ""
         lines = "; ".join(f["description"] for f in findings)
+        if on_nonstationary == "trim":
+            advice = (
+                f"It was still refused after {n_trims} cut(s) (on_nonstationary='trim'): "
+                f"cut the log by hand to a segment where the sensor is undisturbed, or "
+                f"raise max_trims."
+            )
+        else:
+            advice = (
+                "Cut the log to a segment where the sensor is undisturbed, or set "
+                "on_nonstationary='trim'."
+            )
         super().__init__(
-            f"channel {channel!r}{where} is not stationary (a sensor at rest was expected): "
-            f"{lines}. Cut the log to a segment where the vehicle stands still, or pass "
-            f"on_nonstationary='trim'."
+            f"channel {channel!r}{where} is not stationary beyond what its fitted error "
+            f"model explains (a sensor at rest was expected): {lines}. {advice}"
         )
 
 

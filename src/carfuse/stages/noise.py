@@ -1,11 +1,16 @@
 """Stage ``noise``: sensor error models from a stationary log (SPEC §6, (32)–(35), (43), (45)).
 
-For each channel (accelerometer x/y, tachometer, compass) the inverse shaping filter
-(32) and its alternatives are fitted and tested (:func:`carfuse.noise.characterise_signals`);
-the stage writes one ``noise_model`` artifact per sensor (the fusion stage's Q and R),
-one figure per sensor (ACF of the whitened residual with its band, histogram against
-the normal density, Allan deviation with the model's prediction) and the metrics
-``noise.<sensor>.*``. A simulated log's truth (metadata ``carfuse.truth``) scores the fit.
+For each channel (accelerometer, gyroscope, tachometer, compass, potentiometer,
+magnetometer axes) the inverse shaping filter (32) and its alternatives are fitted and
+tested, then, if they do not explain the whole Allan variance, the composite model
+(:func:`carfuse.noise.characterise_signals`); the stage writes one ``noise_model``
+artifact per sensor (its ``sensor_error`` is the
+:class:`~carfuse.model.sensor_error.SensorError` the fusion stage reads), one figure per
+sensor and the metrics ``noise.<sensor>.*``. Each channel on its own: a channel that
+cannot be characterised (refused as non-stationary, bad data) gets its fallback model
+if the config has one, else an artifact with ``status: "refused"``, the reason and the
+model-free Allan terms; the other channels go on. A simulated log's truth (metadata
+``carfuse.truth``) scores the fit.
 """
 
 from __future__ import annotations
@@ -49,6 +54,22 @@ def _write_fallback(channels, fallback, params, out_models, out_metrics, logger)
         logger.warning("%s: no still log; using the configured fallback model %s", ch, res)
     write_metrics(out_metrics, metrics, prov, stage="noise")
     return metrics
+
+
+def _refused(ch: str, exc: Exception, bag) -> dict:
+    """The artifact of a channel that could not be characterised (no fallback model)."""
+    partial = getattr(exc, "partial", None) or {}
+    return {
+        "channel": ch,
+        "source": os.fspath(bag),
+        "status": "refused",
+        "model": None,
+        "accepted": False,
+        "reason": str(exc),
+        "error_type": type(exc).__name__,
+        "findings": getattr(exc, "findings", None),
+        **partial,
+    }
 
 
 def _parameters(res: Mapping[str, Any]) -> dict[str, dict]:
@@ -101,7 +122,7 @@ def run_noise(
     """
     from carfuse.logs import read_signals
     from carfuse.noise import NoiseError, characterise_signals, whiten
-    from carfuse.noise.plots import channel_figure
+    from carfuse.plots.noise import channel_figure
 
     with stage_logging(log, "noise") as logger:
         cfg = params["noise"]
@@ -131,7 +152,10 @@ def run_noise(
                 )
             except NoiseError as exc:
                 if ch not in fallback:
-                    raise
+                    logger.error("%s: refused: %s", ch, exc)
+                    results[ch] = _refused(ch, exc, bag)
+                    metrics[f"noise.{ch}.refused"] = True
+                    continue
                 # A recorded still log may not fit any model (a sensor that reads exactly
                 # 0 at rest, a drifting heading): use the declared model, say so.
                 logger.warning("%s: %s; using the configured fallback model", ch, exc)
@@ -155,13 +179,13 @@ def run_noise(
                 out_models[ch], "noise_model", {**res, "parameters": _parameters(res)}, prov
             )
             if ch in out_figures:
-                if "fallback_reason" in res:
+                if "fallback_reason" in res or res.get("status") == "refused":
                     fig = _fallback_figure(signals[ch], res)
                 else:
                     fig = channel_figure(whiten(signals[ch]["value"].to_numpy(float), res), res)
                 save_png_and_pdf(fig, out_figures[ch], prov, f"noise model: {ch}")
             logger.info(
-                "%s: model %s, a = %s, k2 = %s", ch, res["model"], res.get("a"), res.get("k2")
+                "%s: model %s, accepted %s", ch, res.get("model"), res.get("accepted", False)
             )
         write_metrics(out_metrics, metrics, prov, stage="noise")
         return metrics

@@ -138,36 +138,39 @@ def plot_allan(
     ax.loglog(tau, adev, "o-", color="C0", ms=3, lw=1, label="overlapping ADEV")
     if allan.get("model_adev") is not None:
         ax.loglog(tau, allan["model_adev"], "-", color="C3", lw=1.5, label="fitted model")
-    terms = allan.get("ieee952") or {}
     if show_terms:
-        if terms.get("N"):
-            ax.loglog(
-                tau, terms["N"] / np.sqrt(tau), ":", color="C2", lw=1, label=f"N = {terms['N']:.3g}"
-            )
-        if terms.get("K"):
-            ax.loglog(
-                tau,
-                terms["K"] * np.sqrt(tau / 3.0),
-                ":",
-                color="C4",
-                lw=1,
-                label=f"K = {terms['K']:.3g}",
-            )
-        if terms.get("B"):
-            kind = "B" if terms.get("B_flat") else "B (upper bound)"
-            ax.axhline(
-                terms["B"] * BIAS_INSTABILITY_FACTOR,
-                color="C1",
-                ls=":",
-                lw=1,
-                label=f"0.664 {kind} = {terms['B'] * BIAS_INSTABILITY_FACTOR:.3g}",
-            )
+        _draw_terms(ax, tau, allan)
     ax.set_xlabel("averaging time τ (s)")
     ax.set_ylabel(f"Allan deviation ({unit})" if unit else "Allan deviation")
     ax.set_title(title or "Allan deviation")
     ax.grid(True, which="both", lw=0.3, color="0.8")
     ax.legend(loc="best", fontsize="x-small")
     return fig
+
+
+def _draw_terms(ax, tau: np.ndarray, allan: dict) -> None:
+    """Each term's asymptote: the fitted model's (``model_terms``) if present, else the
+    IEEE 952 read-offs of the measured curve (``ieee952``)."""
+    model = allan.get("model_terms")
+    terms = model or allan.get("ieee952") or {}
+    src = "model" if model else "read-off"
+    N = terms.get("N_total", terms.get("N")) if model else terms.get("N")
+    lines = [
+        (N, lambda v: v / np.sqrt(tau), "C2", f"N ({src}) = {N or 0:.3g}"),
+        (terms.get("K"), lambda v: v * np.sqrt(tau / 3.0), "C4", f"K = {terms.get('K') or 0:.3g}"),
+        (terms.get("R"), lambda v: v * tau / math.sqrt(2.0), "C5", f"R = {terms.get('R') or 0:.3g}"),
+    ]
+    for value, curve, color, label in lines:
+        if value:
+            ax.loglog(tau, curve(value), ":", color=color, lw=1, label=label)
+    if terms.get("B"):
+        flat = bool(model) or terms.get("B_flat")
+        kind = "B" if flat else "B (upper bound)"
+        level = terms["B"] * BIAS_INSTABILITY_FACTOR
+        ax.axhline(level, color="C1", ls=":", lw=1, label=f"0.664 {kind} = {level:.3g}")
+    if model and model.get("quant_step"):
+        qn = math.sqrt(model["quant_var"] * tau[0]) if tau.size else 0.0
+        ax.loglog(tau, qn / np.sqrt(tau), "--", color="0.5", lw=0.8, label="quantiser step²/12")
 
 
 def channel_figure(n, result: dict, *, nlags: int = 50):
@@ -190,8 +193,11 @@ def channel_figure(n, result: dict, *, nlags: int = 50):
     plot_innovation_acf(n, nlags, axs[0])
     plot_innovation_histogram(n, axs[1])
     plot_allan(result["allan"], axs[2], unit=result.get("unit", ""))
-    fig.suptitle(
-        f"{result['channel']}: {result['model']}, a = {result['a']:.4g}, "
-        f"k² = {result['k2']:.3g} {result['units']['k2']}"
-    )
+    verdict = "accepted" if result.get("accepted") else "not accepted"
+    if result.get("a") is not None and result.get("k2") is not None:
+        what = f"a = {result['a']:.4g}, k² = {result['k2']:.3g} {result['units']['k2']}"
+    else:
+        n_states = result.get("discrete", {}).get("n_states")
+        what = f"{n_states} filter states"
+    fig.suptitle(f"{result['channel']}: {result['model']} ({verdict}), {what}")
     return fig
