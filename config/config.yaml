@@ -238,6 +238,15 @@ fusion:
     obs_stride: 10             # samples between windows
     observable_recompute_y: true  # the paper's (64)-(65) recomputation of dY_o, dY_a
     nees_confidence: 0.95      # two-sided chi^2 band of the NEES/NIS checks
+    nis_gate: 0.9999           # chi^2_1 gate of every innovation (rejects 1e-4 of consistent samples)
+    # Where the navigations start. The paper's run starts at rest at a known pose (the
+    # scenario's declared origin, SPEC section 9): a declaration, not the log's truth.
+    # A recorded log uses `initial_state: log` (heading from the compass, speed from the
+    # wheels, position initial_pose[:2] or the log frame's origin).
+    initial_state: declared
+    initial_pose: [0.0, 0.0, 0.0]   # [m, m, rad]
+    initial_velocity: [0.0, 0.0]    # [m/s]
+    error_states: []           # optional: wheel_scale, steering_offset, steering_gain (gyro_z is automatic)
   mc:                          # Monte-Carlo campaign: truth kept, sensor noise redrawn per seed
     n_runs: 100                # runs per noise level (0: no campaign)
     runs_per_shard: 25         # seeds per Snakemake job (a job should be seconds to minutes)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from carfuse.model.vehicle import VehicleParams
-from carfuse.sim import build_profile, gm_discrete, sample_times, simulate, simulate_vehicle
+from carfuse.sim import build_profile, sample_times, sim_sensor_errors, simulate, simulate_vehicle
 from carfuse.sim.scenarios import _motors
 
 
@@ -92,7 +92,13 @@ def test_tachometer_error_is_the_configured_gauss_markov(default_config):
 
 def test_gm_conversion_keeps_the_continuous_process():
     """At another sample time the pole is a^(dt/T) and the stationary variance is kept."""
-    a, k2 = gm_discrete(0.8, 0.0242, 0.048, 0.01)
+    sensors = {
+        "accelerometer": {"white_std": 0.0, "bias_rw_density": 0.0, "bias_init": {"x": 0, "y": 0}},
+        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
+        "compass": {"beta_per_s": 1.0, "stationary_std": 0.01},
+    }
+    d = sim_sensor_errors(sensors, 0.01)["tachometer"].at(0.01)
+    a, k2 = float(d.Phi[0, 0]), float(d.Qd[0, 0])
     assert a == pytest.approx(0.8 ** (0.01 / 0.048), rel=1e-14)
     assert k2 / (1 - a * a) == pytest.approx(0.0242 / (1 - 0.64), rel=1e-12)
 

@@ -71,6 +71,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 from scipy.linalg import expm
+from scipy.stats import chi2
 
 from carfuse.fusion.error_model import A_PATTERN
 from carfuse.fusion.errors import FusionInputError
@@ -102,110 +103,6 @@ def _n_terms(x, tol, growth):
         j += 1
         bound *= growth * x / j
     return j
-
-
-@nb.njit(cache=True)
-def _series(A, rows, cols, vals, S, h, F, Q, x):
-    # F = sum_j (A h)^j / j!  to 1e-16 relative; Q = sum_j M_j h^j / j! to 1e-12 relative
-    # (||M_j|| <= (2||A||)^(j-1) ||S||): term counts fixed a priori from x = ||A h||.
-    n = A.shape[0]
-    nnz = rows.size
-    jf = _n_terms(x, 1e-16, 1.0)
-    jq = _n_terms(2.0 * x, 1e-12, 1.0)
-    jm = max(jf, jq)
-    term = np.eye(n)
-    M = S.copy()
-    tmp = np.empty((n, n))
-    for a in range(n):
-        for b in range(n):
-            F[a, b] = term[a, b]
-            Q[a, b] = S[a, b] * h
-    coef = h
-    for j in range(1, jm + 1):
-        if j <= jf:
-            tmp[:, :] = 0.0
-            for z in range(nnz):
-                r = rows[z]
-                c = cols[z]
-                v = vals[z] * h / j
-                for b in range(n):
-                    tmp[r, b] += v * term[c, b]
-            for a in range(n):
-                for b in range(n):
-                    term[a, b] = tmp[a, b]
-                    F[a, b] += tmp[a, b]
-        if j < jq:
-            # M <- A M + (A M)^T (symmetric), coefficient h^(j+1)/(j+1)!
-            tmp[:, :] = 0.0
-            for z in range(nnz):
-                r = rows[z]
-                c = cols[z]
-                v = vals[z]
-                for b in range(n):
-                    tmp[r, b] += v * M[c, b]
-            coef = coef * h / (j + 1)
-            for a in range(n):
-                for b in range(a, n):
-                    m = tmp[a, b] + tmp[b, a]
-                    M[a, b] = m
-                    M[b, a] = m
-                    q = Q[a, b] + coef * m
-                    Q[a, b] = q
-                    Q[b, a] = q
-
-
-@nb.njit(cache=True)
-def _sparse_mm(F, P, out):
-    # out = F P, skipping zeros of F
-    n = F.shape[0]
-    for i in range(n):
-        for b in range(n):
-            out[i, b] = 0.0
-        for k in range(n):
-            f = F[i, k]
-            if f != 0.0:
-                for b in range(n):
-                    out[i, b] += f * P[k, b]
-
-
-@nb.njit(cache=True)
-def _discretize_nb(rows, cols, vals, S, h, F, Q):
-    n = S.shape[0]
-    A = np.zeros((n, n))
-    for z in range(rows.size):
-        A[rows[z], cols[z]] += vals[z]
-    norm = 0.0
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += abs(A[i, j])
-        if s > norm:
-            norm = s
-    sq = 0
-    x = norm * h
-    while x > 0.5:
-        x *= 0.5
-        sq += 1
-    hh = h / (2.0**sq)
-    _series(A, rows, cols, vals, S, hh, F, Q, x)
-    if sq > 0:
-        FQ = np.zeros((n, n))
-        FF = np.zeros((n, n))
-        for _ in range(sq):
-            _sparse_mm(F, Q, FQ)
-            for a in range(n):
-                for b in range(n):
-                    s = 0.0
-                    for k in range(n):
-                        s += FQ[a, k] * F[b, k]
-                    FF[a, b] = s
-            for a in range(n):
-                for b in range(n):
-                    Q[a, b] = Q[a, b] + 0.5 * (FF[a, b] + FF[b, a])
-            _sparse_mm(F, F, FF)
-            for a in range(n):
-                for b in range(n):
-                    F[a, b] = FF[a, b]
 
 
 @nb.njit(cache=True)
@@ -474,6 +371,7 @@ def _cdkf_kernel(
     use_pre,
     Fpre,
     Qpre,
+    gate,
 ):
     N = t.size
     n = x0.size
@@ -488,6 +386,7 @@ def _cdkf_kernel(
     Fs = np.zeros((nF, n, n))
     nis = np.full(N, np.nan)
     dof = np.zeros(N, dtype=np.int64)
+    rej = np.zeros(N, dtype=np.int64)
     x = x0.copy()
     P = P0.copy()
     F = np.zeros((n, n))
@@ -630,6 +529,9 @@ def _cdkf_kernel(
             for z in range(h0, h1):
                 s += hval[z] * ph[hcol[z]]
                 inn -= hval[z] * x[hcol[z]]  # (16)
+            if inn * inn > gate * s:
+                rej[k] += 1  # χ² gate: an outlier is counted, not used (predict only)
+                continue
             for a in range(n):
                 K[a] = ph[a] / s
                 x[a] += K[a] * inn  # (17)
@@ -659,7 +561,7 @@ def _cdkf_kernel(
         for a in range(n):
             for b in range(n):
                 Pf[0, a, b] = P[a, b]
-    return xf, xp, Pf, Pp, Fs, nis, dof
+    return xf, xp, Pf, Pp, Fs, nis, dof, rej
 
 
 @dataclass
@@ -679,6 +581,8 @@ class KFResult:
         Normalised innovation squared (NaN where no measurement).
     nis_dof : ndarray of int, shape (N,)
         Number of measurement components used at each step.
+    rejected : ndarray of int, shape (N,)
+        Number of measurement components the χ² gate rejected at each step.
     """
 
     t: np.ndarray
@@ -689,6 +593,12 @@ class KFResult:
     F: np.ndarray
     nis: np.ndarray
     nis_dof: np.ndarray
+    rejected: np.ndarray | None = None
+
+
+def _work(n: int, nnz: int) -> tuple:
+    """Scratch arrays of :func:`_discretize_blocks`."""
+    return (np.zeros(max(nnz, 1)), np.zeros(n), *(np.zeros((n, n)) for _ in range(8)))
 
 
 def _blocks(rows, cols, S, n):
@@ -748,6 +658,7 @@ def run_cdkf(
     closed_form: bool = True,
     odometry_model: str = "continuous",
     fq: tuple[np.ndarray, np.ndarray] | None = None,
+    nis_gate: float = 1.0,
 ) -> KFResult:
     """Run the continuous–discrete Kalman filter (13)–(18).
 
@@ -788,6 +699,11 @@ def run_cdkf(
     fq : (F, Q), optional
         Precomputed transition and process-noise matrices per interval, shapes
         (N−1, n, n); when given, A, S and ``qd_add`` are not used for the propagation.
+    nis_gate : float
+        Probability of the χ²₁ gate on each scalar innovation (1: no gate): a component
+        with :math:`ν^2/s` above the quantile is skipped (predict only) and counted in
+        ``rejected``. Missing components (NaN in ``Y``, the per-step validity mask)
+        are skipped before the gate.
 
     Returns
     -------
@@ -850,7 +766,10 @@ def run_cdkf(
         Qpre = _f64(fq[1], shp, "fq[1]")
         if not (np.all(np.isfinite(Fpre)) and np.all(np.isfinite(Qpre))):
             raise FusionInputError("run_cdkf: 'fq' has non-finite entries")
-    xf, xp, Pf, Pp, Fs, nis, dof = _cdkf_kernel(
+    if not 0.0 < nis_gate <= 1.0:
+        raise FusionInputError(f"run_cdkf: nis_gate must be in (0, 1], got {nis_gate!r}")
+    gate = math.inf if nis_gate == 1.0 else float(chi2.ppf(nis_gate, 1))
+    xf, xp, Pf, Pp, Fs, nis, dof, rej = _cdkf_kernel(
         t,
         rows,
         cols,
@@ -873,8 +792,9 @@ def run_cdkf(
         fq is not None,
         Fpre,
         Qpre,
+        gate,
     )
-    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof)
+    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -888,13 +808,13 @@ def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
     """
     A = np.asarray(A, dtype=np.float64)
     S = np.ascontiguousarray(np.asarray(S, dtype=np.float64))
-    rows, cols = np.nonzero(A)
+    rows, cols = (np.asarray(i, dtype=np.int64) for i in np.nonzero(A))
     n = A.shape[0]
     F = np.zeros((n, n))
     Q = np.zeros((n, n))
-    _discretize_nb(
-        rows.astype(np.int64), cols.astype(np.int64), A[rows, cols].copy(), S, float(h), F, Q
-    )
+    perm, *rest = _blocks(rows, cols, S, n)
+    Sp = np.ascontiguousarray(S[np.ix_(perm, perm)])
+    _discretize_blocks(perm, *rest, A[rows, cols].copy(), Sp, float(h), F, Q, _work(n, rows.size))
     return F, Q
 
 

@@ -266,3 +266,131 @@ def error_rates_nonlinear(
     out[IAY] = -betas["accel_y"] * dx[IAY]  # (35)
     out[ITH_C] = -betas["compass"] * dx[ITH_C]  # (45)
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# The error-state model assembled from the sensors present (issue 13 item 1)
+# ---------------------------------------------------------------------------------------
+
+#: Optional error states, in the order they are appended after the paper's 11 (49):
+#: name → (unit, the role that brings it, meaning).
+EXTRA_STATES: dict[str, tuple[str, str, str]] = {
+    "dscale": ("-", "wheel_scale", "wheel-speed scale-factor error s: ω_m = (1+s)ω + d"),
+    "ddelta_off": ("rad", "steering_offset", "steering offset o: δ_m = (1+g)δ + o"),
+    "ddelta_gain": ("-", "steering_gain", "steering gain error g"),
+    "dtheta_g": ("rad", "gyro_z", "error of the gyro-integrated heading θ_g = ∫ω_z,m"),
+    "dbg": ("rad/s", "gyro_z", "gyro bias b_g (random walk)"),
+}
+#: Optional features of the assembled model (keys of :func:`build_model`).
+FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z")
+
+
+class ErrorStateModel:
+    """The error-state model of the sensors a robot carries: states, A's pattern, C.
+
+    The paper's 11 states (49) and measurements (46)–(48) always come first (their
+    indices are :data:`IX_O` … :data:`ITH_C`); each optional feature appends its
+    states (:data:`EXTRA_STATES`), its non-zeros of A and its measurement rows:
+
+    ``wheel_scale``
+        δs, constant (or a slow random walk): the tachometer error is
+        :math:`ω_m - ω = sω + d ≈ s ω_m + d`, so δs enters (40)–(42) through the
+        δω₁ columns times :math:`ω_m`: ``A[X_o, s] = r f_x ω_m`` etc.
+    ``steering_offset``, ``steering_gain``
+        :math:`δ_m - δ = o + gδ ≈ o + g δ_m`; with :math:`∂_δ` of (1)–(3),
+        ``A[X_o, o] = rω (g₁' cos θ − g₂' sin θ)``, ``A[Y_o, o] = rω (g₁' sin θ + g₂' cos θ)``,
+        ``A[θ_o, o] = rω h'``, and the gain's columns are the offset's times δ_m.
+    ``gyro_z``
+        The gyro heading :math:`θ_g = θ_0 + ∫ ω_{z,m}` is a fourth navigation
+        solution: :math:`δ\\dot θ_g = δb_g + w_g` (white part as process noise),
+        :math:`δ\\dot b_g = w_b`; measurement row :math:`θ_o - θ_g = δθ_o - δθ_g`.
+
+    With no feature the model is exactly the paper's: :attr:`pattern` is
+    :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's
+    closed-form propagation and every number of the paper run are unchanged).
+
+    Examples
+    --------
+    >>> m = build_model(("steering_offset", "gyro_z"))
+    >>> m.n, m.states[11:], m.meas_names[3:]
+    (14, ('ddelta_off', 'dtheta_g', 'dbg'), ('theta_o-theta_g',))
+    >>> build_model(()).pattern == A_PATTERN
+    True
+    """
+
+    def __init__(self, features=()):
+        bad = [f for f in features if f not in FEATURES]
+        if bad:
+            from carfuse.fusion.errors import FusionConfigError
+
+            raise FusionConfigError(f"error model: unknown feature(s) {bad}; expected {FEATURES}")
+        self.features = tuple(f for f in FEATURES if f in features)
+        extra = [s for s, (_, role, _) in EXTRA_STATES.items() if role in self.features]
+        self.states = STATE_NAMES + tuple(extra)
+        self.units = STATE_UNITS + tuple(EXTRA_STATES[s][0] for s in extra)
+        self.index = {s: i for i, s in enumerate(self.states)}
+        self.n = len(self.states)
+        pat = list(A_PATTERN)
+        ix = self.index
+        for s in ("dscale", "ddelta_off", "ddelta_gain"):
+            if s in ix:
+                pat += [(IX_O, ix[s]), (IY_O, ix[s]), (ITH_O, ix[s])]
+        if "gyro_z" in self.features:
+            pat.append((ix["dtheta_g"], ix["dbg"]))
+        self.pattern = tuple(pat)
+        meas = list(MEAS_NAMES)
+        if "gyro_z" in self.features:
+            meas.append("theta_o-theta_g")
+        self.meas_names = tuple(meas)
+        self.m = len(meas)
+
+    @property
+    def is_paper(self) -> bool:
+        """Whether this is the paper's 11-state model (49)."""
+        return not self.features
+
+    def measurement_matrix(self) -> np.ndarray:
+        """C, shape (m, n): (46)–(48) then the rows of the optional features."""
+        C = np.zeros((self.m, self.n))
+        C[:N_MEAS, :N_STATES] = measurement_matrix()
+        if "gyro_z" in self.features:
+            C[N_MEAS, ITH_O], C[N_MEAS, self.index["dtheta_g"]] = 1.0, -1.0
+        return C
+
+    def a_values(self, vehicle: VehicleParams, lin: dict, betas: dict[str, float]) -> np.ndarray:
+        """Values of A(t) on :attr:`pattern`, shape (N, nnz).
+
+        ``lin`` holds the linearisation point (arrays of shape (N,)): ``theta_o``,
+        ``omega_m``, ``delta_m``, ``theta_c``, ``ax_m``, ``ay_m`` (as
+        :func:`a_matrix_values`); the extra columns use the same point.
+        """
+        keys = ("theta_o", "omega_m", "delta_m", "theta_c", "ax_m", "ay_m")
+        base = a_matrix_values(vehicle, *(lin[k] for k in keys), betas)
+        if self.is_paper:
+            return base
+        th = np.asarray(lin["theta_o"], float)
+        w = np.broadcast_to(np.asarray(lin["omega_m"], float), th.shape)
+        d = np.broadcast_to(np.asarray(lin["delta_m"], float), th.shape)
+        _, _, _, dg1, dg2, dh = kinematic_factors(vehicle, d)
+        c, s = np.cos(th), np.sin(th)
+        r = vehicle.r
+        cols = [base]
+        if "wheel_scale" in self.features:  # δω₁ columns (40)–(42) times ω_m
+            cols.append(np.column_stack([base[:, 1], base[:, 3], base[:, 4]]) * w[:, None])
+        off = r * w[:, None] * np.column_stack([dg1 * c - dg2 * s, dg1 * s + dg2 * c, dh])
+        if "steering_offset" in self.features:
+            cols.append(off)
+        if "steering_gain" in self.features:
+            cols.append(off * d[:, None])
+        if "gyro_z" in self.features:
+            cols.append(np.ones((th.size, 1)))
+        return np.column_stack(cols)
+
+    def dense(self, values: np.ndarray) -> np.ndarray:
+        """Dense A from :meth:`a_values`, shape (N, n, n)."""
+        return dense_from_values(values, self.pattern, self.n)
+
+
+def build_model(features=()) -> ErrorStateModel:
+    """The error-state model with the given optional features (see :class:`ErrorStateModel`)."""
+    return ErrorStateModel(tuple(features))

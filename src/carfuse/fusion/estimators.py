@@ -60,16 +60,21 @@ from carfuse.fusion.cdkf import (
     run_cdkf,
 )
 from carfuse.fusion.error_model import (
-    A_PATTERN,
+    FEATURES,
     IVX,
     IVY,
     N_STATES,
-    a_matrix_values,
-    dense_from_values,
-    measurement_matrix,
+    ErrorStateModel,
+    build_model,
 )
 from carfuse.fusion.errors import FusionConfigError, FusionInputError
-from carfuse.fusion.navigation import NavSolution, align_signals, navigate, wrap_angle
+from carfuse.fusion.navigation import (
+    NavSolution,
+    align_signals,
+    navigate,
+    signal_arrays,
+    wrap_angle,
+)
 from carfuse.fusion.noise_model import NoiseModel
 from carfuse.fusion.observability import (
     analyse_observability,
@@ -189,6 +194,24 @@ class FusionConfig:
         below the band). δθ_c = δθ_o − y₃ is then known from δθ_o, which stays in.
     metric_prefix : str
         First part of every metric key.
+    error_states : tuple of str
+        Optional error states of the assembled model
+        (:data:`carfuse.fusion.error_model.FEATURES`: ``wheel_scale``,
+        ``steering_offset``, ``steering_gain``; ``gyro_z`` is added by itself when the
+        log has the gyro and the noise model its error). Their priors are the user's
+        declarations in ``noise_settings`` (``wheel_scale_std``, …).
+    nis_gate : float
+        χ² gate of every scalar innovation: a measurement component whose
+        :math:`ν^2/s` exceeds the ``nis_gate`` quantile of χ²₁ is not used (predict
+        only) and counted (metric ``<estimator>.nis_rejected``). 1 turns the gate off.
+        0.9999 (χ²₁ = 15.1): a consistent filter rejects 1 in 10⁴ good samples.
+    initial_state : {"log", "truth", "declared"}
+        Where the navigations start. ``log`` (default): heading from the compass's first
+        sample, speed from the wheels' (through (1)–(2)), position ``initial_pose[:2]``
+        if declared else the log frame's origin; the prior of δθ_o, δV is then the
+        compass's and the tachometer's first error (correlated with δθ_c, δω₁).
+        ``truth``: the truth's first sample (simulated logs; comparisons only).
+        ``declared``: ``initial_pose``, ``initial_velocity``.
     tach_model : {"ar1_linear", "continuous"}
         The filter's model of the tachometer error δω₁ (43) and, with it, how the
         odometry integrates the tachometer. ``continuous``: the Gauss–Markov process in
@@ -233,8 +256,25 @@ class FusionConfig:
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
+    error_states: tuple[str, ...] = ()
+    nis_gate: float = 0.9999
+    initial_state: str = "log"
 
     def __post_init__(self) -> None:
+        ex = tuple(self.error_states)
+        bad = [e for e in ex if e not in FEATURES]
+        if bad:
+            raise FusionConfigError(f"fusion.error_states: unknown {bad}; expected {FEATURES}")
+        object.__setattr__(self, "error_states", ex)
+        if self.initial_state not in ("log", "truth", "declared"):
+            raise FusionConfigError(
+                "fusion.initial_state: expected 'log', 'truth' or 'declared', "
+                f"got {self.initial_state!r}"
+            )
+        if self.initial_state == "declared" and self.initial_pose is None:
+            raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
+        if not 0.0 < self.nis_gate <= 1.0:
+            raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
         est = tuple(self.estimators)
         object.__setattr__(self, "estimators", est)
         bad = [e for e in est if e not in ESTIMATORS]
@@ -299,7 +339,13 @@ class FusionConfig:
             raise FusionConfigError(
                 f"fusion: unknown setting(s) {unknown}; expected a subset of {sorted(known)}"
             )
-        for key in ("estimators", "nees_exclude", "initial_pose", "initial_velocity"):
+        for key in (
+            "estimators",
+            "nees_exclude",
+            "initial_pose",
+            "initial_velocity",
+            "error_states",
+        ):
             if d.get(key) is not None:
                 d[key] = tuple(d[key])
         return cls(**d)
@@ -308,6 +354,7 @@ class FusionConfig:
         """Plain-dict form (JSON-able)."""
         d = asdict(self)
         d["estimators"] = list(self.estimators)
+        d["error_states"] = list(self.error_states)
         for key in ("nees_exclude", "initial_pose", "initial_velocity"):
             if d[key] is not None:
                 d[key] = list(d[key])
@@ -321,20 +368,23 @@ class ErrorStateProblem:
     Attributes
     ----------
     t : ndarray, shape (N,)
-    a_values : ndarray, shape (N, 17)
-        A(t_k) on :data:`carfuse.fusion.error_model.A_PATTERN`.
-    S : ndarray, shape (11, 11)
+    a_values : ndarray, shape (N, nnz)
+        A(t_k) on ``model.pattern`` (:data:`carfuse.fusion.error_model.A_PATTERN` for
+        the paper's model).
+    S : ndarray, shape (n, n)
         Continuous process noise Σ₁.
-    qd_add : ndarray, shape (N−1, 11)
+    qd_add : ndarray, shape (N−1, n)
         Extra discrete process noise per interval (diagonal).
-    C : ndarray, shape (3, 11)
-    r_diag : ndarray, shape (3,)
-    Y : ndarray, shape (N, 3)
-        Measurements (46)–(48), NaN at gaps.
-    x0 : ndarray, shape (11,)
-    P0 : ndarray, shape (11, 11)
+    C : ndarray, shape (m, n)
+    r_diag : ndarray, shape (m,)
+    Y : ndarray, shape (N, m)
+        Measurements (46)–(48) (and the optional rows), NaN at gaps.
+    x0 : ndarray, shape (n,)
+    P0 : ndarray, shape (n, n)
     odometry_model : {"continuous", "ar1_linear"}
         δω₁ model of the propagation (:func:`carfuse.fusion.cdkf.run_cdkf`).
+    model : ErrorStateModel
+        States, A's pattern and measurement names.
     """
 
     t: np.ndarray
@@ -347,10 +397,16 @@ class ErrorStateProblem:
     x0: np.ndarray
     P0: np.ndarray
     odometry_model: str = "continuous"
+    model: ErrorStateModel = field(default_factory=build_model)
+
+    @property
+    def n(self) -> int:
+        """Number of error states."""
+        return self.model.n
 
     def dense_A(self) -> np.ndarray:
-        """A(t_k), shape (N, 11, 11)."""
-        return dense_from_values(self.a_values)
+        """A(t_k), shape (N, n, n)."""
+        return self.model.dense(self.a_values)
 
 
 def accel_step_noise(nav: NavSolution, noise: NoiseModel) -> np.ndarray:
@@ -375,8 +431,81 @@ def accel_step_noise(nav: NavSolution, noise: NoiseModel) -> np.ndarray:
     left = np.vstack([np.zeros((1, 2)), a[:-1]])
     right = np.vstack([a[1:], np.zeros((1, 2))])
     e = np.where((a >= left) & (a >= right), e, 0.0)
-    r = 0.5 * (noise.accel_x.r_white + noise.accel_y.r_white)
+    r = noise.accel_white
     return np.maximum(0.0, e**2 - 5.0 * r) * (h**2)[:, None] / 12.0
+
+
+def _linearisation_point(nav: NavSolution, model: ErrorStateModel, dx_lin) -> dict:
+    """Where A is evaluated: the navigation, or the midpoint ``nav − δX̂/2`` (see below)."""
+    N = nav.t.size
+    if dx_lin is None:
+        h = np.zeros((N, model.n))
+    else:
+        h = 0.5 * np.asarray(dx_lin, float)
+        if h.shape != (N, model.n):
+            raise FusionInputError(
+                f"build_error_problem: dx_lin must have shape {(N, model.n)}, got {h.shape}"
+            )
+    ix = model.index
+    omega = nav.omega_m - h[:, 3]
+    delta = nav.delta_m
+    if "dscale" in ix:
+        omega = omega - h[:, ix["dscale"]] * nav.omega_m
+    if "ddelta_off" in ix:
+        delta = delta - h[:, ix["ddelta_off"]]
+    if "ddelta_gain" in ix:
+        delta = delta - h[:, ix["ddelta_gain"]] * nav.delta_m
+    return {
+        "theta_o": nav.theta_o - h[:, 2],
+        "omega_m": omega,
+        "delta_m": delta,
+        "theta_c": nav.theta_c - h[:, 10],
+        "ax_m": nav.ax_m - h[:, 8],
+        "ay_m": nav.ay_m - h[:, 9],
+    }
+
+
+def _covariances(noise: NoiseModel, model: ErrorStateModel):
+    """Σ₁ (11), the diagonal of R₂ (12) and P₀ of the assembled model.
+
+    Paper states: q of δω₁ (43), δa_x, δa_y (34)–(35), δθ_c (45) and the accelerometer's
+    white noise as a white acceleration on δV (see :class:`NoiseModel`); R₂ of y₁, y₂
+    the regulariser ``r_position_m²``, of y₃ the compass's white part plus
+    ``r_heading_rad²``. P₀: δX_o and δX_a start equal (both sources start from the same
+    known or assumed pose), so their prior is fully correlated: the prior of a wrong
+    initial position lies in the unobservable direction e(δX_o) + e(δX_a). Extra
+    states: their declared priors and drifts (``NoiseModel.extra_*``); the gyro heading
+    θ_g carries the gyro's white part (PSD = white variance · T) and its bias's random
+    walk; its row y = θ_o − θ_g has the regulariser ``r_heading_rad²``.
+    """
+    n, ix = model.n, model.index
+    S = np.zeros((n, n))
+    for role, i in (("tachometer", 3), ("accel_x", 8), ("accel_y", 9), ("compass", 10)):
+        S[i, i] = noise.q(role)
+    S[IVX, IVX] = S[IVY, IVY] = noise.velocity_white_psd()
+    P = np.zeros((n, n))
+    p2 = noise.init_position_std_m**2
+    for i, j in ((0, 4), (1, 5)):
+        P[i, i] = P[j, j] = P[i, j] = P[j, i] = p2
+    P[2, 2] = noise.init_heading_std_rad**2
+    P[IVX, IVX] = P[IVY, IVY] = noise.init_velocity_std_mps**2
+    for role, i in (("tachometer", 3), ("accel_x", 8), ("accel_y", 9), ("compass", 10)):
+        P[i, i] = noise.initial_var(role)
+    r = [noise.r_position_m**2, noise.r_position_m**2, noise.heading_meas_var()]
+    for name in ("dscale", "ddelta_off", "ddelta_gain"):
+        if name in ix:
+            std, psd = noise.extra_prior(name)
+            P[ix[name], ix[name]], S[ix[name], ix[name]] = std * std, psd
+    if "gyro_z" in model.features:
+        if "gyro_z" not in noise.errors:
+            raise FusionConfigError("fusion.error_states: gyro_z needs the gyro's noise model")
+        ig, ib = ix["dtheta_g"], ix["dbg"]
+        S[ig, ig] = noise.white("gyro_z") * noise.sample_time_s
+        S[ib, ib] = noise.q("gyro_z")
+        P[ig, ig] = noise.init_heading_std_rad**2
+        P[ib, ib] = noise.initial_var("gyro_z")
+        r.append(noise.r_heading_rad**2)
+    return S, np.asarray(r), noise.initial_cov_check(P)
 
 
 def build_error_problem(
@@ -385,6 +514,7 @@ def build_error_problem(
     noise: NoiseModel,
     cfg: FusionConfig,
     dx_lin: np.ndarray | None = None,
+    model: ErrorStateModel | None = None,
 ) -> ErrorStateProblem:
     """Assemble A(t), Σ₁, C, R₂, y, x₀, P₀ of (49)–(50) along a navigation solution.
 
@@ -394,59 +524,59 @@ def build_error_problem(
     vehicle : VehicleParams
     noise : NoiseModel
     cfg : FusionConfig
-    dx_lin : ndarray, shape (N, 11), optional
+    dx_lin : ndarray, shape (N, n), optional
         An estimate of the error state. When given, A is evaluated at the midpoint
         ``nav − dx_lin/2`` between the navigation solution and the estimated truth
-        (θ_o, ω₁, θ_c, a_x, a_y): the Jacobian at the midpoint is the secant of
+        (θ_o, ω₁, δ, θ_c, a_x, a_y): the Jacobian at the midpoint is the secant of
         ``f(nav) − f(nav − δX)`` to second order, so the linearisation error of
         (40)–(41), (28)–(29) drops from O(δ²) to O(δ³). Without it, A is taken along
         the navigation solution itself (the paper).
+    model : ErrorStateModel, optional
+        The assembled model (default: the paper's 11 states).
     """
-    if dx_lin is None:
-        h = np.zeros((nav.t.size, N_STATES))
-    else:
-        h = 0.5 * np.asarray(dx_lin, float)
-        if h.shape != (nav.t.size, N_STATES):
-            raise FusionInputError(
-                f"build_error_problem: dx_lin must have shape {(nav.t.size, N_STATES)}, "
-                f"got {h.shape}"
-            )
-    vals = a_matrix_values(
-        vehicle,
-        nav.theta_o - h[:, 2],
-        nav.omega_m - h[:, 3],
-        nav.delta_m,
-        nav.theta_c - h[:, 10],
-        nav.ax_m - h[:, 8],
-        nav.ay_m - h[:, 9],
-        noise.betas,
-    )
+    model = build_model() if model is None else model
+    lin = _linearisation_point(nav, model, dx_lin)
+    vals = model.a_values(vehicle, lin, noise.betas)
     N = nav.t.size
-    qd = np.zeros((max(N - 1, 1), N_STATES))
+    qd = np.zeros((max(N - 1, 1), model.n))
     if cfg.accel_step_noise and N > 1:
         q = accel_step_noise(nav, noise)
         qd[:, IVX] = q[:, 0]
         qd[:, IVY] = q[:, 1]
+    S, r_diag, P0 = _covariances(noise, model)
+    Y = nav.measurements()
+    if "gyro_z" in model.features:
+        if nav.theta_g is None:
+            raise FusionInputError("fusion.error_states: gyro_z needs the 'gyro_z' signal")
+        y4 = wrap_angle(nav.theta_o - nav.theta_g)
+        Y = np.column_stack([Y, np.where(nav.gaps.get("gyro_z", False), np.nan, y4)])
     return ErrorStateProblem(
         t=nav.t,
         a_values=vals,
-        S=noise.process_noise(),
+        S=S,
         qd_add=qd,
-        C=measurement_matrix(),
-        r_diag=noise.measurement_noise_diag(),
-        Y=nav.measurements(),
-        x0=np.zeros(N_STATES),
-        P0=noise.initial_covariance(),
+        C=model.measurement_matrix(),
+        r_diag=r_diag,
+        Y=Y,
+        x0=np.zeros(model.n),
+        P0=P0,
         odometry_model="ar1_linear" if cfg.tach_model == "ar1_linear" else "continuous",
+        model=model,
     )
 
 
-def true_error_states(nav: NavSolution, signals: Mapping[str, pd.DataFrame]) -> np.ndarray | None:
-    """The true error state δX (measured − true) on the navigation grid, shape (N, 11).
+def true_error_states(
+    nav: NavSolution, signals: Mapping[str, pd.DataFrame], model: ErrorStateModel | None = None
+) -> np.ndarray | None:
+    """The true error state δX (measured − true) on the navigation grid, shape (N, n).
 
     Needs ``truth_x, truth_y, truth_theta, truth_omega1, truth_vx, truth_vy,
-    truth_accel_x, truth_accel_y``; returns None when any is missing.
+    truth_accel_x, truth_accel_y``; returns None when any is missing. States whose truth
+    a log does not define (the wheel scale and steering errors, the gyro bias: they
+    are split out of the sensors' total errors only by the model) are NaN, and δω₁
+    too when the wheel scale is modelled (it is then the total minus the scale's part).
     """
+    model = build_model() if model is None else model
     if any(k not in signals for k in _TRUTH_ERR):
         return None
     sig = dict(signals)
@@ -456,7 +586,8 @@ def true_error_states(nav: NavSolution, signals: Mapping[str, pd.DataFrame]) -> 
     c, s = np.cos(th), np.sin(th)
     vxn = c * tr["truth_vx"] - s * tr["truth_vy"]
     vyn = s * tr["truth_vx"] + c * tr["truth_vy"]
-    return np.column_stack(
+    out = np.full((nav.t.size, model.n), np.nan)
+    out[:, :N_STATES] = np.column_stack(
         [
             nav.x_o - tr["truth_x"],
             nav.y_o - tr["truth_y"],
@@ -471,14 +602,19 @@ def true_error_states(nav: NavSolution, signals: Mapping[str, pd.DataFrame]) -> 
             wrap_angle(nav.theta_c - th),
         ]
     )
+    if "dscale" in model.index:
+        out[:, 3] = np.nan
+    if "dtheta_g" in model.index and nav.theta_g is not None:
+        out[:, model.index["dtheta_g"]] = wrap_angle(nav.theta_g - th)
+    return out
 
 
 def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool = True) -> KFResult:
-    """The continuous–discrete filter on the full 11-state error model."""
+    """The continuous–discrete filter on the full error model, every measurement NIS-gated."""
     return run_cdkf(
         problem.t,
         problem.a_values,
-        A_PATTERN,
+        problem.model.pattern,
         problem.S,
         problem.C,
         problem.r_diag,
@@ -490,6 +626,7 @@ def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool =
         store_F=store,
         average=cfg.average_A,
         odometry_model=problem.odometry_model,
+        nis_gate=cfg.nis_gate,
     )
 
 
@@ -548,7 +685,7 @@ def run_observable_filter(
     cfg : FusionConfig
     """
     T = decomposition_basis(null_basis)
-    n = N_STATES
+    n = problem.n
     u = null_basis.shape[1]
     r = n - u
     O, Nb = T[:, :r], T[:, r:]
@@ -604,6 +741,8 @@ def run_observable_filter(
     if cfg.observable_recompute_y:
         # (64) = (41): δẎ_o = A₂₃ δθ_o + A₂₄ δω₁ ;  (65): δẎ_a = δV_ya
         rate_o = A[:, 1, 2] * dx[:, 2] + A[:, 1, 3] * dx[:, 3]
+        if n > N_STATES:  # the extra states' terms of (41) (wheel scale, steering)
+            rate_o = rate_o + np.einsum("kj,kj->k", A[:, 1, N_STATES:], dx[:, N_STATES:])
         rate_a = dx[:, IVY]
         ys = _trapz_cum(problem.t, np.column_stack([rate_o, rate_a]), dx[0, [1, 5]])
         dx = dx.copy()
@@ -637,14 +776,25 @@ NEES_COORDS: tuple[str, ...] = (
 )
 
 
-def nees_coordinates(exclude=()) -> np.ndarray:
-    """Columns of T = [O, N] (SPEC §8's null space) for the NEES coordinates kept, shape (11, k).
+def nees_coordinates(exclude=(), model: ErrorStateModel | None = None) -> np.ndarray:
+    """Columns of T = [O, N] (SPEC §8's null space) for the NEES coordinates kept, shape (n, k).
 
     Column order follows :data:`NEES_COORDS` (a test checks that
-    :func:`decomposition_basis` of SPEC's null space gives exactly these directions).
+    :func:`decomposition_basis` of SPEC's null space gives exactly these directions),
+    then the extra states of ``model`` (unit vectors, named by state).
     """
-    T = decomposition_basis(spec_null_space())
-    return T[:, [i for i, c in enumerate(NEES_COORDS) if c not in exclude]]
+    model = build_model() if model is None else model
+    T = np.zeros((model.n, model.n))
+    T[:N_STATES, :N_STATES] = decomposition_basis(spec_null_space())
+    T[N_STATES:, N_STATES:] = np.eye(model.n - N_STATES)
+    names = nees_coordinate_names(model)
+    return T[:, [i for i, c in enumerate(names) if c not in exclude]]
+
+
+def nees_coordinate_names(model: ErrorStateModel | None = None) -> tuple[str, ...]:
+    """Names of the NEES coordinates of ``model``: :data:`NEES_COORDS`, then its extra states."""
+    model = build_model() if model is None else model
+    return NEES_COORDS + model.states[N_STATES:]
 
 
 def nees(err: np.ndarray, P: np.ndarray, rel_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
@@ -732,29 +882,27 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
 def ukf_noise_from(
     noise: NoiseModel, model: Mapping[str, float], pot_white_var: float = 1e-8
 ) -> dict:
-    """The noise mapping of :func:`carfuse.fusion.ukf.run_ukf` equivalent to a NoiseModel."""
-    T = noise.sample_time_s
-    tn = noise.tachometer
-    a = math.exp(-tn.beta_per_s * T)
-    var = tn.stationary_var
+    """The noise mapping of :func:`carfuse.fusion.ukf.run_ukf` read from the SensorErrors.
+
+    Continuous parameters are passed as they are (β, q): no AR(1) round trip.
+    """
     out = {
-        "tachometer": {"a": a, "k2": var * (1 - a * a), "T_s": T},
-        "compass": {
-            "beta_per_s": noise.compass.beta_per_s,
-            "stationary_std": math.sqrt(noise.compass.stationary_var),
+        "tachometer": {
+            "beta_per_s": noise.beta("tachometer"),
+            "q_continuous": noise.q("tachometer"),
         },
+        "compass": {"beta_per_s": noise.beta("compass"), "q_continuous": noise.q("compass")},
         "potentiometer": {"white_var": pot_white_var},
         "model": dict(model),
     }
-    if noise.compass.r_white > 0:
-        out["compass"]["white_var"] = noise.compass.r_white
+    if noise.white("compass") > 0:
+        out["compass"]["white_var"] = noise.white("compass")
     for k in ("accel_x", "accel_y"):
-        s = getattr(noise, k)
         out[k] = {
-            "white_var": max(s.r_white, 1e-12),
-            "bias_rw_var": s.q_continuous * T,
-            "bias0_var": max(s.initial_var, 1e-12),
-            "T_s": T,
+            "white_var": max(noise.white(k), 1e-12),
+            "q_continuous": noise.q(k),
+            "bias0_var": max(noise.initial_var(k), 1e-12),
+            "T_s": noise.sample_time_s,
         }
     return out
 
@@ -767,7 +915,19 @@ def _frame(t, x, y, theta, truth) -> pd.DataFrame:
 
 
 def _initial_conditions(signals, cfg: FusionConfig):
+    """Initial pose and velocity of the navigations (``initial_state``; see FusionConfig).
+
+    ``log``: the declared position (``initial_pose[:2]``, else the origin of the log's
+    frame), the compass's first heading, the wheels' first speed along that heading
+    (through (1)–(2) with the first steering sample); ``truth``: the truth's first
+    sample (simulated logs only, for comparisons); ``declared``: ``initial_pose`` and
+    ``initial_velocity`` as given.
+    """
     pose0, vel0 = cfg.initial_pose, cfg.initial_velocity
+    if cfg.initial_state == "declared":
+        return pose0, vel0
+    if cfg.initial_state == "log":
+        return None, None  # resolved by _navigate from the sensors
     has = all(k in signals for k in ("truth_x", "truth_y", "truth_theta"))
     if pose0 is None and has:
         pose0 = tuple(
@@ -790,52 +950,45 @@ def _prefilter_fn(cfg: FusionConfig):
     return lambda t, ax, ay: prefilter_accel(t, ax, ay, pcfg)
 
 
-def run_estimators(
-    signals: Mapping[str, pd.DataFrame],
-    vehicle: VehicleParams,
-    noise: NoiseModel,
-    cfg: FusionConfig | Mapping | None = None,
-    null_basis: np.ndarray | None = None,
-) -> tuple[dict[str, pd.DataFrame], dict[str, float], dict]:
-    """Run every estimator on one log and score it.
+def _log_initial_state(signals, vehicle: VehicleParams, cfg: FusionConfig):
+    """Pose and velocity at t₀ from the sensors (``initial_state="log"``)."""
+    from carfuse.model.vehicle import body_velocity
 
-    Parameters
-    ----------
-    signals : mapping of DataFrame
-        Contracts signals: the five sensors, and ``truth_*`` for scoring.
-    vehicle : VehicleParams
-    noise : NoiseModel
-    cfg : FusionConfig or mapping, optional
-    null_basis : ndarray, shape (11, u), optional
-        Unobservable subspace for ``kf_observable``; default: the one the
-        observability analysis finds when it is 2-dimensional and constant along the
-        run, otherwise SPEC §8's (which is structural, see
-        :mod:`carfuse.fusion.observability`).
+    sig0 = {k: float(signal_arrays(signals, k)[1][0]) for k in ("compass", "tachometer")}
+    d0 = float(signal_arrays(signals, "potentiometer")[1][0])
+    xy = (0.0, 0.0) if cfg.initial_pose is None else cfg.initial_pose[:2]
+    th = sig0["compass"]
+    vx, vy, _ = (float(v) for v in body_velocity(vehicle, d0, sig0["tachometer"]))
+    c, s = math.cos(th), math.sin(th)
+    return (xy[0], xy[1], th), (c * vx - s * vy, s * vx + c * vy)
 
-    Returns
-    -------
-    estimates : dict of DataFrame
-        Per estimator: ``t, x, y, theta`` (NaN where the estimator has no such
-        output) and ``truth_x, truth_y, truth_theta`` when the log has truth.
-    metrics : dict
-        Flat ``fusion.*`` metrics (see the module docstring of
-        :mod:`carfuse.fusion`).
-    reports : dict
-        ``observability`` (JSON-able), ``consistency`` (JSON-able summary),
-        ``series`` (per estimator: ``nees``, ``nees_dof``, ``nis``, ``nis_dof`` arrays),
-        ``nav`` (the :class:`NavSolution`), ``problem`` (the
-        :class:`ErrorStateProblem`), ``kf`` (the full filter's :class:`KFResult`),
-        ``true_errors`` (ndarray or None).
+
+def _log_prior_coupling(P0: np.ndarray, nav: NavSolution, vehicle: VehicleParams) -> np.ndarray:
+    """P₀ when θ₀ is the compass's and V₀ the wheels' first sample: δθ_o(0) = δθ_c(0), and
+    δV(0) = R(θ) r [g₁, g₂] δω₁(0) + R'(θ) v_b δθ_c(0) (the linearised (1)–(2)).
+
+    The errors start as linear functions L of independent ones: P₀ ← L P₀ Lᵀ.
     """
-    if not isinstance(cfg, FusionConfig):
-        cfg = FusionConfig.from_dict(cfg)
-    if not isinstance(vehicle, VehicleParams):
-        raise FusionInputError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
-    if not isinstance(noise, NoiseModel):
-        raise FusionInputError(f"noise must be a NoiseModel, got {type(noise).__name__}")
-    pf = cfg.metric_prefix
+    from carfuse.model.vehicle import kinematic_factors
+
+    n = P0.shape[0]
+    L = np.eye(n)
+    th, w = float(nav.theta_c[0]), float(nav.omega_m[0])
+    g1, g2, *_ = (float(v) for v in kinematic_factors(vehicle, float(nav.delta_m[0])))
+    c, s, r = math.cos(th), math.sin(th), vehicle.r
+    L[2, 2], L[2, 10] = 0.0, 1.0  # δθ_o(0) = δθ_c(0)
+    L[IVX, 3], L[IVY, 3] = r * (c * g1 - s * g2), r * (s * g1 + c * g2)
+    L[IVX, 10], L[IVY, 10] = -r * w * (s * g1 + c * g2), r * w * (c * g1 - s * g2)
+    L[IVX, IVX] = L[IVY, IVY] = 0.0
+    P = L @ P0 @ L.T
+    return 0.5 * (P + P.T)
+
+
+def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution:
     pose0, vel0 = _initial_conditions(signals, cfg)
-    nav = navigate(
+    if cfg.initial_state == "log":
+        pose0, vel0 = _log_initial_state(signals, vehicle, cfg)
+    return navigate(
         signals,
         vehicle,
         pose0,
@@ -846,173 +999,144 @@ def run_estimators(
         cfg.grid_signal,
         "linear" if cfg.tach_model == "ar1_linear" else "spline",
     )
-    t = nav.t
-    truth = None
-    if all(k in signals for k in ("truth_x", "truth_y", "truth_theta")):
-        sig = dict(signals)
-        sig["_grid"] = pd.DataFrame({"t": t, "value": np.zeros_like(t)})
-        _, tr, _ = align_signals(
-            sig, ("truth_x", "truth_y", "truth_theta"), "_grid", unwrap=("truth_theta",)
-        )
-        truth = {
-            "truth_x": tr["truth_x"],
-            "truth_y": tr["truth_y"],
-            "truth_theta": tr["truth_theta"],
-        }
-    nan = np.full_like(t, np.nan)
-    est: dict[str, pd.DataFrame] = {}
-    want = set(cfg.estimators)
-    if "odometry" in want:
-        est["odometry"] = _frame(t, nav.x_o, nav.y_o, nav.theta_o, truth)
-    if "accelerometer" in want:
-        est["accelerometer"] = _frame(t, nav.x_a, nav.y_a, nan, truth)
-    if "compass" in want:
-        est["compass"] = _frame(t, nan, nan, nav.theta_c, truth)
 
-    problem = build_error_problem(nav, vehicle, noise, cfg)
-    dx_true = true_error_states(nav, signals)
-    series: dict[str, dict] = {}
-    reports: dict = {"nav": nav, "problem": problem, "true_errors": dx_true}
+
+def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
+    if not all(k in signals for k in ("truth_x", "truth_y", "truth_theta")):
+        return None
+    sig = dict(signals)
+    sig["_grid"] = pd.DataFrame({"t": t, "value": np.zeros_like(t)})
+    keys = ("truth_x", "truth_y", "truth_theta")
+    _, tr, _ = align_signals(sig, keys, "_grid", unwrap=("truth_theta",))
+    return {k: tr[k] for k in keys}
+
+
+def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel:
+    """The error-state model of the sensors present: the declared features, plus the gyro
+    when the log has ``gyro_z`` and the noise model has its error."""
+    feats = set(cfg.error_states)
+    if "gyro_z" in signals and "gyro_z" in noise.errors:
+        feats.add("gyro_z")
+    return build_model(tuple(feats))
+
+
+def _nees_exclusions(cfg, noise, model, dx_true) -> tuple[str, ...]:
     excl = cfg.nees_exclude
     if excl is None:
-        white = noise.accel_x.r_white + noise.accel_y.r_white > 0
+        white = noise.white("accel_x") + noise.white("accel_y") > 0
         excl = ("dX_o-dX_a", "dY_o-dY_a")
         if cfg.prefilter is None and white:
             excl += ("dax", "day")
-        if noise.compass.r_white == 0.0:
+        if noise.white("compass") == 0.0:
             excl += ("dtheta_c",)
-    M = nees_coordinates(excl)
-    reports["nees_coordinates"] = [c for c in NEES_COORDS if c not in excl]
-
-    def nees_full(dx_est, P):
-        return nees((dx_est - dx_true) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
-
-    kf = None
-    need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
-    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
-        for _ in range(cfg.relinearise_passes):
-            first = run_full_filter(problem, cfg, store=False)
-            problem = build_error_problem(nav, vehicle, noise, cfg, dx_lin=first.x_filt)
-        reports["problem"] = problem
-    if need_kf:
-        kf = run_full_filter(problem, cfg, store=True)
-        reports["kf"] = kf
-    if "kf_full" in want:
-        dxh = kf.x_filt
-        est["kf_full"] = _frame(
-            t, nav.x_o - dxh[:, 0], nav.y_o - dxh[:, 1], nav.theta_o - dxh[:, 2], truth
+    if dx_true is not None:  # coordinates whose truth the log does not define
+        names = nees_coordinate_names(model)
+        M = nees_coordinates((), model)
+        bad = np.any(~np.isfinite(dx_true), axis=0)
+        excl = tuple(excl) + tuple(
+            c for j, c in enumerate(names) if np.any(np.abs(M[bad, j]) > 0) and c not in excl
         )
-        s = {"nis": kf.nis, "nis_dof": kf.nis_dof}
-        if dx_true is not None:
-            s["nees"], s["nees_dof"] = nees_full(dxh, kf.P_filt)
-        series["kf_full"] = s
-    if "rts" in want:
-        xs, Ps = rts_smooth(kf)
-        est["rts"] = _frame(
-            t, nav.x_o - xs[:, 0], nav.y_o - xs[:, 1], nav.theta_o - xs[:, 2], truth
-        )
-        s = {}
-        if dx_true is not None:
-            s["nees"], s["nees_dof"] = nees_full(xs, Ps)
-        series["rts"] = s
+    return tuple(excl)
 
-    obs_rep = None
-    if cfg.observability:
-        A_seq = problem.dense_A()
-        scale = np.sqrt(np.maximum(np.mean(np.einsum("kii->ki", kf.P_filt), axis=0), 1e-300))
-        obs_rep = analyse_observability(
-            t,
-            A_seq,
-            problem.C,
-            kf.F,
-            problem.r_diag,
-            scale,
-            cfg.obs_n_blocks,
-            cfg.obs_rel_tol_recursion,
-            cfg.obs_rel_tol_gramian,
-            cfg.obs_window,
-            cfg.obs_stride,
-        )
-        obs_rep["scale"] = scale.tolist()
-        reports["observability"] = obs_rep
-        rec = obs_rep["recursion"]
-        metrics_obs = {
-            f"{pf}.observability.rank_min": rec["rank_min"],
-            f"{pf}.observability.rank_max": rec["rank_max"],
-        }
-        if "gramian" in obs_rep:
-            metrics_obs[f"{pf}.observability.gramian_rank_min"] = obs_rep["gramian"]["rank_min"]
-            metrics_obs[f"{pf}.observability.gramian_rank_max"] = obs_rep["gramian"]["rank_max"]
-        if "null_space_angle_to_spec_rad" in rec:
-            metrics_obs[f"{pf}.observability.null_space_angle_to_spec_rad"] = rec[
-                "null_space_angle_to_spec_rad"
-            ]
-    else:
-        metrics_obs = {}
 
-    if "kf_observable" in want:
-        nb_source = "argument"
-        if null_basis is None:
-            nb_source = "spec_structural"
-            null_basis = spec_null_space()
-            rec = (obs_rep or {}).get("recursion", {})
-            if (
-                rec.get("null_space_basis") is not None
-                and len(rec["null_space_basis"]) == 2
-                and rec.get("null_space_max_angle_over_time_rad", 1.0) < 1e-6
-            ):
-                null_basis = np.asarray(rec["null_space_basis"]).T
-                nb_source = "observability_recursion"
-        ores = run_observable_filter(problem, np.asarray(null_basis, float), cfg)
-        dxh = ores.dx
-        est["kf_observable"] = _frame(
-            t, nav.x_o - dxh[:, 0], nav.y_o - dxh[:, 1], nav.theta_o - dxh[:, 2], truth
-        )
-        s = {"nis": ores.kf.nis, "nis_dof": ores.kf.nis_dof}
-        if dx_true is not None:
-            r = ores.z1.shape[1]
-            O = ores.T[:, :r]
-            # the NEES coordinates that lie in the observable space: Z_M = Mᵀ O Z₁
-            Mo = M[:, np.all(np.abs(M.T @ ores.T[:, r:]) < 1e-9, axis=1)]
-            G = Mo.T @ O
-            s["nees"], s["nees_dof"] = nees(
-                ores.z1 @ G.T - dx_true @ Mo, np.einsum("ij,kjl,ml->kim", G, ores.P1, G)
-            )
-        series["kf_observable"] = s
-        reports["observable_filter"] = {
-            "null_basis_source": nb_source,
-            "T": ores.T.tolist(),
-            "a3_max": ores.a3_max,
-            "a12_max": ores.a12_max,
-            "recompute_y": cfg.observable_recompute_y,
-        }
-        reports["observable_result"] = ores
+def _error_frame(t, nav: NavSolution, dx: np.ndarray, truth) -> pd.DataFrame:
+    """The corrected output X̂ = X_o − δX̂_o (feedforward, figure 3)."""
+    return _frame(t, nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2], truth)
 
-    if "ukf" in want:
-        from carfuse.fusion.ukf import run_ukf
 
-        unoise = (
-            cfg.ukf_noise if cfg.ukf_noise is not None else ukf_noise_from(noise, cfg.ukf_model)
-        )
-        udf = run_ukf(signals, vehicle, unoise)
-        ut = udf["t"].to_numpy(float)
-        uth = np.unwrap(udf["theta"].to_numpy(float))
-        est["ukf"] = _frame(
-            t,
-            np.interp(t, ut, udf["x"].to_numpy(float)),
-            np.interp(t, ut, udf["y"].to_numpy(float)),
-            np.interp(t, ut, uth),
-            truth,
-        )
-        if pose0 is not None:
-            # the UKF starts at (0, 0) in its own frame; report it in the log's frame
-            est["ukf"]["x"] += pose0[0]
-            est["ukf"]["y"] += pose0[1]
+def _observability(problem: ErrorStateProblem, kf: KFResult, cfg: FusionConfig, pf: str):
+    """Rank (51)–(53) and Gramian of the configured model, with its unobservable
+    directions named by state; returns (report, metrics)."""
+    scale = np.sqrt(np.maximum(np.mean(np.einsum("kii->ki", kf.P_filt), axis=0), 1e-300))
+    rep = analyse_observability(
+        problem.t,
+        problem.dense_A(),
+        problem.C,
+        kf.F,
+        problem.r_diag,
+        scale,
+        cfg.obs_n_blocks,
+        cfg.obs_rel_tol_recursion,
+        cfg.obs_rel_tol_gramian,
+        cfg.obs_window,
+        cfg.obs_stride,
+        state_names=problem.model.states,
+    )
+    rep["scale"] = scale.tolist()
+    rec = rep["recursion"]
+    m = {
+        f"{pf}.observability.rank_min": rec["rank_min"],
+        f"{pf}.observability.rank_max": rec["rank_max"],
+    }
+    if not problem.model.is_paper:
+        m[f"{pf}.observability.n_states"] = problem.n
+    if "gramian" in rep:
+        m[f"{pf}.observability.gramian_rank_min"] = rep["gramian"]["rank_min"]
+        m[f"{pf}.observability.gramian_rank_max"] = rep["gramian"]["rank_max"]
+    if "null_space_angle_to_spec_rad" in rec:
+        m[f"{pf}.observability.null_space_angle_to_spec_rad"] = rec["null_space_angle_to_spec_rad"]
+    return rep, m
 
+
+def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):
+    """``kf_observable``: (54)–(65) on the structural (or found) null space."""
+    n = problem.n
+    nb_source = "argument"
+    if null_basis is None:
+        nb_source = "spec_structural"
+        null_basis = spec_null_space(n)
+        rec = (obs_rep or {}).get("recursion", {})
+        if (
+            rec.get("null_space_basis") is not None
+            and len(rec["null_space_basis"]) == 2
+            and rec.get("null_space_max_angle_over_time_rad", 1.0) < 1e-6
+        ):
+            null_basis = np.asarray(rec["null_space_basis"]).T
+            nb_source = "observability_recursion"
+    ores = run_observable_filter(problem, np.asarray(null_basis, float), cfg)
+    s = {"nis": ores.kf.nis, "nis_dof": ores.kf.nis_dof, "nis_rejected": ores.kf.rejected}
+    if dx_true is not None:
+        r = ores.z1.shape[1]
+        O = ores.T[:, :r]
+        # the NEES coordinates that lie in the observable space: Z_M = Mᵀ O Z₁
+        Mo = M[:, np.all(np.abs(M.T @ ores.T[:, r:]) < 1e-9, axis=1)]
+        G = Mo.T @ O
+        s["nees"], s["nees_dof"] = nees(
+            ores.z1 @ G.T - np.nan_to_num(dx_true) @ Mo, np.einsum("ij,kjl,ml->kim", G, ores.P1, G)
+        )
+    report = {
+        "null_basis_source": nb_source,
+        "T": ores.T.tolist(),
+        "a3_max": ores.a3_max,
+        "a12_max": ores.a12_max,
+        "recompute_y": cfg.observable_recompute_y,
+    }
+    return ores, s, report
+
+
+def _ukf_estimate(signals, vehicle, noise, cfg, t, pose0, truth) -> pd.DataFrame:
+    from carfuse.fusion.ukf import run_ukf
+
+    unoise = cfg.ukf_noise if cfg.ukf_noise is not None else ukf_noise_from(noise, cfg.ukf_model)
+    udf = run_ukf(signals, vehicle, unoise)
+    ut = udf["t"].to_numpy(float)
+    uth = np.unwrap(udf["theta"].to_numpy(float))
+    df = _frame(
+        t,
+        np.interp(t, ut, udf["x"].to_numpy(float)),
+        np.interp(t, ut, udf["y"].to_numpy(float)),
+        np.interp(t, ut, uth),
+        truth,
+    )
+    # the UKF starts at (0, 0) in its own frame; report it in the log's frame
+    df["x"] += pose0[0]
+    df["y"] += pose0[1]
+    return df
+
+
+def _consistency(series: dict, cfg: FusionConfig, pf: str):
+    """NEES/NIS band fractions and means per filter, and the NIS gate's rejections."""
     metrics: dict[str, float] = {}
-    for name, df in est.items():
-        metrics.update(trajectory_metrics(df, name, pf))
-    metrics.update(metrics_obs)
     cons: dict = {}
     for name, s in series.items():
         c = {}
@@ -1029,10 +1153,138 @@ def run_estimators(
             )
             ok = s["nis_dof"] > 0
             c["nis_mean"] = float(np.mean(s["nis"][ok]))
+        if "nis_rejected" in s:
+            c["nis_rejected"] = int(np.sum(s["nis_rejected"]))
         cons[name] = c
         for k, v in c.items():
-            if k.endswith("fraction") or k in ("nees_mean", "nis_mean"):
+            if k.endswith("fraction") or k in ("nees_mean", "nis_mean", "nis_rejected"):
                 metrics[f"{pf}.{name}.{k}"] = v
+    return cons, metrics
+
+
+def run_estimators(
+    signals: Mapping[str, pd.DataFrame],
+    vehicle: VehicleParams,
+    noise: NoiseModel,
+    cfg: FusionConfig | Mapping | None = None,
+    null_basis: np.ndarray | None = None,
+) -> tuple[dict[str, pd.DataFrame], dict[str, float], dict]:
+    """Run every estimator on one log and score it.
+
+    Parameters
+    ----------
+    signals : mapping of DataFrame
+        Contracts signals: the five sensors (``gyro_z`` too when present), and
+        ``truth_*`` for scoring.
+    vehicle : VehicleParams
+    noise : NoiseModel
+    cfg : FusionConfig or mapping, optional
+    null_basis : ndarray, shape (n, u), optional
+        Unobservable subspace for ``kf_observable``; default: the one the
+        observability analysis finds when it is 2-dimensional and constant along the
+        run, otherwise SPEC §8's (which is structural, see
+        :mod:`carfuse.fusion.observability`).
+
+    Returns
+    -------
+    estimates : dict of DataFrame
+        Per estimator: ``t, x, y, theta`` (NaN where the estimator has no such
+        output) and ``truth_x, truth_y, truth_theta`` when the log has truth.
+    metrics : dict
+        Flat ``fusion.*`` metrics (see the module docstring of
+        :mod:`carfuse.fusion`).
+    reports : dict
+        ``observability`` (JSON-able), ``consistency`` (JSON-able summary),
+        ``series`` (per estimator: ``nees``, ``nees_dof``, ``nis``, ``nis_dof``,
+        ``nis_rejected`` arrays), ``nav`` (the :class:`NavSolution`), ``problem`` (the
+        :class:`ErrorStateProblem`), ``kf`` (the full filter's :class:`KFResult`),
+        ``true_errors`` (ndarray or None), ``model`` (the state names).
+    """
+    if not isinstance(cfg, FusionConfig):
+        cfg = FusionConfig.from_dict(cfg)
+    if not isinstance(vehicle, VehicleParams):
+        raise FusionInputError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
+    if not isinstance(noise, NoiseModel):
+        raise FusionInputError(f"noise must be a NoiseModel, got {type(noise).__name__}")
+    pf = cfg.metric_prefix
+    model = _model_for(signals, noise, cfg)
+    nav = _navigate(signals, vehicle, cfg)
+    t = nav.t
+    truth = _truth_on_grid(signals, t)
+    nan = np.full_like(t, np.nan)
+    est: dict[str, pd.DataFrame] = {}
+    want = set(cfg.estimators)
+    if "odometry" in want:
+        est["odometry"] = _frame(t, nav.x_o, nav.y_o, nav.theta_o, truth)
+    if "accelerometer" in want:
+        est["accelerometer"] = _frame(t, nav.x_a, nav.y_a, nan, truth)
+    if "compass" in want:
+        est["compass"] = _frame(t, nan, nan, nav.theta_c, truth)
+
+    def problem_at(dx_lin=None):
+        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
+        if cfg.initial_state == "log":
+            p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
+        return p
+
+    problem = problem_at()
+    dx_true = true_error_states(nav, signals, model)
+    series: dict[str, dict] = {}
+    reports: dict = {"nav": nav, "true_errors": dx_true, "model": list(model.states)}
+    excl = _nees_exclusions(cfg, noise, model, dx_true)
+    M = nees_coordinates(excl, model)
+    reports["nees_coordinates"] = [c for c in nees_coordinate_names(model) if c not in excl]
+
+    def nees_full(dx_est, P):
+        return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
+
+    kf = None
+    need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
+    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
+        for _ in range(cfg.relinearise_passes):
+            problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
+    reports["problem"] = problem
+    if need_kf:
+        kf = run_full_filter(problem, cfg, store=True)
+        reports["kf"] = kf
+    if "kf_full" in want:
+        est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
+        s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
+        if dx_true is not None:
+            s["nees"], s["nees_dof"] = nees_full(kf.x_filt, kf.P_filt)
+        series["kf_full"] = s
+        reports["kf_full_states"] = {
+            "x": kf.x_filt[-1].tolist(),
+            "std": np.sqrt(np.diag(kf.P_filt[-1])).tolist(),
+        }
+    if "rts" in want:
+        xs, Ps = rts_smooth(kf)
+        est["rts"] = _error_frame(t, nav, xs, truth)
+        series["rts"] = {}
+        if dx_true is not None:
+            series["rts"]["nees"], series["rts"]["nees_dof"] = nees_full(xs, Ps)
+        reports["rts_states"] = {"x": xs[0].tolist(), "std": np.sqrt(np.diag(Ps[0])).tolist()}
+
+    obs_rep, metrics_obs = None, {}
+    if cfg.observability:
+        obs_rep, metrics_obs = _observability(problem, kf, cfg, pf)
+        reports["observability"] = obs_rep
+    if "kf_observable" in want:
+        ores, s, rep = _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true)
+        est["kf_observable"] = _error_frame(t, nav, ores.dx, truth)
+        series["kf_observable"] = s
+        reports["observable_filter"] = rep
+        reports["observable_result"] = ores
+    if "ukf" in want:
+        pose0 = (float(nav.x_o[0]), float(nav.y_o[0]))
+        est["ukf"] = _ukf_estimate(signals, vehicle, noise, cfg, t, pose0, truth)
+
+    metrics: dict[str, float] = {}
+    for name, df in est.items():
+        metrics.update(trajectory_metrics(df, name, pf))
+    metrics.update(metrics_obs)
+    cons, m_cons = _consistency(series, cfg, pf)
+    metrics.update(m_cons)
     if "rts" in est and "kf_full" in est and truth is not None:
         worse = [
             k

@@ -50,6 +50,7 @@ __all__ = [
     "mechanise_accelerometer",
     "compass_heading",
     "navigate",
+    "gyro_heading",
     "wrap_angle",
 ]
 
@@ -332,6 +333,7 @@ class NavSolution:
     x_a, y_a, vx_a, vy_a : accelerometer position [m] and velocity [m/s]
     gaps : signal name → bool mask of gapped samples
     meas_gap : bool mask (N, 3) of the measurements y₁, y₂, y₃ that are unavailable
+    theta_g : gyro-integrated heading θ_g = θ₀ + ∫ω_z,m [rad], when the log has ``gyro_z``
     """
 
     t: np.ndarray
@@ -349,6 +351,7 @@ class NavSolution:
     vy_a: np.ndarray
     gaps: dict[str, np.ndarray] = field(default_factory=dict)
     meas_gap: np.ndarray | None = None
+    theta_g: np.ndarray | None = None
 
     def measurements(self) -> np.ndarray:
         """y = [X_o − X_a, Y_o − Y_a, θ_o − θ_c] (46)–(48), shape (N, 3), NaN at gaps."""
@@ -418,6 +421,11 @@ def navigate(
     odo_gap = g["tachometer"] | g["potentiometer"]
     acc_gap = g["accel_x"] | g["accel_y"] | g["compass"]
     mg = np.column_stack([odo_gap | acc_gap, odo_gap | acc_gap, odo_gap | g["compass"]])
+    theta_g = None
+    if "gyro_z" in signals:
+        _, vg, gg = align_signals(signals, ("gyro_z",), grid_signal, unwrap=())
+        g["gyro_z"] = gg["gyro_z"]
+        theta_g = pose0[2] + gyro_heading(t, vg["gyro_z"], method, n_sub)
     return NavSolution(
         t=t,
         omega_m=v["tachometer"],
@@ -434,4 +442,22 @@ def navigate(
         vy_a=vy_a,
         gaps=g,
         meas_gap=mg,
+        theta_g=theta_g,
     )
+
+
+def gyro_heading(t, rate, method: str = "spline", n_sub: int = 8) -> np.ndarray:
+    """Heading change ∫ω_z,m dt from a yaw-rate gyro [rad], shape (N,), starting at 0.
+
+    The same integration as the odometry's (3): the spline through the samples on a
+    grid ``n_sub`` times finer for ``spline``, the samples otherwise.
+    """
+    _check_method(method, n_sub)
+    t = np.asarray(t, float)
+    w = np.asarray(rate, float)
+    if method == "spline":
+        tf, (wf,) = _interp_inputs(t, (w,), n_sub)
+        return cumulative_integral(tf, wf)[::n_sub]
+    dt = np.diff(t)
+    inc = dt * w[:-1] if method == "euler" else 0.5 * dt * (w[1:] + w[:-1])
+    return np.concatenate([[0.0], np.cumsum(inc)])

@@ -1,261 +1,117 @@
-r"""Noise intensities of the fused error model (49)–(50): Q, R and the initial P.
+r"""The filter's noise tuning: one :class:`~carfuse.model.sensor_error.SensorError` per role.
 
-Each sensor error of SPEC §6 is one small linear stochastic process,
-
-.. math:: \dot d = -β\, d + w,\qquad E[w(t)w(s)] = q\,δ(t-s),
-
-plus, optionally, white noise of variance ``r_white`` per sample on top of it:
+Every sensor error the fused filters know is a
+:class:`carfuse.model.sensor_error.SensorError` (the project's one sensor-error model:
+components + white noise + quantiser). :class:`NoiseModel` only *collects* them, by
+signal role, together with the filter's own settings (the regularisers of R₂, the
+priors of the navigation states), and answers the questions the error-state model
+(:mod:`carfuse.fusion.error_model`) asks:
 
 * tachometer: first-order Gauss–Markov (43), ``β = 0.2/T`` in the paper;
 * accelerometer axes: random-walk bias (34)–(35), ``β = 0``; the white part of the
   accelerometer enters the velocity errors :math:`δV` as a white acceleration of
   power spectral density ``r_white · T`` (the sampled white noise, integrated);
 * compass: first-order Gauss–Markov (45), ``β = 1 s⁻¹``; its white part is
-  measurement noise of :math:`y_3` (48).
+  measurement noise of :math:`y_3` (48);
+* optional roles of the assembled model (:func:`carfuse.fusion.error_model.build_model`):
+  ``gyro_z`` (bias + white: the heading source θ_g), ``potentiometer`` (white part:
+  R of nothing — the steering error states carry its offset and gain), ``gnss``.
 
-A :class:`SensorNoise` is built from the per-sensor dicts the noise stage writes
-(``kind``/``model``, ``a``, ``k2``, ``beta_per_s``, ``q_continuous``, ``r_white``, …,
-see :meth:`SensorNoise.from_dict`) or from the simulator's ``error_truth``; a
-:class:`NoiseModel` collects the four and the filter's own settings and produces the
-continuous process-noise matrix :math:`Σ_1 = G Q_c G^T` (11), the measurement noise
-:math:`R_2` (12) and the initial covariance :math:`P_0`.
+The AR(1) ↔ Gauss–Markov conversion and the stationary variance are those of
+:mod:`carfuse.model.sensor_error` (exact: same lag-T correlation and variance); they are
+not written again here.
 
-Conversion from an AR(1) error :math:`d_i = a d_{i-1} + k n_i` (32) at sample time ``T``:
-``exact`` (default) keeps the lag-T correlation and the stationary variance,
-:math:`β = -\ln a / T`, :math:`q = 2β k^2/(1-a^2)`; ``paper`` uses (33),
-:math:`β = (1-a)/T`, :math:`q = k^2/T`. For :math:`a = 1` (random walk) both give
-:math:`β = 0`, :math:`q = k^2/T`.
+Examples
+--------
+>>> from carfuse.fusion.noise_model import NoiseModel
+>>> sensors = {
+...     "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
+...                       "bias_init": {"x": 0.0, "y": 0.0}},
+...     "tachometer": {"a": 0.8, "k2": 0.12, "reference_dt_s": 0.048},
+...     "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
+... }
+>>> nm = NoiseModel.from_sim_sensors(sensors, 0.048)
+>>> round(nm.betas["tachometer"], 4), nm.betas["compass"]
+(4.6488, 1.0)
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
+from types import MappingProxyType
 
 import numpy as np
 
-from carfuse.fusion.error_model import (
-    IAX,
-    IAY,
-    ITH_C,
-    ITH_O,
-    IVX,
-    IVY,
-    IW,
-    IX_A,
-    IX_O,
-    IY_A,
-    IY_O,
-    N_MEAS,
-    N_STATES,
-)
 from carfuse.fusion.errors import FusionConfigError
+from carfuse.model.sensor_error import Component, SensorError, SensorErrorConfigError
 
-__all__ = ["SensorNoise", "NoiseModel", "KINDS"]
+__all__ = ["NoiseModel", "PAPER_ROLES", "sensor_error_from"]
 
-#: Error-model kinds a sensor can have.
-KINDS = ("gauss_markov", "random_walk", "white", "none")
-
-_KIND_ALIASES = {
-    "gauss_markov": "gauss_markov",
-    "gm": "gauss_markov",
-    "ar1": "gauss_markov",
-    "random_walk": "random_walk",
-    "rw": "random_walk",
-    "random_walk_plus_white": "random_walk",
-    "gauss_markov_plus_white": "gauss_markov",  # r_white is read separately
-    "white": "white",
-    "none": "none",
+#: The four sensor errors of the paper's 11-state model (49).
+PAPER_ROLES = ("tachometer", "accel_x", "accel_y", "compass")
+_FIRST_ORDER = ("gauss_markov", "random_walk")
+#: Extra error states → (setting prefix, unit of the std).
+_EXTRA = {
+    "dscale": ("wheel_scale", "-"),
+    "ddelta_off": ("steer_offset", "rad"),
+    "ddelta_gain": ("steer_gain", "-"),
 }
 
 
-def _num(d: Mapping, key: str, where: str) -> float:
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise FusionConfigError(f"{where}.{key}: expected a finite number, got {v!r}")
-    return float(v)
+def sensor_error_from(d, name: str, sample_time_s: float | None = None) -> SensorError:
+    """A :class:`SensorError` from a noise-stage dict, a simulator ``error_truth`` or itself.
 
+    Reads the artifact's ``sensor_error`` key (:meth:`SensorError.to_dict`) when present,
+    else the flat form of :meth:`SensorError.from_dict`; ``white_var`` is an alias of
+    ``r_white`` and ``sample_time_s`` defaults to the argument (the log's T). A flat
+    random walk keeps its unit root (``a`` is 1 whatever the fitted value).
 
-@dataclass(frozen=True)
-class SensorNoise:
-    """One sensor's error process :math:`\\dot d = -β d + w` (+ white noise).
-
-    Attributes
-    ----------
-    kind : {"gauss_markov", "random_walk", "white", "none"}
-    beta_per_s : float
-        β [1/s], ≥ 0 (0 for a random walk; > 0 for Gauss–Markov).
-    q_continuous : float
-        Power spectral density q of the driving noise w [unit²/s], ≥ 0.
-    r_white : float
-        Variance of additive white noise per sample [unit²], ≥ 0.
-    init_std : float or None
-        Standard deviation of the error at the first sample [unit]; ``None`` means
-        the stationary one for Gauss–Markov and 0 otherwise.
+    Raises
+    ------
+    FusionConfigError
+        Naming ``noise.<name>`` and the bad key.
     """
-
-    kind: str
-    beta_per_s: float = 0.0
-    q_continuous: float = 0.0
-    r_white: float = 0.0
-    init_std: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise FusionConfigError(f"SensorNoise.kind must be one of {KINDS}, got {self.kind!r}")
-        for name in ("beta_per_s", "q_continuous", "r_white"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise FusionConfigError(f"SensorNoise.{name} must be finite and >= 0, got {v!r}")
-        if self.kind == "gauss_markov" and self.beta_per_s <= 0:
-            raise FusionConfigError(
-                "SensorNoise.beta_per_s must be > 0 for a Gauss-Markov error, "
-                f"got {self.beta_per_s}"
-            )
-        if self.kind == "random_walk" and self.beta_per_s != 0:
-            raise FusionConfigError(
-                f"SensorNoise.beta_per_s must be 0 for a random walk, got {self.beta_per_s}"
-            )
-        if self.init_std is not None and (not math.isfinite(self.init_std) or self.init_std < 0):
-            raise FusionConfigError(f"SensorNoise.init_std must be >= 0, got {self.init_std!r}")
-
-    @property
-    def stationary_var(self) -> float:
-        """Stationary variance q/(2β) of a Gauss–Markov error [unit²] (inf for a random walk)."""
-        if self.kind == "gauss_markov":
-            return self.q_continuous / (2.0 * self.beta_per_s)
-        if self.kind == "random_walk" and self.q_continuous > 0:
-            return math.inf
-        return 0.0
-
-    @property
-    def initial_var(self) -> float:
-        """Variance of the error at the first sample [unit²]."""
-        if self.init_std is not None:
-            return self.init_std**2
-        return self.stationary_var if self.kind == "gauss_markov" else 0.0
-
-    @classmethod
-    def from_ar1(
-        cls,
-        a: float,
-        k2: float,
-        sample_time_s: float,
-        r_white: float = 0.0,
-        rule: str = "exact",
-        init_std: float | None = None,
-    ) -> SensorNoise:
-        """Continuous model of the AR(1) error ``d_i = a d_{i-1} + k n_i`` (32)–(33).
-
-        Parameters
-        ----------
-        a : float
-            Pole in (0, 1] (1: random walk).
-        k2 : float
-            Driving-noise variance k² per sample [unit²].
-        sample_time_s : float
-            T [s] at which ``a`` and ``k2`` hold.
-        r_white : float
-            White-noise variance per sample [unit²].
-        rule : {"exact", "paper"}
-            ``exact``: β = −ln(a)/T, q = 2βk²/(1−a²) (same lag-T correlation and
-            stationary variance); ``paper``: β = (1−a)/T, q = k²/T as in (33).
-        """
-        if not (0.0 < a <= 1.0):
-            raise FusionConfigError(f"AR(1) pole a must be in (0, 1], got {a!r}")
-        if k2 < 0 or sample_time_s <= 0:
-            raise FusionConfigError(
-                f"AR(1) needs k2 >= 0 and sample_time_s > 0, got k2={k2!r}, T={sample_time_s!r}"
-            )
-        if a == 1.0:
-            return cls("random_walk", 0.0, k2 / sample_time_s, r_white, init_std)
-        if rule == "exact":
-            beta = -math.log(a) / sample_time_s
-            q = 2.0 * beta * k2 / (1.0 - a * a)
-        elif rule == "paper":
-            beta = (1.0 - a) / sample_time_s  # (33): (a − 1)/T on d
-            q = k2 / sample_time_s  # (33): (k n)/T, n unit white at T
-        else:
-            raise FusionConfigError(f"AR(1) rule must be 'exact' or 'paper', got {rule!r}")
-        return cls("gauss_markov", beta, q, r_white, init_std)
-
-    @classmethod
-    def from_dict(
-        cls,
-        d: Mapping,
-        sample_time_s: float | None = None,
-        name: str = "sensor",
-        rule: str = "exact",
-    ) -> SensorNoise:
-        """Build from a noise-stage (or simulator ``error_truth``) dict.
-
-        Recognised keys (others, e.g. test statistics, are ignored): ``kind`` or
-        ``model`` (``gauss_markov``, ``random_walk``, ``random_walk_plus_white``,
-        ``white``, ``none``), ``beta_per_s`` and ``q_continuous`` (used as given when
-        both are present), otherwise ``a`` and ``k2`` with ``sample_time_s`` (key or
-        argument) converted by :meth:`from_ar1`; ``r_white`` or ``white_var`` [unit²];
-        ``init_std`` [unit].
-
-        Raises
-        ------
-        FusionConfigError
-            Naming ``name`` and the missing or bad key.
-        """
-        if not isinstance(d, Mapping):
-            raise FusionConfigError(f"noise.{name}: expected a mapping, got {type(d).__name__}")
-        raw_kind = d.get("kind", d.get("model"))
-        if raw_kind is None:
-            raise FusionConfigError(f"noise.{name}: needs 'kind' (or 'model'), one of {KINDS}")
-        kind = _KIND_ALIASES.get(str(raw_kind))
-        if kind is None:
-            raise FusionConfigError(
-                f"noise.{name}.kind: unknown kind {raw_kind!r}; "
-                f"expected one of {sorted(_KIND_ALIASES)}"
-            )
-        where = f"noise.{name}"
-        r_white = 0.0
-        for key in ("r_white", "white_var"):
-            if key in d and d[key] is not None:
-                r_white = _num(d, key, where)
-                break
-        init_std = _num(d, "init_std", where) if d.get("init_std") is not None else None
-        if kind in ("white", "none"):
-            return cls(kind, 0.0, 0.0, r_white, init_std)
+    if isinstance(d, SensorError):
+        return d
+    if not isinstance(d, Mapping):
+        raise FusionConfigError(f"noise.{name}: expected a mapping, got {type(d).__name__}")
+    if isinstance(d.get("sensor_error"), Mapping):
+        d = d["sensor_error"]
+    d = dict(d)
+    if "components" not in d:
+        if d.get("r_white") is None and d.get("white_var") is not None:
+            d["r_white"] = d.pop("white_var")
+        d = {k: v for k, v in d.items() if v is not None}
+        if sample_time_s is not None:
+            d.setdefault("sample_time_s", float(sample_time_s))
+        kind = str(d.get("kind", d.get("model", "")))
+        if kind.startswith("random_walk") and "a" in d:
+            d["a"] = 1.0
         if "beta_per_s" in d and "q_continuous" in d:
-            beta = _num(d, "beta_per_s", where)
-            q = _num(d, "q_continuous", where)
-            if kind == "random_walk":
-                beta = 0.0
-            return cls(kind, beta, q, r_white, init_std)
-        if "a" in d and "k2" in d:
-            T = d.get("sample_time_s", sample_time_s)
-            if T is None:
-                raise FusionConfigError(
-                    f"{where}: 'a' and 'k2' need the sample time ('sample_time_s' key or argument)"
-                )
-            a = 1.0 if kind == "random_walk" else _num(d, "a", where)
-            return cls.from_ar1(a, _num(d, "k2", where), float(T), r_white, rule, init_std)
-        raise FusionConfigError(
-            f"{where}: needs either 'beta_per_s' and 'q_continuous', or 'a' and 'k2' "
-            f"(got keys {sorted(d)})"
-        )
+            d.pop("a", None)
+    try:
+        return SensorError.from_dict(d, where=f"noise.{name}")
+    except SensorErrorConfigError as exc:
+        raise FusionConfigError(str(exc)) from None
 
-    def to_dict(self) -> dict:
-        """Plain-dict form (JSON)."""
-        return asdict(self)
+
+def _first(err: SensorError) -> Component | None:
+    return err.components[0] if err.components else None
 
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Process, measurement and initial covariances of the 11-state error model.
+    """The sensor errors the filters use, by role, and the filter's own settings.
 
     Attributes
     ----------
-    tachometer, accel_x, accel_y, compass : SensorNoise
-        Error processes of δω₁ (43), δa_x, δa_y (34)–(35) and δθ_c (45).
+    errors : mapping of str to SensorError
+        Must hold :data:`PAPER_ROLES`; optional roles (``gyro_z``, ``potentiometer``,
+        ``gnss``) are used by the assembled model when it has them.
     sample_time_s : float
-        T [s]; converts the accelerometer's white variance to a PSD (r_white · T).
+        T [s] of the filter grid: the white parts are taken per sample at this T.
     r_position_m : float
         Standard deviation of the measurement noise e₁, e₂ of (46)–(47) [m]. y₁, y₂
         are differences of two computed positions, so e₁ = e₂ = 0 by construction (the
@@ -271,12 +127,15 @@ class NoiseModel:
     init_position_std_m, init_heading_std_rad, init_velocity_std_mps : float
         Prior standard deviations of δX_o = δX_a, δθ_o and δV at the first sample
         (0: the initial pose and velocity are known).
+    wheel_scale_std, steer_offset_std_rad, steer_gain_std : float
+        The user's declaration of how well the wheel radius (relative, [-]), the
+        steering sensor's zero [rad] and its gain ([-]) are known: the prior standard
+        deviations of the states ``dscale``, ``ddelta_off``, ``ddelta_gain``.
+    wheel_scale_rw_psd, steer_offset_rw_psd, steer_gain_rw_psd : float
+        Their drift as random walks [unit²/s] (0: constant over the log).
     """
 
-    tachometer: SensorNoise
-    accel_x: SensorNoise
-    accel_y: SensorNoise
-    compass: SensorNoise
+    errors: Mapping[str, SensorError]
     sample_time_s: float = 0.048
     r_position_m: float = 1e-4
     r_heading_rad: float = 1e-5
@@ -284,16 +143,29 @@ class NoiseModel:
     init_position_std_m: float = 0.0
     init_heading_std_rad: float = 0.0
     init_velocity_std_mps: float = 0.0
+    wheel_scale_std: float = 0.0
+    steer_offset_std_rad: float = 0.0
+    steer_gain_std: float = 0.0
+    wheel_scale_rw_psd: float = 0.0
+    steer_offset_rw_psd: float = 0.0
+    steer_gain_rw_psd: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("tachometer", "accel_x", "accel_y", "compass"):
-            if not isinstance(getattr(self, name), SensorNoise):
-                raise FusionConfigError(f"NoiseModel.{name} must be a SensorNoise")
-        if self.tachometer.kind not in ("gauss_markov", "random_walk", "none"):
-            raise FusionConfigError(
-                f"NoiseModel.tachometer.kind {self.tachometer.kind!r}: (43) needs a Gauss-Markov "
-                "or random-walk error"
-            )
+        errs = dict(self.errors)
+        missing = [k for k in PAPER_ROLES if k not in errs]
+        if missing:
+            raise FusionConfigError(f"noise: missing sensor entr(y/ies) {missing}")
+        for k, v in errs.items():
+            if not isinstance(v, SensorError):
+                raise FusionConfigError(f"NoiseModel.errors[{k!r}] must be a SensorError")
+        for k in PAPER_ROLES:
+            comps = errs[k].components
+            if len(comps) > 1 or (comps and comps[0].kind not in _FIRST_ORDER):
+                raise FusionConfigError(
+                    f"noise.{k}: the error model carries one first-order state per sensor "
+                    f"(SPEC §7); got components {[c.kind for c in comps]}"
+                )
+        object.__setattr__(self, "errors", MappingProxyType(errs))
         for name in (
             "sample_time_s",
             "r_position_m",
@@ -301,6 +173,12 @@ class NoiseModel:
             "init_position_std_m",
             "init_heading_std_rad",
             "init_velocity_std_mps",
+            "wheel_scale_std",
+            "steer_offset_std_rad",
+            "steer_gain_std",
+            "wheel_scale_rw_psd",
+            "steer_offset_rw_psd",
+            "steer_gain_rw_psd",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not math.isfinite(v) or v < 0:
@@ -308,168 +186,157 @@ class NoiseModel:
         if self.sample_time_s <= 0:
             raise FusionConfigError("NoiseModel.sample_time_s must be > 0")
 
-    # -- matrices --------------------------------------------------------------------
+    # -- per-role quantities -------------------------------------------------------------
+    def beta(self, role: str) -> float:
+        """β [1/s] of the role's correlated error (0 for a random walk or none)."""
+        c = _first(self.errors[role])
+        return 0.0 if c is None else c.beta_per_s
+
+    def q(self, role: str) -> float:
+        """Driving-noise PSD q of the role's correlated error [unit²/s] (0 if none)."""
+        c = _first(self.errors[role])
+        return 0.0 if c is None else c.q_continuous
+
+    def white(self, role: str) -> float:
+        """Per-sample variance of the role's white part at the filter's T [unit²]."""
+        return self.errors[role].white_var_at(self.sample_time_s)
+
+    def initial_var(self, role: str) -> float:
+        """Variance of the role's correlated error at the first sample [unit²]."""
+        c = _first(self.errors[role])
+        return 0.0 if c is None else float(c.initial_cov()[0, 0])
+
+    def initial_mean(self, role: str) -> float:
+        """Mean of the role's correlated error at the first sample [unit]."""
+        c = _first(self.errors[role])
+        return 0.0 if c is None else c.init_mean
+
+    def extra_prior(self, state: str) -> tuple[float, float]:
+        """Prior std and random-walk PSD of an extra error state (``dscale``, ``ddelta_*``).
+
+        Raises
+        ------
+        FusionConfigError
+            When the state is modelled but its prior std is 0 (nothing to estimate:
+            the user must declare how well the quantity is known).
+        """
+        pre = _EXTRA[state][0]
+        name = f"{pre}_std_rad" if pre == "steer_offset" else f"{pre}_std"
+        std, psd = getattr(self, name), getattr(self, f"{pre}_rw_psd")
+        if std == 0.0 and psd == 0.0:
+            raise FusionConfigError(
+                f"fusion.noise_settings.{name}: the error state {state} is modelled, so its "
+                "prior std must be declared (> 0)"
+            )
+        return std, psd
+
     @property
     def betas(self) -> dict[str, float]:
         """β [1/s] of δω₁, δa_x, δa_y, δθ_c (the diagonal entries −β of A)."""
-        return {
-            "tachometer": self.tachometer.beta_per_s,
-            "accel_x": self.accel_x.beta_per_s,
-            "accel_y": self.accel_y.beta_per_s,
-            "compass": self.compass.beta_per_s,
-        }
+        return {k: self.beta(k) for k in PAPER_ROLES}
 
-    def process_noise(self) -> np.ndarray:
-        """Continuous process-noise matrix Σ₁ = G Q_c Gᵀ of (11)/(49), shape (11, 11).
+    @property
+    def accel_white(self) -> float:
+        """Mean white variance per sample of the two accelerometer axes [(m/s²)²]."""
+        return 0.5 * (self.white("accel_x") + self.white("accel_y"))
 
-        Diagonal: q of δω₁ (43), δa_x, δa_y (34)–(35), δθ_c (45) and, with
-        ``accel_white_as_process``, r_white·T on δV_xa, δV_ya. The accelerometer's
-        white noise enters δV̇ rotated by R(θ); its PSD is rotation-invariant only when
-        both axes are equal, so the mean of the two is used on both (exact for the
-        simulator's equal axes).
+    def velocity_white_psd(self) -> float:
+        """PSD of the accelerometer's white noise as it drives δV [(m/s²)²·s].
+
+        The white noise enters δV̇ rotated by R(θ); its PSD is rotation-invariant only
+        when both axes are equal, so the mean of the two is used on both (exact for the
+        simulator's equal axes). 0 without ``accel_white_as_process``.
         """
-        S = np.zeros((N_STATES, N_STATES))
-        S[IW, IW] = self.tachometer.q_continuous  # ω_o of (43)
-        S[IAX, IAX] = self.accel_x.q_continuous  # ω_ax of (34)
-        S[IAY, IAY] = self.accel_y.q_continuous  # ω_ay of (35)
-        S[ITH_C, ITH_C] = self.compass.q_continuous  # (ω_c) of (45)
-        if self.accel_white_as_process:
-            qv = 0.5 * (self.accel_x.r_white + self.accel_y.r_white) * self.sample_time_s
-            S[IVX, IVX] = qv
-            S[IVY, IVY] = qv
-        return S
+        return self.accel_white * self.sample_time_s if self.accel_white_as_process else 0.0
 
-    def measurement_noise_diag(self) -> np.ndarray:
-        """Diagonal of R₂ (12) for y₁, y₂, y₃ of (46)–(48), shape (3,) [m², m², rad²]."""
-        r = np.empty(N_MEAS)
-        r[0] = r[1] = self.r_position_m**2
-        r[2] = self.r_heading_rad**2 + self.compass.r_white
-        return r
-
-    def initial_covariance(self) -> np.ndarray:
-        """P₀, shape (11, 11): the initial errors are independent.
-
-        δX_o and δX_a start equal (both sources start from the same known or assumed
-        pose), so their prior is fully correlated: the prior of a wrong initial position
-        lies in the unobservable direction e(δX_o) + e(δX_a).
-        """
-        P = np.zeros((N_STATES, N_STATES))
-        p2 = self.init_position_std_m**2
-        for i, j in ((IX_O, IX_A), (IY_O, IY_A)):
-            P[i, i] = P[j, j] = P[i, j] = P[j, i] = p2
-        P[ITH_O, ITH_O] = self.init_heading_std_rad**2
-        P[IW, IW] = self.tachometer.initial_var
-        P[IVX, IVX] = P[IVY, IVY] = self.init_velocity_std_mps**2
-        P[IAX, IAX] = self.accel_x.initial_var
-        P[IAY, IAY] = self.accel_y.initial_var
-        P[ITH_C, ITH_C] = self.compass.initial_var
-        if not np.all(np.isfinite(P)):
-            raise FusionConfigError(
-                "NoiseModel: a random-walk sensor needs a finite init_std for P0 (got an infinite "
-                "stationary variance)"
-            )
-        return P
+    def heading_meas_var(self) -> float:
+        """R₂ of y₃ (48): the compass's white part plus the regulariser [rad²]."""
+        return self.r_heading_rad**2 + self.white("compass")
 
     # -- construction ------------------------------------------------------------------
     @classmethod
     def from_sensor_dicts(
-        cls, dicts: Mapping[str, Mapping], sample_time_s: float, rule: str = "exact", **settings
+        cls, dicts: Mapping[str, Mapping], sample_time_s: float, **settings
     ) -> NoiseModel:
-        """Build from per-sensor dicts (noise-stage artifacts or the simulator's ``error_truth``).
+        """Build from per-role dicts (noise-stage artifacts, ``error_truth``) or SensorErrors.
 
         Parameters
         ----------
         dicts : mapping
-            Must hold ``tachometer``, ``accel_x``, ``accel_y``, ``compass`` (see
-            :meth:`SensorNoise.from_dict`); other entries (``potentiometer``, currents)
-            are ignored: the potentiometer is taken as error-free (SPEC §6).
+            Must hold :data:`PAPER_ROLES` (see :func:`sensor_error_from`); other roles
+            the model knows (``gyro_z``, ``potentiometer``, ``gnss``) are kept, others
+            (currents) are ignored.
         sample_time_s : float
             T [s].
-        rule : {"exact", "paper"}
-            AR(1) → continuous conversion when a dict gives ``a``, ``k2``.
         **settings
             Any other :class:`NoiseModel` field (``r_position_m``, ``init_*``, …).
         """
-        missing = [k for k in ("tachometer", "accel_x", "accel_y", "compass") if k not in dicts]
+        missing = [k for k in PAPER_ROLES if k not in dicts]
         if missing:
             raise FusionConfigError(f"noise: missing sensor entr(y/ies) {missing}")
-        sens = {
-            k: SensorNoise.from_dict(dicts[k], sample_time_s, name=k, rule=rule)
-            for k in ("tachometer", "accel_x", "accel_y", "compass")
-        }
-        known = {f.name for f in fields(cls)} - set(sens) - {"sample_time_s"}
+        roles = (*PAPER_ROLES, "gyro_z", "potentiometer", "gnss")
+        errs = {k: sensor_error_from(dicts[k], k, sample_time_s) for k in roles if k in dicts}
+        known = {f.name for f in fields(cls)} - {"errors", "sample_time_s"}
         unknown = sorted(set(settings) - known)
         if unknown:
             raise FusionConfigError(
                 f"noise: unknown setting(s) {unknown}; expected {sorted(known)}"
             )
-        return cls(**sens, sample_time_s=float(sample_time_s), **settings)
+        return cls(errs, sample_time_s=float(sample_time_s), **settings)
 
     @classmethod
-    def from_sim_sensors(
-        cls, sensors: Mapping, sample_time_s: float, rule: str = "exact", **settings
-    ) -> NoiseModel:
+    def from_sim_sensors(cls, sensors: Mapping, sample_time_s: float, **settings) -> NoiseModel:
         """The noise model that matches the simulator's ``sensors`` config section exactly.
 
-        ``accelerometer``: ``bias_rw_density`` σ_b [m/s²/√s] → q = σ_b², ``white_std``,
-        ``bias_init`` (the prior std of δa is |bias_init| per axis unless
-        ``accel_bias_init_std`` is given in ``settings``); ``tachometer``: ``a``, ``k2``,
-        ``reference_dt_s``; ``compass``: ``beta_per_s``, ``stationary_std``.
+        The errors are those :func:`carfuse.sim.sensors.sim_sensor_errors` draws from;
+        ``accel_bias_init_std`` in ``settings`` overrides the prior std of δa (default:
+        |bias_init| per axis).
         """
+        from carfuse.sim.sensors import sim_sensor_errors
+
+        b0_std = settings.pop("accel_bias_init_std", None)
         try:
-            acc = sensors["accelerometer"]
-            tach = sensors["tachometer"]
-            comp = sensors["compass"]
-            dens = float(acc["bias_rw_density"])
-            white = float(acc["white_std"])
-            b0 = acc.get("bias_init", {"x": 0.0, "y": 0.0})
+            errs = sim_sensor_errors(sensors, float(sample_time_s))
         except (KeyError, TypeError) as exc:
             raise FusionConfigError(f"sensors: missing or malformed key {exc}") from exc
-        b0_std = settings.pop("accel_bias_init_std", None)
-        ax = SensorNoise(
-            "random_walk",
-            0.0,
-            dens**2,
-            white**2,
-            abs(float(b0["x"])) if b0_std is None else float(b0_std),
-        )
-        ay = SensorNoise(
-            "random_walk",
-            0.0,
-            dens**2,
-            white**2,
-            abs(float(b0["y"])) if b0_std is None else float(b0_std),
-        )
-        t_ref = float(tach.get("reference_dt_s", sample_time_s))
-        # same continuous process at the log's sample time as the simulator draws
-        a_ref, k2_ref = float(tach["a"]), float(tach["k2"])
-        var = k2_ref / (1.0 - a_ref**2)
-        a_t = a_ref ** (sample_time_s / t_ref)
-        tn = SensorNoise.from_ar1(a_t, var * (1 - a_t**2), sample_time_s, rule=rule)
-        beta_c = float(comp["beta_per_s"])
-        sc = float(comp["stationary_std"])
-        cn = SensorNoise("gauss_markov", beta_c, 2.0 * beta_c * sc**2, 0.0)
-        return cls(tn, ax, ay, cn, sample_time_s=float(sample_time_s), **settings)
+        for ax in ("accel_x", "accel_y"):
+            c = errs[ax].components[0]
+            std = abs(c.init_mean) if b0_std is None else float(b0_std)
+            # the filter's prior is zero-mean with the bias's size as its spread
+            errs[ax] = replace(errs[ax], components=(replace(c, init_mean=0.0, init_std=std),))
+        return cls(errs, sample_time_s=float(sample_time_s), **settings)
 
     def with_settings(self, **kw) -> NoiseModel:
         """A copy with some fields replaced."""
         return replace(self, **kw)
 
     def to_dict(self) -> dict:
-        """Plain-dict form (JSON-able)."""
-        return asdict(self)
+        """Plain-dict form (JSON-able): ``errors`` as :meth:`SensorError.to_dict`."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "errors"}
+        d["errors"] = {k: v.to_dict() for k, v in self.errors.items()}
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> NoiseModel:
         """Inverse of :meth:`to_dict`."""
         d = dict(d)
-        for k in ("tachometer", "accel_x", "accel_y", "compass"):
-            if k not in d:
-                raise FusionConfigError(f"NoiseModel.from_dict: missing '{k}'")
-            v = d[k]
-            d[k] = v if isinstance(v, SensorNoise) else SensorNoise(**v)
+        if "errors" not in d:
+            raise FusionConfigError("NoiseModel.from_dict: missing 'errors'")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
             raise FusionConfigError(f"NoiseModel.from_dict: unknown key(s) {unknown}")
+        d["errors"] = {
+            k: sensor_error_from(v, k, d.get("sample_time_s")) for k, v in d["errors"].items()
+        }
         return cls(**d)
+
+    # -- matrices of the paper's 11-state model ------------------------------------------
+    def initial_cov_check(self, P: np.ndarray) -> np.ndarray:
+        """``P`` unchanged, or an error naming the random walk without a finite prior."""
+        if not np.all(np.isfinite(P)):
+            raise FusionConfigError(
+                "NoiseModel: a random-walk sensor needs a finite init_std for P0 (got an infinite "
+                "stationary variance)"
+            )
+        return P

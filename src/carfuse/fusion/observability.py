@@ -181,9 +181,13 @@ def describe_vector(v, names=STATE_NAMES, tol: float = 1e-6) -> str:
     return " ".join(parts).lstrip("+")
 
 
-def spec_null_space() -> np.ndarray:
-    """SPEC §8's claimed null space: span{e(δX_o)+e(δX_a), e(δY_o)+e(δY_a)}, shape (11, 2)."""
-    N = np.zeros((N_STATES, 2))
+def spec_null_space(n: int = N_STATES) -> np.ndarray:
+    """SPEC §8's claimed null space: span{e(δX_o)+e(δX_a), e(δY_o)+e(δY_a)}, shape (n, 2).
+
+    ``n`` > 11 for an assembled model with extra states (appended after the paper's 11,
+    which no extra state makes observable without position aiding).
+    """
+    N = np.zeros((n, 2))
     N[[0, 4], 0] = 1 / np.sqrt(2)
     N[[1, 5], 1] = 1 / np.sqrt(2)
     return N
@@ -267,6 +271,7 @@ def analyse_observability(
     rel_tol_gramian: float = 1e-7,
     window: int = 50,
     stride: int = 10,
+    state_names=None,
 ) -> dict:
     """Rank, singular values and unobservable directions of the error model along a run.
 
@@ -288,6 +293,9 @@ def analyse_observability(
         roots of its eigenvalues).
     window, stride : int
         Gramian window length and spacing [samples].
+    state_names : sequence of str, optional
+        Names of the n states (default: the paper's 11 when n = 11), for the readable
+        unobservable directions.
 
     Returns
     -------
@@ -301,11 +309,12 @@ def analyse_observability(
     A_seq = np.asarray(A_seq, float)
     C = np.asarray(C, float)
     n = A_seq.shape[1]
-    spec = spec_null_space() if n == N_STATES else None
-    rep: dict = {
-        "n_states": int(n),
-        "state_names": list(STATE_NAMES[:n]) if n == N_STATES else None,
-    }
+    names = tuple(state_names) if state_names is not None else None
+    if names is None and n == N_STATES:
+        names = STATE_NAMES
+    paper_like = names is not None and names[:N_STATES] == STATE_NAMES
+    spec = spec_null_space(n) if paper_like else None
+    rep: dict = {"n_states": int(n), "state_names": list(names) if names else None}
 
     def summarise(ranks, svs, nulls, tol, extra):
         ranks = np.asarray(ranks)
@@ -324,7 +333,7 @@ def analyse_observability(
             ref = nulls[0]
             sec["null_space_basis"] = ref.T.tolist()
             sec["null_space_readable"] = (
-                [describe_vector(v) for v in ref.T] if n == N_STATES else None
+                [describe_vector(v, names) for v in ref.T] if names else None
             )
             sec["null_space_max_angle_over_time_rad"] = float(
                 max(np.max(subspace_angles(ref, nb)) for nb in nulls)

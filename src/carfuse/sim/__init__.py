@@ -2,7 +2,7 @@
 
 from carfuse.sim.inputs import INPUT_KINDS, InputProfile, build_profile
 from carfuse.sim.scenarios import SimResult, resimulate, sample_times, signal_frame, simulate
-from carfuse.sim.sensors import apply_sensor_models, gauss_markov, gm_discrete, random_walk, stream
+from carfuse.sim.sensors import apply_sensor_models, sim_sensor_errors, stream
 from carfuse.sim.vehicle_sim import STATE_NAMES, VehicleTrajectory, simulate_vehicle
 
 __all__ = [
@@ -15,9 +15,7 @@ __all__ = [
     "sample_times",
     "signal_frame",
     "apply_sensor_models",
-    "gauss_markov",
-    "gm_discrete",
-    "random_walk",
+    "sim_sensor_errors",
     "stream",
     "STATE_NAMES",
     "VehicleTrajectory",

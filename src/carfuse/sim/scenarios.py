@@ -25,7 +25,7 @@ import pandas as pd
 from carfuse.model.motor import MotorParams, simulate_bench_zoh
 from carfuse.model.vehicle import VehicleParams
 from carfuse.sim.inputs import build_profile
-from carfuse.sim.sensors import apply_sensor_models, stream
+from carfuse.sim.sensors import OPTIONAL_SIGNALS, apply_sensor_models, stream
 from carfuse.sim.vehicle_sim import simulate_vehicle
 
 __all__ = ["SimResult", "simulate", "sample_times", "signal_frame", "resimulate"]
@@ -128,6 +128,7 @@ def simulate(
         "delta": st["delta"],
         "drive_current": st["drive_current"],
         "steer_current": st["steer_current"],
+        "yaw_rate": de["yaw_rate"],
     }
     meas, etruth = apply_sensor_models(truth_for_sensors, dt, sensors, seed)
     sig = {
@@ -155,6 +156,7 @@ def simulate(
         "truth_accel_x": de["accel_x"],
         "truth_accel_y": de["accel_y"],
     }
+    sig.update({k: meas[k] for k in OPTIONAL_SIGNALS if k in meas})
     signals = {k: signal_frame(t, v) for k, v in sig.items()}
     info = {
         "kind": "vehicle",

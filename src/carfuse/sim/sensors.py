@@ -1,7 +1,9 @@
-r"""Sensor error models of SPEC §6, applied to sampled ground truth.
+r"""Sensor error models of SPEC §6 (and the optional sensors of issue 13), applied to truth.
 
-Each sensor's error is a small linear stochastic process, drawn with its own
-``numpy.random.Generator`` stream so that changing one sensor's settings does not
+Every sensor error is one :class:`carfuse.model.sensor_error.SensorError`
+(:func:`sim_sensor_errors` builds them from the config section ``sensors``), drawn by
+:meth:`SensorError.simulate` with its own ``numpy.random.Generator`` streams (one per
+component and one for the white part) so that changing one sensor's settings does not
 change the noise drawn for another.
 
 Accelerometer (19)–(20), (34)–(35)
@@ -9,17 +11,22 @@ Accelerometer (19)–(20), (34)–(35)
     (``bias_rw_density`` :math:`σ_b` [m/s²/√s], initial ``bias_init`` [m/s²]) and white
     noise :math:`w` of standard deviation ``white_std`` [m/s²] per sample.
 Tachometer (36), (43)
-    :math:`ω_m = ω_1 + d`, first-order Gauss–Markov (AR(1)) error
+    :math:`ω_m = (1 + s)\,ω_1 + d`, first-order Gauss–Markov (AR(1)) error
     :math:`d_k = a\, d_{k-1} + k\, n_k` with ``a`` and ``k2`` = :math:`k^2` given at the
-    reference sample time ``reference_dt_s``; for another sample time Δt the same
-    continuous process is used: :math:`a_{Δt} = a^{Δt/T_{ref}}` and the stationary
-    variance :math:`k^2/(1-a^2)` is kept. The first sample is drawn from the stationary
-    distribution.
+    reference sample time ``reference_dt_s`` (the same continuous process at any other
+    sample time; the first sample from the stationary distribution); optional
+    ``scale_error`` s [-] (a wheel-radius error: the wheel turns (1+s) times as fast
+    as the nominal radius says; 0 in the paper).
 Compass (44)–(45)
     :math:`θ_m = θ + d_c`, Gauss–Markov with ``beta_per_s`` (:math:`β = 1` in (45)) and
     stationary standard deviation ``stationary_std`` [rad].
 Potentiometer
-    :math:`δ_m = δ + w`, ``white_std`` [rad] (the paper takes it as error-free: 0).
+    :math:`δ_m = (1 + g)\,δ + o + w`: ``white_std`` [rad] (the paper takes it as
+    error-free: 0), optional ``offset_rad`` o and ``gain_error`` g [-] (a mis-centred or
+    mis-scaled steering sensor, a CAN angle or a command).
+Gyroscope (optional section ``gyro``)
+    :math:`ω_{z,m} = \dot θ + b_g + w`: random-walk bias (``bias_rw_density``
+    [rad/s/√s], ``bias_init`` [rad/s]) and white noise ``white_std`` [rad/s].
 Motor current sensors
     white noise ``white_std`` [A]; voltages are the commanded (known) inputs.
 """
@@ -31,13 +38,12 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = [
-    "stream",
-    "gauss_markov",
-    "random_walk",
-    "gm_discrete",
-    "apply_sensor_models",
-]
+from carfuse.model.sensor_error import Component, SensorError
+
+__all__ = ["stream", "sim_sensor_errors", "apply_sensor_models", "OPTIONAL_SIGNALS"]
+
+#: Sensor signals the simulator writes only when their config section asks for them.
+OPTIONAL_SIGNALS = ("gyro_z",)
 
 
 def stream(seed: int, name: str) -> np.random.Generator:
@@ -49,37 +55,74 @@ def stream(seed: int, name: str) -> np.random.Generator:
     return np.random.default_rng([int(seed), zlib.crc32(name.encode())])
 
 
-def gm_discrete(a_ref: float, k2_ref: float, dt_ref: float, dt: float) -> tuple[float, float]:
-    """AR(1) coefficients at sample time ``dt`` of a GM process given at ``dt_ref``.
+def _rw_plus_white(sec: Mapping, b0: float, dt: float, unit: str) -> SensorError:
+    """Random-walk bias of density σ_b starting at ``b0`` plus white noise, at ``dt``."""
+    comp = Component("random_walk", 0.0, float(sec["bias_rw_density"]) ** 2, init_mean=b0)
+    return SensorError((comp,), float(sec["white_std"]) ** 2, dt, unit=unit)
+
+
+def sim_sensor_errors(sensors: Mapping, dt: float) -> dict[str, SensorError]:
+    """The simulator's sensor errors at sample time ``dt`` [s], by signal role.
+
+    Parameters
+    ----------
+    sensors : mapping
+        The config section ``sensors``.
+    dt : float
 
     Returns
     -------
-    a, k2 : float
-        Pole and driving-noise variance at ``dt`` with the same stationary variance.
+    dict of SensorError
+        ``accel_x``, ``accel_y``, ``tachometer``, ``compass``, ``potentiometer`` and,
+        when configured, ``gyro_z``.
+
+    Examples
+    --------
+    >>> errs = sim_sensor_errors({
+    ...     "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
+    ...                       "bias_init": {"x": 0.0, "y": 0.0}},
+    ...     "tachometer": {"a": 0.8, "k2": 0.12, "reference_dt_s": 0.048},
+    ...     "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
+    ...     "potentiometer": {"white_std": 0.0}}, 0.048)
+    >>> d = errs["tachometer"].at(0.048)
+    >>> round(float(d.Phi[0, 0]), 12), round(float(d.Qd[0, 0]), 12)
+    (0.8, 0.12)
     """
-    if not 0.0 <= a_ref < 1.0:
-        raise ValueError(f"Gauss-Markov pole a must be in [0, 1), got {a_ref}")
-    var = k2_ref / (1.0 - a_ref**2)
-    a = a_ref ** (dt / dt_ref) if a_ref > 0 else 0.0
-    return a, var * (1.0 - a**2)
+    acc = sensors["accelerometer"]
+    out = {
+        f"accel_{ax}": _rw_plus_white(acc, float(acc["bias_init"][ax]), dt, "m/s^2")
+        for ax in ("x", "y")
+    }
+    tach = sensors["tachometer"]
+    out["tachometer"] = SensorError.from_ar1(
+        float(tach["a"]), float(tach["k2"]), float(tach["reference_dt_s"]), unit="rad/s"
+    )
+    comp = sensors["compass"]
+    beta = float(comp["beta_per_s"])
+    q = 2.0 * beta * float(comp["stationary_std"]) ** 2  # q/(2β) = σ²
+    out["compass"] = SensorError((Component("gauss_markov", beta, q),), unit="rad")
+    pot = sensors.get("potentiometer", {})
+    out["potentiometer"] = SensorError((), float(pot.get("white_std", 0.0)) ** 2, dt, unit="rad")
+    if sensors.get("gyro"):
+        g = sensors["gyro"]
+        out["gyro_z"] = _rw_plus_white(g, float(g.get("bias_init", 0.0)), dt, "rad/s")
+    return out
 
 
-def gauss_markov(rng: np.random.Generator, n: int, a: float, k2: float) -> np.ndarray:
-    """Stationary AR(1) series ``d_k = a d_{k-1} + k n_k`` (32), shape (n,)."""
-    k = np.sqrt(k2)
-    e = rng.standard_normal(n)
-    d = np.empty(n)
-    d[0] = e[0] * k / np.sqrt(1.0 - a * a)
-    for i in range(1, n):
-        d[i] = a * d[i - 1] + k * e[i]
-    return d
+def _legacy_truth(err: SensorError, dt: float) -> dict:
+    """The flat ``error_truth`` entry (AR(1) at ``dt``) the noise stage is scored against."""
+    d = err.at(dt)
+    if not err.components:
+        return {"model": "white", "a": 0.0, "k2": d.r}
+    a, k2 = float(d.Phi[0, 0]), float(d.Qd[0, 0])
+    if err.components[0].kind == "random_walk":
+        return {"model": "random_walk_plus_white", "a": 1.0, "k2": k2, "white_var": d.r}
+    return {"model": "gauss_markov", "a": a, "k2": k2}
 
 
-def random_walk(rng: np.random.Generator, n: int, step_std: float, x0: float = 0.0) -> np.ndarray:
-    """Random walk ``x_{k+1} = x_k + step_std n_k`` starting at ``x0``, shape (n,)."""
-    steps = rng.standard_normal(n) * step_std
-    steps[0] = 0.0
-    return x0 + np.cumsum(steps)
+def _draw(err: SensorError, n: int, dt: float, seed: int, names: tuple[str, ...]) -> np.ndarray:
+    """``err`` drawn with the named streams (one per component, then the white part)."""
+    return err.simulate(n, dt, [stream(seed, s) for s in names])
 
 
 def apply_sensor_models(
@@ -92,7 +135,7 @@ def apply_sensor_models(
     truth : mapping of ndarray, shape (N,)
         Must hold ``accel_x``, ``accel_y`` (true specific force) [m/s²], ``omega1``
         [rad/s], ``theta`` [rad], ``delta`` [rad]; optionally ``drive_current``,
-        ``steer_current`` [A].
+        ``steer_current`` [A] and ``yaw_rate`` [rad/s] (for the gyroscope).
     dt : float
         Sample time [s].
     sensors : mapping
@@ -103,49 +146,46 @@ def apply_sensor_models(
     Returns
     -------
     measured : dict of ndarray
-        ``accel_x, accel_y, tachometer, compass, potentiometer`` and, where the truth
-        has them, ``drive_current, steer_current``.
+        ``accel_x, accel_y, tachometer, compass, potentiometer``, ``gyro_z`` when the
+        section ``gyro`` is given, and, where the truth has them, ``drive_current,
+        steer_current``.
     error_truth : dict of dict
-        The true error-model parameters at this sample time (for scoring the noise
-        stage): ``{"tachometer": {"a", "k2"}, "compass": {"a", "k2"}, "accel_x": ...}``.
+        The true error models at this sample time: the flat AR(1) form (``model``,
+        ``a``, ``k2``, …) the noise stage is scored against, plus ``sensor_error``
+        (:meth:`SensorError.to_dict`) and the declared constant errors
+        (``scale_error``, ``offset_rad``, ``gain_error``).
     """
     n = len(truth["omega1"])
+    errs = sim_sensor_errors(sensors, dt)
     out: dict[str, np.ndarray] = {}
+    streams = {
+        "accel_x": ("accel_x_bias", "accel_x_white"),  # (19)–(20), (34)–(35)
+        "accel_y": ("accel_y_bias", "accel_y_white"),
+        "tachometer": ("tachometer", "tachometer_white"),  # (36), (43)
+        "compass": ("compass", "compass_white"),  # (44)–(45)
+        "potentiometer": ("potentiometer",),
+        "gyro_z": ("gyro_z_bias", "gyro_z_white"),
+    }
+    scale = float(sensors["tachometer"].get("scale_error", 0.0))
+    pot = sensors.get("potentiometer", {})
+    off, gain = float(pot.get("offset_rad", 0.0)), float(pot.get("gain_error", 0.0))
+    true_value = {
+        "accel_x": np.asarray(truth["accel_x"], float),
+        "accel_y": np.asarray(truth["accel_y"], float),
+        "tachometer": (1.0 + scale) * np.asarray(truth["omega1"], float),
+        "compass": np.asarray(truth["theta"], float),
+        "potentiometer": (1.0 + gain) * np.asarray(truth["delta"], float) + off,
+    }
+    if "gyro_z" in errs:
+        if "yaw_rate" not in truth:
+            raise KeyError("apply_sensor_models: the gyro needs truth['yaw_rate']")
+        true_value["gyro_z"] = np.asarray(truth["yaw_rate"], float)
     etruth: dict[str, dict] = {}
-    acc = sensors["accelerometer"]
-    for ax in ("x", "y"):
-        b = random_walk(
-            stream(seed, f"accel_{ax}_bias"),
-            n,
-            float(acc["bias_rw_density"]) * np.sqrt(dt),
-            float(acc["bias_init"][ax]),
-        )
-        w = stream(seed, f"accel_{ax}_white").standard_normal(n) * float(acc["white_std"])
-        out[f"accel_{ax}"] = np.asarray(truth[f"accel_{ax}"]) + b + w  # (19)–(20), (34)–(35)
-        etruth[f"accel_{ax}"] = {
-            "model": "random_walk_plus_white",
-            "a": 1.0,
-            "k2": float(acc["bias_rw_density"]) ** 2 * dt,
-            "white_var": float(acc["white_std"]) ** 2,
-        }
-    tach = sensors["tachometer"]
-    a, k2 = gm_discrete(float(tach["a"]), float(tach["k2"]), float(tach["reference_dt_s"]), dt)
-    out["tachometer"] = np.asarray(truth["omega1"]) + gauss_markov(
-        stream(seed, "tachometer"), n, a, k2
-    )  # (36), (43)
-    etruth["tachometer"] = {"model": "gauss_markov", "a": a, "k2": k2}
-    comp = sensors["compass"]
-    ac = float(np.exp(-float(comp["beta_per_s"]) * dt))
-    k2c = float(comp["stationary_std"]) ** 2 * (1.0 - ac**2)
-    out["compass"] = np.asarray(truth["theta"]) + gauss_markov(
-        stream(seed, "compass"), n, ac, k2c
-    )  # (44)–(45)
-    etruth["compass"] = {"model": "gauss_markov", "a": ac, "k2": k2c}
-    pot_std = float(sensors["potentiometer"]["white_std"])
-    out["potentiometer"] = np.asarray(truth["delta"]) + pot_std * stream(
-        seed, "potentiometer"
-    ).standard_normal(n)
-    etruth["potentiometer"] = {"model": "white", "a": 0.0, "k2": pot_std**2}
+    for role, err in errs.items():
+        out[role] = true_value[role] + _draw(err, n, dt, seed, streams[role])
+        etruth[role] = {**_legacy_truth(err, dt), "sensor_error": err.to_dict()}
+    etruth["tachometer"]["scale_error"] = scale
+    etruth["potentiometer"].update({"offset_rad": off, "gain_error": gain})
     for motor in ("drive", "steer"):
         key = f"{motor}_current"
         if key in truth:
