@@ -16,7 +16,8 @@ from carfuse.fusion.errors import FusionConfigError, FusionInputError
 from carfuse.fusion.estimators import FusionConfig, build_error_problem, run_estimators
 from carfuse.fusion.montecarlo import redraw_sensors, seed_for
 from carfuse.fusion.navigation import dead_reckon_odometry, navigate
-from carfuse.fusion.noise_model import NoiseModel, SensorNoise
+from carfuse.fusion.noise_model import NoiseModel
+from carfuse.model.sensor_error import Component, SensorError
 from carfuse.model.vehicle import VehicleParams
 
 T = 0.048
@@ -64,6 +65,13 @@ SHORT = {
     },
 }
 FILTERS = ("kf_full", "kf_observable", "rts")
+# The paper's run starts at rest at the origin: the start is declared (config.yaml's
+# fusion.estimators_config does the same), so these consistency figures are the paper's.
+PAPER_START = {
+    "initial_state": "declared",
+    "initial_pose": (0.0, 0.0, 0.0),
+    "initial_velocity": (0.0, 0.0),
+}
 
 
 @pytest.fixture(scope="module")
@@ -180,17 +188,20 @@ def test_exactly_measured_heading_difference_carries_no_nees(short_log, noise):
     var = np.einsum("i,kij,j->k", u, kf.P_filt, u)
     assert np.mean(e[20:] ** 2 / var[20:]) < 1e-3
     # with white compass noise y₃ is not exact and the coordinate stays in
-    noisy = noise.with_settings(compass=SensorNoise("gauss_markov", 1.0, 8e-5, 1e-6))
+    noisy = noise.with_errors(
+        compass=SensorError((Component("gauss_markov", 1.0, 8e-5),), 1e-6, T)
+    )
     _, _, rep2 = run_estimators(sig, VP, noisy, cfg)
     assert "dtheta_c" in rep2["nees_coordinates"]
 
 
 @pytest.fixture(scope="module")
 def mc_fractions(short_log, noise):
-    cfg = FusionConfig(observability=False, estimators=FILTERS)
+    cfg = FusionConfig(observability=False, estimators=FILTERS, **PAPER_START)
     old = FusionConfig(
         observability=False,
         estimators=FILTERS,
+        **PAPER_START,
         nees_exclude=("dX_o-dX_a", "dY_o-dY_a", "dax", "day"),
     )
     fr = {e: [] for e in FILTERS}

@@ -65,6 +65,13 @@ SENSORS = {
     "current": {"drive": {"white_std": 0.005}, "steer": {"white_std": 0.002}},
 }
 KEY = re.compile(r"^[a-z][a-z0-9_]*(\.[a-z0-9_]+)+$")
+# The paper's run starts at rest at the origin: the start is declared (config.yaml's
+# fusion.estimators_config does the same), so these consistency figures are the paper's.
+PAPER_START = {
+    "initial_state": "declared",
+    "initial_pose": (0.0, 0.0, 0.0),
+    "initial_velocity": (0.0, 0.0),
+}
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +182,9 @@ def test_consistency_over_seeds(log, noise):
     # here 0.85 (measured 0.92 on the first 5 seeds), which an inconsistent filter fails
     # by far: without the accelerometer's white noise in the model 0.13, without the
     # sampling-error term of the sawtooth's jumps 0.07 (measured, same 5 seeds).
-    cfg = FusionConfig(observability=False, estimators=("kf_full", "kf_observable", "rts"))
+    cfg = FusionConfig(
+        observability=False, estimators=("kf_full", "kf_observable", "rts"), **PAPER_START
+    )
     fr = {e: [] for e in ("kf_full", "kf_observable", "rts")}
     for s in range(20):
         sig = redraw_sensors(log, SENSORS, seed_for(11, s))
@@ -188,7 +197,9 @@ def test_consistency_over_seeds(log, noise):
     sig = redraw_sensors(log, SENSORS, seed_for(11, 0))
     _, m, _ = run_estimators(sig, VP, bad, cfg)
     assert m["fusion.kf_full.nees_in_bounds_fraction"] < 0.5
-    nojump = FusionConfig(observability=False, estimators=("kf_full",), accel_step_noise=False)
+    nojump = FusionConfig(
+        observability=False, estimators=("kf_full",), accel_step_noise=False, **PAPER_START
+    )
     _, m, _ = run_estimators(sig, VP, noise, nojump)
     assert m["fusion.kf_full.nees_in_bounds_fraction"] < 0.5
 

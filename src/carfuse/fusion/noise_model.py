@@ -310,6 +310,10 @@ class NoiseModel:
         """A copy with some fields replaced."""
         return replace(self, **kw)
 
+    def with_errors(self, **errors: SensorError) -> NoiseModel:
+        """A copy with some roles' sensor errors replaced (or added)."""
+        return replace(self, errors={**self.errors, **errors})
+
     def to_dict(self) -> dict:
         """Plain-dict form (JSON-able): ``errors`` as :meth:`SensorError.to_dict`."""
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "errors"}
