@@ -212,6 +212,10 @@ class FusionConfig:
         compass's and the tachometer's first error (correlated with δθ_c, δω₁).
         ``truth``: the truth's first sample (simulated logs; comparisons only).
         ``declared``: ``initial_pose``, ``initial_velocity``.
+    calibration_passes : int
+        Passes that estimate the constant calibration states (wheel scale, steering
+        offset/gain) over the whole log and apply them to the inputs before the final
+        filters (see :func:`_calibrate`); 0: the filters alone.
     tach_model : {"ar1_linear", "continuous"}
         The filter's model of the tachometer error δω₁ (43) and, with it, how the
         odometry integrates the tachometer. ``continuous``: the Gauss–Markov process in
@@ -259,6 +263,7 @@ class FusionConfig:
     error_states: tuple[str, ...] = ()
     nis_gate: float = 0.9999
     initial_state: str = "log"
+    calibration_passes: int = 2
 
     def __post_init__(self) -> None:
         ex = tuple(self.error_states)
@@ -286,6 +291,12 @@ class FusionConfig:
             raise FusionConfigError("fusion.estimators: 'rts' needs 'kf_full'")
         if self.nav_method not in ("spline", "trapezoid", "euler"):
             raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
+        if isinstance(self.calibration_passes, bool) or not (
+            isinstance(self.calibration_passes, int) and self.calibration_passes >= 0
+        ):
+            raise FusionConfigError(
+                f"fusion.calibration_passes: expected an integer >= 0, got {self.calibration_passes!r}"
+            )
         for name in ("nav_substeps", "obs_window", "obs_stride", "obs_n_blocks"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -1001,6 +1012,71 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution
     )
 
 
+#: Constant calibration states and the prior-std setting of NoiseModel they read.
+_CALIBRATION = {
+    "dscale": "wheel_scale_std",
+    "ddelta_off": "steer_offset_std_rad",
+    "ddelta_gain": "steer_gain_std",
+}
+
+
+def _corrected_inputs(signals, applied: Mapping[str, float]) -> dict:
+    """The tachometer and steering signals with the calibration applied:
+    ω = ω_m/(1 + s), δ = (δ_m − o)/(1 + g) (the inverse of the sensor models)."""
+    out = dict(signals)
+    s = applied.get("dscale", 0.0)
+    o, g = applied.get("ddelta_off", 0.0), applied.get("ddelta_gain", 0.0)
+    for name, f in (
+        ("tachometer", lambda v: v / (1.0 + s)),
+        ("potentiometer", lambda v: (v - o) / (1.0 + g)),
+    ):
+        df = signals[name].copy()
+        df["value"] = f(df["value"].to_numpy(float))
+        out[name] = df
+    return out
+
+
+def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: ErrorStateModel):
+    """Calibration passes for the constant states (wheel scale, steering offset/gain).
+
+    A constant error of the inputs makes the navigation errors large (0.02 rad of
+    steering offset turns the paper car's odometry heading by ≈ 1.3 rad in 20 s), so far
+    from the linearised model (40)–(42). ``cfg.calibration_passes`` times: run the filter
+    and the smoother, take the smoothed constant (the whole log's estimate), apply it to
+    the inputs (:func:`_corrected_inputs`) and restart with the residual's prior (the
+    smoother's std). The final filters then estimate the (small) residual. This uses
+    the log twice (as an offline identification would): the kf_full of such a model is
+    the filter *given the log's calibration*, which the report says.
+
+    Returns
+    -------
+    signals, noise, calib : the corrected signals, the noise model with the residual
+        priors, and per state ``{"applied": value}`` (the estimate is completed by the
+        caller with the final filter's residual).
+    """
+    names = [n for n in _CALIBRATION if n in model.index]
+    applied = {n: 0.0 for n in names}
+    if not names or cfg.calibration_passes == 0:
+        return signals, noise, {}
+    sig = signals
+    for _ in range(cfg.calibration_passes):
+        nav = _navigate(sig, vehicle, cfg)
+        problem = build_error_problem(nav, vehicle, noise, cfg, None, model)
+        if cfg.initial_state == "log":
+            problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
+        if cfg.linearisation == "midpoint":
+            for _ in range(cfg.relinearise_passes):
+                dx = run_full_filter(problem, cfg, store=False).x_filt
+                problem = build_error_problem(nav, vehicle, noise, cfg, dx, model)
+                if cfg.initial_state == "log":
+                    problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
+        xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
+        for n in names:
+            applied[n] += float(xs[0, model.index[n]])
+        sig = _corrected_inputs(signals, applied)
+    return sig, noise, {n: {"applied": v} for n, v in applied.items()}
+
+
 def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
     if not all(k in signals for k in ("truth_x", "truth_y", "truth_theta")):
         return None
@@ -1208,6 +1284,7 @@ def run_estimators(
         raise FusionInputError(f"noise must be a NoiseModel, got {type(noise).__name__}")
     pf = cfg.metric_prefix
     model = _model_for(signals, noise, cfg)
+    signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model)
     nav = _navigate(signals, vehicle, cfg)
     t = nav.t
     truth = _truth_on_grid(signals, t)
@@ -1239,6 +1316,7 @@ def run_estimators(
         return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
 
     kf = None
+    metrics_cal: dict[str, float] = {}
     need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
     if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
         for _ in range(cfg.relinearise_passes):
@@ -1257,6 +1335,13 @@ def run_estimators(
             "x": kf.x_filt[-1].tolist(),
             "std": np.sqrt(np.diag(kf.P_filt[-1])).tolist(),
         }
+        for name, c in calib.items():  # the calibrated value plus the last residual
+            i = model.index[name]
+            c["estimate"] = c["applied"] + float(kf.x_filt[-1, i])
+            c["std"] = float(np.sqrt(kf.P_filt[-1, i, i]))
+            metrics_cal[f"{pf}.calibration.{name}"] = c["estimate"]
+            metrics_cal[f"{pf}.calibration.{name}_std"] = c["std"]
+        reports["calibration"] = calib
     if "rts" in want:
         xs, Ps = rts_smooth(kf)
         est["rts"] = _error_frame(t, nav, xs, truth)
@@ -1283,6 +1368,7 @@ def run_estimators(
     for name, df in est.items():
         metrics.update(trajectory_metrics(df, name, pf))
     metrics.update(metrics_obs)
+    metrics.update(metrics_cal)
     cons, m_cons = _consistency(series, cfg, pf)
     metrics.update(m_cons)
     if "rts" in est and "kf_full" in est and truth is not None:

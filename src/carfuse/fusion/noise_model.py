@@ -288,9 +288,11 @@ class NoiseModel:
     def from_sim_sensors(cls, sensors: Mapping, sample_time_s: float, **settings) -> NoiseModel:
         """The noise model that matches the simulator's ``sensors`` config section exactly.
 
-        The errors are those :func:`carfuse.sim.sensors.sim_sensor_errors` draws from;
-        ``accel_bias_init_std`` in ``settings`` overrides the prior std of δa (default:
-        |bias_init| per axis).
+        The errors are those :func:`carfuse.sim.sensors.sim_sensor_errors` draws from,
+        except the biases' initial values (the simulator's truth): the filter's prior of
+        each bias (accelerometer axes, gyro) is zero-mean with the declared bias's size
+        |bias_init| as its std; ``accel_bias_init_std`` in ``settings`` overrides it for
+        the accelerometer.
         """
         from carfuse.sim.sensors import sim_sensor_errors
 
@@ -299,9 +301,11 @@ class NoiseModel:
             errs = sim_sensor_errors(sensors, float(sample_time_s))
         except (KeyError, TypeError) as exc:
             raise FusionConfigError(f"sensors: missing or malformed key {exc}") from exc
-        for ax in ("accel_x", "accel_y"):
+        for ax in ("accel_x", "accel_y", "gyro_z"):
+            if ax not in errs:
+                continue
             c = errs[ax].components[0]
-            std = abs(c.init_mean) if b0_std is None else float(b0_std)
+            std = abs(c.init_mean) if b0_std is None or ax == "gyro_z" else float(b0_std)
             # the filter's prior is zero-mean with the bias's size as its spread
             errs[ax] = replace(errs[ax], components=(replace(c, init_mean=0.0, init_std=std),))
         return cls(errs, sample_time_s=float(sample_time_s), **settings)

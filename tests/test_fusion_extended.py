@@ -1,0 +1,104 @@
+"""The assembled error-state model on simulated logs with a known truth (issue 13 item 1).
+
+Each optional error state is drawn by the simulator with a known value; the filter,
+given only a declared prior, must (a) estimate it (within its 95 % interval
+|x̂ − x| ≤ 1.96 σ̂ where the filter's σ̂ is honest, see the steering test) and (b) remove
+the error it causes (the fused errors with the state at most half of those without it;
+ratios in the assert messages). The paper's 20 s scenario (config.yaml), seed 7.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from carfuse.fusion.error_model import build_model
+from carfuse.fusion.estimators import FusionConfig, run_estimators
+from carfuse.fusion.noise_model import NoiseModel
+from carfuse.model.vehicle import VehicleParams
+from carfuse.sim import simulate
+
+T = 0.048
+VP = VehicleParams()
+START = {"initial_state": "declared", "initial_pose": (0.0, 0.0, 0.0), "initial_velocity": (0, 0)}
+BASE = {"observability": False, "estimators": ("odometry", "compass", "kf_full", "rts"), **START}
+
+
+@pytest.fixture
+def paper(default_config):
+    cfg = default_config
+    return cfg["scenarios"]["paper"], cfg["motors"], copy.deepcopy(cfg["sensors"])
+
+
+def _run(paper, sensors_patch, error_states=(), settings=None, seed=7):
+    scenario, motors, sensors = paper
+    sensors = copy.deepcopy(sensors)
+    for sec, kv in sensors_patch.items():
+        sensors.setdefault(sec, {}).update(kv)
+    log = simulate(scenario, VP, motors, sensors, seed=seed, name="paper").signals
+    noise = NoiseModel.from_sim_sensors(sensors, T, **(settings or {}))
+    cfg = FusionConfig(**BASE, error_states=error_states)
+    return run_estimators(log, VP, noise, cfg)
+
+
+def _final(rep, state):
+    c = rep["calibration"][state]
+    return c["estimate"], c["std"]
+
+
+def test_steering_offset_is_estimated_and_removes_the_heading_drift(paper):
+    off = 0.02  # [rad] a mis-centred steering potentiometer
+    patch = {"potentiometer": {"offset_rad": off}}
+    _, m0, _ = _run(paper, patch)
+    _, m1, rep = _run(paper, patch, ("steering_offset",), {"steer_offset_std_rad": 0.05})
+    x, sd = _final(rep, "ddelta_off")
+    # The filter's σ̂ of the offset (7e-5 rad) is ≈ 3× too small: with offset 0 the
+    # estimates of seeds 7, 8, 9 are −2.3e-4, −0.7e-4, +1.9e-4 rad (measured; the exact
+    # position differences y₁, y₂ make the filter over-trust the odometry's lateral
+    # terms). Bound: 3 × 1.96 σ̂ ≈ 4e-4 rad = 2 % of the offset (measured 1.2 %).
+    assert abs(x - off) <= 3 * 1.96 * sd, (x, sd)
+    assert sd < 0.25 * 0.05  # the data, not the prior, decided
+    h0, h1 = m0["fusion.kf_full.heading_err_rms_rad"], m1["fusion.kf_full.heading_err_rms_rad"]
+    assert h1 <= 0.1 * h0, (h0, h1)  # the offset's drift is gone (measured ratio ≈ 0.01)
+    assert m1["fusion.rts.pos_err_x_rms_m"] < 0.5 * m0["fusion.rts.pos_err_x_rms_m"]
+
+
+def test_wheel_scale_is_estimated(paper):
+    s = 0.05  # the wheel is 5 % larger than the declared radius
+    patch = {"tachometer": {"scale_error": s}}
+    _, m0, _ = _run(paper, patch)
+    _, m1, rep = _run(paper, patch, ("wheel_scale",), {"wheel_scale_std": 0.1})
+    x, sd = _final(rep, "dscale")
+    assert abs(x - s) <= 1.96 * sd, (x, sd)
+    assert sd < 0.25 * 0.1
+    p0 = m0["fusion.kf_full.pos_err_x_rms_m"] + m0["fusion.kf_full.pos_err_y_rms_m"]
+    p1 = m1["fusion.kf_full.pos_err_x_rms_m"] + m1["fusion.kf_full.pos_err_y_rms_m"]
+    assert p1 <= 0.5 * p0, (p0, p1)
+
+
+def test_gyro_bias_is_estimated_and_the_gyro_helps_the_heading(paper):
+    b = 0.01  # [rad/s] constant gyro bias (no random walk: the truth is the declared value)
+    gyro = {"gyro": {"white_std": 0.002, "bias_rw_density": 0.0, "bias_init": b}}
+    _, m0, _ = _run(paper, {})
+    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0})
+    assert "dbg" in rep["model"]  # the gyro's states come with its signal
+    i = rep["model"].index("dbg")
+    x, sd = rep["kf_full_states"]["x"][i], rep["kf_full_states"]["std"][i]
+    # the prior of the bias: |bias_init| (from_sim_sensors takes the declared size)
+    assert abs(x - b) <= 1.96 * sd, (x, sd)
+    assert sd < 0.25 * b
+    # the smoothed heading (the bias known over the whole run) gains the most: measured
+    # 0.87 → 0.49 mrad; the causal kf_full pays for learning the bias in the first
+    # seconds (1.18 → 1.55 mrad on this 20 s run)
+    h0, h1 = m0["fusion.rts.heading_err_rms_rad"], m1["fusion.rts.heading_err_rms_rad"]
+    assert h1 <= 0.7 * h0, (h0, h1)
+
+
+def test_paper_model_is_the_configuration_without_extras():
+    from carfuse.fusion.error_model import A_PATTERN, N_STATES, measurement_matrix
+
+    m = build_model()
+    assert m.pattern == A_PATTERN and m.n == N_STATES
+    np.testing.assert_array_equal(m.measurement_matrix(), measurement_matrix())
