@@ -295,7 +295,8 @@ class FusionConfig:
             isinstance(self.calibration_passes, int) and self.calibration_passes >= 0
         ):
             raise FusionConfigError(
-                f"fusion.calibration_passes: expected an integer >= 0, got {self.calibration_passes!r}"
+                "fusion.calibration_passes: expected an integer >= 0, "
+                f"got {self.calibration_passes!r}"
             )
         for name in ("nav_substeps", "obs_window", "obs_stride", "obs_n_blocks"):
             v = getattr(self, name)
