@@ -266,6 +266,7 @@ topic_map:
   tachometer: {topic: /wheel/tachometer, type: sensor_msgs/msg/JointState, field: "velocity[name=front_left_wheel]", unit: rad/s}
   potentiometer: {topic: /steering/potentiometer, type: sensor_msgs/msg/JointState, field: "position[name=steering]", unit: rad}
   compass: {topic: /compass/heading, type: sensor_msgs/msg/Imu, field: orientation, transform: yaw, unit: rad}
+  gyro_z: {topic: /imu/data_raw, type: sensor_msgs/msg/Imu, field: angular_velocity.z, unit: rad/s}  # optional: written when sensors.gyro is set
   drive_voltage: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}
   drive_current: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: current, unit: A}
   steer_voltage: {topic: /motor/steer, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}

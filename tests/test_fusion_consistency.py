@@ -188,9 +188,7 @@ def test_exactly_measured_heading_difference_carries_no_nees(short_log, noise):
     var = np.einsum("i,kij,j->k", u, kf.P_filt, u)
     assert np.mean(e[20:] ** 2 / var[20:]) < 1e-3
     # with white compass noise y₃ is not exact and the coordinate stays in
-    noisy = noise.with_errors(
-        compass=SensorError((Component("gauss_markov", 1.0, 8e-5),), 1e-6, T)
-    )
+    noisy = noise.with_errors(compass=SensorError((Component("gauss_markov", 1.0, 8e-5),), 1e-6, T))
     _, _, rep2 = run_estimators(sig, VP, noisy, cfg)
     assert "dtheta_c" in rep2["nees_coordinates"]
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from carfuse.fusion.error_model import build_model
+from carfuse.fusion.errors import FusionInputError
 from carfuse.fusion.estimators import FusionConfig, run_estimators
 from carfuse.fusion.noise_model import NoiseModel
 from carfuse.model.vehicle import VehicleParams
@@ -102,3 +103,54 @@ def test_paper_model_is_the_configuration_without_extras():
     m = build_model()
     assert m.pattern == A_PATTERN and m.n == N_STATES
     np.testing.assert_array_equal(m.measurement_matrix(), measurement_matrix())
+
+
+def test_gnss_makes_the_position_observable(paper):
+    # A wrong declared start (1 m east, 0.5 m north off) is an error in the unobservable
+    # position sums: without aiding it stays; with 1 Hz fixes of 0.3 m it is removed.
+    # Bound: the rts 2-D RMS below 0.1 m (the fixes' average over 20 s of 20 fixes
+    # has std 0.3/√20 ≈ 0.07 m per axis; measured below) against ≈ 1.1 m without.
+    gnss = {"gnss": {"rate_hz": 1.0, "std_m": 0.3}}
+    global BASE
+    saved = BASE
+    BASE = {**BASE, "initial_pose": (1.0, 0.5, 0.0), "observability": True}
+    try:
+        declared = {"init_position_std_m": 2.0}  # the user's: "within 2 m of here"
+        _, m0, _ = _run(paper, gnss, settings=declared)
+        _, m1, rep = _run(paper, gnss, ("gnss",), declared)
+    finally:
+        BASE = saved
+    r0 = np.hypot(m0["fusion.rts.pos_err_x_rms_m"], m0["fusion.rts.pos_err_y_rms_m"])
+    r1 = np.hypot(m1["fusion.rts.pos_err_x_rms_m"], m1["fusion.rts.pos_err_y_rms_m"])
+    assert r0 > 1.0 and r1 < 0.1, (r0, r1)
+    assert m0["fusion.observability.rank_max"] == 9
+    assert m1["fusion.observability.rank_min"] == 11
+    assert rep["observability"]["state_names"][:2] == ["dX_o", "dY_o"]
+
+
+def test_magnetometer_calibration_and_heading_with_known_truth():
+    from carfuse.fusion.magnetometer import fit_hard_soft_iron, magnetometer_heading
+    from carfuse.fusion.navigation import wrap_angle
+    from carfuse.sim.sensors import _magnetometer
+
+    rng = np.random.default_rng(3)
+    th = np.cumsum(rng.uniform(0.0, 0.02, 2000))  # ≈ 20 rad of turning, uneven rate
+    B, std = 5e-5, 2e-7
+    sec = {
+        "field_T": B,
+        "declination_rad": 0.05,
+        "soft_iron": [[1.15, 0.08], [0.08, 0.9]],
+        "hard_iron": [3e-5, -2e-5],
+        "white_std": std,
+    }
+    m = _magnetometer({"theta": th}, sec, seed=5)
+    cal = fit_hard_soft_iron(m["mag_x"], m["mag_y"])
+    np.testing.assert_allclose(cal.center, sec["hard_iron"], atol=5 * std)
+    # the residual is the noise's: |u| − 1 has std ≈ std/(B·λ) (λ the local S scale)
+    assert cal.residual_rms < 3 * std / (0.9 * B)
+    h = magnetometer_heading(m["mag_x"], m["mag_y"], cal, sec["declination_rad"])
+    e = wrap_angle(h - th)
+    # noise-implied heading std ≈ std/(B·0.9) ≈ 4.4e-3 rad; 3× that as bound
+    assert np.sqrt(np.mean(e**2)) < 3 * std / (0.9 * B), np.sqrt(np.mean(e**2))
+    with pytest.raises(FusionInputError, match="sectors|ellipse"):
+        fit_hard_soft_iron(m["mag_x"][:50], m["mag_y"][:50])

@@ -524,7 +524,7 @@ def _cdkf_kernel(
                 for z in range(h0, h1):
                     acc += P[a, hcol[z]] * hval[z]
                 ph[a] = acc
-            s = rdiag[i]
+            s = rdiag[k, i]
             inn = yi
             for z in range(h0, h1):
                 s += hval[z] * ph[hcol[z]]
@@ -537,10 +537,10 @@ def _cdkf_kernel(
                 x[a] += K[a] * inn  # (17)
             # Joseph form of (18): W = (I − K h) P, P ← W (I − K h)ᵀ + r K Kᵀ, with
             # W hᵀ = ph − K (h ph) = ph − K (s − r) (exact algebra, no product needed)
-            hp = s - rdiag[i]
+            hp = s - rdiag[k, i]
             for a in range(n):
                 wh[a] = ph[a] - K[a] * hp
-            ri = rdiag[i]
+            ri = rdiag[k, i]
             for a in range(n):
                 for b in range(a, n):
                     pab = P[a, b] - K[a] * ph[b] - wh[a] * K[b] + ri * K[a] * K[b]
@@ -674,8 +674,9 @@ def run_cdkf(
         Continuous process-noise matrix Σ₁ (11).
     H : array_like, shape (m, n)
         Measurement matrix C (12).
-    r_diag : array_like, shape (m,)
-        Diagonal of R₂, all > 0.
+    r_diag : array_like, shape (m,) or (N, m)
+        Diagonal of R₂, all > 0 (per step for a sensor that reports its own
+        covariance, e.g. GNSS; entries where ``Y`` is NaN are not used).
     Y : array_like, shape (N, m)
         Measurements; NaN marks a missing component.
     x0, P0 : array_like, shapes (n,), (n, n)
@@ -726,10 +727,13 @@ def run_cdkf(
     if H.ndim != 2 or H.shape[1] != n:
         raise FusionInputError(f"run_cdkf: 'H' must have shape (m, {n}), got {H.shape}")
     m = H.shape[0]
-    r_diag = _f64(r_diag, (m,), "r_diag")
+    Y = _f64(Y, (N, m), "Y")
+    r_diag = _f64(r_diag, None, "r_diag")
+    if r_diag.shape not in ((m,), (N, m)):
+        raise FusionInputError(f"run_cdkf: 'r_diag' must have shape {(m,)} or {(N, m)}")
+    r_diag = np.ascontiguousarray(np.where(np.isnan(Y), 1.0, np.broadcast_to(r_diag, (N, m))))
     if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
         raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
-    Y = _f64(Y, (N, m), "Y")
     qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
     for name, arr in (
         ("a_values", vals),

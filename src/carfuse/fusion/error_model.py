@@ -282,7 +282,7 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "dbg": ("rad/s", "gyro_z", "gyro bias b_g (random walk)"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
-FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z")
+FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z", "gnss")
 
 
 class ErrorStateModel:
@@ -300,6 +300,11 @@ class ErrorStateModel:
         :math:`δ_m - δ = o + gδ ≈ o + g δ_m`; with :math:`∂_δ` of (1)–(3),
         ``A[X_o, o] = rω (g₁' cos θ − g₂' sin θ)``, ``A[Y_o, o] = rω (g₁' sin θ + g₂' cos θ)``,
         ``A[θ_o, o] = rω h'``, and the gain's columns are the offset's times δ_m.
+    ``gnss``
+        Position aiding (off unless configured: the paper's point is positioning
+        without it): rows :math:`X_o - X_g = δX_o - e_g`, :math:`Y_o - Y_g = δY_o - e_g`
+        with the receiver's own variance per fix; no state. It makes the position
+        sums observable.
     ``gyro_z``
         The gyro heading :math:`θ_g = θ_0 + ∫ ω_{z,m}` is a fourth navigation
         solution: :math:`δ\\dot θ_g = δb_g + w_g` (white part as process noise),
@@ -341,6 +346,8 @@ class ErrorStateModel:
         meas = list(MEAS_NAMES)
         if "gyro_z" in self.features:
             meas.append("theta_o-theta_g")
+        if "gnss" in self.features:
+            meas += ["X_o-X_g", "Y_o-Y_g"]
         self.meas_names = tuple(meas)
         self.m = len(meas)
 
@@ -353,8 +360,12 @@ class ErrorStateModel:
         """C, shape (m, n): (46)–(48) then the rows of the optional features."""
         C = np.zeros((self.m, self.n))
         C[:N_MEAS, :N_STATES] = measurement_matrix()
+        row = N_MEAS
         if "gyro_z" in self.features:
-            C[N_MEAS, ITH_O], C[N_MEAS, self.index["dtheta_g"]] = 1.0, -1.0
+            C[row, ITH_O], C[row, self.index["dtheta_g"]] = 1.0, -1.0
+            row += 1
+        if "gnss" in self.features:
+            C[row, IX_O] = C[row + 1, IY_O] = 1.0
         return C
 
     def a_values(self, vehicle: VehicleParams, lin: dict, betas: dict[str, float]) -> np.ndarray:

@@ -388,7 +388,7 @@ class ErrorStateProblem:
     qd_add : ndarray, shape (N−1, n)
         Extra discrete process noise per interval (diagonal).
     C : ndarray, shape (m, n)
-    r_diag : ndarray, shape (m,)
+    r_diag : ndarray, shape (m,) or (N, m)
     Y : ndarray, shape (N, m)
         Measurements (46)–(48) (and the optional rows), NaN at gaps.
     x0 : ndarray, shape (n,)
@@ -562,6 +562,12 @@ def build_error_problem(
             raise FusionInputError("fusion.error_states: gyro_z needs the 'gyro_z' signal")
         y4 = wrap_angle(nav.theta_o - nav.theta_g)
         Y = np.column_stack([Y, np.where(nav.gaps.get("gyro_z", False), np.nan, y4)])
+    if "gnss" in model.features:
+        if nav.gnss is None:
+            raise FusionInputError("fusion.error_states: gnss needs 'gnss_x', 'gnss_y' signals")
+        gx, gy, gv = nav.gnss
+        Y = np.column_stack([Y, nav.x_o - gx, nav.y_o - gy])
+        r_diag = np.column_stack([np.broadcast_to(r_diag, (N, r_diag.size)), gv, gv])
     return ErrorStateProblem(
         t=nav.t,
         a_values=vals,
@@ -1130,7 +1136,7 @@ def _observability(problem: ErrorStateProblem, kf: KFResult, cfg: FusionConfig, 
         problem.dense_A(),
         problem.C,
         kf.F,
-        problem.r_diag,
+        _typical_r(problem),
         scale,
         cfg.obs_n_blocks,
         cfg.obs_rel_tol_recursion,
@@ -1153,6 +1159,15 @@ def _observability(problem: ErrorStateProblem, kf: KFResult, cfg: FusionConfig, 
     if "null_space_angle_to_spec_rad" in rec:
         m[f"{pf}.observability.null_space_angle_to_spec_rad"] = rec["null_space_angle_to_spec_rad"]
     return rep, m
+
+
+def _typical_r(problem: ErrorStateProblem) -> np.ndarray:
+    """R₂'s diagonal for the Gramian weights: per-step R (GNSS) by its median over the
+    fixes (the rank is computed as if every row were available at every instant)."""
+    r = np.asarray(problem.r_diag, float)
+    if r.ndim == 1:
+        return r
+    return np.nanmedian(np.where(np.isnan(problem.Y), np.nan, r), axis=0)
 
 
 def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):

@@ -51,6 +51,8 @@ __all__ = [
     "compass_heading",
     "navigate",
     "gyro_heading",
+    "gnss_on_grid",
+    "navsat_to_local",
     "wrap_angle",
 ]
 
@@ -334,6 +336,9 @@ class NavSolution:
     gaps : signal name → bool mask of gapped samples
     meas_gap : bool mask (N, 3) of the measurements y₁, y₂, y₃ that are unavailable
     theta_g : gyro-integrated heading θ_g = θ₀ + ∫ω_z,m [rad], when the log has ``gyro_z``
+    gnss : (X_g, Y_g, variance) on the grid, NaN except at the grid point nearest each
+        fix, when the log has ``gnss_x``, ``gnss_y`` (local east/north [m]) and
+        ``gnss_var`` [m²]
     """
 
     t: np.ndarray
@@ -352,6 +357,7 @@ class NavSolution:
     gaps: dict[str, np.ndarray] = field(default_factory=dict)
     meas_gap: np.ndarray | None = None
     theta_g: np.ndarray | None = None
+    gnss: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def measurements(self) -> np.ndarray:
         """y = [X_o − X_a, Y_o − Y_a, θ_o − θ_c] (46)–(48), shape (N, 3), NaN at gaps."""
@@ -426,6 +432,7 @@ def navigate(
         _, vg, gg = align_signals(signals, ("gyro_z",), grid_signal, unwrap=())
         g["gyro_z"] = gg["gyro_z"]
         theta_g = pose0[2] + gyro_heading(t, vg["gyro_z"], method, n_sub)
+    gnss = gnss_on_grid(signals, t) if "gnss_x" in signals else None
     return NavSolution(
         t=t,
         omega_m=v["tachometer"],
@@ -443,7 +450,52 @@ def navigate(
         gaps=g,
         meas_gap=mg,
         theta_g=theta_g,
+        gnss=gnss,
     )
+
+
+def gnss_on_grid(signals: Mapping[str, pd.DataFrame], grid: np.ndarray):
+    """GNSS fixes placed at the grid point nearest each fix (within half a grid step).
+
+    Returns ``(x, y, var)`` of shape (N,), NaN where no fix falls (a fix is a
+    measurement at its own instant, not a signal to interpolate); fixes outside the
+    grid or with a non-finite value or variance are dropped.
+    """
+    t, x = signal_arrays(signals, "gnss_x")
+    y = signal_arrays(signals, "gnss_y")[1]
+    var = signal_arrays(signals, "gnss_var")[1]
+    out = [np.full(grid.size, np.nan) for _ in range(3)]
+    idx = np.clip(np.searchsorted(grid, t), 1, grid.size - 1)
+    near = np.where(grid[idx] - t < t - grid[idx - 1], idx, idx - 1)
+    half = 0.5 * float(np.median(np.diff(grid)))
+    ok = (np.abs(grid[near] - t) <= half) & np.isfinite(x + y + var) & (var > 0)
+    for o, v in zip(out, (x, y, var), strict=True):
+        o[near[ok]] = v[ok]
+    return tuple(out)
+
+
+def navsat_to_local(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float):
+    """Latitude/longitude → local east/north [m] about (lat0, lon0) on the WGS-84 ellipsoid.
+
+    Tangent-plane (equirectangular) form with the ellipsoid's meridian and prime-vertical
+    radii at lat0: east = N cos φ₀ Δλ, north = M Δφ. Its error grows as d²/R: below
+    1 cm within 5 km of the origin, far below a GNSS fix's.
+
+    Examples
+    --------
+    >>> e, n = navsat_to_local(48.0 + 1e-3, 11.0 + 1e-3, 48.0, 11.0)
+    >>> round(float(e), 1), round(float(n), 1)
+    (74.6, 111.2)
+    """
+    a, f = 6378137.0, 1.0 / 298.257223563  # WGS-84
+    e2 = f * (2.0 - f)
+    p0 = np.radians(lat0_deg)
+    w = 1.0 - e2 * np.sin(p0) ** 2
+    Nr = a / np.sqrt(w)
+    Mr = a * (1.0 - e2) / w**1.5
+    east = Nr * np.cos(p0) * np.radians(np.asarray(lon_deg, float) - lon0_deg)
+    north = Mr * np.radians(np.asarray(lat_deg, float) - lat0_deg)
+    return east, north
 
 
 def gyro_heading(t, rate, method: str = "spline", n_sub: int = 8) -> np.ndarray:

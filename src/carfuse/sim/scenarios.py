@@ -129,6 +129,8 @@ def simulate(
         "drive_current": st["drive_current"],
         "steer_current": st["steer_current"],
         "yaw_rate": de["yaw_rate"],
+        "x": st["x"],
+        "y": st["y"],
     }
     meas, etruth = apply_sensor_models(truth_for_sensors, dt, sensors, seed)
     sig = {

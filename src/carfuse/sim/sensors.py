@@ -27,6 +27,17 @@ Potentiometer
 Gyroscope (optional section ``gyro``)
     :math:`ω_{z,m} = \dot θ + b_g + w`: random-walk bias (``bias_rw_density``
     [rad/s/√s], ``bias_init`` [rad/s]) and white noise ``white_std`` [rad/s].
+Magnetometer (optional section ``magnetometer``)
+    The horizontal field ``field_T`` [T] points to magnetic north, which lies
+    ``declination_rad`` east of the frame's north (+y; the frame is ENU, θ from east):
+    :math:`m_n = B (\cos φ, \sin φ)`, :math:`φ = π/2 − d`; body frame
+    :math:`m_b = R(θ)^T m_n`; measured :math:`m = S m_b + b + w` with the soft-iron
+    matrix ``soft_iron`` S (2×2, symmetric), hard-iron ``hard_iron`` b [T] and white
+    noise ``white_std`` [T] per axis (signals ``mag_x``, ``mag_y``).
+GNSS (optional section ``gnss``)
+    Position fixes at ``rate_hz`` (every round(1/(rate·dt))-th sample) with white
+    noise ``std_m`` [m] per axis, already in the local east/north frame of the truth
+    (signals ``gnss_x``, ``gnss_y``, ``gnss_var`` = std², NaN between fixes).
 Motor current sensors
     white noise ``white_std`` [A]; voltages are the commanded (known) inputs.
 """
@@ -43,7 +54,7 @@ from carfuse.model.sensor_error import Component, SensorError
 __all__ = ["stream", "sim_sensor_errors", "apply_sensor_models", "OPTIONAL_SIGNALS"]
 
 #: Sensor signals the simulator writes only when their config section asks for them.
-OPTIONAL_SIGNALS = ("gyro_z",)
+OPTIONAL_SIGNALS = ("gyro_z", "mag_x", "mag_y", "gnss_x", "gnss_y", "gnss_var")
 
 
 def stream(seed: int, name: str) -> np.random.Generator:
@@ -186,6 +197,10 @@ def apply_sensor_models(
         etruth[role] = {**_legacy_truth(err, dt), "sensor_error": err.to_dict()}
     etruth["tachometer"]["scale_error"] = scale
     etruth["potentiometer"].update({"offset_rad": off, "gain_error": gain})
+    if sensors.get("magnetometer"):
+        out.update(_magnetometer(truth, sensors["magnetometer"], seed))
+    if sensors.get("gnss"):
+        out.update(_gnss(truth, dt, sensors["gnss"], seed))
     for motor in ("drive", "steer"):
         key = f"{motor}_current"
         if key in truth:
@@ -194,3 +209,33 @@ def apply_sensor_models(
                 len(truth[key])
             )
     return out, etruth
+
+
+def _magnetometer(truth: Mapping, sec: Mapping, seed: int) -> dict[str, np.ndarray]:
+    """``mag_x``, ``mag_y`` [T] of the module docstring's magnetometer."""
+    th = np.asarray(truth["theta"], float)
+    phi = 0.5 * np.pi - float(sec.get("declination_rad", 0.0))
+    B = float(sec["field_T"])
+    mb = np.column_stack([B * np.cos(phi - th), B * np.sin(phi - th)])  # R(θ)ᵀ m_n
+    S = np.asarray(sec.get("soft_iron", [[1.0, 0.0], [0.0, 1.0]]), float)
+    b = np.asarray(sec.get("hard_iron", [0.0, 0.0]), float)
+    std = float(sec.get("white_std", 0.0))
+    m = mb @ S.T + b
+    for j, ax in enumerate(("x", "y")):
+        m[:, j] += std * stream(seed, f"mag_{ax}").standard_normal(th.size)
+    return {"mag_x": m[:, 0], "mag_y": m[:, 1]}
+
+
+def _gnss(truth: Mapping, dt: float, sec: Mapping, seed: int) -> dict[str, np.ndarray]:
+    """``gnss_x``, ``gnss_y`` [m], ``gnss_var`` [m²] of the module docstring's GNSS."""
+    n = len(truth["x"])
+    every = max(1, int(round(1.0 / (float(sec["rate_hz"]) * dt))))
+    std = float(sec["std_m"])
+    out = {}
+    for ax in ("x", "y"):
+        v = np.full(n, np.nan)
+        e = std * stream(seed, f"gnss_{ax}").standard_normal(n)
+        v[::every] = np.asarray(truth[ax], float)[::every] + e[::every]
+        out[f"gnss_{ax}"] = v
+    out["gnss_var"] = np.where(np.isfinite(out["gnss_x"]), std * std, np.nan)
+    return out

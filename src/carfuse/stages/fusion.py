@@ -47,14 +47,25 @@ __all__ = [
 
 #: The sensors whose noise models the filters need (one artifact each).
 NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
+#: Sensors whose noise model the filters use when an artifact is given (their error
+#: states join the assembled model, :mod:`carfuse.fusion.error_model`).
+OPTIONAL_NOISE_SENSORS = ("gyro_z",)
 
 
 def load_noise_dicts(paths: Mapping[str, str | os.PathLike]) -> dict[str, dict]:
-    """Per-sensor noise dicts from the noise stage's artifacts (kind ``noise_model``)."""
+    """Per-sensor noise dicts from the noise stage's artifacts (kind ``noise_model``).
+
+    An artifact's ``sensor_error`` key (a :meth:`SensorError.to_dict`) is read by the
+    fusion when present (:func:`carfuse.fusion.noise_model.sensor_error_from`), else
+    the flat keys; an AR(p > 1) model is approximated by :func:`_first_order`.
+    """
     out = {}
     for sensor in NOISE_SENSORS:
         if sensor not in paths:
             raise ValueError(f"fusion: no noise artifact given for sensor '{sensor}'")
+    for sensor in (*NOISE_SENSORS, *OPTIONAL_NOISE_SENSORS):
+        if sensor not in paths:
+            continue
         doc = read_json_artifact(paths[sensor], kind="noise_model")
         data = dict(doc["data"])
         out[sensor] = _first_order(data, sensor)
@@ -71,6 +82,7 @@ def _first_order(d: dict, sensor: str) -> dict:
     model = str(d.get("model", ""))
     if not (model.startswith("ar") and model[2:].isdigit()):
         return d
+    d = {k: v for k, v in d.items() if k != "sensor_error"}  # the approximation replaces it
     a = float(np.clip(float(d.get("a") or 0.0), 0.0, 0.999))
     var = float(d["stationary_std"]) ** 2
     logging.getLogger("carfuse.fusion").warning(
@@ -101,11 +113,27 @@ def load_vehicle(params: Mapping[str, Any], identified: str | os.PathLike | None
     return VehicleParams.from_dict(params["vehicle"])
 
 
-def read_evaluation_log(bag: str | os.PathLike, topic_map: Mapping) -> dict[str, pd.DataFrame]:
-    """All mapped signals present in ``bag``, headings unwrapped (the reader wraps them)."""
+def read_evaluation_log(
+    bag: str | os.PathLike, topic_map: Mapping, magnetometer: Mapping | None = None
+) -> dict[str, pd.DataFrame]:
+    """All mapped signals present in ``bag``, headings unwrapped (the reader wraps them).
+
+    Without a ``compass`` signal but with ``mag_x``, ``mag_y``, the compass role is the
+    magnetometer's heading, hard/soft-iron calibrated on the log with the declared
+    ``magnetometer.declination_rad`` (:func:`carfuse.fusion.magnetometer.compass_from_magnetometer`;
+    the calibration and its residual are logged).
+    """
     from carfuse.logs import read_signals
 
     signals = read_signals(bag, topic_map)
+    if "compass" not in signals and "mag_x" in signals:
+        from carfuse.fusion.magnetometer import compass_from_magnetometer
+
+        decl = float((magnetometer or {}).get("declination_rad", 0.0))
+        signals, cal = compass_from_magnetometer(signals, decl)
+        logging.getLogger("carfuse.fusion").info(
+            "%s: compass from the magnetometer, calibration %s", bag, cal.to_dict()
+        )
     for name in ("compass", "truth_theta"):
         if name in signals:
             df = signals[name].copy()
