@@ -224,8 +224,11 @@ fusion:
   enabled: true                # false: no fusion (e.g. a robot without the paper's sensor set)
   use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
   noise_settings:              # filter settings of the error model beyond the sensor noise
-    r_position_m: 1.0e-4       # std of the position-difference "measurement" noise e1, e2 [m]
-    r_heading_rad: 1.0e-5      # std of the heading-difference noise e3 [rad]
+    # std of the "measurement" noise e1, e2 [m] and e3 [rad] of (46)-(48): derived from the
+    # log (the integration's discretisation error at its own rate, carfuse.fusion.
+    # estimators.derived_measurement_noise; 9.5e-5 m and 4.5e-5 rad on the paper run)
+    r_position_m: derived
+    r_heading_rad: derived
   estimators_config:           # carfuse.fusion.FusionConfig (documented there)
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
     nav_method: spline         # integration of the navigation equations (spline | trapezoid | euler)

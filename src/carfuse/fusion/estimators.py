@@ -1084,6 +1084,58 @@ def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: Er
     return sig, noise, {n: {"applied": v} for n, v in applied.items()}
 
 
+def derived_measurement_noise(signals, vehicle, cfg: FusionConfig, nav: NavSolution) -> dict:
+    """The discretisation error of y₁, y₂ (46)–(47) and of θ_o in (48) at the log's rate.
+
+    The sensor noise is integrated essentially by the trapezoid rule (the spline's
+    integral is the trapezoid's plus end corrections, :mod:`carfuse.fusion.navigation`),
+    while the smooth part of the motion is integrated to O(T⁴) by the spline: the
+    per-sample difference of the increments of the two integrations is the part of each
+    step the error model (a continuous-time process) does not carry. Its RMS is taken
+    as the standard deviation of e₁, e₂ (positions, mean of the two axes) and of the
+    regulariser of e₃ (heading).
+
+    Returns
+    -------
+    dict
+        ``r_position_m``, ``r_heading_rad``.
+    """
+    trap = navigate(
+        signals,
+        vehicle,
+        (float(nav.x_o[0]), float(nav.y_o[0]), float(nav.theta_o[0])),
+        (float(nav.vx_a[0]), float(nav.vy_a[0])),
+        _prefilter_fn(cfg),
+        "trapezoid",
+        1,
+        cfg.grid_signal,
+    )
+
+    def rms_step(a, b):
+        d = np.diff(a) - np.diff(b)
+        return float(np.sqrt(np.mean(d[np.isfinite(d)] ** 2)))
+
+    rx = rms_step(nav.x_o - nav.x_a, trap.x_o - trap.x_a)
+    ry = rms_step(nav.y_o - nav.y_a, trap.y_o - trap.y_a)
+    return {
+        "r_position_m": math.sqrt(0.5 * (rx * rx + ry * ry)),
+        "r_heading_rad": rms_step(nav.theta_o, trap.theta_o),
+    }
+
+
+def _derive_settings(signals, vehicle, cfg, noise: NoiseModel, nav: NavSolution):
+    """``noise`` with its ``"derived"`` settings replaced by the log's values."""
+    if not noise.derived:
+        return noise, {}
+    if cfg.nav_method != "spline":
+        raise FusionConfigError(
+            "fusion.noise_settings: 'derived' measurement noise needs nav_method 'spline'"
+        )
+    d = derived_measurement_noise(signals, vehicle, cfg, nav)
+    d = {k: max(v, 1e-12) for k, v in d.items() if k in noise.derived}
+    return noise.with_settings(**d), d
+
+
 def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
     if not all(k in signals for k in ("truth_x", "truth_y", "truth_theta")):
         return None
@@ -1302,6 +1354,7 @@ def run_estimators(
     model = _model_for(signals, noise, cfg)
     signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model)
     nav = _navigate(signals, vehicle, cfg)
+    noise, derived = _derive_settings(signals, vehicle, cfg, noise, nav)
     t = nav.t
     truth = _truth_on_grid(signals, t)
     nan = np.full_like(t, np.nan)
@@ -1385,6 +1438,7 @@ def run_estimators(
         metrics.update(trajectory_metrics(df, name, pf))
     metrics.update(metrics_obs)
     metrics.update(metrics_cal)
+    metrics.update({f"{pf}.derived.{k}": v for k, v in derived.items()})
     cons, m_cons = _consistency(series, cfg, pf)
     metrics.update(m_cons)
     if "rts" in est and "kf_full" in est and truth is not None:

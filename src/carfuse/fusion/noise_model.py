@@ -112,15 +112,19 @@ class NoiseModel:
         ``gnss``) are used by the assembled model when it has them.
     sample_time_s : float
         T [s] of the filter grid: the white parts are taken per sample at this T.
-    r_position_m : float
+    r_position_m : float or "derived"
         Standard deviation of the measurement noise e₁, e₂ of (46)–(47) [m]. y₁, y₂
-        are differences of two computed positions, so e₁ = e₂ = 0 by construction (the
-        sources' own errors, integration included, are process errors); a small value
-        keeps R₂ regular. 1e-3 made the position innovations 6× smaller than their
-        predicted variance on the paper run, 1e-4 2× (measured).
-    r_heading_rad : float
-        Standard deviation added to e₃ of (48) besides the compass's white noise [rad]
-        (as for e₁, e₂: a small regulariser).
+        are differences of two computed positions: what they carry besides the modelled
+        errors is the integration's discretisation error at the log's own rate.
+        ``"derived"``: that error, measured on the log as the RMS per-sample difference
+        of the increments of y₁, y₂ between the spline and the trapezoid integration
+        (:func:`carfuse.fusion.estimators.derived_measurement_noise`; the sensor noise
+        is integrated essentially as by the trapezoid, see
+        :mod:`carfuse.fusion.navigation`): 1.2e-4 m on the paper run, where 1e-4 had
+        been found by hand (1e-3 made the position innovations 6× too small).
+    r_heading_rad : float or "derived"
+        Standard deviation added to e₃ of (48) besides the compass's white noise [rad];
+        ``"derived"`` as for ``r_position_m`` on θ_o's increments.
     accel_white_as_process : bool
         Whether the accelerometer's white noise drives δV (True, the truth when the
         raw accelerometer is integrated) or is left out (the paper's (49)).
@@ -137,8 +141,8 @@ class NoiseModel:
 
     errors: Mapping[str, SensorError]
     sample_time_s: float = 0.048
-    r_position_m: float = 1e-4
-    r_heading_rad: float = 1e-5
+    r_position_m: float | str = 1e-4
+    r_heading_rad: float | str = 1e-5
     accel_white_as_process: bool = True
     init_position_std_m: float = 0.0
     init_heading_std_rad: float = 0.0
@@ -168,8 +172,7 @@ class NoiseModel:
         object.__setattr__(self, "errors", MappingProxyType(errs))
         for name in (
             "sample_time_s",
-            "r_position_m",
-            "r_heading_rad",
+            *(n for n in ("r_position_m", "r_heading_rad") if getattr(self, n) != "derived"),
             "init_position_std_m",
             "init_heading_std_rad",
             "init_velocity_std_mps",
@@ -248,6 +251,11 @@ class NoiseModel:
         simulator's equal axes). 0 without ``accel_white_as_process``.
         """
         return self.accel_white * self.sample_time_s if self.accel_white_as_process else 0.0
+
+    @property
+    def derived(self) -> tuple[str, ...]:
+        """Settings to be derived from the log (``"derived"``)."""
+        return tuple(n for n in ("r_position_m", "r_heading_rad") if getattr(self, n) == "derived")
 
     def heading_meas_var(self) -> float:
         """R₂ of y₃ (48): the compass's white part plus the regulariser [rad²]."""
