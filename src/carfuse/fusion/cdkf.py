@@ -372,6 +372,7 @@ def _cdkf_kernel(
     Fpre,
     Qpre,
     gate,
+    diag_z,
 ):
     N = t.size
     n = x0.size
@@ -435,7 +436,9 @@ def _cdkf_kernel(
     Fn = np.zeros((n, n))
     bmax = 0.0
     if fast:
-        for z in (5, 14, 15, 16):
+        # the largest decay rate β = −A[i, i] over the run decides whether the closed
+        # form's quadrature is accurate (βh ≤ 1); diag_z: the diagonal entries of A
+        for z in diag_z:
             for k in range(N):
                 if abs(vals[k, z]) > bmax:
                     bmax = abs(vals[k, z])
@@ -797,6 +800,7 @@ def run_cdkf(
         Fpre,
         Qpre,
         gate,
+        np.array([z for z, (r, c) in enumerate(zip(rows, cols, strict=True)) if r == c], np.int64),
     )
     return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej)
 
