@@ -6,10 +6,17 @@ Modules
     Single-sensor navigation: odometry (1)–(3), accelerometer mechanisation (21),
     compass; signal alignment and gaps.
 ``error_model``
-    The 11-state error model (40)–(50): A(t) along the navigation, C.
+    The 11-state error model (40)–(50): A(t) along the navigation, C; the model
+    assembled from the sensors present (:class:`~carfuse.fusion.error_model.ErrorStateModel`:
+    wheel scale, steering offset/gain, gyro heading, GNSS rows).
 ``noise_model``
-    :class:`~carfuse.fusion.noise_model.NoiseModel` (Σ₁, R₂, P₀) from the noise stage's
-    per-sensor dicts or the simulator's sensor config.
+    :class:`~carfuse.fusion.noise_model.NoiseModel`: the
+    :class:`~carfuse.model.sensor_error.SensorError` of each role (noise-stage artifacts
+    or the simulator's sensor config) and the filter's settings.
+``magnetometer``
+    Hard/soft-iron ellipse fit and heading with a declared declination.
+``family``
+    One virtual robot through simulate → noise → fusion, scored against the floors.
 ``cdkf``
     Continuous–discrete Kalman filter (11)–(18) (numba), discretisation, RTS smoother.
 ``observability``
@@ -28,6 +35,7 @@ Modules
 Metric keys (``fusion.`` prefix): ``<estimator>.pos_err_{x,y}_{max,rms}_m``,
 ``<estimator>.heading_err_{max,rms}_rad``, ``<filter>.nees_in_bounds_fraction``,
 ``<filter>.nis_in_bounds_fraction``, ``<filter>.nees_mean``, ``<filter>.nis_mean``,
+``<filter>.nis_rejected`` (χ² gate), ``calibration.<state>[_std]``, ``derived.r_*``,
 ``observability.rank_{min,max}``, ``observability.gramian_rank_{min,max}``,
 ``observability.null_space_angle_to_spec_rad``, ``checks.rts_rms_not_worse_than_kf_full``,
 and from the Monte-Carlo ``mc.<estimator>.<metric>_{mean,median,p95}``,
@@ -40,6 +48,8 @@ __all__ = [
     "error_model",
     "errors",
     "estimators",
+    "family",
+    "magnetometer",
     "montecarlo",
     "navigation",
     "noise_model",
