@@ -224,8 +224,11 @@ fusion:
   enabled: true                # false: no fusion (e.g. a robot without the paper's sensor set)
   use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
   noise_settings:              # filter settings of the error model beyond the sensor noise
-    r_position_m: 1.0e-4       # std of the position-difference "measurement" noise e1, e2 [m]
-    r_heading_rad: 1.0e-5      # std of the heading-difference noise e3 [rad]
+    # std of the "measurement" noise e1, e2 [m] and e3 [rad] of (46)-(48): derived from the
+    # log (the integration's discretisation error at its own rate, carfuse.fusion.
+    # estimators.derived_measurement_noise; 9.5e-5 m and 4.5e-5 rad on the paper run)
+    r_position_m: derived
+    r_heading_rad: derived
   estimators_config:           # carfuse.fusion.FusionConfig (documented there)
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
     nav_method: spline         # integration of the navigation equations (spline | trapezoid | euler)
@@ -238,6 +241,15 @@ fusion:
     obs_stride: 10             # samples between windows
     observable_recompute_y: true  # the paper's (64)-(65) recomputation of dY_o, dY_a
     nees_confidence: 0.95      # two-sided chi^2 band of the NEES/NIS checks
+    nis_gate: 0.9999           # chi^2_1 gate of every innovation (rejects 1e-4 of consistent samples)
+    # Where the navigations start. The paper's run starts at rest at a known pose (the
+    # scenario's declared origin, SPEC section 9): a declaration, not the log's truth.
+    # A recorded log uses `initial_state: log` (heading from the compass, speed from the
+    # wheels, position initial_pose[:2] or the log frame's origin).
+    initial_state: declared
+    initial_pose: [0.0, 0.0, 0.0]   # [m, m, rad]
+    initial_velocity: [0.0, 0.0]    # [m/s]
+    error_states: []           # optional: wheel_scale, steering_offset, steering_gain (gyro_z is automatic)
   mc:                          # Monte-Carlo campaign: truth kept, sensor noise redrawn per seed
     n_runs: 100                # runs per noise level (0: no campaign)
     runs_per_shard: 25         # seeds per Snakemake job (a job should be seconds to minutes)
@@ -257,6 +269,7 @@ topic_map:
   tachometer: {topic: /wheel/tachometer, type: sensor_msgs/msg/JointState, field: "velocity[name=front_left_wheel]", unit: rad/s}
   potentiometer: {topic: /steering/potentiometer, type: sensor_msgs/msg/JointState, field: "position[name=steering]", unit: rad}
   compass: {topic: /compass/heading, type: sensor_msgs/msg/Imu, field: orientation, transform: yaw, unit: rad}
+  gyro_z: {topic: /imu/data_raw, type: sensor_msgs/msg/Imu, field: angular_velocity.z, unit: rad/s}  # optional: written when sensors.gyro is set
   drive_voltage: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}
   drive_current: {topic: /motor/drive, type: carfuse_msgs/msg/MotorState, field: current, unit: A}
   steer_voltage: {topic: /motor/steer, type: carfuse_msgs/msg/MotorState, field: voltage, unit: V}
