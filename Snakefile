@@ -4,8 +4,11 @@
 # This file only loads and validates the config, includes the stage rules and
 # defines the default target. The stages live in workflow/rules/<stage>.smk.
 
+import os
 
-configfile: "config/config.yaml"
+
+# Beside this file, not in the working directory: `snakemake -d DIR` runs elsewhere.
+configfile: os.path.join(workflow.basedir, "config", "config.yaml")
 
 
 report: "workflow/report/workflow.rst"

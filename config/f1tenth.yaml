@@ -55,6 +55,11 @@ motor_id:
   resample_dt: 0.0544    # [s] median interval of DS5/coreData.csv
   max_gap_s: 0.3         # [s] longest interval accepted (0.28 s occurs at 56.4 s)
 
+# No vehicle identification: the torques of (9) need both motors' models and this car
+# has no steering motor (a servo), so vehicle_id cannot run (it would stop the DAG).
+vehicle_id:
+  enabled: false
+
 # A recorded log has no noise-free truth of the sensors to redraw noise around: no
 # Monte-Carlo campaign (it is a property of the simulated scenario). The direct UKF
 # loses positive definiteness on DS4 (19 s in, with the config's noise model): left

@@ -12,7 +12,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+# ../shared/data beside the checkout; a git worktree one level deeper (wt/<name>) sees
+# the same folder two levels up.
+_CANDIDATES = (REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data")
+SHARED_DATA = next((p for p in _CANDIDATES if p.is_dir()), _CANDIDATES[0])
 SCHEMA = REPO / "workflow" / "schemas" / "config.schema.yaml"
 
 

@@ -2,6 +2,16 @@
 # parameters rho of (9) from manoeuvre logs (SPEC section 2).
 
 VEHICLE_ID_ON = bool(config["vehicle_id"]["enabled"] and config["logs"]["ident"])
+# The torques of (9) need both motor models (MOTORS: motor_id.smk, included before).
+_VID_NO_MOTOR = [m for m in ("drive", "steer") if m not in MOTORS]
+if VEHICLE_ID_ON and _VID_NO_MOTOR:
+    from carfuse.config import ConfigError
+
+    raise ConfigError(
+        f"config: key 'vehicle_id.enabled' is true but no motor model {_VID_NO_MOTOR} is "
+        "identified (motor_id.motors, logs.motor_bench.<motor>): set vehicle_id.enabled: "
+        "false, or give the motor's bench log"
+    )
 
 
 if VEHICLE_ID_ON:
