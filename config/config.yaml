@@ -171,7 +171,10 @@ logs:
   ident:                       # manoeuvres for vehicle identification (vehicle_id)
     - results/simulate/ident.mcap
   ident_holdout: results/simulate/ident_holdout.mcap  # held out for validation
-  evaluation: results/simulate/paper.mcap        # the run the estimators are compared on (fusion)
+  evaluation: results/simulate/paper.mcap        # the run the estimators are compared on (fusion):
+                                                 # one bag = one run named after its stem (`paper`),
+                                                 # or a mapping run -> bag (several runs, the first
+                                                 # primary; metrics fusion.<run>.<estimator>.*)
 
 # ---------------------------------------------------------------------------
 # Stage motor_id: fit (10) to each bench log in logs.motor_bench (SPEC section 3).

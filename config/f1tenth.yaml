@@ -44,7 +44,15 @@ logs:
   stationary: results/import/ds2_still.mcap   # the longest still segment (4.8 s, DS2's end)
   ident: [results/import/ds5.mcap]            # the only run with motor current (drive side)
   ident_holdout: null
-  evaluation: results/import/ds4.mcap         # no sampling gap (DS5 has a 1.8 s IMU gap)
+  # Every run is an evaluation run (issue 13 item 6): results/fusion/<run>/ and metrics
+  # fusion.<run>.*. DS4 first: the primary run (figures, report) has no sampling gap
+  # (DS2 has a 26 s hole, DS5 a 1.8 s IMU gap).
+  evaluation:
+    ds4: results/import/ds4.mcap
+    ds1: results/import/ds1.mcap
+    ds2: results/import/ds2.mcap
+    ds3: results/import/ds3.mcap
+    ds5: results/import/ds5.mcap
 
 # Drive motor only, the first-order (10) (18 Hz cannot resolve L/R), on the VESC
 # telemetry resampled onto its median interval (linear interpolation, no gap bridged:

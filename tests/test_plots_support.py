@@ -154,18 +154,18 @@ def make_metrics() -> dict:
         "noise.accel_x.k2": 1.2e-6,
         "noise.accel_y.model": "random_walk_plus_white",
         "noise.accel_y.k2": 1.1e-6,
-        "fusion.observability.rank_min": 9,
-        "fusion.observability.rank_max": 9,
+        "fusion.paper.observability.rank_min": 9,
+        "fusion.paper.observability.rank_max": 9,
     }
     for name, (dx, dy, dth) in OFFSETS.items():
         if not np.isnan(dx):
-            m[f"fusion.{name}.pos_err_x_max_m"] = abs(dx)
-            m[f"fusion.{name}.pos_err_y_max_m"] = abs(dy)
+            m[f"fusion.paper.{name}.pos_err_x_max_m"] = abs(dx)
+            m[f"fusion.paper.{name}.pos_err_y_max_m"] = abs(dy)
             m[f"fusion.mc.{name}.pos_err_x_max_m_median"] = 1.1 * abs(dx)
             m[f"fusion.mc.{name}.pos_err_x_max_m_p95"] = 2.0 * abs(dx)
-        m[f"fusion.{name}.heading_err_max_rad"] = abs(dth)
+        m[f"fusion.paper.{name}.heading_err_max_rad"] = abs(dth)
         m[f"fusion.mc.{name}.heading_err_max_rad_median"] = 1.1 * abs(dth)
-    m["fusion.kf_observable.nees_in_bounds_fraction"] = 0.95
+    m["fusion.paper.kf_observable.nees_in_bounds_fraction"] = 0.95
     return m
 
 

@@ -79,7 +79,7 @@ def test_criteria(id_, ours, verdict):
 
 
 def test_a_string_where_a_number_is_needed_is_an_error():
-    with pytest.raises(PlotInputError, match="fusion.kf_observable.pos_err_x_max_m"):
+    with pytest.raises(PlotInputError, match="fusion.paper.kf_observable.pos_err_x_max_m"):
         T.judge(_num("kf_err_x"), "small")
 
 
@@ -88,7 +88,7 @@ def test_reproduction_table_puts_ours_beside_the_paper():
     df = T.reproduction_table(m)
     assert list(df["id"]) == [n.id for n in T.PAPER_NUMBERS]
     row = df.set_index("id").loc["kf_err_x"]
-    assert row["ours"] == m["fusion.kf_observable.pos_err_x_max_m"] == 0.01
+    assert row["ours"] == m["fusion.paper.kf_observable.pos_err_x_max_m"] == 0.01
     assert row["criterion"] == "< 0.04 m" and row["reproduced"] == "yes"
     assert row["ours_mc_median"] == pytest.approx(0.011) and row["reproduced_mc"] == "yes"
     assert df.set_index("id").loc["tacho_a", "reproduced_mc"] == "n/a"  # no MC counterpart
@@ -96,7 +96,7 @@ def test_reproduction_table_puts_ours_beside_the_paper():
     judged = df[~df["reproduced"].isin(["n/a"])]
     assert set(judged["reproduced"]) == {"yes"}, judged[["id", "ours", "reproduced"]]
     m2 = {k: v for k, v in m.items() if not k.startswith("fusion.")}
-    m2["fusion.kf_observable.pos_err_x_max_m"] = 0.05
+    m2["fusion.paper.kf_observable.pos_err_x_max_m"] = 0.05
     df2 = T.reproduction_table(m2).set_index("id")
     assert df2.loc["kf_err_x", "reproduced"] == "no"
     assert df2.loc["kf_err_y", "reproduced"] == "missing"
@@ -141,7 +141,8 @@ def test_estimator_tables_pivot_the_flat_metrics():
         "rts",
         "ukf",
     ]
-    assert list(single.columns[:4]) == [
+    assert list(single.columns[:5]) == [
+        "run",
         "estimator",
         "pos_err_x_max_m",
         "pos_err_y_max_m",
@@ -150,6 +151,12 @@ def test_estimator_tables_pivot_the_flat_metrics():
     kf = single.set_index("estimator").loc["kf_observable"]
     assert kf["nees_in_bounds_fraction"] == 0.95
     assert np.isnan(single.set_index("estimator").loc["compass", "pos_err_x_max_m"])
+    assert set(single["run"]) == {"paper"}
+    # a second run adds its rows after the first run's, the runs in key order
+    m2 = {**m, "fusion.ds1.kf_full.pos_err_x_max_m": 3.0}
+    two = T.estimator_table(m2)
+    assert list(two["run"]) == ["paper"] * 7 + ["ds1"]
+    assert two.iloc[-1]["pos_err_x_max_m"] == 3.0
     mc = T.monte_carlo_table(m)
     assert "pos_err_x_max_m_median" in mc.columns and "observability" not in set(mc["estimator"])
 

@@ -8,9 +8,9 @@
 # before this file can produce its input artifact, so the figures of a stage switch
 # on when the stage's rule file is included (include it before this one).
 
-# Figures 5-10 show the evaluation run: the simulated ``paper`` scenario by default
-# (config logs.evaluation), or a recorded bag that is simply there (null: none).
-EVALUATION_BAG = config["logs"].get("evaluation")
+# Figures 5-10 show the primary evaluation run (EVALUATION_BAG, fusion.smk: the first
+# of logs.evaluation): the simulated ``paper`` scenario by default, or a recorded bag
+# that is simply there (None: none).
 FIGURE_FORMATS = ["png", "pdf"]
 
 SIGNAL_FIGURES = [
@@ -41,7 +41,7 @@ EXTRA_FIGURES = {
 
 rule fig05_steer_current:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig05_steer_current.png",
@@ -66,7 +66,7 @@ rule fig05_steer_current:
 
 rule fig06_drive_current:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig06_drive_current.png",
@@ -91,7 +91,7 @@ rule fig06_drive_current:
 
 rule fig07_tachometer:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig07_tachometer.png",
@@ -116,7 +116,7 @@ rule fig07_tachometer:
 
 rule fig08_accel_x:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig08_accel_x.png",
@@ -141,7 +141,7 @@ rule fig08_accel_x:
 
 rule fig09_accel_y:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig09_accel_y.png",
@@ -166,7 +166,7 @@ rule fig09_accel_y:
 
 rule fig10_compass:
     input:
-        bag=lambda wc: config["logs"]["evaluation"],
+        bag=lambda wc: EVALUATION_BAG,
     output:
         png=report(
             "results/figures/fig10_compass.png",

@@ -1,12 +1,32 @@
-# Stage fusion: every estimator on the evaluation log, and the Monte-Carlo campaign
+# Stage fusion: every estimator on each evaluation run, and the Monte-Carlo campaign
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
-FUSION_ON = bool(config["fusion"]["enabled"] and config["logs"]["evaluation"])
+from carfuse.fusion.estimators import FusionConfig
+from carfuse.stages.fusion import evaluation_runs
+
+# logs.evaluation: one bag (a run named after its stem: `paper` by default) or a
+# mapping run -> bag. The first run is the primary one: the Monte-Carlo campaign
+# redraws its noise and the figures read its artifacts (rule fusion_primary).
+EVAL_RUNS = evaluation_runs(config["logs"])
+PRIMARY_RUN = next(iter(EVAL_RUNS), None)
+EVALUATION_BAG = EVAL_RUNS[PRIMARY_RUN] if PRIMARY_RUN else None
+FUSION_ON = bool(config["fusion"]["enabled"] and EVAL_RUNS)
 if FUSION_ON and not NOISE_ON:
     raise ValueError(
         "config: key 'fusion.enabled' is true but the filters have no noise models: "
         "set logs.stationary (a still log) or noise.fallback, or fusion.enabled: false"
     )
+# One TUM file per estimator of the config, and the reference's.
+FUSION_TUM = list(
+    FusionConfig.from_dict(config["fusion"]["estimators_config"]).estimators
+) + ["truth"]
+# Artifacts of the primary run that the figures read from results/fusion/.
+FUSION_PRIMARY = [
+    "estimates.parquet",
+    "estimates.mcap",
+    "observability.json",
+    "nees.parquet",
+]
 MC = config["fusion"]["mc"]
 MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
@@ -28,17 +48,20 @@ if FUSION_ON:
 
     rule fusion:
         input:
-            bag=config["logs"]["evaluation"] or [],
+            bag=lambda wc: EVAL_RUNS[wc.run],
             noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
             vehicle=FUSION_VEHICLE,
         output:
-            estimates="results/fusion/estimates.parquet",
-            bag="results/fusion/estimates.mcap",
-            observability="results/fusion/observability.json",
-            nees="results/fusion/nees.parquet",
-            metrics="results/fusion/metrics/single.json",
+            estimates="results/fusion/{run}/estimates.parquet",
+            bag="results/fusion/{run}/estimates.mcap",
+            observability="results/fusion/{run}/observability.json",
+            nees="results/fusion/{run}/nees.parquet",
+            tum=expand("results/fusion/{{run}}/{estimator}.tum", estimator=FUSION_TUM),
+            metrics="results/fusion/metrics/run_{run}.json",
         log:
-            "results/logs/fusion/single.log",
+            "results/logs/fusion/run_{run}.log",
+        wildcard_constraints:
+            run="|".join(EVAL_RUNS),
         conda:
             "../envs/carfuse.yaml"
         resources:
@@ -49,9 +72,42 @@ if FUSION_ON:
         script:
             "../scripts/fusion.py"
 
+    rule fusion_primary:
+        input:
+            expand("results/fusion/{run}/{name}", run=PRIMARY_RUN, name=FUSION_PRIMARY),
+        output:
+            expand("results/fusion/{name}", name=FUSION_PRIMARY),
+        log:
+            "results/logs/fusion/primary.log",
+        conda:
+            "../envs/carfuse.yaml"
+        shell:
+            "(for f in {input}; do cp $f results/fusion/; done) > {log} 2>&1"
+
+    rule fusion_floors:
+        input:
+            expand("results/fusion/metrics/run_{run}.json", run=list(EVAL_RUNS)),
+        output:
+            csv="results/tables/fusion_floors.csv",
+            md="results/tables/fusion_floors.md",
+            html=report(
+                "results/tables/fusion_floors.html",
+                caption="../report/table_fusion_floors.rst",
+                category="7. Tables",
+                subcategory="estimators",
+            ),
+        log:
+            "results/logs/fusion/floors.log",
+        conda:
+            "../envs/carfuse.yaml"
+        params:
+            runs=EVAL_RUNS,
+        script:
+            "../scripts/fusion_floors.py"
+
     rule fusion_metrics:
         input:
-            "results/fusion/metrics/single.json",
+            expand("results/fusion/metrics/run_{run}.json", run=list(EVAL_RUNS)),
             expand("results/fusion/metrics/mc_level{level}.json", level=MC_LEVELS)
             if int(MC["n_runs"]) > 0
             else [],
@@ -69,7 +125,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
 
     rule fusion_mc:
         input:
-            bag=config["logs"]["evaluation"] or [],
+            bag=EVALUATION_BAG,
             noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
             vehicle=FUSION_VEHICLE,
         output:
@@ -135,6 +191,12 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
 if FUSION_ON:
     STAGE_METRICS.append("results/fusion/metrics.json")
     FINAL_OUTPUTS.extend(
-        ["results/fusion/estimates.parquet", "results/fusion/estimates.mcap"]
+        expand("results/fusion/{name}", name=FUSION_PRIMARY)
+        + expand(
+            "results/fusion/{run}/{estimator}.tum",
+            run=list(EVAL_RUNS),
+            estimator=FUSION_TUM,
+        )
+        + expand("results/tables/fusion_floors.{ext}", ext=["csv", "md", "html"])
         + (["results/fusion/mc_envelopes.parquet"] if int(MC["n_runs"]) > 0 else [])
     )

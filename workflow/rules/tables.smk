@@ -151,7 +151,8 @@ FINAL_OUTPUTS.extend(
     expand(
         "results/tables/{group}.{ext}",
         group=(
-            ["reproduction"]
+            # the paper's numbers are those of the `paper` run (PRIMARY_RUN: fusion.smk)
+            (["reproduction"] if PRIMARY_RUN == "paper" else [])
             + (
                 ["parameters", "identification_quality"]
                 if any(ID_ARTIFACTS.values())

@@ -218,7 +218,15 @@ properties:
         type: array
         items: {type: string, minLength: 1}
       ident_holdout: {$ref: "#/$defs/log_path"}
-      evaluation: {$ref: "#/$defs/log_path"}
+      evaluation:
+        description: >-
+          the evaluation run(s) of the fusion stage: one bag (a run named after its
+          stem) or a mapping run name -> bag (null drops a run); the first is primary
+        anyOf:
+          - {$ref: "#/$defs/log_path"}
+          - type: object
+            propertyNames: {pattern: "^[a-z][a-z0-9_]*$"}
+            additionalProperties: {$ref: "#/$defs/log_path"}
   data_dir: {type: string, minLength: 1, description: "base folder of recorded logs to import (import.csv)"}
   import: {$ref: "sections/import.schema.yaml"}
   log_policy: {$ref: "sections/log_policy.schema.yaml"}

@@ -57,6 +57,7 @@ __all__ = [
     "score_estimate",
     "single_source_baselines",
     "floor_ratios",
+    "score_run",
     "tum_text",
     "write_tum",
 ]
@@ -373,9 +374,67 @@ def floor_ratios(
         out[f"{prefix}.floors.{what}_best_single"] = bs
         out[f"{prefix}.floors.{what}_best_fused_rms"] = fused[bf]
         out[f"{prefix}.floors.{what}_best_single_rms"] = single[bs]
-        out[f"{prefix}.floors.{what}_ratio"] = (
-            fused[bf] / single[bs] if single[bs] > 0 else math.inf
-        )
+        if single[bs] > 0:  # a perfect single source has no finite ratio: none reported
+            out[f"{prefix}.floors.{what}_ratio"] = fused[bf] / single[bs]
+    return out
+
+
+def score_run(
+    estimates: Mapping[str, pd.DataFrame],
+    signals: Mapping[str, pd.DataFrame],
+    wheel_radius_m: float,
+    prefix: str,
+) -> dict[str, float | str]:
+    """Every scoring metric of one evaluation run: estimates, baselines, floors.
+
+    Parameters
+    ----------
+    estimates : mapping of DataFrame
+        :func:`carfuse.fusion.estimators.run_estimators`' frames (``t, x, y, theta``,
+        ``truth_*``), all on one grid.
+    signals : mapping of DataFrame
+        The run's signals (for the baselines: ``gyro_z``, ``tachometer``).
+    wheel_radius_m : float
+        r [m] (speed v = r ω₁).
+    prefix : str
+        ``fusion.<run>``.
+
+    Returns
+    -------
+    dict
+        :func:`score_estimate` of every estimate and of :func:`single_source_baselines`
+        (started at the odometry's initial pose, which is the filters' own, else the
+        reference's), then :func:`floor_ratios`; only the per-estimate counts without a
+        reference.
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 10.0, 101)
+    >>> tr = {"truth_x": t, "truth_y": 0 * t, "truth_theta": 0 * t}
+    >>> def frame(x):
+    ...     return pd.DataFrame({"t": t, "x": x, "y": 0 * t, "theta": 0 * t, **tr})
+    >>> est = {"odometry": frame(1.1 * t), "kf_full": frame(t + 0.1)}
+    >>> m = score_run(est, {}, 0.05, "fusion.r")
+    >>> # 0.1 / (0.1 sqrt(mean t²)) = 1 / sqrt(33.5) over t = 0, 0.1, ..., 10 s
+    >>> m["fusion.r.floors.pos_2d_best_fused"], round(m["fusion.r.floors.pos_2d_ratio"], 3)
+    ('kf_full', 0.173)
+    """
+    out: dict[str, float | str] = {}
+    for name, df in estimates.items():
+        out.update(score_estimate(df, name, prefix))
+    some = next(iter(estimates.values()), None)
+    if some is None or "truth_x" not in some:
+        return out
+    t = some["t"].to_numpy(float)
+    odo = estimates.get("odometry")
+    pose0 = tuple(float(odo[c].iloc[0]) for c in ("x", "y", "theta")) if odo is not None else ()
+    if len(pose0) != 3 or not np.all(np.isfinite(pose0)):
+        pose0 = tuple(float(some[c].iloc[0]) for c in ("truth_x", "truth_y", "truth_theta"))
+    truth = some[["truth_x", "truth_y", "truth_theta"]].reset_index(drop=True)
+    base = single_source_baselines(signals, t, wheel_radius_m, pose0)
+    for name, df in base.items():
+        out.update(score_estimate(pd.concat([df, truth], axis=1), name, prefix))
+    out.update(floor_ratios(out, prefix, [*estimates, *base]))
     return out
 
 

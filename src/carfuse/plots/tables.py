@@ -36,6 +36,8 @@ __all__ = [
     "judge",
     "has_mc",
     "mc_value",
+    "PAPER_RUN",
+    "evaluation_run_names",
     "reproduction_table",
     "quality_table",
     "extract_parameters",
@@ -148,7 +150,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "< 0.04 m",
         0.04,
         "m",
-        "fusion.kf_observable.pos_err_x_max_m",
+        "fusion.paper.kf_observable.pos_err_x_max_m",
         "lt",
         0.0,
         "max |error| over the run of the observable-subsystem filter (the paper's)",
@@ -160,7 +162,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "< 0.07 m",
         0.07,
         "m",
-        "fusion.kf_observable.pos_err_y_max_m",
+        "fusion.paper.kf_observable.pos_err_y_max_m",
         "lt",
         0.0,
         "max |error| over the run of the observable-subsystem filter (the paper's)",
@@ -172,7 +174,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "≈ 0.10 m, growing",
         0.10,
         "m",
-        "fusion.accelerometer.pos_err_x_max_m",
+        "fusion.paper.accelerometer.pos_err_x_max_m",
         "rel",
         0.30,
         _DRIFT + "; max |error| equals the final one for a growing drift",
@@ -184,7 +186,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "≈ 0.12 m (source unclear)",
         0.12,
         "m",
-        "fusion.accelerometer.pos_err_x_max_m",
+        "fusion.paper.accelerometer.pos_err_x_max_m",
         "rel",
         0.30,
         "the paper states a second value for X; judged the same way",
@@ -196,7 +198,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "≈ 0.15 m, growing",
         0.15,
         "m",
-        "fusion.accelerometer.pos_err_y_max_m",
+        "fusion.paper.accelerometer.pos_err_y_max_m",
         "rel",
         0.30,
         _DRIFT,
@@ -208,7 +210,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "≈ 0.005 rad",
         0.005,
         "rad",
-        "fusion.kf_observable.heading_err_max_rad",
+        "fusion.paper.kf_observable.heading_err_max_rad",
         "le_rel",
         0.30,
         "a fused result: smaller is as good, larger by more than 30 % is not",
@@ -220,7 +222,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "growing, ≈ 0.02 rad",
         0.02,
         "rad",
-        "fusion.compass.heading_err_max_rad",
+        "fusion.paper.compass.heading_err_max_rad",
         "rel",
         0.30,
         _DRIFT,
@@ -232,7 +234,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "growing, ≈ 0.04 rad",
         0.04,
         "rad",
-        "fusion.odometry.heading_err_max_rad",
+        "fusion.paper.odometry.heading_err_max_rad",
         "rel",
         0.30,
         _DRIFT,
@@ -320,7 +322,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "9 of 11 at every instant",
         9,
         "",
-        "fusion.observability.rank_min",
+        "fusion.paper.observability.rank_min",
         "eq",
         0.0,
         "two unobservable states (SPEC §8)",
@@ -332,7 +334,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "9 of 11 at every instant",
         9,
         "",
-        "fusion.observability.rank_max",
+        "fusion.paper.observability.rank_max",
         "eq",
         0.0,
         "two unobservable states (SPEC §8)",
@@ -368,22 +370,35 @@ def judge(num: PaperNumber, ours: Any) -> str:
     return "yes" if ok() else "no"
 
 
+#: The evaluation run the paper's numbers are compared on (the default config's).
+PAPER_RUN = "paper"
+
+
 def has_mc(metric: str) -> bool:
-    """Whether a metric has a Monte-Carlo counterpart: ``fusion.<estimator>.<name>``."""
+    """Whether a metric has a Monte-Carlo counterpart: ``fusion.paper.<estimator>.<name>``.
+
+    The Monte-Carlo campaign redraws the noise of the primary run (``paper`` in the
+    default config), so only that run's estimator metrics have one.
+    """
     parts = metric.split(".")
-    return len(parts) == 3 and parts[0] == "fusion" and parts[1] in ESTIMATORS
+    return (
+        len(parts) == 4
+        and parts[0] == "fusion"
+        and parts[1] == PAPER_RUN
+        and parts[2] in ESTIMATORS
+    )
 
 
 def mc_value(metrics: Mapping[str, Any], metric: str, stat: str) -> Any:
     """The Monte-Carlo ``stat`` of a single-run fusion metric, or None.
 
-    ``fusion.<est>.<name>`` is looked up as ``fusion.mc.<est>.<name>_<stat>`` or
+    ``fusion.paper.<est>.<name>`` is looked up as ``fusion.mc.<est>.<name>_<stat>`` or
     ``fusion.mc.<est>.<name>.<stat>``.
     """
     if not has_mc(metric):
         return None
     parts = metric.split(".")
-    base = f"fusion.mc.{parts[1]}.{parts[2]}"
+    base = f"fusion.mc.{parts[2]}.{parts[3]}"
     for key in (f"{base}_{stat}", f"{base}.{stat}"):
         if key in metrics:
             return metrics[key]
@@ -705,6 +720,11 @@ _SINGLE_RUN = (
     "pos_err_x_rms_m",
     "pos_err_y_max_m",
     "pos_err_y_rms_m",
+    "pos_err_2d_max_m",
+    "pos_err_2d_rms_m",
+    "ate_rmse_m",
+    "rpe_10m_trans_rmse_m",
+    "rpe_100m_trans_rmse_m",
     "heading_err_max_rad",
     "heading_err_rms_rad",
     "nees_in_bounds_fraction",
@@ -728,9 +748,31 @@ def _pivot(metrics: Mapping[str, Any], prefix: str, order: Sequence[str]) -> pd.
     return pd.DataFrame(rows, columns=["estimator", *cols])
 
 
+def evaluation_run_names(metrics: Mapping[str, Any]) -> list[str]:
+    """Runs with estimator metrics ``fusion.<run>.<estimator>.<metric>``, in key order."""
+    runs: dict[str, None] = {}
+    for key in metrics:
+        parts = key.split(".")
+        if len(parts) == 4 and parts[0] == "fusion" and parts[2] in ESTIMATORS:
+            if parts[1] != "mc":
+                runs.setdefault(parts[1])
+    return list(runs)
+
+
 def estimator_table(metrics: Mapping[str, Any]) -> pd.DataFrame:
-    """Single-run errors of every estimator (``fusion.<estimator>.<metric>``), one row each."""
-    return _pivot(metrics, "fusion.", _SINGLE_RUN)
+    """Errors of every estimator on every evaluation run, one row per (run, estimator).
+
+    From ``fusion.<run>.<estimator>.<metric>``; columns ``run, estimator`` then the
+    metrics (the per-axis and 2-D errors, ATE, RPE, heading, NEES), runs in key order.
+    """
+    frames = [
+        _pivot(metrics, f"fusion.{run}.", _SINGLE_RUN).assign(run=run)
+        for run in evaluation_run_names(metrics)
+    ]
+    if not frames:
+        return pd.DataFrame(columns=["run", "estimator"])
+    df = pd.concat(frames, ignore_index=True)
+    return df[["run", *[c for c in df.columns if c != "run"]]]
 
 
 def monte_carlo_table(metrics: Mapping[str, Any]) -> pd.DataFrame:

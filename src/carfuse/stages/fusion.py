@@ -1,14 +1,27 @@
 """Stage ``fusion``: the estimators of the paper (and beyond) on the evaluation log.
 
-Single run (:func:`run_fusion`) writes, under ``results/fusion/``:
+Evaluation runs. ``logs.evaluation`` is one bag (one run, named after the file's
+stem: the default ``results/simulate/paper.mcap`` is the run ``paper``) or a mapping
+run name → bag (``null`` drops a run); :func:`evaluation_runs` resolves it. Each run
+(:func:`run_fusion`) writes, under ``results/fusion/<run>/``:
 
 * ``estimates.parquet``: long table ``estimator, t, x, y, theta`` (``truth`` included);
 * ``estimates.mcap``: a ROS 2 bag with one ``nav_msgs/msg/Odometry`` topic per
   estimator (``/estimates/<estimator>``) next to ``/ground_truth/odom`` (Foxglove);
+  the filters' messages carry their pose covariance (x, y, yaw of ``pose.covariance``);
+* ``<estimator>.tum`` and ``truth.tum``: TUM trajectories (``evo_ape tum truth.tum
+  kf_full.tum --align``), absolute stamps of the log;
 * ``observability.json`` (kind ``observability``): rank (51)–(53) along the run,
   singular values, null space, time dependence, compared with the paper's claim;
 * ``nees.parquet``: ``estimator, t, nees, nees_dof, nis, nis_dof``;
-* the metrics fragment ``fusion.*``.
+* the metrics fragment ``fusion.<run>.*``: per estimator the errors of
+  :func:`carfuse.fusion.estimators.run_estimators` and the trajectory scores of
+  :func:`carfuse.fusion.scoring.score_run` (2-D error, ATE, RPE, single-source
+  baselines, fused/single floors).
+
+The first run is the *primary* one: the Monte-Carlo campaign redraws its noise, and
+the figures read its artifacts (copied to ``results/fusion/`` by the rule
+``fusion_primary``).
 
 Monte-Carlo (:func:`run_fusion_mc_shard`, :func:`run_fusion_mc_merge`): the truth of
 the evaluation log is kept and only the sensor noise is redrawn per seed (seeds are
@@ -25,18 +38,25 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from carfuse.artifacts import atomic_path, provenance, read_json_artifact, write_json_artifact
+from carfuse.fusion.errors import FusionConfigError
 from carfuse.metrics import read_metrics, write_metrics
 from carfuse.stages.common import stage_logging
 
 __all__ = [
     "NOISE_SENSORS",
+    "RESERVED_RUN_NAMES",
+    "evaluation_runs",
+    "floors_table",
+    "run_fusion_floors",
     "load_noise_dicts",
     "load_vehicle",
     "read_evaluation_log",
@@ -47,6 +67,61 @@ __all__ = [
 
 #: The sensors whose noise models the filters need (one artifact each).
 NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
+
+
+#: Second parts of ``fusion.*`` metric keys that are not runs.
+RESERVED_RUN_NAMES = ("mc", "checks", "observability", "floors", "metrics")
+_RUN_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def evaluation_runs(logs: Mapping[str, Any]) -> dict[str, str]:
+    """Run name → bag of the config's ``logs.evaluation`` (see the module docstring).
+
+    Raises
+    ------
+    ConfigError
+        A run name that is not a metric-key part (``[a-z][a-z0-9_]*``), is reserved
+        (:data:`RESERVED_RUN_NAMES`, ``level<k>``) or an estimator's name.
+
+    Examples
+    --------
+    >>> evaluation_runs({"evaluation": "results/simulate/paper.mcap"})
+    {'paper': 'results/simulate/paper.mcap'}
+    >>> evaluation_runs({"evaluation": {"ds1": "a/ds1.mcap", "old": None}})
+    {'ds1': 'a/ds1.mcap'}
+    >>> evaluation_runs({"evaluation": None})
+    {}
+    """
+    from carfuse.config import ConfigError
+    from carfuse.fusion.estimators import ESTIMATORS
+
+    ev = logs.get("evaluation")
+    if not ev:
+        return {}
+    if isinstance(ev, str):
+        name = re.sub(r"[^a-z0-9_]", "_", Path(ev.rstrip("/")).stem.lower())
+        runs = {name if _RUN_NAME.match(name) else f"run_{name}": ev}
+    elif isinstance(ev, Mapping):
+        runs = {str(k): str(v) for k, v in ev.items() if v}
+    else:
+        raise ConfigError(
+            f"config: key 'logs.evaluation': expected a bag path or a mapping run -> bag, "
+            f"got {type(ev).__name__}"
+        )
+    for name in runs:
+        bad = (
+            not _RUN_NAME.match(name)
+            or name in RESERVED_RUN_NAMES
+            or name in ESTIMATORS
+            or re.fullmatch(r"level\d+", name)
+        )
+        if bad:
+            raise ConfigError(
+                f"config: key 'logs.evaluation.{name}': a run name must match "
+                f"[a-z][a-z0-9_]* and not be one of {list(RESERVED_RUN_NAMES)}, "
+                f"level<k> or an estimator {list(ESTIMATORS)}"
+            )
+    return runs
 
 
 def load_noise_dicts(paths: Mapping[str, str | os.PathLike]) -> dict[str, dict]:
@@ -136,8 +211,25 @@ def _noise_model(params, noise_paths, signals):
     )
 
 
-def _estimates_bag(path, estimates: Mapping[str, pd.DataFrame], start_time_ns: int, prov) -> None:
-    """Write one Odometry topic per estimator (x, y, heading) beside the truth."""
+#: ``pose.covariance`` (6×6 row-major over x, y, z, roll, pitch, yaw) index of each
+#: pair of (x, y, θ) (REP 103 order; yaw is the 6th axis).
+_POSE_COV_INDEX = {
+    (i, j): 6 * a + b for i, a in enumerate((0, 1, 5)) for j, b in enumerate((0, 1, 5))
+}
+
+
+def _estimates_bag(
+    path,
+    estimates: Mapping[str, pd.DataFrame],
+    start_time_ns: int,
+    prov,
+    covariances: Mapping[str, np.ndarray] | None = None,
+) -> None:
+    """Write one Odometry topic per estimator (x, y, heading) beside the truth.
+
+    ``covariances[name]`` (shape (N, 3, 3), over x [m], y [m], θ [rad]) fills the
+    x/y/yaw entries of ``pose.covariance``; an estimator without one leaves it zero.
+    """
     from carfuse.artifacts import dumps_canonical
     from carfuse.logs import write_bag
 
@@ -156,6 +248,7 @@ def _estimates_bag(path, estimates: Mapping[str, pd.DataFrame], start_time_ns: i
         )
     for name, df in frames.items():
         topic = "/ground_truth/odom" if name == "truth" else f"/estimates/{name}"
+        t = df["t"].to_numpy(float)
         for q, field in (
             ("x", "pose.pose.position.x"),
             ("y", "pose.pose.position.y"),
@@ -169,7 +262,17 @@ def _estimates_bag(path, estimates: Mapping[str, pd.DataFrame], start_time_ns: i
             if q == "theta":
                 entry["transform"] = "yaw"
             tmap[key] = entry
-            sigs[key] = pd.DataFrame({"t": df["t"].to_numpy(float), "value": np.nan_to_num(v)})
+            sigs[key] = pd.DataFrame({"t": t, "value": np.nan_to_num(v)})
+        P = (covariances or {}).get(name)
+        if P is not None:
+            for (i, j), idx in _POSE_COV_INDEX.items():
+                key = f"{name}_cov{i}{j}"
+                tmap[key] = {
+                    "topic": topic,
+                    "type": "nav_msgs/msg/Odometry",
+                    "field": f"pose.covariance[{idx}]",
+                }
+                sigs[key] = pd.DataFrame({"t": t, "value": np.asarray(P[:, i, j], float)})
     write_bag(
         path,
         sigs,
@@ -177,6 +280,75 @@ def _estimates_bag(path, estimates: Mapping[str, pd.DataFrame], start_time_ns: i
         start_time_ns=start_time_ns,
         metadata={"carfuse.provenance": {"json": dumps_canonical(prov)}},
     )
+
+
+def _pose_covariances(estimates: Mapping[str, pd.DataFrame], reports: Mapping) -> dict:
+    """Pose covariance (N, 3, 3) over (x, y, θ) of each estimator that has one.
+
+    The corrected outputs are X_o − δX̂_o etc., so their error covariance is the error
+    state's (δX_o, δY_o, δθ_o) block: states 0–2 of the full filter and of its RTS
+    smoother. ``kf_observable`` has none (its unobservable part is integrated without
+    a covariance, SPEC §8); the single-sensor navigations have none either.
+    """
+    from carfuse.fusion.cdkf import rts_smooth
+
+    kf = reports.get("kf")
+    n = len(next(iter(estimates.values())))
+    out: dict[str, np.ndarray] = {}
+    if kf is None or kf.P_filt.shape[0] != n:
+        return out
+    if "kf_full" in estimates:
+        out["kf_full"] = kf.P_filt[:, :3, :3]
+    if "rts" in estimates:
+        out["rts"] = rts_smooth(kf)[1][:, :3, :3]
+    return out
+
+
+def _write_tums(
+    paths: Sequence, estimates: Mapping[str, pd.DataFrame], t0_ns: int, run: str, bag
+) -> None:
+    """``<estimator>.tum`` for each path (the file stem names the estimator; ``truth``).
+
+    A heading-only estimate is written at position 0 and a position-only one with the
+    identity orientation, each said in a ``#`` comment (evo skips comments).
+    """
+    from carfuse.fusion.scoring import write_tum
+
+    some = next(iter(estimates.values()))
+    for p in paths:
+        name = Path(p).stem
+        note = [f"carfuse estimate '{name}', run '{run}', log {os.fspath(bag)}"]
+        if name == "truth":
+            cols = {"x": "truth_x", "y": "truth_y", "theta": "truth_theta"}
+            has = "truth_x" in some
+            df = pd.DataFrame({"t": some["t"], **{q: some[c] for q, c in cols.items() if has}})
+            if not has:
+                df = df.iloc[:0].assign(x=0.0, y=0.0, theta=0.0)
+                note.append("this log has no reference (truth_*): no rows")
+        elif name not in estimates:
+            raise FusionConfigError(
+                f"fusion: output {p} names estimator {name!r}, which did not run "
+                f"(fusion.estimators_config.estimators: {list(estimates)})"
+            )
+        else:
+            df = estimates[name].copy()
+        if len(df) and not np.isfinite(df["theta"].to_numpy(float)).any():
+            df["theta"] = 0.0
+            note.append("orientation not estimated: identity quaternion")
+        if len(df) and not np.isfinite(df["x"].to_numpy(float)).any():
+            df["x"], df["y"] = 0.0, 0.0
+            note.append("position not estimated: x = y = 0")
+        stamps = int(t0_ns) * 1e-9 + df["t"].to_numpy(float)  # [s] (float64: ~0.2 µs)
+        write_tum(p, stamps, df["x"], df["y"], df["theta"], "\n".join(note))
+
+
+def _log_t0_ns(signals: Mapping[str, pd.DataFrame], default: int) -> int:
+    """Absolute time [ns] of the log's t = 0 (reader attribute ``t0_ns``), else ``default``."""
+    for df in signals.values():
+        t0 = df.attrs.get("t0_ns")
+        if t0 is not None:
+            return int(t0)
+    return int(default)
 
 
 def _long_table(estimates: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
@@ -214,65 +386,92 @@ def run_fusion(
     bag: str | os.PathLike,
     noise_paths: Mapping[str, str | os.PathLike],
     params: Mapping[str, Any],
-    outputs: Mapping[str, str | os.PathLike],
+    outputs: Mapping[str, Any],
     vehicle_path: str | os.PathLike | None = None,
     log: str | os.PathLike | None = None,
+    run: str = "paper",
 ) -> dict[str, Any]:
-    """Run every estimator on the evaluation log and write the artifacts.
+    """Run every estimator on one evaluation run and write its artifacts.
 
     Parameters
     ----------
     bag : path-like
-        The evaluation log (``logs.evaluation``).
+        The run's log (``logs.evaluation[run]``).
     noise_paths : mapping
         Sensor name → noise-stage artifact.
     params : mapping
         ``fusion`` (the config section), ``vehicle``, ``topic_map``, ``start_time_ns``.
     outputs : mapping
         ``estimates`` (.parquet), ``bag`` (.mcap), ``observability`` (.json), ``nees``
-        (.parquet), ``metrics`` (.json).
+        (.parquet), ``metrics`` (.json); optional ``tum``: list of ``<estimator>.tum``
+        paths (and ``truth.tum``).
     vehicle_path : path-like, optional
         Identified vehicle parameters (``vehicle_id/params.json``) to use instead of the
         config's.
+    log : path-like, optional
+    run : str
+        Run name: the metrics are ``fusion.<run>.*``.
     """
     from carfuse.fusion.estimators import run_estimators
+    from carfuse.fusion.scoring import score_run
 
     with stage_logging(log, "fusion") as logger:
         fcfg = params["fusion"]
+        prefix = f"fusion.{run}"
         signals = read_evaluation_log(bag, params["topic_map"])
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
-        est, metrics, reports = run_estimators(signals, vehicle, noise, fcfg["estimators_config"])
+        ecfg = {**fcfg["estimators_config"], "metric_prefix": prefix}
+        est, metrics, reports = run_estimators(signals, vehicle, noise, ecfg)
+        metrics.update(score_run(est, signals, vehicle.r, prefix))
         inputs = [bag, *noise_paths.values()] + ([vehicle_path] if vehicle_path else [])
-        prov = provenance("fusion", inputs, params)
+        prov = provenance("fusion", inputs, {**params, "run": run})
+        t0_ns = _log_t0_ns(signals, int(params["start_time_ns"]))
         _write_parquet(_long_table(est), outputs["estimates"])
-        _estimates_bag(outputs["bag"], est, int(params["start_time_ns"]), prov)
+        _estimates_bag(outputs["bag"], est, t0_ns, prov, _pose_covariances(est, reports))
+        _write_tums(outputs.get("tum") or [], est, t0_ns, run, bag)
         obs = reports.get("observability") or {}
         write_json_artifact(outputs["observability"], "observability", obs, prov)
-        rows = []
-        t = next(iter(est.values()))["t"].to_numpy(float)
-        for name, s in reports.get("series", {}).items():
-            row = {"estimator": name, "t": t}
-            for key in ("nees", "nees_dof", "nis", "nis_dof"):
-                row[key] = np.asarray(s[key], float) if key in s else np.full(t.size, np.nan)
-            row["dof"] = row["nees_dof"]  # contract name (docs/contracts.md): the NEES dof
-            rows.append(pd.DataFrame(row))
-        nees = (
-            pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=["estimator", "t"])
-        )
-        _write_parquet(nees, outputs["nees"])
+        _write_parquet(_nees_table(est, reports), outputs["nees"])
         write_metrics(outputs["metrics"], metrics, prov, stage="fusion")
-        for name in est:
-            k = f"fusion.{name}.pos_err_x_max_m"
-            if k in metrics:
-                logger.info(
-                    "%-14s max |err| x %.4f m, y %.4f m, heading %.4f rad",
-                    name,
-                    metrics[k],
-                    metrics[f"fusion.{name}.pos_err_y_max_m"],
-                    metrics.get(f"fusion.{name}.heading_err_max_rad", float("nan")),
-                )
+        _log_scores(logger, metrics, prefix, est)
         return metrics
+
+
+def _nees_table(est: Mapping[str, pd.DataFrame], reports: Mapping) -> pd.DataFrame:
+    rows = []
+    t = next(iter(est.values()))["t"].to_numpy(float)
+    for name, s in reports.get("series", {}).items():
+        row = {"estimator": name, "t": t}
+        for key in ("nees", "nees_dof", "nis", "nis_dof"):
+            row[key] = np.asarray(s[key], float) if key in s else np.full(t.size, np.nan)
+        row["dof"] = row["nees_dof"]  # contract name (docs/contracts.md): the NEES dof
+        rows.append(pd.DataFrame(row))
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(columns=["estimator", "t"])
+
+
+def _log_scores(logger, metrics: Mapping, prefix: str, est) -> None:
+    nan = float("nan")
+    for name in est:
+        k = f"{prefix}.{name}"
+        if f"{k}.pos_err_2d_rms_m" in metrics or f"{k}.heading_err_rms_rad" in metrics:
+            logger.info(
+                "%-14s 2-D RMS %.4f m, ATE %.4f m, RPE(10 m) %.4f m, heading RMS %.4f rad",
+                name,
+                metrics.get(f"{k}.pos_err_2d_rms_m", nan),
+                metrics.get(f"{k}.ate_rmse_m", nan),
+                metrics.get(f"{k}.rpe_10m_trans_rmse_m", nan),
+                metrics.get(f"{k}.heading_err_rms_rad", nan),
+            )
+    for what in ("heading", "pos_2d"):
+        if f"{prefix}.floors.{what}_ratio" in metrics:
+            logger.info(
+                "floor %s: best fused %s / best single %s = %.3f",
+                what,
+                metrics[f"{prefix}.floors.{what}_best_fused"],
+                metrics[f"{prefix}.floors.{what}_best_single"],
+                metrics[f"{prefix}.floors.{what}_ratio"],
+            )
 
 
 def run_fusion_mc_shard(
@@ -374,6 +573,69 @@ def run_fusion_mc_merge(
         write_metrics(out_metrics, metrics, prov, stage="fusion")
         logger.info("merged %d shards, %d runs", len(shards), int(metrics[f"{prefix}.mc.n_runs"]))
         return metrics
+
+
+#: Columns of the floors table: (what, metric part) for heading and 2-D position.
+_FLOOR_WHATS = (("heading", "heading RMS [rad]"), ("pos_2d", "2-D position RMS [m]"))
+
+
+def floors_table(metrics: Mapping[str, Any], runs: Mapping[str, str]) -> pd.DataFrame:
+    """Per run: best fused and best single-source estimate, their RMS and the ratio.
+
+    One row per run and quantity (heading RMS [rad], 2-D position RMS [m]), from the
+    ``fusion.<run>.floors.*`` metrics of :func:`carfuse.fusion.scoring.floor_ratios`;
+    ``meets_floor`` is ``yes`` when the ratio is ≤ 1 (the fused estimate is not worse
+    than the best single source), a run without the metrics says ``missing``.
+
+    Examples
+    --------
+    >>> k = "fusion.ds1.floors.heading"
+    >>> m = {f"{k}_ratio": 0.5, f"{k}_best_fused": "rts", f"{k}_best_fused_rms": 0.1,
+    ...      f"{k}_best_single": "compass", f"{k}_best_single_rms": 0.2}
+    >>> df = floors_table(m, {"ds1": "ds1.mcap"})
+    >>> df[["run", "quantity", "ratio", "meets_floor"]].values.tolist()
+    [['ds1', 'heading RMS [rad]', 0.5, 'yes'], ['ds1', '2-D position RMS [m]', nan, 'missing']]
+    """
+    rows = []
+    for run, bag in runs.items():
+        for what, label in _FLOOR_WHATS:
+            k = f"fusion.{run}.floors.{what}"
+            ratio = metrics.get(f"{k}_ratio")
+            rows.append(
+                {
+                    "run": run,
+                    "log": os.fspath(bag),
+                    "quantity": label,
+                    "best_fused": metrics.get(f"{k}_best_fused"),
+                    "best_fused_rms": metrics.get(f"{k}_best_fused_rms"),
+                    "best_single": metrics.get(f"{k}_best_single"),
+                    "best_single_rms": metrics.get(f"{k}_best_single_rms"),
+                    "ratio": ratio,
+                    "meets_floor": "missing"
+                    if ratio is None
+                    else ("yes" if ratio <= 1.0 else "no"),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def run_fusion_floors(
+    metric_paths: Sequence[str | os.PathLike],
+    runs: Mapping[str, str],
+    outputs: Sequence[str | os.PathLike],
+    log: str | os.PathLike | None = None,
+) -> pd.DataFrame:
+    """Write :func:`floors_table` of the runs' metric fragments (``.csv``/``.md``/``.html``)."""
+    from carfuse.plots.tables import write_table
+
+    with stage_logging(log, "fusion_floors") as logger:
+        df = floors_table(merged_fusion_metrics(metric_paths), runs)
+        prov = provenance("fusion", list(metric_paths), {"runs": dict(runs)})
+        title = "Fused estimate against the best single source, per evaluation run"
+        write_table(df, list(outputs), title, prov)
+        for r in df.itertuples():
+            logger.info("%s %s: ratio %s (%s)", r.run, r.quantity, r.ratio, r.meets_floor)
+        return df
 
 
 def merged_fusion_metrics(paths: Sequence[str | os.PathLike]) -> dict:
