@@ -2,7 +2,7 @@
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
 from carfuse.fusion.estimators import FusionConfig
-from carfuse.stages.fusion import evaluation_runs
+from carfuse.stages.fusion import evaluation_runs, report_context
 
 # logs.evaluation: one bag (a run named after its stem: `paper` by default) or a
 # mapping run -> bag. The first run is the primary one: the Monte-Carlo campaign
@@ -10,6 +10,10 @@ from carfuse.stages.fusion import evaluation_runs
 EVAL_RUNS = evaluation_runs(config["logs"])
 PRIMARY_RUN = next(iter(EVAL_RUNS), None)
 EVALUATION_BAG = EVAL_RUNS[PRIMARY_RUN] if PRIMARY_RUN else None
+# What the report's captions say the results were made from (the log, the noise
+# models): derived from the config once, read by workflow/report/*.rst (after the
+# validation, so the schema does not see it).
+config["_report"] = report_context(config)
 FUSION_ON = bool(config["fusion"]["enabled"] and EVAL_RUNS)
 if FUSION_ON and not NOISE_ON:
     raise ValueError(

@@ -322,15 +322,21 @@ def plot_nees(
             f"{source}: unknown estimator(s) {unknown}; expected {list(ESTIMATORS)}"
         )
     names = [n for n in ESTIMATORS if n in set(df["estimator"].astype(str))]
-    fig, (ax1, ax2) = new_figure(2, 1, sharex=True, figsize=(7.0, 6.0))
+    # A log without true error states (a recorded one) has no NEES: NIS panel alone.
+    has_nees = bool(np.isfinite(df["nees"].to_numpy(float)).any())
+    if has_nees:
+        fig, (ax1, ax2) = new_figure(2, 1, sharex=True, figsize=(7.0, 6.0))
+    else:
+        fig, ax2 = new_figure(1, 1, figsize=(7.0, 3.5))
+        ax1 = None
     for name in names:
         g = df[df["estimator"].astype(str) == name].sort_values("t", kind="stable")
         t = g["t"].to_numpy(float)
         runs = int(g["n_runs"].iloc[0]) if "n_runs" in g.columns else 1
-        for ax, col, dof in (
-            (ax1, "nees", float(g["dof"].iloc[0])),
-            (ax2, "nis", float(g["nis_dof"].iloc[0]) if "nis_dof" in g.columns else nis_dof),
-        ):
+        panels = [(ax2, "nis", float(g["nis_dof"].iloc[0]) if "nis_dof" in g.columns else nis_dof)]
+        if has_nees:
+            panels.insert(0, (ax1, "nees", float(g["dof"].iloc[0])))
+        for ax, col, dof in panels:
             v = g[col].to_numpy(float)
             if not np.any(np.isfinite(v)):
                 continue
@@ -346,11 +352,17 @@ def plot_nees(
             )
             ax.fill_between(t, lo, hi, **band_kwargs(name, alpha=0.10))
             ax.axhline(dof, color=line_kwargs(name)["color"], linewidth=0.6, linestyle=":")
-    ax1.set_ylabel("NEES [-]")
     ax2.set_ylabel("NIS [-]")
     ax2.set_xlabel("time t [s]")
-    ax1.set_title(f"consistency: NEES and NIS with {100 * level:g} % χ² bands (dotted: dof)")
-    ax1.legend(loc="best")
+    if has_nees:
+        ax1.set_ylabel("NEES [-]")
+        ax1.set_title(f"consistency: NEES and NIS with {100 * level:g} % χ² bands (dotted: dof)")
+        ax1.legend(loc="best")
+    else:
+        ax2.set_title(
+            f"consistency: NIS with {100 * level:g} % χ² bands (dotted: dof); "
+            "no NEES: the log has no true error states"
+        )
     if ax2.lines:
         ax2.legend(loc="best")
     return fig

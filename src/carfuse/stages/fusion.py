@@ -55,6 +55,7 @@ __all__ = [
     "NOISE_SENSORS",
     "RESERVED_RUN_NAMES",
     "evaluation_runs",
+    "report_context",
     "floors_table",
     "run_fusion_floors",
     "load_noise_dicts",
@@ -122,6 +123,76 @@ def evaluation_runs(logs: Mapping[str, Any]) -> dict[str, str]:
                 f"level<k> or an estimator {list(ESTIMATORS)}"
             )
     return runs
+
+
+def _fmt_model(d: Mapping[str, Any]) -> str:
+    keys = ", ".join(
+        f"{k} = {v:g}" for k, v in d.items() if k != "model" and isinstance(v, float | int)
+    )
+    return f"{d.get('model', '?')} ({keys})" if keys else str(d.get("model", "?"))
+
+
+def report_context(config: Mapping[str, Any]) -> dict[str, Any]:
+    """What the report's captions say the results were made from (issue 13 item 8).
+
+    Returns
+    -------
+    dict
+        ``simulated`` (bool: the primary evaluation run is the simulated ``paper``
+        scenario), ``run`` and ``bag`` (the primary run), ``runs`` (all, as text),
+        ``source`` (one sentence naming the log: the scenario with its duration,
+        sample time and seed, or the recorded bag with its description and reference
+        topic), ``noise`` (one sentence: where the filters' noise models come from,
+        the still log and the declared fallback models).
+
+    Examples
+    --------
+    >>> cfg = {"logs": {"evaluation": "x/ds4.mcap", "stationary": None},
+    ...        "simulate": {"scenarios": []}, "noise": {"fallback": {}}, "topic_map": {}}
+    >>> ctx = report_context(cfg)
+    >>> ctx["simulated"], ctx["source"]
+    (False, 'Recorded log ``x/ds4.mcap`` (evaluation run ``ds4``).')
+    """
+    runs = evaluation_runs(config["logs"])
+    run = next(iter(runs), None)
+    bag = runs.get(run) if run else None
+    scn = config.get("scenarios", {}).get("paper", {})
+    simulated = run == "paper" and "paper" in config["simulate"]["scenarios"]
+    if simulated:
+        source = (
+            f"Single run of the simulated ``paper`` scenario ({scn['duration_s']} s, "
+            f"T = {scn['sample_time_s']} s, seed {config['seed']} + {scn.get('seed_offset', 0)})."
+        )
+    elif bag:
+        desc = config.get("import", {}).get("csv", {}).get(Path(bag).stem, {}).get("description")
+        ref = config.get("topic_map", {}).get("truth_x", {}).get("topic")
+        source = f"Recorded log ``{bag}`` (evaluation run ``{run}``{': ' + desc if desc else ''})"
+        source += f", scored against its reference ``{ref}``." if ref else "."
+    else:
+        source = "No evaluation log."
+    still = config["logs"].get("stationary")
+    fallback = dict(config.get("noise", {}).get("fallback") or {})
+    noise = (
+        f"Noise models: characterised on the still log ``{still}``"
+        if still
+        else "Noise models: no still log"
+    )
+    if fallback:
+        models = "; ".join(f"{ch} {_fmt_model(m)}" for ch, m in sorted(fallback.items()))
+        noise += (
+            ", else the declared fallback (noise.fallback, not measured): " + models
+            if still
+            else "; the declared models (noise.fallback, not measured): " + models
+        )
+    noise += " (results/noise/<sensor>.json say which was used)."
+    return {
+        "simulated": bool(simulated),
+        "run": run,
+        "bag": bag,
+        "runs": ", ".join(f"``{r}`` (``{b}``)" for r, b in runs.items()),
+        "source": source,
+        "noise": noise,
+    }
 
 
 def load_noise_dicts(paths: Mapping[str, str | os.PathLike]) -> dict[str, dict]:
