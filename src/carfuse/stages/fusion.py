@@ -100,7 +100,9 @@ def evaluation_runs(logs: Mapping[str, Any]) -> dict[str, str]:
     if not ev:
         return {}
     if isinstance(ev, str):
-        name = re.sub(r"[^a-z0-9_]", "_", Path(ev.rstrip("/")).stem.lower())
+        base = Path(ev.rstrip("/")).name  # a bag file or a folder of split bags
+        base = base[: -len(".mcap")] if base.endswith(".mcap") else base
+        name = re.sub(r"[^a-z0-9_]", "_", base.lower())
         runs = {name if _RUN_NAME.match(name) else f"run_{name}": ev}
     elif isinstance(ev, Mapping):
         runs = {str(k): str(v) for k, v in ev.items() if v}
