@@ -132,5 +132,5 @@ def test_f1tenth_end_to_end(tmp_path):
         assert tums, run
         first = tums[0].read_text().splitlines()[0].split()
         assert len(first) == 8  # timestamp x y z qx qy qz qw
-    assert (wd / "results" / "tables" / "realdata_floors.csv").is_file()
+    assert (wd / "results" / "tables" / "fusion_floors.csv").is_file()
     assert (wd / "results" / "metrics.json").is_file()

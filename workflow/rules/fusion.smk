@@ -91,6 +91,7 @@ if FUSION_ON:
     rule fusion_floors:
         input:
             expand("results/fusion/metrics/run_{run}.json", run=list(EVAL_RUNS)),
+            "results/noise/metrics.json",
         output:
             csv="results/tables/fusion_floors.csv",
             md="results/tables/fusion_floors.md",

@@ -658,7 +658,9 @@ def floors_table(metrics: Mapping[str, Any], runs: Mapping[str, str]) -> pd.Data
     One row per run and quantity (heading RMS [rad], 2-D position RMS [m]), from the
     ``fusion.<run>.floors.*`` metrics of :func:`carfuse.fusion.scoring.floor_ratios`;
     ``meets_floor`` is ``yes`` when the ratio is ≤ 1 (the fused estimate is not worse
-    than the best single source), a run without the metrics says ``missing``.
+    than the best single source), a run without the metrics says ``missing``;
+    ``noise_models`` names the filters' noise models (``noise.<sensor>.model`` of the
+    metrics, when given, marked when the declared fallback was used).
 
     Examples
     --------
@@ -670,6 +672,7 @@ def floors_table(metrics: Mapping[str, Any], runs: Mapping[str, str]) -> pd.Data
     [['ds1', 'heading RMS [rad]', 0.5, 'yes'], ['ds1', '2-D position RMS [m]', nan, 'missing']]
     """
     rows = []
+    noise = _noise_models_text(metrics)
     for run, bag in runs.items():
         for what, label in _FLOOR_WHATS:
             k = f"fusion.{run}.floors.{what}"
@@ -687,9 +690,22 @@ def floors_table(metrics: Mapping[str, Any], runs: Mapping[str, str]) -> pd.Data
                     "meets_floor": "missing"
                     if ratio is None
                     else ("yes" if ratio <= 1.0 else "no"),
+                    "noise_models": noise,
                 }
             )
     return pd.DataFrame(rows)
+
+
+def _noise_models_text(metrics: Mapping[str, Any]) -> str:
+    """The noise models the filters used, from the noise stage's metrics (``noise.*``)."""
+    chans = sorted(
+        {k.split(".")[1] for k in metrics if k.startswith("noise.") and k.endswith(".model")}
+    )
+    return ", ".join(
+        f"{ch} {metrics[f'noise.{ch}.model']}"
+        + (" (declared fallback)" if metrics.get(f"noise.{ch}.from_fallback") else "")
+        for ch in chans
+    )
 
 
 def run_fusion_floors(
@@ -698,7 +714,11 @@ def run_fusion_floors(
     outputs: Sequence[str | os.PathLike],
     log: str | os.PathLike | None = None,
 ) -> pd.DataFrame:
-    """Write :func:`floors_table` of the runs' metric fragments (``.csv``/``.md``/``.html``)."""
+    """Write :func:`floors_table` of the metric fragments (``.csv``/``.md``/``.html``).
+
+    ``metric_paths``: the runs' fragments and, to name the noise models, the noise
+    stage's ``metrics.json``.
+    """
     from carfuse.plots.tables import write_table
 
     with stage_logging(log, "fusion_floors") as logger:
