@@ -2,6 +2,15 @@
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_realdata.py``
 (reads ../shared/data beside the repo; writes nothing outside a temporary folder).
+``--floors-only [--workdir DIR]``: only the real-log floors (below), reusing DIR's
+results if it holds an earlier run of the profile (Snakemake redoes what changed).
+
+Real-log floors (issue 13 item 6): the F1TENTH profile through Snakemake, exactly the
+README's command (in a scratch working directory), then per run the table
+``results/tables/fusion_floors.csv``: best fused estimate / best single source
+(gyro-integrated yaw, IMU yaw, speed + gyro and speed + steering dead reckoning,
+accelerometer) in heading RMS and 2-D position RMS, and every estimator's 2-D RMS,
+ATE and RPE per 10 m.
 
 Prints, for the F1TENTH FrictionMaps runs (config/f1tenth.yaml): the import (rows,
 rates, repairs), the still segments, noise characterisation of the longest one, the
@@ -14,7 +23,10 @@ orientation and odometry dead reckoning against GPS.
 
 from __future__ import annotations
 
+import argparse
 import math
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,7 +45,15 @@ from carfuse.logs import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+# ../shared/data beside the checkout (or two levels up from a git worktree wt/<name>)
+DATA = next(
+    (
+        p
+        for p in (REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data")
+        if p.is_dir()
+    ),
+    REPO.parent / "shared" / "data",
+)
 NAV = ["accel_x", "accel_y", "tachometer", "potentiometer", "compass"]
 TRUTH = ["truth_x", "truth_y", "truth_theta"]
 
@@ -232,12 +252,68 @@ def husky() -> None:
         )
 
 
+def floors(workdir: Path) -> None:
+    """The F1TENTH profile through Snakemake; print the per-run floors and scores."""
+    from carfuse.metrics import read_metrics
+
+    print("== real-log floors: F1TENTH profile through Snakemake (README command, -d)")
+    cmd = [
+        str(Path(sys.executable).with_name("snakemake")),
+        "-s",
+        str(REPO / "Snakefile"),
+        "-d",
+        str(workdir),
+        "--cores",
+        "2",
+        "--configfile",
+        str(REPO / "config" / "f1tenth.yaml"),
+        "--config",
+        f"data_dir={DATA / 'f1tenth-frictionmaps'}",
+    ]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    print(f"snakemake: exit {res.returncode}, {time.perf_counter() - t0:.0f} s wall")
+    if res.returncode:
+        print(res.stderr[-3000:])
+        return
+    print((workdir / "results" / "tables" / "fusion_floors.md").read_text())
+    m = read_metrics(workdir / "results" / "metrics.json")
+    runs = profile("f1tenth")["logs"]["evaluation"]
+    names = ("odometry", "compass", "gyro_yaw", "speed_gyro", "kf_full", "kf_observable", "rts")
+    print("per run: estimator (heading RMS rad, 2-D RMS m, ATE m, RPE 10 m m)")
+    for run in runs:
+        row = {}
+        for e in names:
+            k = f"fusion.{run}.{e}"
+            row[e] = tuple(
+                round(m[f"{k}.{q}"], 3) if f"{k}.{q}" in m else None
+                for q in (
+                    "heading_err_rms_rad",
+                    "pos_err_2d_rms_m",
+                    "ate_rmse_m",
+                    "rpe_10m_trans_rmse_m",
+                )
+            )
+        print(run, row)
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--floors-only", action="store_true", help="only the real-log floors")
+    ap.add_argument("--workdir", type=Path, help="Snakemake working directory to (re)use")
+    args = ap.parse_args()
     if not DATA.is_dir():
         raise SystemExit(f"{DATA} is absent")
-    with tempfile.TemporaryDirectory() as d:
-        f1tenth(Path(d))
-    husky()
+    if not args.floors_only:
+        with tempfile.TemporaryDirectory() as d:
+            f1tenth(Path(d))
+        husky()
+    if args.workdir:
+        args.workdir.mkdir(parents=True, exist_ok=True)
+        floors(args.workdir)
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            floors(Path(d))
 
 
 if __name__ == "__main__":

@@ -12,12 +12,12 @@ orientation and GPS. The numbers asserted were measured with
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from conftest import REPO, SHARED_DATA
 from snakemake.utils import update_config
 
 from carfuse.config import validate_config
@@ -34,8 +34,7 @@ from carfuse.logs import (
 
 pytestmark = pytest.mark.realdata
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+DATA = SHARED_DATA
 F1 = DATA / "f1tenth-frictionmaps"
 HUSKY = DATA / "husky-ros2-mcap" / "test1.mcap"
 SCHEMA = REPO / "workflow" / "schemas" / "config.schema.yaml"
@@ -204,6 +203,43 @@ def test_f1tenth_estimators_against_the_particle_filter(f1):
         for e in ("odometry", "kf_full")
     }
     assert pos["kf_full"] < pos["odometry"]
+
+
+def test_f1tenth_single_source_floors(f1):
+    """The best single sources of issue 13 item 6 on DS4 (carfuse.fusion.scoring).
+
+    Measured (benchmarks/bench_realdata.py --floors-only, the pipeline's grid): gyro yaw
+    heading RMS 0.40 rad, speed + gyro dead reckoning 2-D RMS 17 m against 62 m of the
+    speed + steering-command odometry (the command overstates the yaw rate 1.3-3x,
+    config/README.md). Bounds: the gyro's yaw within 0.6 rad RMS (its bias drifts the
+    heading ~0.5 rad over 113 s), speed + gyro at least 2x better than the odometry.
+    """
+    from carfuse.fusion.estimators import run_estimators
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.fusion.scoring import score_run
+    from carfuse.model.vehicle import VehicleParams
+
+    cfg, bags, _ = f1
+    sig, _ = clean_signals(read_signals(bags["ds4"], cfg["topic_map"]))
+    names = ["accel_x", "accel_y", "tachometer", "potentiometer", "compass", "gyro_z"]
+    names += ["truth_x", "truth_y", "truth_theta"]
+    tab = resample_signals(sig, 0.04, names=names, angles=["compass", "truth_theta"], max_gap_s=2.0)
+    signals = table_to_signals(tab)
+    veh = VehicleParams.from_dict(cfg["vehicle"])
+    est, _, _ = run_estimators(
+        signals,
+        veh,
+        NoiseModel.from_sim_sensors(cfg["sensors"], 0.04),
+        {"observability": False, "estimators": ["odometry", "compass", "kf_full"]},
+    )
+    m = score_run(est, signals, veh.r, "fusion.ds4")
+    k = "fusion.ds4"
+    assert m[f"{k}.gyro_yaw.heading_err_rms_rad"] < 0.6
+    assert m[f"{k}.speed_gyro.pos_err_2d_rms_m"] < 0.5 * m[f"{k}.odometry.pos_err_2d_rms_m"]
+    assert m[f"{k}.floors.pos_2d_best_single"] == "speed_gyro"
+    # the ratio is reported whatever it is (issue 13: fused / best single, per run)
+    assert m[f"{k}.floors.heading_ratio"] > 0 and m[f"{k}.floors.pos_2d_ratio"] > 0
+    assert m[f"{k}.speed_gyro.rpe_10m_pairs"] > 100  # ~300 m driven
 
 
 @pytest.fixture(scope="module")
