@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -134,3 +135,26 @@ def test_f1tenth_end_to_end(tmp_path):
         assert len(first) == 8  # timestamp x y z qx qy qz qw
     assert (wd / "results" / "tables" / "fusion_floors.csv").is_file()
     assert (wd / "results" / "metrics.json").is_file()
+
+
+def test_config_readme_worked_example_is_a_valid_profile():
+    """The recorded-log settings example of config/README.md validates and parses."""
+    from snakemake.utils import update_config
+
+    from carfuse.config import validate_config
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.stages.fusion import evaluation_runs
+
+    text = (REPO / "config" / "README.md").read_text()
+    block = text.split("Worked example (a car with a CAN", 1)[1].split("```yaml\n", 1)[1]
+    example = yaml.safe_load(block.split("```", 1)[0])
+    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    update_config(cfg, example)
+    validate_config(cfg, REPO / "workflow" / "schemas" / "config.schema.yaml", source="example")
+    assert list(evaluation_runs(cfg["logs"])) == ["morning", "evening"]
+    noise = NoiseModel.from_sensor_dicts(example["noise"]["fallback"], 0.02)
+    assert noise.compass.r_white == pytest.approx(1e-4)
+    # scale = 1 / steering ratio; offset = -(raw angle when straight) * scale
+    pot = example["topic_map"]["potentiometer"]
+    assert pot["scale"] == pytest.approx(1 / 15.3)
+    assert pot["offset"] == pytest.approx(-0.8 * math.pi / 180 / 15.3, rel=1e-4)
