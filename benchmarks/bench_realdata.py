@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -254,28 +252,19 @@ def husky() -> None:
 
 def floors(workdir: Path) -> None:
     """The F1TENTH profile through Snakemake; print the per-run floors and scores."""
+    from bench_pipeline import run as snakemake_run  # the benchmarks' one invocation
+
     from carfuse.metrics import read_metrics
 
     print("== real-log floors: F1TENTH profile through Snakemake (README command, -d)")
-    cmd = [
-        str(Path(sys.executable).with_name("snakemake")),
-        "-s",
-        str(REPO / "Snakefile"),
-        "-d",
-        str(workdir),
-        "--cores",
-        "2",
+    dt = snakemake_run(
+        workdir,
         "--configfile",
         str(REPO / "config" / "f1tenth.yaml"),
         "--config",
         f"data_dir={DATA / 'f1tenth-frictionmaps'}",
-    ]
-    t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-    print(f"snakemake: exit {res.returncode}, {time.perf_counter() - t0:.0f} s wall")
-    if res.returncode:
-        print(res.stderr[-3000:])
-        return
+    )
+    print(f"snakemake: {dt:.0f} s wall")
     print((workdir / "results" / "tables" / "fusion_floors.md").read_text())
     m = read_metrics(workdir / "results" / "metrics.json")
     runs = profile("f1tenth")["logs"]["evaluation"]
