@@ -2,6 +2,15 @@
 
 Run: ``OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_realdata.py``
 (reads ../shared/data beside the repo; writes nothing outside a temporary folder).
+``--floors-only [--workdir DIR]``: only the real-log floors (below), reusing DIR's
+results if it holds an earlier run of the profile (Snakemake redoes what changed).
+
+Real-log floors (issue 13 item 6): the F1TENTH profile through Snakemake, exactly the
+README's command (in a scratch working directory), then per run the table
+``results/tables/fusion_floors.csv``: best fused estimate / best single source
+(gyro-integrated yaw, IMU yaw, speed + gyro and speed + steering dead reckoning,
+accelerometer) in heading RMS and 2-D position RMS, and every estimator's 2-D RMS,
+ATE and RPE per 10 m.
 
 Prints, for the F1TENTH FrictionMaps runs (config/f1tenth.yaml): the import (rows,
 rates, repairs), the still segments, noise characterisation of the longest one, the
@@ -14,6 +23,7 @@ orientation and odometry dead reckoning against GPS.
 
 from __future__ import annotations
 
+import argparse
 import math
 import tempfile
 import time
@@ -33,7 +43,15 @@ from carfuse.logs import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data"
+# ../shared/data beside the checkout (or two levels up from a git worktree wt/<name>)
+DATA = next(
+    (
+        p
+        for p in (REPO.parent / "shared" / "data", REPO.parents[1] / "shared" / "data")
+        if p.is_dir()
+    ),
+    REPO.parent / "shared" / "data",
+)
 NAV = ["accel_x", "accel_y", "tachometer", "potentiometer", "compass"]
 TRUTH = ["truth_x", "truth_y", "truth_theta"]
 
@@ -232,12 +250,59 @@ def husky() -> None:
         )
 
 
+def floors(workdir: Path) -> None:
+    """The F1TENTH profile through Snakemake; print the per-run floors and scores."""
+    from bench_pipeline import run as snakemake_run  # the benchmarks' one invocation
+
+    from carfuse.metrics import read_metrics
+
+    print("== real-log floors: F1TENTH profile through Snakemake (README command, -d)")
+    dt = snakemake_run(
+        workdir,
+        "--configfile",
+        str(REPO / "config" / "f1tenth.yaml"),
+        "--config",
+        f"data_dir={DATA / 'f1tenth-frictionmaps'}",
+    )
+    print(f"snakemake: {dt:.0f} s wall")
+    print((workdir / "results" / "tables" / "fusion_floors.md").read_text())
+    m = read_metrics(workdir / "results" / "metrics.json")
+    runs = profile("f1tenth")["logs"]["evaluation"]
+    names = ("odometry", "compass", "gyro_yaw", "speed_gyro", "kf_full", "kf_observable", "rts")
+    print("per run: estimator (heading RMS rad, 2-D RMS m, ATE m, RPE 10 m m)")
+    for run in runs:
+        row = {}
+        for e in names:
+            k = f"fusion.{run}.{e}"
+            row[e] = tuple(
+                round(m[f"{k}.{q}"], 3) if f"{k}.{q}" in m else None
+                for q in (
+                    "heading_err_rms_rad",
+                    "pos_err_2d_rms_m",
+                    "ate_rmse_m",
+                    "rpe_10m_trans_rmse_m",
+                )
+            )
+        print(run, row)
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--floors-only", action="store_true", help="only the real-log floors")
+    ap.add_argument("--workdir", type=Path, help="Snakemake working directory to (re)use")
+    args = ap.parse_args()
     if not DATA.is_dir():
         raise SystemExit(f"{DATA} is absent")
-    with tempfile.TemporaryDirectory() as d:
-        f1tenth(Path(d))
-    husky()
+    if not args.floors_only:
+        with tempfile.TemporaryDirectory() as d:
+            f1tenth(Path(d))
+        husky()
+    if args.workdir:
+        args.workdir.mkdir(parents=True, exist_ok=True)
+        floors(args.workdir)
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            floors(Path(d))
 
 
 if __name__ == "__main__":

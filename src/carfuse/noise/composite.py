@@ -52,6 +52,7 @@ from carfuse.model.sensor_error import (
 
 __all__ = ["AllanFit", "fit_allan_variance", "flicker_range", "model_terms"]
 
+
 @dataclass(frozen=True)
 class AllanFit:
     """A composite model fitted to an Allan variance.
@@ -197,7 +198,9 @@ def model_terms(err: SensorError, tau: np.ndarray, T: float, B: float | None = N
         "N_total": math.sqrt(err.white_var_at(T) * T),
         "quant_step": err.quant_step,
         "quant_var": err.quant_step**2 / 12.0,
-        "B": B if B is not None else (math.sqrt(gm_avar[k] / flicker_avar_factor()) if gms else 0.0),
+        "B": B
+        if B is not None
+        else (math.sqrt(gm_avar[k] / flicker_avar_factor()) if gms else 0.0),
         "B_tau_s": float(tau[k]) if gms else None,
         "K": math.sqrt(rw),
         "R": float(math.sqrt(sum(r * r for r in ramp))),

@@ -228,9 +228,36 @@ def figure_outputs(figure: str) -> list[str]:
     return [f"results/figures/{figure}.{ext}" for ext in FIGURE_FORMATS]
 
 
+def primary_run(config: Mapping[str, Any]) -> tuple[str | None, str | None]:
+    """Name and bag of the first run of ``logs.evaluation`` (``(None, None)``: none).
+
+    The figures 5–16 and the Monte-Carlo campaign are of this run
+    (:func:`carfuse.stages.fusion.evaluation_runs` reads the runs).
+    """
+    from carfuse.stages.fusion import evaluation_runs
+
+    runs = evaluation_runs(config["logs"])
+    name = next(iter(runs), None)
+    return name, (runs[name] if name else None)
+
+
 def figure_source_paths(config: Mapping[str, Any]) -> dict[str, str | None]:
-    """:data:`FIGURE_SOURCES` with ``bag`` set to the config's ``logs.evaluation``."""
-    return {**FIGURE_SOURCES, "bag": config["logs"].get("evaluation") or None}
+    """:data:`FIGURE_SOURCES` with ``bag`` set to the primary evaluation run's bag."""
+    return {**FIGURE_SOURCES, "bag": primary_run(config)[1]}
+
+
+def fusion_outputs(config: Mapping[str, Any]) -> list[str]:
+    """The fusion stage's files beyond the figures' sources: the primary run's estimates
+    bag, one TUM file per run and estimator (and the reference's), the floors table."""
+    from carfuse.fusion.estimators import FusionConfig
+    from carfuse.stages.fusion import evaluation_runs
+
+    estimators = FusionConfig.from_dict(config["fusion"]["estimators_config"]).estimators
+    runs = evaluation_runs(config["logs"])
+    out = ["results/fusion/estimates.mcap"]
+    out += [f"results/fusion/{r}/{e}.tum" for r in runs for e in (*estimators, "truth")]
+    out += [f"results/tables/fusion_floors.{ext}" for ext in ("csv", "md", "html")]
+    return out
 
 
 def figures_of_job(job: str, config: Mapping[str, Any]) -> list[str]:
@@ -294,6 +321,8 @@ def final_outputs(
 ) -> list[str]:
     """The default target: merged metrics, every drawable figure, every table.
 
+    The reproduction table only when the primary evaluation run is named ``paper``.
+
     A figure job is built when each artifact it reads is producible (or, for a
     recorded evaluation bag, exists); a table when its ``needs`` is producible. The
     figures' artifacts are targets too (so a skipped figure still leaves its data).
@@ -322,8 +351,11 @@ def final_outputs(
     for job, sources in FIGURE_JOBS.items():
         if all(ready(srcs[s]) for s in sources):
             out += [p for f in figures_of_job(job, config) for p in figure_outputs(f)]
+    out += [p for p in fusion_outputs(config) if can_produce(p)]
     arts = table_stage_artifacts(config)
     for table, info in TABLES.items():
+        if table == "reproduction" and primary_run(config)[0] != "paper":
+            continue  # the paper's numbers are those of the `paper` run
         staged = [p for s in info.stage_inputs for p in arts[s]]
         if staged and not any(can_produce(p) for p in staged):
             continue
