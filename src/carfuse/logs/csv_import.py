@@ -68,8 +68,10 @@ or key and what was expected.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -102,6 +104,7 @@ __all__ = [
     "import_inputs",
     "parse_import_spec",
     "read_csv_file",
+    "truncated_last_row",
 ]
 
 
@@ -531,12 +534,66 @@ class CsvTable:
     values : dict of str to ndarray, shape (n,)
         Signal values in SI units (NaN where a cell was empty, ``nan`` or derived from
         such a cell).
+    truncated : int
+        Rows dropped as a cut write (0 or 1: the file's last row, see
+        :func:`truncated_last_row`).
     """
 
     path: str
     stamp_ns: np.ndarray
     time_ok: np.ndarray
     values: dict[str, np.ndarray]
+    truncated: int = 0
+
+
+_DECIMALS_RE = re.compile(r"^[-+]?[0-9]*\.([0-9]+)(?:[eE][-+]?[0-9]+)?$")
+
+
+def truncated_last_row(text_ends_with_newline: bool, df: pd.DataFrame) -> str | None:
+    """Why the last row of a CSV looks like a cut write, or None.
+
+    A writer stopped mid-row leaves a file that does not end with a newline and whose
+    last row has fewer fields than the others (its trailing cells empty where every
+    earlier row has a value) or, in its last field, fewer decimals than every earlier
+    row of that column (``2.3`` for ``2.321375``). A file ending with a newline ends
+    with a complete line: never flagged.
+
+    Parameters
+    ----------
+    text_ends_with_newline : bool
+    df : DataFrame
+        The file's cells as strings (``dtype=str``, empty cells as ``""``).
+
+    Examples
+    --------
+    >>> df = pd.DataFrame({"t": ["0.1", "0.2", "0.3"], "v": ["2.321375", "2.301022", "2.3"]})
+    >>> truncated_last_row(False, df)
+    "column 'v' holds '2.3' (1 decimal(s)) where every earlier row has at least 6"
+    >>> truncated_last_row(True, df) is None
+    True
+    """
+    if text_ends_with_newline or len(df) < 2:
+        return None
+    last = [str(c).strip() for c in df.iloc[-1]]
+    prev = df.iloc[:-1].tail(1000).astype(str)
+    filled = [i for i, c in enumerate(last) if c]
+    if not filled:
+        return "the last row is empty"
+    k = filled[-1]
+    for i in range(k + 1, len(last)):
+        if (prev.iloc[:, i].str.strip() != "").all():
+            col = df.columns[i]
+            return f"the last row has {k + 1} of {len(last)} fields (column {col!r} empty)"
+    m = _DECIMALS_RE.match(last[k])
+    others = [_DECIMALS_RE.match(x.strip()) for x in prev.iloc[:, k]]
+    if m and all(others):
+        least = min(len(o.group(1)) for o in others)  # type: ignore[union-attr]
+        if len(m.group(1)) < least:
+            return (
+                f"column {df.columns[k]!r} holds {last[k]!r} ({len(m.group(1))} decimal(s)) "
+                f"where every earlier row has at least {least}"
+            )
+    return None
 
 
 def _read_frame(path: str, f: FileSpec) -> pd.DataFrame:
@@ -646,6 +703,7 @@ def read_csv_file(
     file_spec: FileSpec,
     *,
     vehicle: Mapping[str, Any] | None = None,
+    truncated: str = "drop",
 ) -> CsvTable:
     """Read one CSV file of an import: stamps and SI signal values, no cleaning yet.
 
@@ -657,6 +715,9 @@ def read_csv_file(
         From :func:`parse_import_spec`.
     vehicle : mapping, optional
         Vehicle parameters (config ``vehicle``) for ``divide_by_vehicle``.
+    truncated : {"drop", "error"}
+        A last row cut by an interrupted write (:func:`truncated_last_row`): dropped
+        and counted (``CsvTable.truncated``), or an error (``log_policy.truncated_rows``).
 
     Returns
     -------
@@ -676,6 +737,20 @@ def read_csv_file(
             f"{path}: no data row below the header (columns {list(df.columns)}); "
             "expected one row per sample"
         )
+    with open(path, "rb") as fh:
+        fh.seek(-1, os.SEEK_END)
+        ends_nl = fh.read(1) in (b"\n", b"\r")
+    cut = truncated_last_row(ends_nl, df)
+    if cut is not None:
+        if truncated == "error":
+            raise CsvImportError(
+                f"{path}: line {len(df) + 1} (the last) looks cut by an interrupted write: "
+                f"{cut}; expected complete rows (log_policy.truncated_rows: error)"
+            )
+        logging.getLogger("carfuse.logs.csv_import").warning(
+            "%s: dropped the last row (line %d), a cut write: %s", path, len(df) + 1, cut
+        )
+        df = df.iloc[:-1]
     stamp, ok = _stamps(df, file_spec, path)
     cache: dict[str, np.ndarray] = {}
 
@@ -707,7 +782,9 @@ def read_csv_file(
         if s.offset:
             v = v + s.offset
         values[s.name] = v
-    return CsvTable(path=path, stamp_ns=stamp, time_ok=ok, values=values)
+    return CsvTable(
+        path=path, stamp_ns=stamp, time_ok=ok, values=values, truncated=int(cut is not None)
+    )
 
 
 @dataclass
@@ -726,7 +803,8 @@ class ImportResult:
         The signals written (``t``, ``value``, ``stamp_ns``).
     repairs : dict of str to int
         Total repairs (:data:`carfuse.logs.timebase.REPAIR_KEYS`), plus
-        ``cropped`` (samples outside the crop).
+        ``cropped`` (samples outside the crop) and ``truncated`` (last rows cut by an
+        interrupted write, dropped).
     files : dict of str to dict
         Per file: ``path``, ``rows``, ``kept``, ``repairs``, ``median_rate_hz``.
     crop_s : tuple of float or None
@@ -817,11 +895,13 @@ def import_csv_log(
                 )
     paths = dict(zip(s.files, import_inputs(s, s.name, data_dir), strict=True))
     total = dict.fromkeys(REPAIR_KEYS, 0)
+    n_truncated = 0
     files_info: dict[str, dict[str, Any]] = {}
     # Per (file, topic): the cleaned absolute stamps (+ clock offset) and values.
     groups: list[tuple[str, list[str], np.ndarray, dict[str, np.ndarray]]] = []
     for key, f in s.files.items():
-        table = read_csv_file(paths[key], f, vehicle=vehicle)
+        table = read_csv_file(paths[key], f, vehicle=vehicle, truncated=p.truncated_rows)
+        n_truncated += table.truncated
         by_topic: dict[str, list[str]] = {}
         for sname in f.signals:
             by_topic.setdefault(specs[sname].topic, []).append(sname)
@@ -894,7 +974,7 @@ def import_csv_log(
         t = (st - np.int64(start)).astype(np.float64) / 1e9
         for n in names:
             signals[n] = make_signal(t, vals[n], st)
-    repairs = {**total, "cropped": n_cropped}
+    repairs = {**total, "cropped": n_cropped, "truncated": n_truncated}
     if s.resample is not None:
         repairs["unfilled_grid_points"] = n_unfilled
     duration = max(float(df["t"].iloc[-1]) for df in signals.values())

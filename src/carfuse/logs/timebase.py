@@ -130,6 +130,10 @@ class CleanPolicy:
     max_wheel_rate_rad_s : float
         The tachometer's range [rad/s], the user's declaration about the robot.
         Default 1000 rad/s: a 5 cm wheel at 50 m/s.
+    truncated_rows : {"drop", "error"}
+        A CSV's last row cut by an interrupted write
+        (:func:`carfuse.logs.csv_import.truncated_last_row`): dropped and counted as
+        ``import.<name>.repairs.truncated``, or an error.
     """
 
     nonfinite: str = "drop"
@@ -143,6 +147,7 @@ class CleanPolicy:
     gap_factor: float = 5.0
     outliers: str = "drop"
     max_wheel_rate_rad_s: float = 1000.0
+    truncated_rows: str = "drop"
 
     _CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {
         "nonfinite": ("drop", "error"),
@@ -151,6 +156,7 @@ class CleanPolicy:
         "stamp_jumps": ("drop", "error"),
         "gaps": ("flag", "error"),
         "outliers": ("drop", "error"),
+        "truncated_rows": ("drop", "error"),
     }
 
     def __post_init__(self) -> None:
