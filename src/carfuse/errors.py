@@ -17,8 +17,46 @@ Examples
 True
 """
 
-__all__ = ["CarfuseError"]
+import sys
+
+__all__ = ["CarfuseError", "install_excepthook", "sentence"]
 
 
 class CarfuseError(ValueError):
     """Base of every error carfuse raises on purpose (bad input, refused data)."""
+
+
+def sentence(exc: BaseException) -> str:
+    """The line a user sees for a refused input: ``carfuse: <message>``.
+
+    Examples
+    --------
+    >>> sentence(CarfuseError("run.csv: column 'w' is missing"))
+    "carfuse: run.csv: column 'w' is missing"
+    """
+    return f"carfuse: {exc}"
+
+
+def _excepthook(kind, value, tb) -> None:
+    if isinstance(value, CarfuseError):
+        # A refusal of the input, not a bug: its message (file, key, expected value)
+        # is the whole story; the traceback stays in the rule's log (stage_logging).
+        print(sentence(value), file=sys.stderr)
+        return
+    _previous_hook(kind, value, tb)
+
+
+_previous_hook = sys.excepthook
+
+
+def install_excepthook() -> None:
+    """Print an uncaught :class:`CarfuseError` as one sentence on stderr (exit status 1).
+
+    Installed by :mod:`carfuse.stages` for the workflow's scripts (a Snakemake job is
+    a Python process that imports a stage); any other exception keeps its traceback.
+    Python exits with status 1 after an uncaught exception whatever the hook prints.
+    """
+    global _previous_hook
+    if sys.excepthook is not _excepthook:
+        _previous_hook = sys.excepthook
+        sys.excepthook = _excepthook

@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from carfuse.artifacts import atomic_path, provenance, read_json_artifact, write_json_artifact
+from carfuse.logs.errors import LogError
 from carfuse.metrics import read_metrics, write_metrics
 from carfuse.stages.common import stage_logging
 
@@ -44,6 +45,11 @@ __all__ = [
     "run_fusion_mc_shard",
     "run_fusion_mc_merge",
 ]
+
+#: Fewest usable samples per sensor signal the fusion accepts: the observability
+#: recursion needs N >= 3 and the cubic-spline navigation 4; 10 (0.5 s at the paper's
+#: T) is the least that is a run rather than a few readings.
+MIN_SAMPLES = 10
 
 #: The sensors whose noise models the filters need (one artifact each).
 NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
@@ -122,15 +128,19 @@ def read_evaluation_log(
             v[ok] = np.unwrap(v[ok])
             df["value"] = v
             signals[name] = df
-    missing = [
-        s
-        for s in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
-        if s not in signals
-    ]
+    sensors = ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
+    missing = [s for s in sensors if s not in signals]
     if missing:
-        raise ValueError(
+        raise LogError(
             f"{bag}: the evaluation log lacks the sensor signal(s) {missing} (topic map)"
         )
+    for s in sensors:
+        n = int(np.isfinite(signals[s]["value"].to_numpy(float)).sum())
+        if n < MIN_SAMPLES:
+            raise LogError(
+                f"{bag}: signal {s!r} has {n} usable sample(s) after the log policy; "
+                f"expected at least {MIN_SAMPLES} (a run to estimate a trajectory on)"
+            )
     return signals, repairs
 
 
@@ -318,7 +328,7 @@ def run_fusion_mc_shard(
             )
         signals, _ = read_evaluation_log(bag, params)  # repairs: in the single run's metrics
         if "truth_x" not in signals:
-            raise ValueError(f"{bag}: Monte-Carlo needs a simulated log with truth_* signals")
+            raise LogError(f"{bag}: Monte-Carlo needs a simulated log with truth_* signals")
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
         sensors = _scaled_sensors(params["sensors"], float(mc["noise_scales"][level]))

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from carfuse.artifacts import provenance, write_json_artifact
+from carfuse.errors import CarfuseError
 from carfuse.metrics import write_metrics
 from carfuse.stages.common import bag_truth, read_stage_log, save_png_and_pdf, stage_logging
 
@@ -109,7 +110,7 @@ def run_noise(
         if bag is None:
             missing = [ch for ch in channels if ch not in fallback]
             if missing:
-                raise ValueError(
+                raise CarfuseError(
                     f"noise: no still log (logs.stationary is null) and no noise.fallback "
                     f"model for {missing}; give one per channel"
                 )

@@ -10,8 +10,19 @@ properties:
     additionalProperties:
       type: object
       required: [model]
+      additionalProperties: false
+      # The keys carfuse.fusion.noise_model.SensorNoise.from_dict reads (a test keeps
+      # this list and that reader in step).
       properties:
         model: {enum: [white, gauss_markov, random_walk, random_walk_plus_white, gauss_markov_plus_white]}
+        a: {type: number, minimum: 0, maximum: 1, description: "AR(1) pole at sample_time_s [-]"}
+        k2: {type: number, minimum: 0, description: "AR(1) driving-noise variance [unit^2]"}
+        sample_time_s: {type: number, exclusiveMinimum: 0, description: "[s] the T of a and k2"}
+        beta_per_s: {type: number, minimum: 0, description: "Gauss-Markov rate [1/s] (with q_continuous, instead of a, k2)"}
+        q_continuous: {type: number, minimum: 0, description: "continuous driving-noise intensity [unit^2/s]"}
+        r_white: {type: number, minimum: 0, description: "white measurement-noise variance [unit^2]"}
+        white_var: {type: number, minimum: 0, description: "alias of r_white"}
+        init_std: {type: number, minimum: 0, description: "initial error spread [unit]"}
   channels:
     type: array
     items: {enum: [accel_x, accel_y, tachometer, compass, potentiometer]}
