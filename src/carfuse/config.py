@@ -24,6 +24,9 @@ Examples
 
 from __future__ import annotations
 
+import copy
+import functools
+import json
 import math
 import numbers
 import os
@@ -130,8 +133,15 @@ def _inline_refs(node: Any, base: Path) -> Any:
 
 
 def load_schema(path: str | os.PathLike) -> dict:
-    """Load the main schema with its per-stage section files inlined."""
-    path = Path(path)
+    """Load the main schema with its per-stage section files inlined (a fresh copy)."""
+    path = Path(path).resolve()
+    stamp = tuple(p.stat().st_mtime_ns for p in [path, *sorted(path.parent.rglob("*.yaml"))])
+    return copy.deepcopy(_load_schema(path, stamp))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_schema(path: Path, stamp: tuple) -> dict:
+    # cached per file version (``stamp``: the modification times of the schema files)
     return _inline_refs(yaml.safe_load(path.read_text(encoding="utf-8")), path.parent)
 
 
@@ -162,6 +172,12 @@ _Validator = jsonschema.validators.extend(
     jsonschema.Draft202012Validator,
     type_checker=jsonschema.Draft202012Validator.TYPE_CHECKER.redefine("number", _finite_number),
 )
+
+
+@functools.lru_cache(maxsize=8)
+def _validator(schema_json: str):
+    # one compiled validator per schema version (building one is most of a check's time)
+    return _Validator(json.loads(schema_json))
 
 
 def nonfinite_keys(node: Any, path: tuple = ()) -> Iterator[str]:
@@ -198,7 +214,7 @@ def validate_config(config: dict, schema_path: str | os.PathLike, source: str = 
     if not isinstance(config, Mapping):
         raise ConfigError(f"{source}: expected a mapping of keys at top level")
     schema = load_schema(schema_path)
-    validator = _Validator(schema)
+    validator = _validator(json.dumps(schema, sort_keys=True))
     errors = sorted(validator.iter_errors(config), key=lambda e: list(map(str, e.absolute_path)))
     lines = [f"{source}: key '{_key_path(e)}': {_message(e)}" for e in errors]
     seen = {_key_path(e) for e in errors}

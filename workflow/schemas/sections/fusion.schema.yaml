@@ -13,19 +13,21 @@ properties:
     description: extra carfuse.fusion.NoiseModel fields (checked by the library)
   estimators_config:
     type: object
-    description: carfuse.fusion.FusionConfig fields (unknown keys are refused by the library)
+    description: >-
+      carfuse.fusion.FusionConfig fields (unknown keys are refused by the library);
+      each `default` is that dataclass's (tests/test_config_schema.py keeps them equal)
     properties:
-      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, minItems: 1}
-      nav_method: {enum: [spline, trapezoid, euler]}
-      nav_substeps: {type: integer, minimum: 1}
-      linearisation: {enum: [navigation, midpoint]}
-      relinearise_passes: {type: integer, minimum: 1}
-      accel_step_noise: {type: boolean}
-      observability: {type: boolean}
-      obs_window: {type: integer, minimum: 1}
-      obs_stride: {type: integer, minimum: 1}
-      observable_recompute_y: {type: boolean}
-      nees_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, minItems: 1, default: [odometry, accelerometer, compass, kf_full, kf_observable, rts]}
+      nav_method: {enum: [spline, trapezoid, euler], default: spline}
+      nav_substeps: {type: integer, minimum: 1, default: 8}
+      linearisation: {enum: [navigation, midpoint], default: midpoint}
+      relinearise_passes: {type: integer, minimum: 1, default: 1}
+      accel_step_noise: {type: boolean, default: true}
+      observability: {type: boolean, default: true}
+      obs_window: {type: integer, minimum: 1, default: 50}
+      obs_stride: {type: integer, minimum: 1, default: 10}
+      observable_recompute_y: {type: boolean, default: true}
+      nees_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.95}
   mc:
     type: object
     additionalProperties: false
@@ -35,4 +37,4 @@ properties:
       runs_per_shard: {type: integer, minimum: 1}
       base_seed: {type: integer, minimum: 0}
       noise_scales: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
-      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true}
+      estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, default: [odometry, accelerometer, compass, kf_full, kf_observable, rts]}

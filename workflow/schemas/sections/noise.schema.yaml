@@ -29,22 +29,24 @@ properties:
     uniqueItems: true
     minItems: 1
   options:
+    # carfuse.noise.NoiseOptions: each `default` is that dataclass's
+    # (tests/test_config_schema.py fails when they disagree)
     type: object
     additionalProperties: false
     properties:
-      criterion: {enum: [bic, aic]}
-      ar1_method: {enum: [mle, ols, yule_walker]}
-      max_ar_order: {type: integer, minimum: 1}
-      ljung_box_lags: {type: array, items: {type: integer, minimum: 1}, minItems: 1}
-      alpha_whiteness: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      alpha_unit_root: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      alpha_stationarity: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      on_nonstationary: {enum: [raise, trim]}
-      max_trims: {type: integer, minimum: 0}
-      min_samples: {type: integer, minimum: 2}
-      target_a_se: {type: ["number", "null"], exclusiveMinimum: 0}
-      target_k2_rel_se: {type: ["number", "null"], exclusiveMinimum: 0}
-      max_dt_jitter: {type: number, exclusiveMinimum: 0}
-      allan_per_decade: {type: integer, minimum: 1}
-      allan_max_fraction: {type: number, exclusiveMinimum: 0, maximum: 0.5}
-      allan_ci: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      criterion: {enum: [bic, aic], default: bic}
+      ar1_method: {enum: [mle, ols, yule_walker], default: mle}
+      max_ar_order: {type: integer, minimum: 1, default: 5}
+      ljung_box_lags: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [5, 10, 20, 50]}
+      alpha_whiteness: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.01}
+      alpha_unit_root: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.05}
+      alpha_stationarity: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 1.0e-5}
+      on_nonstationary: {enum: [raise, trim], default: raise}
+      max_trims: {type: integer, minimum: 0, default: 3}
+      min_samples: {type: integer, minimum: 2, default: 200}
+      target_a_se: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
+      target_k2_rel_se: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
+      max_dt_jitter: {type: number, exclusiveMinimum: 0, default: 0.05}
+      allan_per_decade: {type: integer, minimum: 1, default: 10}
+      allan_max_fraction: {type: number, exclusiveMinimum: 0, maximum: 0.5, default: 0.25}
+      allan_ci: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.95}
