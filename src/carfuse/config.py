@@ -343,22 +343,23 @@ def check_sizes(
         raise ConfigError("configuration too large or too small:\n  " + "\n  ".join(lines))
 
 
-def merge_config(base: dict, overlay: Mapping[str, Any]) -> dict:
-    """Merge ``overlay`` into ``base`` in place as Snakemake does (``update_config``).
+def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge like Snakemake 9's ``update_config``: mappings key by key, the rest replaced.
 
-    Nested mappings merge key by key; lists and scalars are replaced whole.
+    Returns a new dict; neither argument is modified.
 
     Examples
     --------
     >>> merge_config({"a": {"b": 1, "c": [1]}}, {"a": {"c": [2]}})
     {'a': {'b': 1, 'c': [2]}}
     """
-    for k, v in overlay.items():
-        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
-            merge_config(base[k], v)
+    out = copy.deepcopy(dict(base))
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = merge_config(out[k], v)
         else:
-            base[k] = dict(v) if isinstance(v, Mapping) else v
-    return base
+            out[k] = copy.deepcopy(v)
+    return out
 
 
 def workflow_config(
@@ -386,7 +387,7 @@ def workflow_config(
             doc = {}
         if not isinstance(doc, Mapping):
             raise ConfigError(f"{path}: expected a mapping of keys at top level")
-        merge_config(config, doc)
+        config = merge_config(config, doc)
     return merge_config(config, overrides or {})
 
 

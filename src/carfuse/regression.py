@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import copy
 import dataclasses
 import json
 import os
@@ -68,6 +67,7 @@ from carfuse.artifacts import (
     read_json_artifact,
     write_json_artifact,
 )
+from carfuse.config import load_yaml, merge_config
 from carfuse.errors import CarfuseError
 from carfuse.metrics import METRIC_KEY_RE, read_metrics
 
@@ -207,27 +207,9 @@ def default_repo() -> Path:
     )
 
 
-def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    """Merge like Snakemake 9's ``update_config``: mappings key by key, the rest replaced.
-
-    Returns a new dict; neither argument is modified.
-    """
-    out = copy.deepcopy(dict(base))
-    for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = merge_config(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
 def _load_yaml(path: Path) -> dict[str, Any]:
-    try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise RegressionError(f"{path}: config file not found") from exc
-    except yaml.YAMLError as exc:
-        raise RegressionError(f"{path}: not valid YAML: {exc}") from exc
+    # the workflow's own reader (carfuse.config): the same YAML 1.2 numbers, the same errors
+    doc = load_yaml(path)
     if doc is None:
         return {}
     if not isinstance(doc, dict):
