@@ -2,12 +2,10 @@
 #
 #   snakemake -s <repo>/Snakefile -d <workdir> --configfile <repo>/config/ci.yaml
 #
-# How Snakemake 9 combines the files (checked in snakemake 9.27.1,
-# snakemake/workflow.py `Workflow.configfile` and settings/types.py
-# `ConfigSettings._get_overwrite_config`): the Snakefile's `configfile:
-# "config/config.yaml"` (resolved relative to the WORK directory, so copy it into
-# <workdir>/config/) is loaded first; then every `--configfile` in command-line order,
-# then `--config KEY=VALUE`, are applied on top with `snakemake.utils.update_config`,
+# How the files combine (the Snakefile's carfuse.config.workflow_config, which merges
+# as Snakemake 9's `snakemake.utils.update_config` does): config/config.yaml beside the
+# Snakefile (no copy in the work directory needed) is loaded first; then every
+# `--configfile` in command-line order, then `--config KEY=VALUE`, are applied on top,
 # which merges nested mappings key by key (recursively) but REPLACES lists and
 # scalars whole. So this file only names what it changes; an `inputs:` list given
 # here would replace the default list, not extend it; and an entry of `scenarios`
