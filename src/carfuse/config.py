@@ -24,6 +24,9 @@ Examples
 
 from __future__ import annotations
 
+import copy
+import functools
+import json
 import math
 import numbers
 import os
@@ -130,8 +133,15 @@ def _inline_refs(node: Any, base: Path) -> Any:
 
 
 def load_schema(path: str | os.PathLike) -> dict:
-    """Load the main schema with its per-stage section files inlined."""
-    path = Path(path)
+    """Load the main schema with its per-stage section files inlined (a fresh copy)."""
+    path = Path(path).resolve()
+    stamp = tuple(p.stat().st_mtime_ns for p in [path, *sorted(path.parent.rglob("*.yaml"))])
+    return copy.deepcopy(_load_schema(path, stamp))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_schema(path: Path, stamp: tuple) -> dict:
+    # cached per file version (``stamp``: the modification times of the schema files)
     return _inline_refs(yaml.safe_load(path.read_text(encoding="utf-8")), path.parent)
 
 
@@ -162,6 +172,12 @@ _Validator = jsonschema.validators.extend(
     jsonschema.Draft202012Validator,
     type_checker=jsonschema.Draft202012Validator.TYPE_CHECKER.redefine("number", _finite_number),
 )
+
+
+@functools.lru_cache(maxsize=8)
+def _validator(schema_json: str):
+    # one compiled validator per schema version (building one is most of a check's time)
+    return _Validator(json.loads(schema_json))
 
 
 def nonfinite_keys(node: Any, path: tuple = ()) -> Iterator[str]:
@@ -198,7 +214,7 @@ def validate_config(config: dict, schema_path: str | os.PathLike, source: str = 
     if not isinstance(config, Mapping):
         raise ConfigError(f"{source}: expected a mapping of keys at top level")
     schema = load_schema(schema_path)
-    validator = _Validator(schema)
+    validator = _validator(json.dumps(schema, sort_keys=True))
     errors = sorted(validator.iter_errors(config), key=lambda e: list(map(str, e.absolute_path)))
     lines = [f"{source}: key '{_key_path(e)}': {_message(e)}" for e in errors]
     seen = {_key_path(e) for e in errors}
@@ -327,22 +343,23 @@ def check_sizes(
         raise ConfigError("configuration too large or too small:\n  " + "\n  ".join(lines))
 
 
-def merge_config(base: dict, overlay: Mapping[str, Any]) -> dict:
-    """Merge ``overlay`` into ``base`` in place as Snakemake does (``update_config``).
+def merge_config(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """Merge like Snakemake 9's ``update_config``: mappings key by key, the rest replaced.
 
-    Nested mappings merge key by key; lists and scalars are replaced whole.
+    Returns a new dict; neither argument is modified.
 
     Examples
     --------
     >>> merge_config({"a": {"b": 1, "c": [1]}}, {"a": {"c": [2]}})
     {'a': {'b': 1, 'c': [2]}}
     """
-    for k, v in overlay.items():
-        if isinstance(v, Mapping) and isinstance(base.get(k), dict):
-            merge_config(base[k], v)
+    out = copy.deepcopy(dict(base))
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = merge_config(out[k], v)
         else:
-            base[k] = dict(v) if isinstance(v, Mapping) else v
-    return base
+            out[k] = copy.deepcopy(v)
+    return out
 
 
 def workflow_config(
@@ -370,7 +387,7 @@ def workflow_config(
             doc = {}
         if not isinstance(doc, Mapping):
             raise ConfigError(f"{path}: expected a mapping of keys at top level")
-        merge_config(config, doc)
+        config = merge_config(config, doc)
     return merge_config(config, overrides or {})
 
 

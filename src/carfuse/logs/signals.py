@@ -34,6 +34,15 @@ PLAUSIBLE_RANGES: dict[str, tuple[float, float] | None] = {
     "compass": (-1.0e4, 1.0e4),
     "potentiometer": (-np.pi / 2, np.pi / 2),
     "tachometer": None,
+    # optional roles of the assembled error model: a gyro's full scale (2000 deg/s is
+    # the largest MEMS range), a magnetometer's saturation (50 G), a local ENU fix
+    # within half the Earth's circumference and a positive variance
+    "gyro_z": (-35.0, 35.0),
+    "mag_x": (-5.0e-3, 5.0e-3),
+    "mag_y": (-5.0e-3, 5.0e-3),
+    "gnss_x": (-2.0e7, 2.0e7),
+    "gnss_y": (-2.0e7, 2.0e7),
+    "gnss_var": (0.0, 1.0e10),
 }
 
 
