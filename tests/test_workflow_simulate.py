@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -26,6 +27,8 @@ def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
             "OPENBLAS_NUM_THREADS": "1",
             "PATH": f"{SNAKEMAKE.parent}:/usr/bin:/bin",
             "HOME": str(workdir),
+            # a checkout's src over the venv's install, and the compiled-kernel cache
+            **{k: os.environ[k] for k in ("PYTHONPATH", "NUMBA_CACHE_DIR") if k in os.environ},
         },
     )
 
