@@ -1,7 +1,9 @@
 # carfuse: the two commands of the README, and a few more for developers.
 #
 #   make reproduce   run the whole default pipeline into results/ (+ the report)
-#   make test        lint + unit/integration tests + the CI regression check
+#   make test        lint + unit/integration tests + the CI regression check (all
+#                    tests, slow ones included: what CI runs)
+#   make test-fast   the tests not marked slow, for the edit loop (no lint)
 #
 # Both first create (or reuse) the virtual environment .venv/ from the pinned
 # requirements.lock, so a fresh machine needs only Python >= 3.11, pip and make.
@@ -16,7 +18,12 @@ export MPLBACKEND := Agg
 # numba caches compiled kernels beside the sources; keep them out of the tree.
 export NUMBA_CACHE_DIR := $(CURDIR)/.venv/numba-cache
 
-.PHONY: venv reproduce report test lint unit regression regression-accept bench lock clean test-cluster
+# pytest workers (pytest-xdist). --dist loadfile keeps a test file on one worker, so
+# its module-scoped fixtures (a small pipeline run, a simulated bag) are built once.
+PYTEST_WORKERS ?= $(CORES)
+PYTEST := $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
+
+.PHONY: venv reproduce report test test-fast lint unit regression regression-accept bench bench-summary lock clean test-cluster
 
 venv: $(STAMP)
 
@@ -45,9 +52,14 @@ lint: $(STAMP)
 	$(BIN)/snakemake --lint --cores 1
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 test: lint unit
+
+# The edit loop: everything but the tests marked slow (statistical tests over many
+# seeds, end-to-end pipeline runs); CI's `make test` runs those too.
+test-fast: $(STAMP)
+	$(PYTEST) -m "not slow"
 
 # The CI configuration (config/ci.yaml) in a temp work dir against
 # tests/regression/baseline_metrics.json; prints the table on failure. `make test`
@@ -72,6 +84,10 @@ test-cluster: $(STAMP)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# The speed figures of issue 18 in one run, each beside its baseline (~5 min here).
+bench-summary: $(STAMP)
+	$(BIN)/python benchmarks/bench_summary.py
 
 lock:
 	$(BIN)/python -m pip freeze --exclude-editable | grep -v '^carfuse' > requirements.lock.new

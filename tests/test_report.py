@@ -22,11 +22,12 @@ from carfuse.plots.report_check import (
     find_chromium,
     image_is_blank,
 )
+from carfuse.stages import registry as REG
 
 REPO = Path(__file__).resolve().parents[1]
-# Two of the figures 5–10 keep the end-to-end test short (each figure job is a process
-# start-up); `workflow/scripts/check_report.py` checks all of them after `make reproduce`.
-REPORT_FIGURES = ["fig06_drive_current", "fig10_compass"]
+# The figures 5–10 (one job, from the simulated bag alone) keep the end-to-end test
+# short; `workflow/scripts/check_report.py` checks every figure after `make reproduce`.
+REPORT_FIGURES = REG.figures_of_job("signals", {"logs": {}})
 
 
 def _png_uri(arr: np.ndarray) -> str:
@@ -101,7 +102,7 @@ def test_blank_detection_threshold():
 
 @pytest.mark.slow
 def test_report_after_a_small_run_embeds_and_renders_every_figure(tmp_path):
-    """Draw two paper figures from a 3 s paper run, build the report, check it (≈ 30 s)."""
+    """Draw figures 5–10 from a 3 s paper run, build the report, check it (≈ 30 s)."""
     work = tmp_path / "work"
     (work / "config").mkdir(parents=True)
     shutil.copy(REPO / "config" / "config.yaml", work / "config" / "config.yaml")
