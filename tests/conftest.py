@@ -46,7 +46,21 @@ def shared_data() -> Path:
 # (-m "not slow") leaves them out while `make test` runs everything. Node ids; a
 # parametrised test is matched with all its parameter sets. Move a mark into its file
 # (`@pytest.mark.slow`) and drop it here.
-SLOW_TESTS: tuple[str, ...] = ()
+# Measured at c499aeb under load ~12 (pytest -p <timer>, seconds of the call):
+SLOW_TESTS: tuple[str, ...] = (
+    # one CI pipeline run (module fixture, 2-9 min) and a rerun from it
+    "tests/test_regression_ci.py::test_ci_run_matches_baseline",
+    "tests/test_regression_ci.py::test_ci_profile_overrides_key_by_key",
+    "tests/test_regression_ci.py::test_deliberate_regression_fails_with_table",
+    "tests/test_notebooks.py::test_notebook_runs_top_to_bottom",  # 18 s, 31 s
+    "tests/test_ident_motor.py::test_interval_calibration_over_seeds",  # 28 s
+    "tests/test_ident_vehicle.py::test_standard_errors_are_honest_across_seeds",  # 27 s
+    "tests/test_ident_vehicle.py::test_two_logs_shrink_the_standard_errors",  # 10 s
+    "tests/test_ident_vehicle_simlog.py::test_generator_torques_satisfy_regressor_equation",  # 19 s
+    "tests/test_noise_analysis.py::test_project_stationary_scenario_end_to_end",  # 17 s
+    "tests/test_import_csv.py::test_import_rule_through_snakemake",  # 15 s
+    "tests/test_badlogs.py::test_failed_import_leaves_nothing_in_results",  # 12 s
+)
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -15,10 +15,14 @@ and the mechanics follow (1)–(8) (:mod:`carfuse.model.vehicle`). The motor rot
 inertia and viscous friction reflected through the gear are part of the vehicle's
 ``J_d``/``F_v,d`` (and ``J_s``/``F_v,s``): identification sees them there.
 
-The armature poles (:math:`R/L` ≈ 1000 s⁻¹) make the system stiff, so it is integrated
-with LSODA at tight tolerances (``rtol = 1e-10``), restarting at every input
-discontinuity; the test suite checks the result against a run at ``rtol = 1e-12``
-(difference far below the sensor noise).
+The armature poles (:math:`R/L` ≈ 1000 s⁻¹) bound the step of an explicit method to
+a few milliseconds, which at the default sample times is no hardship: the system is
+integrated by a compiled (numba, cached) adaptive Dormand–Prince 5(4) method at
+``rtol = 1e-9``, restarting at every input discontinuity, with the inputs tabulated
+every millisecond between discontinuities and interpolated (4-point Lagrange). The
+test suite checks it against scipy's LSODA at ``rtol = 1e-10`` (the former
+integrator, ``method="lsoda"``; 20–25× slower): the difference is three orders of
+magnitude below the sensor noise. LSODA is itself checked against ``rtol = 1e-12``.
 """
 
 from __future__ import annotations
