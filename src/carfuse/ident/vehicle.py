@@ -168,6 +168,9 @@ REQUIRED_SIGNALS: tuple[str, ...] = (
     "drive_current",
     "steer_current",
 )
+#: Motor voltages: optional; with them (and the motors' R, L, K_b) the output-error
+#: fit simulates the armature currents (10) instead of taking the sampled ones.
+VOLTAGE_SIGNALS: tuple[str, ...] = ("drive_voltage", "steer_voltage")
 #: The nonlinear friction-shape parameters, in covariance order after ρ.
 SHAPE_NAMES: tuple[str, ...] = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
 SHAPE_UNITS: dict[str, str] = {"Vs_d": "m/s", "alpha_d": "-", "Vs_s": "rad/s", "alpha_s": "-"}
@@ -304,6 +307,28 @@ class VehicleIdSettings:
         What a failed identifiability test does.
     hac_max_lag_s : float
         Upper bound of the Newey–West lag [s].
+    output_error : bool
+        Refine the equation-error estimate by output error (simulated ``ω₁`` and ``δ``
+        against the sensors, :mod:`carfuse.ident.output_error`); its estimates,
+        intervals and identifiability then replace the equation-error ones (which are
+        kept under ``least_squares``).
+    oe_segment_s : float
+        Multiple-shooting segment length of the output-error fit [s]. Why 4 s: long
+        against the steering (26 ms) and tachometer-error (0.24 s) time constants, so
+        the segment's own initial state costs little information, short against the
+        drive's ~30 s drift time with measured torque.
+    oe_max_nfev : int
+        Cap on the output-error iterations (Jacobian evaluations).
+    oe_voltage_input_drive, oe_voltage_input_steer : bool
+        Drive the output-error simulation of that row type by the motor voltage
+        (armature current (10) simulated with the motor-ID model) instead of the
+        sampled current. Why steering yes, drive no (measured on the default ident
+        log): the steering's electrical damping ``n² K_m K_b / R`` is 8x its friction
+        and its 26 ms mode is not resolved by 100 Hz current samples, so the sampled
+        current as input left a 3.6 mrad model error (J_s +4.6 %) against 1.4 mrad
+        with the voltage; on the drive (time constants of seconds) the sampled current
+        is accurate, and the back-EMF damping in the loop would cut the information
+        on the inertias (rel. std error of ``m`` 2.9 % against 0.8 %).
     """
 
     dt: float | None = None
@@ -344,6 +369,11 @@ class VehicleIdSettings:
     excitation_seed: int = 0
     on_unidentifiable: str = "raise"
     hac_max_lag_s: float = 2.0
+    output_error: bool = True
+    oe_segment_s: float = 4.0
+    oe_max_nfev: int = 60
+    oe_voltage_input_drive: bool = False
+    oe_voltage_input_steer: bool = True
 
     def __post_init__(self) -> None:
         if self.on_unidentifiable not in ("raise", "warn"):
@@ -522,6 +552,31 @@ def align_log(
     return grid, values, interpolated
 
 
+def motor_electrics(motors: Mapping, key: str) -> np.ndarray | None:
+    """``(R, L, K_b, K_m, n)`` of motor ``key`` for the armature equation (10), or None.
+
+    From a motor-ID model dict (``physical.parameters``, ``K_m``, ``gear_ratio``) or an
+    object/mapping with those attributes; None when any is missing or not positive.
+    """
+    aliases = {"drive": ("drive",), "steer": ("steer", "steering")}[key]
+    m = next((motors[a] for a in aliases if a in motors), None)
+    if m is None:
+        return None
+
+    def get(k):
+        if isinstance(m, Mapping):
+            phys = ((m.get("physical") or {}).get("parameters") or {}).get(k)
+            if isinstance(phys, Mapping):
+                return phys.get("value")
+            return m.get(k)
+        return getattr(m, k, None)
+
+    vals = [get(k) for k in ("R", "L", "K_b", "K_m", "gear_ratio")]
+    if any(v is None or not np.isfinite(float(v)) or float(v) <= 0 for v in vals):
+        return None
+    return np.array([float(v) for v in vals])
+
+
 def _motor_gain(motors: Mapping, key: str) -> float:
     """``gear_ratio · K_m`` [N m/A] of motor ``key`` (mapping or object with attributes)."""
     aliases = {"drive": ("drive",), "steer": ("steer", "steering")}[key]
@@ -569,6 +624,10 @@ class PreparedLog:
     omega_window: int = 0
     noise_std_pot: float = 0.0
     noise_std_tach: float = 0.0
+    current_d: np.ndarray | None = None
+    current_s: np.ndarray | None = None
+    voltage_d: np.ndarray | None = None
+    voltage_s: np.ndarray | None = None
 
 
 def prepare_log(
@@ -576,9 +635,10 @@ def prepare_log(
 ) -> PreparedLog:
     """Align one log, reconstruct ``δ, δ̇, δ̈, ω₁, ω̇₁`` and convert currents to torques."""
     s = settings or VehicleIdSettings()
+    optional = tuple(n for n in VOLTAGE_SIGNALS if n in log)
     t, v, interp = align_log(
         log,
-        REQUIRED_SIGNALS,
+        REQUIRED_SIGNALS + optional,
         s.dt,
         source=name,
         max_interp_ratio=s.max_interp_ratio,
@@ -606,6 +666,8 @@ def prepare_log(
         s.sg_polyorder,
         interp,
     )
+    lg.current_d, lg.current_s = v["drive_current"], v["steer_current"]
+    lg.voltage_d, lg.voltage_s = v.get("drive_voltage"), v.get("steer_voltage")
     lg.noise_std_pot = (
         float(s.noise_std_potentiometer)
         if s.noise_std_potentiometer is not None
@@ -647,6 +709,26 @@ def _reconstruct(name, t, pot, tach, tau_d, tau_s, wd, ww, polyorder, interp) ->
 # --------------------------------------------------------------------------- filtered rows
 
 
+def _jumps(x: np.ndarray, threshold: float) -> np.ndarray:
+    """First differences above ``threshold`` robust stds (1.4826 MAD), shape (N-1,)."""
+    d = np.diff(x)
+    med = float(np.median(d))
+    scale = 1.4826 * float(np.median(np.abs(d - med)))
+    scale = max(scale, 1e-12 * max(float(np.max(np.abs(x))), 1e-300))
+    return np.abs(d - med) > threshold * scale
+
+
+def step_positions(x: np.ndarray, threshold: float | None) -> np.ndarray:
+    """Indices ``k`` of the steps of a sampled input between samples ``k`` and ``k+1``.
+
+    A step is a first difference above ``threshold`` robust standard deviations of all
+    first differences (:func:`_step_distance`); ``None`` gives no steps.
+    """
+    if threshold is None or x.size < 3:
+        return np.zeros(0, dtype=np.int64)
+    return np.nonzero(_jumps(np.asarray(x, float), threshold))[0].astype(np.int64)
+
+
 def _step_distance(tau: np.ndarray, threshold: float) -> tuple[np.ndarray, int]:
     """Distance [samples] of every sample to the nearest step of the sampled torque.
 
@@ -663,11 +745,7 @@ def _step_distance(tau: np.ndarray, threshold: float) -> tuple[np.ndarray, int]:
     n_steps : int
         Number of steps (runs of consecutive large differences count once).
     """
-    d = np.diff(tau)
-    med = float(np.median(d))
-    scale = 1.4826 * float(np.median(np.abs(d - med)))
-    scale = max(scale, 1e-12 * max(float(np.max(np.abs(tau))), 1e-300))
-    jump = np.abs(d - med) > threshold * scale
+    jump = _jumps(tau, threshold)
     n_steps = int(np.count_nonzero(jump & ~np.concatenate([[False], jump[:-1]])))
     pos = np.nonzero(jump)[0] + 0.5  # a step lies between samples k and k + 1
     if pos.size == 0:
@@ -1034,20 +1112,30 @@ def identify_vehicle(
         "drive": (vehicle.Vs_d, vehicle.alpha_d),
         "steer": (vehicle.Vs_s, vehicle.alpha_s),
     }
+    result = _equation_error(prepared, rows, shape, vehicle, s)
+    if s.output_error:
+        from carfuse.ident.output_error import refine_result
+
+        refine_result(result, prepared, vehicle, s, motors)
+    _enforce(result, s)
+    return result
+
+
+def _equation_error(prepared, rows, shape, vehicle, s: VehicleIdSettings) -> dict:
+    """Weighted LS with the shape search; the Stribeck peak reduced where not significant."""
     _fit_loop(rows, shape, s)
     if not s.reduce_unidentified_stribeck:
-        return _assemble(prepared, rows, shape, vehicle, s)
+        return _assemble(prepared, rows, shape, vehicle, s, enforce=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         first = _assemble(prepared, rows, shape, vehicle, s, enforce=False)
     reduce = [side for side in _SIDES if not _stribeck_peak_significant(first, side)]
     if not reduce:
-        _enforce(first, s)
         return first
     for side in reduce:
         rows[side].reduced = True
     _fit_loop(rows, shape, s, sides=reduce)
-    return _assemble(prepared, rows, shape, vehicle, s)
+    return _assemble(prepared, rows, shape, vehicle, s, enforce=False)
 
 
 def _stribeck_peak_significant(result: Mapping, side: str) -> bool:

@@ -1,0 +1,785 @@
+r"""Output-error refinement of the vehicle parameters ρ of (9) and the Stribeck shapes.
+
+The equation-error fit (:mod:`carfuse.ident.vehicle`) differentiates the sensors; with
+the tachometer's Gauss–Markov error that leaves the drive inertias and friction
+determined only as combinations (errors in variables). Here the model (5)–(8) is
+*simulated* from the measured motor torques and compared with the sensors, so no
+sensor signal is differentiated:
+
+Drive (5), (7)
+    :math:`N_5(δ)\dot ω_1 = τ_d - N_6(δ) ω_1 δ̇ - c_d ω_1|ω_1| - F_d(r ω_1)`, driven by
+    ``τ_d`` (motor current × ``n K_m``) and by ``δ, δ̇`` reconstructed from the
+    potentiometer (interpolated linearly between samples); output ``ω₁``.
+Steering (6), (8)
+    :math:`J_s \dot ω_δ = τ_s - c_{sa}\sin δ\cos δ\,ω_1|ω_1| - k_c δ - F_s(ω_δ)`, driven
+    by ``τ_s`` and the smoothed tachometer ``ω₁``; outputs ``δ``.
+
+The two row types share no parameter, so they are fitted separately.
+
+**Multiple shooting.** Each log is cut into segments of ``oe_segment_s``; every
+segment starts from its own initial state (``ω₁`` for the drive, ``δ, ω_δ`` for the
+steering), estimated with the parameters (nuisance parameters, started from the
+Savitzky–Golay reconstruction). Why: the drive axis with measured torque is nearly
+an integrator (time constant ``N5/(r F_v) ≈ 30 s``), so one long simulation drifts
+with any small torque error and the cost becomes very non-convex; segments keep the
+simulation error bounded and the fit well posed.
+
+**Noise model (prediction error).** The tachometer error is first-order Gauss–Markov
+(43) with stationary std ``σ`` and correlation time ``τ_c`` (the noise stage's, in
+``settings``): the drive residual ``r_k = ω̂_{1,k} − ω_{m,k}`` is whitened by its AR(1)
+inverse filter ``e_k = (r_k − a r_{k−1}) / (σ\sqrt{1−a^2})``, ``a = e^{−Δt/τ_c}`` (the
+first sample of a segment by ``r_0/σ``): the maximum-likelihood cost of an output
+error with that noise. The steering residual ``δ̂ − δ_m`` is scaled by the
+potentiometer's white-noise std (floored at 1e-6 rad: a noise-free potentiometer
+leaves only model and sampling error, and the scale does not change the estimate).
+
+**Physical bounds.** Every parameter except ``c_sa`` (a self-aligning moment may have
+either sign) is fitted as ``log θ``: inertias, friction levels, drag, stiffness and
+shapes can never come out zero or negative, and an estimate driven towards 0 hits the
+bound ``θ ≥ 1e-6 θ_start`` and is reported as not identified (its interval has no
+meaning there).
+
+**Intervals.** From the Jacobian ``J`` of the whitened residuals at the optimum
+(finite differences): the nuisance initial states are eliminated by the Schur
+complement of the information matrix ``JᵀJ``; the covariance of the log-parameters is
+the sandwich ``B⁻¹ S B⁻¹`` with a Newey–West ``S`` (what whitening leaves of model
+and sampling error is autocorrelated); ``std_error = θ · se(log θ)`` and the 95 %
+interval ``θ e^{±1.96 se}`` (positive by construction; ``c_sa`` symmetric).
+
+**Identifiability** from the Fisher information of the log-parameters (the inverse of
+that covariance): its eigen-directions with relative standard error
+``1/\sqrt{λ}`` above ``rse_max`` are *undetermined* combinations, the others
+*determined*; a combination is named by its loadings, i.e. the product
+``∏ θ_i^{v_i}`` that the log pins down (``m^{0.7} J_d^{0.7}`` ≈ the inertia
+``m r² + J_d``). A parameter is identified when its relative standard error is at
+most ``rse_max`` and it is not at a bound.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.optimize import least_squares
+
+__all__ = [
+    "OE_DRIVE",
+    "OE_STEER",
+    "simulate_drive",
+    "simulate_steer",
+    "fit_output_error",
+    "OutputErrorFit",
+]
+
+#: Fitted parameters of each row type, in kernel order (``eps`` is passed separately).
+OE_DRIVE: tuple[str, ...] = ("m", "I_z", "J_d", "c_d", "Fk_d", "Fs_d", "Fv_d", "Vs_d", "alpha_d")
+OE_STEER: tuple[str, ...] = ("J_s", "c_sa", "k_c", "Fk_s", "Fs_s", "Fv_s", "Vs_s", "alpha_s")
+_SIGNED = {"c_sa"}
+_LOG_FLOOR = math.log(1e-6)  # θ ≥ 1e-6 θ_start: "driven to zero", reported as at a bound
+_LOG_CEIL = math.log(1e3)  # θ ≤ 1e3 θ_start: far beyond any start the LS fit gives
+_NULL_RTOL = 1e-10  # information eigenvalue below this × the largest: not determined at all
+
+
+@numba.njit(cache=True)
+def _stribeck(v, Fk, Fs, Fv, Vs, alpha, eps):
+    e = math.exp(-(abs(v / Vs) ** alpha))
+    return (Fk + (Fs - Fk) * e) * math.tanh(v / eps) + Fv * v
+
+
+@numba.njit(cache=True)
+def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
+    wb = a + b
+    s, c = math.sin(d), math.cos(d)
+    g1 = c + L * s / (2 * wb)
+    g2 = b * s / wb
+    h = s / wb
+    dg1 = -s + L * c / (2 * wb)
+    dg2 = b * c / wb
+    dh = c / wb
+    r2 = r * r
+    n5 = th[0] * r2 * (g1 * g1 + g2 * g2) + th[1] * r2 * h * h + th[2]  # N5 (5)
+    n6 = th[0] * r2 * (g1 * dg1 + g2 * dg2) + th[1] * r2 * h * dh  # N6 (5)
+    fr = _stribeck(r * w, th[4], th[5], th[6], th[7], th[8], eps)  # F_d (7)
+    return (tau - n6 * w * dd - th[3] * w * abs(w) - fr) / n5
+
+
+@numba.njit(cache=True)
+def _steer_rate(d, wd, w1, tau, th, eps):
+    fr = _stribeck(wd, th[3], th[4], th[5], th[6], th[7], eps)  # F_s (8)
+    n4 = th[1] * math.sin(d) * math.cos(d) * w1 * abs(w1)  # N4 ω1|ω1| (8)
+    return (tau - n4 - th[2] * d - fr) / th[0]  # (6)
+
+
+@numba.njit(cache=True)
+def _lerp(x, k, f):
+    return x[k] + f * (x[k + 1] - x[k])
+
+
+@numba.njit(cache=True)
+def _armature(u, cur, speed, mp):
+    """(10): ``L İ = V − R I − K_b n ω`` for ``mp = (R, L, K_b, K_m, n)`` [A/s]."""
+    return (u - mp[0] * cur - mp[2] * mp[4] * speed) / mp[1]
+
+
+@numba.njit(cache=True)
+def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0):
+    """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
+
+    ``th`` in :data:`OE_DRIVE` order, ``geom = (r, L, a, b)``; inputs of shape (N,)
+    on the sample grid, linear between samples. With ``mp = (R, L, K_b, K_m, n)`` of
+    the drive motor and ``mp[1] > 0``, ``u`` is the motor voltage [V] and the armature
+    current (10) is a state (starting at ``i0[j]``); with ``mp[1] == 0``, ``u`` is the
+    measured torque [N m]. Segment ``j`` covers samples ``starts[j] .. stops[j]-1``
+    and starts at ``w0[j]``. Returns shape (N,).
+    """
+    r, L, a, b = geom[0], geom[1], geom[2], geom[3]
+    volt = mp[1] > 0.0
+    gain = mp[3] * mp[4]
+    out = np.full(u.size, np.nan)
+    h = dt / n_sub
+    for j in range(starts.size):
+        w, c = w0[j], i0[j]
+        out[starts[j]] = w
+        for k in range(starts[j], stops[j] - 1):
+            for i in range(n_sub):
+                f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
+                u0, u1, u2 = _lerp(u, k, f0), _lerp(u, k, f1), _lerp(u, k, f2)
+                d0, d1, d2 = _lerp(delta, k, f0), _lerp(delta, k, f1), _lerp(delta, k, f2)
+                e0, e1, e2 = _lerp(ddelta, k, f0), _lerp(ddelta, k, f1), _lerp(ddelta, k, f2)
+                if volt:
+                    k1 = _drive_rate(w, d0, e0, gain * c, th, eps, r, L, a, b)
+                    l1 = _armature(u0, c, w, mp)
+                    wa, ca = w + 0.5 * h * k1, c + 0.5 * h * l1
+                    k2 = _drive_rate(wa, d1, e1, gain * ca, th, eps, r, L, a, b)
+                    l2 = _armature(u1, ca, wa, mp)
+                    wb_, cb = w + 0.5 * h * k2, c + 0.5 * h * l2
+                    k3 = _drive_rate(wb_, d1, e1, gain * cb, th, eps, r, L, a, b)
+                    l3 = _armature(u1, cb, wb_, mp)
+                    wc, cc = w + h * k3, c + h * l3
+                    k4 = _drive_rate(wc, d2, e2, gain * cc, th, eps, r, L, a, b)
+                    l4 = _armature(u2, cc, wc, mp)
+                    c = c + h / 6.0 * (l1 + 2 * l2 + 2 * l3 + l4)
+                else:
+                    k1 = _drive_rate(w, d0, e0, u0, th, eps, r, L, a, b)
+                    k2 = _drive_rate(w + 0.5 * h * k1, d1, e1, u1, th, eps, r, L, a, b)
+                    k3 = _drive_rate(w + 0.5 * h * k2, d1, e1, u1, th, eps, r, L, a, b)
+                    k4 = _drive_rate(w + h * k3, d2, e2, u2, th, eps, r, L, a, b)
+                w = w + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            out[k + 1] = w
+    return out
+
+
+@numba.njit(cache=True)
+def _steer_all(d, wd, c, u, v, th, eps, mp, volt):
+    """Rates of ``(δ, ω_δ, I_s)`` for (6), (8) and (10) (torque input when not ``volt``)."""
+    tau = mp[3] * mp[4] * c if volt else u
+    di = _armature(u, c, wd, mp) if volt else 0.0
+    return wd, _steer_rate(d, wd, v, tau, th, eps), di
+
+
+@numba.njit(cache=True)
+def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0):
+    """δ of (6), (8) per segment by RK4 with ``n_sub`` steps per sample [rad].
+
+    ``th`` in :data:`OE_STEER` order; ``u`` the steering voltage [V] (armature current
+    a state, ``mp`` as in :func:`simulate_drive`) or, with ``mp[1] == 0``, the torque
+    [N m]; ``omega1`` [rad/s]; inputs of shape (N,), linear between samples; segment
+    ``j`` starts at ``(d0s[j], wd0s[j], i0[j])``.
+    """
+    volt = mp[1] > 0.0
+    out = np.full(u.size, np.nan)
+    h = dt / n_sub
+    for j in range(starts.size):
+        d, wd, c = d0s[j], wd0s[j], i0[j]
+        out[starts[j]] = d
+        for k in range(starts[j], stops[j] - 1):
+            for i in range(n_sub):
+                f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
+                u0, u1, u2 = _lerp(u, k, f0), _lerp(u, k, f1), _lerp(u, k, f2)
+                v0, v1, v2 = _lerp(omega1, k, f0), _lerp(omega1, k, f1), _lerp(omega1, k, f2)
+                p1, q1, r1 = _steer_all(d, wd, c, u0, v0, th, eps, mp, volt)
+                p2, q2, r2 = _steer_all(
+                    d + 0.5 * h * p1, wd + 0.5 * h * q1, c + 0.5 * h * r1, u1, v1, th, eps, mp, volt
+                )
+                p3, q3, r3 = _steer_all(
+                    d + 0.5 * h * p2, wd + 0.5 * h * q2, c + 0.5 * h * r2, u1, v1, th, eps, mp, volt
+                )
+                p4, q4, r4 = _steer_all(
+                    d + h * p3, wd + h * q3, c + h * r3, u2, v2, th, eps, mp, volt
+                )
+                d += h / 6.0 * (p1 + 2 * p2 + 2 * p3 + p4)
+                wd += h / 6.0 * (q1 + 2 * q2 + 2 * q3 + q4)
+                c += h / 6.0 * (r1 + 2 * r2 + 2 * r3 + r4)
+            out[k + 1] = d
+    return out
+
+
+@dataclass
+class OutputErrorFit:
+    """Result of :func:`fit_output_error` for one row type.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names (:data:`OE_DRIVE` or :data:`OE_STEER`).
+    estimate : ndarray, shape (p,)
+    cov_log : ndarray, shape (p, p)
+        Covariance of ``log θ`` (of ``θ / scale`` for the signed ``c_sa``).
+    std_error : ndarray, shape (p,)
+        Delta-method standard errors of θ (``inf`` at a bound).
+    ci95 : ndarray, shape (p, 2)
+    at_bound : list of str
+    fisher_eig : list of dict
+        Eigen-directions of the Fisher information: ``rel_std_error``,
+        ``combination`` (name → loading), ``determined``.
+    info : dict
+        Cost before/after, evaluations, segments, residual rms, HAC lag, substeps.
+    simulated, measured : list of ndarray
+        Per log, the simulated and measured output at the optimum.
+    """
+
+    names: tuple
+    estimate: np.ndarray
+    cov_log: np.ndarray
+    std_error: np.ndarray
+    ci95: np.ndarray
+    at_bound: list
+    fisher_eig: list
+    info: dict
+    simulated: list
+    measured: list
+
+
+def _segments(n: int, seg: int, steps=()) -> tuple[np.ndarray, np.ndarray]:
+    """Start/stop indices of the shooting segments of a log of ``n`` samples.
+
+    Nodes every ``seg`` samples and at every input step: a step between samples
+    ``k`` and ``k+1`` ends a segment at ``k`` and starts one at ``k+1``, so the
+    unknown instant of the step inside the interval is absorbed by the new segment's
+    free initial state instead of biasing the parameters (the state is complete and
+    the input known after the step). Segments shorter than 5 samples are dropped.
+    """
+    nodes = set(range(0, n, seg)) | {int(k) + 1 for k in steps if 0 <= int(k) + 1 < n}
+    starts = np.array(sorted(nodes), dtype=np.int64)
+    stops = np.append(starts[1:], n).astype(np.int64)
+    keep = stops - starts >= 5
+    return starts[keep], stops[keep]
+
+
+def _substeps(rate_bound: float, dt: float) -> int:
+    """RK4 substeps so that ``h λ ≤ 0.5`` for the stiffest linearised rate ``λ`` [1/s]."""
+    return int(min(max(math.ceil(dt * rate_bound / 0.5), 1), 400))
+
+
+class _Problem:
+    """One row type's whitened residual as a function of the packed unknowns."""
+
+    def __init__(
+        self, side, logs, theta0, eps, geom, noise, seg_samples, motor=None, omega1=None,
+        step_threshold=10.0,
+    ):  # fmt: skip
+        self.side, self.logs, self.eps, self.geom = side, logs, float(eps), np.asarray(geom, float)
+        self.step_threshold = step_threshold
+        key = "voltage_d" if side == "drive" else "voltage_s"
+        usable = motor is not None and all(getattr(lg, key) is not None for lg in logs)
+        # mp[1] = L = 0 selects the torque-input kernels
+        self.mp = np.asarray(motor, float) if usable else np.zeros(5)
+        self.omega1 = (
+            [np.ascontiguousarray(w, dtype=float) for w in omega1]
+            if omega1 is not None
+            else [lg.omega for lg in logs]
+        )
+        self.names = OE_DRIVE if side == "drive" else OE_STEER
+        self.scale = np.array([abs(v) if v != 0 else 1.0 for v in theta0], float)
+        self.signed = np.array([n in _SIGNED for n in self.names])
+        self.segs = [_segments(lg.t.size, seg_samples, self._steps(lg)) for lg in logs]
+        self.n_state = 1 if side == "drive" else 2
+        self.noise = noise
+        self.n_sub = self._n_sub(np.asarray(theta0, float))
+
+    def _steps(self, lg) -> np.ndarray:
+        """Input steps of a log (of the voltage when it drives the model, else the current)."""
+        from carfuse.ident.vehicle import step_positions
+
+        d, sfx = ("voltage", "d") if self.side == "drive" else ("voltage", "s")
+        x = getattr(lg, f"{d}_{sfx}") if self.mp[1] > 0 else getattr(lg, f"current_{sfx}")
+        if x is None:
+            return np.zeros(0, dtype=np.int64)
+        return step_positions(np.asarray(x, float), self.step_threshold)
+
+    def _n_sub(self, th) -> int:
+        dt = self.logs[0].dt
+        if self.side == "drive":
+            r = self.geom[0]
+            n5 = th[2] + th[0] * r * r * 0.5  # a lower bound of N5 over |δ| < π/3
+            lam = (abs(th[4]) + abs(th[5])) * r / self.eps / n5 + abs(th[6]) * r / n5
+            inertia = n5
+        else:
+            lam = ((abs(th[3]) + abs(th[4])) / self.eps + abs(th[5])) / th[0]
+            lam += math.sqrt(abs(th[2]) / th[0])
+            inertia = th[0]
+        if self.mp[1] > 0:  # armature pole R/L and the back-EMF damping n² K_m K_b / R
+            R, L, Kb, Km, n = self.mp
+            lam = max(lam + n * n * Km * Kb / R / inertia, R / L)
+        return _substeps(2.0 * lam, dt)  # factor 2: room for the parameters to move
+
+    def theta(self, z: np.ndarray) -> np.ndarray:
+        p = len(self.names)
+        return np.where(self.signed, z[:p] * self.scale, np.exp(z[:p]) * self.scale)
+
+    def pack(self, theta0, x0s) -> np.ndarray:
+        th = np.asarray(theta0, float)
+        z = np.where(self.signed, th / self.scale, np.log(np.maximum(th, 1e-300) / self.scale))
+        return np.concatenate([z, *x0s])
+
+    def simulate(self, z: np.ndarray) -> list[np.ndarray]:
+        th = self.theta(z)
+        p, out, off = len(self.names), [], 0
+        for q, (lg, (st, sp)) in enumerate(zip(self.logs, self.segs, strict=True)):
+            ns = st.size
+            x0 = z[p + off : p + off + self.n_state * ns]
+            off += self.n_state * ns
+            volt = self.mp[1] > 0
+            if self.side == "drive":
+                u = lg.voltage_d if volt else lg.tau_d
+                i0 = lg.current_d[st] if lg.current_d is not None else np.zeros(ns)
+                y = simulate_drive(
+                    th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
+                    self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0),
+                )  # fmt: skip
+            else:
+                u = lg.voltage_s if volt else lg.tau_s
+                i0 = lg.current_s[st] if lg.current_s is not None else np.zeros(ns)
+                y = simulate_steer(
+                    th, self.eps, u, self.omega1[q], lg.dt, self.n_sub, st, sp,
+                    x0[:ns].copy(), x0[ns:].copy(), self.mp, np.ascontiguousarray(i0),
+                )  # fmt: skip
+            out.append(y)
+        return out
+
+    def measured(self) -> list[np.ndarray]:
+        return [lg.omega_raw if self.side == "drive" else lg.delta_raw for lg in self.logs]
+
+    def residual(self, z: np.ndarray) -> np.ndarray:
+        """Whitened residuals of the samples inside segments, segment after segment."""
+        res = []
+        for y, ym, (st, sp) in zip(self.simulate(z), self.measured(), self.segs, strict=True):
+            r = y - ym
+            for s0, s1 in zip(st, sp, strict=True):
+                rs = r[s0:s1]
+                if self.side == "drive":
+                    std, a = self.noise
+                    e = np.empty_like(rs)
+                    e[0] = rs[0] / std
+                    e[1:] = (rs[1:] - a * rs[:-1]) / (std * math.sqrt(1.0 - a * a))
+                else:
+                    e = rs / self.noise[0]
+                res.append(e)
+        out = np.concatenate(res)
+        return np.where(np.isfinite(out), out, 1e6)  # a diverged step costs, not crashes
+
+    def jacobian(self, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
+        """Forward-difference Jacobian, the segments' initial states perturbed together.
+
+        A segment's initial state moves that segment's residuals only, so one
+        simulation per state component (not per segment) gives all of their columns:
+        ``p + n_state`` simulations instead of ``p + n_state × segments``.
+        """
+        f0 = self.residual(z)
+        p = len(self.names)
+        J = np.zeros((f0.size, z.size))
+        for i in range(p):
+            h = step * max(1.0, abs(z[i]))
+            zi = z.copy()
+            zi[i] += h
+            J[:, i] = (self.residual(zi) - f0) / h
+        row_seg = _segment_groups(self)
+        off, seg0, row0 = p, 0, 0
+        for st, sp in self.segs:
+            ns, nrow = st.size, int(np.sum(sp - st))
+            rows = np.arange(row0, row0 + nrow)
+            seg = row_seg[rows] - seg0
+            for c in range(self.n_state):
+                cols = off + c * ns + np.arange(ns)
+                h = step * np.maximum(1.0, np.abs(z[cols]))
+                zc = z.copy()
+                zc[cols] += h
+                d = self.residual(zc) - f0
+                J[rows, cols[seg]] = d[rows] / h[seg]
+            off += self.n_state * ns
+            seg0 += ns
+            row0 += nrow
+        return J
+
+
+def _initial_states(side, logs, segs) -> list[np.ndarray]:
+    x0s = []
+    for lg, (st, _) in zip(logs, segs, strict=True):
+        if side == "drive":
+            x0s.append(lg.omega[st].astype(float))
+        else:
+            x0s.append(np.concatenate([lg.delta[st], lg.delta_dot[st]]).astype(float))
+    return x0s
+
+
+def _bounds(problem: _Problem, n_total: int, shape_bounds) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the packed unknowns: log-parameters within [1e-6, 1e3] × start, the
+    Stribeck shapes within the declared ``shape_bounds`` (as the equation error)."""
+    p = len(problem.names)
+    lo, hi = np.full(n_total, -np.inf), np.full(n_total, np.inf)
+    lo[:p] = np.where(problem.signed, -np.inf, _LOG_FLOOR)
+    hi[:p] = np.where(problem.signed, np.inf, _LOG_CEIL)
+    for i, n in enumerate(problem.names):
+        if shape_bounds and n in shape_bounds:
+            b0, b1 = shape_bounds[n]
+            lo[i] = math.log(b0 / problem.scale[i])
+            hi[i] = math.log(b1 / problem.scale[i])
+    return lo, hi
+
+
+def _segment_groups(problem: _Problem) -> np.ndarray:
+    g, k = [], 0
+    for st, sp in problem.segs:
+        for s0, s1 in zip(st, sp, strict=True):
+            g.append(np.full(s1 - s0, k))
+            k += 1
+    return np.concatenate(g)
+
+
+def _profile_cov(J: np.ndarray, e: np.ndarray, p: int, groups, max_lag: int):
+    """Sandwich covariance of the first ``p`` unknowns with the rest profiled out.
+
+    ``J = [J_θ, J_x]``: the nuisance block is eliminated by projecting ``J_θ`` on the
+    orthogonal complement of ``J_x`` *per segment* (each segment's initial state acts
+    on that segment only), which is the Schur complement of ``JᵀJ``.
+    """
+    from carfuse.ident.vehicle import _hac_meat  # one Newey–West estimator
+
+    Jt = J[:, :p].copy()
+    Jx = J[:, p:]
+    for gid in np.unique(groups):
+        rows = groups == gid
+        cols = np.nonzero(np.any(Jx[rows] != 0.0, axis=0))[0]
+        if cols.size:
+            X = Jx[np.ix_(rows, cols)]
+            coef, *_ = np.linalg.lstsq(X, Jt[rows], rcond=None)
+            Jt[rows] -= X @ coef
+    B = Jt.T @ Jt
+    lam, V = np.linalg.eigh(0.5 * (B + B.T))
+    null = lam <= _NULL_RTOL * max(float(lam.max()), 1e-300)
+    Vk = V[:, ~null] / np.sqrt(lam[~null])
+    Binv = Vk @ Vk.T
+    S, L = _hac_meat(Jt, e, groups, max_lag)
+    C = Binv @ S @ Binv
+    # a direction the log does not inform at all has infinite, not zero, variance
+    for k in np.nonzero(null)[0]:
+        bad = np.abs(V[:, k]) >= 1e-3
+        C[np.ix_(bad, bad)] = np.inf
+    return C, B, L
+
+
+def _fisher_directions(cov_log: np.ndarray, names, rse_max: float) -> list[dict]:
+    lam, vec = np.linalg.eigh(0.5 * (cov_log + cov_log.T))
+    out = []
+    for k in np.argsort(-lam):
+        v = vec[:, k] / np.linalg.norm(vec[:, k])
+        v = v * np.sign(v[np.argmax(np.abs(v))])
+        comb = {names[i]: round(float(v[i]), 3) for i in np.argsort(-np.abs(v)) if abs(v[i]) >= 0.1}
+        rel = float(math.sqrt(max(lam[k], 0.0)))
+        out.append({"rel_std_error": rel, "combination": comb, "determined": rel <= rse_max})
+    return out
+
+
+def fit_output_error(
+    side: str,
+    logs: Sequence,
+    theta0: Sequence[float],
+    eps: float,
+    geometry: Mapping[str, float],
+    *,
+    noise_std: float,
+    noise_corr_time_s: float = 0.0,
+    segment_s: float = 4.0,
+    max_nfev: int = 60,
+    rse_max: float = 0.05 / 3.0,
+    hac_max_lag_s: float = 2.0,
+    motor: Sequence[float] | None = None,
+    shape_bounds: Mapping[str, Sequence[float]] | None = None,
+    omega1: Sequence[np.ndarray] | None = None,
+    step_threshold: float | None = 10.0,
+) -> OutputErrorFit:
+    """Output-error fit of one row type (module docstring).
+
+    Parameters
+    ----------
+    side : {"drive", "steer"}
+    logs : sequence of :class:`carfuse.ident.vehicle.PreparedLog`
+        Aligned logs with reconstructed states and torques, one sample interval.
+    theta0 : sequence of float
+        Start (the equation-error estimate) in :data:`OE_DRIVE` / :data:`OE_STEER`
+        order; a non-positive entry of a positive parameter is replaced by 10 % of its
+        magnitude (or 1e-6) so the fit can start.
+    eps : float
+        Smooth-sign width of that side (``eps_d`` [m/s] or ``eps_s`` [rad/s]).
+    geometry : mapping
+        ``r, L, a, b`` [m].
+    noise_std : float
+        Tachometer error std [rad/s] (drive) or potentiometer white std [rad] (steer).
+    noise_corr_time_s : float
+        Tachometer error correlation time [s] (drive; 0: white).
+    segment_s : float
+        Multiple-shooting segment length [s].
+    max_nfev : int
+        Cap on the Jacobian evaluations of the Gauss–Newton (``trf``) iteration.
+    rse_max : float
+        Relative standard error below which a parameter / combination is determined.
+    hac_max_lag_s : float
+        Newey–West lag cap [s].
+    motor : sequence of float, optional
+        ``(R, L, K_b, K_m, n)`` of the side's motor: with it (and the logs' voltages)
+        the armature current (10) is simulated from the voltage, so the motor's
+        back-EMF damping is part of the model instead of hidden in a sampled current
+        (the steering's electrical damping is ~8x its friction, and its 26 ms mode is
+        not resolved by 100 Hz current samples).
+    shape_bounds : mapping, optional
+        ``name -> (low, high)`` of the Stribeck shapes (``VehicleIdSettings``).
+    omega1 : sequence of ndarray, optional
+        Steering only: the wheel rate driving the self-aligning moment, per log
+        (the drive fit's simulated ``ω₁``: the tachometer's error would enter
+        ``c_sa ω₁|ω₁|`` and leave a mrad-level steering error otherwise).
+    step_threshold : float or None
+        Input steps (first differences above this many robust stds) start a new
+        shooting segment (:func:`_segments`); None: no step nodes.
+
+    Returns
+    -------
+    OutputErrorFit
+    """
+    if side not in ("drive", "steer"):
+        raise ValueError(f"side must be 'drive' or 'steer', got {side!r}")
+    names = OE_DRIVE if side == "drive" else OE_STEER
+    th0 = np.array(theta0, dtype=float)
+    for i, n in enumerate(names):
+        if n not in _SIGNED and not th0[i] > 0:
+            th0[i] = 0.1 * abs(th0[i]) if th0[i] != 0 else 1e-6
+    dt = logs[0].dt
+    a = math.exp(-dt / noise_corr_time_s) if noise_corr_time_s > 0 else 0.0
+    std = max(float(noise_std), 1e-6)
+    geom = [float(geometry[k]) for k in ("r", "L", "a", "b")]
+    seg = max(int(round(segment_s / dt)), 10)
+    prob = _Problem(side, list(logs), th0, eps, geom, (std, a), seg, motor, omega1, step_threshold)
+    z0 = prob.pack(th0, _initial_states(side, prob.logs, prob.segs))
+    lo, hi = _bounds(prob, z0.size, shape_bounds)
+    z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
+    cost0 = 0.5 * float(np.sum(prob.residual(z0) ** 2))
+    sol = least_squares(
+        prob.residual, z0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
+        x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10,
+    )  # fmt: skip
+    p = len(names)
+    groups = _segment_groups(prob)
+    cov, B, lag = _profile_cov(sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)))
+    th = prob.theta(sol.x)
+    zt = sol.x[:p]
+    bound = [
+        n
+        for i, n in enumerate(names)
+        if not prob.signed[i] and (zt[i] - lo[i] < 1e-3 or hi[i] - zt[i] < 1e-3)
+    ]
+    se_z = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se = np.where(prob.signed, se_z * prob.scale, se_z * th)
+    ci = np.where(
+        prob.signed[:, None],
+        np.column_stack([th - 1.96 * se, th + 1.96 * se]),
+        np.column_stack([th * np.exp(-1.96 * se_z), th * np.exp(1.96 * se_z)]),
+    )
+    for n in bound:
+        se[names.index(n)] = np.inf
+    # the signed c_sa's relative error is se/|θ|: rescale its row/column for the eigen-test
+    rel = np.where(prob.signed, prob.scale / np.maximum(np.abs(th), 1e-300), 1.0)
+    cov_rel = cov * np.outer(rel, rel)
+    info = {
+        "cost_start": cost0,
+        "cost": float(sol.cost),
+        "nfev": int(sol.nfev),
+        "status": int(sol.status),
+        "segments": int(groups.max() + 1),
+        "segment_samples": seg,
+        "substeps": prob.n_sub,
+        "residual_rms_whitened": float(np.sqrt(np.mean(sol.fun**2))),
+        "hac_lag_samples": int(lag),
+        "noise_std": std,
+        "noise_ar1_pole": a,
+        "input": "voltage (armature current simulated)" if prob.mp[1] > 0 else "torque",
+    }
+    return OutputErrorFit(
+        names=names,
+        estimate=th,
+        cov_log=cov_rel,
+        std_error=se,
+        ci95=ci,
+        at_bound=bound,
+        fisher_eig=_fisher_directions(cov_rel, list(names), rse_max),
+        info=info,
+        simulated=prob.simulate(sol.x),
+        measured=prob.measured(),
+    )
+
+
+# --------------------------------------------------------------------------- into the result
+
+
+def _start(result: Mapping, names: Sequence[str]) -> list[float]:
+    out = []
+    for n in names:
+        group = "rho" if n in result["rho"] else "shape"
+        out.append(float(result[group][n]["estimate"]))
+    for fs, fk in (("Fs_d", "Fk_d"), ("Fs_s", "Fk_s")):
+        # a peak the equation error reduced away (Fs = Fk) restarts just above Fk, so
+        # that the shape (V_s, α) is not flat at the start
+        if fs in names and result["rho"][fs].get("reduced_to") and fk in names:
+            out[list(names).index(fs)] = 1.2 * out[list(names).index(fk)]
+    return out
+
+
+def _entry(fit: OutputErrorFit, i: int, unit: str, rse_max: float) -> dict:
+    est, se = float(fit.estimate[i]), float(fit.std_error[i])
+    rse = se / abs(est) if est != 0 and math.isfinite(se) else math.inf
+    n = fit.names[i]
+    return {
+        "estimate": est,
+        "std_error": se if math.isfinite(se) else None,
+        "ci95": [float(fit.ci95[i, 0]), float(fit.ci95[i, 1])] if math.isfinite(se) else None,
+        "rel_std_error": rse if math.isfinite(rse) else None,
+        "unit": unit,
+        "identified": bool(rse <= rse_max and n not in fit.at_bound),
+        "at_bound": n in fit.at_bound,
+        "method": "output_error",
+    }
+
+
+def _fill_segments(sim: Sequence[np.ndarray], prepared: Sequence) -> list[np.ndarray]:
+    """The drive fit's simulated ω₁ per log (finite everywhere: NaN → the tachometer)."""
+    return [np.where(np.isfinite(y), y, lg.omega) for y, lg in zip(sim, prepared, strict=True)]
+
+
+def _natural_cov(fit: OutputErrorFit) -> np.ndarray:
+    """Covariance of θ from that of the relative (log) coordinates."""
+    d = np.abs(fit.estimate)
+    C = fit.cov_log * np.outer(d, d)
+    for n in fit.at_bound:
+        i = fit.names.index(n)
+        C[i, :] = C[:, i] = 0.0
+        C[i, i] = np.inf
+    return C
+
+
+def refine_result(result: dict, prepared: Sequence, vehicle, s, motors=None) -> dict:
+    """Replace the equation-error estimates of ``result`` by the output-error ones.
+
+    ``result`` is the dict of :func:`carfuse.ident.vehicle.identify_vehicle` (modified in
+    place and returned): ``rho``/``shape`` entries get the output-error estimate,
+    standard error, 95 % interval and ``identified`` flag (the equation-error values
+    move to ``least_squares``); ``covariance``/``correlation`` become the output-error
+    ones; ``identifiability`` gets the new ``identified``/``not_identified`` lists, the
+    Fisher eigen-directions (``determined_combinations``,
+    ``undetermined_combinations``) and ``output_error`` (fit information per row type).
+    """
+    from carfuse.ident.vehicle import RHO_UNITS, SHAPE_UNITS, motor_electrics
+
+    geometry = result["geometry"]
+    names_all = list(result["parameter_names"])
+    cov = np.array(
+        [[np.nan if v is None else v for v in row] for row in result["covariance"]], float
+    )
+    result["least_squares"] = {
+        g: {n: dict(e) for n, e in result[g].items()} for g in ("rho", "shape")
+    }
+    oe_info, determined, undetermined, at_bound = {}, [], [], []
+    noise = {
+        "drive": (
+            float(s.noise_std_tachometer)
+            if s.noise_std_tachometer is not None
+            else float(np.mean([lg.noise_std_tach for lg in prepared]))
+        ),
+        "steer": float(np.mean([lg.noise_std_pot for lg in prepared])),
+    }
+    omega_sim = None
+    for side, names, eps in (
+        ("drive", OE_DRIVE, vehicle.eps_d),
+        ("steer", OE_STEER, vehicle.eps_s),
+    ):
+        use_voltage = getattr(s, f"oe_voltage_input_{side}")
+        fit = fit_output_error(
+            side,
+            prepared,
+            _start(result, names),
+            eps,
+            geometry,
+            noise_std=noise[side],
+            noise_corr_time_s=s.noise_corr_time_tachometer_s if side == "drive" else 0.0,
+            segment_s=s.oe_segment_s,
+            max_nfev=s.oe_max_nfev,
+            rse_max=s.rse_max,
+            hac_max_lag_s=s.hac_max_lag_s,
+            motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
+            shape_bounds=s.shape_bounds,
+            omega1=omega_sim if side == "steer" else None,
+            step_threshold=s.step_threshold,
+        )
+        if side == "drive":
+            omega_sim = _fill_segments(fit.simulated, prepared)
+        for i, n in enumerate(names):
+            group, units = ("rho", RHO_UNITS) if n in result["rho"] else ("shape", SHAPE_UNITS)
+            extra = {k: v for k, v in result[group][n].items() if k in ("bounds",)}
+            result[group][n] = {**_entry(fit, i, units[n], s.rse_max), **extra}
+        idx = [names_all.index(n) for n in names if n in names_all]
+        keep = [i for i, n in enumerate(names) if n in names_all]
+        sub = _natural_cov(fit)[np.ix_(keep, keep)]
+        cov[idx, :] = 0.0
+        cov[:, idx] = 0.0
+        cov[np.ix_(idx, idx)] = sub
+        for d in fit.fisher_eig:
+            (determined if d["determined"] else undetermined).append({"row_type": side, **d})
+        at_bound += fit.at_bound
+        oe_info[side] = {**fit.info, "at_bound": list(fit.at_bound)}
+    _write_identifiability(result, cov, names_all, determined, undetermined, at_bound, oe_info)
+    return result
+
+
+def _write_identifiability(result, cov, names, determined, undetermined, at_bound, oe_info):
+    from carfuse.ident.vehicle import _nan_to_none
+
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov / np.outer(se, se)
+    corr = np.where(np.isfinite(corr), corr, np.nan)
+    np.fill_diagonal(corr, 1.0)
+    result["covariance"] = _nan_to_none(cov)
+    result["correlation"] = _nan_to_none(corr)
+    ident = result["identifiability"]
+    entries = {**result["rho"], **{n: result["shape"][n] for n in names if n in result["shape"]}}
+    identified = [n for n in names if entries[n].get("identified")]
+    ident["least_squares_identified"] = list(ident.get("identified", []))
+    ident["identified"] = identified
+    ident["not_identified"] = [n for n in names if n not in identified]
+    ident["at_bound"] = sorted(set(ident.get("at_bound", [])) | set(at_bound), key=names.index)
+    ident["rel_std_errors"] = {n: entries[n].get("rel_std_error") for n in names}
+    ident["determined_combinations"] = determined
+    ident["undetermined_combinations"] = undetermined
+    ident["output_error"] = oe_info
+    ident["method"] = "output_error (multiple shooting, AR(1) tachometer noise), from LS start"
+    ident["warnings"] = [w for w in ident.get("warnings", []) if not w.startswith("not identified")]
+    if ident["not_identified"]:
+        parts = []
+        for n in ident["not_identified"]:
+            e = entries[n]
+            why = "at a bound" if e.get("at_bound") else f"rel. std error {e.get('rel_std_error')}"
+            parts.append(f"{n} ({why})")
+        ident["warnings"].append(
+            f"not identified to a relative standard error <= {ident['rse_max']:.3g} "
+            "(output error): " + "; ".join(parts)
+        )
