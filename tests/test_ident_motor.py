@@ -592,3 +592,19 @@ def test_bench_excitation_power_is_spread_across_the_band():
     po = np.array([P[(w >= e) & (w < 2 * e)].sum() for e in edges])
     po /= np.median(po)
     assert po.min() > 0.25 and po.max() < 4.0, po
+
+
+def test_excitation_judged_by_the_achieved_uncertainty():
+    """Random steps with 3-350 ms holds: "exciting of order 2" by the spectral rule,
+    yet every coefficient is determined (issue 16 item 4) -> no warning; the same
+    input on 200 samples (too short to pin the slow pole) -> a warning that names
+    the relative standard error."""
+    rng = np.random.default_rng(5)
+    n, holds = 20000, (0.003, 0.35)
+    v = np.repeat(rng.uniform(-2, 2, 400), rng.integers(holds[0] / DT, holds[1] / DT, 400))[:n]
+    i, _ = simulate_bench_zoh(DRIVE, v, DT)
+    y = i + 5e-3 * rng.standard_normal(v.size)
+    f = fit_motor(v, y, DT)
+    assert not any("poorly determined" in w for w in f.warnings), f.warnings
+    short = fit_motor(v[:200], y[:200], DT)
+    assert any("relative standard error" in w for w in short.warnings)

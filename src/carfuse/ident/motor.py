@@ -1261,6 +1261,33 @@ def _align(v: np.ndarray, y: np.ndarray, delay: int) -> tuple[np.ndarray, np.nda
     return v, y
 
 
+#: Largest relative standard error of a coefficient of (10) that passes without a
+#: warning: its 3σ interval within ±5 % (the vehicle identification's ``rse_max``).
+COEFFICIENT_RSE_WARN = 0.05 / 3.0
+
+
+def _uncertainty_warnings(theta, se, names, pe_order: int) -> list[str]:
+    """Excitation judged by the result: warn when a coefficient's achieved relative
+    standard error exceeds :data:`COEFFICIENT_RSE_WARN` (issue 16 item 4).
+
+    The spectral order ``pe_order`` (:func:`excitation_order`) is named in the warning
+    as a hint only: a random-step input with 3–350 ms holds is "exciting of order 2"
+    by that rule yet gave every coefficient within 0.25 %, so the rule alone is no
+    reason to warn.
+    """
+    out = []
+    for k, name in enumerate(names):
+        rse = se[k] / abs(theta[k]) if theta[k] != 0 else math.inf
+        if rse > COEFFICIENT_RSE_WARN:
+            out.append(
+                f"{name} is poorly determined: relative standard error {rse:.3g} "
+                f"(> {COEFFICIENT_RSE_WARN:.3g}; value {theta[k]:.4g}, se {se[k]:.3g}); "
+                f"the input is persistently exciting of order {pe_order} at the model's time "
+                "scale: lengthen the log or broaden the input (bench_excitation)"
+            )
+    return out
+
+
 def _check_excitation(v: np.ndarray, source: str, v_name: str) -> None:
     span = float(np.ptp(v))
     if span <= 1e-12 * max(1.0, float(np.max(np.abs(v)))):
@@ -1746,19 +1773,7 @@ def fit_motor(
     pe_order = excitation_order(v_est, dt, theta.size, omega_c)
 
     se = np.sqrt(np.diag(cov))
-    warnings: list[str] = []
-    for k, name in enumerate(names):
-        if se[k] > 0.5 * abs(theta[k]):
-            warnings.append(
-                f"{name} is poorly determined: standard error {se[k]:.3g} vs value {theta[k]:.3g}"
-            )
-    if pe_order < theta.size:
-        warnings.append(
-            f"the input is persistently exciting of order {pe_order} only at the model's time "
-            f"scale (< {theta.size} coefficients): the coefficients rest on the start-up "
-            "transient and a longer log of this input will not improve them; use a broadband "
-            "input (bench_excitation)"
-        )
+    warnings = _uncertainty_warnings(theta, se, names, pe_order)
     duration = v_est.size * dt
     if 1.0 / slowest > duration:
         warnings.append(

@@ -1,0 +1,179 @@
+"""Vehicle identification on a family of virtual robots (issue 16, floor 2).
+
+Each robot is drawn by :mod:`carfuse.sim.family` (every vehicle and motor parameter
+scaled by a log-uniform factor in [0.3, 3], 10–100 Hz, sensor noise x[0.3, 3]); its
+``ident`` scenario is simulated (:func:`carfuse.sim.simulate`) and identified by
+:func:`carfuse.ident.vehicle.identify_vehicle` (equation error, then output error)
+with, as the pipeline would have them, the motors' models (here the drawn truth, as
+if from the bench: motor identification is benchmarked by bench_motor_id.py) and the
+tachometer's Gauss–Markov std and correlation time (here the drawn truth, as the
+noise stage would estimate them).
+
+Prints per robot, worst first (by the largest error of a parameter reported as
+identified): every ρ and shape parameter's relative error, whether its 95 % interval
+covers the truth, and whether it is reported identified; then the floor figures:
+
+* share of (robot, parameter) cases reported identified that are within 10 % of the
+  truth AND inside their interval (floor: >= 90 %);
+* number of negative inertia / friction / drag estimates ever reported (floor: 0).
+
+Optionally (``--eps-sensitivity``) the smooth-sign widths' sensitivity run of issue 16
+item 2: the default robot identified with ``eps_d, eps_s`` x 1/3 and x 3 of the truth
+(the simulator's), printing each identified parameter's change in units of its
+standard error.
+
+Run::
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_ident_family.py --n 10 --seed 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from carfuse.ident.vehicle import identify_vehicle  # noqa: E402
+from carfuse.model.vehicle import RHO_NAMES, VehicleParams  # noqa: E402
+from carfuse.sim import gm_discrete, simulate  # noqa: E402
+from carfuse.sim.family import draw_robot  # noqa: E402
+
+POSITIVE = ("m", "I_z", "J_d", "c_d", "Fk_d", "Fs_d", "Fv_d", "J_s", "k_c", "Fk_s", "Fs_s", "Fv_s")
+SHAPES = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
+
+
+def tachometer_noise(sensors: dict, dt: float) -> dict:
+    """Stationary std [rad/s] and correlation time [s] of the tachometer error at ``dt``."""
+    t = sensors["tachometer"]
+    a_dt, _ = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], dt)
+    _, var = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], 1e12)  # a -> 0: k2 = variance
+    return {
+        "noise_std_tachometer": math.sqrt(var),
+        "noise_corr_time_tachometer_s": -dt / math.log(a_dt) if a_dt > 0 else 0.0,
+    }
+
+
+def identify_robot(cfg: dict, settings: dict | None = None, vehicle=None) -> dict:
+    sc = cfg["scenarios"]["ident"]
+    truth = VehicleParams.from_dict(cfg["vehicle"])
+    sim = simulate(sc, truth, cfg["motors"], cfg["sensors"], cfg["seed"], "ident")
+    motors = {m: dict(cfg["motors"][m]) for m in ("drive", "steer")}
+    s = {
+        **tachometer_noise(cfg["sensors"], float(sc["sample_time_s"])),
+        "on_unidentifiable": "warn",
+    }
+    s.update(settings or {})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return identify_vehicle(sim.signals, motors, vehicle or truth, s)
+
+
+def score(result: dict, truth: dict) -> list[dict]:
+    rows = []
+    for n in (*RHO_NAMES, *SHAPES):
+        e = result["rho"].get(n) or result["shape"].get(n)
+        est, ci = e["estimate"], e.get("ci95")
+        rows.append(
+            {
+                "name": n,
+                "truth": truth[n],
+                "estimate": est,
+                "err": est / truth[n] - 1.0 if truth[n] else float("nan"),
+                "covers": bool(ci is not None and ci[0] <= truth[n] <= ci[1]),
+                "identified": bool(e.get("identified")),
+                "negative": n in POSITIVE and est < 0,
+            }
+        )
+    return rows
+
+
+def run_family(n: int, seed: int, base: dict) -> list[tuple[int, dict, list[dict], float]]:
+    out = []
+    for i in range(n):
+        cfg = draw_robot(base, i, seed)
+        t0 = time.perf_counter()
+        try:
+            res = identify_robot(cfg)
+            rows = score(res, cfg["vehicle"])
+        except Exception as exc:  # a failed robot is reported, not hidden
+            print(f"robot {i}: identification failed: {type(exc).__name__}: {exc}", flush=True)
+            rows = []
+        out.append((i, cfg, rows, time.perf_counter() - t0))
+        print(f"robot {i} done in {out[-1][3]:.0f} s", flush=True)
+    return out
+
+
+def print_family(results) -> None:
+    def worst(rows):
+        errs = [abs(r["err"]) for r in rows if r["identified"]]
+        return max(errs) if errs else 0.0
+
+    cases = good = negatives = 0
+    for i, cfg, rows, secs in sorted(results, key=lambda x: -worst(x[2]) if x[2] else -1e9):
+        rate = 1.0 / cfg["scenarios"]["ident"]["sample_time_s"]
+        print(
+            f"\nrobot {i} ({rate:.0f} Hz, {secs:.0f} s): worst identified error {worst(rows):.2%}"
+        )
+        print(f"  {'param':8s} {'truth':>11s} {'estimate':>11s} {'error':>9s} cover ident")
+        for r in rows:
+            print(
+                f"  {r['name']:8s} {r['truth']:11.4g} {r['estimate']:11.4g} {r['err']:9.2%} "
+                f"{'yes' if r['covers'] else 'NO ':5s} {'yes' if r['identified'] else '-'}"
+            )
+            if r["identified"]:
+                cases += 1
+                good += abs(r["err"]) <= 0.10 and r["covers"]
+            negatives += r["negative"]
+    share = good / cases if cases else float("nan")
+    print(
+        f"\nidentified cases within 10 % and inside their 95 % interval: {good}/{cases} "
+        f"= {share:.1%} (floor >= 90 %)"
+    )
+    print(f"negative inertia/friction/drag estimates reported: {negatives} (floor 0)")
+
+
+def eps_sensitivity(base: dict) -> None:
+    """Identify the default robot with the smooth-sign widths x1/3, x1, x3 of the truth."""
+    ref = None
+    for f in (1.0, 1 / 3, 3.0):
+        v = VehicleParams.from_dict(base["vehicle"])
+        assumed = dataclasses.replace(v, eps_d=v.eps_d * f, eps_s=v.eps_s * f)
+        res = identify_robot(base, vehicle=assumed)
+        est = {n: (res["rho"].get(n) or res["shape"].get(n)) for n in (*RHO_NAMES, *SHAPES)}
+        if ref is None:
+            ref = est
+            continue
+        print(f"\neps x {f:.3g}: change of each parameter identified at eps x 1, in its std errors")
+        for n, e in ref.items():
+            if e.get("identified") and e.get("std_error"):
+                d = (est[n]["estimate"] - e["estimate"]) / e["std_error"]
+                rel = est[n]["estimate"] / e["estimate"] - 1.0
+                print(f"  {n:8s} {d:+8.2f} se  ({rel:+.3%})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--n", type=int, default=10, help="robots (>= 10 for the floor)")
+    ap.add_argument("--seed", type=int, default=1, help="family seed")
+    ap.add_argument("--eps-sensitivity", action="store_true")
+    args = ap.parse_args()
+    base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
+    if args.eps_sensitivity:
+        eps_sensitivity(base)
+        return
+    print_family(run_family(args.n, args.seed, base))
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
