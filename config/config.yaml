@@ -194,9 +194,11 @@ motor_id:
 # shapes by separable least squares, validated on logs.ident_holdout (SPEC section 2).
 vehicle_id:
   enabled: true                # false: no vehicle identification (e.g. no steering motor)
-  settings: {}                 # carfuse.ident.vehicle.VehicleIdSettings fields (documented there);
-                               # {} = the defaults (Savitzky-Golay differentiation, IRLS weights,
-                               # (V_s, alpha) fitted, singular-value threshold for identifiability)
+  settings:                    # carfuse.ident.vehicle.VehicleIdSettings fields (documented there);
+                               # unset ones take the defaults (Savitzky-Golay differentiation, IRLS
+                               # weights, (V_s, alpha) fitted, singular-value threshold for identifiability)
+    output_error: true         # refine the LS estimate by output error (multiple shooting on the
+                               # measured wheel rate and steering angle; carfuse.ident.output_error)
 
 # ---------------------------------------------------------------------------
 # Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).

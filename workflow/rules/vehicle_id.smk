@@ -34,6 +34,11 @@ if VEHICLE_ID_ON:
                 caption="../report/vehicle_id_resimulation.rst",
                 category="3. Vehicle identification",
             ),
+            output_error=report(
+                "results/vehicle_id/output_error.png",
+                caption="../report/vehicle_id_output_error.rst",
+                category="3. Vehicle identification",
+            ),
             metrics="results/vehicle_id/metrics.json",
         log:
             "results/logs/vehicle_id/vehicle_id.log",

@@ -677,7 +677,9 @@ def _natural_cov(fit: OutputErrorFit) -> np.ndarray:
     return C
 
 
-def refine_result(result: dict, prepared: Sequence, vehicle, s, motors=None) -> dict:
+def refine_result(
+    result: dict, prepared: Sequence, vehicle, s, motors=None, traces: list | None = None
+) -> dict:
     """Replace the equation-error estimates of ``result`` by the output-error ones.
 
     ``result`` is the dict of :func:`carfuse.ident.vehicle.identify_vehicle` (modified in
@@ -687,6 +689,8 @@ def refine_result(result: dict, prepared: Sequence, vehicle, s, motors=None) -> 
     ones; ``identifiability`` gets the new ``identified``/``not_identified`` lists, the
     Fisher eigen-directions (``determined_combinations``,
     ``undetermined_combinations``) and ``output_error`` (fit information per row type).
+    ``traces``, when a list, receives per log the measured and simulated ``ω₁`` and
+    ``δ`` (:func:`_traces`) for the identification figures.
     """
     from carfuse.ident.vehicle import RHO_UNITS, SHAPE_UNITS, motor_electrics
 
@@ -732,6 +736,7 @@ def refine_result(result: dict, prepared: Sequence, vehicle, s, motors=None) -> 
         )
         if side == "drive":
             omega_sim = _fill_segments(fit.simulated, prepared)
+            drive_fit = fit
         for i, n in enumerate(names):
             group, units = ("rho", RHO_UNITS) if n in result["rho"] else ("shape", SHAPE_UNITS)
             extra = {k: v for k, v in result[group][n].items() if k in ("bounds",)}
@@ -747,7 +752,33 @@ def refine_result(result: dict, prepared: Sequence, vehicle, s, motors=None) -> 
         at_bound += fit.at_bound
         oe_info[side] = {**fit.info, "at_bound": list(fit.at_bound)}
     _write_identifiability(result, cov, names_all, determined, undetermined, at_bound, oe_info)
+    per_log = _traces(prepared, drive_fit, fit)
+    if traces is not None:
+        traces.extend(per_log)
+    for lg_info, tr in zip(result.get("logs", []), per_log, strict=False):
+        lg_info["output_error_fit_percent_omega"] = tr["fit_percent_omega"]
+        lg_info["output_error_fit_percent_delta"] = tr["fit_percent_delta"]
     return result
+
+
+def _traces(prepared, drive: OutputErrorFit, steer: OutputErrorFit) -> list[dict]:
+    """Per log: ``t``, measured/simulated ``omega1`` and ``delta`` and their fit %.
+
+    The simulated traces are those of the multiple-shooting fit (each segment from
+    its fitted initial state; samples outside every segment are NaN and not scored).
+    """
+    from carfuse.ident.vehicle import fit_percent
+
+    out = []
+    for q, lg in enumerate(prepared):
+        tr = {"name": lg.name, "t": lg.t, "reference": "measured"}
+        for key, label, fit in (("omega", "omega1", drive), ("delta", "delta", steer)):
+            y, ym = fit.simulated[q], fit.measured[q]
+            ok = np.isfinite(y)
+            tr[f"{label}_reference"], tr[f"{label}_simulated"] = ym, y
+            tr[f"fit_percent_{key}"] = fit_percent(ym[ok], y[ok]) if ok.sum() > 2 else float("nan")
+        out.append(tr)
+    return out
 
 
 def _write_identifiability(result, cov, names, determined, undetermined, at_bound, oe_info):

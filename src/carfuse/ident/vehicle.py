@@ -308,7 +308,8 @@ class VehicleIdSettings:
     hac_max_lag_s : float
         Upper bound of the Newey–West lag [s].
     output_error : bool
-        Refine the equation-error estimate by output error (simulated ``ω₁`` and ``δ``
+        (Default off in the library, on in ``config/config.yaml``: it costs a minute per
+        minute of 100 Hz log.) Refine the equation-error estimate by output error (simulated ``ω₁`` and ``δ``
         against the sensors, :mod:`carfuse.ident.output_error`); its estimates,
         intervals and identifiability then replace the equation-error ones (which are
         kept under ``least_squares``).
@@ -369,7 +370,7 @@ class VehicleIdSettings:
     excitation_seed: int = 0
     on_unidentifiable: str = "raise"
     hac_max_lag_s: float = 2.0
-    output_error: bool = True
+    output_error: bool = False
     oe_segment_s: float = 4.0
     oe_max_nfev: int = 60
     oe_voltage_input_drive: bool = False
@@ -1049,6 +1050,7 @@ def identify_vehicle(
     motors: Mapping,
     vehicle: VehicleParams,
     settings: VehicleIdSettings | Mapping | None = None,
+    traces: list | None = None,
 ) -> dict:
     """Identify ρ of (9) and the Stribeck shapes from one or several logs.
 
@@ -1065,6 +1067,11 @@ def identify_vehicle(
         eps_s``, and the Stribeck shapes when ``settings.fit_shape`` is False. Its ρ
         values are **not** used.
     settings : VehicleIdSettings or mapping, optional
+    traces : list, optional
+        With the output-error refinement on, receives per log a dict of the measured
+        and simulated ``omega1`` and ``delta`` (``t``, ``omega1_reference``,
+        ``omega1_simulated``, ``delta_reference``, ``delta_simulated``,
+        ``fit_percent_omega``, ``fit_percent_delta``) for the identification figures.
 
     Returns
     -------
@@ -1116,7 +1123,7 @@ def identify_vehicle(
     if s.output_error:
         from carfuse.ident.output_error import refine_result
 
-        refine_result(result, prepared, vehicle, s, motors)
+        refine_result(result, prepared, vehicle, s, motors, traces)
     _enforce(result, s)
     return result
 
@@ -2007,4 +2014,31 @@ def vehicle_id_metrics(
             if ref != 0:
                 errs.append(abs(est / ref - 1.0))
         m["vehicle_id.param_max_rel_error"] = float(max(errs)) if errs else float("nan")
+        m.update(_truth_scores(result, truth))
+    ident = result["identifiability"]
+    if "undetermined_combinations" in ident:
+        m["vehicle_id.n_undetermined_combinations"] = float(len(ident["undetermined_combinations"]))
+    logs = result.get("logs") or []
+    if logs and "output_error_fit_percent_omega" in logs[0]:
+        m["vehicle_id.output_error_fit_percent_omega"] = float(
+            logs[0]["output_error_fit_percent_omega"]
+        )
+        m["vehicle_id.output_error_fit_percent_delta"] = float(
+            logs[0]["output_error_fit_percent_delta"]
+        )
     return m
+
+
+def _truth_scores(result: Mapping, truth: VehicleParams) -> dict[str, float]:
+    """All 13 ρ against the truth: largest relative error and 95 % interval coverage."""
+    errs, cover = [], []
+    for n in RHO_NAMES:
+        e, ref = result["rho"][n], getattr(truth, n)
+        if ref != 0:
+            errs.append(abs(e["estimate"] / ref - 1.0))
+        ci = e.get("ci95")
+        cover.append(bool(ci is not None and ci[0] <= ref <= ci[1]))
+    return {
+        "vehicle_id.rho_max_rel_error": float(max(errs)) if errs else float("nan"),
+        "vehicle_id.rho_ci95_coverage": float(np.mean(cover)),
+    }

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-__all__ = ["plot_torque_fit", "plot_resimulation", "plot_identifiability"]
+__all__ = ["plot_torque_fit", "plot_resimulation", "plot_output_error", "plot_identifiability"]
 
 
 def _stride(n: int, max_points: int) -> int:
@@ -55,13 +55,18 @@ def plot_torque_fit(prediction: Mapping, max_points: int = 20000) -> Figure:
     return fig
 
 
-def plot_resimulation(validation: Mapping, max_points: int = 20000) -> Figure:
+def plot_resimulation(
+    validation: Mapping, max_points: int = 20000, title: str = "held-out log", label: str = "re-simulated"
+) -> Figure:
     """Held-out log against its re-simulation with the identified parameters.
 
     Parameters
     ----------
     validation : mapping
-        The output of :func:`carfuse.ident.vehicle.validate_resimulation`.
+        The output of :func:`carfuse.ident.vehicle.validate_resimulation` (or a trace of
+        the output-error fit, same keys).
+    title, label : str
+        Panel title prefix and legend label of the simulated trace.
 
     Returns
     -------
@@ -90,11 +95,47 @@ def plot_resimulation(validation: Mapping, max_points: int = 20000) -> Figure:
             np.asarray(validation[f"{label}_simulated"])[::k],
             lw=1.0,
             color="C0",
-            label="re-simulated",
+            label=label,
         )
         ax.set_ylabel(unit)
-        ax.set_title(f"held-out log, {unit.split()[0]}: fit {validation[fit_key]:.2f} %")
+        ax.set_title(f"{title}, {unit.split()[0]}: fit {validation[fit_key]:.2f} %")
         ax.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("t [s]")
+    return fig
+
+
+def plot_output_error(traces, max_points: int = 20000) -> Figure:
+    """Per identification run, measured against simulated ``ω₁`` and ``δ``.
+
+    Parameters
+    ----------
+    traces : sequence of mapping
+        The ``traces`` of :func:`carfuse.ident.vehicle.identify_vehicle` (output-error
+        fit: each multiple-shooting segment from its fitted initial state).
+
+    Returns
+    -------
+    Figure
+        Two panels per run (``ω₁`` [rad/s], ``δ`` [rad] against time [s]), titled with
+        the run's name and fit %.
+    """
+    n = max(len(traces), 1)
+    fig = Figure(figsize=(8, 3.2 * n), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(2 * n, 1))
+    for q, tr in enumerate(traces):
+        t = np.asarray(tr["t"], float)
+        k = _stride(t.size, max_points)
+        for ax, label, key, unit in (
+            (axes[2 * q], "omega1", "fit_percent_omega", "ω₁ [rad/s]"),
+            (axes[2 * q + 1], "delta", "fit_percent_delta", "δ [rad]"),
+        ):
+            ax.plot(t[::k], np.asarray(tr[f"{label}_reference"])[::k], lw=0.6, color="0.55",
+                    label="measured")  # fmt: skip
+            ax.plot(t[::k], np.asarray(tr[f"{label}_simulated"])[::k], lw=0.9, color="C0",
+                    label="simulated (output error)")  # fmt: skip
+            ax.set_ylabel(unit)
+            ax.set_title(f"run {tr['name']}, {unit.split()[0]}: fit {tr[key]:.2f} %")
+            ax.legend(loc="upper right", fontsize="small")
     axes[-1].set_xlabel("t [s]")
     return fig
 

@@ -110,7 +110,8 @@ def run_vehicle_id(
         ``vehicle_id`` (settings), ``vehicle`` (geometry and, for a simulated log, the
         base values), ``motors`` (config; J/K_f for re-simulation), ``topic_map``.
     out_figures : mapping
-        ``torques``, ``resimulation``, ``identifiability`` → PNG paths.
+        ``torques``, ``resimulation``, ``identifiability``, ``output_error`` (per
+        identification run, measured vs output-error-simulated ω₁ and δ) → PNG paths.
     tachometer_noise : path-like, optional
         The noise stage's tachometer model: its stationary std and correlation time
         set ``noise_std_tachometer``/``noise_corr_time_tachometer_s`` unless the
@@ -126,6 +127,7 @@ def run_vehicle_id(
     )
     from carfuse.ident.vehicle_plots import (
         plot_identifiability,
+        plot_output_error,
         plot_resimulation,
         plot_torque_fit,
     )
@@ -156,7 +158,12 @@ def run_vehicle_id(
                 settings.get("noise_std_tachometer"),
                 settings.get("noise_corr_time_tachometer_s"),
             )
-        result = identify_vehicle([sig for _, sig in logs], models, base, settings or None)
+        traces: list = []
+        result = identify_vehicle(
+            [sig for _, sig in logs], models, base, settings or None, traces=traces
+        )
+        for (name, _), tr in zip(logs, traces, strict=False):
+            tr["name"] = os.path.basename(name)
         ident = result["identifiability"]
         logger.info(
             "identified %s; condition number %s",
@@ -196,6 +203,8 @@ def run_vehicle_id(
             }
             if validation is not None:
                 figs["resimulation"] = plot_resimulation(validation)
+            if traces:
+                figs["output_error"] = plot_output_error(traces)
             for key, fig in figs.items():
                 if key in out_figures:
                     save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
