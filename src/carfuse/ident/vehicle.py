@@ -309,10 +309,11 @@ class VehicleIdSettings:
         Upper bound of the Newey–West lag [s].
     output_error : bool
         (Default off in the library, on in ``config/config.yaml``: it costs a minute per
-        minute of 100 Hz log.) Refine the equation-error estimate by output error (simulated ``ω₁`` and ``δ``
-        against the sensors, :mod:`carfuse.ident.output_error`); its estimates,
-        intervals and identifiability then replace the equation-error ones (which are
-        kept under ``least_squares``).
+        minute of 100 Hz log.) Refine the equation-error estimate by output error
+        (simulated ``ω₁`` and ``δ`` against the sensors,
+        :mod:`carfuse.ident.output_error`); its estimates, intervals and
+        identifiability then replace the equation-error ones (which are kept under
+        ``least_squares``).
     oe_segment_s : float
         Multiple-shooting segment length of the output-error fit [s]. Why 4 s: long
         against the steering (26 ms) and tachometer-error (0.24 s) time constants, so
@@ -1039,6 +1040,19 @@ def _as_log_list(logs) -> list[tuple[str, Mapping]]:
     raise VehicleIdError(f"logs must be a signal dict or a list of them, got {type(logs).__name__}")
 
 
+def _prefilter_sigmas(s: VehicleIdSettings, dt: float) -> dict[str, float]:
+    """Prefilter std per row type [s]: the settings', raised to ``2 dt`` on a slower log.
+
+    Why: the Gaussian kernel needs at least two samples per std
+    (:func:`carfuse.ident.differentiate.gaussian_kernels`); the defaults are set for
+    100 Hz, and a 10–30 Hz log would otherwise be refused outright.
+    """
+    return {
+        "drive": max(s.prefilter_sigma_drive_s, 2.0 * dt * (1 + 1e-9)),
+        "steer": max(s.prefilter_sigma_steer_s, 2.0 * dt * (1 + 1e-9)),
+    }
+
+
 def _fit_side(rows: _SideRows, shape: tuple[float, float], w: np.ndarray):
     A = rows.matrix(*shape)
     x, r = _wls(A, rows.b, w)
@@ -1111,7 +1125,7 @@ def identify_vehicle(
             f"the logs have different sample intervals {sorted(dts)}; "
             "set vehicle_id.dt to align them"
         )
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, prepared[0].dt)
     rows = {
         side: _SideRows(side, prepared, vehicle, sig[side], s.step_threshold) for side in _SIDES
     }
@@ -1307,7 +1321,7 @@ def _noise_draws(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) 
     the bias compensation).
     """
     rng = np.random.default_rng(s.excitation_seed)
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, prepared[0].dt)
     out: dict[str, list[np.ndarray]] = {side: [] for side in _SIDES}
     base = {
         side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
@@ -1884,7 +1898,7 @@ def predict_torques(
             "tau_s_predicted": pred[:, 1],
         }
     out: dict[str, np.ndarray] = {}
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, lg.dt)
     for side, key in (("drive", "d"), ("steer", "s")):
         rows = _SideRows(side, [lg], p, sig[side], s.step_threshold)
         names = _SIDE_SHAPE[side][:2]

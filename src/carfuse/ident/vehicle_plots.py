@@ -56,7 +56,10 @@ def plot_torque_fit(prediction: Mapping, max_points: int = 20000) -> Figure:
 
 
 def plot_resimulation(
-    validation: Mapping, max_points: int = 20000, title: str = "held-out log", label: str = "re-simulated"
+    validation: Mapping,
+    max_points: int = 20000,
+    title: str = "held-out log",
+    label: str = "re-simulated",
 ) -> Figure:
     """Held-out log against its re-simulation with the identified parameters.
 
