@@ -72,8 +72,21 @@ def _table(result: Mapping) -> dict[str, dict]:
                 "ci95": e.get("ci95"),
                 "unit": e.get("unit", ""),
                 "identified": e.get("identified", True),
+                "rel_std_error": e.get("rel_std_error"),
+                "at_bound": bool(e.get("at_bound", False)),
+                "method": e.get("method", "least_squares"),
             }
     return out
+
+
+def _not_identifiable(result: Mapping) -> dict:
+    """What the logs do not determine: parameters and the undetermined combinations."""
+    ident = result.get("identifiability", {})
+    return {
+        "parameters": list(ident.get("not_identified", [])),
+        "undetermined_combinations": list(ident.get("undetermined_combinations", [])),
+        "determined_combinations": list(ident.get("determined_combinations", [])),
+    }
 
 
 def load_identified_vehicle(path: str | os.PathLike, base: Mapping):
@@ -194,7 +207,10 @@ def run_vehicle_id(
         )
         prov = provenance("vehicle_id", inputs, params)
         write_json_artifact(
-            out_params, "vehicle_params", {**result, "parameters": _table(result)}, prov
+            out_params,
+            "vehicle_params",
+            {**result, "parameters": _table(result), "not_identifiable": _not_identifiable(result)},
+            prov,
         )
         with plot_style():
             figs = {
