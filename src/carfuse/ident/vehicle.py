@@ -168,6 +168,9 @@ REQUIRED_SIGNALS: tuple[str, ...] = (
     "drive_current",
     "steer_current",
 )
+#: Motor voltages: optional; with them (and the motors' R, L, K_b) the output-error
+#: fit simulates the armature currents (10) instead of taking the sampled ones.
+VOLTAGE_SIGNALS: tuple[str, ...] = ("drive_voltage", "steer_voltage")
 #: The nonlinear friction-shape parameters, in covariance order after ρ.
 SHAPE_NAMES: tuple[str, ...] = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
 SHAPE_UNITS: dict[str, str] = {"Vs_d": "m/s", "alpha_d": "-", "Vs_s": "rad/s", "alpha_s": "-"}
@@ -304,6 +307,30 @@ class VehicleIdSettings:
         What a failed identifiability test does.
     hac_max_lag_s : float
         Upper bound of the Newey–West lag [s].
+    output_error : bool
+        (Default off in the library, on in ``config/config.yaml``: it costs a minute per
+        minute of 100 Hz log.) Refine the equation-error estimate by output error
+        (simulated ``ω₁`` and ``δ`` against the sensors,
+        :mod:`carfuse.ident.output_error`); its estimates, intervals and
+        identifiability then replace the equation-error ones (which are kept under
+        ``least_squares``).
+    oe_segment_s : float
+        Multiple-shooting segment length of the output-error fit [s]. Why 4 s: long
+        against the steering (26 ms) and tachometer-error (0.24 s) time constants, so
+        the segment's own initial state costs little information, short against the
+        drive's ~30 s drift time with measured torque.
+    oe_max_nfev : int
+        Cap on the output-error iterations (Jacobian evaluations).
+    oe_voltage_input_drive, oe_voltage_input_steer : bool
+        Drive the output-error simulation of that row type by the motor voltage
+        (armature current (10) simulated with the motor-ID model) instead of the
+        sampled current. Why steering yes, drive no (measured on the default ident
+        log): the steering's electrical damping ``n² K_m K_b / R`` is 8x its friction
+        and its 26 ms mode is not resolved by 100 Hz current samples, so the sampled
+        current as input left a 3.6 mrad model error (J_s +4.6 %) against 1.4 mrad
+        with the voltage; on the drive (time constants of seconds) the sampled current
+        is accurate, and the back-EMF damping in the loop would cut the information
+        on the inertias (rel. std error of ``m`` 2.9 % against 0.8 %).
     """
 
     dt: float | None = None
@@ -344,6 +371,11 @@ class VehicleIdSettings:
     excitation_seed: int = 0
     on_unidentifiable: str = "raise"
     hac_max_lag_s: float = 2.0
+    output_error: bool = False
+    oe_segment_s: float = 4.0
+    oe_max_nfev: int = 60
+    oe_voltage_input_drive: bool = False
+    oe_voltage_input_steer: bool = True
 
     def __post_init__(self) -> None:
         if self.on_unidentifiable not in ("raise", "warn"):
@@ -522,6 +554,31 @@ def align_log(
     return grid, values, interpolated
 
 
+def motor_electrics(motors: Mapping, key: str) -> np.ndarray | None:
+    """``(R, L, K_b, K_m, n)`` of motor ``key`` for the armature equation (10), or None.
+
+    From a motor-ID model dict (``physical.parameters``, ``K_m``, ``gear_ratio``) or an
+    object/mapping with those attributes; None when any is missing or not positive.
+    """
+    aliases = {"drive": ("drive",), "steer": ("steer", "steering")}[key]
+    m = next((motors[a] for a in aliases if a in motors), None)
+    if m is None:
+        return None
+
+    def get(k):
+        if isinstance(m, Mapping):
+            phys = ((m.get("physical") or {}).get("parameters") or {}).get(k)
+            if isinstance(phys, Mapping):
+                return phys.get("value")
+            return m.get(k)
+        return getattr(m, k, None)
+
+    vals = [get(k) for k in ("R", "L", "K_b", "K_m", "gear_ratio")]
+    if any(v is None or not np.isfinite(float(v)) or float(v) <= 0 for v in vals):
+        return None
+    return np.array([float(v) for v in vals])
+
+
 def _motor_gain(motors: Mapping, key: str) -> float:
     """``gear_ratio · K_m`` [N m/A] of motor ``key`` (mapping or object with attributes)."""
     aliases = {"drive": ("drive",), "steer": ("steer", "steering")}[key]
@@ -569,6 +626,10 @@ class PreparedLog:
     omega_window: int = 0
     noise_std_pot: float = 0.0
     noise_std_tach: float = 0.0
+    current_d: np.ndarray | None = None
+    current_s: np.ndarray | None = None
+    voltage_d: np.ndarray | None = None
+    voltage_s: np.ndarray | None = None
 
 
 def prepare_log(
@@ -576,9 +637,10 @@ def prepare_log(
 ) -> PreparedLog:
     """Align one log, reconstruct ``δ, δ̇, δ̈, ω₁, ω̇₁`` and convert currents to torques."""
     s = settings or VehicleIdSettings()
+    optional = tuple(n for n in VOLTAGE_SIGNALS if n in log)
     t, v, interp = align_log(
         log,
-        REQUIRED_SIGNALS,
+        REQUIRED_SIGNALS + optional,
         s.dt,
         source=name,
         max_interp_ratio=s.max_interp_ratio,
@@ -606,6 +668,8 @@ def prepare_log(
         s.sg_polyorder,
         interp,
     )
+    lg.current_d, lg.current_s = v["drive_current"], v["steer_current"]
+    lg.voltage_d, lg.voltage_s = v.get("drive_voltage"), v.get("steer_voltage")
     lg.noise_std_pot = (
         float(s.noise_std_potentiometer)
         if s.noise_std_potentiometer is not None
@@ -647,6 +711,26 @@ def _reconstruct(name, t, pot, tach, tau_d, tau_s, wd, ww, polyorder, interp) ->
 # --------------------------------------------------------------------------- filtered rows
 
 
+def _jumps(x: np.ndarray, threshold: float) -> np.ndarray:
+    """First differences above ``threshold`` robust stds (1.4826 MAD), shape (N-1,)."""
+    d = np.diff(x)
+    med = float(np.median(d))
+    scale = 1.4826 * float(np.median(np.abs(d - med)))
+    scale = max(scale, 1e-12 * max(float(np.max(np.abs(x))), 1e-300))
+    return np.abs(d - med) > threshold * scale
+
+
+def step_positions(x: np.ndarray, threshold: float | None) -> np.ndarray:
+    """Indices ``k`` of the steps of a sampled input between samples ``k`` and ``k+1``.
+
+    A step is a first difference above ``threshold`` robust standard deviations of all
+    first differences (:func:`_step_distance`); ``None`` gives no steps.
+    """
+    if threshold is None or x.size < 3:
+        return np.zeros(0, dtype=np.int64)
+    return np.nonzero(_jumps(np.asarray(x, float), threshold))[0].astype(np.int64)
+
+
 def _step_distance(tau: np.ndarray, threshold: float) -> tuple[np.ndarray, int]:
     """Distance [samples] of every sample to the nearest step of the sampled torque.
 
@@ -663,11 +747,7 @@ def _step_distance(tau: np.ndarray, threshold: float) -> tuple[np.ndarray, int]:
     n_steps : int
         Number of steps (runs of consecutive large differences count once).
     """
-    d = np.diff(tau)
-    med = float(np.median(d))
-    scale = 1.4826 * float(np.median(np.abs(d - med)))
-    scale = max(scale, 1e-12 * max(float(np.max(np.abs(tau))), 1e-300))
-    jump = np.abs(d - med) > threshold * scale
+    jump = _jumps(tau, threshold)
     n_steps = int(np.count_nonzero(jump & ~np.concatenate([[False], jump[:-1]])))
     pos = np.nonzero(jump)[0] + 0.5  # a step lies between samples k and k + 1
     if pos.size == 0:
@@ -960,6 +1040,19 @@ def _as_log_list(logs) -> list[tuple[str, Mapping]]:
     raise VehicleIdError(f"logs must be a signal dict or a list of them, got {type(logs).__name__}")
 
 
+def _prefilter_sigmas(s: VehicleIdSettings, dt: float) -> dict[str, float]:
+    """Prefilter std per row type [s]: the settings', raised to ``2 dt`` on a slower log.
+
+    Why: the Gaussian kernel needs at least two samples per std
+    (:func:`carfuse.ident.differentiate.gaussian_kernels`); the defaults are set for
+    100 Hz, and a 10–30 Hz log would otherwise be refused outright.
+    """
+    return {
+        "drive": max(s.prefilter_sigma_drive_s, 2.0 * dt * (1 + 1e-9)),
+        "steer": max(s.prefilter_sigma_steer_s, 2.0 * dt * (1 + 1e-9)),
+    }
+
+
 def _fit_side(rows: _SideRows, shape: tuple[float, float], w: np.ndarray):
     A = rows.matrix(*shape)
     x, r = _wls(A, rows.b, w)
@@ -971,6 +1064,7 @@ def identify_vehicle(
     motors: Mapping,
     vehicle: VehicleParams,
     settings: VehicleIdSettings | Mapping | None = None,
+    traces: list | None = None,
 ) -> dict:
     """Identify ρ of (9) and the Stribeck shapes from one or several logs.
 
@@ -987,6 +1081,11 @@ def identify_vehicle(
         eps_s``, and the Stribeck shapes when ``settings.fit_shape`` is False. Its ρ
         values are **not** used.
     settings : VehicleIdSettings or mapping, optional
+    traces : list, optional
+        With the output-error refinement on, receives per log a dict of the measured
+        and simulated ``omega1`` and ``delta`` (``t``, ``omega1_reference``,
+        ``omega1_simulated``, ``delta_reference``, ``delta_simulated``,
+        ``fit_percent_omega``, ``fit_percent_delta``) for the identification figures.
 
     Returns
     -------
@@ -1026,7 +1125,7 @@ def identify_vehicle(
             f"the logs have different sample intervals {sorted(dts)}; "
             "set vehicle_id.dt to align them"
         )
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, prepared[0].dt)
     rows = {
         side: _SideRows(side, prepared, vehicle, sig[side], s.step_threshold) for side in _SIDES
     }
@@ -1034,20 +1133,30 @@ def identify_vehicle(
         "drive": (vehicle.Vs_d, vehicle.alpha_d),
         "steer": (vehicle.Vs_s, vehicle.alpha_s),
     }
+    result = _equation_error(prepared, rows, shape, vehicle, s)
+    if s.output_error:
+        from carfuse.ident.output_error import refine_result
+
+        refine_result(result, prepared, vehicle, s, motors, traces)
+    _enforce(result, s)
+    return result
+
+
+def _equation_error(prepared, rows, shape, vehicle, s: VehicleIdSettings) -> dict:
+    """Weighted LS with the shape search; the Stribeck peak reduced where not significant."""
     _fit_loop(rows, shape, s)
     if not s.reduce_unidentified_stribeck:
-        return _assemble(prepared, rows, shape, vehicle, s)
+        return _assemble(prepared, rows, shape, vehicle, s, enforce=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         first = _assemble(prepared, rows, shape, vehicle, s, enforce=False)
     reduce = [side for side in _SIDES if not _stribeck_peak_significant(first, side)]
     if not reduce:
-        _enforce(first, s)
         return first
     for side in reduce:
         rows[side].reduced = True
     _fit_loop(rows, shape, s, sides=reduce)
-    return _assemble(prepared, rows, shape, vehicle, s)
+    return _assemble(prepared, rows, shape, vehicle, s, enforce=False)
 
 
 def _stribeck_peak_significant(result: Mapping, side: str) -> bool:
@@ -1212,7 +1321,7 @@ def _noise_draws(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) 
     the bias compensation).
     """
     rng = np.random.default_rng(s.excitation_seed)
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, prepared[0].dt)
     out: dict[str, list[np.ndarray]] = {side: [] for side in _SIDES}
     base = {
         side: rows[side].matrix(*shape[side]) * np.sqrt(weights[side])[:, None] for side in _SIDES
@@ -1789,7 +1898,7 @@ def predict_torques(
             "tau_s_predicted": pred[:, 1],
         }
     out: dict[str, np.ndarray] = {}
-    sig = {"drive": s.prefilter_sigma_drive_s, "steer": s.prefilter_sigma_steer_s}
+    sig = _prefilter_sigmas(s, lg.dt)
     for side, key in (("drive", "d"), ("steer", "s")):
         rows = _SideRows(side, [lg], p, sig[side], s.step_threshold)
         names = _SIDE_SHAPE[side][:2]
@@ -1919,4 +2028,31 @@ def vehicle_id_metrics(
             if ref != 0:
                 errs.append(abs(est / ref - 1.0))
         m["vehicle_id.param_max_rel_error"] = float(max(errs)) if errs else float("nan")
+        m.update(_truth_scores(result, truth))
+    ident = result["identifiability"]
+    if "undetermined_combinations" in ident:
+        m["vehicle_id.n_undetermined_combinations"] = float(len(ident["undetermined_combinations"]))
+    logs = result.get("logs") or []
+    if logs and "output_error_fit_percent_omega" in logs[0]:
+        m["vehicle_id.output_error_fit_percent_omega"] = float(
+            logs[0]["output_error_fit_percent_omega"]
+        )
+        m["vehicle_id.output_error_fit_percent_delta"] = float(
+            logs[0]["output_error_fit_percent_delta"]
+        )
     return m
+
+
+def _truth_scores(result: Mapping, truth: VehicleParams) -> dict[str, float]:
+    """All 13 ρ against the truth: largest relative error and 95 % interval coverage."""
+    errs, cover = [], []
+    for n in RHO_NAMES:
+        e, ref = result["rho"][n], getattr(truth, n)
+        if ref != 0:
+            errs.append(abs(e["estimate"] / ref - 1.0))
+        ci = e.get("ci95")
+        cover.append(bool(ci is not None and ci[0] <= ref <= ci[1]))
+    return {
+        "vehicle_id.rho_max_rel_error": float(max(errs)) if errs else float("nan"),
+        "vehicle_id.rho_ci95_coverage": float(np.mean(cover)),
+    }

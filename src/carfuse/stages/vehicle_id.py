@@ -72,8 +72,21 @@ def _table(result: Mapping) -> dict[str, dict]:
                 "ci95": e.get("ci95"),
                 "unit": e.get("unit", ""),
                 "identified": e.get("identified", True),
+                "rel_std_error": e.get("rel_std_error"),
+                "at_bound": bool(e.get("at_bound", False)),
+                "method": e.get("method", "least_squares"),
             }
     return out
+
+
+def _not_identifiable(result: Mapping) -> dict:
+    """What the logs do not determine: parameters and the undetermined combinations."""
+    ident = result.get("identifiability", {})
+    return {
+        "parameters": list(ident.get("not_identified", [])),
+        "undetermined_combinations": list(ident.get("undetermined_combinations", [])),
+        "determined_combinations": list(ident.get("determined_combinations", [])),
+    }
 
 
 def load_identified_vehicle(path: str | os.PathLike, base: Mapping):
@@ -110,7 +123,8 @@ def run_vehicle_id(
         ``vehicle_id`` (settings), ``vehicle`` (geometry and, for a simulated log, the
         base values), ``motors`` (config; J/K_f for re-simulation), ``topic_map``.
     out_figures : mapping
-        ``torques``, ``resimulation``, ``identifiability`` → PNG paths.
+        ``torques``, ``resimulation``, ``identifiability``, ``output_error`` (per
+        identification run, measured vs output-error-simulated ω₁ and δ) → PNG paths.
     tachometer_noise : path-like, optional
         The noise stage's tachometer model: its stationary std and correlation time
         set ``noise_std_tachometer``/``noise_corr_time_tachometer_s`` unless the
@@ -126,6 +140,7 @@ def run_vehicle_id(
     )
     from carfuse.ident.vehicle_plots import (
         plot_identifiability,
+        plot_output_error,
         plot_resimulation,
         plot_torque_fit,
     )
@@ -160,7 +175,12 @@ def run_vehicle_id(
                 settings.get("noise_std_tachometer"),
                 settings.get("noise_corr_time_tachometer_s"),
             )
-        result = identify_vehicle([sig for _, sig in logs], models, base, settings or None)
+        traces: list = []
+        result = identify_vehicle(
+            [sig for _, sig in logs], models, base, settings or None, traces=traces
+        )
+        for (name, _), tr in zip(logs, traces, strict=False):
+            tr["name"] = os.path.basename(name)
         ident = result["identifiability"]
         logger.info(
             "identified %s; condition number %s",
@@ -191,7 +211,10 @@ def run_vehicle_id(
         )
         prov = provenance("vehicle_id", inputs, params)
         write_json_artifact(
-            out_params, "vehicle_params", {**result, "parameters": _table(result)}, prov
+            out_params,
+            "vehicle_params",
+            {**result, "parameters": _table(result), "not_identifiable": _not_identifiable(result)},
+            prov,
         )
         with plot_style():
             figs = {
@@ -200,6 +223,8 @@ def run_vehicle_id(
             }
             if validation is not None:
                 figs["resimulation"] = plot_resimulation(validation)
+            if traces:
+                figs["output_error"] = plot_output_error(traces)
             for key, fig in figs.items():
                 if key in out_figures:
                     save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
