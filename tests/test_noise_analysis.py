@@ -77,8 +77,12 @@ def test_rejected_ar1_goes_to_next_model():
     # information criterion picks the generating model.
     ar2 = M.NoiseModel("ar2", T, a=0.5, k2=1.0, ar=(0.5, 0.3))
     r = characterise_channel(t, _sim(ar2, 4), "tachometer")
-    assert r["model"] == "ar2" and r["ar"] == pytest.approx([0.5, 0.3], abs=0.03)
-    assert any("AR(1) rejected" in m for m in r["messages"])
+    # AR(2) has no SensorError form: the time-domain choice is reported, and the filter's
+    # model is the composite fitted to the Allan variance.
+    assert r["model"] == "composite" and r["composite"]["time_domain_model"] == "ar2"
+    ar2_fit = next(c for c in r["selection"]["candidates"] if c["model"] == "ar2")
+    assert ar2_fit["white"] and ar2_fit["a"] == pytest.approx(0.5, abs=0.03)
+    assert any("AR(1) rejected" in m for m in r["messages"]) and not r["ar1"]["accepted"]
     gmw = M.NoiseModel("gauss_markov_plus_white", T, a=0.95, k2=1e-4, r=1e-3)
     r = characterise_channel(t, _sim(gmw, 5), "tachometer")
     assert r["model"] == "gauss_markov_plus_white"
@@ -144,11 +148,16 @@ def test_moving_vehicle_step_and_trend_are_refused():
         characterise_channel(t, acc, "accel_x")
     acc = _sim(ACCEL, 10)
     acc[20000:21000] += 0.5 * np.sin(2 * np.pi * 0.5 * t[:1000])
-    with pytest.raises(NonStationaryError, match="noise level changes"):
+    with pytest.raises(NonStationaryError, match="noise level changes|noise burst"):
         characterise_channel(t, acc, "accel_x")
-    # trend on a Gauss-Markov channel (0.3 rad/s over the log)
-    with pytest.raises(NonStationaryError, match="linear trend"):
-        characterise_channel(t, _sim(TACH, 11) + 0.3 * t / t[-1], "tachometer")
+    # trend on a Gauss-Markov channel (0.3 rad/s over the log): beyond the time-domain
+    # model, but a rate ramp (IEEE 952 R) of the composite model explains it, and the
+    # ramp's slope spread is of the order of the slope 0.3/1800 rad/s^2 (one log, so a
+    # factor-of-3 bound: the longest-tau Allan points have ~4 degrees of freedom)
+    r = characterise_channel(t, _sim(TACH, 11) + 0.3 * t / t[-1], "tachometer")
+    assert r["model"] == "composite" and not r["ar1"]["accepted"]
+    R = r["allan"]["model_terms"]["R"]
+    assert 0.3 / t[-1] / 3 < R < 3 * 0.3 / t[-1]
 
 
 def test_too_short_for_requested_precision():

@@ -120,7 +120,7 @@ class NoiseOptions:
         Confidence level of the Allan-deviation intervals.
     time_domain_max_samples : int
         Longest leading part of the log the time-domain fits, unit-root and whiteness
-        tests run on (their cost grows with N; 2^18 samples pin the short-τ parameters
+        tests run on (their cost grows with N; 2^16 samples pin the short-τ parameters
         far better than the Allan variance does); the Allan variance, the composite fit
         and the step/burst checks always use the whole log.
     """
@@ -141,7 +141,7 @@ class NoiseOptions:
     allan_per_decade: int = 10
     allan_max_fraction: float = 0.25
     allan_ci: float = 0.95
-    time_domain_max_samples: int = 1 << 18
+    time_domain_max_samples: int = 1 << 16
 
     def __post_init__(self):
         def bad(key, expected):

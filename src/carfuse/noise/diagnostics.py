@@ -57,7 +57,10 @@ def ljung_box(n, lags, model_df: int = 0) -> dict[int, tuple[float, float]]:
     """Ljung-Box portmanteau test of whiteness at several lags.
 
     ``Q(h) = M (M + 2) sum_{j<=h} rho_j^2 / (M - j)``, compared with a chi-square on
-    ``h - model_df`` degrees of freedom: :func:`statsmodels.stats.diagnostic.acorr_ljungbox`.
+    ``h - model_df`` degrees of freedom: the numbers of
+    :func:`statsmodels.stats.diagnostic.acorr_ljungbox` (tested against it), with the
+    autocorrelation from :func:`acf` by FFT — ``acorr_ljungbox`` correlates directly,
+    8 s for 65 536 samples against 5 ms here (measured), too slow for long still logs.
 
     Parameters
     ----------
@@ -80,17 +83,16 @@ def ljung_box(n, lags, model_df: int = 0) -> dict[int, tuple[float, float]]:
     >>> sorted(out), all(p > 0.01 for _, p in out.values())
     ([5, 10], True)
     """
-    from statsmodels.stats.diagnostic import acorr_ljungbox
-
     n = np.asarray(n, dtype=float)
     M = n.size
     lags = sorted({int(h) for h in lags if model_df < int(h) < M})
     if not lags:
         return {}
-    res = acorr_ljungbox(n, lags=lags, model_df=int(model_df))
+    rho = acf(n, max(lags))
+    j = np.arange(1, max(lags) + 1)
+    terms = np.cumsum(rho[1:] ** 2 / (M - j)) * M * (M + 2.0)
     return {
-        h: (float(q), float(p))
-        for h, q, p in zip(lags, res["lb_stat"], res["lb_pvalue"], strict=True)
+        h: (float(terms[h - 1]), float(stats.chi2.sf(terms[h - 1], h - model_df))) for h in lags
     }
 
 

@@ -276,6 +276,42 @@ def _covariance_from_hessian(H: np.ndarray) -> np.ndarray | None:
 # ------------------------------------------------------------- scalar Kalman filter
 
 
+_TRANSIENT = None
+
+
+def _transient():
+    """The Riccati transient of :func:`scalar_kalman_innovations`, compiled with numba.
+
+    The same arithmetic as a Python loop (which took 22 s for a random walk plus white
+    noise on 2.6·10⁵ samples, where the gain converges slowly), step by step until the
+    predicted variance reaches its steady state.
+    """
+    global _TRANSIENT
+    if _TRANSIENT is None:
+        import numba
+
+        @numba.njit(cache=True)
+        def run(y, a, q, r, x, P, i, Pss, e, F, off):  # pragma: no cover - compiled
+            N = y.size
+            while i < N:
+                Pp = a * a * P + q
+                Fi = Pp + r
+                s = a * x
+                ei = y[i] - s
+                K = Pp / Fi
+                x = s + K * ei
+                P = Pp * r / Fi
+                e[i - off] = ei
+                F[i - off] = Fi
+                i += 1
+                if abs(Pp - Pss) <= 1e-14 * Pss:
+                    break
+            return i, x, P
+
+        _TRANSIENT = run
+    return _TRANSIENT
+
+
 def scalar_kalman_innovations(
     y, a: float, q: float, r: float, diffuse: bool
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -324,23 +360,9 @@ def scalar_kalman_innovations(
     b = r * (1.0 - a * a) - q
     disc = math.sqrt(b * b + 4.0 * q * r)
     Pss = 0.5 * (disc - b) if b <= 0 else 2.0 * q * r / (b + disc)
-    i = start
-    yl: list = []  # Python floats of y, converted in chunks as the transient needs them
-    while i < N:
-        if i >= len(yl):
-            yl.extend(y[len(yl) : len(yl) + 4096].tolist())
-        Pp = a * a * P + q
-        Fi = Pp + r
-        s = a * x
-        ei = yl[i] - s
-        K = Pp / Fi
-        x = s + K * ei
-        P = Pp * r / Fi
-        e[i - off] = ei
-        F[i - off] = Fi
-        i += 1
-        if abs(Pp - Pss) <= 1e-14 * Pss:
-            break
+    i, x, P = _transient()(
+        y, float(a), float(q), float(r), float(x), float(P), start, Pss, e, F, off
+    )
     if i < N:
         Pp = a * a * P + q
         Fi = Pp + r

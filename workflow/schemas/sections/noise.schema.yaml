@@ -1,4 +1,4 @@
-description: Stage noise (inverse shaping filter, whiteness tests, Allan deviation).
+description: Stage noise (inverse shaping filter, whiteness tests, composite model on the Allan variance).
 type: object
 additionalProperties: false
 required: [channels, options]
@@ -6,7 +6,7 @@ properties:
   fallback:
     type: object
     description: per-sensor noise models used without a still log (keys as in a noise artifact)
-    propertyNames: {enum: [accel_x, accel_y, tachometer, compass, potentiometer]}
+    propertyNames: {enum: [accel_x, accel_y, accel_z, gyro_x, gyro_y, gyro_z, tachometer, compass, potentiometer, mag_x, mag_y, mag_z]}
     additionalProperties:
       type: object
       required: [model]
@@ -14,7 +14,7 @@ properties:
         model: {enum: [white, gauss_markov, random_walk, random_walk_plus_white, gauss_markov_plus_white]}
   channels:
     type: array
-    items: {enum: [accel_x, accel_y, tachometer, compass, potentiometer]}
+    items: {enum: [accel_x, accel_y, accel_z, gyro_x, gyro_y, gyro_z, tachometer, compass, potentiometer, mag_x, mag_y, mag_z]}
     uniqueItems: true
     minItems: 1
   options:
@@ -37,3 +37,4 @@ properties:
       allan_per_decade: {type: integer, minimum: 1}
       allan_max_fraction: {type: number, exclusiveMinimum: 0, maximum: 0.5}
       allan_ci: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      time_domain_max_samples: {type: integer, minimum: 1000, description: "leading samples the time-domain fits and tests use (the Allan variance uses all)"}
