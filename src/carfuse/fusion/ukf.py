@@ -75,6 +75,7 @@ import pandas as pd
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from carfuse.fusion.errors import FusionInputError
+from carfuse.model.sensor_error import ar1_to_gm, gm_to_ar1, stationary_var_gm
 from carfuse.model.vehicle import VehicleParams, pose_rates, specific_force
 
 __all__ = [
@@ -144,8 +145,7 @@ class GaussMarkov:
 
     def discrete(self, dt: float) -> tuple[float, float]:
         """Pole ``a = exp(−β dt)`` and driving variance ``σ² (1 − a²)`` over ``dt`` [s]."""
-        a = math.exp(-self.beta_per_s * dt)
-        return a, self.var * (1.0 - a * a)
+        return gm_to_ar1(self.beta_per_s, 2.0 * self.beta_per_s * self.var, dt)
 
 
 @dataclass(frozen=True)
@@ -315,7 +315,7 @@ def _gm_from(name: str, d: dict, T_s: float) -> GaussMarkov:
             raise FilterInputError(
                 f"noise[{name!r}]['a'] must be in (0, 1) for a Gauss-Markov error, got {pole[1]!r}"
             )
-        beta = -math.log(a) / T  # exact: same lag-T correlation (33)
+        beta = ar1_to_gm(a, 0.0, T)[0]  # exact: same lag-T correlation (33)
     else:
         beta = _num(name, "beta_per_s", pole[1], strict=True)
         a = math.exp(-beta * T)
@@ -328,11 +328,11 @@ def _gm_from(name: str, d: dict, T_s: float) -> GaussMarkov:
     k, raw = size
     v = _num(name, k, raw)
     if k == "k2":
-        var = v / (1.0 - a * a)  # stationary variance of (32)
+        var = stationary_var_gm(*ar1_to_gm(a, v, T))  # k²/(1 − a²) of (32)
     elif k == "stationary_std":
         var = v * v
     elif k == "q_continuous":
-        var = v / (2.0 * beta)  # ḋ = −βd + w, E[ww] = q δ
+        var = stationary_var_gm(beta, v)  # ḋ = −βd + w, E[ww] = q δ
     else:
         var = v
     return GaussMarkov(beta_per_s=beta, var=var)
