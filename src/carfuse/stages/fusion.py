@@ -267,7 +267,7 @@ def run_fusion(
 
     with stage_logging(log, "fusion") as logger:
         fcfg = params["fusion"]
-        signals = read_evaluation_log(bag, params["topic_map"])
+        signals = read_evaluation_log(bag, params["topic_map"], fcfg.get("magnetometer"))
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
         est, metrics, reports = run_estimators(signals, vehicle, noise, fcfg["estimators_config"])

@@ -10,6 +10,12 @@ properties:
   noise_settings:
     type: object
     description: extra carfuse.fusion.NoiseModel fields (checked by the library)
+  magnetometer:
+    type: object
+    additionalProperties: false
+    description: the compass role from mag_x, mag_y when the log has no compass
+    properties:
+      declination_rad: {type: number, description: "declared declination, east positive [rad]"}
   estimators_config:
     type: object
     description: carfuse.fusion.FusionConfig fields (unknown keys are refused by the library)
