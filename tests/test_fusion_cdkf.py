@@ -224,3 +224,22 @@ def test_bad_inputs_are_named(problem):
         bad = problem.a_values.copy()
         bad[3, 2] = np.inf
         run_cdkf(**{**args, "a_values": bad})
+
+
+def test_nis_gate_rejects_outliers_and_counts_them():
+    # A scalar random walk measured with unit noise; 5 samples carry a 20σ outlier. The
+    # χ²₁ gate at 0.9999 (15.1) rejects each of them (20² ≫ 15.1) and, on 2000 clean
+    # samples, expects 0.2 false rejections (P(≥ 3) ≈ 1e-3): at most 2 allowed.
+    rng = np.random.default_rng(4)
+    n = 2000
+    t = np.arange(n) * 0.1
+    y = rng.standard_normal(n)[:, None]
+    bad = [100, 500, 900, 1300, 1700]
+    y[bad, 0] += 20.0
+    args = (t, np.zeros((n, 0)), [], np.array([[1e-4]]), np.eye(1), [1.0], y, [0.0], [[1.0]])
+    res = run_cdkf(*args, nis_gate=0.9999)
+    rej = np.flatnonzero(res.rejected)
+    assert set(bad) <= set(rej) and len(rej) <= len(bad) + 2
+    assert np.all(res.nis_dof[bad] == 0)  # a rejected sample is not an update
+    off = run_cdkf(*args)  # gate off (the default of the kernel)
+    assert off.rejected.sum() == 0 and np.abs(off.x_filt[101, 0]) > np.abs(res.x_filt[101, 0])
