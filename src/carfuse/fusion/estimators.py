@@ -1306,6 +1306,91 @@ def _consistency(series: dict, cfg: FusionConfig, pf: str):
     return cons, metrics
 
 
+def _single_sensor_frames(nav: NavSolution, want: set, truth) -> dict[str, pd.DataFrame]:
+    """The odometry, accelerometer and compass navigations as estimates."""
+    t = nav.t
+    nan = np.full_like(t, np.nan)
+    est: dict[str, pd.DataFrame] = {}
+    if "odometry" in want:
+        est["odometry"] = _frame(t, nav.x_o, nav.y_o, nav.theta_o, truth)
+    if "accelerometer" in want:
+        est["accelerometer"] = _frame(t, nav.x_a, nav.y_a, nan, truth)
+    if "compass" in want:
+        est["compass"] = _frame(t, nan, nan, nav.theta_c, truth)
+    return est
+
+
+def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
+    """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
+    the calibration estimates; fills ``est`` and ``reports``.
+
+    Returns ``(problem, kf, series, metrics)``.
+    """
+    dx_true, M = nees_of
+    want, pf, t = set(cfg.estimators), cfg.metric_prefix, nav.t
+
+    def problem_at(dx_lin=None):
+        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
+        if cfg.initial_state == "log":
+            p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
+        return p
+
+    def nees_full(dx_est, P):
+        return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
+
+    problem = problem_at()
+    kf, series, metrics = None, {}, {}
+    need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
+    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
+        for _ in range(cfg.relinearise_passes):
+            problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
+    reports["problem"] = problem
+    if need_kf:
+        kf = run_full_filter(problem, cfg, store=True)
+        reports["kf"] = kf
+    if "kf_full" in want:
+        est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
+        s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
+        if dx_true is not None:
+            s["nees"], s["nees_dof"] = nees_full(kf.x_filt, kf.P_filt)
+        series["kf_full"] = s
+        reports["kf_full_states"] = {
+            "x": kf.x_filt[-1].tolist(),
+            "std": np.sqrt(np.diag(kf.P_filt[-1])).tolist(),
+        }
+        for name, c in calib.items():  # the calibrated value plus the last residual
+            i = model.index[name]
+            c["estimate"] = c["applied"] + float(kf.x_filt[-1, i])
+            c["std"] = float(np.sqrt(kf.P_filt[-1, i, i]))
+            metrics[f"{pf}.calibration.{name}"] = c["estimate"]
+            metrics[f"{pf}.calibration.{name}_std"] = c["std"]
+        reports["calibration"] = calib
+    if "rts" in want:
+        xs, Ps = rts_smooth(kf)
+        est["rts"] = _error_frame(t, nav, xs, truth)
+        series["rts"] = {}
+        if dx_true is not None:
+            series["rts"]["nees"], series["rts"]["nees_dof"] = nees_full(xs, Ps)
+        reports["rts_states"] = {"x": xs[0].tolist(), "std": np.sqrt(np.diag(Ps[0])).tolist()}
+    return problem, kf, series, metrics
+
+
+def _scores(est, series, cfg: FusionConfig, truth) -> dict:
+    """Trajectory metrics of every estimate and the rts-not-worse check."""
+    pf = cfg.metric_prefix
+    metrics: dict[str, float] = {}
+    for name, df in est.items():
+        metrics.update(trajectory_metrics(df, name, pf))
+    if "rts" in est and "kf_full" in est and truth is not None:
+        worse = [
+            k
+            for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
+            if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
+        ]
+        metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
+    return metrics
+
+
 def run_estimators(
     signals: Mapping[str, pd.DataFrame],
     vehicle: VehicleParams,
@@ -1357,68 +1442,16 @@ def run_estimators(
     noise, derived = _derive_settings(signals, vehicle, cfg, noise, nav)
     t = nav.t
     truth = _truth_on_grid(signals, t)
-    nan = np.full_like(t, np.nan)
-    est: dict[str, pd.DataFrame] = {}
     want = set(cfg.estimators)
-    if "odometry" in want:
-        est["odometry"] = _frame(t, nav.x_o, nav.y_o, nav.theta_o, truth)
-    if "accelerometer" in want:
-        est["accelerometer"] = _frame(t, nav.x_a, nav.y_a, nan, truth)
-    if "compass" in want:
-        est["compass"] = _frame(t, nan, nan, nav.theta_c, truth)
-
-    def problem_at(dx_lin=None):
-        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
-        if cfg.initial_state == "log":
-            p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
-        return p
-
-    problem = problem_at()
+    est = _single_sensor_frames(nav, want, truth)
     dx_true = true_error_states(nav, signals, model)
-    series: dict[str, dict] = {}
     reports: dict = {"nav": nav, "true_errors": dx_true, "model": list(model.states)}
     excl = _nees_exclusions(cfg, noise, model, dx_true)
     M = nees_coordinates(excl, model)
     reports["nees_coordinates"] = [c for c in nees_coordinate_names(model) if c not in excl]
-
-    def nees_full(dx_est, P):
-        return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
-
-    kf = None
-    metrics_cal: dict[str, float] = {}
-    need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
-    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
-        for _ in range(cfg.relinearise_passes):
-            problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
-    reports["problem"] = problem
-    if need_kf:
-        kf = run_full_filter(problem, cfg, store=True)
-        reports["kf"] = kf
-    if "kf_full" in want:
-        est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
-        s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
-        if dx_true is not None:
-            s["nees"], s["nees_dof"] = nees_full(kf.x_filt, kf.P_filt)
-        series["kf_full"] = s
-        reports["kf_full_states"] = {
-            "x": kf.x_filt[-1].tolist(),
-            "std": np.sqrt(np.diag(kf.P_filt[-1])).tolist(),
-        }
-        for name, c in calib.items():  # the calibrated value plus the last residual
-            i = model.index[name]
-            c["estimate"] = c["applied"] + float(kf.x_filt[-1, i])
-            c["std"] = float(np.sqrt(kf.P_filt[-1, i, i]))
-            metrics_cal[f"{pf}.calibration.{name}"] = c["estimate"]
-            metrics_cal[f"{pf}.calibration.{name}_std"] = c["std"]
-        reports["calibration"] = calib
-    if "rts" in want:
-        xs, Ps = rts_smooth(kf)
-        est["rts"] = _error_frame(t, nav, xs, truth)
-        series["rts"] = {}
-        if dx_true is not None:
-            series["rts"]["nees"], series["rts"]["nees_dof"] = nees_full(xs, Ps)
-        reports["rts_states"] = {"x": xs[0].tolist(), "std": np.sqrt(np.diag(Ps[0])).tolist()}
-
+    problem, kf, series, metrics_cal = _full_filters(
+        nav, vehicle, noise, cfg, model, (dx_true, M), calib, truth, est, reports
+    )
     obs_rep, metrics_obs = None, {}
     if cfg.observability:
         obs_rep, metrics_obs = _observability(problem, kf, cfg, pf)
@@ -1433,21 +1466,12 @@ def run_estimators(
         pose0 = (float(nav.x_o[0]), float(nav.y_o[0]))
         est["ukf"] = _ukf_estimate(signals, vehicle, noise, cfg, t, pose0, truth)
 
-    metrics: dict[str, float] = {}
-    for name, df in est.items():
-        metrics.update(trajectory_metrics(df, name, pf))
+    metrics = _scores(est, series, cfg, truth)
     metrics.update(metrics_obs)
     metrics.update(metrics_cal)
     metrics.update({f"{pf}.derived.{k}": v for k, v in derived.items()})
     cons, m_cons = _consistency(series, cfg, pf)
     metrics.update(m_cons)
-    if "rts" in est and "kf_full" in est and truth is not None:
-        worse = [
-            k
-            for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
-            if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
-        ]
-        metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
     reports["consistency"] = cons
     reports["series"] = series
     return est, metrics, reports
