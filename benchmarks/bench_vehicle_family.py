@@ -13,7 +13,9 @@ Usage::
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_vehicle_family.py \
         [--robots 20] [--mc 20] [--still-s 1800] [--seed 1]
 
-``--still-s`` shortens the still log of the noise stage (the config's is 1800 s).
+``--still-s`` shortens the still log of the noise stage (the config's is 1800 s);
+``--start declared`` starts the navigations at the scenario's declared pose and speed
+instead of the log's first compass/wheel samples.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mc", type=int, default=20)
     ap.add_argument("--still-s", type=float, default=None)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--start", choices=("log", "declared"), default="log")
     a = ap.parse_args(argv)
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     rows = []
@@ -65,7 +68,7 @@ def main(argv=None) -> int:
         d = describe_robot(base, i, a.seed)
         t1 = time.perf_counter()
         try:
-            s = evaluate_robot(cfg, a.mc, a.still_s)
+            s = evaluate_robot(cfg, a.mc, a.still_s, a.start)
         except Exception as exc:  # a robot the pipeline refuses is a result, not a crash
             s = {"error": f"{type(exc).__name__}: {exc}"}
         s.update(index=i, rate_hz=d["rate_hz"], wall_s=time.perf_counter() - t1)

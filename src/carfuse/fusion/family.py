@@ -65,22 +65,38 @@ def _noise_model(cfg: Mapping, still, T: float):
     return NoiseModel.from_sensor_dicts(dicts, T, **cfg["fusion"].get("noise_settings", {}))
 
 
-def _fusion_config(cfg: Mapping) -> dict:
-    """The config's estimators section, started from the log at the declared position."""
+def _fusion_config(cfg: Mapping, start: str = "log") -> dict:
+    """The config's estimators section, started from the log at the declared position
+    (``start="log"``) or at the scenario's declared pose and speed (``"declared"``:
+    the user knows how the robot starts; for a simulated robot that is its truth)."""
     ec = dict(cfg["fusion"]["estimators_config"])
     ini = cfg["scenarios"]["paper"].get("initial", {})
+    x, y, th = (float(ini.get(k, 0.0)) for k in ("x", "y", "theta"))
     ec.update(
         estimators=["odometry", "compass", "kf_full", "rts"],
-        initial_state="log",
-        initial_pose=[float(ini.get("x", 0.0)), float(ini.get("y", 0.0)), 0.0],
+        initial_state=start,
+        initial_pose=[x, y, th],
         initial_velocity=None,
         observability=False,
     )
+    if start == "declared":
+        from carfuse.model.vehicle import VehicleParams, body_velocity
+
+        vp = VehicleParams.from_dict(cfg["vehicle"])
+        vx, vy, _ = (
+            float(v)
+            for v in body_velocity(vp, float(ini.get("delta", 0.0)), float(ini.get("omega1", 0.0)))
+        )
+        c, s = math.cos(th), math.sin(th)
+        ec["initial_velocity"] = [c * vx - s * vy, s * vx + c * vy]
     return ec
 
 
 def evaluate_robot(
-    cfg: Mapping[str, Any], n_mc: int = 20, still_duration_s: float | None = None
+    cfg: Mapping[str, Any],
+    n_mc: int = 20,
+    still_duration_s: float | None = None,
+    start: str = "log",
 ) -> dict:
     """Scores of one robot (module docstring).
 
@@ -93,6 +109,8 @@ def evaluate_robot(
     still_duration_s : float, optional
         Shorter still log than the config's (benchmarks on a small machine); the noise
         stage then estimates with the larger standard errors it reports.
+    start : {"log", "declared"}
+        Where the navigations start (:func:`_fusion_config`).
 
     Returns
     -------
@@ -113,7 +131,7 @@ def evaluate_robot(
     still = simulate(st, vp, cfg["motors"], cfg["sensors"], seed + int(st.get("seed_offset", 1)))
     log = simulate(ev, vp, cfg["motors"], cfg["sensors"], seed + int(ev.get("seed_offset", 0)))
     noise = _noise_model(cfg, still.signals, float(ev["sample_time_s"]))
-    ec = _fusion_config(cfg)
+    ec = _fusion_config(cfg, start)
     _, m, _ = run_estimators(log.signals, vp, noise, ec)
     out = {
         "odometry_pos_rms_m": _rms2d(m, "odometry"),
