@@ -288,7 +288,8 @@ def read_evaluation_log(
     if "compass" not in signals and "mag_x" in signals:
         from carfuse.fusion.magnetometer import compass_from_magnetometer
 
-        decl = float((params.get("magnetometer") or {}).get("declination_rad", 0.0))
+        mag = (params.get("fusion") or {}).get("magnetometer")
+        decl = float((mag or {}).get("declination_rad", 0.0))
         signals, cal = compass_from_magnetometer(signals, decl)
         logging.getLogger("carfuse.fusion").info(
             "%s: compass from the magnetometer, calibration %s", bag, cal.to_dict()
