@@ -185,3 +185,19 @@ def test_nees_panel_left_out_without_true_error_states():
     assert len(without.axes) == 1
     assert "no NEES" in without.axes[0].get_title()
     assert without.axes[0].get_ylabel() == "NIS [-]"
+
+
+def test_tables_and_figures_name_their_log(run):
+    """The estimates table records run and log; a figure drawn from it names them."""
+    import matplotlib.pyplot as plt
+
+    from carfuse.stages.figures import _data_footer
+
+    _, bag, outputs, _ = run
+    src = F.parquet_source(outputs["estimates"])
+    assert src == {"run": "paper", "log": str(bag)}
+    assert F.parquet_source(outputs["nees"]) == src
+    fig = plt.figure()
+    _data_footer(fig, outputs["estimates"])
+    assert [t.get_text() for t in fig.texts] == [f"data: run paper, log {bag}"]
+    plt.close(fig)

@@ -236,6 +236,22 @@ def draw_figure(figure: str, data: Any, params: Mapping[str, Any] | None = None,
     return fig
 
 
+def _data_footer(fig, path: str | os.PathLike) -> None:
+    """Name the data a figure was drawn from at its lower right (issue 13 item 8).
+
+    A fusion table carries its run and log (:func:`carfuse.stages.fusion.parquet_source`);
+    any other input is named by its path.
+    """
+    label = os.fspath(path)
+    if label.endswith(".parquet"):
+        from carfuse.stages.fusion import parquet_source
+
+        src = parquet_source(path)
+        if src:
+            label = f"run {src['run']}, log {src['log']}"
+    fig.text(0.995, 0.002, f"data: {label}", ha="right", va="bottom", fontsize=6, color="0.35")
+
+
 def _spec(figure: str) -> FigureSpec:
     if figure not in FIGURES:
         raise PlotInputError(f"unknown figure {figure!r}; known: {sorted(FIGURES)}")
@@ -284,6 +300,7 @@ def run_figure(
         title = (f"Fig. {spec.number}: " if spec.number else "") + spec.title
         with plot_style():
             fig = draw_figure(figure, data, params, source=os.fspath(path))
+            _data_footer(fig, path)
             written = save_figure(fig, outputs, prov, title=title)
         logger.info("figure %s from %s -> %s", figure, path, ", ".join(map(str, written)))
         return written

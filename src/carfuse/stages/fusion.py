@@ -55,6 +55,7 @@ __all__ = [
     "NOISE_SENSORS",
     "RESERVED_RUN_NAMES",
     "evaluation_runs",
+    "parquet_source",
     "report_context",
     "floors_table",
     "run_fusion_floors",
@@ -450,9 +451,40 @@ def _long_table(estimates: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     return out
 
 
-def _write_parquet(df: pd.DataFrame, path) -> None:
+#: Parquet schema-metadata key naming the run and log a table was made from.
+SOURCE_METADATA_KEY = b"carfuse.source"
+
+
+def _write_parquet(df: pd.DataFrame, path, source: Mapping[str, str] | None = None) -> None:
+    """Write ``df`` atomically; ``source`` (run, log) goes into the schema metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    if source:
+        meta = dict(table.schema.metadata or {})
+        meta[SOURCE_METADATA_KEY] = json.dumps(dict(source), sort_keys=True).encode()
+        table = table.replace_schema_metadata(meta)
     with atomic_path(path) as tmp:
-        df.to_parquet(tmp, index=False, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd")
+
+
+def parquet_source(path: str | os.PathLike) -> dict[str, str]:
+    """The ``run``/``log`` a fusion table was made from (empty when not recorded).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = os.path.join(tempfile.mkdtemp(), "e.parquet")
+    >>> _write_parquet(pd.DataFrame({"t": [0.0]}), p, {"run": "ds4", "log": "ds4.mcap"})
+    >>> parquet_source(p)
+    {'log': 'ds4.mcap', 'run': 'ds4'}
+    """
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    raw = meta.get(SOURCE_METADATA_KEY)
+    return json.loads(raw) if raw else {}
 
 
 def run_fusion(
@@ -500,12 +532,13 @@ def run_fusion(
         inputs = [bag, *noise_paths.values()] + ([vehicle_path] if vehicle_path else [])
         prov = provenance("fusion", inputs, {**params, "run": run})
         t0_ns = _log_t0_ns(signals, int(params["start_time_ns"]))
-        _write_parquet(_long_table(est), outputs["estimates"])
+        source = {"run": run, "log": os.fspath(bag)}
+        _write_parquet(_long_table(est), outputs["estimates"], source)
         _estimates_bag(outputs["bag"], est, t0_ns, prov, _pose_covariances(est, reports))
         _write_tums(outputs.get("tum") or [], est, t0_ns, run, bag)
         obs = reports.get("observability") or {}
         write_json_artifact(outputs["observability"], "observability", obs, prov)
-        _write_parquet(_nees_table(est, reports), outputs["nees"])
+        _write_parquet(_nees_table(est, reports), outputs["nees"], source)
         write_metrics(outputs["metrics"], metrics, prov, stage="fusion")
         _log_scores(logger, metrics, prefix, est)
         return metrics
