@@ -8,6 +8,7 @@ them (whitespace-separated floats, ``#`` comments).
 
 from __future__ import annotations
 
+import csv
 import math
 
 import numpy as np
@@ -221,7 +222,12 @@ def test_tum_round_trip(tmp_path):
     write_tum(p, t, x, y, th, comment="estimator kf_full\nrun paper")
     lines = p.read_text().splitlines()
     assert lines[:2] == ["# estimator kf_full", "# run paper"]
-    a = np.loadtxt(p, comments="#")
+    # parsed as evo's file_interface.read_tum_trajectory_file does: csv rows split on
+    # single spaces after dropping '#' lines, 8 entries each, no trailing delimiter
+    with open(p) as fh:
+        rows = list(csv.reader((ln for ln in fh if not ln.startswith("#")), delimiter=" "))
+    assert rows and all(len(r) == 8 for r in rows)
+    a = np.array(rows).astype(float)
     assert a.shape == (4, 8)
     np.testing.assert_allclose(a[:, 0], t[:4], atol=1e-9 * 1.7e9 * 1e-6)
     np.testing.assert_allclose(np.linalg.norm(a[:, 4:], axis=1), 1.0, atol=1e-9)
