@@ -131,7 +131,8 @@ def test_estimates_bag_carries_the_filters_pose_covariance(run):
         # zero at t0 (the initial pose is given), growing once the filter propagates
         assert np.all(v["xx"] >= 0) and np.all(v["xx"][1:] > 0) and np.all(v["thth"][1:] > 0)
         assert np.linalg.eigvalsh(P).min() > -1e-15  # positive semi-definite
-    assert all(np.all(s[f"odometry_{k}"]["value"] == 0) for k in idx)  # no covariance
+    # no covariance: carfuse did not write the field, so it reads as absent, never zeros
+    assert not any(f"odometry_{k}" in s for k in idx)
 
 
 def test_evaluation_runs_names_and_refusals():

@@ -257,7 +257,7 @@ def test_synthetic_observability_has_a_drawable_section():
 def test_synthetic_artifacts_round_trip(tmp_path):
     paths = write_fusion_artifacts(tmp_path)
     m = read_metrics(paths["metrics"])
-    assert m["fusion.observability.rank_min"] == 9
+    assert m["fusion.paper.observability.rank_min"] == 9
     doc = read_json_artifact(paths["observability"], kind="observability")
     assert doc["data"]["n_states"] == 11
     ids = write_id_artifacts(tmp_path)

@@ -153,7 +153,7 @@ def test_config_readme_worked_example_is_a_valid_profile():
     validate_config(cfg, REPO / "workflow" / "schemas" / "config.schema.yaml", source="example")
     assert list(evaluation_runs(cfg["logs"])) == ["morning", "evening"]
     noise = NoiseModel.from_sensor_dicts(example["noise"]["fallback"], 0.02)
-    assert noise.compass.r_white == pytest.approx(1e-4)
+    assert noise.white("compass") == pytest.approx(1e-4)
     # scale = 1 / steering ratio; offset = -(raw angle when straight) * scale
     pot = example["topic_map"]["potentiometer"]
     assert pot["scale"] == pytest.approx(1 / 15.3)
