@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from carfuse.ident.vehicle import identify_vehicle  # noqa: E402
 from carfuse.model.vehicle import RHO_NAMES, VehicleParams  # noqa: E402
-from carfuse.sim import gm_discrete, simulate  # noqa: E402
+from carfuse.sim import sim_sensor_errors, simulate  # noqa: E402
 from carfuse.sim.family import draw_robot  # noqa: E402
 
 POSITIVE = ("m", "I_z", "J_d", "c_d", "Fk_d", "Fs_d", "Fv_d", "J_s", "k_c", "Fk_s", "Fs_s", "Fv_s")
@@ -54,12 +54,10 @@ SHAPES = ("Vs_d", "alpha_d", "Vs_s", "alpha_s")
 
 def tachometer_noise(sensors: dict, dt: float) -> dict:
     """Stationary std [rad/s] and correlation time [s] of the tachometer error at ``dt``."""
-    t = sensors["tachometer"]
-    a_dt, _ = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], dt)
-    _, var = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], 1e12)  # a -> 0: k2 = variance
+    gm = sim_sensor_errors(sensors, dt)["tachometer"].components[0]  # the one GM model
     return {
-        "noise_std_tachometer": math.sqrt(var),
-        "noise_corr_time_tachometer_s": -dt / math.log(a_dt) if a_dt > 0 else 0.0,
+        "noise_std_tachometer": math.sqrt(gm.stationary_var),
+        "noise_corr_time_tachometer_s": 1.0 / gm.beta_per_s,
     }
 
 

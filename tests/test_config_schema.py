@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import inspect
 import math
 import re
 
@@ -104,19 +103,30 @@ def test_fusion_schema_is_fusion_config(schema):
                 FusionConfig(**{k: p["minimum"] - 1})
 
 
+#: One changed value per fallback key, on a Gauss-Markov base: the reader
+#: (carfuse.fusion.noise_model.sensor_error_from) must return another model for each.
+_FALLBACK_BASE = {"model": "gauss_markov", "a": 0.8, "k2": 0.02, "sample_time_s": 0.05}
+_FALLBACK_VARIANTS = {
+    "model": {"model": "random_walk"},
+    "a": {"a": 0.7},
+    "k2": {"k2": 0.03},
+    "sample_time_s": {"sample_time_s": 0.1},
+    "beta_per_s": {"beta_per_s": 2.0, "q_continuous": 0.1},
+    "q_continuous": {"beta_per_s": 4.4629, "q_continuous": 0.2},
+    "r_white": {"r_white": 1e-3},
+    "white_var": {"white_var": 1e-3},
+    "init_std": {"init_std": 0.5},
+}
+
+
 def test_fallback_noise_keys_are_those_the_reader_reads(schema):
-    from carfuse.fusion.noise_model import SensorNoise
+    from carfuse.fusion.noise_model import sensor_error_from
 
     props = schema["properties"]["noise"]["properties"]["fallback"]["additionalProperties"]
-    src = inspect.getsource(SensorNoise.from_dict)
-    read = set(re.findall(r'd\.get\("(\w+)"|"(\w+)" in d|_num\(d, "(\w+)"', src))
-    read = {k for tup in read for k in tup if k} | set(
-        re.findall(r"for key in \(([^)]*)\)", src)[0].replace('"', "").replace(" ", "").split(",")
-        if "for key in (" in src
-        else []
-    )
-    read.discard("")
-    assert read - {"kind"} == set(props["properties"])
+    assert set(props["properties"]) == set(_FALLBACK_VARIANTS)
+    base = sensor_error_from(_FALLBACK_BASE, "tachometer")
+    for key, change in _FALLBACK_VARIANTS.items():
+        assert sensor_error_from({**_FALLBACK_BASE, **change}, "tachometer") != base, key
 
 
 # ------------------------------------------------------------------ value checks

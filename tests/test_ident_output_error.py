@@ -101,12 +101,13 @@ def default_config_module(repo):
 
 
 def _noise(cfg):
-    from carfuse.sim import gm_discrete
+    from carfuse.sim import sim_sensor_errors
 
-    t = cfg["sensors"]["tachometer"]
-    a, _ = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], DT)
-    _, var = gm_discrete(t["a"], t["k2"], t["reference_dt_s"], 1e12)
-    return {"noise_std_tachometer": var**0.5, "noise_corr_time_tachometer_s": -DT / np.log(a)}
+    gm = sim_sensor_errors(cfg["sensors"], DT)["tachometer"].components[0]
+    return {
+        "noise_std_tachometer": gm.stationary_var**0.5,
+        "noise_corr_time_tachometer_s": 1 / gm.beta_per_s,
+    }
 
 
 def test_output_error_on_a_short_run_steering_and_signs(short_run):

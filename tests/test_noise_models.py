@@ -244,10 +244,12 @@ def test_results_load_into_the_fusion_noise_model():
         "sample_time_s": T,
         **{k: v for k, v in M.continuous_time(model).items() if k != "units"},
     }
-    sn = fnm.SensorNoise.from_dict(d, name="tachometer")
-    ref = fnm.SensorNoise.from_ar1(0.8, 0.0242, T, rule="exact")
-    assert sn.beta_per_s == pytest.approx(ref.beta_per_s, rel=1e-12)
-    assert sn.q_continuous == pytest.approx(ref.q_continuous, rel=1e-12)
+    from carfuse.model.sensor_error import SensorError
+
+    got = fnm.sensor_error_from(d, "tachometer").components[0]
+    ref = SensorError.from_ar1(0.8, 0.0242, T).components[0]
+    assert got.beta_per_s == pytest.approx(ref.beta_per_s, rel=1e-12)
+    assert got.q_continuous == pytest.approx(ref.q_continuous, rel=1e-12)
 
 
 def test_bad_series_are_refused():
