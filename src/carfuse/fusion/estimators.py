@@ -1132,8 +1132,26 @@ def _derive_settings(signals, vehicle, cfg, noise: NoiseModel, nav: NavSolution)
             "fusion.noise_settings: 'derived' measurement noise needs nav_method 'spline'"
         )
     d = derived_measurement_noise(signals, vehicle, cfg, nav)
+    if cfg.initial_state == "log" and "r_position_m" in noise.derived:
+        d["r_position_m"] = math.hypot(d["r_position_m"], _start_remainder(nav, noise))
     d = {k: max(v, 1e-12) for k, v in d.items() if k in noise.derived}
     return noise.with_settings(**d), d
+
+
+def _start_remainder(nav: NavSolution, noise: NoiseModel) -> float:
+    r"""Bound of the second-order remainder of (40)–(41) left by a start heading error [m].
+
+    Started from the compass, δθ_o carries the compass's first error (variance σ² =
+    its initial variance); the linearised position-error rate drops
+    :math:`v(1 - \cos δθ) ≈ v δθ^2/2`, which over the run of duration D adds up to
+    :math:`\bar v σ^2 D/2` (``\bar v`` the RMS odometry speed). y₁, y₂ carry it as an
+    error the model does not have; it is added to their regulariser. Measured on a
+    family robot (index 2, seed 1): the derived discretisation error alone (2e-5 m)
+    left the NEES in its band 1 % of the time, 1e-3 m 97 %; this bound gives ≈ 1e-3 m.
+    """
+    v = np.hypot(np.gradient(nav.x_o, nav.t), np.gradient(nav.y_o, nav.t))
+    dur = float(nav.t[-1] - nav.t[0])
+    return float(np.sqrt(np.mean(v**2))) * noise.initial_var("compass") * dur / 2.0
 
 
 def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
