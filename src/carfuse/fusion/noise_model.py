@@ -120,8 +120,10 @@ class NoiseModel:
         of the increments of y₁, y₂ between the spline and the trapezoid integration
         (:func:`carfuse.fusion.estimators.derived_measurement_noise`; the sensor noise
         is integrated essentially as by the trapezoid, see
-        :mod:`carfuse.fusion.navigation`): 1.2e-4 m on the paper run, where 1e-4 had
-        been found by hand (1e-3 made the position innovations 6× too small).
+        :mod:`carfuse.fusion.navigation`): 9.5e-5 m on the paper run, where 1e-4 had
+        been found by hand (1e-3 made the position innovations 6× too small). With a
+        compass-started heading (``initial_state: log``) the second-order remainder of
+        that start is added (:func:`carfuse.fusion.estimators._start_remainder`).
     r_heading_rad : float or "derived"
         Standard deviation added to e₃ of (48) besides the compass's white noise [rad];
         ``"derived"`` as for ``r_position_m`` on θ_o's increments.
