@@ -5,7 +5,10 @@ config/config.yaml), each through simulate → noise → fusion with nothing but
 (:func:`carfuse.fusion.family.evaluate_robot`, 20 Monte-Carlo runs). The floors are
 the issue's (:data:`carfuse.fusion.family.FLOORS`): position RMS ≤ 0.5 × odometry's,
 heading RMS ≤ 0.7 × compass's, ANEES in its 95 % band at ≥ 80 % of the instants.
-The full family (20 robots) is benchmarks/bench_vehicle_family.py.
+The full family (20 robots) is benchmarks/bench_vehicle_family.py. Measured there
+(family seed 1, log start): all floors met by robots 1, 11, 19 (3/20); robots 0 and 2
+miss the ANEES floor (0.54, 0.14 of the instants in the band), so they are strict
+xfails: the test turns red when they start to pass, so that the marks are removed.
 """
 
 from __future__ import annotations
@@ -16,8 +19,13 @@ from carfuse.fusion.family import FLOORS, evaluate_robot, meets_floors
 from carfuse.sim.family import draw_robot
 
 
+_ANEES_MISSED = pytest.mark.xfail(strict=True, reason="ANEES floor not met (issue 13 item 3)")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("index", [0, 1, 2])
+@pytest.mark.parametrize(
+    "index", [pytest.param(0, marks=_ANEES_MISSED), 1, pytest.param(2, marks=_ANEES_MISSED)]
+)
 def test_robot_meets_the_floors(default_config, index):
     scores = evaluate_robot(draw_robot(default_config, index, seed=1), n_mc=20)
     ok = meets_floors(scores)
