@@ -18,7 +18,6 @@ import pytest
 from carfuse.fusion.family import FLOORS, evaluate_robot, meets_floors
 from carfuse.sim.family import draw_robot
 
-
 _ANEES_MISSED = pytest.mark.xfail(strict=True, reason="ANEES floor not met (issue 13 item 3)")
 
 
