@@ -35,7 +35,12 @@ EXTRA_FIGURES = {
     "trajectory": "results/fusion/estimates.parquet",
     "observability": "results/fusion/observability.json",
     "mc_envelopes": "results/fusion/mc_envelopes.parquet",
-    "nees_nis": "results/fusion/nees.parquet",
+    # the Monte-Carlo ANEES/ANIS when the campaign runs, else the single run's NEES/NIS
+    "nees_nis": (
+        "results/fusion/mc/level0/consistency.parquet"
+        if int(config["fusion"]["mc"]["n_runs"]) > 0
+        else "results/fusion/nees.parquet"
+    ),
 }
 
 
@@ -434,7 +439,7 @@ rule mc_envelopes:
 
 rule nees_nis:
     input:
-        nees="results/fusion/nees.parquet",
+        nees=EXTRA_FIGURES["nees_nis"],
     output:
         png=report(
             "results/figures/nees_nis.png",

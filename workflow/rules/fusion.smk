@@ -99,9 +99,14 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
                 "results/fusion/mc/level{{level}}/shard_{shard}_errors.parquet",
                 shard=MC_SHARDS,
             ),
+            # the headline run, placed in the distribution (level 0 only)
+            single=lambda wc: (
+                ["results/fusion/metrics/single.json"] if int(wc.level) == 0 else []
+            ),
         output:
             table="results/fusion/mc/level{level}/runs.parquet",
             envelopes="results/fusion/mc/level{level}/envelopes.parquet",
+            consistency="results/fusion/mc/level{level}/consistency.parquet",
             metrics="results/fusion/metrics/mc_level{level}.json",
         log:
             "results/logs/fusion/mc/level{level}_merge.log",

@@ -11,4 +11,6 @@ run_fusion_mc_merge(
     out_envelopes=snakemake.output.envelopes,
     out_metrics=snakemake.output.metrics,
     log=snakemake.log[0],
+    single_metrics=snakemake.input.single[0] if snakemake.input.single else None,
+    out_consistency=snakemake.output.consistency,
 )

@@ -175,8 +175,10 @@ class FusionConfig:
     nees_exclude : tuple of str or None
         NEES coordinates (:data:`NEES_COORDS`) left out. The NEES is evaluated in the
         decomposed coordinates Z = Tᵀ δX of SPEC §8's T (a marginal of a consistent
-        Gaussian is consistent). None means: always leave out ``dX_o-dX_a`` and
-        ``dY_o-dY_a``, which y₁, y₂ measure without error by construction (y − C δX ≡ 0:
+        Gaussian is consistent). None means: always leave out the unobservable
+        ``dX_o+dX_a``, ``dY_o+dY_a`` (the NEES is tested on the observable subspace);
+        ``dX_o-dX_a``, ``dY_o-dY_a``, which y₁, y₂ measure without error by
+        construction (y − C δX ≡ 0:
         both are differences of the same navigation outputs), so their error is ≈ 0
         whatever R₂ says; and leave out ``dax``, ``day`` when the raw accelerometer with
         white noise is integrated, because the model's δa is the bias alone (the white
@@ -876,7 +878,9 @@ def run_estimators(
     excl = cfg.nees_exclude
     if excl is None:
         white = noise.accel_x.r_white + noise.accel_y.r_white > 0
-        excl = ("dX_o-dX_a", "dY_o-dY_a")
+        # the unobservable position sums are left out too: every filter's NEES is on
+        # the observable subspace, one dof convention (carfuse.fusion.montecarlo)
+        excl = ("dX_o-dX_a", "dY_o-dY_a", "dX_o+dX_a", "dY_o+dY_a")
         if cfg.prefilter is None and white:
             excl += ("dax", "day")
         if noise.compass.r_white == 0.0:

@@ -13,8 +13,23 @@ A shard also returns, per filter, the per-instant sums of the NEES (and NIS) ove
 its runs, so that the run-averaged NEES can be tested against the χ² band of
 ``n_runs · dof`` degrees of freedom after merging.
 
-Statistics: ``mean``, ``median`` and ``p95`` (95th percentile, linear interpolation)
-of every per-seed metric, as ``fusion.mc.<estimator>.<metric>_<stat>``.
+Consistency, one convention (Bar-Shalom, Li & Kirubarajan 2001, §5.4.2). At each
+instant k the average NEES over the N runs, :math:`\bar ε_k = N^{-1} \sum_i ε_{i,k}`,
+is compared with the two-sided band :math:`[χ^2_{Nn}(α/2), χ^2_{Nn}(1-α/2)]/N`,
+where n is the NEES's degrees of freedom: the NEES is *not* divided by n (its
+expected value is n), and n is the number of NEES coordinates of
+:func:`carfuse.fusion.estimators.run_estimators` that lie in the observable subspace
+(the unobservable position sums carry no information the data can test; for the
+full filter and the smoother the same coordinates are used, so the three filters are
+judged on the same n). The ANIS is the same test with n = the number of measurement
+components (3: (46)–(48)). ``fusion.mc.<filter>.anees_dof`` and ``anis_dof`` state n;
+``anees_in_bounds_fraction`` is the fraction of instants inside the band and
+``anees_time_mean`` the time average of :math:`\bar ε_k` (compare with n).
+
+Statistics: ``mean``, ``median``, ``p5`` and ``p95`` (5th/95th percentile, linear
+interpolation) of every per-seed metric, as ``fusion.mc.<estimator>.<metric>_<stat>``;
+:func:`headline_quantiles` places one run (the headline ``paper`` run) in that
+distribution.
 """
 
 from __future__ import annotations
@@ -35,12 +50,14 @@ __all__ = [
     "redraw_sensors",
     "run_mc_shard",
     "aggregate_mc",
+    "consistency_series",
+    "headline_quantiles",
     "mc_envelopes",
 ]
 
 #: Truth signals a Monte-Carlo run needs (the sensors are redrawn from them).
 MC_TRUTH_SIGNALS = ("truth_accel_x", "truth_accel_y", "truth_omega1", "truth_theta", "truth_delta")
-_STATS = ("mean", "median", "p95")
+_STATS = ("mean", "median", "p5", "p95")
 
 
 def seed_for(base_seed: int, index: int) -> int:
@@ -159,6 +176,8 @@ def run_mc_shard(
         rows.append(row)
         for name, ser in rep["series"].items():
             acc = series.setdefault(name, {"n": 0})
+            if "t" not in acc:
+                acc["t"] = est[next(iter(est))]["t"].to_numpy(float)
             for key in ("nees", "nis"):
                 if key not in ser:
                     continue
@@ -234,6 +253,124 @@ def mc_envelopes(errors: pd.DataFrame, quantiles=(0.5, 0.95)) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _merge_series(shards: Sequence[Mapping]) -> dict[str, dict]:
+    """Per filter: NEES/NIS sums over every run of every shard, the smallest dof, ``n``."""
+    merged: dict[str, dict] = {}
+    for sh in shards:
+        for name, acc in sh["series"].items():
+            m = merged.setdefault(name, {"n": 0})
+            m["n"] += acc["n"]
+            if "t" in acc and "t" not in m:
+                m["t"] = np.asarray(acc["t"], float)
+            for key in ("nees", "nis"):
+                if f"{key}_sum" not in acc:
+                    continue
+                s = np.asarray(acc[f"{key}_sum"], float)
+                dof = np.asarray(acc[f"{key}_dof"], int)
+                if f"{key}_sum" in m:
+                    if m[f"{key}_sum"].shape != s.shape:
+                        raise FusionInputError(
+                            f"aggregate_mc: shards disagree on the length of {name}.{key}"
+                        )
+                    m[f"{key}_sum"] = m[f"{key}_sum"] + s
+                    m[f"{key}_dof"] = np.minimum(m[f"{key}_dof"], dof)
+                else:
+                    m[f"{key}_sum"], m[f"{key}_dof"] = s, dof
+    return merged
+
+
+def consistency_series(shards: Sequence[Mapping], confidence: float = 0.95) -> pd.DataFrame:
+    """Per-instant ANEES and ANIS of every filter with their χ² bands (the NEES figure's data).
+
+    Parameters
+    ----------
+    shards : sequence of dict
+        Outputs of :func:`run_mc_shard`.
+    confidence : float
+        Two-sided probability of the bands.
+
+    Returns
+    -------
+    DataFrame
+        ``estimator, t, nees, dof, nees_lo, nees_hi, nis, nis_dof, nis_lo, nis_hi,
+        n_runs``: ``nees`` is the average NEES over the runs (not divided by ``dof``;
+        its expected value is ``dof``), the bands are χ²(n_runs·dof)/n_runs; NaN where
+        a filter has no such statistic. The columns of ``plot_nees``'s input.
+
+    Examples
+    --------
+    >>> sh = {"s0": 0, "s1": 2, "rows": [{"seed": 0}, {"seed": 1}], "series": {"kf_full":
+    ...       {"n": 2, "t": [0.0, 0.1], "nees_sum": [8.0, 9.0], "nees_dof": [4, 4],
+    ...        "nis_sum": [6.0, 5.0], "nis_dof": [3, 3]}}}
+    >>> df = consistency_series([sh])
+    >>> df[["t", "nees", "dof", "nis", "n_runs"]].to_numpy().tolist()
+    [[0.0, 4.0, 4.0, 3.0, 2.0], [0.1, 4.5, 4.0, 2.5, 2.0]]
+    """
+    from carfuse.fusion.estimators import chi2_band
+
+    frames = []
+    for name, m in sorted(_merge_series(shards).items()):
+        n_pts = next((len(m[k]) for k in ("nees_sum", "nis_sum") if k in m), 0)
+        if n_pts == 0:
+            continue
+        t = m.get("t", np.arange(n_pts, dtype=float))
+        row: dict = {"estimator": name, "t": np.asarray(t, float)}
+        for key, dcol in (("nees", "dof"), ("nis", "nis_dof")):
+            if f"{key}_sum" in m:
+                avg = np.asarray(m[f"{key}_sum"], float) / m["n"]
+                dof = np.asarray(m[f"{key}_dof"], float)
+                lo, hi = chi2_band(dof, confidence, m["n"])
+            else:
+                avg = dof = lo = hi = np.full(n_pts, np.nan)
+            row.update({key: avg, dcol: dof, f"{key}_lo": lo, f"{key}_hi": hi})
+        row["n_runs"] = int(m["n"])
+        frames.append(pd.DataFrame(row))
+    if not frames:
+        raise FusionInputError("consistency_series: no NEES/NIS series in the shards")
+    return pd.concat(frames, ignore_index=True)
+
+
+def headline_quantiles(
+    single: Mapping[str, float], table: pd.DataFrame, prefix: str = "fusion"
+) -> dict[str, float]:
+    r"""Where one run's error metrics fall in the Monte-Carlo distribution.
+
+    For every trajectory-error metric (``pos_err_*``, ``heading_err_*``) of the
+    single-run metrics ``single`` (keys ``<prefix>.<estimator>.<metric>``) that the
+    per-seed ``table`` of :func:`aggregate_mc` also has, the mid-rank empirical CDF
+    :math:`(\#\{x_i < v\} + \#\{x_i = v\}/2)/N`: 0.5 is the median run, a
+    value outside [0.05, 0.95] lies outside the [p5, p95] interval.
+
+    Returns
+    -------
+    dict
+        ``<prefix>.mc.<estimator>.<metric>_headline_quantile``.
+
+    Examples
+    --------
+    >>> tab = pd.DataFrame({"seed": [0, 1, 2, 3], "odometry.heading_err_max_rad": [1.0, 2, 3, 4]})
+    >>> headline_quantiles({"fusion.odometry.heading_err_max_rad": 2.5}, tab)
+    {'fusion.mc.odometry.heading_err_max_rad_headline_quantile': 0.5}
+    """
+    out: dict[str, float] = {}
+    pf = prefix + "."
+    for key in sorted(single):
+        if not key.startswith(pf):
+            continue
+        col = key[len(pf) :]
+        metric = col.split(".")[-1]
+        if col not in table or not metric.startswith(("pos_err_", "heading_err_")):
+            continue
+        v = float(single[key])
+        x = table[col].to_numpy(float)
+        x = x[np.isfinite(x)]
+        if x.size == 0 or not np.isfinite(v):
+            continue
+        q = (np.sum(x < v) + 0.5 * np.sum(x == v)) / x.size
+        out[f"{prefix}.mc.{col}_headline_quantile"] = float(q)
+    return out
+
+
 def aggregate_mc(
     shards: Sequence[Mapping], prefix: str = "fusion", confidence: float = 0.95
 ) -> tuple[dict[str, float], pd.DataFrame]:
@@ -251,9 +388,10 @@ def aggregate_mc(
     Returns
     -------
     metrics : dict
-        ``<prefix>.mc.n_runs``; ``<prefix>.mc.<estimator>.<metric>_{mean,median,p95}``
+        ``<prefix>.mc.n_runs``; ``<prefix>.mc.<estimator>.<metric>_{mean,median,p5,p95}``
         for every per-seed metric; ``<prefix>.mc.<filter>.anees_in_bounds_fraction``
-        (run-averaged NEES against the χ² band of n·dof) and likewise ``anis``;
+        (run-averaged NEES against the χ² band of n·dof, module docstring), its
+        ``anees_dof`` (n) and ``anees_time_mean``, and likewise ``anis``;
         ``<prefix>.mc.checks.rts_rms_not_worse_fraction`` (share of seeds where the
         smoother's RMS errors are all ≤ the filter's) and
         ``<prefix>.mc.checks.rts_mean_rms_not_worse`` (on the means).
@@ -281,33 +419,23 @@ def aggregate_mc(
             continue
         out[f"{prefix}.mc.{col}_mean"] = float(np.mean(x))
         out[f"{prefix}.mc.{col}_median"] = float(np.median(x))
+        out[f"{prefix}.mc.{col}_p5"] = float(np.percentile(x, 5))
         out[f"{prefix}.mc.{col}_p95"] = float(np.percentile(x, 95))
-    merged: dict[str, dict] = {}
-    for sh in shards:
-        for name, acc in sh["series"].items():
-            m = merged.setdefault(name, {"n": 0})
-            m["n"] += acc["n"]
-            for key in ("nees", "nis"):
-                if f"{key}_sum" not in acc:
-                    continue
-                s = np.asarray(acc[f"{key}_sum"], float)
-                dof = np.asarray(acc[f"{key}_dof"], int)
-                if f"{key}_sum" in m:
-                    if m[f"{key}_sum"].shape != s.shape:
-                        raise FusionInputError(
-                            f"aggregate_mc: shards disagree on the length of {name}.{key}"
-                        )
-                    m[f"{key}_sum"] = m[f"{key}_sum"] + s
-                    m[f"{key}_dof"] = np.minimum(m[f"{key}_dof"], dof)
-                else:
-                    m[f"{key}_sum"], m[f"{key}_dof"] = s, dof
+    merged = _merge_series(shards)
     for name, m in merged.items():
         for key in ("nees", "nis"):
-            if f"{key}_sum" in m:
-                avg = m[f"{key}_sum"] / m["n"]
-                out[f"{prefix}.mc.{name}.a{key}_in_bounds_fraction"] = in_band_fraction(
-                    avg, m[f"{key}_dof"], confidence, n_runs=m["n"]
-                )
+            if f"{key}_sum" not in m:
+                continue
+            avg = m[f"{key}_sum"] / m["n"]
+            dof = m[f"{key}_dof"]
+            ok = (dof > 0) & np.isfinite(avg)
+            base = f"{prefix}.mc.{name}.a{key}"
+            out[f"{base}_in_bounds_fraction"] = in_band_fraction(
+                avg, dof, confidence, n_runs=m["n"]
+            )
+            if ok.any():
+                out[f"{base}_dof"] = int(np.bincount(dof[ok]).argmax())  # the n of the band
+                out[f"{base}_time_mean"] = float(np.mean(avg[ok]))
     rms = ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
     if all(f"rts.{k}" in table and f"kf_full.{k}" in table for k in rms):
         ok_means = all(table[f"rts.{k}"].mean() <= table[f"kf_full.{k}"].mean() for k in rms)

@@ -295,10 +295,27 @@ def nees_in_band_fraction(values: np.ndarray, band: tuple[float, float]) -> floa
     return float(np.mean((v >= band[0]) & (v <= band[1])))
 
 
+def _bands(dof: np.ndarray, level: float, n_runs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-instant χ² band of a statistic with per-instant ``dof`` (NaN where dof ≤ 0)."""
+    lo = np.full(dof.shape, np.nan)
+    hi = np.full(dof.shape, np.nan)
+    for d in np.unique(dof[np.isfinite(dof) & (dof > 0)]):
+        sel = dof == d
+        lo[sel], hi[sel] = chi2_band(float(d), level, n_runs)
+    return lo, hi
+
+
 def plot_nees(
     df: pd.DataFrame, level: float = 0.95, nis_dof: int = 3, source: str = "nees"
 ) -> Figure:
     """NEES and NIS of each estimator against time with their two-sided χ² bands.
+
+    One convention (:mod:`carfuse.fusion.montecarlo`): the NEES is not divided by its
+    degrees of freedom n (its expected value is n); with a column ``n_runs`` > 1 the
+    values are averages over that many runs (ANEES, ANIS) and the band is
+    χ²(n_runs·n)/n_runs. The band follows the per-instant dof (the first instants may
+    have fewer); the legend gives the fraction of instants inside it and the most
+    frequent n.
 
     Parameters
     ----------
@@ -323,33 +340,42 @@ def plot_nees(
         )
     names = [n for n in ESTIMATORS if n in set(df["estimator"].astype(str))]
     fig, (ax1, ax2) = new_figure(2, 1, sharex=True, figsize=(7.0, 6.0))
+    runs = 1
     for name in names:
         g = df[df["estimator"].astype(str) == name].sort_values("t", kind="stable")
         t = g["t"].to_numpy(float)
         runs = int(g["n_runs"].iloc[0]) if "n_runs" in g.columns else 1
-        for ax, col, dof in (
-            (ax1, "nees", float(g["dof"].iloc[0])),
-            (ax2, "nis", float(g["nis_dof"].iloc[0]) if "nis_dof" in g.columns else nis_dof),
-        ):
+        nd = g["nis_dof"].to_numpy(float) if "nis_dof" in g.columns else np.full(t.size, nis_dof)
+        for ax, col, dof in ((ax1, "nees", g["dof"].to_numpy(float)), (ax2, "nis", nd)):
             v = g[col].to_numpy(float)
-            if not np.any(np.isfinite(v)):
+            ok = np.isfinite(v) & np.isfinite(dof) & (dof > 0)
+            if not np.any(ok):
                 continue
-            lo, hi = chi2_band(dof, level, runs)
-            frac = nees_in_band_fraction(v, (lo, hi))
+            lo, hi = _bands(dof, level, runs)
+            frac = float(np.mean((v[ok] >= lo[ok]) & (v[ok] <= hi[ok])))
+            n_mode = float(pd.Series(dof[ok]).mode().iloc[0])
             ax.semilogy(
                 t,
                 np.clip(v, 1e-6, None),
                 **line_kwargs(
                     name,
-                    label=f"{line_kwargs(name)['label']} ({100 * frac:.0f} % in band, dof {dof:g})",
+                    label=f"{line_kwargs(name)['label']} ({100 * frac:.0f} % in band, "
+                    f"n = {n_mode:g})",
                 ),
             )
             ax.fill_between(t, lo, hi, **band_kwargs(name, alpha=0.10))
-            ax.axhline(dof, color=line_kwargs(name)["color"], linewidth=0.6, linestyle=":")
-    ax1.set_ylabel("NEES [-]")
-    ax2.set_ylabel("NIS [-]")
+            ax.plot(
+                t,
+                np.where(ok, dof, np.nan),
+                color=line_kwargs(name)["color"],
+                linewidth=0.6,
+                linestyle=":",
+            )
+    avg = f"average over {runs} runs, " if runs > 1 else ""
+    ax1.set_ylabel("ANEES [-]" if runs > 1 else "NEES [-]")
+    ax2.set_ylabel("ANIS [-]" if runs > 1 else "NIS [-]")
     ax2.set_xlabel("time t [s]")
-    ax1.set_title(f"consistency: NEES and NIS with {100 * level:g} % χ² bands (dotted: dof)")
+    ax1.set_title(f"consistency: {avg}{100 * level:g} % χ² bands (dotted: n, the expected value)")
     ax1.legend(loc="best")
     if ax2.lines:
         ax2.legend(loc="best")

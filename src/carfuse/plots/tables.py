@@ -340,7 +340,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
 )
 
 #: Statistics of the Monte-Carlo summary looked up for each ``fusion.<est>.<name>``.
-MC_STATS = ("median", "p95")
+MC_STATS = ("median", "p5", "p95", "headline_quantile")
 
 
 def judge(num: PaperNumber, ours: Any) -> str:
@@ -393,21 +393,36 @@ def mc_value(metrics: Mapping[str, Any], metric: str, stat: str) -> Any:
 def reproduction_table(
     metrics: Mapping[str, Any], numbers: Sequence[PaperNumber] = PAPER_NUMBERS
 ) -> pd.DataFrame:
-    """The paper's numbers beside ours.
+    """The paper's numbers beside ours: the headline run and the Monte-Carlo distribution.
 
     Returns
     -------
     DataFrame
         Columns ``id, where, quantity, paper, paper_value, unit, criterion, metric,
-        ours, ours_mc_median, ours_mc_p95, reproduced, reproduced_mc, note``;
-        ``reproduced_mc`` judges the Monte-Carlo median (``n/a`` for a number that has
-        no Monte-Carlo counterpart: the run set-up, the noise models, the rank).
+        ours, ours_mc_median, ours_mc_p5, ours_mc_p95, ours_mc, headline_quantile,
+        headline_typical, reproduced, reproduced_mc, note``. ``ours`` is the headline
+        (``paper``) run; ``ours_mc`` reads "median [p5, p95]" over the Monte-Carlo
+        runs; ``headline_quantile`` is where the headline run falls in that
+        distribution (mid-rank empirical CDF) and ``headline_typical`` says whether it
+        lies in [p5, p95] (``yes``/``no``); ``reproduced_mc`` judges the Monte-Carlo
+        median (``n/a`` for a number that has no Monte-Carlo counterpart: the run
+        set-up, the noise models, the rank).
+
+    Examples
+    --------
+    >>> m = {"fusion.odometry.heading_err_max_rad": 0.035,
+    ...      "fusion.mc.odometry.heading_err_max_rad_median": 0.04,
+    ...      "fusion.mc.odometry.heading_err_max_rad_p5": 0.02,
+    ...      "fusion.mc.odometry.heading_err_max_rad_p95": 0.08,
+    ...      "fusion.mc.odometry.heading_err_max_rad_headline_quantile": 0.41}
+    >>> row = reproduction_table(m).set_index("id").loc["odo_err_theta"]
+    >>> row["ours_mc"], row["headline_typical"], row["reproduced_mc"]
+    ('0.04 [0.02, 0.08]', 'yes', 'yes')
     """
     rows = []
     for num in numbers:
         ours = metrics.get(num.metric)
-        med = mc_value(metrics, num.metric, "median")
-        p95 = mc_value(metrics, num.metric, "p95")
+        med, p5, p95, q = (mc_value(metrics, num.metric, st) for st in MC_STATS)
         rows.append(
             {
                 "id": num.id,
@@ -420,13 +435,33 @@ def reproduction_table(
                 "metric": num.metric,
                 "ours": ours,
                 "ours_mc_median": med,
+                "ours_mc_p5": p5,
                 "ours_mc_p95": p95,
+                "ours_mc": _mc_interval(med, p5, p95),
+                "headline_quantile": q,
+                "headline_typical": _typical(q),
                 "reproduced": judge(num, ours),
                 "reproduced_mc": judge(num, med) if has_mc(num.metric) else "n/a",
                 "note": num.note,
             }
         )
     return pd.DataFrame(rows)
+
+
+def _mc_interval(med: Any, p5: Any, p95: Any) -> str:
+    """ "median [p5, p95]" with 3 significant digits ("" without a Monte-Carlo median)."""
+    if med is None:
+        return ""
+    if p5 is None or p95 is None:
+        return f"{med:.3g}"
+    return f"{med:.3g} [{p5:.3g}, {p95:.3g}]"
+
+
+def _typical(q: Any) -> str:
+    """Whether a headline quantile lies in the central 90 % ([p5, p95]); n/a without one."""
+    if q is None or not math.isfinite(float(q)):
+        return "n/a"
+    return "yes" if 0.05 <= float(q) <= 0.95 else "no"
 
 
 def quality_table(

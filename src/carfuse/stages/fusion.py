@@ -353,24 +353,41 @@ def run_fusion_mc_merge(
     out_envelopes: str | os.PathLike,
     out_metrics: str | os.PathLike,
     log: str | os.PathLike | None = None,
+    single_metrics: str | os.PathLike | None = None,
+    out_consistency: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Merge the Monte-Carlo shards of one noise level into table, envelopes and metrics.
 
     Level 0 (the nominal noise) writes ``fusion.mc.*``; level k > 0 writes
-    ``fusion.level<k>.mc.*``.
+    ``fusion.level<k>.mc.*``. With ``single_metrics`` (the headline run's metrics
+    file) level 0 also writes where the headline run falls in the distribution
+    (``*_headline_quantile``); ``out_consistency`` receives the per-instant ANEES/ANIS
+    with their bands (:func:`carfuse.fusion.montecarlo.consistency_series`).
     """
-    from carfuse.fusion.montecarlo import aggregate_mc, mc_envelopes
+    from carfuse.fusion.montecarlo import (
+        aggregate_mc,
+        consistency_series,
+        headline_quantiles,
+        mc_envelopes,
+    )
 
     with stage_logging(log, "fusion_mc_merge") as logger:
         shards = [read_json_artifact(p, kind="mc_shard")["data"] for p in shard_jsons]
         prefix = "fusion" if level == 0 else f"fusion.level{level}"
-        metrics, table = aggregate_mc(shards, prefix=prefix)
+        conf = float(params["fusion"]["estimators_config"].get("nees_confidence", 0.95))
+        metrics, table = aggregate_mc(shards, prefix=prefix, confidence=conf)
         metrics[f"{prefix}.mc.noise_scale"] = float(params["fusion"]["mc"]["noise_scales"][level])
+        inputs = list(shard_jsons) + list(shard_errors)
+        if single_metrics is not None and level == 0:
+            metrics.update(headline_quantiles(read_metrics(single_metrics), table))
+            inputs.append(single_metrics)
         errors = pd.concat([pd.read_parquet(p) for p in shard_errors], ignore_index=True)
         env = mc_envelopes(errors)
-        prov = provenance("fusion_mc", list(shard_jsons) + list(shard_errors), params)
+        prov = provenance("fusion_mc", inputs, params)
         _write_parquet(table, out_table)
         _write_parquet(env, out_envelopes)
+        if out_consistency is not None:
+            _write_parquet(consistency_series(shards, conf), out_consistency)
         write_metrics(out_metrics, metrics, prov, stage="fusion")
         logger.info("merged %d shards, %d runs", len(shards), int(metrics[f"{prefix}.mc.n_runs"]))
         return metrics
