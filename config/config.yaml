@@ -63,9 +63,13 @@ motors:
 
 # Sensor error models, SPEC section 6 (sensors.py documents the equations).
 sensors:
-  # The paper gives variances without units; the values below are set so that the
-  # sensor-only errors of the `paper` run grow like the paper's (SPEC section 9, rows
-  # 3, 4, 6, 7, within +-30 %), measured by benchmarks/bench_fusion.py over 100 seeds.
+  # The tachometer uses the paper's own a = 0.8, k^2 = 0.0242; the paper's drifts are
+  # then reproduced by the `paper` scenario's manoeuvre (its steering amplitude), not by
+  # inflated noise. The accelerometer's paper variance 0.0166 has no unit (a random walk
+  # of 0.0166 (m/s^2)^2 per sample would drift ~240 m in 20 s), and the compass
+  # gives none: these two are set so that the sensor-only errors grow like the paper's
+  # (SPEC section 9, rows 3, 4, 6, 7, within +-30 %), measured by the Monte-Carlo
+  # campaign (fusion.mc.*, 100 seeds).
   accelerometer:          # ADXL202-like, 2 axes at the reference point
     white_std: 0.003      # white noise per sample [m/s^2]
     bias_rw_density: 5.0e-5 # random-walk bias (34)-(35), increment std = density*sqrt(dt) [m/s^2/sqrt(s)]
@@ -74,9 +78,8 @@ sensors:
       y: 0.0
   tachometer:             # Gauss-Markov error (43): d(i) = a d(i-1) + k n(i)
     a: 0.8                # pole at reference_dt_s (the paper: a = 0.8, i.e. -0.2/T)
-    k2: 0.12              # k^2, driving-noise variance [(rad/s)^2]. The paper prints 0.0242 (no unit);
-                          # on this vehicle (|delta| <= 0.2 rad) that gives only half the paper's
-                          # 0.04 rad odometry heading drift, so we use 5x (SPEC 9: match the drifts)
+    k2: 0.0242            # k^2, driving-noise variance [(rad/s)^2] at reference_dt_s (the paper's
+                          # "variance 0.0242", read as k^2 of (43) in (rad/s)^2)
     reference_dt_s: 0.048 # sample time at which a, k2 hold [s]
   compass:                # Gauss-Markov error (45)
     beta_per_s: 1.0       # 1/time constant [1/s] ((45): d(dtheta_c)/dt = -dtheta_c)
@@ -100,10 +103,18 @@ scenarios:
     duration_s: 20.0
     sample_time_s: 0.048  # T; the OCR's "0.048 ms" read as seconds (SPEC section 6)
     inputs:
+      # The sawtooth drops over fall_s = 10 T (the paper does not say how fast): a drop
+      # within one sample is a specific-force jump that dead reckoning at T = 48 ms
+      # integrates with a velocity error J (tau - T/2), which no sensor-error model
+      # carries; over 10 samples the jump is resolved and the drifts are the sensors'.
       drive_voltage:
-        - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0}   # [V]
+        - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0, fall_s: 0.48}   # [V]
+      # The odometry heading drift of (36), (43) grows as r tan(delta)/l times the
+      # integrated tachometer error (independent of the speed), so the paper's 0.04 rad
+      # with its k^2 = 0.0242 needs |delta| up to ~0.35 rad (rms tan(delta) 0.27): a sine
+      # of 1.0 V on this steering motor (the paper shows a turning manoeuvre, no number).
       steer_voltage:
-        - {kind: sine, amplitude: 0.6, period_s: 10.0}             # [V]
+        - {kind: sine, amplitude: 1.0, period_s: 10.0}             # [V]
   stationary:             # at rest, for noise characterisation
     kind: vehicle
     seed_offset: 1
@@ -215,7 +226,7 @@ noise:
     target_a_se: null          # required standard error of a; a shorter log is refused saying how long it must be
   fallback: {}                 # per-sensor models used when there is no still log (logs.stationary: null)
                                # or a channel cannot be characterised, e.g.
-                               # tachometer: {model: gauss_markov, a: 0.8, k2: 0.12, sample_time_s: 0.048}
+                               # tachometer: {model: gauss_markov, a: 0.8, k2: 0.0242, sample_time_s: 0.048}
 
 # ---------------------------------------------------------------------------
 # Stage fusion: the estimators on logs.evaluation (SPEC sections 4-9). The filters'

@@ -8,7 +8,14 @@ import pytest
 
 from carfuse.fusion.errors import FusionInputError
 from carfuse.fusion.estimators import FusionConfig
-from carfuse.fusion.montecarlo import aggregate_mc, redraw_sensors, run_mc_shard, seed_for
+from carfuse.fusion.montecarlo import (
+    aggregate_mc,
+    consistency_series,
+    headline_quantiles,
+    redraw_sensors,
+    run_mc_shard,
+    seed_for,
+)
 from carfuse.fusion.noise_model import NoiseModel
 from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
 from carfuse.model.vehicle import VehicleParams
@@ -80,6 +87,23 @@ def test_shards_merge_to_the_same_result(truth, noise):
     col = t1["kf_full.pos_err_x_max_m"].to_numpy()
     assert m1["fusion.mc.kf_full.pos_err_x_max_m_median"] == pytest.approx(np.median(col))
     assert m1["fusion.mc.kf_full.pos_err_x_max_m_p95"] == pytest.approx(np.percentile(col, 95))
+    assert m1["fusion.mc.kf_full.pos_err_x_max_m_p5"] == pytest.approx(np.percentile(col, 5))
+    # one dof convention: the full filter, the observable filter and the smoother are
+    # judged on the same observable coordinates (4 here: dθ_o, dω₁, dV_x, dV_y)
+    dofs = {f: m1[f"fusion.mc.{f}.anees_dof"] for f in ("kf_full", "kf_observable", "rts")}
+    assert set(dofs.values()) == {4}, dofs
+    assert m1["fusion.mc.kf_full.anis_dof"] == 3
+    # the full and the observable filter have the same Ẑ₁, hence the same NEES
+    assert m1["fusion.mc.kf_full.anees_time_mean"] == pytest.approx(
+        m1["fusion.mc.kf_observable.anees_time_mean"], rel=1e-6
+    )
+    cs = consistency_series(parts)
+    assert set(cs["estimator"]) == {"kf_full", "kf_observable", "rts"}
+    assert (cs["n_runs"] == 4).all()
+    g = cs[cs["estimator"] == "kf_full"]
+    assert g["t"].is_monotonic_increasing and g["t"].iloc[0] == truth["tachometer"]["t"].iloc[0]
+    assert np.nanmean(g["nees"]) == pytest.approx(m1["fusion.mc.kf_full.anees_time_mean"])
+    assert np.isnan(cs.loc[cs["estimator"] == "rts", "nis"]).all()  # a smoother has no NIS
 
 
 def test_bad_shards(truth, noise):
@@ -90,3 +114,54 @@ def test_bad_shards(truth, noise):
         run_mc_shard(truth, VP, noise, CFG, SENSORS, 3, 3, base_seed=9)
     with pytest.raises(FusionInputError, match="truth_delta"):
         redraw_sensors({k: v for k, v in truth.items() if k != "truth_delta"}, SENSORS, 1)
+
+
+def _synthetic_shards(rng, n_runs, n_steps, dof, scale=1.0):
+    """Shards whose per-run NEES/NIS are exact χ²(dof) draws times ``scale``."""
+    nees = scale * rng.chisquare(dof, size=(n_runs, n_steps))
+    nis = rng.chisquare(3, size=(n_runs, n_steps))
+    return [
+        {
+            "s0": 0,
+            "s1": n_runs,
+            "rows": [{"seed": i, "kf_full.pos_err_x_max_m": float(i)} for i in range(n_runs)],
+            "series": {
+                "kf_full": {
+                    "n": n_runs,
+                    "t": (0.048 * np.arange(n_steps)).tolist(),
+                    "nees_sum": nees.sum(0).tolist(),
+                    "nees_dof": [dof] * n_steps,
+                    "nis_sum": nis.sum(0).tolist(),
+                    "nis_dof": [3] * n_steps,
+                }
+            },
+        }
+    ]
+
+
+def test_anees_band_holds_for_a_consistent_filter_and_rejects_a_pessimistic_one():
+    # Reference: for NEES ~ χ²(n) exactly, N·ANEES_k ~ χ²(N·n), so each instant is inside
+    # the two-sided 95 % band with probability 0.95, independently over the 400
+    # instants: the fraction has std sqrt(0.95·0.05/400) = 0.011; 4 std below gives
+    # 0.906 (false-alarm rate ~3e-5). A filter whose NEES is 0.8× the truth's (the
+    # pessimistic filter measured on the paper run) must fail: at N = 100, n = 4 the
+    # band is ±14 % around n, so 0.8 n lies outside it at almost every instant.
+    rng = np.random.default_rng(20090101)
+    m, _ = aggregate_mc(_synthetic_shards(rng, 100, 400, 4))
+    assert m["fusion.mc.kf_full.anees_in_bounds_fraction"] >= 0.95 - 4 * 0.011
+    assert m["fusion.mc.kf_full.anis_in_bounds_fraction"] >= 0.95 - 4 * 0.011
+    assert m["fusion.mc.kf_full.anees_dof"] == 4
+    assert m["fusion.mc.kf_full.anees_time_mean"] == pytest.approx(4.0, abs=0.05)
+    bad, _ = aggregate_mc(_synthetic_shards(rng, 100, 400, 4, scale=0.8))
+    assert bad["fusion.mc.kf_full.anees_in_bounds_fraction"] < 0.2
+
+
+def test_headline_quantile_places_a_run_in_the_distribution():
+    rng = np.random.default_rng(1)
+    _, table = aggregate_mc(_synthetic_shards(rng, 100, 10, 4))  # values 0 … 99
+    q = headline_quantiles({"fusion.kf_full.pos_err_x_max_m": 4.5}, table)
+    assert q == {"fusion.mc.kf_full.pos_err_x_max_m_headline_quantile": 0.05}
+    q = headline_quantiles({"fusion.kf_full.pos_err_x_max_m": 99.0}, table)
+    assert q["fusion.mc.kf_full.pos_err_x_max_m_headline_quantile"] == pytest.approx(0.995)
+    # only trajectory errors that the table has are placed
+    assert headline_quantiles({"fusion.kf_full.nees_mean": 1.0, "noise.a": 2.0}, table) == {}

@@ -111,8 +111,11 @@ class PaperNumber:
 
 
 _DRIFT = (
-    "sensor-only drift: the scenario's noise levels are set so these grow like the "
-    "paper's, within about ±30 % (SPEC §9)"
+    "sensor-only drift, judged on the Monte-Carlo median (ours_mc; the headline run is "
+    "one draw, placed by headline_quantile): the tachometer has the paper's a, k² and "
+    "the manoeuvre's steering amplitude sets the odometry drift; the accelerometer's "
+    "and compass's noise, which the paper gives without units, are set so these grow "
+    "like the paper's, within about ±30 % (SPEC §9)"
 )
 
 #: Every number of SPEC §9 (and the rank of §8, the run set-up of §5), in paper order.
@@ -260,8 +263,9 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.tachometer.k2",
         "rel",
         0.10,
-        "the paper's 'variance 0.0242' read as k² in (rad/s)² at T; 10 % is > 10 "
-        "standard errors (sqrt(2/N) ≈ 0.7 %)",
+        "the paper's 'variance 0.0242' read as k² in (rad/s)² at T, the value the "
+        "config's sensors.tachometer.k2 simulates; judged on the noise stage's estimate: "
+        "10 % is > 10 standard errors (sqrt(2/N) ≈ 0.7 %)",
     ),
     PaperNumber(
         "accx_model",
@@ -297,8 +301,9 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.accel_x.k2",
         "info",
         0.0,
-        "not judged: the paper gives no unit, and our scenario is anchored on the "
-        "drifts instead (SPEC §9)",
+        "not judged: the paper gives no unit; read as (m/s²)² per sample the random "
+        "walk would drift ~240 m in 20 s, so the config's bias_rw_density is anchored on "
+        "the drifts instead (SPEC §9)",
     ),
     PaperNumber(
         "accy_var",
