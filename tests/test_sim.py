@@ -140,3 +140,25 @@ def test_fast_rhs_equals_the_model_rhs():
         x = rng.normal(size=9) * [1, 1, 2, 0.3, 20, 1, 1, 0.2, 5]
         ref = vehicle_rhs(0.1, x, p, dm, sm, lambda t: 3.0, lambda t: -0.5)
         np.testing.assert_allclose(fast(0.1, x), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_window_ramp_is_a_soft_start():
+    # A window with ramp_s fades the input in linearly: continuous at t = 0 (the
+    # paper scenario's soft start), exactly the input after the ramp; 0 keeps the
+    # indicator.
+    from carfuse.sim.inputs import build_profile
+
+    t = np.linspace(0.0, 2.0, 2001)  # 1 ms grid
+    saw = {"kind": "sawtooth", "low": 1.0, "high": 4.0, "period_s": 5.0}
+    plain = build_profile([saw], 2.0)(t)
+    p = build_profile([saw, {"kind": "window", "start_s": 0.0, "end_s": 1e6, "ramp_s": 0.5}], 2.0)
+    u = p(t)
+    assert u[0] == 0.0 and u[250] == pytest.approx(0.5 * plain[250])  # halfway up the fade
+    np.testing.assert_array_equal(u[500:], plain[500:])
+    # continuous: the largest 1 ms step is the fade's ≈ 1.3 V / 0.5 s × 1 ms plus the saw's
+    assert np.max(np.abs(np.diff(u))) < 1.3 / 500 + 3.0 / 5000 + 1e-9
+    assert np.allclose(p.breakpoints, [0.5])
+    hard = build_profile([saw, {"kind": "window", "start_s": 0.0, "end_s": 1e6}], 2.0)(t)
+    np.testing.assert_array_equal(hard, plain)
+    with pytest.raises(ValueError, match="ramp_s"):
+        build_profile([saw, {"kind": "window", "start_s": 0.0, "end_s": 1.0, "ramp_s": 0.6}], 2.0)

@@ -16,7 +16,9 @@ A profile is a list of components (one mapping each) that are added. Kinds:
               uniformly, each held for a uniformly drawn time (needs a generator)
 ``ramp``      ``start``, ``end`` [V] linear over the run
 ``window``    ``start_s``, ``end_s``: multiplies everything before it in the list by the
-              indicator of ``[start_s, end_s)`` (e.g. to start a run at rest)
+              indicator of ``[start_s, end_s)`` (e.g. to start a run at rest); optional
+              ``ramp_s`` [s] (default 0): the edges are linear fades of that duration,
+              so the input is continuous (e.g. a soft start from rest)
 
 Discontinuities (sawtooth drops, steps, square edges, windows) are returned as
 breakpoints so the integrator can restart there instead of stepping across them.
@@ -170,13 +172,27 @@ def build_profile(
             bps.extend(edges_a[1:-1])
         elif kind == "window":
             t0, t1 = _req(c, "start_s", w), _req(c, "end_s", w)
+            ramp = float(c.get("ramp_s", 0.0))
+            if not (math.isfinite(ramp) and 0.0 <= ramp <= 0.5 * (t1 - t0)):
+                raise ValueError(f"{w}: 'ramp_s' must be in [0, (end_s - start_s)/2], got {ramp!r}")
             prev = list(fns)
-            fns = [
-                lambda t, prev=prev, t0=t0, t1=t1: (
-                    ((t >= t0) & (t < t1)) * sum((f(t) for f in prev), np.zeros_like(t))
-                )
-            ]
-            bps.extend([t0, t1])
+            if ramp == 0.0:
+                fns = [
+                    lambda t, prev=prev, t0=t0, t1=t1: (
+                        ((t >= t0) & (t < t1)) * sum((f(t) for f in prev), np.zeros_like(t))
+                    )
+                ]
+                bps.extend([t0, t1])
+            else:
+                # linear fade in and out: the input stays continuous
+                fns = [
+                    lambda t, prev=prev, t0=t0, t1=t1, r=ramp: (
+                        np.clip((t - t0) / r, 0.0, 1.0)
+                        * np.clip((t1 - t) / r, 0.0, 1.0)
+                        * sum((f(t) for f in prev), np.zeros_like(t))
+                    )
+                ]
+                bps.extend([t0, t0 + ramp, t1 - ramp, t1])
         else:
             raise ValueError(
                 f"{w}: unknown input kind {kind!r}; expected one of {list(INPUT_KINDS)}"
