@@ -107,8 +107,13 @@ scenarios:
       # within one sample is a specific-force jump that dead reckoning at T = 48 ms
       # integrates with a velocity error J (tau - T/2), which no sensor-error model
       # carries; over 10 samples the jump is resolved and the drifts are the sensors'.
+      # The run starts from rest with the voltage faded in over the same 10 T: switched
+      # on at t = 0+ the first interval's acceleration step left every run's
+      # accelerometer dead reckoning with the same -5 mm/s velocity error (-0.10 m in X
+      # at 20 s with noise-free sensors; 0.003 m with the fade), a start-up artefact.
       drive_voltage:
         - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0, fall_s: 0.48}   # [V]
+        - {kind: window, start_s: 0.0, end_s: 1.0e6, ramp_s: 0.48}
       # The odometry heading drift of (36), (43) grows as r tan(delta)/l times the
       # integrated tachometer error (independent of the speed), so the paper's 0.04 rad
       # with its k^2 = 0.0242 needs |delta| up to ~0.35 rad (rms tan(delta) 0.27): a sine
@@ -235,7 +240,8 @@ fusion:
   enabled: true                # false: no fusion (e.g. a robot without the paper's sensor set)
   use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
   noise_settings:              # filter settings of the error model beyond the sensor noise
-    r_position_m: 1.0e-4       # std of the position-difference "measurement" noise e1, e2 [m]
+    r_position_m: 1.0e-7       # regulariser of e1, e2 [m]; their derived noise, the position jitter of
+                               # the sampled white accelerometer noise (fusion/derived_noise.py), is added
     r_heading_rad: 1.0e-5      # std of the heading-difference noise e3 [rad]
   estimators_config:           # carfuse.fusion.FusionConfig (documented there)
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
@@ -243,6 +249,8 @@ fusion:
     nav_substeps: 8            # internal substeps per sample of the navigation integration
     linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate)
     relinearise_passes: 1
+    tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
+                               # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_step_noise: true     # model the sampling error of specific-force jumps (sawtooth resets)
     observability: true        # rank (51)-(53) and windowed Gramian along the run
     obs_window: 50             # samples per Gramian window

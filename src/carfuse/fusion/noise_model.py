@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
+from carfuse.fusion.derived_noise import accel_white_position_var
 from carfuse.fusion.error_model import (
     IAX,
     IAY,
@@ -340,9 +341,15 @@ class NoiseModel:
         return S
 
     def measurement_noise_diag(self) -> np.ndarray:
-        """Diagonal of R₂ (12) for y₁, y₂, y₃ of (46)–(48), shape (3,) [m², m², rad²]."""
+        """Diagonal of R₂ (12) for y₁, y₂, y₃ of (46)–(48), shape (3,) [m², m², rad²].
+
+        y₁, y₂: the regulariser ``r_position_m``² plus the position jitter that the
+        sampled white accelerometer noise leaves in X_a, Y_a
+        (:func:`carfuse.fusion.derived_noise.accel_white_position_var`).
+        """
         r = np.empty(N_MEAS)
-        r[0] = r[1] = self.r_position_m**2
+        r_acc = 0.5 * (self.accel_x.r_white + self.accel_y.r_white)
+        r[0] = r[1] = self.r_position_m**2 + accel_white_position_var(r_acc, self.sample_time_s)
         r[2] = self.r_heading_rad**2 + self.compass.r_white
         return r
 
