@@ -113,7 +113,7 @@ scenarios:
       # at 20 s with noise-free sensors; 0.003 m with the fade), a start-up artefact.
       drive_voltage:
         - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0, fall_s: 0.48}   # [V]
-        - {kind: window, start_s: 0.0, end_s: 1.0e6, ramp_s: 0.48}
+        - {kind: window, start_s: 0.0, end_s: 1.0e+6, ramp_s: 0.48}
       # The odometry heading drift of (36), (43) grows as r tan(delta)/l times the
       # integrated tachometer error (independent of the speed), so the paper's 0.04 rad
       # with its k^2 = 0.0242 needs |delta| up to ~0.35 rad (rms tan(delta) 0.27): a sine

@@ -31,6 +31,7 @@ $defs:
       high: {type: number}
       period_s: {$ref: "#/$defs/posnum"}
       phase_s: {type: number}
+      fall_s: {$ref: "#/$defs/nonneg", description: "sawtooth: duration of the drop [s] (0: instantaneous)"}
       amplitude: {type: number}
       offset: {type: number}
       f0_hz: {$ref: "#/$defs/nonneg"}
@@ -41,6 +42,7 @@ $defs:
       end: {type: number}
       start_s: {type: number}
       end_s: {type: number}
+      ramp_s: {$ref: "#/$defs/nonneg", description: "window: linear fade at each edge [s] (0: a step)"}
     additionalProperties: false
   log_path:
     description: a bag (.mcap), a folder of bags, or null (no such log)
