@@ -174,7 +174,9 @@ def test_consistency_over_seeds(log, noise):
     # over 20 runs has std ≈ 0.012. The project floor is 0.90 (100 runs, benchmark);
     # here 0.85 (measured 0.92 on the first 5 seeds), which an inconsistent filter fails
     # by far: without the accelerometer's white noise in the model 0.13, without the
-    # sampling-error term of the sawtooth's jumps 0.07 (measured, same 5 seeds).
+    # sampling-error term of the sawtooth's jumps 0.07 (measured, same 5 seeds, with the
+    # unobservable position sums in the NEES; on the observable coordinates alone, the
+    # convention since issue 17, the first 0.51 on seed 0: bound 0.6).
     cfg = FusionConfig(observability=False, estimators=("kf_full", "kf_observable", "rts"))
     fr = {e: [] for e in ("kf_full", "kf_observable", "rts")}
     for s in range(20):
@@ -187,7 +189,7 @@ def test_consistency_over_seeds(log, noise):
     bad = noise.with_settings(accel_white_as_process=False)
     sig = redraw_sensors(log, SENSORS, seed_for(11, 0))
     _, m, _ = run_estimators(sig, VP, bad, cfg)
-    assert m["fusion.kf_full.nees_in_bounds_fraction"] < 0.5
+    assert m["fusion.kf_full.nees_in_bounds_fraction"] < 0.6
     nojump = FusionConfig(observability=False, estimators=("kf_full",), accel_step_noise=False)
     _, m, _ = run_estimators(sig, VP, noise, nojump)
     assert m["fusion.kf_full.nees_in_bounds_fraction"] < 0.5
