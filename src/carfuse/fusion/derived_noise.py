@@ -22,10 +22,19 @@ Accelerometer white noise integrated at the sample rate
     accumulates. y₁ = X_o − X_a and y₂ = Y_o − Y_a (46)–(47) see it as their
     measurement noise e₁, e₂ — the one part of those "exact" differences that no state
     of (49) carries. At the paper's T = 0.048 s and r = (0.003 m/s²)² its standard
-    deviation is 1.7 µm, 60× below the 1e-4 m regulariser it replaces; measured on the
-    paper scenario (100 Monte-Carlo runs), the normalised squared innovations of y₁, y₂
-    go from 0.55 with the regulariser to 0.98 with this term (3 % off their expected
-    value 1).
+    deviation is 1.7 µm, 60× below the 1e-4 m regulariser it replaces. Measured on the
+    paper scenario (20 noise draws, the simulator's own noise model, ``tach_model:
+    ar1_linear``): the mean normalised squared innovations of y₁, y₂ go from 0.55 with
+    the 1e-4 m regulariser to 0.97 with this term (expected value 1).
+
+What this term does not fix (measured the same way): the one-step residuals of the
+accelerometer-side states against the continuous model's discrete Q are 0.46 (δV)
+and 0.21 (δX_a, δY_a) of Q — the continuous white acceleration gives the position
+:math:`r T^4/3` per step where the sampled noise gives none beyond the jitter — so
+the filter stays pessimistic on δV (ANEES ≈ 0.8 n). The exact discrete model
+(δV driven by :math:`T w_{k+1}`, position increment :math:`T\,δV_k`, the jitter as
+e₁, e₂) needs a discrete accelerometer block in :mod:`carfuse.fusion.cdkf`, as
+``tach_model="ar1_linear"`` gives the tachometer.
 """
 
 from __future__ import annotations

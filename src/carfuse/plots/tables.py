@@ -302,8 +302,11 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "info",
         0.0,
         "not judged: the paper gives no unit; read as (m/s²)² per sample the random "
-        "walk would drift ~240 m in 20 s, so the config's bias_rw_density is anchored on "
-        "the drifts instead (SPEC §9)",
+        "walk would drift ~240 m in 20 s. Our accelerometer-only drift comes mostly "
+        "from the compass's heading error rotating the specific force (headline run: "
+        "0.325 → 0.063 m in X without compass error, 0.330 without the bias random "
+        "walk), so the drift is matched by the compass and white-noise levels, which "
+        "the paper does not give either (SPEC §9)",
     ),
     PaperNumber(
         "accy_var",
