@@ -251,7 +251,10 @@ fusion:
     relinearise_passes: 1
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
-    accel_step_noise: true     # model the sampling error of specific-force jumps (sawtooth resets)
+    accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its
+                               # drop and start are 10-sample ramps), and on white noise alone the term's
+                               # max(0, e^2 - 5r) h^2/12 is > 0 on average: measured ANEES 0.77 -> 0.83 n without it.
+                               # true for a log with steps in the acceleration (instant sawtooth drops, bumps)
     observability: true        # rank (51)-(53) and windowed Gramian along the run
     obs_window: 50             # samples per Gramian window
     obs_stride: 10             # samples between windows

@@ -318,8 +318,8 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.accel_y.k2",
         "info",
         0.0,
-        "not judged: the paper gives no unit, and our scenario is anchored on the "
-        "drifts instead (SPEC §9)",
+        "not judged: as for X (no unit; the drift is matched by the compass and "
+        "white-noise levels, SPEC §9)",
     ),
     PaperNumber(
         "obs_rank_min",
