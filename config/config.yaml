@@ -63,9 +63,13 @@ motors:
 
 # Sensor error models, SPEC section 6 (sensors.py documents the equations).
 sensors:
-  # The paper gives variances without units; the values below are set so that the
-  # sensor-only errors of the `paper` run grow like the paper's (SPEC section 9, rows
-  # 3, 4, 6, 7, within +-30 %), measured by benchmarks/bench_fusion.py over 100 seeds.
+  # The tachometer uses the paper's own a = 0.8, k^2 = 0.0242; the paper's drifts are
+  # then reproduced by the `paper` scenario's manoeuvre (its steering amplitude), not by
+  # inflated noise. The accelerometer's paper variance 0.0166 has no unit (a random walk
+  # of 0.0166 (m/s^2)^2 per sample would drift ~240 m in 20 s), and the compass
+  # gives none: these two are set so that the sensor-only errors grow like the paper's
+  # (SPEC section 9, rows 3, 4, 6, 7, within +-30 %), measured by the Monte-Carlo
+  # campaign (fusion.mc.*, 100 seeds).
   accelerometer:          # ADXL202-like, 2 axes at the reference point
     white_std: 0.003      # white noise per sample [m/s^2]
     bias_rw_density: 5.0e-5 # random-walk bias (34)-(35), increment std = density*sqrt(dt) [m/s^2/sqrt(s)]
@@ -74,9 +78,8 @@ sensors:
       y: 0.0
   tachometer:             # Gauss-Markov error (43): d(i) = a d(i-1) + k n(i)
     a: 0.8                # pole at reference_dt_s (the paper: a = 0.8, i.e. -0.2/T)
-    k2: 0.12              # k^2, driving-noise variance [(rad/s)^2]. The paper prints 0.0242 (no unit);
-                          # on this vehicle (|delta| <= 0.2 rad) that gives only half the paper's
-                          # 0.04 rad odometry heading drift, so we use 5x (SPEC 9: match the drifts)
+    k2: 0.0242            # k^2, driving-noise variance [(rad/s)^2] at reference_dt_s (the paper's
+                          # "variance 0.0242", read as k^2 of (43) in (rad/s)^2)
     reference_dt_s: 0.048 # sample time at which a, k2 hold [s]
   compass:                # Gauss-Markov error (45)
     beta_per_s: 1.0       # 1/time constant [1/s] ((45): d(dtheta_c)/dt = -dtheta_c)
@@ -100,10 +103,23 @@ scenarios:
     duration_s: 20.0
     sample_time_s: 0.048  # T; the OCR's "0.048 ms" read as seconds (SPEC section 6)
     inputs:
+      # The sawtooth drops over fall_s = 10 T (the paper does not say how fast): a drop
+      # within one sample is a specific-force jump that dead reckoning at T = 48 ms
+      # integrates with a velocity error J (tau - T/2), which no sensor-error model
+      # carries; over 10 samples the jump is resolved and the drifts are the sensors'.
+      # The run starts from rest with the voltage faded in over the same 10 T: switched
+      # on at t = 0+ the first interval's acceleration step left every run's
+      # accelerometer dead reckoning with the same -5 mm/s velocity error (-0.10 m in X
+      # at 20 s with noise-free sensors; 0.003 m with the fade), a start-up artefact.
       drive_voltage:
-        - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0}   # [V]
+        - {kind: sawtooth, low: 1.0, high: 4.0, period_s: 5.0, fall_s: 0.48}   # [V]
+        - {kind: window, start_s: 0.0, end_s: 1.0e+6, ramp_s: 0.48}
+      # The odometry heading drift of (36), (43) grows as r tan(delta)/l times the
+      # integrated tachometer error (independent of the speed), so the paper's 0.04 rad
+      # with its k^2 = 0.0242 needs |delta| up to ~0.35 rad (rms tan(delta) 0.27): a sine
+      # of 1.0 V on this steering motor (the paper shows a turning manoeuvre, no number).
       steer_voltage:
-        - {kind: sine, amplitude: 0.6, period_s: 10.0}             # [V]
+        - {kind: sine, amplitude: 1.0, period_s: 10.0}             # [V]
   stationary:             # at rest, for noise characterisation
     kind: vehicle
     seed_offset: 1
@@ -220,7 +236,7 @@ noise:
     target_a_se: null          # required standard error of a; a shorter log is refused saying how long it must be
   fallback: {}                 # per-sensor models used when there is no still log (logs.stationary: null)
                                # or a channel cannot be characterised, e.g.
-                               # tachometer: {model: gauss_markov, a: 0.8, k2: 0.12, sample_time_s: 0.048}
+                               # tachometer: {model: gauss_markov, a: 0.8, k2: 0.0242, sample_time_s: 0.048}
 
 # ---------------------------------------------------------------------------
 # Stage fusion: the estimators on logs.evaluation (SPEC sections 4-9). The filters'
@@ -229,18 +245,26 @@ fusion:
   enabled: true                # false: no fusion (e.g. a robot without the paper's sensor set)
   use_identified: false        # true: vehicle geometry/parameters from results/vehicle_id/params.json
   noise_settings:              # filter settings of the error model beyond the sensor noise
-    # std of the "measurement" noise e1, e2 [m] and e3 [rad] of (46)-(48): derived from the
-    # log (the integration's discretisation error at its own rate, carfuse.fusion.
-    # estimators.derived_measurement_noise; 9.5e-5 m and 4.5e-5 rad on the paper run)
-    r_position_m: derived
-    r_heading_rad: derived
+    # e1, e2 of (46)-(47): a 1e-7 m regulariser plus their derived noise, the position
+    # jitter r T^4/16 of the sampled white accelerometer noise (fusion/derived_noise.py;
+    # measured on 100 Monte-Carlo runs of `paper`: y1, y2 normalised innovations 0.97,
+    # against 0.55 with the former typed 1e-4 m). `derived` instead takes the RMS
+    # per-step difference of spline and trapezoid integration of the log itself
+    # (fusion.estimators.derived_measurement_noise: 9.5e-5 m, 4.5e-5 rad on `paper`).
+    r_position_m: 1.0e-7       # [m]
+    r_heading_rad: 1.0e-5      # std of the heading-difference noise e3 [rad] (y3 innovations 0.97)
   estimators_config:           # carfuse.fusion.FusionConfig (documented there)
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
     nav_method: spline         # integration of the navigation equations (spline | trapezoid | euler)
     nav_substeps: 8            # internal substeps per sample of the navigation integration
     linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate)
     relinearise_passes: 1
-    accel_step_noise: true     # model the sampling error of specific-force jumps (sawtooth resets)
+    tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
+                               # one-step error is then what the model says (measured: 0.78 of it with continuous)
+    accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its
+                               # drop and start are 10-sample ramps), and on white noise alone the term's
+                               # max(0, e^2 - 5r) h^2/12 is > 0 on average: measured ANEES 0.77 -> 0.83 n without it.
+                               # true for a log with steps in the acceleration (instant sawtooth drops, bumps)
     observability: true        # rank (51)-(53) and windowed Gramian along the run
     obs_window: 50             # samples per Gramian window
     obs_stride: 10             # samples between windows

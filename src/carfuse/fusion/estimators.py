@@ -180,8 +180,10 @@ class FusionConfig:
     nees_exclude : tuple of str or None
         NEES coordinates (:data:`NEES_COORDS`) left out. The NEES is evaluated in the
         decomposed coordinates Z = Tᵀ δX of SPEC §8's T (a marginal of a consistent
-        Gaussian is consistent). None means: always leave out ``dX_o-dX_a`` and
-        ``dY_o-dY_a``, which y₁, y₂ measure without error by construction (y − C δX ≡ 0:
+        Gaussian is consistent). None means: always leave out the unobservable
+        ``dX_o+dX_a``, ``dY_o+dY_a`` (the NEES is tested on the observable subspace);
+        ``dX_o-dX_a``, ``dY_o-dY_a``, which y₁, y₂ measure without error by
+        construction (y − C δX ≡ 0:
         both are differences of the same navigation outputs), so their error is ≈ 0
         whatever R₂ says; and leave out ``dax``, ``day`` when the raw accelerometer with
         white noise is integrated, because the model's δa is the bias alone (the white
@@ -482,7 +484,8 @@ def _covariances(noise: NoiseModel, model: ErrorStateModel):
 
     Paper states: q of δω₁ (43), δa_x, δa_y (34)–(35), δθ_c (45) and the accelerometer's
     white noise as a white acceleration on δV (see :class:`NoiseModel`); R₂ of y₁, y₂
-    the regulariser ``r_position_m²``, of y₃ the compass's white part plus
+    the regulariser ``r_position_m²`` plus the sampled-noise jitter
+    (:meth:`NoiseModel.position_meas_var`), of y₃ the compass's white part plus
     ``r_heading_rad²``. P₀: δX_o and δX_a start equal (both sources start from the same
     known or assumed pose), so their prior is fully correlated: the prior of a wrong
     initial position lies in the unobservable direction e(δX_o) + e(δX_a). Extra
@@ -503,7 +506,7 @@ def _covariances(noise: NoiseModel, model: ErrorStateModel):
     P[IVX, IVX] = P[IVY, IVY] = noise.init_velocity_std_mps**2
     for role, i in (("tachometer", 3), ("accel_x", 8), ("accel_y", 9), ("compass", 10)):
         P[i, i] = noise.initial_var(role)
-    r = [noise.r_position_m**2, noise.r_position_m**2, noise.heading_meas_var()]
+    r = [noise.position_meas_var(), noise.position_meas_var(), noise.heading_meas_var()]
     for name in ("dscale", "ddelta_off", "ddelta_gain"):
         if name in ix:
             std, psd = noise.extra_prior(name)
@@ -1177,7 +1180,9 @@ def _nees_exclusions(cfg, noise, model, dx_true) -> tuple[str, ...]:
     excl = cfg.nees_exclude
     if excl is None:
         white = noise.white("accel_x") + noise.white("accel_y") > 0
-        excl = ("dX_o-dX_a", "dY_o-dY_a")
+        # the unobservable position sums are left out too: every filter's NEES is on
+        # the observable subspace, one dof convention (carfuse.fusion.montecarlo)
+        excl = ("dX_o-dX_a", "dY_o-dY_a", "dX_o+dX_a", "dY_o+dY_a")
         if cfg.prefilter is None and white:
             excl += ("dax", "day")
         if noise.white("compass") == 0.0:

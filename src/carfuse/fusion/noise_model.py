@@ -44,6 +44,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from carfuse.fusion.derived_noise import accel_white_position_var
 from carfuse.fusion.errors import FusionConfigError
 from carfuse.model.sensor_error import Component, SensorError, SensorErrorConfigError
 
@@ -262,6 +263,12 @@ class NoiseModel:
     def heading_meas_var(self) -> float:
         """R₂ of y₃ (48): the compass's white part plus the regulariser [rad²]."""
         return self.r_heading_rad**2 + self.white("compass")
+
+    def position_meas_var(self) -> float:
+        """R₂ of y₁, y₂ (46)–(47): the regulariser ``r_position_m``² plus the position
+        jitter that the sampled white accelerometer noise leaves in X_a, Y_a
+        (:func:`carfuse.fusion.derived_noise.accel_white_position_var`) [m²]."""
+        return self.r_position_m**2 + accel_white_position_var(self.accel_white, self.sample_time_s)
 
     # -- construction ------------------------------------------------------------------
     @classmethod

@@ -282,7 +282,7 @@ def fit_allan_variance(
         hi = np.sqrt(avar * edf / stats.chi2.ppf(0.025, edf))
     fixed = np.full(tau.size, quant_step**2 / 12.0 * T) / tau
     cands = []
-    for n in range(0, max_gm + 1):
+    for n in range(max_gm + 1):
         tcs, (c, _, chi2) = _fit_n(tau, avar, edf, T, n, fixed)
         err, n_b = _to_error(c, tcs, T, quant_step, unit, float(tau[-1]))
         model = err.allan_var(tau, T)

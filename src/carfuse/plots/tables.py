@@ -113,8 +113,11 @@ class PaperNumber:
 
 
 _DRIFT = (
-    "sensor-only drift: the scenario's noise levels are set so these grow like the "
-    "paper's, within about ±30 % (SPEC §9)"
+    "sensor-only drift, judged on the Monte-Carlo median (ours_mc; the headline run is "
+    "one draw, placed by headline_quantile): the tachometer has the paper's a, k² and "
+    "the manoeuvre's steering amplitude sets the odometry drift; the accelerometer's "
+    "and compass's noise, which the paper gives without units, are set so these grow "
+    "like the paper's, within about ±30 % (SPEC §9)"
 )
 
 #: Every number of SPEC §9 (and the rank of §8, the run set-up of §5), in paper order.
@@ -262,8 +265,9 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.tachometer.k2",
         "rel",
         0.10,
-        "the paper's 'variance 0.0242' read as k² in (rad/s)² at T; 10 % is > 10 "
-        "standard errors (sqrt(2/N) ≈ 0.7 %)",
+        "the paper's 'variance 0.0242' read as k² in (rad/s)² at T, the value the "
+        "config's sensors.tachometer.k2 simulates; judged on the noise stage's estimate: "
+        "10 % is > 10 standard errors (sqrt(2/N) ≈ 0.7 %)",
     ),
     PaperNumber(
         "accx_model",
@@ -299,8 +303,12 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.accel_x.k2",
         "info",
         0.0,
-        "not judged: the paper gives no unit, and our scenario is anchored on the "
-        "drifts instead (SPEC §9)",
+        "not judged: the paper gives no unit; read as (m/s²)² per sample the random "
+        "walk would drift ~240 m in 20 s. Our accelerometer-only drift comes mostly "
+        "from the compass's heading error rotating the specific force (headline run: "
+        "0.325 → 0.063 m in X without compass error, 0.330 without the bias random "
+        "walk), so the drift is matched by the compass and white-noise levels, which "
+        "the paper does not give either (SPEC §9)",
     ),
     PaperNumber(
         "accy_var",
@@ -312,8 +320,8 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         "noise.accel_y.k2",
         "info",
         0.0,
-        "not judged: the paper gives no unit, and our scenario is anchored on the "
-        "drifts instead (SPEC §9)",
+        "not judged: as for X (no unit; the drift is matched by the compass and "
+        "white-noise levels, SPEC §9)",
     ),
     PaperNumber(
         "obs_rank_min",
@@ -342,7 +350,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
 )
 
 #: Statistics of the Monte-Carlo summary looked up for each ``fusion.<est>.<name>``.
-MC_STATS = ("median", "p95")
+MC_STATS = ("median", "p5", "p95", "headline_quantile")
 
 
 def judge(num: PaperNumber, ours: Any) -> str:
@@ -408,21 +416,36 @@ def mc_value(metrics: Mapping[str, Any], metric: str, stat: str) -> Any:
 def reproduction_table(
     metrics: Mapping[str, Any], numbers: Sequence[PaperNumber] = PAPER_NUMBERS
 ) -> pd.DataFrame:
-    """The paper's numbers beside ours.
+    """The paper's numbers beside ours: the headline run and the Monte-Carlo distribution.
 
     Returns
     -------
     DataFrame
         Columns ``id, where, quantity, paper, paper_value, unit, criterion, metric,
-        ours, ours_mc_median, ours_mc_p95, reproduced, reproduced_mc, note``;
-        ``reproduced_mc`` judges the Monte-Carlo median (``n/a`` for a number that has
-        no Monte-Carlo counterpart: the run set-up, the noise models, the rank).
+        ours, ours_mc_median, ours_mc_p5, ours_mc_p95, ours_mc, headline_quantile,
+        headline_typical, reproduced, reproduced_mc, note``. ``ours`` is the headline
+        (``paper``) run; ``ours_mc`` reads "median [p5, p95]" over the Monte-Carlo
+        runs; ``headline_quantile`` is where the headline run falls in that
+        distribution (mid-rank empirical CDF) and ``headline_typical`` says whether it
+        lies in [p5, p95] (``yes``/``no``); ``reproduced_mc`` judges the Monte-Carlo
+        median (``n/a`` for a number that has no Monte-Carlo counterpart: the run
+        set-up, the noise models, the rank).
+
+    Examples
+    --------
+    >>> m = {"fusion.odometry.heading_err_max_rad": 0.035,
+    ...      "fusion.mc.odometry.heading_err_max_rad_median": 0.04,
+    ...      "fusion.mc.odometry.heading_err_max_rad_p5": 0.02,
+    ...      "fusion.mc.odometry.heading_err_max_rad_p95": 0.08,
+    ...      "fusion.mc.odometry.heading_err_max_rad_headline_quantile": 0.41}
+    >>> row = reproduction_table(m).set_index("id").loc["odo_err_theta"]
+    >>> row["ours_mc"], row["headline_typical"], row["reproduced_mc"]
+    ('0.04 [0.02, 0.08]', 'yes', 'yes')
     """
     rows = []
     for num in numbers:
         ours = metrics.get(num.metric)
-        med = mc_value(metrics, num.metric, "median")
-        p95 = mc_value(metrics, num.metric, "p95")
+        med, p5, p95, q = (mc_value(metrics, num.metric, st) for st in MC_STATS)
         rows.append(
             {
                 "id": num.id,
@@ -435,13 +458,33 @@ def reproduction_table(
                 "metric": num.metric,
                 "ours": ours,
                 "ours_mc_median": med,
+                "ours_mc_p5": p5,
                 "ours_mc_p95": p95,
+                "ours_mc": _mc_interval(med, p5, p95),
+                "headline_quantile": q,
+                "headline_typical": _typical(q),
                 "reproduced": judge(num, ours),
                 "reproduced_mc": judge(num, med) if has_mc(num.metric) else "n/a",
                 "note": num.note,
             }
         )
     return pd.DataFrame(rows)
+
+
+def _mc_interval(med: Any, p5: Any, p95: Any) -> str:
+    """ "median [p5, p95]" with 3 significant digits ("" without a Monte-Carlo median)."""
+    if med is None:
+        return ""
+    if p5 is None or p95 is None:
+        return f"{med:.3g}"
+    return f"{med:.3g} [{p5:.3g}, {p95:.3g}]"
+
+
+def _typical(q: Any) -> str:
+    """Whether a headline quantile lies in the central 90 % ([p5, p95]); n/a without one."""
+    if q is None or not math.isfinite(float(q)):
+        return "n/a"
+    return "yes" if 0.05 <= float(q) <= 0.95 else "no"
 
 
 def quality_table(

@@ -242,8 +242,13 @@ def primary_run(config: Mapping[str, Any]) -> tuple[str | None, str | None]:
 
 
 def figure_source_paths(config: Mapping[str, Any]) -> dict[str, str | None]:
-    """:data:`FIGURE_SOURCES` with ``bag`` set to the primary evaluation run's bag."""
-    return {**FIGURE_SOURCES, "bag": primary_run(config)[1]}
+    """:data:`FIGURE_SOURCES` with ``bag`` set to the primary evaluation run's bag, and
+    ``nees`` to the Monte-Carlo ANEES/ANIS table when the campaign runs (else the single
+    run's NEES/NIS)."""
+    srcs = {**FIGURE_SOURCES, "bag": primary_run(config)[1]}
+    if int(config["fusion"]["mc"]["n_runs"]) > 0:
+        srcs["nees"] = "results/fusion/mc/level0/consistency.parquet"
+    return srcs
 
 
 def fusion_outputs(config: Mapping[str, Any]) -> list[str]:
