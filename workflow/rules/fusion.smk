@@ -162,7 +162,9 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             ),
             # the headline run, placed in the distribution (level 0 only)
             single=lambda wc: (
-                ["results/fusion/metrics/single.json"] if int(wc.level) == 0 else []
+                [f"results/fusion/metrics/run_{PRIMARY_RUN}.json"]
+                if int(wc.level) == 0
+                else []
             ),
         output:
             table="results/fusion/mc/level{level}/runs.parquet",
@@ -180,6 +182,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             runtime=lambda wc, attempt: attempt * MC_MERGE_RUNTIME_MIN,
         params:
             cfg=lambda wc: P.fusion_params(config),
+            run=PRIMARY_RUN,
         script:
             "../scripts/fusion_mc_merge.py"
 

@@ -13,4 +13,5 @@ run_fusion_mc_merge(
     log=snakemake.log[0],
     single_metrics=snakemake.input.single[0] if snakemake.input.single else None,
     out_consistency=snakemake.output.consistency,
+    single_run=snakemake.params.run,
 )

@@ -331,12 +331,16 @@ def consistency_series(shards: Sequence[Mapping], confidence: float = 0.95) -> p
 
 
 def headline_quantiles(
-    single: Mapping[str, float], table: pd.DataFrame, prefix: str = "fusion"
+    single: Mapping[str, float],
+    table: pd.DataFrame,
+    prefix: str = "fusion",
+    single_prefix: str | None = None,
 ) -> dict[str, float]:
     r"""Where one run's error metrics fall in the Monte-Carlo distribution.
 
     For every trajectory-error metric (``pos_err_*``, ``heading_err_*``) of the
-    single-run metrics ``single`` (keys ``<prefix>.<estimator>.<metric>``) that the
+    single-run metrics ``single`` (keys ``<single_prefix>.<estimator>.<metric>``,
+    ``single_prefix`` defaulting to ``prefix``; ``fusion.<run>`` for a stage's run) that the
     per-seed ``table`` of :func:`aggregate_mc` also has, the mid-rank empirical CDF
     :math:`(\#\{x_i < v\} + \#\{x_i = v\}/2)/N`: 0.5 is the median run, a
     value outside [0.05, 0.95] lies outside the [p5, p95] interval.
@@ -353,7 +357,7 @@ def headline_quantiles(
     {'fusion.mc.odometry.heading_err_max_rad_headline_quantile': 0.5}
     """
     out: dict[str, float] = {}
-    pf = prefix + "."
+    pf = (single_prefix or prefix) + "."
     for key in sorted(single):
         if not key.startswith(pf):
             continue

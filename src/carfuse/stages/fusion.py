@@ -708,12 +708,14 @@ def run_fusion_mc_merge(
     log: str | os.PathLike | None = None,
     single_metrics: str | os.PathLike | None = None,
     out_consistency: str | os.PathLike | None = None,
+    single_run: str = "paper",
 ) -> dict[str, Any]:
     """Merge the Monte-Carlo shards of one noise level into table, envelopes and metrics.
 
     Level 0 (the nominal noise) writes ``fusion.mc.*``; level k > 0 writes
     ``fusion.level<k>.mc.*``. With ``single_metrics`` (the headline run's metrics
-    file) level 0 also writes where the headline run falls in the distribution
+    file, of the evaluation run ``single_run``) level 0 also writes where the headline
+    run falls in the distribution
     (``*_headline_quantile``); ``out_consistency`` receives the per-instant ANEES/ANIS
     with their bands (:func:`carfuse.fusion.montecarlo.consistency_series`).
     """
@@ -732,7 +734,8 @@ def run_fusion_mc_merge(
         metrics[f"{prefix}.mc.noise_scale"] = float(params["fusion"]["mc"]["noise_scales"][level])
         inputs = list(shard_jsons) + list(shard_errors)
         if single_metrics is not None and level == 0:
-            metrics.update(headline_quantiles(read_metrics(single_metrics), table))
+            single = read_metrics(single_metrics)
+            metrics.update(headline_quantiles(single, table, single_prefix=f"fusion.{single_run}"))
             inputs.append(single_metrics)
         errors = pd.concat([pd.read_parquet(p) for p in shard_errors], ignore_index=True)
         env = mc_envelopes(errors)
