@@ -5,6 +5,13 @@ Run::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_noise.py            # 200 seeds
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_noise.py --seeds 50
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_noise.py --scale 8640000
+
+``--scale N`` (issue 15 item 5) instead characterises one synthetic MEMS gyro still log of
+``N`` samples at 100 Hz (8 640 000 = 24 h) and prints the peak memory of
+:func:`carfuse.noise.characterise_channel` (tracemalloc: every numpy allocation) per
+sample, the process's peak RSS (``resource.getrusage``) and the CPU seconds per million
+samples, against the issue's ≤ 300 B/sample and ≤ 20 s per million.
 
 Each scenario simulates a stationary log of the project's default length
 (T = 0.048 s, 1800 s -> 37500 samples) with a known model and runs the full
@@ -59,13 +66,51 @@ def _scenario(name, model, channel, seeds, n, T, base_seed):
     return rows, refused
 
 
+def scale(n: int, seed: int) -> int:
+    """Memory and CPU of one channel of ``n`` samples (issue 15 item 5)."""
+    import resource
+    import tracemalloc
+
+    from carfuse.noise.synth import DATASHEET_MEMS, still_log
+
+    T = 0.01
+    p = {k: v for k, v in DATASHEET_MEMS["gyro"].items() if k != "unit"}
+    y = still_log(n, T, np.random.default_rng(seed), **p)
+    t = np.arange(n) * T
+    characterise_channel(t[:200_000], y[:200_000], "gyro_x")  # imports, numba compile
+    tracemalloc.start()
+    c0 = time.process_time()
+    r = characterise_channel(t, y, "gyro_x")
+    cpu = time.process_time() - c0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    mt = r["allan"]["model_terms"]
+    print(f"scale: one gyro channel, N = {n} samples at 100 Hz ({n * T / 3600:.1f} h)")
+    print(f"  model {r['model']} accepted {r['accepted']}; N = {mt['N']:.4g} (true {p['N']:.4g}),")
+    print(f"  B = {mt['B']:.4g} (true {p['B']:.4g})")
+    print(
+        f"  peak traced memory of characterise_channel: {peak / 1e6:.0f} MB = "
+        f"{peak / n:.0f} B per sample (floor <= 300)"
+    )
+    print(
+        f"  peak RSS of the process (inputs t, y and the warm-up included): {rss / 1e9:.2f} GB"
+        f" (floor <= 4 GB)"
+    )
+    print(f"  CPU: {cpu:.1f} s = {cpu / (n / 1e6):.2f} s per million samples (floor <= 20)")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scale", type=int, default=None, help="samples of one scale run")
     ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--n", type=int, default=37500)
     ap.add_argument("--T", type=float, default=0.048)
     ap.add_argument("--seed", type=int, default=20240605, help="base seed")
     args = ap.parse_args(argv)
+    if args.scale:
+        return scale(args.scale, args.seed)
     S, N, T = args.seeds, args.n, args.T
     print(f"carfuse noise benchmark: {S} seeds, N = {N}, T = {T} s")
 

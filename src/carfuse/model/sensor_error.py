@@ -617,16 +617,19 @@ def bias_instability(
             f"bias_instability: need 0 < tau_min_s < tau_max_s, got {tau_min_s!r}, {tau_max_s!r}"
         )
     # A GM's Allan deviation peaks at τ ≈ 1.89 T_c: place the peaks across the range.
-    peaks = np.geomspace(tau_min_s, tau_max_s, n_gm) if n_gm > 1 else np.array([
-        math.sqrt(tau_min_s * tau_max_s)
-    ])
+    peaks = (
+        np.geomspace(tau_min_s, tau_max_s, n_gm)
+        if n_gm > 1
+        else np.array([math.sqrt(tau_min_s * tau_max_s)])
+    )
     tcs = peaks / 1.89
     grid = np.geomspace(tau_min_s, tau_max_s, 25)
     A = np.column_stack([_gm_allan_continuous(1.0, grid / tc) for tc in tcs])
     target = flicker_avar_factor() * B * B
     var, _ = nnls(A / target, np.ones(grid.size))
     return tuple(
-        Component("gauss_markov", 1.0 / tc, 2.0 * v / tc) for tc, v in zip(tcs, var, strict=True)
+        Component("gauss_markov", 1.0 / tc, 2.0 * v / tc)
+        for tc, v in zip(tcs, var, strict=True)
         if v > 0.0
     )
 

@@ -172,7 +172,9 @@ class NoiseOptions:
             bad("allan_max_fraction", "a number in (0, 0.5]")
         if not self.max_dt_jitter > 0:
             bad("max_dt_jitter", "a number > 0")
-        if not (isinstance(self.time_domain_max_samples, int) and self.time_domain_max_samples >= 1000):
+        if not (
+            isinstance(self.time_domain_max_samples, int) and self.time_domain_max_samples >= 1000
+        ):
             bad("time_domain_max_samples", "an integer >= 1000")
 
     @classmethod
@@ -560,9 +562,7 @@ def _analyse(t, y, T, channel, unit, opts, source):
     if quant["detected"]:
         msgs.append(_quant_message(quant, err, T))
     need = _precision_needs(td, N, opts, msgs)
-    result = _result(
-        channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs
-    )
+    result = _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs)
     result.update(accepted=accepted, model_family=family, time_domain_samples=n_td)
     result["ar1"]["accepted"] = ar1_accepted
     result["ar1"]["allan_inside_fraction"] = float(np.mean(td_inside))

@@ -52,6 +52,7 @@ from carfuse.model.sensor_error import (
 
 __all__ = ["AllanFit", "fit_allan_variance", "flicker_range", "model_terms"]
 
+
 @dataclass(frozen=True)
 class AllanFit:
     """A composite model fitted to an Allan variance.
@@ -197,7 +198,9 @@ def model_terms(err: SensorError, tau: np.ndarray, T: float, B: float | None = N
         "N_total": math.sqrt(err.white_var_at(T) * T),
         "quant_step": err.quant_step,
         "quant_var": err.quant_step**2 / 12.0,
-        "B": B if B is not None else (math.sqrt(gm_avar[k] / flicker_avar_factor()) if gms else 0.0),
+        "B": B
+        if B is not None
+        else (math.sqrt(gm_avar[k] / flicker_avar_factor()) if gms else 0.0),
         "B_tau_s": float(tau[k]) if gms else None,
         "K": math.sqrt(rw),
         "R": float(math.sqrt(sum(r * r for r in ramp))),
@@ -279,7 +282,7 @@ def fit_allan_variance(
         hi = np.sqrt(avar * edf / stats.chi2.ppf(0.025, edf))
     fixed = np.full(tau.size, quant_step**2 / 12.0 * T) / tau
     cands = []
-    for n in range(0, max_gm + 1):
+    for n in range(max_gm + 1):
         tcs, (c, _, chi2) = _fit_n(tau, avar, edf, T, n, fixed)
         err, n_b = _to_error(c, tcs, T, quant_step, unit, float(tau[-1]))
         model = err.allan_var(tau, T)

@@ -158,7 +158,12 @@ def _draw_terms(ax, tau: np.ndarray, allan: dict) -> None:
     lines = [
         (N, lambda v: v / np.sqrt(tau), "C2", f"N ({src}) = {N or 0:.3g}"),
         (terms.get("K"), lambda v: v * np.sqrt(tau / 3.0), "C4", f"K = {terms.get('K') or 0:.3g}"),
-        (terms.get("R"), lambda v: v * tau / math.sqrt(2.0), "C5", f"R = {terms.get('R') or 0:.3g}"),
+        (
+            terms.get("R"),
+            lambda v: v * tau / math.sqrt(2.0),
+            "C5",
+            f"R = {terms.get('R') or 0:.3g}",
+        ),
     ]
     for value, curve, color, label in lines:
         if value:
