@@ -201,7 +201,7 @@ vehicle_id:
 # ---------------------------------------------------------------------------
 # Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).
 noise:
-  channels: [accel_x, accel_y, tachometer, compass]   # the fusion stage needs these four
+  channels: [accel_x, accel_y, tachometer, compass]   # the fusion stage needs these four (also: accel_z, gyro_x/y/z, potentiometer, mag_x/y/z)
   options:                     # carfuse.noise.NoiseOptions
     criterion: bic             # information criterion among the models that pass (bic | aic)
     ar1_method: mle            # the inverse shaping filter's fit (mle | ols | yule_walker)

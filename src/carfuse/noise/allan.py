@@ -191,16 +191,8 @@ def edf_overlapping(n_phase: int, m, alpha) -> np.ndarray:
 def edf_greenhall(n_phase: int, m, alpha) -> np.ndarray:
     """Greenhall's equivalent degrees of freedom of the overlapping Allan variance.
 
-    :func:`allantools.edf_greenhall` (``d = 2``, overlapping), per averaging factor.
-
-    Parameters
-    ----------
-    n_phase : int
-        Number of phase samples (``N + 1`` for ``N`` rate samples).
-    m : array_like of int
-        Averaging factors.
-    alpha : int or array_like of int
-        Noise type ``S_y ~ f^alpha`` per ``m``, in ``{2, 1, 0, -1, -2}``.
+    :func:`allantools.edf_greenhall` (``d = 2``, overlapping), per averaging factor;
+    arguments as :func:`edf_overlapping` (``alpha`` one noise type per ``m``).
     """
     import allantools
 

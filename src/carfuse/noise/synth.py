@@ -16,7 +16,7 @@ Examples
 --------
 >>> import numpy as np
 >>> y = still_log(100_000, 0.01, np.random.default_rng(0), N=0.01)
->>> round(float(np.std(y)) * np.sqrt(0.01) / 0.01, 2)      # white: std·√T = N
+>>> round(float(np.std(y) * np.sqrt(0.01) / 0.01), 2)      # white: std·√T = N
 1.0
 """
 
