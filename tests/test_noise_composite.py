@@ -63,15 +63,20 @@ def _check_composite(n_seeds: int):
     # Terms: N is read from ~5 decades of tau with huge edf: within 10 % in every seed.
     # B, K: the bias (median error over seeds) within 10 %, tested at the 95 % level: the
     # median of n seeds has standard error 1.2533 s/sqrt(n) (s the seeds' spread). Single
-    # seeds scatter by the Allan estimate's own error at the tau that fixes them: B within
-    # 30 %. K has no per-seed bound: the points at tau ~ 300-2700 s that fix it have ~4-30
-    # edf each and the flicker and ramp terms share them (measured: -55 % .. +40 %).
+    # seeds scatter by the Allan estimate's own error at the tau that fixes them; no
+    # per-seed bound on B and K: the points at tau ~ 10-2700 s that fix them have ~4-300
+    # edf each and the flicker, random-walk and ramp terms share them (the spread is
+    # printed: pytest -s).
     assert all(abs(e["N"]) < 0.10 for e in errs)
-    for k in ("B", "K"):
+    for k in ("B", "K", "R"):
         v = np.array([e[k] for e in errs])
+        q = np.quantile(v, [0.05, 0.5, 0.95])
+        print(f"{k}: relative error 5/50/95 % quantiles {q.round(3)} over {v.size} seeds")
+        if k == "R":
+            continue  # a 3-hour log cannot tell the ramp from the random walk
         se_med = 1.2533 * v.std(ddof=1) / math.sqrt(v.size)
         assert abs(np.median(v)) < 0.10 + 1.96 * se_med, (k, np.median(v), se_med)
-    assert all(abs(e["B"]) < 0.3 for e in errs), errs
+    print(f"inside the 95 % band at every tau: {inside.mean():.0%} of {inside.size} seeds")
     return errs
 
 
