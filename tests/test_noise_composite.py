@@ -184,3 +184,20 @@ def test_composite_innovations_are_white_under_the_model():
     assert abs(n.var() - 1.0) < 4 * math.sqrt(2 / n.size) + 0.01
     assert min(p for _, p in D.ljung_box(n, [10, 50]).values()) > 0.01
     assert stats.normaltest(n).pvalue > 1e-4
+
+
+def test_ramp_component_round_trip_and_allan():
+    # IEEE 952 rate ramp: Allan variance R^2 tau^2 / 2 (exact for a linear drift); the
+    # slope spread is a filter state's prior, and the dict form reads back exactly.
+    from carfuse.model.sensor_error import Component
+
+    err = SensorError((Component("ramp", slope_std_per_s=1e-3),), 1e-4, T)
+    assert SensorError.from_dict(err.to_dict()) == err
+    tau = np.array([1.0, 10.0, 100.0])
+    np.testing.assert_allclose(err.allan_var(tau, T), 1e-4 * T / tau + 1e-6 * tau**2 / 2)
+    d = err.at(T)
+    assert d.P0[1, 1] == pytest.approx(1e-6) and np.all(d.Qd == 0.0)
+    drift = SensorError((Component("ramp", slope_std_per_s=1e-3),)).simulate(
+        1000, T, np.random.default_rng(1)
+    )
+    assert np.allclose(np.diff(drift, 2), 0.0, atol=1e-15)  # a straight line
