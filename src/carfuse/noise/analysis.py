@@ -602,6 +602,41 @@ def _quant_message(quant, err: SensorError, T: float) -> str:
     )
 
 
+def _ar1_summary(ar1: dict) -> dict:
+    """The paper's AR(1) fit (32), always reported."""
+    return {
+        "a": ar1["fit"].model.a,
+        "a_se": ar1["fit"].se["a"],
+        "k2": ar1["fit"].model.k2,
+        "k2_ci95": list(ar1["fit"].k2_ci95),
+        "method": ar1["fit"].method,
+        "white": ar1["whiteness"]["white"],
+        "ljung_box_min_p": ar1["whiteness"]["ljung_box_min_p"],
+    }
+
+
+def _units(unit: str, ct: dict) -> dict:
+    """Units of the result's entries."""
+    u, u2 = unit, f"({unit})^2"
+    return {
+        "value": u,
+        "dc_bias": u,
+        "a": "1",
+        "k2": u2,
+        "r_white": u2,
+        "sample_time_s": "s",
+        "duration_s": "s",
+        "acf_band": "1",
+        "allan.tau_s": "s",
+        "allan.adev": u,
+        "ieee952.N": f"{u}*s^0.5",
+        "ieee952.B": u,
+        "ieee952.K": f"{u}/s^0.5",
+        "ieee952.R": f"{u}/s",
+        **ct["units"],
+    }
+
+
 def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs):
     """The JSON-ready channel result (the old keys, plus the one sensor-error model)."""
     fit, ar1 = td["sel"]["fit"], td["ar1"]
@@ -609,7 +644,6 @@ def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, q
     composite = comp is not None
     ct = _models.continuous_time(model, unit)
     D = err.at(T)
-    u, u2 = unit, f"({unit})^2"
     out = {
         "channel": channel,
         "source": source,
@@ -640,15 +674,7 @@ def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, q
         "whiteness": w,
         "whiteness_passed": w["white"],
         "gaussian_passed": w["gaussian"],
-        "ar1": {
-            "a": ar1["fit"].model.a,
-            "a_se": ar1["fit"].se["a"],
-            "k2": ar1["fit"].model.k2,
-            "k2_ci95": list(ar1["fit"].k2_ci95),
-            "method": ar1["fit"].method,
-            "white": ar1["whiteness"]["white"],
-            "ljung_box_min_p": ar1["whiteness"]["ljung_box_min_p"],
-        },
+        "ar1": _ar1_summary(ar1),
         "unit_root": {
             "level": td["ur"],
             "trend": td.get("ur_ct"),
@@ -666,29 +692,13 @@ def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, q
             **ad.to_dict(),
             "model_adev": np.asarray(model_adev).tolist(),
             "ieee952": _allan.ieee952_terms(ad.tau, ad.adev, ad.edf),
-            "model_terms": _composite_mod.model_terms(err, ad.tau, T)
-            if not composite
-            else comp["fit"].terms,
+            "model_terms": comp["fit"].terms
+            if composite
+            else _composite_mod.model_terms(err, ad.tau, T),
         },
         "fit_notes": list(fit.notes),
         "messages": msgs,
-        "units": {
-            "value": u,
-            "dc_bias": u,
-            "a": "1",
-            "k2": u2,
-            "r_white": u2,
-            "sample_time_s": "s",
-            "duration_s": "s",
-            "acf_band": "1",
-            "allan.tau_s": "s",
-            "allan.adev": u,
-            "ieee952.N": f"{u}*s^0.5",
-            "ieee952.B": u,
-            "ieee952.K": f"{u}/s^0.5",
-            "ieee952.R": f"{u}/s",
-            **ct["units"],
-        },
+        "units": _units(unit, ct),
     }
     if composite:
         out["composite"] = {
