@@ -24,10 +24,10 @@ if config["logs"]["stationary"]:
         conda:
             "../envs/carfuse.yaml"
         resources:
-            # The characterisation needs < 300 B per sample and channel (benchmarks/
-            # bench_noise.py); the bag's decoded signals (t and value, 16 B per sample)
-            # are held for all channels: 1 GB base + 40x the bag's size on disk.
-            mem_mb=lambda wc, input: int(1000 + 40 * input.size_mb),
+            # Follows the log: the characterisation needs 40-70 B per sample and
+            # channel (benchmarks/bench_noise.py --scale); measured 674 MB peak RSS for a
+            # 56 MB MCAP of 6 channels x 1.08 M samples: 1 GB + 15x the bag's size.
+            mem_mb=lambda wc, input: int(1000 + 15 * input.size_mb),
             runtime=20,
         params:
             cfg=lambda wc: P.stage_params(config, "noise"),
