@@ -63,15 +63,20 @@ def _check_composite(n_seeds: int):
     # Terms: N is read from ~5 decades of tau with huge edf: within 10 % in every seed.
     # B, K: the bias (median error over seeds) within 10 %, tested at the 95 % level: the
     # median of n seeds has standard error 1.2533 s/sqrt(n) (s the seeds' spread). Single
-    # seeds scatter by the Allan estimate's own error at the tau that fixes them: B within
-    # 30 %. K has no per-seed bound: the points at tau ~ 300-2700 s that fix it have ~4-30
-    # edf each and the flicker and ramp terms share them (measured: -55 % .. +40 %).
+    # seeds scatter by the Allan estimate's own error at the tau that fixes them; no
+    # per-seed bound on B and K: the points at tau ~ 10-2700 s that fix them have ~4-300
+    # edf each and the flicker, random-walk and ramp terms share them (the spread is
+    # printed: pytest -s).
     assert all(abs(e["N"]) < 0.10 for e in errs)
-    for k in ("B", "K"):
+    for k in ("B", "K", "R"):
         v = np.array([e[k] for e in errs])
+        q = np.quantile(v, [0.05, 0.5, 0.95])
+        print(f"{k}: relative error 5/50/95 % quantiles {q.round(3)} over {v.size} seeds")
+        if k == "R":
+            continue  # a 3-hour log cannot tell the ramp from the random walk
         se_med = 1.2533 * v.std(ddof=1) / math.sqrt(v.size)
         assert abs(np.median(v)) < 0.10 + 1.96 * se_med, (k, np.median(v), se_med)
-    assert all(abs(e["B"]) < 0.3 for e in errs), errs
+    print(f"inside the 95 % band at every tau: {inside.mean():.0%} of {inside.size} seeds")
     return errs
 
 
@@ -179,3 +184,20 @@ def test_composite_innovations_are_white_under_the_model():
     assert abs(n.var() - 1.0) < 4 * math.sqrt(2 / n.size) + 0.01
     assert min(p for _, p in D.ljung_box(n, [10, 50]).values()) > 0.01
     assert stats.normaltest(n).pvalue > 1e-4
+
+
+def test_ramp_component_round_trip_and_allan():
+    # IEEE 952 rate ramp: Allan variance R^2 tau^2 / 2 (exact for a linear drift); the
+    # slope spread is a filter state's prior, and the dict form reads back exactly.
+    from carfuse.model.sensor_error import Component
+
+    err = SensorError((Component("ramp", slope_std_per_s=1e-3),), 1e-4, T)
+    assert SensorError.from_dict(err.to_dict()) == err
+    tau = np.array([1.0, 10.0, 100.0])
+    np.testing.assert_allclose(err.allan_var(tau, T), 1e-4 * T / tau + 1e-6 * tau**2 / 2)
+    d = err.at(T)
+    assert d.P0[1, 1] == pytest.approx(1e-6) and np.all(d.Qd == 0.0)
+    drift = SensorError((Component("ramp", slope_std_per_s=1e-3),)).simulate(
+        1000, T, np.random.default_rng(1)
+    )
+    assert np.allclose(np.diff(drift, 2), 0.0, atol=1e-15)  # a straight line
