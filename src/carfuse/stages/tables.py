@@ -25,20 +25,13 @@ from carfuse.metrics import read_metrics
 from carfuse.plots import tables as T
 from carfuse.plots.style import PlotInputError
 from carfuse.stages.common import stage_logging
+from carfuse.stages.registry import TABLES as REGISTRY
 
 __all__ = ["TABLES", "ARTIFACT_KINDS", "run_table"]
 
-#: Table name → (output group → title).
+#: Table name → (output group → title), from :data:`carfuse.stages.registry.TABLES`.
 TABLES: Mapping[str, Mapping[str, str]] = {
-    "reproduction": {"reproduction": "Reproduction: the paper's numbers beside ours"},
-    "parameters": {
-        "parameters": "Identified motor, vehicle and noise parameters (95 % intervals)",
-        "identification_quality": "Quality of the identification and noise stages",
-    },
-    "estimators": {
-        "estimators_single_run": "Estimator comparison, single run",
-        "estimators_monte_carlo": "Estimator comparison, Monte-Carlo",
-    },
+    t: {g: title for g, (title, _caption) in info.groups.items()} for t, info in REGISTRY.items()
 }
 
 #: Input name of the ``parameters`` table → JSON artifact kind (docs/contracts.md).
