@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -70,6 +71,12 @@ def load() -> str:
     return f"load {os.getloadavg()[0]:.1f}"
 
 
+def children_cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes so far."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def snakemake(workdir: Path, *args: str) -> float:
     t0 = time.perf_counter()
     res = subprocess.run(
@@ -91,8 +98,17 @@ def bench_pipeline() -> None:
         (wd / "config").mkdir()
         shutil.copy(REPO / "config" / "config.yaml", wd / "config" / "config.yaml")
         prof = ["--profile", str(REPO / "workflow" / "profiles" / "default"), "--quiet", "all"]
+        c0 = children_cpu()
         t_run = snakemake(wd, "--cores", "2", *prof)
-        ROWS.append(("pipeline", f"{t_run:.0f} s (run, {load()})", ""))
+        c_run = children_cpu() - c0
+        ROWS.append(
+            (
+                "pipeline",
+                f"{t_run:.0f} s (run, {load()}); {c_run:.0f} s CPU",
+                f"on 2 idle cores >= {c_run / 2:.0f} s; main at 499bcad on this machine: "
+                "227 s CPU (`time snakemake --cores 2`, load 1-4)",
+            )
+        )
         t0 = time.perf_counter()
         snakemake(wd, "--cores", "1", *prof, "--report", "results/report.html")
         t_build = time.perf_counter() - t0
