@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from carfuse.plots import diagnostics, estimates, signals
 from carfuse.plots.style import PlotInputError, plot_style, save_figure
 from carfuse.stages.common import stage_logging
 from carfuse.stages.registry import FIGURES as REGISTRY
+from carfuse.stages.registry import FigureInfo
 
 __all__ = [
     "FigureSpec",
@@ -36,27 +37,26 @@ __all__ = [
 
 @dataclass(frozen=True)
 class FigureSpec:
-    """A figure: its :class:`~carfuse.stages.registry.FigureInfo` and how to draw it.
+    """A figure: its registry entry and how to draw it.
+
+    The registry entry's fields (``number``, ``title``, ``source``, ``params``, ...;
+    :class:`~carfuse.stages.registry.FigureInfo`) read as attributes of the spec.
 
     Attributes
     ----------
-    number : int or None
-        The paper's figure number (None beyond the paper).
-    title : str
-        What it shows (PNG/PDF ``Title``).
-    source : {"bag", "estimates", "observability", "mc_envelopes", "nees"}
-        The input it draws from (also the name of its job's input).
+    info : FigureInfo
+        The entry of :data:`carfuse.stages.registry.FIGURES`.
     draw : callable
         ``draw(data, params, source_name) -> Figure``.
-    params : mapping
-        The registry's drawing parameters (defaults under the caller's).
     """
 
-    number: int | None
-    title: str
-    source: str
+    info: FigureInfo
     draw: Callable[[Any, Mapping[str, Any], str], Any]
-    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name == "info":  # copy/pickle probe before init
+            raise AttributeError(name)
+        return getattr(self.info, name)
 
 
 def _est(params: Mapping[str, Any], key: str, default: Sequence[str]) -> tuple[str, ...]:
@@ -110,9 +110,7 @@ if set(_DRAW) != set(REGISTRY):  # pragma: no cover - a registry edit without it
     raise ImportError(f"figures without a drawing: {sorted(set(REGISTRY) ^ set(_DRAW))}")
 
 #: Every figure the workflow draws, by id (= output file stem), in registry order.
-FIGURES: Mapping[str, FigureSpec] = {
-    k: FigureSpec(i.number, i.title, i.source, _DRAW[k], i.params) for k, i in REGISTRY.items()
-}
+FIGURES: Mapping[str, FigureSpec] = {k: FigureSpec(i, _DRAW[k]) for k, i in REGISTRY.items()}
 
 
 def load_figure_input(source: str, path: str | os.PathLike, params: Mapping[str, Any]) -> Any:
