@@ -41,8 +41,9 @@ def test_drive_kernel_matches_a_tight_ode_solution():
     th = np.array([getattr(P, n) for n in oe.OE_DRIVE])
     geom = np.array([P.r, P.L, P.a, P.b])
     st, sp = np.array([0], np.int64), np.array([t.size], np.int64)
-    y = oe.simulate_drive(th, P.eps_d, geom, tau, d, dd, DT, 4, st, sp, np.array([2.0]),
-                          np.zeros(5), np.zeros(1))  # fmt: skip
+    cur = np.zeros(t.size)
+    w0, mp, i0 = np.array([2.0]), np.zeros(5), np.zeros(1)
+    y = oe.simulate_drive(th, P.eps_d, geom, tau, d, dd, DT, 4, st, sp, w0, mp, i0, cur)
 
     def rhs(s, w):
         args = (np.interp(s, t, d), w[0], np.interp(s, t, dd), np.interp(s, t, tau), 0.0)

@@ -65,6 +65,8 @@ import numba
 import numpy as np
 from scipy.optimize import least_squares
 
+from carfuse.ident.differentiate import white_noise_std
+
 __all__ = [
     "OE_DRIVE",
     "OE_STEER",
@@ -125,7 +127,7 @@ def _armature(u, cur, speed, mp):
 
 
 @numba.njit(cache=True)
-def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0):
+def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur):
     """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
 
     ``th`` in :data:`OE_DRIVE` order, ``geom = (r, L, a, b)``; inputs of shape (N,)
@@ -133,7 +135,8 @@ def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0
     the drive motor and ``mp[1] > 0``, ``u`` is the motor voltage [V] and the armature
     current (10) is a state (starting at ``i0[j]``); with ``mp[1] == 0``, ``u`` is the
     measured torque [N m]. Segment ``j`` covers samples ``starts[j] .. stops[j]-1``
-    and starts at ``w0[j]``. Returns shape (N,).
+    and starts at ``w0[j]``. Returns shape (N,); the armature current [A] is written
+    into ``cur`` (shape (N,)).
     """
     r, L, a, b = geom[0], geom[1], geom[2], geom[3]
     volt = mp[1] > 0.0
@@ -143,6 +146,7 @@ def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0
     for j in range(starts.size):
         w, c = w0[j], i0[j]
         out[starts[j]] = w
+        cur[starts[j]] = c
         for k in range(starts[j], stops[j] - 1):
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
@@ -169,6 +173,7 @@ def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0
                     k4 = _drive_rate(w + h * k3, d2, e2, u2, th, eps, r, L, a, b)
                 w = w + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             out[k + 1] = w
+            cur[k + 1] = c
     return out
 
 
@@ -287,6 +292,16 @@ class _Problem:
         usable = motor is not None and all(getattr(lg, key) is not None for lg in logs)
         # mp[1] = L = 0 selects the torque-input kernels
         self.mp = np.asarray(motor, float) if usable else np.zeros(5)
+        # with the voltage driving the drive model, the simulated armature current is a
+        # second output: I = (V − K_b n ω₁ − L İ)/R sees ω₁ through the back-EMF with the
+        # current sensor's white noise (0.05 rad/s per sample on the default robot,
+        # against the tachometer's 0.57 rad/s correlated error)
+        self.n_out = 2 if (side == "drive" and usable and all(
+            lg.current_d is not None for lg in logs)) else 1  # fmt: skip
+        self.current_std = [
+            max(white_noise_std(lg.current_d), 1e-6) if self.n_out == 2 else 1.0 for lg in logs
+        ]
+        self.last_current = [None] * len(logs)
         self.omega1 = (
             [np.ascontiguousarray(w, dtype=float) for w in omega1]
             if omega1 is not None
@@ -337,6 +352,7 @@ class _Problem:
 
     def simulate(self, z: np.ndarray) -> list[np.ndarray]:
         th = self.theta(z)
+        self.last_current = [None] * len(self.logs)
         p, out, off = len(self.names), [], 0
         for q, (lg, (st, sp)) in enumerate(zip(self.logs, self.segs, strict=True)):
             ns = st.size
@@ -346,10 +362,12 @@ class _Problem:
             if self.side == "drive":
                 u = lg.voltage_d if volt else lg.tau_d
                 i0 = lg.current_d[st] if lg.current_d is not None else np.zeros(ns)
+                cur = np.full(u.size, np.nan)
                 y = simulate_drive(
                     th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
-                    self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0),
+                    self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0), cur,
                 )  # fmt: skip
+                self.last_current[q] = cur
             else:
                 u = lg.voltage_s if volt else lg.tau_s
                 i0 = lg.current_s[st] if lg.current_s is not None else np.zeros(ns)
@@ -366,8 +384,10 @@ class _Problem:
     def residual(self, z: np.ndarray) -> np.ndarray:
         """Whitened residuals of the samples inside segments, segment after segment."""
         res = []
-        for y, ym, (st, sp) in zip(self.simulate(z), self.measured(), self.segs, strict=True):
+        sims = self.simulate(z)
+        for q, (y, ym, (st, sp)) in enumerate(zip(sims, self.measured(), self.segs, strict=True)):
             r = y - ym
+            rc = self.last_current[q] - self.logs[q].current_d if self.n_out == 2 else None
             for s0, s1 in zip(st, sp, strict=True):
                 rs = r[s0:s1]
                 if self.side == "drive":
@@ -378,6 +398,8 @@ class _Problem:
                 else:
                     e = rs / self.noise[0]
                 res.append(e)
+                if rc is not None:  # the current: a white-noise view of ω₁ via the back-EMF
+                    res.append(rc[s0:s1] / self.current_std[q])
         out = np.concatenate(res)
         return np.where(np.isfinite(out), out, 1e6)  # a diverged step costs, not crashes
 
@@ -399,7 +421,7 @@ class _Problem:
         row_seg = _segment_groups(self)
         off, seg0, row0 = p, 0, 0
         for st, sp in self.segs:
-            ns, nrow = st.size, int(np.sum(sp - st))
+            ns, nrow = st.size, self.n_out * int(np.sum(sp - st))
             rows = np.arange(row0, row0 + nrow)
             seg = row_seg[rows] - seg0
             for c in range(self.n_state):
@@ -441,10 +463,11 @@ def _bounds(problem: _Problem, n_total: int, shape_bounds) -> tuple[np.ndarray, 
 
 
 def _segment_groups(problem: _Problem) -> np.ndarray:
+    """Segment number of every residual row (both outputs of a segment share it)."""
     g, k = [], 0
     for st, sp in problem.segs:
         for s0, s1 in zip(st, sp, strict=True):
-            g.append(np.full(s1 - s0, k))
+            g.append(np.full(problem.n_out * (s1 - s0), k))
             k += 1
     return np.concatenate(g)
 
@@ -614,6 +637,9 @@ def fit_output_error(
         "noise_std": std,
         "noise_ar1_pole": a,
         "input": "voltage (armature current simulated)" if prob.mp[1] > 0 else "torque",
+        "outputs": ["omega1", "current"]
+        if prob.n_out == 2
+        else ["omega1" if side == "drive" else "delta"],
     }
     return OutputErrorFit(
         names=names,

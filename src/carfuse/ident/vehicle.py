@@ -323,14 +323,15 @@ class VehicleIdSettings:
         Cap on the output-error iterations (Jacobian evaluations).
     oe_voltage_input_drive, oe_voltage_input_steer : bool
         Drive the output-error simulation of that row type by the motor voltage
-        (armature current (10) simulated with the motor-ID model) instead of the
-        sampled current. Why steering yes, drive no (measured on the default ident
-        log): the steering's electrical damping ``n² K_m K_b / R`` is 8x its friction
-        and its 26 ms mode is not resolved by 100 Hz current samples, so the sampled
-        current as input left a 3.6 mrad model error (J_s +4.6 %) against 1.4 mrad
-        with the voltage; on the drive (time constants of seconds) the sampled current
-        is accurate, and the back-EMF damping in the loop would cut the information
-        on the inertias (rel. std error of ``m`` 2.9 % against 0.8 %).
+        (armature current (10) simulated with the motor-ID model's R, L, K_b) instead of
+        the sampled current; needs the logs' ``drive_voltage``/``steer_voltage`` (else
+        the sampled current is used). On the drive the simulated current is then a
+        second output: through the back-EMF it measures ``ω₁`` with the current
+        sensor's white noise. Measured on the default ident log: steering with the
+        sampled current as input left a 3.6 mrad model error (``J_s`` +4.6 %; its 26 ms
+        mode is not resolved by 100 Hz current samples) against 0.3 mrad with the
+        voltage; the drive with the current as a second output took the largest ρ
+        error from 103 % (``I_z``, tachometer only) to 3 % (``c_d``), ``Fs_d`` aside.
     """
 
     dt: float | None = None
@@ -374,7 +375,7 @@ class VehicleIdSettings:
     output_error: bool = False
     oe_segment_s: float = 4.0
     oe_max_nfev: int = 60
-    oe_voltage_input_drive: bool = False
+    oe_voltage_input_drive: bool = True
     oe_voltage_input_steer: bool = True
 
     def __post_init__(self) -> None:
