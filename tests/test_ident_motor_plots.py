@@ -13,8 +13,8 @@ matplotlib = pytest.importorskip("matplotlib")
 from matplotlib.figure import Figure  # noqa: E402
 
 from carfuse.ident.motor import bench_excitation, fit_motor  # noqa: E402
-from carfuse.ident.motor_plots import plot_bode, plot_residual_tests, plot_validation  # noqa: E402
 from carfuse.model.motor import MotorParams, simulate_bench_zoh  # noqa: E402
+from carfuse.plots.motor_id import plot_bode, plot_residual_tests, plot_validation  # noqa: E402
 
 DRIVE = MotorParams(R=1.0, L=1.0e-3, K_m=0.01, K_b=0.01, J=1.0e-5, K_f=1.0e-5, gear_ratio=10)
 

@@ -471,7 +471,7 @@ def test_metrics_keys_follow_the_contract(noisy_result):
 def test_figures_are_built_without_file_io(noisy_result, noisy_log, heldout_log):
     from matplotlib.figure import Figure
 
-    from carfuse.ident.vehicle_plots import (
+    from carfuse.plots.vehicle_id import (
         plot_identifiability,
         plot_resimulation,
         plot_torque_fit,

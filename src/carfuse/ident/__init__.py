@@ -1,7 +1,7 @@
 """carfuse.ident: identification of the motor transfer function (10) and the vehicle (9).
 
 Motor identification lives in :mod:`carfuse.ident.motor` (fit, model, metrics), its
-figures in :mod:`carfuse.ident.motor_plots` (not imported here: it needs matplotlib)
+figures in :mod:`carfuse.plots.motor_id` (not imported here: it needs matplotlib)
 and third-party log adapters in :mod:`carfuse.ident.adapters`.
 """
 

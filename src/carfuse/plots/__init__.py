@@ -15,6 +15,9 @@ diagnostics
 tables
     The reproduction table (every number of SPEC §9 beside ours), identified
     parameters, estimator tables, and their CSV/Markdown/LaTeX/HTML writers.
+motor_id, vehicle_id
+    Figures of the identification stages (Bode, residual tests, validation; torque
+    fit, re-simulation, output-error fit per run, identifiability).
 report_check
     Checks of the Snakemake HTML report (embedded results, images, headless browser).
 

@@ -52,9 +52,9 @@ def run_motor_id(
         ``validation``, ``residuals``, ``bode`` → PNG path (a PDF is written beside each).
     """
     from carfuse.ident.motor import fit_motor_from_signals, motor_metrics
-    from carfuse.ident.motor_plots import plot_bode, plot_residual_tests, plot_validation
     from carfuse.logs import read_signals
     from carfuse.model.motor import MotorParams
+    from carfuse.plots.motor_id import plot_bode, plot_residual_tests, plot_validation
     from carfuse.plots.style import plot_style
 
     with stage_logging(log, "motor_id") as logger:

@@ -138,15 +138,15 @@ def run_vehicle_id(
         vehicle_id_metrics,
         vehicle_params_from_result,
     )
-    from carfuse.ident.vehicle_plots import (
+    from carfuse.logs import read_signals
+    from carfuse.model.vehicle import VehicleParams
+    from carfuse.plots.style import plot_style
+    from carfuse.plots.vehicle_id import (
         plot_identifiability,
         plot_output_error,
         plot_resimulation,
         plot_torque_fit,
     )
-    from carfuse.logs import read_signals
-    from carfuse.model.vehicle import VehicleParams
-    from carfuse.plots.style import plot_style
     from carfuse.sim import resimulate
 
     with stage_logging(log, "vehicle_id") as logger:
