@@ -71,6 +71,7 @@ def identify_robot(cfg: dict, settings: dict | None = None, vehicle=None) -> dic
     s = {
         **tachometer_noise(cfg["sensors"], float(sc["sample_time_s"])),
         "on_unidentifiable": "warn",
+        "output_error": True,
     }
     s.update(settings or {})
     with warnings.catch_warnings():
@@ -110,10 +111,11 @@ def run_family(n: int, seed: int, base: dict) -> list[tuple[int, dict, list[dict
             rows = []
         out.append((i, cfg, rows, time.perf_counter() - t0))
         print(f"robot {i} done in {out[-1][3]:.0f} s", flush=True)
+        print_family(out[-1:], summary=False)  # as it comes (the sorted table follows)
     return out
 
 
-def print_family(results) -> None:
+def print_family(results, summary: bool = True) -> None:
     def worst(rows):
         errs = [abs(r["err"]) for r in rows if r["identified"]]
         return max(errs) if errs else 0.0
@@ -134,6 +136,8 @@ def print_family(results) -> None:
                 cases += 1
                 good += abs(r["err"]) <= 0.10 and r["covers"]
             negatives += r["negative"]
+    if not summary:
+        return
     share = good / cases if cases else float("nan")
     print(
         f"\nidentified cases within 10 % and inside their 95 % interval: {good}/{cases} "

@@ -1003,6 +1003,7 @@ def _hac_meat(
     """
     acf_lag = 1
     for g in np.unique(groups):
+        lag = 1  # a group too short for any lag keeps 1
         eg = e[groups == g]
         eg = eg - eg.mean()
         den = float(eg @ eg)
