@@ -9,9 +9,12 @@ Drive train, command → wheel speed (:func:`fit_speed_loop`)
     the motor inside it (which is why (10) fitted to such a log misses by percents):
     first order :math:`τ \dot v = K u(t − T_d) − v` or second order
     :math:`\ddot v + 2ζω_n \dot v + ω_n^2 v = ω_n^2 K u(t − T_d)`, with a dead time
-    :math:`T_d ≥ 0` (transport, CAN/USB latency). ``u`` is the command (a speed
-    set-point [m/s], a duty cycle or a voltage), ``v`` the measured speed [m/s] or wheel
-    rate [rad/s].
+    :math:`T_d ≥ 0` (transport, CAN/USB latency). Speed-loop aware: where the log
+    shows the loop released (a zero set-point in more than :data:`RELEASE_SHARE` of
+    the samples; a VESC then stops driving), the first-order model coasts,
+    :math:`τ_c \dot v = −v`, with its own time constant ``tau_coast_s``.
+    ``u`` is the command (a speed set-point [m/s], a duty cycle or a voltage), ``v``
+    the measured speed [m/s] or wheel rate [rad/s].
 Steering actuator, command → steering angle (:func:`fit_steering_actuator`)
     A position servo: :math:`\dot δ = \operatorname{clip}((g\,u(t − T_d) + o − δ)/τ, ±\dot δ_{max})`
     (gain ``g``, offset ``o`` [rad], first-order lag ``τ`` [s], rate limit
@@ -54,8 +57,11 @@ __all__ = [
 ]
 
 SPEED_PARAMS = {1: ("K", "tau_s", "delay_s"), 2: ("K", "omega_n", "zeta", "delay_s")}
+#: Share of exactly-zero commands above which a zero set-point is taken to release the
+#: speed loop (the car coasts): teleoperated F1TENTH runs release it 10-30 % of the time.
+RELEASE_SHARE = 0.05
 STEER_PARAMS = ("gain", "offset_rad", "tau_s", "rate_limit_rad_s", "delay_s", "gyro_bias")
-_LOG = {"tau_s", "omega_n", "zeta", "rate_limit_rad_s", "delay_s"}  # fitted as log
+_LOG = {"tau_s", "omega_n", "zeta", "rate_limit_rad_s", "delay_s", "tau_coast_s"}
 
 
 class ActuatorIdError(CarfuseError):
@@ -84,15 +90,24 @@ def _delayed(u: np.ndarray, dt: float, delay: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _sim_speed(u, dt, v0, K, a1, a2, order):
-    """First order: ``a1 = τ``; second: ``a1 = ω_n``, ``a2 = ζ`` (ZOH per step, RK4)."""
+def _sim_speed(u, dt, v0, K, a1, a2, order, tau_coast=0.0, released=None):
+    """First order: ``a1 = τ``; second: ``a1 = ω_n``, ``a2 = ζ`` (ZOH per step, RK4).
+
+    With ``tau_coast > 0`` (first order), samples where ``released[k]`` (the command
+    releases the loop, e.g. a zero set-point on a VESC) coast down with that time
+    constant instead of tracking ``K u``.
+    """
     n = u.size
     v = np.empty(n)
     v[0] = v0
     if order == 1:
         a = math.exp(-dt / a1)
+        ac = math.exp(-dt / tau_coast) if tau_coast > 0 else 0.0
         for k in range(n - 1):
-            v[k + 1] = a * v[k] + (1.0 - a) * K * u[k]
+            if tau_coast > 0 and released[k]:
+                v[k + 1] = ac * v[k]
+            else:
+                v[k + 1] = a * v[k] + (1.0 - a) * K * u[k]
         return v
     x, xd = v0, 0.0
     h = dt / 4.0
@@ -181,7 +196,9 @@ def predict_speed_loop(model: Mapping, t, command) -> tuple[np.ndarray, np.ndarr
     a1 = p["tau_s"]["value"] if order == 1 else p["omega_n"]["value"]
     a2 = 0.0 if order == 1 else p["zeta"]["value"]
     v0 = model.get("v0", p["K"]["value"] * u[0])
-    return grid, _sim_speed(ud, dt, float(v0), p["K"]["value"], a1, a2, order)
+    tc = p["tau_coast_s"]["value"] if "tau_coast_s" in p else 0.0
+    rel = np.ascontiguousarray(_delayed((u == 0).astype(float), dt, p["delay_s"]["value"]) > 0.5)
+    return grid, _sim_speed(ud, dt, float(v0), p["K"]["value"], a1, a2, order, tc, rel)
 
 
 def fit_speed_loop(t, command, speed, *, order: int = 1, where: str = "log") -> dict:
@@ -221,21 +238,25 @@ def fit_speed_loop(t, command, speed, *, order: int = 1, where: str = "log") -> 
     if order not in (1, 2):
         raise ActuatorIdError(f"{where}: order must be 1 or 2, got {order!r}")
     grid, dt, (u, v) = _uniform(t, command, speed, where=where)
-    names = SPEED_PARAMS[order]
+    coast = order == 1 and float(np.mean(u == 0)) > RELEASE_SHARE
+    names = SPEED_PARAMS[order] + (("tau_coast_s",) if coast else ())
     denom = float(np.dot(u, u)) or 1.0
     start = {"K": float(np.dot(u, v) / denom), "tau_s": 0.2, "omega_n": 5.0, "zeta": 0.8}
-    start["delay_s"] = dt
+    start.update(delay_s=dt, tau_coast_s=2.0)
+    zero = (u == 0).astype(float)
 
     def sim(z):
         p = _unpack(names, z)
         ud = _delayed(u, dt, p["delay_s"])
+        rel = np.ascontiguousarray(_delayed(zero, dt, p["delay_s"]) > 0.5)
         a1 = p["tau_s"] if order == 1 else p["omega_n"]
         a2 = 0.0 if order == 1 else p["zeta"]
-        return _sim_speed(ud, dt, float(v[0]), p["K"], a1, a2, order)
+        tc = p.get("tau_coast_s", 0.0)
+        return _sim_speed(ud, dt, float(v[0]), p["K"], a1, a2, order, tc, rel)
 
     z0 = _pack(names, {n: start[n] for n in names})
     box = {"K": (-np.inf, np.inf), "tau_s": (1e-3, 10.0), "omega_n": (0.1, 100.0),
-           "zeta": (0.05, 5.0), "delay_s": (1e-4, 1.0)}  # fmt: skip
+           "zeta": (0.05, 5.0), "delay_s": (1e-4, 1.0), "tau_coast_s": (0.05, 1e3)}  # fmt: skip
     lo = np.array([box[n][0] if n not in _LOG else math.log(box[n][0]) for n in names])
     hi = np.array([box[n][1] if n not in _LOG else math.log(box[n][1]) for n in names])
     sol = least_squares(lambda z: sim(z) - v, np.clip(z0, lo + 1e-9, hi - 1e-9),
@@ -247,6 +268,7 @@ def fit_speed_loop(t, command, speed, *, order: int = 1, where: str = "log") -> 
         "residual_rms": float(np.sqrt(np.mean(sol.fun**2))),
         "sample_time_s": dt,
         "input": "command (speed set-point, duty cycle or voltage)",
+        "released_by_zero_command": bool(coast),
     }
     return res
 
