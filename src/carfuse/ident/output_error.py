@@ -93,6 +93,12 @@ def _stribeck(v, Fk, Fs, Fv, Vs, alpha, eps):
 
 @numba.njit(cache=True)
 def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
+    """Scalar, compiled mirror of :func:`carfuse.model.vehicle.accelerations` (drive row).
+
+    Why a second copy: the model's functions take a ``VehicleParams`` and arrays, which
+    numba cannot compile, and the fit calls this ~1e7 times; the kernels are tested
+    against ``accelerations`` (tests/test_ident_output_error.py).
+    """
     wb = a + b
     s, c = math.sin(d), math.cos(d)
     g1 = c + L * s / (2 * wb)
