@@ -207,7 +207,8 @@ def _run_fusion(wd: Path, bag: Path, extra: dict | None = None):
     for k, v in (extra or {}).items():
         doc[k] = v
     p = profile(wd / "p.yaml", doc)
-    return snakemake(wd, "results/fusion/metrics/single.json", "--configfile",
+    # the run is named after the bag's stem (carfuse.stages.fusion.evaluation_runs)
+    return snakemake(wd, f"results/fusion/metrics/run_{bag.stem}.json", "--configfile",
                      str(REPO / "config/ci.yaml"), str(p))  # fmt: skip
 
 
@@ -226,14 +227,15 @@ def test_hole_spike_and_nan_are_counted_and_never_fed_on(paper_bag, tmp_path):
     bag = _bag_variant(paper_bag, tmp_path / "spoilt.mcap", spoil)
     res = _run_fusion(tmp_path, bag)
     assert res.returncode == 0, res.stderr[-3000:]
-    m = read_metrics(tmp_path / "results/fusion/metrics/single.json")
-    assert m["fusion.repairs.gaps"] >= 5  # one per sensor topic
-    assert m["fusion.repairs.outliers"] == 1 and m["fusion.repairs.nonfinite"] == 1
-    log = (tmp_path / "results/logs/fusion/single.log").read_text()
+    m = read_metrics(tmp_path / "results/fusion/metrics/run_spoilt.json")
+    assert m["fusion.spoilt.repairs.gaps"] >= 5  # one per sensor topic
+    assert m["fusion.spoilt.repairs.outliers"] == 1
+    assert m["fusion.spoilt.repairs.nonfinite"] == 1
+    log = (tmp_path / "results/logs/fusion/run_spoilt.log").read_text()
     assert "gap of 4.0" in log and "marked missing, not bridged" in log
     # every position error is finite: no 1e30 reached the navigation or a filter
-    assert np.isfinite(m["fusion.kf_full.pos_err_x_max_m"])
-    assert m["fusion.kf_full.pos_err_x_max_m"] < 10.0
+    assert np.isfinite(m["fusion.spoilt.kf_full.pos_err_x_max_m"])
+    assert m["fusion.spoilt.kf_full.pos_err_x_max_m"] < 10.0
 
 
 @pytest.mark.slow
