@@ -171,3 +171,25 @@ def test_sampled_allan_variance_tends_to_the_continuous_ieee_forms():
     np.testing.assert_allclose(gm.allan_var(tau, T), ieee, rtol=1e-3)
     rw = Component("random_walk", 0.0, 1e-4)
     np.testing.assert_allclose(rw.allan_var(tau, T), 1e-4 * tau / 3, rtol=1e-3)
+
+
+def test_first_order_keeps_variance_and_zero_frequency_density():
+    # Reference: hand-computed moments. Two GMs of variance 1 (beta 1 and 0.1 1/s):
+    # total variance 2, correlation integral 1/1 + 1/0.1 = 11 s, so beta = 2/11.
+    two = SensorError((Component("gauss_markov", 1.0, 2.0), Component("gauss_markov", 0.1, 0.2)))
+    one, note = two.first_order(100.0)
+    (c,) = one.components
+    assert c.kind == "gauss_markov" and "approximated" in note
+    assert one.stationary_var == pytest.approx(2.0, rel=1e-12)
+    assert c.stationary_var / c.beta_per_s == pytest.approx(11.0, rel=1e-12)
+    # A ramp of slope spread 1e-3 /s over 50 s dominates a GM of variance 1e-4:
+    # a random walk of the ramp's variance at the horizon, q H = (1e-3 H)^2.
+    mixed = SensorError(
+        (Component("gauss_markov", 1.0, 2e-4), Component("ramp", slope_std_per_s=1e-3))
+    )
+    rw, note = mixed.first_order(50.0)
+    assert rw.components[0].kind == "random_walk" and "dropped" in note
+    assert rw.components[0].q_continuous * 50.0 == pytest.approx((1e-3 * 50.0) ** 2, rel=1e-12)
+    # Already first order: unchanged, nothing said.
+    tach = SensorError.from_ar1(0.8, 0.0242, 0.048)
+    assert tach.first_order(20.0) == (tach, "")

@@ -37,6 +37,7 @@ Examples
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
@@ -273,7 +274,11 @@ class NoiseModel:
     # -- construction ------------------------------------------------------------------
     @classmethod
     def from_sensor_dicts(
-        cls, dicts: Mapping[str, Mapping], sample_time_s: float, **settings
+        cls,
+        dicts: Mapping[str, Mapping],
+        sample_time_s: float,
+        horizon_s: float | None = None,
+        **settings,
     ) -> NoiseModel:
         """Build from per-role dicts (noise-stage artifacts, ``error_truth``) or SensorErrors.
 
@@ -285,6 +290,11 @@ class NoiseModel:
             (currents) are ignored.
         sample_time_s : float
             T [s].
+        horizon_s : float, optional
+            Length of the log [s]. A paper role whose error has several components (the
+            noise stage's composite model of a real sensor) is then reduced to the one
+            state the paper's model has (:meth:`SensorError.first_order`), and the
+            reduction is logged; without it such an error is refused.
         **settings
             Any other :class:`NoiseModel` field (``r_position_m``, ``init_*``, …).
         """
@@ -293,6 +303,11 @@ class NoiseModel:
             raise FusionConfigError(f"noise: missing sensor entr(y/ies) {missing}")
         roles = (*PAPER_ROLES, "gyro_z", "potentiometer", "gnss")
         errs = {k: sensor_error_from(dicts[k], k, sample_time_s) for k in roles if k in dicts}
+        if horizon_s is not None:
+            for k in PAPER_ROLES:
+                errs[k], note = errs[k].first_order(horizon_s)
+                if note:
+                    logging.getLogger("carfuse.fusion").warning("noise.%s: %s", k, note)
         known = {f.name for f in fields(cls)} - {"errors", "sample_time_s"}
         unknown = sorted(set(settings) - known)
         if unknown:

@@ -442,6 +442,60 @@ class SensorError:
             out += math.sqrt(r) * gens[-1].standard_normal(n)
         return out
 
+    def first_order(self, horizon_s: float) -> tuple[SensorError, str]:
+        r"""The one-state approximation a filter with one error state per sensor uses.
+
+        Gauss–Markov components are merged by moments: the stationary variance
+        :math:`σ^2 = \sum σ_i^2` and the correlation integral
+        :math:`\sum σ_i^2/β_i` (the error's spectral density at zero frequency) are
+        kept, so :math:`β = σ^2 / \sum(σ_i^2/β_i)`. Integrated components become one
+        random walk whose variance at ``horizon_s`` (the log's length) is theirs:
+        :math:`q = q_{rw} + σ_{slope}^2 H + q_{rr} H^2/3` (ramp with slope spread
+        :math:`σ_{slope}`, rate ramp). When both kinds are present the one with the larger
+        variance at the horizon is kept. The white part is unchanged.
+
+        Returns
+        -------
+        SensorError, str
+            The approximation (``self`` when it is already one first-order component)
+            and a sentence saying what was merged or dropped ("" when nothing).
+
+        Examples
+        --------
+        >>> fast, slow = Component("gauss_markov", 1.0, 2.0), Component("gauss_markov", 0.1, 0.2)
+        >>> two = SensorError((fast, slow))
+        >>> one, note = two.first_order(100.0)
+        >>> round(one.components[0].beta_per_s, 4), round(one.stationary_var, 4)
+        (0.1818, 2.0)
+        """
+        comps = self.components
+        if not comps or (len(comps) == 1 and comps[0].kind in ("gauss_markov", "random_walk")):
+            return self, ""
+        H = _finite(horizon_s, "horizon_s", lo_open=True)
+        gms = [c for c in comps if c.kind == "gauss_markov"]
+        var = sum(c.stationary_var for c in gms)
+        q_int = sum(c.q_continuous for c in comps if c.kind == "random_walk")
+        q_int += sum(c.slope_std_per_s**2 * H for c in comps if c.kind == "ramp")
+        q_int += sum(c.q_continuous * H * H / 3.0 for c in comps if c.kind == "rate_ramp")
+        init_var = sum(float(c.initial_cov()[0, 0]) for c in comps)
+        mean = sum(c.init_mean for c in comps)
+        kinds = [c.kind for c in comps]
+        if q_int * H >= var:
+            one = Component("random_walk", 0.0, q_int, mean, math.sqrt(init_var))
+            dropped = f"; the Gauss-Markov variance {var:.3g} is dropped" if gms else ""
+        else:
+            beta = var / sum(c.stationary_var / c.beta_per_s for c in gms)
+            one = Component("gauss_markov", beta, 2.0 * beta * var, mean, math.sqrt(init_var))
+            dropped = (
+                f"; the integrated part (variance {q_int * H:.3g} at {H:g} s) is dropped"
+                if q_int > 0
+                else ""
+            )
+        note = f"{kinds} approximated by one {one.kind} state over {H:g} s{dropped}"
+        return SensorError(
+            (one,), self.white_var, self.sample_time_s, self.quant_step, self.unit
+        ), note
+
     # -- serialisation --------------------------------------------------------------------
     def to_dict(self) -> dict:
         """A JSON-ready dict that :meth:`from_dict` reads back exactly."""

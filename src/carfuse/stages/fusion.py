@@ -327,8 +327,12 @@ def _noise_model(params, noise_paths, signals):
     from carfuse.fusion.noise_model import NoiseModel
 
     dicts = load_noise_dicts(noise_paths)
+    t = signals["tachometer"]["t"].to_numpy(float)
     return NoiseModel.from_sensor_dicts(
-        dicts, _sample_time(signals), **params["fusion"].get("noise_settings", {})
+        dicts,
+        _sample_time(signals),
+        horizon_s=float(t[-1] - t[0]),  # composite errors: one state each over the log
+        **params["fusion"].get("noise_settings", {}),
     )
 
 
