@@ -270,7 +270,7 @@ fusion:
     obs_stride: 10             # samples between windows
     observable_recompute_y: true  # the paper's (64)-(65) recomputation of dY_o, dY_a
     nees_confidence: 0.95      # two-sided chi^2 band of the NEES/NIS checks
-    nis_gate: 0.9999           # chi^2_1 gate of every innovation (rejects 1e-4 of consistent samples)
+    nis_gate: 1.0              # chi^2_1 gate quantile of every innovation; 1 = off (FusionConfig says why)
     # Where the navigations start. The paper's run starts at rest at a known pose (the
     # scenario's declared origin, SPEC section 9): a declaration, not the log's truth.
     # A recorded log uses `initial_state: log` (heading from the compass, speed from the

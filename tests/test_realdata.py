@@ -157,17 +157,23 @@ def test_f1tenth_still_segments_and_noise(f1):
     uni = table_to_signals(
         resample_signals(sig, dt, names=["accel_x", "accel_y", "tachometer", "compass"])
     )
+    from carfuse.model.sensor_error import SensorError
+
     for ch in ("accel_x", "accel_y"):
         r = characterise_signals(uni, [ch], source="ds2_still")[0][ch]
-        # Residual std at rest: above the 12-bit IMU's resolution (~5e-3 m/s^2), far
-        # below the vibration of the moving car (~1 m/s^2): measured 0.013 and 0.048.
-        assert 1e-3 < math.sqrt(r["k2"]) < 0.2
+        # White std at rest: above the 12-bit IMU's resolution (~5e-3 m/s^2), far below
+        # the vibration of the moving car (~1 m/s^2): measured 0.017 and 0.071.
+        white = SensorError.from_dict(r["sensor_error"]).white_var_at(dt)
+        assert 1e-3 < math.sqrt(white) < 0.2
     # The VESC clamps the speed to exactly 0 at rest: no tachometer noise to see.
     with pytest.raises(NoiseError, match="constant"):
         characterise_signals(uni, ["tachometer"], source="ds2_still")
-    # The IMU's yaw drifts at rest (-7 mrad/s): refused as non-stationary.
-    with pytest.raises(NoiseError, match="not stationary"):
-        characterise_signals(uni, ["compass"], source="ds2_still")
+    # The IMU's yaw drifts at rest (-7 mrad/s, its gyro bias integrated): a drift the
+    # model explains is not a refusal (issue 15): a ramp whose slope spread is that rate
+    # (measured 7.3e-3 rad/s; bound: within a factor 2).
+    r = characterise_signals(uni, ["compass"], source="ds2_still")[0]["compass"]
+    ramps = [c for c in SensorError.from_dict(r["sensor_error"]).components if c.kind == "ramp"]
+    assert len(ramps) == 1 and 3.5e-3 < ramps[0].slope_std_per_s < 1.4e-2
 
 
 def test_f1tenth_estimators_against_the_particle_filter(f1):

@@ -205,8 +205,12 @@ class FusionConfig:
     nis_gate : float
         χ² gate of every scalar innovation: a measurement component whose
         :math:`ν^2/s` exceeds the ``nis_gate`` quantile of χ²₁ is not used (predict
-        only) and counted (metric ``<estimator>.nis_rejected``). 1 turns the gate off.
-        0.9999 (χ²₁ = 15.1): a consistent filter rejects 1 in 10⁴ good samples.
+        only) and counted (metric ``<estimator>.nis_rejected``). 1 (the default) turns
+        the gate off; 0.9999 (χ²₁ = 15.1) rejects 1 in 10⁴ good samples of a consistent
+        filter. Off by default because a gate without a re-admission rule locks out the
+        right sensor when the model is wrong: on the F1TENTH DS4 log (steering command
+        for angle) 0.9999 rejects the IMU yaw and kf_full's heading RMS goes from 1.33
+        to 1.70 rad, worse than the odometry's 1.68 (tests/test_realdata.py).
     initial_state : {"log", "truth", "declared"}
         Where the navigations start. ``log`` (default): heading from the compass's first
         sample, speed from the wheels' (through (1)–(2)), position ``initial_pose[:2]``
@@ -263,7 +267,7 @@ class FusionConfig:
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
     error_states: tuple[str, ...] = ()
-    nis_gate: float = 0.9999
+    nis_gate: float = 1.0
     initial_state: str = "log"
     calibration_passes: int = 2
 
