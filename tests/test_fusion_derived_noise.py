@@ -37,10 +37,13 @@ def test_value_errors_and_the_noise_model_uses_it():
         with pytest.raises(FusionConfigError, match="accel_white_position_var"):
             accel_white_position_var(*bad)
     sensors = {
-        "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5},
+        "accelerometer": {
+            "white_std": 0.003,
+            "bias_rw_density": 5e-5,
+            "bias_init": {"x": 0.0, "y": 0.0},
+        },
         "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
         "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
     }
     nm = NoiseModel.from_sim_sensors(sensors, 0.048, r_position_m=1e-7)
-    r = nm.measurement_noise_diag()
-    assert r[0] == r[1] == pytest.approx(1e-14 + 0.003**2 * 0.048**4 / 16, rel=1e-12)
+    assert nm.position_meas_var() == pytest.approx(1e-14 + 0.003**2 * 0.048**4 / 16, rel=1e-12)

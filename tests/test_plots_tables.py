@@ -205,7 +205,7 @@ def test_run_table_writes_every_group_of_every_table(tmp_path):
 def test_reproduction_table_places_the_headline_run_in_the_mc_distribution():
     base = "fusion.mc.accelerometer.pos_err_x_max_m"
     m = {
-        "fusion.accelerometer.pos_err_x_max_m": 0.44,
+        "fusion.paper.accelerometer.pos_err_x_max_m": 0.44,
         f"{base}_median": 0.10,
         f"{base}_p5": 0.03,
         f"{base}_p95": 0.35,
@@ -216,5 +216,5 @@ def test_reproduction_table_places_the_headline_run_in_the_mc_distribution():
     assert row["headline_quantile"] == 0.98 and row["headline_typical"] == "no"
     assert row["reproduced_mc"] == "yes" and row["reproduced"] == "no"
     # without a campaign: nothing to place
-    row = T.reproduction_table({"fusion.accelerometer.pos_err_x_max_m": 0.1}).iloc[4]
+    row = T.reproduction_table({"fusion.paper.accelerometer.pos_err_x_max_m": 0.1}).iloc[4]
     assert row["ours_mc"] == "" and row["headline_typical"] == "n/a"

@@ -51,6 +51,7 @@ EVERYTHING = [
     "results/{x}/metrics.json",
     "results/fusion/{x}.parquet",
     "results/fusion/observability.json",
+    "results/fusion/mc/{x}/consistency.parquet",
     "results/motor_id/{x}.json",
     "results/vehicle_id/params.json",
     "results/noise/{x}.json",
