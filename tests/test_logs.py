@@ -632,10 +632,12 @@ def test_default_map_covers_the_contract_signals():
 
     contracts = Path(__file__).resolve().parents[1] / "docs" / "contracts.md"
     text = contracts.read_text().split("## Signals", 1)[1].split("\n## ", 1)[0]
-    names = set()
+    names, optional = set(), set()
     for line in text.splitlines():
         if line.startswith("| `"):
-            names.update(re.findall(r"`([a-z0-9_]+)`", line.split("|")[1]))
-    assert len(names) == 25
+            found = re.findall(r"`([a-z0-9_]+)`", line.split("|")[1])
+            # the optional roles of the assembled fusion model have no default topic
+            (optional if "(optional" in line.split("|")[3] else names).update(found)
+    assert len(names) == 25 and len(optional) == 6
     assert names == set(default_topic_map())
     parse_topic_map(default_topic_map())  # valid, and per-topic properties agree
