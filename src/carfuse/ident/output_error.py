@@ -314,6 +314,8 @@ class _Problem:
             else [lg.omega for lg in logs]
         )
         self.names = OE_DRIVE if side == "drive" else OE_STEER
+        if len(theta0) == len(self.names) + 1:  # the smooth-sign width is fitted too
+            self.names = (*self.names, "eps_s" if side == "steer" else "eps_d")
         self.scale = np.array([abs(v) if v != 0 else 1.0 for v in theta0], float)
         self.signed = np.array([n in _SIGNED for n in self.names])
         self.segs = [_segments(lg.t.size, seg_samples, self._steps(lg)) for lg in logs]
@@ -339,7 +341,8 @@ class _Problem:
             lam = (abs(th[4]) + abs(th[5])) * r / self.eps / n5 + abs(th[6]) * r / n5
             inertia = n5
         else:
-            lam = ((abs(th[3]) + abs(th[4])) / self.eps + abs(th[5])) / th[0]
+            eps = self.eps if len(th) == 8 else th[8] / 3.0  # a fitted ε may shrink
+            lam = ((abs(th[3]) + abs(th[4])) / eps + abs(th[5])) / th[0]
             lam += math.sqrt(abs(th[2]) / th[0])
             inertia = th[0]
         if self.mp[1] > 0:  # armature pole R/L and the back-EMF damping n² K_m K_b / R
@@ -378,7 +381,8 @@ class _Problem:
                 u = lg.voltage_s if volt else lg.tau_s
                 i0 = lg.current_s[st] if lg.current_s is not None else np.zeros(ns)
                 y = simulate_steer(
-                    th, self.eps, u, self.omega1[q], lg.dt, self.n_sub, st, sp,
+                    th, th[8] if th.size == 9 else self.eps, u, self.omega1[q], lg.dt,
+                    self.n_sub, st, sp,
                     x0[:ns].copy(), x0[ns:].copy(), self.mp, np.ascontiguousarray(i0),
                 )  # fmt: skip
             out.append(y)
@@ -590,6 +594,8 @@ def fit_output_error(
     if side not in ("drive", "steer"):
         raise ValueError(f"side must be 'drive' or 'steer', got {side!r}")
     names = OE_DRIVE if side == "drive" else OE_STEER
+    if side == "steer" and len(theta0) == len(names) + 1:
+        names = (*names, "eps_s")
     th0 = np.array(theta0, dtype=float)
     for i, n in enumerate(names):
         if n not in _SIGNED and not th0[i] > 0:
@@ -749,10 +755,16 @@ def refine_result(
         ("steer", OE_STEER, vehicle.eps_s),
     ):
         use_voltage = getattr(s, f"oe_voltage_input_{side}")
+        start = _start(result, names)
+        bounds = dict(s.shape_bounds)
+        if side == "steer" and s.oe_fit_eps_steer:
+            names = (*names, "eps_s")
+            start.append(eps)
+            bounds["eps_s"] = (eps / 30.0, eps * 30.0)
         fit = fit_output_error(
             side,
             prepared,
-            _start(result, names),
+            start,
             eps,
             geometry,
             noise_std=noise[side],
@@ -762,7 +774,7 @@ def refine_result(
             rse_max=s.rse_max,
             hac_max_lag_s=s.hac_max_lag_s,
             motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
-            shape_bounds=s.shape_bounds,
+            shape_bounds=bounds,
             omega1=omega_sim if side == "steer" else None,
             step_threshold=s.step_threshold,
         )
@@ -772,7 +784,10 @@ def refine_result(
         for i, n in enumerate(names):
             group, units = ("rho", RHO_UNITS) if n in result["rho"] else ("shape", SHAPE_UNITS)
             extra = {k: v for k, v in result[group][n].items() if k in ("bounds",)}
-            result[group][n] = {**_entry(fit, i, units[n], s.rse_max), **extra}
+            unit = units.get(n, "rad/s")  # eps_s
+            result[group][n] = {**_entry(fit, i, unit, s.rse_max), **extra}
+            if n == "eps_s":
+                result[group][n]["known"] = False
         idx = [names_all.index(n) for n in names if n in names_all]
         keep = [i for i, n in enumerate(names) if n in names_all]
         sub = _natural_cov(fit)[np.ix_(keep, keep)]

@@ -321,6 +321,14 @@ class VehicleIdSettings:
         drive's ~30 s drift time with measured torque.
     oe_max_nfev : int
         Cap on the output-error iterations (Jacobian evaluations).
+    oe_fit_eps_steer : bool
+        Fit the steering's smooth-sign width ``eps_s`` in the output error (the
+        ``vehicle`` argument's value is then only the start, bounded within x/÷ 30).
+        Why (``bench_ident_family.py --eps-sensitivity``, default robot): with
+        ``eps_s, eps_d`` set x3 / x1/3 off the truth, the drive parameters moved by at
+        most 0.3 standard errors (``eps_d`` does not matter and stays as given), but
+        ``Fs_s`` by +238 % / −12 % and ``Vs_s`` by −80 % / +39 %: the steering friction
+        shape trades with ``eps_s``, which therefore has to be estimated.
     oe_voltage_input_drive, oe_voltage_input_steer : bool
         Drive the output-error simulation of that row type by the motor voltage
         (armature current (10) simulated with the motor-ID model's R, L, K_b) instead of
@@ -376,6 +384,7 @@ class VehicleIdSettings:
     oe_segment_s: float = 4.0
     oe_max_nfev: int = 60
     oe_voltage_input_drive: bool = True
+    oe_fit_eps_steer: bool = True
     oe_voltage_input_steer: bool = True
 
     def __post_init__(self) -> None:
