@@ -216,8 +216,10 @@ vehicle_id:
   settings:                    # carfuse.ident.vehicle.VehicleIdSettings fields (documented there);
                                # unset ones take the defaults (Savitzky-Golay differentiation, IRLS
                                # weights, (V_s, alpha) fitted, singular-value threshold for identifiability)
-    output_error: true         # refine the LS estimate by output error (multiple shooting on the
-                               # measured wheel rate and steering angle; carfuse.ident.output_error)
+    output_error: false        # true: refine the LS estimate by output error (multiple shooting on
+                               # the measured wheel rate and steering angle, carfuse.ident.output_error):
+                               # 12 of the 13 rho within 3.1 % on the default robot, but 6-9 min of
+                               # CPU for this stage on 2 cores, so off in the default (a minute) run
 
 # ---------------------------------------------------------------------------
 # Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).
