@@ -236,3 +236,9 @@ def test_four_second_hole_in_an_evaluation_bag(tmp_path, default_config):
         return float(np.sqrt(np.mean(e[s] ** 2)))
 
     assert rms("kf_full") <= rms("odometry")
+    # the gap is marked in the estimates of every estimator that uses the tachometer
+    inside, outside = (t > 5.05) & (t < 8.95), (t < 4.9) | (t > 9.1)
+    for name in ("kf_full", "odometry"):
+        gap = est[name]["gap"].to_numpy(bool)
+        assert gap[inside].all() and not gap[outside].any(), name
+    assert not est["accelerometer"]["gap"].any()  # it does not read the tachometer

@@ -2,6 +2,19 @@
 # parameters rho of (9) from manoeuvre logs (SPEC section 2).
 
 VEHICLE_ID_ON = bool(config["vehicle_id"]["enabled"] and config["logs"]["ident"])
+# The output-error figure exists when the output-error refinement runs.
+_VID_OE = bool((config["vehicle_id"].get("settings") or {}).get("output_error"))
+_VID_OE_FIGURE = (
+    {
+        "output_error": report(
+            "results/vehicle_id/output_error.png",
+            caption="../report/vehicle_id_output_error.rst",
+            category="3. Vehicle identification",
+        )
+    }
+    if _VID_OE
+    else {}
+)
 # The torques of (9) need both motor models (MOTORS: motor_id.smk, included before).
 _VID_NO_MOTOR = [m for m in ("drive", "steer") if m not in MOTORS]
 if VEHICLE_ID_ON and _VID_NO_MOTOR:
@@ -28,6 +41,7 @@ if VEHICLE_ID_ON:
             # the tachometer's error model (std and correlation time) from the noise stage
             tachometer_noise=["results/noise/tachometer.json"] if NOISE_ON else [],
         output:
+            **_VID_OE_FIGURE,
             params="results/vehicle_id/params.json",
             torques=report(
                 "results/vehicle_id/torques.png",
@@ -42,11 +56,6 @@ if VEHICLE_ID_ON:
             resimulation=report(
                 "results/vehicle_id/resimulation.png",
                 caption="../report/vehicle_id_resimulation.rst",
-                category="3. Vehicle identification",
-            ),
-            output_error=report(
-                "results/vehicle_id/output_error.png",
-                caption="../report/vehicle_id_output_error.rst",
                 category="3. Vehicle identification",
             ),
             metrics="results/vehicle_id/metrics.json",

@@ -9,7 +9,11 @@ run_vehicle_id(
     dict(zip(["drive", "steer"], snakemake.input.motors, strict=True)),
     snakemake.params.cfg,
     out_params=out.params,
-    out_figures={k: out[k] for k in ("torques", "identifiability", "resimulation", "output_error")},
+    out_figures={
+        k: out[k]
+        for k in ("torques", "identifiability", "resimulation", "output_error")
+        if k in out.keys()  # output_error: only with the output-error refinement
+    },
     out_metrics=out.metrics,
     tachometer_noise=(
         snakemake.input.tachometer_noise[0] if snakemake.input.tachometer_noise else None

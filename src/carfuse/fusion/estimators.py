@@ -932,6 +932,30 @@ def ukf_noise_from(
     return out
 
 
+#: The signals each estimator integrates: its estimate inside a gap of one of them is
+#: a prediction (navigation through interpolated inputs, no filter update).
+GAP_SIGNALS = {
+    "odometry": ("tachometer", "potentiometer"),
+    "accelerometer": ("accel_x", "accel_y", "compass"),
+    "compass": ("compass",),
+}
+
+
+def _mark_gaps(est: dict[str, pd.DataFrame], nav: NavSolution) -> None:
+    """Add a boolean column ``gap`` to every estimate: True at the grid points inside a
+    gap of a signal the estimator uses (:data:`GAP_SIGNALS`; the filters use all)."""
+    n = len(nav.t)
+    every = tuple(nav.gaps)
+    for name, df in est.items():
+        used = GAP_SIGNALS.get(name, every)
+        mask = np.zeros(n, bool)
+        for sig in used:
+            if sig in nav.gaps and len(nav.gaps[sig]) == n:
+                mask |= np.asarray(nav.gaps[sig], bool)
+        if len(df) == n:
+            df["gap"] = mask
+
+
 def _frame(t, x, y, theta, truth) -> pd.DataFrame:
     d = {"t": t, "x": x, "y": y, "theta": theta}
     if truth is not None:
@@ -1493,6 +1517,7 @@ def run_estimators(
         pose0 = (float(nav.x_o[0]), float(nav.y_o[0]))
         est["ukf"] = _ukf_estimate(signals, vehicle, noise, cfg, t, pose0, truth)
 
+    _mark_gaps(est, nav)
     metrics = _scores(est, series, cfg, truth)
     metrics.update(metrics_obs)
     metrics.update(metrics_cal)

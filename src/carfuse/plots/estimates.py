@@ -142,6 +142,7 @@ def estimate_errors(df: pd.DataFrame, source: str = "estimates") -> pd.DataFrame
             "err_y": g["y"].to_numpy(float) - np.interp(t, tt, ty),
             "err_theta": wrap_angle(g["theta"].to_numpy(float) - np.interp(t, tt, tth)),
         }
+        part["gap"] = g["gap"].to_numpy(bool) if "gap" in g.columns else np.zeros(t.size, bool)
         for q in ("x", "y", "theta"):
             col = f"var_{q}"
             part[f"sd_{q}"] = (
@@ -150,7 +151,7 @@ def estimate_errors(df: pd.DataFrame, source: str = "estimates") -> pd.DataFrame
                 else np.full(t.size, np.nan)
             )
         parts.append(pd.DataFrame(part))
-    cols = ["estimator", "t", "err_x", "err_y", "err_theta", "sd_x", "sd_y", "sd_theta"]
+    cols = ["estimator", "t", "err_x", "err_y", "err_theta", "gap", "sd_x", "sd_y", "sd_theta"]
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=cols)
 
 
@@ -213,6 +214,19 @@ def _error_axes(ax, err: pd.DataFrame, q: str, estimators: Sequence[str], sigma:
                 **band_kwargs(name, label=f"±{sigma:g}σ of {line_kwargs(name)['label']}"),
             )
     ax.axhline(0.0, color="#000000", linewidth=0.6, zorder=1)
+    _shade_gaps(ax, err[err["estimator"].isin(list(estimators))])
+
+
+def _shade_gaps(ax, err: pd.DataFrame) -> None:
+    """Grey spans where an estimator of the figure was inside a log gap (no update)."""
+    if "gap" not in err.columns or not err["gap"].any():
+        return
+    g = err.groupby("t", sort=True)["gap"].any()
+    t, m = g.index.to_numpy(float), g.to_numpy(bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
+    for k, (i, j) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
+        label = "gap in the log (predicted, no update)" if k == 0 else None
+        ax.axvspan(t[i], t[j - 1], color="0.85", zorder=0, label=label)
 
 
 def plot_position_error(

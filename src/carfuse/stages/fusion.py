@@ -493,12 +493,14 @@ def _long_table(estimates: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
         )
     for name, df in estimates.items():
         cols = {"estimator": name, "t": df["t"], "x": df["x"], "y": df["y"], "theta": df["theta"]}
-        for v in ("var_x", "var_y", "var_theta"):
+        for v in ("var_x", "var_y", "var_theta", "gap"):
             if v in df:
                 cols[v] = df[v]
         frames.append(pd.DataFrame(cols))
     out = pd.concat(frames, ignore_index=True)
     out["estimator"] = out["estimator"].astype(str)
+    if "gap" in out:  # inside a log gap: a prediction, no update (the truth has none)
+        out["gap"] = out["gap"].astype("boolean").fillna(False).astype(bool)
     return out
 
 
