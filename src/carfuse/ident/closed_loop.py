@@ -89,9 +89,20 @@ def _delayed(u: np.ndarray, dt: float, delay: float) -> np.ndarray:
     return np.interp(k, np.arange(u.size), u)
 
 
-@numba.njit(cache=True)
 def _sim_speed(u, dt, v0, K, a1, a2, order, tau_coast=0.0, released=None):
     """First order: ``a1 = τ``; second: ``a1 = ω_n``, ``a2 = ζ`` (ZOH per step, RK4).
+
+    ``released`` (bool, shape (n,)) defaults to never released; the compiled kernel
+    needs an array (numba types both branches).
+    """
+    if released is None:
+        released = np.zeros(np.asarray(u).size, dtype=np.bool_)
+    return _sim_speed_nb(u, dt, v0, K, a1, a2, order, tau_coast, released)
+
+
+@numba.njit(cache=True)
+def _sim_speed_nb(u, dt, v0, K, a1, a2, order, tau_coast, released):
+    """The kernel of :func:`_sim_speed`.
 
     With ``tau_coast > 0`` (first order), samples where ``released[k]`` (the command
     releases the loop, e.g. a zero set-point on a VESC) coast down with that time
