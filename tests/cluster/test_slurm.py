@@ -66,7 +66,8 @@ MERGE_OUTPUTS = {
     for k in LEVELS
 }
 TARGETS = [p for k in LEVELS for p in MERGE_OUTPUTS[k]]
-UPSTREAM_TARGETS = ["results/simulate/paper.mcap"] + [
+# The headline run's metrics too: the level-0 merge places it in the distribution.
+UPSTREAM_TARGETS = ["results/simulate/paper.mcap", "results/fusion/metrics/run_paper.json"] + [
     f"results/noise/{s}.json" for s in ("accel_x", "accel_y", "tachometer", "compass")
 ]
 
