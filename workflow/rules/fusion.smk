@@ -93,7 +93,13 @@ if FUSION_ON:
             expand("results/fusion/metrics/run_{run}.json", run=list(EVAL_RUNS)),
             "results/noise/metrics.json",
         output:
-            csv="results/tables/fusion_floors.csv",
+            # the CSV (full precision) and the HTML go into the report, as every table's
+            csv=report(
+                "results/tables/fusion_floors.csv",
+                caption="../report/table_fusion_floors.rst",
+                category="7. Tables",
+                subcategory="estimators",
+            ),
             md="results/tables/fusion_floors.md",
             html=report(
                 "results/tables/fusion_floors.html",
