@@ -41,9 +41,11 @@ reproduce: $(STAMP)
 
 # The report is rebuilt only when the run produced something new (so a second
 # `make reproduce` does nothing), then checked: every figure embedded and non-blank.
+# A report that fails its check is removed, so the next `make reproduce` builds it again.
 results/report.html: results/metrics.json
 	$(BIN)/snakemake --cores 1 --profile workflow/profiles/default --report results/report.html
-	$(BIN)/python workflow/scripts/check_report.py results/report.html --expect-dir results/figures --expect-dir results/tables
+	$(BIN)/python workflow/scripts/check_report.py results/report.html --expect-dir results/figures --expect-dir results/tables \
+	  || { rm -f results/report.html; exit 1; }
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests workflow benchmarks
