@@ -51,6 +51,7 @@ from carfuse.fusion.errors import FusionConfigError
 from carfuse.logs.errors import LogError
 from carfuse.metrics import read_metrics, write_metrics
 from carfuse.stages.common import stage_logging
+from carfuse.stages.registry import NOISE_SENSORS  # the sensors the filters need, declared once
 
 __all__ = [
     "NOISE_SENSORS",
@@ -73,8 +74,6 @@ __all__ = [
 #: T) is the least that is a run rather than a few readings.
 MIN_SAMPLES = 10
 
-#: The sensors whose noise models the filters need (one artifact each).
-NOISE_SENSORS = ("accel_x", "accel_y", "tachometer", "compass")
 #: Sensors whose noise model the filters use when an artifact is given (their error
 #: states join the assembled model, :mod:`carfuse.fusion.error_model`).
 OPTIONAL_NOISE_SENSORS = ("gyro_z",)
