@@ -39,6 +39,7 @@ from carfuse.ident.closed_loop import (  # noqa: E402
     fit_steering_actuator,
     predict_speed_loop,
     predict_yaw_rate,
+    refit_surface,
 )
 from carfuse.ident.vehicle import fit_percent  # noqa: E402
 from carfuse.model.vehicle import VehicleParams  # noqa: E402
@@ -75,6 +76,31 @@ def _fmt(params: dict) -> str:
     )
 
 
+def _yaw_fit(model: dict, r: dict, w: np.ndarray, vehicle) -> float:
+    """Fit % of the predicted yaw rate where the car moves (>= 0.3 m/s)."""
+    g, _, yaw = predict_yaw_rate(model, r["t"], r["delta_cmd"], w, vehicle)
+    ok = np.abs(np.interp(g, r["t"], r["vx"])) >= 0.3
+    return fit_percent(np.interp(g, r["t"], r["yaw"])[ok], yaw[ok])
+
+
+def _runs_of(mask: np.ndarray, t: np.ndarray, min_s: float) -> np.ndarray:
+    """The samples of ``mask`` that lie in runs lasting at least ``min_s`` seconds."""
+    out = np.zeros_like(mask)
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(int), 0]))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if t[b - 1] - t[a] >= min_s:
+            out[a:b] = True
+    return out
+
+
+def _unfollowed(r: dict) -> float:
+    """Share of the run where the logged command visibly did not drive the motor."""
+    t, V, v = r["t"], r["V"], np.abs(r["vx"])
+    stalled = _runs_of((V > 1.0) & (v < 0.2), t, 0.5)
+    capped = _runs_of((V > 1.5 * np.maximum(v, 0.1)) & (V > 1.0), t, 2.0)
+    return float(np.mean(stalled | capped))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "f1tenth-frictionmaps"))
@@ -94,23 +120,47 @@ def main() -> None:
     for o, d in drives.items():
         print(f"drive order {o}: fit {d['fit_percent']:.1f} %  {_fmt(d['parameters'])}")
     w1 = est["vx"] / vehicle.r
-    steer = fit_steering_actuator(
-        est["t"], est["delta_cmd"], w1, est["yaw"], vehicle, min_speed=0.3
+    steer = {
+        tyre: fit_steering_actuator(
+            est["t"], est["delta_cmd"], w1, est["yaw"], vehicle, min_speed=0.3, tyre=tyre
+        )
+        for tyre in ("kinematic", "friction_limited")
+    }
+    for tyre, m in steer.items():
+        print(f"steering ({tyre}): yaw fit {m['fit_percent']:.1f} %  {_fmt(m['parameters'])}")
+    print(
+        f"\n{'run':5s} {'drive o1 %':>11s} {'drive o2 %':>11s} {'yaw kin %':>10s}"
+        f" {'yaw grip %':>11s} {'+surface %':>11s} {'a_lat':>6s} {'unfollowed':>10s}"
     )
-    print(f"steering: yaw fit {steer['fit_percent']:.1f} %  {_fmt(steer['parameters'])}")
-    print(f"\n{'run':5s} {'drive o1 %':>11s} {'drive o2 %':>11s} {'yaw %':>8s}")
     for name, r in runs.items():
         fits = []
         for o in (1, 2):
             g, v = predict_speed_loop({**drives[o], "v0": r["vx"][0]}, r["t"], r["V"])
             fits.append(fit_percent(np.interp(g, r["t"], r["vx"]), v))
-        g, _, yaw = predict_yaw_rate(steer, r["t"], r["delta_cmd"], r["vx"] / vehicle.r, vehicle)
-        ok = np.abs(np.interp(g, r["t"], r["vx"])) >= 0.3
-        fy = fit_percent(np.interp(g, r["t"], r["yaw"])[ok], yaw[ok])
+        w = r["vx"] / vehicle.r
+        for m in steer.values():
+            fits.append(_yaw_fit(m, r, w, vehicle))
+        surf = refit_surface(
+            steer["friction_limited"], r["t"], r["delta_cmd"], w, r["yaw"], vehicle, min_speed=0.3
+        )
+        fits.append(_yaw_fit(surf, r, w, vehicle))
+        a_lat = surf["parameters"]["a_lat_max"]["value"]
         tag = " (estimation)" if name == args.fit else ""
-        print(f"{name:5s} {fits[0]:11.1f} {fits[1]:11.1f} {fy:8.1f}{tag}")
+        print(
+            f"{name:5s} {fits[0]:11.1f} {fits[1]:11.1f} {fits[2]:10.1f} {fits[3]:11.1f}"
+            f" {fits[4]:11.1f} {a_lat:6.2f} {_unfollowed(r):10.2f}{tag}"
+        )
+    print(
+        "\nyaw grip: servo + understeer + friction limit fitted on the estimation run;"
+        " +surface: the same servo, a_lat_max [m/s^2] and gyro bias refitted on each run"
+        " (the grip is the surface's); unfollowed: share of time the command asks for"
+        " > 1 m/s while the car does < 0.2 m/s for >= 0.5 s, or holds > 1.5x the speed"
+        " for >= 2 s (a command that did not reach the motor: deadman switch, speed limit)"
+    )
     if args.json:
-        art = actuator_artifact(steer, drives[1], sources=[str(data / args.fit)])
+        art = actuator_artifact(
+            steer["friction_limited"], drives[1], sources=[str(data / args.fit)]
+        )
         Path(args.json).write_text(json.dumps(art, indent=2))
 
 

@@ -22,6 +22,14 @@ Steering actuator, command → steering angle (:func:`fit_steering_actuator`)
     a yaw-rate reference (gyro or pose) through the kinematics (3),
     :math:`\dot θ = r ω_1 h(δ) + b_g` (:func:`carfuse.model.vehicle.body_velocity`,
     ``b_g`` a constant gyro bias, estimated too), with the measured wheel rate ``ω₁``.
+    With ``tyre="friction_limited"`` (the default) the kinematic rate is corrected
+    for understeer and the friction limit
+    (:func:`carfuse.model.vehicle.grip_limited_yaw_rate`: characteristic speed
+    ``v_char_mps``, lateral-acceleration limit ``a_lat_max``): a car driven near its
+    grip turns less than (3) says, and a constant servo gain fitted without it
+    absorbs that speed-dependent shortfall (on the F1TENTH runs, 0.3–0.9 by speed).
+    ``a_lat_max`` belongs to the surface, not the car: :func:`refit_surface`
+    re-estimates it (and the gyro bias) on another log with the servo fixed.
 
 Both are simulated on the log's uniform grid (commands held between samples, the
 dead time by linear interpolation of the delayed command), fitted by
@@ -53,6 +61,7 @@ __all__ = [
     "predict_speed_loop",
     "fit_steering_actuator",
     "predict_yaw_rate",
+    "refit_surface",
     "actuator_artifact",
 ]
 
@@ -61,7 +70,12 @@ SPEED_PARAMS = {1: ("K", "tau_s", "delay_s"), 2: ("K", "omega_n", "zeta", "delay
 #: speed loop (the car coasts): teleoperated F1TENTH runs release it 10-30 % of the time.
 RELEASE_SHARE = 0.05
 STEER_PARAMS = ("gain", "offset_rad", "tau_s", "rate_limit_rad_s", "delay_s", "gyro_bias")
-_LOG = {"tau_s", "omega_n", "zeta", "rate_limit_rad_s", "delay_s", "tau_coast_s"}
+#: Tyre parameters of the friction-limited yaw model, with their boxes: the upper ends
+#: (1 km/s, 1000 m/s^2) are the kinematic limit of (3), the lower ends far below any
+#: car (a characteristic speed of 0.3 m/s, a friction coefficient of 0.05).
+GRIP_PARAMS = {"v_char_mps": (0.3, 1e3), "a_lat_max": (0.5, 1e3)}
+TYRES = ("kinematic", "friction_limited")
+_LOG = {"tau_s", "omega_n", "zeta", "rate_limit_rad_s", "delay_s", "tau_coast_s"} | set(GRIP_PARAMS)
 
 
 class ActuatorIdError(CarfuseError):
@@ -90,50 +104,60 @@ def _delayed(u: np.ndarray, dt: float, delay: float) -> np.ndarray:
 
 
 def _sim_speed(u, dt, v0, K, a1, a2, order, tau_coast=0.0, released=None):
-    """First order: ``a1 = τ``; second: ``a1 = ω_n``, ``a2 = ζ`` (ZOH per step, RK4).
+    """First order: ``a1 = τ``; second: ``a1 = ω_n``, ``a2 = ζ``; command held per step.
 
-    ``released`` (bool, shape (n,)) defaults to never released; the compiled kernel
-    needs an array (numba types both branches).
+    Both orders step by their exact zero-order-hold discretisation (the first order's
+    exponential, the second order's 2×2 matrix exponential), so a stiff loop (a large
+    ``ζ ω_n``) is as stable as a slow one. ``released`` (bool, shape (n,)) defaults
+    to never released; the compiled kernel needs an array (numba types both branches).
     """
     if released is None:
         released = np.zeros(np.asarray(u).size, dtype=np.bool_)
-    return _sim_speed_nb(u, dt, v0, K, a1, a2, order, tau_coast, released)
+    if order == 1:
+        phi, gam = (
+            np.array([[math.exp(-dt / a1), 0.0], [0.0, 1.0]]),
+            np.array([1.0 - math.exp(-dt / a1), 0.0]),
+        )
+    else:
+        phi, gam = _zoh_second_order(a1, a2, dt)
+    ac = math.exp(-dt / tau_coast) if tau_coast > 0 else 0.0
+    return _sim_speed_nb(
+        np.asarray(u, float), float(v0), K, phi, gam, order, ac, tau_coast > 0, released
+    )
+
+
+def _zoh_second_order(wn: float, zeta: float, dt: float):
+    """Φ (2×2) and Γ (2,) of ``x'' + 2ζω_n x' + ω_n² x = ω_n² w`` held over ``dt``."""
+    from scipy.linalg import expm
+
+    M = np.zeros((3, 3))
+    M[0, 1] = 1.0
+    M[1, 0], M[1, 1], M[1, 2] = -wn * wn, -2.0 * zeta * wn, wn * wn
+    E = expm(M * dt)
+    return np.ascontiguousarray(E[:2, :2]), np.ascontiguousarray(E[:2, 2])
 
 
 @numba.njit(cache=True)
-def _sim_speed_nb(u, dt, v0, K, a1, a2, order, tau_coast, released):
-    """The kernel of :func:`_sim_speed`.
+def _sim_speed_nb(u, v0, K, phi, gam, order, ac, coast, released):
+    """The kernel of :func:`_sim_speed`: ``x_{k+1} = Φ x_k + Γ K u_k``.
 
-    With ``tau_coast > 0`` (first order), samples where ``released[k]`` (the command
-    releases the loop, e.g. a zero set-point on a VESC) coast down with that time
-    constant instead of tracking ``K u``.
+    With ``coast`` (first order), samples where ``released[k]`` (the command releases
+    the loop, e.g. a zero set-point on a VESC) decay by ``ac`` per step instead of
+    tracking ``K u``.
     """
     n = u.size
     v = np.empty(n)
     v[0] = v0
-    if order == 1:
-        a = math.exp(-dt / a1)
-        ac = math.exp(-dt / tau_coast) if tau_coast > 0 else 0.0
-        for k in range(n - 1):
-            if tau_coast > 0 and released[k]:
-                v[k + 1] = ac * v[k]
-            else:
-                v[k + 1] = a * v[k] + (1.0 - a) * K * u[k]
-        return v
     x, xd = v0, 0.0
-    h = dt / 4.0
     for k in range(n - 1):
-        for _ in range(4):
-            # x'' = wn^2 (K u - x) - 2 zeta wn x'
-            def_a = a1 * a1 * (K * u[k] - x) - 2 * a2 * a1 * xd
-            x1, v1 = x + 0.5 * h * xd, xd + 0.5 * h * def_a
-            b = a1 * a1 * (K * u[k] - x1) - 2 * a2 * a1 * v1
-            x2, v2 = x + 0.5 * h * v1, xd + 0.5 * h * b
-            c = a1 * a1 * (K * u[k] - x2) - 2 * a2 * a1 * v2
-            x3, v3 = x + h * v2, xd + h * c
-            d = a1 * a1 * (K * u[k] - x3) - 2 * a2 * a1 * v3
-            x += h / 6.0 * (xd + 2 * v1 + 2 * v2 + v3)
-            xd += h / 6.0 * (def_a + 2 * b + 2 * c + d)
+        if order == 1 and coast and released[k]:
+            x = ac * x
+        else:
+            w = K * u[k]
+            x, xd = (
+                phi[0, 0] * x + phi[0, 1] * xd + gam[0] * w,
+                phi[1, 0] * x + phi[1, 1] * xd + gam[1] * w,
+            )
         v[k + 1] = x
     return v
 
@@ -285,10 +309,14 @@ def fit_speed_loop(t, command, speed, *, order: int = 1, where: str = "log") -> 
 
 
 def _yaw_model(p, vehicle, omega1):
-    from carfuse.model.vehicle import body_velocity
+    from carfuse.model.vehicle import body_velocity, grip_limited_yaw_rate
 
     def yaw(delta):
-        return body_velocity(vehicle, delta, omega1)[2] + p["gyro_bias"]  # (3)
+        rate = body_velocity(vehicle, delta, omega1)[2]  # (3)
+        if "a_lat_max" in p:
+            v = vehicle.r * np.asarray(omega1, float)
+            rate = grip_limited_yaw_rate(rate, v, p["v_char_mps"], p["a_lat_max"])
+        return rate + p["gyro_bias"]
 
     return yaw
 
@@ -297,22 +325,80 @@ def _servo_n_sub(dt: float, tau: float) -> int:
     return int(min(max(math.ceil(4 * dt / tau), 1), 200))
 
 
+def _servo_yaw(u, w, dt, p, vehicle, n_sub=None):
+    """Yaw rate through the servo and the yaw model for the parameters ``p`` (a dict)."""
+    ud = _delayed(u, dt, p["delay_s"])
+    n_sub = _servo_n_sub(dt, p["tau_s"]) if n_sub is None else n_sub
+    d = _sim_servo(ud, dt, p["gain"] * ud[0] + p["offset_rad"], p["gain"], p["offset_rad"],
+                   p["tau_s"], p["rate_limit_rad_s"], n_sub)  # fmt: skip
+    return d, _yaw_model(p, vehicle, w)(d)
+
+
 def predict_yaw_rate(model: Mapping, t, command, omega1, vehicle) -> tuple[np.ndarray, ...]:
     """Yaw rate [rad/s] predicted from a steering command through the fitted servo and (3).
 
-    Returns ``(grid, delta, yaw_rate)``; the servo starts at its steady state.
+    Returns ``(grid, delta, yaw_rate)``; the servo starts at its steady state. A model
+    with ``v_char_mps`` and ``a_lat_max`` uses the friction-limited yaw rate.
     """
     grid, dt, (u, w) = _uniform(t, command, omega1, where="predict_yaw_rate")
     p = {n: e["value"] for n, e in model["parameters"].items()}
-    ud = _delayed(u, dt, p["delay_s"])
-    d0 = p["gain"] * ud[0] + p["offset_rad"]
-    d = _sim_servo(ud, dt, d0, p["gain"], p["offset_rad"], p["tau_s"], p["rate_limit_rad_s"],
-                   _servo_n_sub(dt, p["tau_s"]))  # fmt: skip
-    return grid, d, _yaw_model(p, vehicle, w)(d)
+    d, yaw = _servo_yaw(u, w, dt, p, vehicle)
+    return grid, d, yaw
+
+
+def _box(names):
+    """Lower and upper bounds of the packed steering parameters."""
+    box = {"tau_s": (1e-3, 5.0), "rate_limit_rad_s": (0.05, 100.0), "delay_s": (1e-4, 1.0),
+           **GRIP_PARAMS}  # fmt: skip
+    lo = [math.log(box[n][0]) if n in _LOG else -np.inf for n in names]
+    hi = [math.log(box[n][1]) if n in _LOG else np.inf for n in names]
+    return np.array(lo), np.array(hi)
+
+
+def _fit_steer(grid_data, vehicle, names, start, fixed=None, where="log"):
+    """Least-squares fit of the steering parameters ``names`` (the others ``fixed``)."""
+    (u, w, y), dt, scored = grid_data
+    fixed = dict(fixed or {})
+    n_sub = _servo_n_sub(dt, min(0.01, fixed.get("tau_s", 0.01)))
+
+    def pred(z):
+        return _servo_yaw(u, w, dt, {**fixed, **_unpack(names, z)}, vehicle, n_sub)[1]
+
+    lo, hi = _box(names)
+    z0 = np.clip(_pack(names, start), lo + 1e-9, hi - 1e-9)
+    sol = least_squares(lambda z: (pred(z) - y)[scored], z0, bounds=(lo, hi), method="trf",
+                        x_scale="jac", max_nfev=300)  # fmt: skip
+    params = _intervals(sol, names, dt)
+    for n, (blo, bhi) in GRIP_PARAMS.items():
+        if n in params:  # at its box the value is the box's, not a measurement
+            v = params[n]["value"]
+            params[n]["at_bound"] = bool(v <= blo * 1.001 or v >= bhi * 0.999)
+    return {
+        "parameters": params,
+        "fit_percent": _fit_percent(y[scored], pred(sol.x)[scored]),
+        "residual_rms": float(np.sqrt(np.mean(sol.fun**2))),
+        "sample_time_s": dt,
+    }
+
+
+def _steer_data(t, command, omega1, yaw_rate, vehicle, where, min_speed):
+    grid, dt, (u, w, y) = _uniform(t, command, omega1, yaw_rate, where=where)
+    scored = np.abs(vehicle.r * w) >= min_speed
+    if scored.sum() < 20:
+        raise ActuatorIdError(f"{where}: fewer than 20 samples above {min_speed} m/s")
+    return (u, w, y), dt, scored
 
 
 def fit_steering_actuator(
-    t, command, omega1, yaw_rate, vehicle, *, where: str = "log", min_speed: float = 0.0
+    t,
+    command,
+    omega1,
+    yaw_rate,
+    vehicle,
+    *,
+    where: str = "log",
+    min_speed: float = 0.0,
+    tyre: str = "friction_limited",
 ) -> dict:
     """Fit the servo (gain, offset, lag, rate limit, delay) from a yaw-rate reference.
 
@@ -331,43 +417,51 @@ def fit_steering_actuator(
     min_speed : float
         Samples with ``|r ω₁|`` below this [m/s] are not scored (at rest the yaw rate
         carries no information on the angle).
+    tyre : {"friction_limited", "kinematic"}
+        The yaw model: (3) with understeer and a friction limit (module docstring),
+        or (3) alone.
 
     Returns
     -------
     dict
         ``parameters`` (``gain``, ``offset_rad``, ``tau_s``, ``rate_limit_rad_s``,
-        ``delay_s``, ``gyro_bias`` [rad/s]: value, std_error, ci95), ``fit_percent`` of
-        the yaw rate on the estimation log, ``residual_rms`` [rad/s], ``sample_time_s``.
+        ``delay_s``, ``gyro_bias`` [rad/s], with ``tyre="friction_limited"`` also
+        ``v_char_mps`` and ``a_lat_max`` [m/s²] flagged ``at_bound`` where the log
+        did not reach them: value, std_error, ci95), ``fit_percent`` of the yaw rate
+        on the estimation log, ``residual_rms`` [rad/s], ``sample_time_s``, ``tyre``.
     """
-    grid, dt, (u, w, y) = _uniform(t, command, omega1, yaw_rate, where=where)
-    scored = np.abs(vehicle.r * w) >= min_speed
-    if scored.sum() < 20:
-        raise ActuatorIdError(f"{where}: fewer than 20 samples above {min_speed} m/s")
-    names = STEER_PARAMS
+    if tyre not in TYRES:
+        raise ActuatorIdError(f"{where}: tyre must be one of {TYRES}, got {tyre!r}")
+    data = _steer_data(t, command, omega1, yaw_rate, vehicle, where, min_speed)
+    names = STEER_PARAMS + (tuple(GRIP_PARAMS) if tyre == "friction_limited" else ())
+    # starts: a unit servo, a lag and delay of one sample, tyres at 10 m/s and 1 g
     start = {"gain": 1.0, "offset_rad": 0.0, "tau_s": 0.05, "rate_limit_rad_s": 5.0,
-             "delay_s": dt, "gyro_bias": 0.0}  # fmt: skip
-    n_sub = _servo_n_sub(dt, 0.01)
+             "delay_s": data[1], "gyro_bias": 0.0,
+             "v_char_mps": 10.0, "a_lat_max": 9.81}  # fmt: skip
+    out = _fit_steer(data, vehicle, names, start, where=where)
+    return {**out, "min_speed_mps": float(min_speed), "tyre": tyre,
+            "yaw_reference": "measured yaw rate through kinematics (3)"}  # fmt: skip
 
-    def pred(z):
-        p = _unpack(names, z)
-        ud = _delayed(u, dt, p["delay_s"])
-        d = _sim_servo(ud, dt, p["gain"] * ud[0] + p["offset_rad"], p["gain"], p["offset_rad"],
-                       p["tau_s"], p["rate_limit_rad_s"], n_sub)  # fmt: skip
-        return _yaw_model(p, vehicle, w)(d)
 
-    z0 = _pack(names, start)
-    lo = np.array([-np.inf, -np.inf, math.log(1e-3), math.log(0.05), math.log(1e-4), -np.inf])
-    hi = np.array([np.inf, np.inf, math.log(5.0), math.log(100.0), math.log(1.0), np.inf])
-    sol = least_squares(lambda z: (pred(z) - y)[scored], z0, bounds=(lo, hi), method="trf",
-                        x_scale="jac", max_nfev=300)  # fmt: skip
-    return {
-        "parameters": _intervals(sol, names, dt),
-        "fit_percent": _fit_percent(y[scored], pred(sol.x)[scored]),
-        "residual_rms": float(np.sqrt(np.mean(sol.fun**2))),
-        "sample_time_s": dt,
-        "min_speed_mps": float(min_speed),
-        "yaw_reference": "measured yaw rate through kinematics (3)",
-    }
+def refit_surface(model: Mapping, t, command, omega1, yaw_rate, vehicle, *,
+                  where: str = "log", min_speed: float = 0.0) -> dict:  # fmt: skip
+    """Re-estimate what belongs to the log, not the car: friction limit and gyro bias.
+
+    The servo (gain, offset, lag, rate limit, delay) and the understeer of ``model``
+    (a :func:`fit_steering_actuator` result with ``tyre="friction_limited"``) are
+    kept; ``a_lat_max`` (the surface's grip) and ``gyro_bias`` (the gyro's bias on
+    that day) are fitted on the new log. Returns the same dict shape as the fit.
+    """
+    p = {n: e["value"] for n, e in model["parameters"].items()}
+    if "a_lat_max" not in p:
+        raise ActuatorIdError(f"{where}: refit_surface needs a friction-limited model")
+    data = _steer_data(t, command, omega1, yaw_rate, vehicle, where, min_speed)
+    names = ("gyro_bias", "a_lat_max")
+    fixed = {n: v for n, v in p.items() if n not in names}
+    out = _fit_steer(data, vehicle, names, p, fixed=fixed, where=where)
+    kept = {n: dict(model["parameters"][n]) for n in fixed}
+    return {**out, "parameters": {**kept, **out["parameters"]}, "tyre": "friction_limited",
+            "min_speed_mps": float(min_speed), "refit_of": sorted(names)}  # fmt: skip
 
 
 def actuator_artifact(
@@ -383,6 +477,7 @@ def actuator_artifact(
         out["steering"] = {
             "model": "rate-limited first-order servo: d(delta)/dt = clip((gain*u(t-delay) + "
             "offset - delta)/tau, +-rate_limit)",
+            "tyre": steering.get("tyre", "kinematic"),
             **{k: steering[k] for k in ("parameters", "fit_percent", "sample_time_s")},
         }
     if drive is not None:

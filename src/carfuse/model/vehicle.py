@@ -91,6 +91,7 @@ __all__ = [
     "specific_force",
     "kinetic_energy",
     "turning_radius",
+    "grip_limited_yaw_rate",
 ]
 
 #: Names of the linear parameters ρ of (9), in regressor column order.
@@ -393,3 +394,58 @@ def turning_radius(p: VehicleParams, delta):
     """
     g1, g2, h, *_ = kinematic_factors(p, delta)
     return np.sqrt(g1**2 + g2**2) / np.abs(h)
+
+
+def grip_limited_yaw_rate(yaw_kin, speed, v_char: float, a_lat_max: float):
+    r"""Yaw rate of a car whose tyres slip: (3) with understeer and a friction limit.
+
+    The kinematics (3) assume rolling without side slip, which holds while the
+    lateral acceleration :math:`v\dot θ` is small against the friction limit
+    :math:`μ g`. Beyond that a real car turns less than (3) says. Two standard
+    corrections of the single-track model (Gillespie, *Fundamentals of Vehicle
+    Dynamics*, §6), applied in turn to the kinematic rate :math:`\dot θ_k`:
+
+    .. math::
+
+        \dot θ_u = \frac{\dot θ_k}{1 + (v / v_{ch})^2}, \qquad
+        \dot θ = \frac{a_{max}}{v} \tanh\!\left(\frac{v \dot θ_u}{a_{max}}\right)
+
+    the first the steady-state yaw gain of an understeering car (characteristic
+    speed :math:`v_{ch}`), the second a smooth saturation of the lateral acceleration
+    at :math:`a_{max} ≈ μ g`. Both tend to (3) as :math:`v_{ch}, a_{max} → ∞`, and at
+    :math:`v → 0`.
+
+    Parameters
+    ----------
+    yaw_kin : array_like, shape (N,)
+        Kinematic yaw rate :math:`\dot θ_k` of (3) [rad/s].
+    speed : array_like, shape (N,)
+        Forward speed :math:`v = r ω_1` [m/s].
+    v_char : float
+        Characteristic speed [m/s] (> 0).
+    a_lat_max : float
+        Lateral-acceleration limit [m/s²] (> 0); a property of tyre and surface.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Yaw rate [rad/s].
+
+    Examples
+    --------
+    Slow, the kinematic rate; at 4 m/s on a 1 rad/s kinematic turn the lateral
+    acceleration of 4 m/s² is held near a 3 m/s² limit.
+
+    >>> import numpy as np
+    >>> r = grip_limited_yaw_rate(np.array([1.0, 1.0]), np.array([0.01, 4.0]), 1e9, 3.0)
+    >>> round(float(r[0]), 4), round(float(r[1] * 4.0), 3)
+    (1.0, 2.61)
+    """
+    yk = np.asarray(yaw_kin, dtype=float)
+    v = np.asarray(speed, dtype=float)
+    yu = yk / (1.0 + (v / v_char) ** 2)
+    x = v * yu / a_lat_max
+    small = np.abs(x) < 1e-8
+    # tanh(x)/x, written so that x -> 0 gives 1 without a 0/0
+    ratio = np.where(small, 1.0, np.tanh(x) / np.where(small, 1.0, x))
+    return yu * ratio
