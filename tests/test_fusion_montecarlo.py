@@ -165,3 +165,38 @@ def test_headline_quantile_places_a_run_in_the_distribution():
     assert q["fusion.mc.kf_full.pos_err_x_max_m_headline_quantile"] == pytest.approx(0.995)
     # only trajectory errors that the table has are placed
     assert headline_quantiles({"fusion.kf_full.nees_mean": 1.0, "noise.a": 2.0}, table) == {}
+
+
+def test_mc_with_the_headline_seed_reproduces_the_headline_run(default_config):
+    """One set-up for the headline run and the Monte-Carlo (issue 17, item 3).
+
+    The headline ``paper`` log is drawn by the simulator with the run's seed; a
+    Monte-Carlo run redraws the sensors of that log's truth with its own seed through
+    the same :func:`apply_sensor_models`. Given the headline's seed, the redraw must
+    give the headline's sensor samples (reference: the simulator's own output; the
+    tolerance 1e-12 of the signal's magnitude allows only for floating-point
+    reassociation) and every estimator metric identically (the estimators are
+    deterministic given the signals). A difference here would mean the headline is not
+    a draw of the Monte-Carlo distribution. A short run (4 s) keeps the test fast; the
+    full 20 s paper run was checked the same way (all metrics equal).
+    """
+    from carfuse.fusion.estimators import run_estimators
+    from carfuse.sim import simulate
+
+    cfg = default_config
+    scn = dict(cfg["scenarios"]["paper"], duration_s=4.0)
+    seed = int(cfg["seed"]) + int(scn.get("seed_offset", 0))
+    vp = VehicleParams.from_dict(cfg["vehicle"])
+    sim = simulate(scn, vp, cfg["motors"], cfg["sensors"], seed, "paper").signals
+    again = redraw_sensors(sim, cfg["sensors"], seed)
+    for k in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass"):
+        a, b = sim[k]["value"].to_numpy(float), again[k]["value"].to_numpy(float)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(a))))
+    nm = NoiseModel.from_sim_sensors(cfg["sensors"], float(scn["sample_time_s"]))
+    ecfg = {**cfg["fusion"]["estimators_config"], "observability": False}
+    ecfg["estimators"] = list(cfg["fusion"]["mc"]["estimators"])
+    _, m1, _ = run_estimators(sim, vp, nm, ecfg)
+    _, m2, _ = run_estimators(again, vp, nm, ecfg)
+    assert m1.keys() == m2.keys()
+    for k in m1:
+        assert m2[k] == pytest.approx(m1[k], rel=1e-9, abs=1e-15), k

@@ -26,6 +26,35 @@ components (3: (46)–(48)). ``fusion.mc.<filter>.anees_dof`` and ``anis_dof`` s
 ``anees_in_bounds_fraction`` is the fraction of instants inside the band and
 ``anees_time_mean`` the time average of :math:`\bar ε_k` (compare with n).
 
+What the default campaign shows (issue 17, measured on the ``paper`` scenario, 100
+runs, ``tach_model: ar1_linear``). The per-instant ANEES of kf_full is 1.1e4 at the
+first step after the start, 676, 273 at the next two, 95 at the fifth and 4.0 at the
+tenth; afterwards its median is 3.34 against the band [3.46, 4.57] of n = 4 (66 % of
+the instants below the band, 2 % above): ``anees_time_mean`` (32) is the start-up,
+``anees_in_bounds_fraction`` (0.32) mostly the steady pessimism. Start-up: the run
+starts at rest with the pose declared, so δθ_o's standard deviation after one step is
+6e-10 rad (its rate r δω₁ sin δ/(a+b) vanishes with δ); the first intervals' transition
+takes A at the interval's average while sin δ grows from 0 inside the interval (the
+odometry block of :mod:`carfuse.fusion.cdkf` is exact for a frozen A only), an error of
+~5e-8 rad, 100 σ. Steady state: the accelerometer's white noise enters δV as a
+continuous white acceleration, but the navigation integrates the samples (spline ≈
+trapezoid), whose second differences of position have the spectrum r T⁴ cos⁴(ω/2)
+against the model's r T⁴ (2 + cos ω)/3: the same at ω = 0, smaller above, so the filter
+is pessimistic on δV (one-step residual 0.57 of Q). Diagnostic only (a factor on a
+PSD is tuning, not derivation, and is not applied): 0.75 × the PSD gives a steady ANEES
+of 4.13 (in band 0.97 of the instants over 30 runs), 0.5 × gives 5.67. Pure
+integration error (all sensor noise off) is 0.1–0.25 σ
+(:mod:`carfuse.fusion.navigation`).
+
+One distribution. The headline log is drawn by the simulator through the same
+:func:`carfuse.sim.sensors.apply_sensor_models` as :func:`redraw_sensors`; redrawn with
+the headline's own seed, the bag's truth gives its sensor samples to 4e-15 and every
+metric of the headline run identically (tested). A headline quantile outside
+[0.05, 0.95] (kf_full's heading, 0.00–0.02 on the default seed) is then a property of
+that draw, not of a different set-up: 20 runs on the neighbouring seeds
+``seed + 100 + i`` give kf_full's median NEES 17 and heading error 1.5e-3 rad, as the
+campaign's seeds (18, 1.9e-3) do, where the headline has 2.6 and 8.0e-4.
+
 Statistics: ``mean``, ``median``, ``p5`` and ``p95`` (5th/95th percentile, linear
 interpolation) of every per-seed metric, as ``fusion.mc.<estimator>.<metric>_<stat>``;
 :func:`headline_quantiles` places one run (the headline ``paper`` run) in that

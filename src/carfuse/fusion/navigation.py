@@ -21,6 +21,17 @@ trapezoidal rule (a spline's integral is the trapezoid's plus end corrections), 
 is what the continuous error model assumes. ``"trapezoid"`` and ``"euler"`` on the
 samples are available for comparison.
 
+What is left on the default ``paper`` scenario (measured with every sensor noise
+switched off, so the navigation error against the truth is pure integration error,
+issue 17): the odometry 2.8e-4 m and 1.2e-4 rad at most with the tachometer
+interpolated linearly (``tach_model: ar1_linear``; 3.9e-6 m, 1.6e-6 rad with the
+spline), the accelerometer mechanisation a velocity error of 1.7e-4 m/s acquired in the
+first second (the slope breaks of the drive voltage's fade-in, where the spline through
+the samples overshoots) and hence 2.9e-3 m in X_a after 20 s (the trapezoid: 7.5e-4
+m/s, 7.0e-4 m). Against the filter's standard deviations on that run (δθ_o 5e-4 to
+1.4e-3 rad, δV about 1e-3 m/s) these are 0.1–0.25 σ: not what makes the Monte-Carlo
+NEES leave its band (see :mod:`carfuse.fusion.montecarlo`).
+
 Gaps. All signals are put on the time grid of one signal (``tachometer`` by default)
 by linear interpolation over their valid samples; a grid point is a *gap* of a
 signal when that signal's nearest sample is NaN or farther than half a sample
