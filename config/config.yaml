@@ -259,6 +259,10 @@ fusion:
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts, ukf]
     nav_method: spline         # integration of the navigation equations (spline | trapezoid | euler)
     nav_substeps: 8            # internal substeps per sample of the navigation integration
+    accel_method: null         # accelerometer mechanisation, null = nav_method; leapfrog: each sample's noise
+                               # enters the velocity once and the filters carry its exact discrete model
+                               # (carfuse.fusion.leapfrog: NIS consistent, but the NEES then exposes the
+                               # integration error at the sawtooth's kinks; measured there, issue 17)
     linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate)
     relinearise_passes: 1
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's

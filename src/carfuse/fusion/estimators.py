@@ -56,6 +56,7 @@ from scipy.stats import chi2
 from carfuse.fusion.cdkf import (
     KFResult,
     discretize_error_model_sequence,
+    discretize_van_loan,
     rts_smooth,
     run_cdkf,
 )
@@ -63,12 +64,16 @@ from carfuse.fusion.error_model import (
     FEATURES,
     IVX,
     IVY,
+    IX_A,
+    IY_A,
     N_STATES,
     ErrorStateModel,
     build_model,
 )
 from carfuse.fusion.errors import FusionConfigError, FusionInputError
+from carfuse.fusion.leapfrog import accel_block
 from carfuse.fusion.navigation import (
+    ACCEL_METHODS,
     NavSolution,
     align_signals,
     navigate,
@@ -131,6 +136,13 @@ class FusionConfig:
         Subset of :data:`ESTIMATORS` (``ukf`` only when listed).
     nav_method : {"spline", "trapezoid", "euler"}
         Integration of the navigation equations.
+    accel_method : {None, "leapfrog", "spline", "trapezoid", "euler"}
+        Scheme of the accelerometer mechanisation; ``None`` (default): ``nav_method``.
+        The ``leapfrog`` puts each sample's noise into the velocity once, so the
+        filters propagate the accelerometer's position and velocity errors by its
+        exact discrete model (:mod:`carfuse.fusion.leapfrog`, which says what it
+        gains and why it is not the default); the others integrate the noise as a
+        moving average that the continuous model (49) approximates.
     nav_substeps : int
         Sub-steps per sample interval of the spline integration.
     grid_signal : str
@@ -242,6 +254,7 @@ class FusionConfig:
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
     nav_method: str = "spline"
+    accel_method: str | None = None
     nav_substeps: int = 8
     grid_signal: str = "tachometer"
     average_A: bool = True
@@ -297,6 +310,10 @@ class FusionConfig:
             raise FusionConfigError("fusion.estimators: 'rts' needs 'kf_full'")
         if self.nav_method not in ("spline", "trapezoid", "euler"):
             raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
+        if self.accel_method is not None and self.accel_method not in ACCEL_METHODS:
+            raise FusionConfigError(
+                f"fusion.accel_method: expected one of {ACCEL_METHODS}, got {self.accel_method!r}"
+            )
         if isinstance(self.calibration_passes, bool) or not (
             isinstance(self.calibration_passes, int) and self.calibration_passes >= 0
         ):
@@ -403,6 +420,10 @@ class ErrorStateProblem:
         δω₁ model of the propagation (:func:`carfuse.fusion.cdkf.run_cdkf`).
     model : ErrorStateModel
         States, A's pattern and measurement names.
+    leapfrog : (theta_c, (r_x, r_y)) or None
+        Set when the accelerometer was mechanised by the leapfrog: the heading it
+        rotated by [rad], shape (N,), and the white variances per sample of its two
+        axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
     """
 
     t: np.ndarray
@@ -416,6 +437,7 @@ class ErrorStateProblem:
     P0: np.ndarray
     odometry_model: str = "continuous"
     model: ErrorStateModel = field(default_factory=build_model)
+    leapfrog: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -425,6 +447,34 @@ class ErrorStateProblem:
     def dense_A(self) -> np.ndarray:
         """A(t_k), shape (N, n, n)."""
         return self.model.dense(self.a_values)
+
+    def discrete(self, average: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
+        """F_k, Q_k, shape (N−1, n, n), of a leapfrog-mechanised problem (else None).
+
+        The continuous model's discretisation (the 11-state closed form of
+        :func:`carfuse.fusion.cdkf.discretize_error_model_sequence`, or Van Loan's
+        exponential for an assembled model with other states), its accelerometer block
+        replaced by the leapfrog's exact one (:func:`carfuse.fusion.leapfrog.accel_block`),
+        then ``qd_add`` on the diagonal.
+        """
+        if self.leapfrog is None:
+            return None
+        if self.model.is_paper:
+            F, Q = discretize_error_model_sequence(
+                self.t, self.a_values, self.S, None, average, self.odometry_model
+            )
+        else:
+            A = self.dense_A()
+            Am = 0.5 * (A[1:] + A[:-1]) if average else A[:-1]
+            h = np.diff(self.t)
+            pairs = [discretize_van_loan(Am[k], self.S, h[k]) for k in range(h.size)]
+            F = np.stack([f for f, _ in pairs])
+            Q = np.stack([q for _, q in pairs])
+        theta_c, r_xy = self.leapfrog
+        accel_block(F, Q, self.t, self.dense_A(), theta_c, r_xy, (IX_A, IY_A), (IVX, IVY))
+        idx = np.arange(self.model.n)
+        Q[:, idx, idx] += self.qd_add
+        return F, Q
 
 
 def accel_step_noise(nav: NavSolution, noise: NoiseModel) -> np.ndarray:
@@ -575,7 +625,16 @@ def build_error_problem(
         gx, gy, gv = nav.gnss
         Y = np.column_stack([Y, nav.x_o - gx, nav.y_o - gy])
         r_diag = np.column_stack([np.broadcast_to(r_diag, (N, r_diag.size)), gv, gv])
+    leap = None
+    if nav.accel_method == "leapfrog":
+        # the leapfrog's block replaces the continuous white acceleration, and the
+        # position rows see δX_a itself: R₂ of y₁, y₂ is the regulariser alone
+        leap = (nav.theta_c, (noise.white("accel_x"), noise.white("accel_y")))
+        S[IVX, IVX] = S[IVY, IVY] = 0.0
+        r_diag = np.array(r_diag, float)
+        r_diag[..., :2] = noise.r_position_m**2
     return ErrorStateProblem(
+        leapfrog=leap,
         t=nav.t,
         a_values=vals,
         S=S,
@@ -611,6 +670,12 @@ def true_error_states(
     c, s = np.cos(th), np.sin(th)
     vxn = c * tr["truth_vx"] - s * tr["truth_vy"]
     vyn = s * tr["truth_vx"] + c * tr["truth_vy"]
+    if nav.accel_method == "leapfrog" and nav.t.size > 1:
+        # the leapfrog's δV_{k-1/2} is the error of the velocity that moved X_a from
+        # t_{k-1} to t_k: its truth is the true position's secant over that step
+        h = np.diff(nav.t)
+        vxn = np.concatenate([vxn[:1], np.diff(tr["truth_x"]) / h])
+        vyn = np.concatenate([vyn[:1], np.diff(tr["truth_y"]) / h])
     out = np.full((nav.t.size, model.n), np.nan)
     out[:, :N_STATES] = np.column_stack(
         [
@@ -651,6 +716,7 @@ def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool =
         store_F=store,
         average=cfg.average_A,
         odometry_model=problem.odometry_model,
+        fq=problem.discrete(cfg.average_A),
         nis_gate=cfg.nis_gate,
     )
 
@@ -731,7 +797,10 @@ def run_observable_filter(
         )
     C1 = problem.C @ O  # (63)
     fq = None
-    if problem.odometry_model != "continuous":
+    if problem.leapfrog is not None:
+        F, Q = problem.discrete(cfg.average_A)  # F maps the position sums onto themselves
+        fq = (np.einsum("ji,kjl,lm->kim", O, F, O), np.einsum("ji,kjl,lm->kim", O, Q, O))
+    elif problem.odometry_model != "continuous":
         # a discrete model: the reduced F₁ = Oᵀ F O, Q₁ = Oᵀ Q O (F maps the unobservable
         # span, the position sums, onto itself, so Oᵀ F N = 0 and this is exact)
         F, Q = discretize_error_model_sequence(
@@ -1047,6 +1116,7 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution
         cfg.nav_substeps,
         cfg.grid_signal,
         "linear" if cfg.tach_model == "ar1_linear" else "spline",
+        cfg.accel_method,
     )
 
 

@@ -49,6 +49,7 @@ import pandas as pd
 from scipy.interpolate import CubicSpline
 
 from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.leapfrog import leapfrog_mechanise
 from carfuse.model.vehicle import VehicleParams, kinematic_factors, pose_rates
 
 __all__ = [
@@ -64,12 +65,16 @@ __all__ = [
     "gyro_heading",
     "gnss_on_grid",
     "navsat_to_local",
+    "ACCEL_METHODS",
     "wrap_angle",
 ]
 
 #: Sensor signals the navigation needs.
 NAV_SIGNALS = ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
 _METHODS = ("spline", "trapezoid", "euler")
+#: Schemes of the accelerometer mechanisation: the odometry's, or the leapfrog whose
+#: error model is exact (:mod:`carfuse.fusion.leapfrog`).
+ACCEL_METHODS = (*_METHODS, "leapfrog")
 
 
 def wrap_angle(a):
@@ -289,12 +294,21 @@ def mechanise_accelerometer(
     theta : array_like, shape (N,)
         Heading used for the rotation (the compass's, unwrapped) [rad].
     pos0, vel0 : initial navigation-frame position [m] and velocity [m/s].
-    method, n_sub : see :func:`dead_reckon_odometry`.
+    method : {"spline", "trapezoid", "euler", "leapfrog"}
+        ``leapfrog``: on the samples, each sample's noise entering once
+        (:mod:`carfuse.fusion.leapfrog`); the velocity returned is then the staggered
+        :math:`V_{k−½}`. The others: see :func:`dead_reckon_odometry`.
+    n_sub : see :func:`dead_reckon_odometry` (unused by ``leapfrog``).
 
     Returns
     -------
     X_a, Y_a, V_xa, V_ya : ndarray, shape (N,)
     """
+    if method == "leapfrog":
+        t = np.asarray(t, float)
+        axs, ays, th = (np.asarray(a, float) for a in (ax, ay, theta))
+        c, s = np.cos(th), np.sin(th)
+        return leapfrog_mechanise(t, c * axs - s * ays, s * axs + c * ays, pos0, vel0)  # (21)
     _check_method(method, n_sub)
     t = np.asarray(t, float)
     arrays = [np.asarray(a, float) for a in (ax, ay, theta)]
@@ -343,7 +357,9 @@ class NavSolution:
     ax_m, ay_m : (pre-filtered) accelerometer, body axes [m/s²]
     theta_c : compass heading, unwrapped [rad]
     x_o, y_o, theta_o : odometry pose [m, m, rad]
-    x_a, y_a, vx_a, vy_a : accelerometer position [m] and velocity [m/s]
+    x_a, y_a, vx_a, vy_a : accelerometer position [m] and velocity [m/s] (with
+        ``accel_method == "leapfrog"`` the velocity is the staggered V_{k−½}, see
+        :meth:`velocity_times`)
     gaps : signal name → bool mask of gapped samples
     meas_gap : bool mask (N, 3) of the measurements y₁, y₂, y₃ that are unavailable
     theta_g : gyro-integrated heading θ_g = θ₀ + ∫ω_z,m [rad], when the log has ``gyro_z``
@@ -369,6 +385,18 @@ class NavSolution:
     meas_gap: np.ndarray | None = None
     theta_g: np.ndarray | None = None
     gnss: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    accel_method: str = "spline"
+
+    def velocity_times(self) -> np.ndarray:
+        """Times [s] the accelerometer velocity ``vx_a, vy_a`` refers to, shape (N,).
+
+        The grid itself, except for the leapfrog: midpoints :math:`t_{k−½}` (and
+        :math:`t_0` for the initial velocity); its ``V[k]`` is the velocity that moved
+        X_a over :math:`[t_{k−1}, t_k]`, whose truth is the true position's secant.
+        """
+        if self.accel_method != "leapfrog":
+            return self.t
+        return np.concatenate([self.t[:1], 0.5 * (self.t[1:] + self.t[:-1])])
 
     def measurements(self) -> np.ndarray:
         """y = [X_o − X_a, Y_o − Y_a, θ_o − θ_c] (46)–(48), shape (N, 3), NaN at gaps."""
@@ -390,6 +418,7 @@ def navigate(
     n_sub: int = 8,
     grid_signal: str = "tachometer",
     omega_interp: str = "spline",
+    accel_method: str | None = None,
 ) -> NavSolution:
     """Run the three single-sensor navigations on a log.
 
@@ -411,7 +440,15 @@ def navigate(
         The signal whose sample times form the grid.
     omega_interp : {"spline", "linear"}
         Tachometer interpolation of the odometry (:func:`dead_reckon_odometry`).
+    accel_method : str, optional
+        Scheme of the accelerometer mechanisation (:data:`ACCEL_METHODS`); default
+        ``method``.
     """
+    accel_method = method if accel_method is None else accel_method
+    if accel_method not in ACCEL_METHODS:
+        raise FusionInputError(
+            f"navigation accel_method must be one of {ACCEL_METHODS}, got {accel_method!r}"
+        )
     t, v, gaps = align_signals(signals, NAV_SIGNALS, grid_signal)
     theta_c = v["compass"]
     if pose0 is None:
@@ -432,7 +469,7 @@ def navigate(
         t, v["tachometer"], v["potentiometer"], vehicle, pose0, method, n_sub, omega_interp
     )
     x_a, y_a, vx_a, vy_a = mechanise_accelerometer(
-        t, ax, ay, theta_c, pose0[:2], vel0, method, n_sub
+        t, ax, ay, theta_c, pose0[:2], vel0, accel_method, n_sub
     )
     g = {k: gaps[k] for k in NAV_SIGNALS}
     odo_gap = g["tachometer"] | g["potentiometer"]
@@ -462,6 +499,7 @@ def navigate(
         meas_gap=mg,
         theta_g=theta_g,
         gnss=gnss,
+        accel_method=accel_method,
     )
 
 

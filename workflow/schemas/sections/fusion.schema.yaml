@@ -25,6 +25,7 @@ properties:
     properties:
       estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, minItems: 1, default: [odometry, accelerometer, compass, kf_full, kf_observable, rts]}
       nav_method: {enum: [spline, trapezoid, euler], default: spline}
+      accel_method: {enum: [leapfrog, spline, trapezoid, euler, null], default: null}
       nav_substeps: {type: integer, minimum: 1, default: 8}
       linearisation: {enum: [navigation, midpoint], default: midpoint}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
