@@ -66,6 +66,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from carfuse.ident.differentiate import white_noise_std
+from carfuse.model.sensor_error import ar1_k2
 
 __all__ = [
     "OE_DRIVE",
@@ -404,7 +405,7 @@ class _Problem:
                     std, a = self.noise
                     e = np.empty_like(rs)
                     e[0] = rs[0] / std
-                    e[1:] = (rs[1:] - a * rs[:-1]) / (std * math.sqrt(1.0 - a * a))
+                    e[1:] = (rs[1:] - a * rs[:-1]) / math.sqrt(ar1_k2(a, std * std))
                 else:
                     e = rs / self.noise[0]
                 res.append(e)

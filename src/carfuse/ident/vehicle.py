@@ -130,6 +130,7 @@ from carfuse.ident.differentiate import (
     white_noise_std,
     window_samples,
 )
+from carfuse.model.sensor_error import ar1_k2
 from carfuse.model.vehicle import (
     RHO_NAMES,
     RHO_UNITS,
@@ -1301,7 +1302,7 @@ def _perturbed_logs(prepared, s: VehicleIdSettings, rng) -> list[PreparedLog]:
             e = np.empty(n)
             z = rng.standard_normal(n)
             e[0] = sd_w * z[0]
-            q = sd_w * math.sqrt(1.0 - a * a)
+            q = math.sqrt(ar1_k2(a, sd_w * sd_w))  # innovation spread of the AR(1)
             for k in range(1, n):
                 e[k] = a * e[k - 1] + q * z[k]
         else:

@@ -75,10 +75,12 @@ __all__ = [
     "DiscreteError",
     "SensorError",
     "SensorErrorConfigError",
+    "ar1_k2",
     "ar1_to_gm",
     "bias_instability",
     "flicker_avar_factor",
     "gm_to_ar1",
+    "stationary_var_ar1",
     "stationary_var_gm",
 ]
 
@@ -122,6 +124,35 @@ def stationary_var_gm(beta_per_s: float, q_continuous: float) -> float:
     return math.inf if beta_per_s == 0.0 else q_continuous / (2.0 * beta_per_s)
 
 
+def stationary_var_ar1(a, k2):
+    r"""Stationary variance :math:`σ^2 = k^2/(1-a^2)` of the AR(1) error (32) [unit²].
+
+    ``a`` in (-1, 1), ``k2`` the driving variance per sample; scalars or arrays
+    (broadcast). The inverse is :func:`ar1_k2`.
+
+    Examples
+    --------
+    >>> round(stationary_var_ar1(0.8, 0.0242), 5)
+    0.06722
+    """
+    return k2 / (1.0 - a * a)
+
+
+def ar1_k2(a, stationary_var):
+    r"""Driving variance :math:`k^2 = σ^2 (1-a^2)` of the AR(1) error (32) of variance σ².
+
+    Inverse of :func:`stationary_var_ar1`; scalars or arrays (broadcast). Its square
+    root is the innovation spread that whitens an AR(1) residual,
+    :math:`(r_i - a r_{i-1})/k`.
+
+    Examples
+    --------
+    >>> round(ar1_k2(0.8, 0.0672222222), 6)
+    0.0242
+    """
+    return stationary_var * (1.0 - a * a)
+
+
 def ar1_to_gm(a: float, k2: float, T: float) -> tuple[float, float]:
     r"""Exact continuous equivalent (β [1/s], q [unit²/s]) of the AR(1) error (32).
 
@@ -159,7 +190,7 @@ def gm_to_ar1(beta_per_s: float, q_continuous: float, T: float) -> tuple[float, 
     a = math.exp(-beta_per_s * T)
     if beta_per_s == 0.0:
         return 1.0, q_continuous * T
-    return a, stationary_var_gm(beta_per_s, q_continuous) * (1.0 - a * a)
+    return a, ar1_k2(a, stationary_var_gm(beta_per_s, q_continuous))
 
 
 @dataclass(frozen=True)
@@ -283,7 +314,7 @@ class Component:
             return _gm_allan_continuous(self.stationary_var, self.beta_per_s * tau)
         if self.kind == "random_walk":
             return k2 * (2.0 * m * m + 1.0) / (6.0 * m)
-        var, am, om = k2 / (1.0 - a * a), a**m, 1.0 - a
+        var, am, om = stationary_var_ar1(a, k2), a**m, 1.0 - a
         inner = m * (1.0 + a) / om - 2.0 * a * (1.0 - am) / om**2 - a * (1.0 - am) ** 2 / om**2
         return var * inner / (m * m)
 

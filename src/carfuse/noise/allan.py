@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from carfuse.model.sensor_error import stationary_var_ar1
 from carfuse.noise.errors import NoiseError
 from carfuse.noise.models import NoiseModel, model_autocovariance
 
@@ -335,7 +336,7 @@ def avar_ar1(a: float, k2: float, m) -> np.ndarray:
     ``cov = s2/m^2 a ((1 - a^m)/(1 - a))^2``; exact. ``m = 1`` gives ``s2 (1 - a)``.
     """
     m = np.asarray(m, dtype=float)
-    s2 = k2 / (1.0 - a * a)
+    s2 = stationary_var_ar1(a, k2)
     am = a**m
     var = s2 / m**2 * (m + 2.0 * a * (m * (1.0 - a) - 1.0 + am) / (1.0 - a) ** 2)
     cov = s2 / m**2 * a * ((1.0 - am) / (1.0 - a)) ** 2

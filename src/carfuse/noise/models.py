@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, signal, stats
 
+from carfuse.model.sensor_error import ar1_k2, ar1_to_gm, stationary_var_ar1
 from carfuse.noise.errors import NoiseError
 
 __all__ = [
@@ -347,7 +348,7 @@ def scalar_kalman_innovations(
         F = np.empty(N - 1)
         start, off = 1, 1
     else:
-        P0 = q / (1.0 - a * a)
+        P0 = stationary_var_ar1(a, q)
         F0 = P0 + r
         e = np.empty(N)
         F = np.empty(N)
@@ -461,7 +462,7 @@ def fit_ar1(d, T: float, method: str = "mle") -> ModelFit:
     elif method == "yule_walker":
         c0 = float(d @ d) / N
         a = Sxy / N / c0
-        k2 = c0 * (1.0 - a * a)
+        k2 = ar1_k2(a, c0)
         a_se = math.sqrt(max(1.0 - a * a, 0.0) / N)
         e = y - a * x
         dof = N - 1
@@ -470,7 +471,7 @@ def fit_ar1(d, T: float, method: str = "mle") -> ModelFit:
         Syy = float(d @ d)
 
         def S(a):  # sum of squares of the exact AR(1) likelihood
-            return (1.0 - a * a) * y0sq + (Syy - y0sq) - 2.0 * a * Sxy + a * a * Sxx
+            return ar1_k2(a, y0sq) + (Syy - y0sq) - 2.0 * a * Sxy + a * a * Sxx
 
         def negll(a):  # concentrated over k2: N/2 log S(a) - 1/2 log(1 - a^2)
             return 0.5 * N * math.log(S(a)) - 0.5 * math.log(1.0 - a * a)
@@ -724,7 +725,7 @@ def fit_gauss_markov_plus_white(d, T: float) -> ModelFit:
         a_m = g[2] / g[1]
         var_x = g[1] / a_m
         r_m = g[0] - var_x
-        q_m = var_x * (1 - a_m * a_m)
+        q_m = ar1_k2(a_m, var_x)
         if r_m > 0 and q_m > 0:
             starts.append(np.array([math.atanh(min(a_m, 0.999999)), math.log(r_m / q_m)]))
     a1 = float(np.clip(g[1] / g[0], -0.999, 0.999))
@@ -813,7 +814,7 @@ def model_autocovariance(model: NoiseModel, nlags: int) -> np.ndarray:
         return g
     if model.name in ("gauss_markov", "gauss_markov_plus_white"):
         a = model.a
-        g = model.k2 / (1.0 - a * a) * a ** np.arange(nlags + 1.0)
+        g = stationary_var_ar1(a, model.k2) * a ** np.arange(nlags + 1.0)
         g[0] += model.r
         return g
     return _ar_acov(np.asarray(model.ar, float), model.k2, nlags)
@@ -896,11 +897,10 @@ def continuous_time(model: NoiseModel, unit: str = "u") -> dict:
         a = model.a
         out["beta_paper_per_s"] = (1.0 - a) / T  # (33)
         out["q_continuous_paper"] = model.k2 / T  # (33): k n / T as white noise, PSD k^2/T
-        out["stationary_std"] = math.sqrt(model.k2 / (1.0 - a * a))
+        out["stationary_std"] = math.sqrt(stationary_var_ar1(a, model.k2))
         if 0.0 < a < 1.0:
-            beta = -math.log(a) / T  # exp(-beta T) = a
+            beta, out["q_continuous"] = ar1_to_gm(a, model.k2, T)  # exact: exp(-beta T) = a
             out["beta_per_s"] = beta
-            out["q_continuous"] = 2.0 * beta * model.k2 / (1.0 - a * a)
             out["correlation_time_s"] = 1.0 / beta
     else:  # ar<p>: a p-state shaping filter, no scalar continuous equivalent
         out["state_dim"] = len(model.ar)
@@ -972,7 +972,7 @@ def simulate(model: NoiseModel, n: int, rng: np.random.Generator) -> np.ndarray:
         x = np.cumsum(k * rng.standard_normal(n))
     elif model.name in ("gauss_markov", "gauss_markov_plus_white"):
         a = model.a
-        x0 = k / math.sqrt(1.0 - a * a) * rng.standard_normal()
+        x0 = math.sqrt(stationary_var_ar1(a, model.k2)) * rng.standard_normal()
         w = k * rng.standard_normal(n)
         x = signal.lfilter([1.0], [1.0, -a], w, zi=[a * x0])[0]
     else:

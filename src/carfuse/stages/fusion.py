@@ -236,6 +236,8 @@ def _first_order(d: dict, sensor: str) -> dict:
     model = str(d.get("model", ""))
     if not (model.startswith("ar") and model[2:].isdigit()):
         return d
+    from carfuse.model.sensor_error import ar1_k2
+
     d = {k: v for k, v in d.items() if k != "sensor_error"}  # the approximation replaces it
     a = float(np.clip(float(d.get("a") or 0.0), 0.0, 0.999))
     var = float(d["stationary_std"]) ** 2
@@ -248,7 +250,7 @@ def _first_order(d: dict, sensor: str) -> dict:
     return {
         "model": "gauss_markov",
         "a": a,
-        "k2": var * (1.0 - a * a),
+        "k2": ar1_k2(a, var),
         "sample_time_s": d["sample_time_s"],
         "approximated_from": model,
     }
