@@ -28,6 +28,7 @@ ALLOWED = {
     "carfuse.fusion.cdkf._cdkf_kernel": "numba kernel, fusion work",
     "carfuse.fusion.cdkf.run_cdkf": "fusion work",
     "carfuse.fusion.ukf.filter_vehicle": "fusion work",
+    "carfuse.fusion.observability.analyse_observability": "fusion work",
 }
 
 

@@ -718,42 +718,10 @@ def derive_baseline(
             notes.append(f"{key}: another type at seeds {other}; spread from {len(vals)} seeds")
         direction, why = direction_for(key, b)
         if _categorical(b):
-            seen: list[Any] = []
-            counts: dict[str, int] = {}
-            for v in vals:
-                if not any(_same(v, a) for a in seen):
-                    seen.append(v)
-                counts[_jsonkey(v)] = counts.get(_jsonkey(v), 0) + 1
-            if len(seen) > 1 and direction == "equal":
-                notes.append(f"{key}: direction 'equal' but varies over seeds ({counts})")
-            metrics[key] = {
-                "value": b,
-                "direction": direction,
-                "why": why,
-                "tolerance": {"allowed": sorted(seen, key=_jsonkey)},
-                "spread": {"n": len(vals), "counts": dict(sorted(counts.items()))},
-            }
-            continue
-        x = np.asarray(vals, dtype=float)
-        std = float(np.std(x, ddof=1)) if x.size > 1 else 0.0
-        max_dev = float(np.max(np.abs(x - float(b))))
-        tol = max(k_sigma * std, max_dev, abs_floor, rel_floor * abs(float(b)))
-        if k_sigma * std > max(abs_floor, rel_floor * abs(float(b))) and direction == "equal":
-            notes.append(f"{key}: direction 'equal' but varies over seeds (std {std:.3g})")
-        metrics[key] = {
-            "value": b,
-            "direction": direction,
-            "why": why,
-            "tolerance": {"abs": tol},
-            "spread": {
-                "n": int(x.size),
-                "mean": float(np.mean(x)),
-                "std": std,
-                "min": float(np.min(x)),
-                "max": float(np.max(x)),
-                "max_dev_from_baseline": max_dev,
-            },
-        }
+            metrics[key] = _categorical_entry(key, b, vals, direction, why, notes)
+        else:
+            floors = (k_sigma, abs_floor, rel_floor)
+            metrics[key] = _numeric_entry(key, b, vals, direction, why, notes, floors)
     return {
         "tolerance_rule": {
             "n_seeds": k,
@@ -766,6 +734,60 @@ def derive_baseline(
             "notes": notes,
         },
         "metrics": metrics,
+    }
+
+
+def _categorical_entry(key, b, vals, direction, why, notes) -> dict[str, Any]:
+    """Baseline entry of a string/boolean metric: the values seen over the seeds are allowed.
+
+    ``b``: the baseline run's value; ``vals``: the value at every seed that writes it
+    like the baseline; ``notes`` is appended to when an ``equal`` metric varies.
+    """
+    seen: list[Any] = []
+    counts: dict[str, int] = {}
+    for v in vals:
+        if not any(_same(v, a) for a in seen):
+            seen.append(v)
+        counts[_jsonkey(v)] = counts.get(_jsonkey(v), 0) + 1
+    if len(seen) > 1 and direction == "equal":
+        notes.append(f"{key}: direction 'equal' but varies over seeds ({counts})")
+    return {
+        "value": b,
+        "direction": direction,
+        "why": why,
+        "tolerance": {"allowed": sorted(seen, key=_jsonkey)},
+        "spread": {"n": len(vals), "counts": dict(sorted(counts.items()))},
+    }
+
+
+def _numeric_entry(key, b, vals, direction, why, notes, floors) -> dict[str, Any]:
+    """Baseline entry of a numeric metric: tolerance from the seed spread and the floors.
+
+    ``floors``: ``(k_sigma, abs_floor, rel_floor)``; the tolerance is the largest of
+    ``k_sigma`` seed standard deviations, the largest deviation from the baseline,
+    ``abs_floor`` and ``rel_floor |b|``. ``notes`` is appended to when an ``equal``
+    metric varies.
+    """
+    k_sigma, abs_floor, rel_floor = floors
+    x = np.asarray(vals, dtype=float)
+    std = float(np.std(x, ddof=1)) if x.size > 1 else 0.0
+    max_dev = float(np.max(np.abs(x - float(b))))
+    tol = max(k_sigma * std, max_dev, abs_floor, rel_floor * abs(float(b)))
+    if k_sigma * std > max(abs_floor, rel_floor * abs(float(b))) and direction == "equal":
+        notes.append(f"{key}: direction 'equal' but varies over seeds (std {std:.3g})")
+    return {
+        "value": b,
+        "direction": direction,
+        "why": why,
+        "tolerance": {"abs": tol},
+        "spread": {
+            "n": int(x.size),
+            "mean": float(np.mean(x)),
+            "std": std,
+            "min": float(np.min(x)),
+            "max": float(np.max(x)),
+            "max_dev_from_baseline": max_dev,
+        },
     }
 
 

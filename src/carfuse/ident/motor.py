@@ -1651,6 +1651,161 @@ def fit_motor(
         raise IdentificationError(f"{source}: sample interval dt must be > 0, got {dt!r}")
     kn = _check_known(known, source)
     names = STRUCTURES[structure]
+    delay, v_all, y_all = _delayed_log(
+        voltage, current, dt, input_delay_samples, source, (voltage_field, current_field)
+    )
+    v_est, y_est, v_val, y_val, kind = _split_validation(
+        v_all,
+        y_all,
+        validation,
+        validation_fraction,
+        dt,
+        delay,
+        source,
+        (voltage_field, current_field),
+    )
+    _check_excitation(v_est, source, voltage_field)
+    tau = fastest_time_constant_s
+    if tau is None and "L" in kn and "R" in kn:
+        tau = kn["L"] / kn["R"]
+    _check_rate_resolves(tau, dt, structure, source)
+
+    f = _output_error_fit(
+        v_est, y_est, dt, structure, (initial_guess, n_starts, max_nfev), source, voltage_field
+    )
+    theta, c, yhat_est, cov_full, cov = f["theta"], f["c"], f["yhat"], f["cov_full"], f["cov"]
+    warnings = _uncertainty_warnings(theta, np.sqrt(np.diag(cov)), names, f["pe_order"])
+    warnings += _duration_warnings(f["slowest"], v_est.size * dt)
+    data = (v_all, v_est, y_est, yhat_est, v_val, y_val)
+    val = _validate(theta, c, cov_full, cov, data, kind, dt, structure, delay, max_lag)
+    warnings += _residual_warnings(val["residuals"])
+    phys = physical_parameters(theta, cov, structure, kn, source)
+    warnings += _sign_warnings(phys)
+    model = MotorModel(
+        motor=motor,
+        structure=structure,
+        coefficients=dict(zip(names, map(float, theta), strict=True)),
+        covariance=cov,
+        dof=int(f["dof"]),
+        noise_std=float(math.sqrt(f["sigma2"])),
+        sample_time_s=float(dt),
+        physical=phys,
+        K_m=phys["parameters"]["K_m"]["value"],
+        gear_ratio=kn.get("gear_ratio"),
+        input_delay_samples=delay,
+    )
+    fit_est = nrmse_fit_percent(y_est, yhat_est)
+    return _motor_fit(model, source, f, val, kind, warnings, fit_est, int(v_est.size))
+
+
+def _motor_fit(model, source, f, val, kind, warnings, fit_est, n_est) -> MotorFit:
+    """:class:`MotorFit` of a fitted ``model`` from the fit ``f`` and the validation ``val``.
+
+    ``f``: :func:`_output_error_fit`'s dict; ``val``: :func:`_validate`'s; ``kind``
+    the validation kind; ``fit_est`` the estimation fit [%]; ``n_est`` the estimation
+    samples.
+    """
+    names, theta, dt = list(model.coefficients), f["theta"], model.sample_time_s
+    return MotorFit(
+        model=model,
+        source=source,
+        initial_guess=dict(zip(names, map(float, f["theta0"]), strict=True)),
+        x0=_c_to_x0(f["c"], theta, dt, model.structure),
+        fit_percent_estimation=fit_est,
+        fit_percent_validation=val["fit_percent"],
+        validation_kind=kind,
+        residuals=val["residuals"],
+        warnings=warnings,
+        optimizer={
+            "nfev": int(f["res"].nfev),
+            "status": int(f["res"].status),
+            "message": str(f["res"].message),
+            "cost": float(f["res"].cost),
+            "jacobian_condition": f["cond"],
+            "excitation_order": f["pe_order"],
+            "initial_guess_kind": f["guess_kind"],
+            "n_starts": f["n_starts"],
+            "start_costs": f["costs"],
+        },
+        t_val=val["t"],
+        current_val=val["current"],
+        simulated_val=val["simulated"],
+        voltage_val=val["voltage"],
+        n_estimation=n_est,
+        n_validation=val["n"],
+    )
+
+
+def _output_error_fit(v_est, y_est, dt, structure, search, source, voltage_field) -> dict:
+    """Output-error fit of (10) from the best of several starts, checked and with its covariance.
+
+    Parameters
+    ----------
+    v_est, y_est : ndarray, shape (N,)
+        Estimation voltage [V] and current [A].
+    dt : float
+        Sample interval [s].
+    structure : str
+    search : (initial_guess, n_starts, max_nfev)
+        See :func:`fit_motor`.
+    source, voltage_field : str
+        Named in error messages.
+
+    Returns
+    -------
+    dict
+        ``theta``, ``c`` (initial-condition coefficients), ``yhat`` (simulated current),
+        ``res`` (the optimiser's result), ``cov_full`` / ``cov`` (covariance of
+        ``(theta, c)`` / of ``theta``), ``cond``, ``dof``, ``sigma2``, ``pe_order``,
+        ``slowest`` (slowest pole [rad/s]), ``costs``, ``guess_kind``, ``theta0``,
+        ``n_starts``.
+    """
+    initial_guess, n_starts, max_nfev = search
+    names = STRUCTURES[structure]
+    starts = _starts(v_est, y_est, dt, structure, initial_guess, n_starts, source)
+    costs, guess_kind, theta0, (theta, c, yhat_est, Jn, res) = _best_start(
+        v_est, y_est, dt, structure, starts, max_nfev
+    )
+    r_est = y_est - yhat_est
+    ssr = float(r_est @ r_est)
+    if not np.all(np.isfinite(theta)) or not np.isfinite(ssr):
+        raise IdentificationError(
+            f"{source}: the output-error fit diverged (non-finite coefficients)"
+        )
+    cov_full, cond, dof, sigma2 = _covariance(Jn, ssr, source, names)
+    poles = np.roots(np.concatenate([[1.0], theta[list(_DEN_INDEX[structure])]]))
+    _check_fitted_model(poles, cond, theta.size, dt, structure, source, voltage_field)
+    omega_c = float(np.sqrt(np.prod(np.abs(poles))) ** (2.0 / poles.size))
+    return {
+        "theta": theta,
+        "c": c,
+        "yhat": yhat_est,
+        "res": res,
+        "cov_full": cov_full,
+        "cov": cov_full[: theta.size, : theta.size],
+        "cond": cond,
+        "dof": dof,
+        "sigma2": sigma2,
+        "pe_order": excitation_order(v_est, dt, theta.size, omega_c),
+        "slowest": float(np.min(np.abs(poles))),
+        "costs": costs,
+        "guess_kind": guess_kind,
+        "theta0": theta0,
+        "n_starts": len(starts),
+    }
+
+
+def _delayed_log(voltage, current, dt, input_delay_samples, source, fields):
+    """The checked log of :func:`fit_motor`, aligned for its input delay.
+
+    Returns
+    -------
+    delay : int
+        ``input_delay_samples``, refused unless a whole number.
+    v_all, y_all : ndarray
+        Voltage [V] and current [A], the voltage shifted by ``delay`` samples.
+    """
+    voltage_field, current_field = fields
     delay = input_delay_samples
     if int(delay) != delay:
         raise IdentificationError(
@@ -1667,8 +1822,46 @@ def fit_motor(
         MIN_SAMPLES + abs(delay),
         "estimation",
     )
-    v_all, y_all = _align(v_all, y_all, delay)
+    return (delay, *_align(v_all, y_all, delay))
 
+
+def _duration_warnings(slowest: float, duration: float) -> list[str]:
+    """Warn when the slowest pole ``slowest`` [rad/s] is slower than the log ``duration`` [s]."""
+    if 1.0 / slowest > duration:
+        return [
+            f"slowest time constant {1 / slowest:.3g} s exceeds the estimation log "
+            f"({duration:.3g} s): the low-frequency coefficients rest on few data"
+        ]
+    return []
+
+
+def _split_validation(v_all, y_all, validation, validation_fraction, dt, delay, source, fields):
+    """Estimation and validation data of :func:`fit_motor`, and the validation's kind.
+
+    Parameters
+    ----------
+    v_all, y_all : ndarray, shape (N,)
+        The log's voltage [V] and current [A], already aligned for the input delay.
+    validation : (voltage, current) or None
+        A separate validation log; without it the last ``validation_fraction`` of the
+        log is held out.
+    validation_fraction : float
+        In [0, 1).
+    dt : float
+        Sample interval [s].
+    delay : int
+        Input delay [samples] (applied to the separate validation log too).
+    source : str
+        Named in error messages.
+    fields : (str, str)
+        Names of the voltage and current series in error messages.
+
+    Returns
+    -------
+    v_est, y_est, v_val, y_val : ndarray
+    kind : {"separate_log", "continuation", "none"}
+    """
+    voltage_field, current_field = fields
     if validation is not None:
         v_val, y_val = _check_pair(
             validation[0],
@@ -1681,32 +1874,28 @@ def fit_motor(
             "validation",
         )
         v_val, y_val = _align(v_val, y_val, delay)
-        v_est, y_est = v_all, y_all
-        kind = "separate_log"
-    else:
-        if not 0.0 <= validation_fraction < 1.0:
-            raise IdentificationError(
-                f"{source}: validation_fraction must be in [0, 1), got {validation_fraction!r}"
-            )
-        n_val = int(round(validation_fraction * v_all.size))
-        n_est = v_all.size - n_val
-        if n_val and n_val < MIN_VALIDATION_SAMPLES:
-            raise IdentificationError(
-                f"{source}: too few samples for validation: {n_val} (need {MIN_VALIDATION_SAMPLES})"
-            )
-        if n_est < MIN_SAMPLES:
-            raise IdentificationError(
-                f"{source}: too few samples in '{voltage_field}'/'{current_field}' for estimation "
-                f"after holding out {n_val} for validation: {n_est} (need at least {MIN_SAMPLES})"
-            )
-        v_est, y_est = v_all[:n_est], y_all[:n_est]
-        v_val, y_val = v_all[n_est:], y_all[n_est:]
-        kind = "continuation" if n_val else "none"
-    _check_excitation(v_est, source, voltage_field)
+        return v_all, y_all, v_val, y_val, "separate_log"
+    if not 0.0 <= validation_fraction < 1.0:
+        raise IdentificationError(
+            f"{source}: validation_fraction must be in [0, 1), got {validation_fraction!r}"
+        )
+    n_val = int(round(validation_fraction * v_all.size))
+    n_est = v_all.size - n_val
+    if n_val and n_val < MIN_VALIDATION_SAMPLES:
+        raise IdentificationError(
+            f"{source}: too few samples for validation: {n_val} (need {MIN_VALIDATION_SAMPLES})"
+        )
+    if n_est < MIN_SAMPLES:
+        raise IdentificationError(
+            f"{source}: too few samples in '{voltage_field}'/'{current_field}' for estimation "
+            f"after holding out {n_val} for validation: {n_est} (need at least {MIN_SAMPLES})"
+        )
+    kind = "continuation" if n_val else "none"
+    return v_all[:n_est], y_all[:n_est], v_all[n_est:], y_all[n_est:], kind
 
-    tau = fastest_time_constant_s
-    if tau is None and "L" in kn and "R" in kn:
-        tau = kn["L"] / kn["R"]
+
+def _check_rate_resolves(tau: float | None, dt: float, structure: str, source: str) -> None:
+    """Refuse the second-order structure when ``dt`` [s] cannot resolve ``tau`` [s]."""
     if tau is not None and structure == "second_order" and dt / tau > RESOLVABLE_POLE_DT:
         raise IdentificationError(
             f"{source}: sample rate {1 / dt:.4g} Hz (dt = {dt:.4g} s) is too slow to resolve the "
@@ -1715,6 +1904,15 @@ def fit_motor(
             "structure='first_order' (electrical pole taken as instantaneous; L not identifiable)"
         )
 
+
+def _starts(v_est, y_est, dt, structure, initial_guess, n_starts, source):
+    """Starting coefficient vectors of the output-error fit, ``[(kind, theta), ...]``.
+
+    The caller's ``initial_guess``, else the Steiglitz-McBride guess and the
+    ``n_starts - 1`` best candidates of the real-pole grid; every start must have
+    stable (positive) denominator coefficients.
+    """
+    names = STRUCTURES[structure]
     if initial_guess is not None:
         starts = [("caller", _coef_vector(initial_guess, structure))]
     else:
@@ -1729,6 +1927,23 @@ def fit_motor(
                     f"{source}: initial guess ({kind_s}) {names[i]} = {th[i]!r} must be > 0 "
                     "(stable poles)"
                 )
+    return starts
+
+
+def _best_start(v_est, y_est, dt, structure, starts, max_nfev):
+    """Output-error fit from every start; the lowest cost wins (the first on a tie).
+
+    Returns
+    -------
+    costs : list of float
+        The final cost of each start (inf where the fit diverged).
+    kind : str
+        The winning start's kind.
+    theta0 : ndarray
+        The winning start.
+    out : tuple
+        :func:`_oe_fit`'s result for the winner.
+    """
     best = None
     costs = []
     for kind_s, th in starts:
@@ -1738,16 +1953,15 @@ def fit_motor(
         # keep the first start unless another is better by more than rounding
         if best is None or cost < best[0] * (1 - 1e-9):
             best = (cost, kind_s, th, out)
-    _, guess_kind, theta0, (theta, c, yhat_est, Jn, res) = best
-    r_est = y_est - yhat_est
-    ssr = float(r_est @ r_est)
-    if not np.all(np.isfinite(theta)) or not np.isfinite(ssr):
-        raise IdentificationError(
-            f"{source}: the output-error fit diverged (non-finite coefficients)"
-        )
-    cov_full, cond, dof, sigma2 = _covariance(Jn, ssr, source, names)
-    cov = cov_full[: theta.size, : theta.size]
-    poles = np.roots(np.concatenate([[1.0], theta[list(_DEN_INDEX[structure])]]))
+    return costs, best[1], best[2], best[3]
+
+
+def _check_fitted_model(poles, cond, n_coef, dt, structure, source, voltage_field) -> None:
+    """Refuse a fitted model with a pole faster than ``dt`` resolves, or an ill-posed fit.
+
+    ``poles`` [rad/s] of the fitted model, ``cond`` the condition number of the
+    normalised Jacobian, ``n_coef`` the number of coefficients.
+    """
     fastest = float(np.max(np.abs(poles)))
     if fastest * dt > RESOLVABLE_POLE_DT:
         hint = (
@@ -1764,25 +1978,43 @@ def fit_motor(
     if cond > MAX_JACOBIAN_CONDITION:
         raise IdentificationError(
             f"{source}: field '{voltage_field}' is not persistently exciting for (10): the data "
-            f"do not determine all {theta.size} coefficients and the initial state (condition "
+            f"do not determine all {n_coef} coefficients and the initial state (condition "
             f"number of the normalised Jacobian {cond:.3g} > {MAX_JACOBIAN_CONDITION:.0e}). "
             "Excite the motor over the band of both poles (see bench_excitation)"
         )
-    slowest = float(np.min(np.abs(poles)))
-    omega_c = float(np.sqrt(np.prod(np.abs(poles))) ** (2.0 / poles.size))
-    pe_order = excitation_order(v_est, dt, theta.size, omega_c)
 
-    se = np.sqrt(np.diag(cov))
-    warnings = _uncertainty_warnings(theta, se, names, pe_order)
-    duration = v_est.size * dt
-    if 1.0 / slowest > duration:
-        warnings.append(
-            f"slowest time constant {1 / slowest:.3g} s exceeds the estimation log "
-            f"({duration:.3g} s): the low-frequency coefficients rest on few data"
-        )
 
-    # Validation. S_val: sensitivity of the validation prediction to the estimated
-    # parameters, so that the residual-input test can allow for their uncertainty.
+def _validate(theta, c, cov_full, cov, data, kind, dt, structure, delay, max_lag):
+    """Simulation on the validation data and the residual tests of :func:`fit_motor`.
+
+    Parameters
+    ----------
+    theta, c : ndarray
+        Fitted coefficients and initial-condition coefficients.
+    cov_full, cov : ndarray
+        Covariance of ``(theta, c)`` and of ``theta`` alone.
+    data : tuple of ndarray
+        ``(v_all, v_est, y_est, yhat_est, v_val, y_val)``.
+    kind : {"separate_log", "continuation", "none"}
+    dt : float
+        Sample interval [s].
+    structure : str
+    delay : int
+        Input delay [samples].
+    max_lag : int
+        Largest lag of the residual tests.
+
+    Returns
+    -------
+    dict
+        ``fit_percent`` (None without validation data), ``residuals`` (the residual
+        analysis), ``t`` [s], ``current``, ``simulated``, ``voltage`` (the series shown
+        as validation: the estimation data when there is none) and ``n`` (validation
+        samples).
+    """
+    v_all, v_est, y_est, yhat_est, v_val, y_val = data
+    # S_val: sensitivity of the validation prediction to the estimated parameters, so
+    # that the residual-input test can allow for their uncertainty.
     if kind == "continuation":
         yhat_all, Jt_all, Jc_all = _sensitivities(theta, c, v_all, dt, structure)
         yhat_val = yhat_all[v_est.size :]
@@ -1797,19 +2029,25 @@ def fit_motor(
         C_val = cov
     else:
         yhat_val = np.empty(0)
-    fit_est = nrmse_fit_percent(y_est, yhat_est)
-    fit_val = nrmse_fit_percent(y_val, yhat_val) if yhat_val.size else None
+    out = {"fit_percent": nrmse_fit_percent(y_val, yhat_val) if yhat_val.size else None}
     if yhat_val.size:
         ra = residual_analysis(y_val - yhat_val, v_val, max_lag, 0.95, S_val, C_val)
         offset = max(delay, 0) + (v_est.size if kind == "continuation" else 0)
         t_val = (np.arange(v_val.size) + offset) * dt
-        cur_v, sim_v, volt_v = y_val, yhat_val, v_val
+        out.update(current=y_val, simulated=yhat_val, voltage=v_val)
     else:
         # on the estimation data the residual is orthogonal to the sensitivities by
         # construction, so the classical band is the one that applies
-        ra = residual_analysis(r_est, v_est, max_lag)
+        ra = residual_analysis(y_est - yhat_est, v_est, max_lag)
         t_val = (np.arange(v_est.size) + max(delay, 0)) * dt
-        cur_v, sim_v, volt_v = y_est, yhat_est, v_est
+        out.update(current=y_est, simulated=yhat_est, voltage=v_est)
+    out.update(residuals=ra, t=t_val, n=int(yhat_val.size))
+    return out
+
+
+def _residual_warnings(ra: Mapping[str, Any]) -> list[str]:
+    """Warnings of the residual analysis ``ra``: not white, or correlated with the input."""
+    warnings = []
     if ra["ljung_box_p"] < 0.01:
         warnings.append(
             f"residuals are not white (Ljung-Box p = {ra['ljung_box_p']:.2g} "
@@ -1821,8 +2059,12 @@ def fit_motor(
             f"residuals correlate with the input beyond the parameter uncertainty ({pct:.0f} % "
             "of lags outside the band): unmodelled dynamics"
         )
+    return warnings
 
-    phys = physical_parameters(theta, cov, structure, kn, source)
+
+def _sign_warnings(phys: Mapping[str, Any]) -> list[str]:
+    """Warnings for physical parameters identified negative (impossible for (10))."""
+    warnings = []
     for q in ("L", "R", "K_f_over_J", "KmKb_over_J"):
         val = phys["parameters"][q]["value"]
         if val is not None and val < 0:
@@ -1830,48 +2072,7 @@ def fit_motor(
                 f"identified {q} = {val:.3g} < 0 is physically impossible: the log is not "
                 "described by (10) (unmodelled load, control loop or nonlinearity)"
             )
-    Km = phys["parameters"]["K_m"]["value"]
-    model = MotorModel(
-        motor=motor,
-        structure=structure,
-        coefficients=dict(zip(names, map(float, theta), strict=True)),
-        covariance=cov,
-        dof=int(dof),
-        noise_std=float(math.sqrt(sigma2)),
-        sample_time_s=float(dt),
-        physical=phys,
-        K_m=Km,
-        gear_ratio=kn.get("gear_ratio"),
-        input_delay_samples=delay,
-    )
-    return MotorFit(
-        model=model,
-        source=source,
-        initial_guess=dict(zip(names, map(float, theta0), strict=True)),
-        x0=_c_to_x0(c, theta, dt, structure),
-        fit_percent_estimation=fit_est,
-        fit_percent_validation=fit_val,
-        validation_kind=kind,
-        residuals=ra,
-        warnings=warnings,
-        optimizer={
-            "nfev": int(res.nfev),
-            "status": int(res.status),
-            "message": str(res.message),
-            "cost": float(res.cost),
-            "jacobian_condition": cond,
-            "excitation_order": pe_order,
-            "initial_guess_kind": guess_kind,
-            "n_starts": len(starts),
-            "start_costs": costs,
-        },
-        t_val=t_val,
-        current_val=cur_v,
-        simulated_val=sim_v,
-        voltage_val=volt_v,
-        n_estimation=int(v_est.size),
-        n_validation=int(yhat_val.size),
-    )
+    return warnings
 
 
 # --------------------------------------------------------------------------------------

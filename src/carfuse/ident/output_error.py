@@ -527,6 +527,56 @@ def _fisher_directions(cov_log: np.ndarray, names, rse_max: float) -> list[dict]
     return out
 
 
+def _positive_start(theta0, names) -> np.ndarray:
+    """``theta0`` with each non-positive entry of a positive parameter replaced.
+
+    By 10 % of its magnitude (1e-6 at 0), so that the log-parametrised fit can start.
+    """
+    th0 = np.array(theta0, dtype=float)
+    for i, n in enumerate(names):
+        if n not in _SIGNED and not th0[i] > 0:
+            th0[i] = 0.1 * abs(th0[i]) if th0[i] != 0 else 1e-6
+    return th0
+
+
+def _errors(prob, th, cov, names, bound):
+    """Standard errors, 95 % intervals and relative covariance of the output-error estimate.
+
+    Positive parameters are fitted as logarithms (their intervals are asymmetric), the
+    signed ones (``c_sa``) scaled; an estimate at a bound gets an infinite standard error.
+
+    Parameters
+    ----------
+    prob : _Problem
+    th : ndarray, shape (p,)
+        Estimate.
+    cov : ndarray, shape (p, p)
+        Covariance of the fitted (log or scaled) coordinates.
+    names : sequence of str
+    bound : list of str
+        Parameters at a bound.
+
+    Returns
+    -------
+    se : ndarray, shape (p,)
+    ci : ndarray, shape (p, 2)
+    cov_rel : ndarray, shape (p, p)
+        Covariance of the relative errors (the signed rows rescaled by ``1/|θ|``).
+    """
+    se_z = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    se = np.where(prob.signed, se_z * prob.scale, se_z * th)
+    ci = np.where(
+        prob.signed[:, None],
+        np.column_stack([th - 1.96 * se, th + 1.96 * se]),
+        np.column_stack([th * np.exp(-1.96 * se_z), th * np.exp(1.96 * se_z)]),
+    )
+    for n in bound:
+        se[names.index(n)] = np.inf
+    # the signed c_sa's relative error is se/|θ|: rescale its row/column for the eigen-test
+    rel = np.where(prob.signed, prob.scale / np.maximum(np.abs(th), 1e-300), 1.0)
+    return se, ci, cov * np.outer(rel, rel)
+
+
 def fit_output_error(
     side: str,
     logs: Sequence,
@@ -597,10 +647,7 @@ def fit_output_error(
     names = OE_DRIVE if side == "drive" else OE_STEER
     if side == "steer" and len(theta0) == len(names) + 1:
         names = (*names, "eps_s")
-    th0 = np.array(theta0, dtype=float)
-    for i, n in enumerate(names):
-        if n not in _SIGNED and not th0[i] > 0:
-            th0[i] = 0.1 * abs(th0[i]) if th0[i] != 0 else 1e-6
+    th0 = _positive_start(theta0, names)
     dt = logs[0].dt
     a = math.exp(-dt / noise_corr_time_s) if noise_corr_time_s > 0 else 0.0
     std = max(float(noise_std), 1e-6)
@@ -625,18 +672,7 @@ def fit_output_error(
         for i, n in enumerate(names)
         if not prob.signed[i] and (zt[i] - lo[i] < 1e-3 or hi[i] - zt[i] < 1e-3)
     ]
-    se_z = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    se = np.where(prob.signed, se_z * prob.scale, se_z * th)
-    ci = np.where(
-        prob.signed[:, None],
-        np.column_stack([th - 1.96 * se, th + 1.96 * se]),
-        np.column_stack([th * np.exp(-1.96 * se_z), th * np.exp(1.96 * se_z)]),
-    )
-    for n in bound:
-        se[names.index(n)] = np.inf
-    # the signed c_sa's relative error is se/|θ|: rescale its row/column for the eigen-test
-    rel = np.where(prob.signed, prob.scale / np.maximum(np.abs(th), 1e-300), 1.0)
-    cov_rel = cov * np.outer(rel, rel)
+    se, ci, cov_rel = _errors(prob, th, cov, names, bound)
     info = {
         "cost_start": cost0,
         "cost": float(sol.cost),

@@ -803,7 +803,6 @@ class _SideRows:
         self.n_steps = 0
         self.reduced = False  # Coulomb + viscous only (Fs = Fk), see identify_vehicle
         self.weights: np.ndarray | None = None
-        r2 = p.r**2
         next_group = 0
         for lg in logs:
             half, k0, k1, k2 = gaussian_kernels(sigma, lg.dt)
@@ -813,43 +812,10 @@ class _SideRows:
                     f"{_where(lg.name)}{lg.t.size} samples are too few for a prefilter of "
                     f"sigma {sigma} s"
                 )
-            w, d, dd = lg.omega, lg.delta, lg.delta_dot
             raw_tau = lg.tau_d if side == "drive" else lg.tau_s
-            valid = np.zeros(lg.t.size, dtype=bool)
-            valid[cut : lg.t.size - cut] = True
-            row_class = np.zeros(lg.t.size, dtype=int)
-            if step_threshold is not None:
-                dist, n_steps = _step_distance(raw_tau, step_threshold)
-                valid &= dist > cut
-                self.n_steps += n_steps
-                if side == "drive":
-                    # the drive row's coupling term N6 ω₁ δ̇ sees the steering steps too:
-                    # δ̇ then moves on the steering's fast mode (tens of ms, a few
-                    # samples), which the sampled convolutions resolve only roughly. Those
-                    # rows are kept, in variance classes by distance to the step, so the
-                    # IRLS weights give them what their scatter earns.
-                    dist_s, _ = _step_distance(lg.tau_s, step_threshold)
-                    quarter = max(cut / 4.0, 1.0)
-                    row_class = np.where(dist_s <= cut, np.ceil(dist_s / quarter), 0).astype(int)
-            if side == "drive":
-                g1, g2, h, dg1, dg2, dh = kinematic_factors(p, d)
-                G = g1**2 + g2**2
-                Gh = g1 * dg1 + g2 * dg2  # ½ G'
-                # (7) inertial columns, derivative moved onto the kernel (module docstring)
-                cols = [
-                    r2 * (filter_same(G * w, k1) - filter_same(Gh * w * dd, k0)),  # m
-                    r2 * (filter_same(h**2 * w, k1) - filter_same(h * dh * w * dd, k0)),  # I_z
-                    filter_same(w, k1),  # J_d
-                    filter_same(w * np.abs(w), k0),  # c_d = N7
-                ]
-                vel = p.r * w  # V = r ω₁, the drive friction's argument
-            else:
-                cols = [
-                    filter_same(lg.delta_raw, k2),  # J_s = N1 (f'' * δ)
-                    filter_same(np.sin(d) * np.cos(d) * w * np.abs(w), k0),  # c_sa (N4)
-                    filter_same(lg.delta_raw, k0),  # k_c
-                ]
-                vel = dd  # δ̇, the steering friction's argument
+            valid, row_class, n_steps = _valid_rows(lg, raw_tau, side, cut, step_threshold)
+            self.n_steps += n_steps
+            cols, vel = _fixed_columns(lg, side, p, k0, k1, k2)
             tau = filter_same(raw_tau, k0)
             self.fixed.append(np.column_stack(cols)[valid])
             self.target.append(tau[valid])
@@ -887,6 +853,88 @@ class _SideRows:
 
     def matrix(self, Vs: float, alpha: float) -> np.ndarray:
         return np.hstack([self.A0, self.friction_columns(Vs, alpha)])
+
+
+def _valid_rows(lg: PreparedLog, raw_tau, side: str, cut: int, step_threshold):
+    """Rows of one log kept for a side, their variance class, and the input steps found.
+
+    Parameters
+    ----------
+    lg : PreparedLog
+    raw_tau : ndarray, shape (N,)
+        The side's input (drive or steering torque command).
+    side : {"drive", "steer"}
+    cut : int
+        Samples dropped at each end (prefilter plus differentiator half-widths), and
+        around each input step.
+    step_threshold : float or None
+        Input jump that counts as a step; None: no step handling.
+
+    Returns
+    -------
+    valid : ndarray of bool, shape (N,)
+    row_class : ndarray of int, shape (N,)
+        0, or for drive rows near a steering step the distance class (1 to 4).
+    n_steps : int
+    """
+    valid = np.zeros(lg.t.size, dtype=bool)
+    valid[cut : lg.t.size - cut] = True
+    row_class = np.zeros(lg.t.size, dtype=int)
+    n_steps = 0
+    if step_threshold is not None:
+        dist, n_steps = _step_distance(raw_tau, step_threshold)
+        valid &= dist > cut
+        if side == "drive":
+            # the drive row's coupling term N6 ω₁ δ̇ sees the steering steps too:
+            # δ̇ then moves on the steering's fast mode (tens of ms, a few
+            # samples), which the sampled convolutions resolve only roughly. Those
+            # rows are kept, in variance classes by distance to the step, so the
+            # IRLS weights give them what their scatter earns.
+            dist_s, _ = _step_distance(lg.tau_s, step_threshold)
+            quarter = max(cut / 4.0, 1.0)
+            row_class = np.where(dist_s <= cut, np.ceil(dist_s / quarter), 0).astype(int)
+    return valid, row_class, n_steps
+
+
+def _fixed_columns(lg: PreparedLog, side: str, p: VehicleParams, k0, k1, k2):
+    """The filtered regressor columns of (9) that do not depend on the friction shape.
+
+    Parameters
+    ----------
+    lg : PreparedLog
+    side : {"drive", "steer"}
+    p : VehicleParams
+        Geometry (wheel radius, kinematic factors).
+    k0, k1, k2 : ndarray
+        Gaussian prefilter kernel and its first and second derivatives.
+
+    Returns
+    -------
+    cols : list of ndarray, shape (N,)
+        Drive: m, I_z, J_d, c_d; steer: J_s, c_sa, k_c.
+    vel : ndarray, shape (N,)
+        The friction's argument: V = r ω₁ (drive) or δ̇ (steer).
+    """
+    w, d, dd = lg.omega, lg.delta, lg.delta_dot
+    if side == "drive":
+        r2 = p.r**2
+        g1, g2, h, dg1, dg2, dh = kinematic_factors(p, d)
+        G = g1**2 + g2**2
+        Gh = g1 * dg1 + g2 * dg2  # ½ G'
+        # (7) inertial columns, derivative moved onto the kernel (module docstring)
+        cols = [
+            r2 * (filter_same(G * w, k1) - filter_same(Gh * w * dd, k0)),  # m
+            r2 * (filter_same(h**2 * w, k1) - filter_same(h * dh * w * dd, k0)),  # I_z
+            filter_same(w, k1),  # J_d
+            filter_same(w * np.abs(w), k0),  # c_d = N7
+        ]
+        return cols, p.r * w  # V = r ω₁, the drive friction's argument
+    cols = [
+        filter_same(lg.delta_raw, k2),  # J_s = N1 (f'' * δ)
+        filter_same(np.sin(d) * np.cos(d) * w * np.abs(w), k0),  # c_sa (N4)
+        filter_same(lg.delta_raw, k0),  # k_c
+    ]
+    return cols, dd  # δ̇, the steering friction's argument
 
 
 def filtered_rows(
@@ -1418,118 +1466,32 @@ def _assemble(
     weights = {side: rows[side].weights for side in _SIDES}
     dt = prepared[0].dt
     max_lag = max(1, int(round(s.hac_max_lag_s / dt)))
-    n_rho = len(RHO_NAMES)
     names = list(RHO_NAMES) + (list(SHAPE_NAMES) if s.fit_shape else [])
     n_par = len(names)
-    theta = np.zeros(n_par)
-    cov = np.zeros((n_par, n_par))
-    fit: dict[str, dict] = {}
-    scaled_blocks = []
-    singular_dirs: list[tuple[str, list[str], float, np.ndarray]] = []
-    collinear: list[tuple[str, list[str], float, np.ndarray]] = []
-    at_bound: list[str] = []
-    reduced_params: list[str] = []
+    acc = {
+        "theta": np.zeros(n_par),
+        "cov": np.zeros((n_par, n_par)),
+        "fit": {},
+        "scaled_blocks": [],
+        "singular_dirs": [],
+        "collinear": [],
+        "at_bound": [],
+        "reduced_params": [],
+    }
     draws = _noise_draws(prepared, rows, shape, weights, vehicle, s)
-    compensation: dict[str, dict] = {}
     for side in _SIDES:
-        A, x, r = _fit_side(rows[side], shape[side], weights[side])
-        w = weights[side]
-        N_rho = sum(dA.T @ dA for dA in draws[side]) / max(len(draws[side]), 1)
-        if s.bias_compensation:
-            x, compensation[side] = _compensated_ls(A, rows[side].b, w, N_rho, s)
-            r = rows[side].b - A @ x
-        rho_idx = list(range(n_rho))[_SIDE_RHO[side]]
-        pnames = list(DRIVE_PARAMS if side == "drive" else STEER_PARAMS)
-        theta[rho_idx] = x
-        if rows[side].reduced:
-            # Fs = Fk: drop the (zero) Fs column; its estimate and (co)variances are
-            # Fk's, filled in below
-            j_fs = pnames.index(_SIDE_FS[side])
-            A = np.delete(A, j_fs, axis=1)
-            x = np.delete(x, j_fs)
-            N_rho = np.delete(np.delete(N_rho, j_fs, axis=0), j_fs, axis=1)
-            rho_idx = [i for i in rho_idx if RHO_NAMES[i] != _SIDE_FS[side]]
-            pnames = [n for n in pnames if n != _SIDE_FS[side]]
-            theta[RHO_NAMES.index(_SIDE_FS[side])] = theta[RHO_NAMES.index(_SIDE_FK[side])]
-            reduced_params += [_SIDE_FS[side], *(_SIDE_SHAPE[side][:2] if s.fit_shape else ())]
-        if s.fit_shape and not rows[side].reduced:
-            sh_names = list(_SIDE_SHAPE[side][:2])
-            sh_idx = [n_rho + SHAPE_NAMES.index(n) for n in sh_names]
-            theta[sh_idx] = shape[side]
-            J = np.hstack([A, _shape_jacobian(rows[side], shape[side], x)])
-            # (the shape Jacobian uses the last three entries of x: F_k, F_s, F_v)
-            idx, jnames = rho_idx + sh_idx, pnames + sh_names
-            at_bound += [
-                n
-                for n, v in zip(sh_names, shape[side], strict=True)
-                if _at_bound(v, s.shape_bounds[n])
-            ]
-        else:
-            J, idx, jnames = A, rho_idx, pnames
-            if s.fit_shape:  # reduced side: shapes play no part
-                theta[[n_rho + SHAPE_NAMES.index(n) for n in _SIDE_SHAPE[side][:2]]] = shape[side]
-        sw = np.sqrt(w)
-        Jw, ew = J * sw[:, None], r * sw
-        # sandwich B⁻¹ S B⁻¹ in column-scaled coordinates; directions of B below
-        # sv_rtol² (relative) are not identified and get infinite variance, not the
-        # zero variance a pseudo-inverse would give them
-        cn = np.linalg.norm(Jw, axis=0)
-        cn = np.where(cn > 0, cn, 1.0)
-        Js = Jw / cn
-        _, sv, vt = np.linalg.svd(Js, full_matrices=False)
-        smax = float(sv.max())
-        keep = sv >= s.sv_rtol * smax if smax > 0 else np.zeros(sv.size, dtype=bool)
-        for k in np.nonzero(~keep)[0]:
-            singular_dirs.append((side, jnames, float(sv[k] / smax) if smax > 0 else 0.0, vt[k]))
-        for k in np.nonzero(keep & (sv < 1.0 / s.collinearity_max))[0]:
-            collinear.append((side, jnames, float(1.0 / sv[k]), vt[k]))
-        if s.bias_compensation:
-            # (JᵀWJ − N)⁻¹ on the excited directions (noise Gram N on the ρ block)
-            Ns = np.zeros((J.shape[1], J.shape[1]))
-            k = A.shape[1]
-            Ns[:k, :k] = N_rho / np.outer(cn[:k], cn[:k])
-            Binv_s = _hybrid_inverse(Js.T @ Js, Ns, s.bias_compensation_min_ratio, keep, vt)
-        else:
-            Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
-            Binv_s = Vk @ Vk.T
-        S, L = _hac_meat(Js, ew, rows[side].groups, max_lag)
-        C_s = Binv_s @ S @ Binv_s
-        C = C_s / np.outer(cn, cn)
-        for k in np.nonzero(~keep)[0]:
-            bad = np.abs(vt[k]) >= 1e-3
-            C[np.ix_(bad, bad)] = np.inf
-        cov[np.ix_(idx, idx)] = C
-        if rows[side].reduced:
-            i_fs, i_fk = RHO_NAMES.index(_SIDE_FS[side]), RHO_NAMES.index(_SIDE_FK[side])
-            cov[i_fs, :] = cov[i_fk, :]
-            cov[:, i_fs] = cov[:, i_fk]
-            cov[i_fs, i_fs] = cov[i_fk, i_fk]
-            if s.fit_shape:
-                for n in _SIDE_SHAPE[side][:2]:
-                    j = n_rho + SHAPE_NAMES.index(n)
-                    cov[j, :] = cov[:, j] = 0.0
-                    cov[j, j] = np.inf
-        sigma_w = float(np.sqrt(np.mean(ew**2)))
-        scaled_blocks.append((side, pnames, (A * sw[:, None]) / max(sigma_w, 1e-300)))
-        b = rows[side].b
-        fit[side] = {
-            "rows": int(b.size),
-            "residual_rms": float(np.sqrt(np.mean(r**2))),
-            "r2": float(1.0 - np.sum(r**2) / max(np.sum((b - b.mean()) ** 2), 1e-300)),
-            "hac_lag_samples": int(L),
-            "steps_excluded": int(rows[side].n_steps),
-            "bias_compensation": compensation.get(side),
-        }
+        _assemble_side(side, rows[side], shape[side], draws[side], s, max_lag, acc)
+    theta, at_bound = acc["theta"], acc["at_bound"]
     with np.errstate(invalid="ignore"):
-        cov = 0.5 * (cov + cov.T)
+        cov = 0.5 * (acc["cov"] + acc["cov"].T)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     for n in at_bound:  # a bound-limited estimate has no meaningful standard error
         se[names.index(n)] = np.inf
     excitation, group_excitation = _excitation(rows, shape, weights, draws, s)
     ident = _identifiability(
-        scaled_blocks,
-        singular_dirs,
-        collinear,
+        acc["scaled_blocks"],
+        acc["singular_dirs"],
+        acc["collinear"],
         theta,
         cov,
         se,
@@ -1537,7 +1499,7 @@ def _assemble(
         at_bound,
         excitation,
         s,
-        reduced_params,
+        acc["reduced_params"],
     )
     ident["group_excitation_ratio"] = {
         k: (float(v) if math.isfinite(v) else None) for k, v in group_excitation.items()
@@ -1547,6 +1509,204 @@ def _assemble(
         corr = cov / np.outer(se, se)
     corr = np.where(np.isfinite(corr), corr, np.nan)
     np.fill_diagonal(corr, 1.0)
+    rho_out, shape_out = _parameter_tables(
+        theta, se, names, ident, rows, shape, vehicle, s, at_bound
+    )
+    result = {
+        "model": "carfuse.model.vehicle regressor (9), Gaussian-prefiltered equation error",
+        "rho": rho_out,
+        "shape": shape_out,
+        "parameter_names": names,
+        "covariance": _nan_to_none(cov),
+        "correlation": _nan_to_none(corr),
+        "geometry": {k: getattr(vehicle, k) for k in ("r", "L", "a", "b")},
+        "identifiability": ident,
+        "fit": acc["fit"],
+        "noise": _noise_section(prepared, s),
+        "settings": s.to_dict(),
+        "logs": [
+            {
+                "name": lg.name,
+                "samples": int(lg.t.size),
+                "dt": lg.dt,
+                "duration_s": float(lg.t[-1] - lg.t[0]),
+                "interpolated_signals": list(lg.interpolated),
+                "delta_window_samples": int(lg.delta_window),
+                "omega_window_samples": int(lg.omega_window),
+            }
+            for lg in prepared
+        ],
+    }
+    if enforce:
+        _enforce(result, s)
+    return result
+
+
+def _assemble_side(side, rows, shape, draws, s, max_lag, acc) -> None:
+    """Fit one side (``drive`` or ``steer``) and add it to the accumulators ``acc``.
+
+    Parameters
+    ----------
+    side : {"drive", "steer"}
+    rows : _SideRows
+        The side's equation-error rows.
+    shape : ndarray, shape (2,)
+        The side's Stribeck shape parameters.
+    draws : list of ndarray
+        Regressor-noise draws of the side (:func:`_noise_draws`).
+    s : VehicleIdSettings
+    max_lag : int
+        HAC lag window [samples].
+    acc : dict
+        ``theta``, ``cov`` (filled at the side's indices), ``fit`` (the side's entry
+        added), ``scaled_blocks``, ``singular_dirs``, ``collinear``, ``at_bound`` and
+        ``reduced_params`` (appended to).
+    """
+    n_rho = len(RHO_NAMES)
+    theta, w = acc["theta"], rows.weights
+    A, x, r = _fit_side(rows, shape, w)
+    N_rho = sum(dA.T @ dA for dA in draws) / max(len(draws), 1)
+    compensation = None
+    if s.bias_compensation:
+        x, compensation = _compensated_ls(A, rows.b, w, N_rho, s)
+        r = rows.b - A @ x
+    rho_idx = list(range(n_rho))[_SIDE_RHO[side]]
+    pnames = list(DRIVE_PARAMS if side == "drive" else STEER_PARAMS)
+    theta[rho_idx] = x
+    if rows.reduced:
+        # Fs = Fk: drop the (zero) Fs column; its estimate and (co)variances are
+        # Fk's, filled in below
+        j_fs = pnames.index(_SIDE_FS[side])
+        A = np.delete(A, j_fs, axis=1)
+        x = np.delete(x, j_fs)
+        N_rho = np.delete(np.delete(N_rho, j_fs, axis=0), j_fs, axis=1)
+        rho_idx = [i for i in rho_idx if RHO_NAMES[i] != _SIDE_FS[side]]
+        pnames = [n for n in pnames if n != _SIDE_FS[side]]
+        theta[RHO_NAMES.index(_SIDE_FS[side])] = theta[RHO_NAMES.index(_SIDE_FK[side])]
+        acc["reduced_params"] += [_SIDE_FS[side], *(_SIDE_SHAPE[side][:2] if s.fit_shape else ())]
+    if s.fit_shape and not rows.reduced:
+        sh_names = list(_SIDE_SHAPE[side][:2])
+        sh_idx = [n_rho + SHAPE_NAMES.index(n) for n in sh_names]
+        theta[sh_idx] = shape
+        J = np.hstack([A, _shape_jacobian(rows, shape, x)])
+        # (the shape Jacobian uses the last three entries of x: F_k, F_s, F_v)
+        idx, jnames = rho_idx + sh_idx, pnames + sh_names
+        acc["at_bound"] += [
+            n for n, v in zip(sh_names, shape, strict=True) if _at_bound(v, s.shape_bounds[n])
+        ]
+    else:
+        J, idx, jnames = A, rho_idx, pnames
+        if s.fit_shape:  # reduced side: shapes play no part
+            theta[[n_rho + SHAPE_NAMES.index(n) for n in _SIDE_SHAPE[side][:2]]] = shape
+    sw = np.sqrt(w)
+    ew = r * sw
+    C, L = _side_covariance(
+        side, J * sw[:, None], ew, A.shape[1], N_rho, rows, jnames, s, max_lag, acc
+    )
+    _fill_side_covariance(acc["cov"], C, idx, side, rows.reduced, s.fit_shape)
+    sigma_w = float(np.sqrt(np.mean(ew**2)))
+    acc["scaled_blocks"].append((side, pnames, (A * sw[:, None]) / max(sigma_w, 1e-300)))
+    b = rows.b
+    acc["fit"][side] = {
+        "rows": int(b.size),
+        "residual_rms": float(np.sqrt(np.mean(r**2))),
+        "r2": float(1.0 - np.sum(r**2) / max(np.sum((b - b.mean()) ** 2), 1e-300)),
+        "hac_lag_samples": int(L),
+        "steps_excluded": int(rows.n_steps),
+        "bias_compensation": compensation,
+    }
+
+
+def _side_covariance(side, Jw, ew, n_rho_cols, N_rho, rows, jnames, s, max_lag, acc):
+    """HAC sandwich covariance of one side's estimate, unidentified directions infinite.
+
+    The sandwich :math:`B^{-1} S B^{-1}` is formed in column-scaled coordinates;
+    directions of B below ``sv_rtol²`` (relative) are not identified and get infinite
+    variance, not the zero variance a pseudo-inverse would give them. With bias
+    compensation, :math:`(J^T W J - N)^{-1}` on the excited directions (noise Gram N
+    on the ρ block).
+
+    Parameters
+    ----------
+    side : str
+    Jw : ndarray, shape (n, p)
+        Weighted Jacobian (ρ columns first, ``n_rho_cols`` of them).
+    ew : ndarray, shape (n,)
+        Weighted residuals.
+    n_rho_cols : int
+    N_rho : ndarray, shape (n_rho_cols, n_rho_cols)
+        Noise Gram matrix of the ρ columns.
+    rows : _SideRows
+    jnames : list of str
+        Names of the columns of ``Jw``.
+    s : VehicleIdSettings
+    max_lag : int
+    acc : dict
+        ``singular_dirs`` and ``collinear`` are appended to.
+
+    Returns
+    -------
+    C : ndarray, shape (p, p)
+    L : int
+        HAC lag used [samples].
+    """
+    cn = np.linalg.norm(Jw, axis=0)
+    cn = np.where(cn > 0, cn, 1.0)
+    Js = Jw / cn
+    _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+    smax = float(sv.max())
+    keep = sv >= s.sv_rtol * smax if smax > 0 else np.zeros(sv.size, dtype=bool)
+    for k in np.nonzero(~keep)[0]:
+        acc["singular_dirs"].append((side, jnames, float(sv[k] / smax) if smax > 0 else 0.0, vt[k]))
+    for k in np.nonzero(keep & (sv < 1.0 / s.collinearity_max))[0]:
+        acc["collinear"].append((side, jnames, float(1.0 / sv[k]), vt[k]))
+    if s.bias_compensation:
+        Ns = np.zeros((Jw.shape[1], Jw.shape[1]))
+        k = n_rho_cols
+        Ns[:k, :k] = N_rho / np.outer(cn[:k], cn[:k])
+        Binv_s = _hybrid_inverse(Js.T @ Js, Ns, s.bias_compensation_min_ratio, keep, vt)
+    else:
+        Vk = vt[keep].T / sv[keep]  # B_s⁺ = V Σ⁻² Vᵀ, applied as (V Σ⁻¹)(V Σ⁻¹)ᵀ
+        Binv_s = Vk @ Vk.T
+    S, L = _hac_meat(Js, ew, rows.groups, max_lag)
+    C = Binv_s @ S @ Binv_s / np.outer(cn, cn)
+    for k in np.nonzero(~keep)[0]:
+        bad = np.abs(vt[k]) >= 1e-3
+        C[np.ix_(bad, bad)] = np.inf
+    return C, L
+
+
+def _fill_side_covariance(cov, C, idx, side, reduced, fit_shape) -> None:
+    """Write one side's covariance ``C`` into ``cov`` at ``idx``; a reduced side's F_s copies F_k.
+
+    On a reduced side (F_s = F_k) the shape parameters play no part: zero covariance
+    with the rest and infinite variance.
+    """
+    cov[np.ix_(idx, idx)] = C
+    if not reduced:
+        return
+    i_fs, i_fk = RHO_NAMES.index(_SIDE_FS[side]), RHO_NAMES.index(_SIDE_FK[side])
+    cov[i_fs, :] = cov[i_fk, :]
+    cov[:, i_fs] = cov[:, i_fk]
+    cov[i_fs, i_fs] = cov[i_fk, i_fk]
+    if fit_shape:
+        n_rho = len(RHO_NAMES)
+        for n in _SIDE_SHAPE[side][:2]:
+            j = n_rho + SHAPE_NAMES.index(n)
+            cov[j, :] = cov[:, j] = 0.0
+            cov[j, j] = np.inf
+
+
+def _parameter_tables(theta, se, names, ident, rows, shape, vehicle, s, at_bound):
+    """The ``rho`` and ``shape`` tables of the result: estimate, std error, CI, units.
+
+    Returns
+    -------
+    rho_out, shape_out : dict
+        One entry per parameter (``estimate``, ``std_error``, ``ci95``,
+        ``rel_std_error``, ``unit``, ``identified`` and, for shapes, whether fixed,
+        at a bound or reduced; the known ``eps_d``, ``eps_s``).
+    """
 
     def entry(j, unit):
         est, e = float(theta[j]), float(se[j])
@@ -1584,46 +1744,22 @@ def _assemble(
                 }
     shape_out["eps_d"] = {"estimate": vehicle.eps_d, "unit": "m/s", "known": True}
     shape_out["eps_s"] = {"estimate": vehicle.eps_s, "unit": "rad/s", "known": True}
-    result = {
-        "model": "carfuse.model.vehicle regressor (9), Gaussian-prefiltered equation error",
-        "rho": rho_out,
-        "shape": shape_out,
-        "parameter_names": names,
-        "covariance": _nan_to_none(cov),
-        "correlation": _nan_to_none(corr),
-        "geometry": {k: getattr(vehicle, k) for k in ("r", "L", "a", "b")},
-        "identifiability": ident,
-        "fit": fit,
-        "noise": {
-            "potentiometer_std": [lg.noise_std_pot for lg in prepared],
-            "tachometer_std": [lg.noise_std_tach for lg in prepared],
-            "tachometer_corr_time_s": s.noise_corr_time_tachometer_s,
-            "source": {
-                "potentiometer": "settings"
-                if s.noise_std_potentiometer is not None
-                else "estimated (white)",
-                "tachometer": "settings"
-                if s.noise_std_tachometer is not None
-                else "estimated (white)",
-            },
+    return rho_out, shape_out
+
+
+def _noise_section(prepared, s: VehicleIdSettings) -> dict:
+    """The result's ``noise`` entry: sensor noise levels per log and where they come from."""
+    return {
+        "potentiometer_std": [lg.noise_std_pot for lg in prepared],
+        "tachometer_std": [lg.noise_std_tach for lg in prepared],
+        "tachometer_corr_time_s": s.noise_corr_time_tachometer_s,
+        "source": {
+            "potentiometer": "settings"
+            if s.noise_std_potentiometer is not None
+            else "estimated (white)",
+            "tachometer": "settings" if s.noise_std_tachometer is not None else "estimated (white)",
         },
-        "settings": s.to_dict(),
-        "logs": [
-            {
-                "name": lg.name,
-                "samples": int(lg.t.size),
-                "dt": lg.dt,
-                "duration_s": float(lg.t[-1] - lg.t[0]),
-                "interpolated_signals": list(lg.interpolated),
-                "delta_window_samples": int(lg.delta_window),
-                "omega_window_samples": int(lg.omega_window),
-            }
-            for lg in prepared
-        ],
     }
-    if enforce:
-        _enforce(result, s)
-    return result
 
 
 def _nan_to_none(a: np.ndarray) -> list:
@@ -1650,32 +1786,10 @@ def _identifiability(
     reduced_params=(),
 ) -> dict:
     # (a) numerical: SVD of the column-scaled weighted regressor (block diagonal by side)
-    svals = []
-    for _side, _pnames, Aw in scaled_blocks:
-        cn = np.linalg.norm(Aw, axis=0)
-        zero = cn <= 1e-300
-        As = Aw / np.where(zero, 1.0, cn)
-        As[:, zero] = 0.0
-        svals += [float(v) for v in np.linalg.svd(As, compute_uv=False)]
+    svals, cond = _scaled_singular_values(scaled_blocks)
     svals_a = np.array(svals)
     smax = float(svals_a.max()) if svals_a.size else 0.0
-    smin = float(svals_a.min()) if svals_a.size else 0.0
-    cond = smax / smin if smin > 0 else math.inf
-    unid_dirs = [
-        {"row_type": side, "singular_value_ratio": ratio, "combination": _combination(jn, v)}
-        for side, jn, ratio, v in singular_dirs
-    ]
-    num_unid = sorted({n for d in unid_dirs for n in d["combination"]}, key=names.index)
-    coll_dirs = [
-        {"row_type": side, "collinearity_index": gamma, "combination": _combination(jn, v)}
-        for side, jn, gamma, v in collinear
-    ]
-    # a parameter is "collinear" when it carries a large share (|loading| >= 0.3) of a
-    # direction whose collinearity index exceeds collinearity_max
-    coll_par = sorted(
-        {n for d in coll_dirs for n, c in d["combination"].items() if abs(c) >= 0.3},
-        key=names.index,
-    )
+    unid_dirs, num_unid, coll_dirs, coll_par = _weak_directions(singular_dirs, collinear, names)
     not_excited = [n for n, mu in excitation.items() if mu < s.excitation_min_ratio]
     # (b) statistical: relative standard errors and the relative covariance's eigenvectors
     scale = np.abs(theta)
@@ -1692,43 +1806,15 @@ def _identifiability(
         and n not in reduced_params
     ]
     weak = [n for n in names if n not in identified]
-    finite = np.all(np.isfinite(cov), axis=0) & (scale > 0)
-    fi = np.nonzero(finite)[0]
-    poorly, well = [], []
-    if fi.size:
-        C_rel = cov[np.ix_(fi, fi)] / np.outer(scale[fi], scale[fi])
-        lam, vec = np.linalg.eigh(0.5 * (C_rel + C_rel.T))
-        fnames = [names[i] for i in fi]
-        for k in range(lam.size):
-            comb = _combination(fnames, vec[:, k])
-            rel = float(np.sqrt(max(lam[k], 0.0)))
-            item = {"rel_std_error": rel, "combination": comb}
-            if rel > s.rse_max:
-                poorly.append(item)
-            elif len(comb) >= 2 and any(n in weak for n in comb):
-                well.append(item)  # a determined combination of individually weak parameters
-    warn = []
-    if weak:
-        parts = []
-        for n in weak:
-            j = names.index(n)
-            why = []
-            if n in num_unid:
-                why.append("numerically unidentifiable")
-            if n in not_excited:
-                why.append(f"excitation ratio {excitation[n]:.3g} < {s.excitation_min_ratio:g}")
-            if n in at_bound:
-                why.append("at a search bound")
-            if n in coll_par:
-                why.append(f"collinear (index > {s.collinearity_max:g})")
-            if n in reduced_params:
-                why = ["Stribeck peak not identified: model reduced to Fs = Fk"]
-            if not why:
-                why.append(f"relative standard error {rse[j]:.3g}")
-            parts.append(f"{n} ({', '.join(why)})")
-        warn.append(
-            f"not identified to a relative standard error <= {s.rse_max:.3g}: " + "; ".join(parts)
-        )
+    poorly, well = _relative_combinations(cov, scale, names, weak, s.rse_max)
+    why = {
+        "numerically unidentifiable": num_unid,
+        "not_excited": not_excited,
+        "at a search bound": at_bound,
+        "collinear": coll_par,
+        "reduced": reduced_params,
+    }
+    warn = _weak_warnings(weak, names, rse, why, excitation, s)
     return {
         "condition_number": cond if math.isfinite(cond) else None,
         "condition_number_of": (
@@ -1759,6 +1845,138 @@ def _identifiability(
         "well_determined_combinations": well,
         "warnings": warn,
     }
+
+
+def _weak_directions(singular_dirs, collinear, names):
+    """The unidentified and collinear directions as readable combinations.
+
+    Parameters
+    ----------
+    singular_dirs, collinear : list of (side, names, value, ndarray)
+        Directions below the singular-value threshold (value: the ratio to the
+        largest) and above the collinearity index (value: the index).
+    names : list of str
+        All parameters, in the result's order.
+
+    Returns
+    -------
+    unid_dirs : list of dict
+    num_unid : list of str
+        Parameters in an unidentified direction.
+    coll_dirs : list of dict
+    coll_par : list of str
+        Parameters carrying a large share (|loading| >= 0.3) of a direction whose
+        collinearity index exceeds ``collinearity_max``.
+    """
+    unid_dirs = [
+        {"row_type": side, "singular_value_ratio": ratio, "combination": _combination(jn, v)}
+        for side, jn, ratio, v in singular_dirs
+    ]
+    num_unid = sorted({n for d in unid_dirs for n in d["combination"]}, key=names.index)
+    coll_dirs = [
+        {"row_type": side, "collinearity_index": gamma, "combination": _combination(jn, v)}
+        for side, jn, gamma, v in collinear
+    ]
+    coll_par = sorted(
+        {n for d in coll_dirs for n, c in d["combination"].items() if abs(c) >= 0.3},
+        key=names.index,
+    )
+    return unid_dirs, num_unid, coll_dirs, coll_par
+
+
+def _scaled_singular_values(scaled_blocks) -> tuple[list[float], float]:
+    """Singular values of the column-scaled weighted regressor blocks, and its condition number.
+
+    Parameters
+    ----------
+    scaled_blocks : list of (side, names, ndarray (n, p))
+        Each side's weighted regressor divided by its residual rms.
+
+    Returns
+    -------
+    svals : list of float
+        All blocks' singular values (block diagonal: the union).
+    cond : float
+        Largest over smallest (inf when the smallest is 0).
+    """
+    svals = []
+    for _side, _pnames, Aw in scaled_blocks:
+        cn = np.linalg.norm(Aw, axis=0)
+        zero = cn <= 1e-300
+        As = Aw / np.where(zero, 1.0, cn)
+        As[:, zero] = 0.0
+        svals += [float(v) for v in np.linalg.svd(As, compute_uv=False)]
+    svals_a = np.array(svals)
+    smax = float(svals_a.max()) if svals_a.size else 0.0
+    smin = float(svals_a.min()) if svals_a.size else 0.0
+    return svals, (smax / smin if smin > 0 else math.inf)
+
+
+def _relative_combinations(cov, scale, names, weak, rse_max):
+    """Poorly and well determined parameter combinations (eigenvectors of the relative covariance).
+
+    Parameters
+    ----------
+    cov : ndarray, shape (p, p)
+        Covariance of the estimates.
+    scale : ndarray, shape (p,)
+        ``|estimate|``; parameters at 0 or of non-finite covariance are left out.
+    names : list of str
+    weak : list of str
+        Parameters not identified alone.
+    rse_max : float
+        Relative standard error limit.
+
+    Returns
+    -------
+    poorly, well : list of dict
+        ``{"rel_std_error", "combination"}``: eigen-directions above ``rse_max``, and
+        those below it that combine at least two parameters of which one is weak.
+    """
+    finite = np.all(np.isfinite(cov), axis=0) & (scale > 0)
+    fi = np.nonzero(finite)[0]
+    poorly, well = [], []
+    if fi.size:
+        C_rel = cov[np.ix_(fi, fi)] / np.outer(scale[fi], scale[fi])
+        lam, vec = np.linalg.eigh(0.5 * (C_rel + C_rel.T))
+        fnames = [names[i] for i in fi]
+        for k in range(lam.size):
+            comb = _combination(fnames, vec[:, k])
+            rel = float(np.sqrt(max(lam[k], 0.0)))
+            item = {"rel_std_error": rel, "combination": comb}
+            if rel > rse_max:
+                poorly.append(item)
+            elif len(comb) >= 2 and any(n in weak for n in comb):
+                well.append(item)  # a determined combination of individually weak parameters
+    return poorly, well
+
+
+def _weak_warnings(weak, names, rse, why, excitation, s: VehicleIdSettings) -> list[str]:
+    """The warning naming each parameter not identified and why (empty list if none).
+
+    ``why`` maps the reasons (``numerically unidentifiable``, ``not_excited``, ``at a
+    search bound``, ``collinear``, ``reduced``) to the parameters they apply to.
+    """
+    if not weak:
+        return []
+    parts = []
+    for n in weak:
+        j = names.index(n)
+        reasons = []
+        if n in why["numerically unidentifiable"]:
+            reasons.append("numerically unidentifiable")
+        if n in why["not_excited"]:
+            reasons.append(f"excitation ratio {excitation[n]:.3g} < {s.excitation_min_ratio:g}")
+        if n in why["at a search bound"]:
+            reasons.append("at a search bound")
+        if n in why["collinear"]:
+            reasons.append(f"collinear (index > {s.collinearity_max:g})")
+        if n in why["reduced"]:
+            reasons = ["Stribeck peak not identified: model reduced to Fs = Fk"]
+        if not reasons:
+            reasons.append(f"relative standard error {rse[j]:.3g}")
+        parts.append(f"{n} ({', '.join(reasons)})")
+    return [f"not identified to a relative standard error <= {s.rse_max:.3g}: " + "; ".join(parts)]
 
 
 def _fmt_cond(c) -> str:

@@ -389,113 +389,21 @@ def parse_import_spec(
     files: dict[str, FileSpec] = {}
     owner: dict[str, str] = {}
     for key, fd in files_d.items():
-        fw = f"{where}.files.{key}"
-        fd = _keys(fd, _FILE_KEYS, fw)
-        for req in ("path", "time", "signals"):
-            if req not in fd:
-                raise CsvImportError(f"{fw}: missing required key '{req}'")
-        kind, tspec = _parse_time(fd["time"], f"{fw}.time")
-        sigs_d = fd["signals"]
-        if not isinstance(sigs_d, Mapping) or not sigs_d:
-            raise CsvImportError(f"{fw}.signals: expected a non-empty mapping signal -> column")
-        sigs: dict[str, ColumnSpec] = {}
-        for sname, sd in sigs_d.items():
-            sw = f"{fw}.signals.{sname}"
-            if sname in owner:
-                raise CsvImportError(
-                    f"{sw}: signal {sname!r} is already read from file {owner[sname]!r}"
-                )
-            owner[sname] = str(key)
-            if specs is not None and sname not in specs:
-                raise CsvImportError(
-                    f"{sw}: signal {sname!r} is not in the topic map (it says where the signal "
-                    f"goes in the bag); known: {sorted(specs)}"
-                )
-            topic_unit = specs[sname].unit if specs is not None else None
-            sigs[str(sname)] = _parse_column(str(sname), sd, sw, topic_unit)
-        delim = fd.get("delimiter", ",")
-        if not isinstance(delim, str) or len(delim) != 1:
-            raise CsvImportError(f"{fw}.delimiter: expected one character, got {delim!r}")
-        files[str(key)] = FileSpec(
-            key=str(key),
-            path=_str(fd["path"], f"{fw}.path"),
-            time_kind=kind,
-            time=tspec,
-            signals=sigs,
-            delimiter=delim,
-        )
+        files[str(key)] = _parse_file(key, fd, f"{where}.files.{key}", specs, owner)
     if specs is not None:
-        topic_file: dict[str, tuple[str, str]] = {}
-        for f in files.values():
-            for sname in f.signals:
-                topic = specs[sname].topic
-                prev = topic_file.setdefault(topic, (f.key, sname))
-                if prev[0] != f.key:
-                    raise CsvImportError(
-                        f"{where}: signals {prev[1]!r} (file {prev[0]!r}) and {sname!r} (file "
-                        f"{f.key!r}) map to the same topic {topic}; one message per sample "
-                        "carries both, so they must come from one CSV file (give one of them "
-                        "another topic in the topic map)"
-                    )
-    crop = None
-    if "crop_s" in spec:
-        c = spec["crop_s"]
-        if not isinstance(c, Sequence) or isinstance(c, str) or len(c) != 2:
-            raise CsvImportError(f"{where}.crop_s: expected [start, end] in s, got {c!r}")
-        a, b = (_num(x, f"{where}.crop_s") for x in c)
-        if not 0 <= a < b:
-            raise CsvImportError(f"{where}.crop_s: expected 0 <= start < end, got {c!r}")
-        crop = (a, b)
+        _check_one_file_per_topic(files, specs, where)
+    crop = _parse_crop(spec["crop_s"], f"{where}.crop_s") if "crop_s" in spec else None
     still = None
     if "still" in spec:
-        sd = _keys(spec["still"], _STILL_KEYS, f"{where}.still")
-        if "signal" not in sd or sd["signal"] not in owner:
-            raise CsvImportError(
-                f"{where}.still.signal: expected one of the imported signals {sorted(owner)}, "
-                f"got {sd.get('signal')!r}"
-            )
-        still = {
-            "signal": sd["signal"],
-            "max_abs": _num(sd.get("max_abs"), f"{where}.still.max_abs", positive=True),
-            "min_duration_s": _num(
-                sd.get("min_duration_s", 2.0), f"{where}.still.min_duration_s", positive=True
-            ),
-            "margin_s": _num(sd.get("margin_s", 0.0), f"{where}.still.margin_s"),
-        }
+        still = _parse_still(spec["still"], f"{where}.still", owner)
         if crop is not None:
             raise CsvImportError(f"{where}: give 'crop_s' or 'still', not both")
     align = None
     if "align_heading" in spec:
-        ad = _keys(spec["align_heading"], _ALIGN_KEYS, f"{where}.align_heading")
-        for k in ("signal", "reference"):
-            if ad.get(k) not in owner:
-                raise CsvImportError(
-                    f"{where}.align_heading.{k}: expected one of the imported signals "
-                    f"{sorted(owner)}, got {ad.get(k)!r}"
-                )
-        align = {
-            "signal": ad["signal"],
-            "reference": ad["reference"],
-            "window_s": _num(
-                ad.get("window_s", 1.0), f"{where}.align_heading.window_s", positive=True
-            ),
-        }
+        align = _parse_align(spec["align_heading"], f"{where}.align_heading", owner)
     resample = None
     if "resample" in spec:
-        rd = _keys(spec["resample"], _RESAMPLE_KEYS, f"{where}.resample")
-        method = rd.get("method", "linear")
-        if method not in ("linear", "zoh", "nearest"):
-            raise CsvImportError(
-                f"{where}.resample.method: expected linear, zoh or nearest, got {method!r}"
-            )
-        gap = rd.get("max_gap_s")
-        resample = {
-            "dt": _num(rd.get("dt"), f"{where}.resample.dt", positive=True),
-            "method": method,
-            "max_gap_s": None
-            if gap is None
-            else _num(gap, f"{where}.resample.max_gap_s", positive=True),
-        }
+        resample = _parse_resample(spec["resample"], f"{where}.resample")
     subdir = spec.get("subdir", "")
     if not isinstance(subdir, str):
         raise CsvImportError(f"{where}.subdir: expected a string, got {subdir!r}")
@@ -509,6 +417,122 @@ def parse_import_spec(
         resample=resample,
         description=str(spec.get("description", "")),
     )
+
+
+def _parse_file(key, fd: Any, fw: str, specs, owner: dict[str, str]) -> FileSpec:
+    """One file's spec (``import.csv.<name>.files.<key>``, named ``fw`` in errors).
+
+    ``specs``: the parsed topic map or None; ``owner``: signal -> file key of the
+    files parsed so far (updated; a signal read from two files is refused).
+    """
+    fd = _keys(fd, _FILE_KEYS, fw)
+    for req in ("path", "time", "signals"):
+        if req not in fd:
+            raise CsvImportError(f"{fw}: missing required key '{req}'")
+    kind, tspec = _parse_time(fd["time"], f"{fw}.time")
+    sigs_d = fd["signals"]
+    if not isinstance(sigs_d, Mapping) or not sigs_d:
+        raise CsvImportError(f"{fw}.signals: expected a non-empty mapping signal -> column")
+    sigs: dict[str, ColumnSpec] = {}
+    for sname, sd in sigs_d.items():
+        sw = f"{fw}.signals.{sname}"
+        if sname in owner:
+            raise CsvImportError(
+                f"{sw}: signal {sname!r} is already read from file {owner[sname]!r}"
+            )
+        owner[sname] = str(key)
+        if specs is not None and sname not in specs:
+            raise CsvImportError(
+                f"{sw}: signal {sname!r} is not in the topic map (it says where the signal "
+                f"goes in the bag); known: {sorted(specs)}"
+            )
+        topic_unit = specs[sname].unit if specs is not None else None
+        sigs[str(sname)] = _parse_column(str(sname), sd, sw, topic_unit)
+    delim = fd.get("delimiter", ",")
+    if not isinstance(delim, str) or len(delim) != 1:
+        raise CsvImportError(f"{fw}.delimiter: expected one character, got {delim!r}")
+    return FileSpec(
+        key=str(key),
+        path=_str(fd["path"], f"{fw}.path"),
+        time_kind=kind,
+        time=tspec,
+        signals=sigs,
+        delimiter=delim,
+    )
+
+
+def _check_one_file_per_topic(files: Mapping[str, FileSpec], specs, where: str) -> None:
+    """Refuse two files whose signals go to one topic (one message carries both)."""
+    topic_file: dict[str, tuple[str, str]] = {}
+    for f in files.values():
+        for sname in f.signals:
+            topic = specs[sname].topic
+            prev = topic_file.setdefault(topic, (f.key, sname))
+            if prev[0] != f.key:
+                raise CsvImportError(
+                    f"{where}: signals {prev[1]!r} (file {prev[0]!r}) and {sname!r} (file "
+                    f"{f.key!r}) map to the same topic {topic}; one message per sample "
+                    "carries both, so they must come from one CSV file (give one of them "
+                    "another topic in the topic map)"
+                )
+
+
+def _parse_crop(c: Any, where: str) -> tuple[float, float]:
+    """``crop_s``: ``[start, end]`` [s], ``0 <= start < end``."""
+    if not isinstance(c, Sequence) or isinstance(c, str) or len(c) != 2:
+        raise CsvImportError(f"{where}: expected [start, end] in s, got {c!r}")
+    a, b = (_num(x, where) for x in c)
+    if not 0 <= a < b:
+        raise CsvImportError(f"{where}: expected 0 <= start < end, got {c!r}")
+    return (a, b)
+
+
+def _parse_still(d: Any, where: str, owner: Mapping[str, str]) -> dict[str, Any]:
+    """``still``: crop to the still segments of one imported signal (module docstring)."""
+    sd = _keys(d, _STILL_KEYS, where)
+    if "signal" not in sd or sd["signal"] not in owner:
+        raise CsvImportError(
+            f"{where}.signal: expected one of the imported signals {sorted(owner)}, "
+            f"got {sd.get('signal')!r}"
+        )
+    return {
+        "signal": sd["signal"],
+        "max_abs": _num(sd.get("max_abs"), f"{where}.max_abs", positive=True),
+        "min_duration_s": _num(
+            sd.get("min_duration_s", 2.0), f"{where}.min_duration_s", positive=True
+        ),
+        "margin_s": _num(sd.get("margin_s", 0.0), f"{where}.margin_s"),
+    }
+
+
+def _parse_align(d: Any, where: str, owner: Mapping[str, str]) -> dict[str, Any]:
+    """``align_heading``: a heading signal aligned to a reference one (module docstring)."""
+    ad = _keys(d, _ALIGN_KEYS, where)
+    for k in ("signal", "reference"):
+        if ad.get(k) not in owner:
+            raise CsvImportError(
+                f"{where}.{k}: expected one of the imported signals "
+                f"{sorted(owner)}, got {ad.get(k)!r}"
+            )
+    return {
+        "signal": ad["signal"],
+        "reference": ad["reference"],
+        "window_s": _num(ad.get("window_s", 1.0), f"{where}.window_s", positive=True),
+    }
+
+
+def _parse_resample(d: Any, where: str) -> dict[str, Any]:
+    """``resample``: grid step ``dt`` [s], ``method`` and optional ``max_gap_s`` [s]."""
+    rd = _keys(d, _RESAMPLE_KEYS, where)
+    method = rd.get("method", "linear")
+    if method not in ("linear", "zoh", "nearest"):
+        raise CsvImportError(f"{where}.method: expected linear, zoh or nearest, got {method!r}")
+    gap = rd.get("max_gap_s")
+    return {
+        "dt": _num(rd.get("dt"), f"{where}.dt", positive=True),
+        "method": method,
+        "max_gap_s": None if gap is None else _num(gap, f"{where}.max_gap_s", positive=True),
+    }
 
 
 def import_inputs(
@@ -887,12 +911,7 @@ def import_csv_log(
     s = spec if isinstance(spec, ImportSpec) else parse_import_spec(spec, name, topic_map)
     p = CleanPolicy.from_dict(policy)
     specs = parse_topic_map(topic_map)
-    for f in s.files.values():
-        for sname in f.signals:
-            if sname not in specs:
-                raise CsvImportError(
-                    f"import.csv.{s.name}.files.{f.key}.signals.{sname}: not in the topic map"
-                )
+    _check_in_topic_map(s, specs)
     paths = dict(zip(s.files, import_inputs(s, s.name, data_dir), strict=True))
     total = dict.fromkeys(REPAIR_KEYS, 0)
     n_truncated = 0
@@ -902,45 +921,11 @@ def import_csv_log(
     for key, f in s.files.items():
         table = read_csv_file(paths[key], f, vehicle=vehicle, truncated=p.truncated_rows)
         n_truncated += table.truncated
-        by_topic: dict[str, list[str]] = {}
-        for sname in f.signals:
-            by_topic.setdefault(specs[sname].topic, []).append(sname)
-        frep = dict.fromkeys(REPAIR_KEYS, 0)
-        kept = 0
-        for topic, names in by_topic.items():
-            t_abs = np.where(table.time_ok, table.stamp_ns.astype(np.float64) / 1e9, np.nan)
-            what = f"{table.path}: signals {names} (topic {topic})"
-            idx, rep = clean_rows(
-                t_abs,
-                {n: table.values[n] for n in names},
-                p,
-                stamp_ns=np.where(table.time_ok, table.stamp_ns, 0),
-                what=what,
-            )
-            for k, v in rep.items():
-                frep[k] += v
-            c_ns = np.int64(round(specs[names[0]].clock_offset_s * 1e9))
-            groups.append(
-                (topic, names, table.stamp_ns[idx] + c_ns, {n: table.values[n][idx] for n in names})
-            )
-            kept = max(kept, int(idx.size))
-            if idx.size == 0:
-                raise CsvImportError(
-                    f"{table.path}: no usable row left for signals {names} "
-                    f"({table.stamp_ns.size} rows read; repairs {rep})"
-                )
+        file_groups, frep, kept = _clean_file(table, f, specs, p)
+        groups += file_groups
         for k, v in frep.items():
             total[k] += v
-        st = table.stamp_ns[table.time_ok]
-        d = np.diff(np.sort(st)) / 1e9 if st.size > 1 else np.zeros(0)
-        d = d[d > 0]
-        files_info[key] = {
-            "path": os.fspath(paths[key]),
-            "rows": int(table.stamp_ns.size),
-            "kept": kept,
-            "repairs": frep,
-            "median_rate_hz": float(1.0 / np.median(d)) if d.size else 0.0,
-        }
+        files_info[key] = _file_info(table, paths[key], kept, frep)
     start = int(min(int(g[2][0]) for g in groups))
     crop = None
     if s.crop_s is not None:
@@ -949,20 +934,7 @@ def import_csv_log(
         crop = _still_crop(s, groups, start)
     n_cropped = 0
     if crop is not None:
-        lo = start + int(round(crop[0] * 1e9))
-        hi = start + int(round(crop[1] * 1e9))
-        new_groups = []
-        for topic, names, st, vals in groups:
-            keep = (st >= lo) & (st <= hi)
-            n_cropped += int((~keep).sum())
-            if not keep.any():
-                raise CsvImportError(
-                    f"import.csv.{s.name}: the crop [{crop[0]:g}, {crop[1]:g}] s leaves no "
-                    f"sample of signals {names} (topic {topic})"
-                )
-            new_groups.append((topic, names, st[keep], {n: v[keep] for n, v in vals.items()}))
-        groups = new_groups
-        start = lo
+        groups, n_cropped, start = _crop_groups(s.name, groups, crop, start)
     aligned = {}
     if s.align_heading is not None:
         groups, aligned = _align_heading(s, groups)
@@ -1002,6 +974,111 @@ def import_csv_log(
         metadata=meta,
     )
     return result
+
+
+def _check_in_topic_map(s: ImportSpec, specs: Mapping[str, Any]) -> None:
+    """Refuse a signal of the import that the topic map ``specs`` does not place."""
+    for f in s.files.values():
+        for sname in f.signals:
+            if sname not in specs:
+                raise CsvImportError(
+                    f"import.csv.{s.name}.files.{f.key}.signals.{sname}: not in the topic map"
+                )
+
+
+def _clean_file(table: CsvTable, f: FileSpec, specs, p: CleanPolicy):
+    """The cleaned rows of one CSV file, one group per topic its signals go to.
+
+    Parameters
+    ----------
+    table : CsvTable
+        The file as read.
+    f : FileSpec
+    specs : mapping
+        The parsed topic map.
+    p : CleanPolicy
+
+    Returns
+    -------
+    groups : list of (topic, names, stamps_ns, values)
+        Absolute stamps [ns] of the kept rows plus the topic's clock offset, and the
+        signals' values at them.
+    repairs : dict of int
+        Repairs summed over the file's topics.
+    kept : int
+        Most rows kept for one topic.
+    """
+    by_topic: dict[str, list[str]] = {}
+    for sname in f.signals:
+        by_topic.setdefault(specs[sname].topic, []).append(sname)
+    frep = dict.fromkeys(REPAIR_KEYS, 0)
+    kept = 0
+    groups = []
+    for topic, names in by_topic.items():
+        t_abs = np.where(table.time_ok, table.stamp_ns.astype(np.float64) / 1e9, np.nan)
+        what = f"{table.path}: signals {names} (topic {topic})"
+        idx, rep = clean_rows(
+            t_abs,
+            {n: table.values[n] for n in names},
+            p,
+            stamp_ns=np.where(table.time_ok, table.stamp_ns, 0),
+            what=what,
+        )
+        for k, v in rep.items():
+            frep[k] += v
+        c_ns = np.int64(round(specs[names[0]].clock_offset_s * 1e9))
+        groups.append(
+            (topic, names, table.stamp_ns[idx] + c_ns, {n: table.values[n][idx] for n in names})
+        )
+        kept = max(kept, int(idx.size))
+        if idx.size == 0:
+            raise CsvImportError(
+                f"{table.path}: no usable row left for signals {names} "
+                f"({table.stamp_ns.size} rows read; repairs {rep})"
+            )
+    return groups, frep, kept
+
+
+def _file_info(table: CsvTable, path, kept: int, repairs: Mapping[str, int]) -> dict[str, Any]:
+    """The import summary's entry of one file: rows read and kept, repairs, median rate [Hz]."""
+    st = table.stamp_ns[table.time_ok]
+    d = np.diff(np.sort(st)) / 1e9 if st.size > 1 else np.zeros(0)
+    d = d[d > 0]
+    return {
+        "path": os.fspath(path),
+        "rows": int(table.stamp_ns.size),
+        "kept": kept,
+        "repairs": repairs,
+        "median_rate_hz": float(1.0 / np.median(d)) if d.size else 0.0,
+    }
+
+
+def _crop_groups(name: str, groups, crop: tuple[float, float], start: int):
+    """Keep the samples inside ``crop`` [s after ``start``, ns]; refuse a group left empty.
+
+    Returns
+    -------
+    groups : list
+        The cropped groups.
+    n_cropped : int
+        Samples dropped.
+    start : int
+        The new start [ns]: the crop's beginning.
+    """
+    lo = start + int(round(crop[0] * 1e9))
+    hi = start + int(round(crop[1] * 1e9))
+    n_cropped = 0
+    new_groups = []
+    for topic, names, st, vals in groups:
+        keep = (st >= lo) & (st <= hi)
+        n_cropped += int((~keep).sum())
+        if not keep.any():
+            raise CsvImportError(
+                f"import.csv.{name}: the crop [{crop[0]:g}, {crop[1]:g}] s leaves no "
+                f"sample of signals {names} (topic {topic})"
+            )
+        new_groups.append((topic, names, st[keep], {n: v[keep] for n, v in vals.items()}))
+    return new_groups, n_cropped, lo
 
 
 def _still_crop(

@@ -114,6 +114,51 @@ def _plan_topic(
     defs: FieldDefs = store.fielddefs  # type: ignore[assignment]
     msgdef_text(type_name)  # raises TopicMapError for an unknown type
     terminals: list[Terminal] = [resolve_path(defs, s) for s in specs]
+    t_ref, values = _topic_values(topic, specs, signals, terminals)
+    msg = _message_template(defs, type_name, specs)
+    has_header = dict(defs[type_name][1]).get("header", (0, ""))[1] == HEADER_TYPE
+    if specs[0].stamp == "header" and not has_header:
+        raise TopicMapError(
+            f"topic_map.{specs[0].name}.stamp: {type_name} has no std_msgs/Header, so its "
+            "samples cannot carry header stamps; set 'stamp: log'"
+        )
+    stamp = msg["header"]["stamp"] if has_header else {}
+    if t_ref.size and np.abs(t_ref).max() > 2.0**31:
+        raise SignalError(f"signal {specs[0].name!r}: |t| must stay below 2**31 s")
+    c_ns = int(round(specs[0].clock_offset_s * 1e9))
+    stamps = np.int64(start_time_ns) + np.rint(t_ref * 1e9).astype(np.int64) - np.int64(c_ns)
+    if stamps.size and (stamps.min() < 0 or stamps.max() // 1_000_000_000 > _INT32_MAX):
+        raise SignalError(
+            f"topic {topic}: stamps start_time_ns + t*1e9 - clock_offset must lie in "
+            f"[0, {_INT32_MAX}] s for a builtin_interfaces/Time; got "
+            f"[{stamps.min()}, {stamps.max()}] ns (signal {specs[0].name!r})"
+        )
+    return _TopicPlan(
+        topic=topic,
+        type=type_name,
+        specs=specs,
+        t=t_ref,
+        values=values,
+        template=msg,
+        stamp=stamp,
+        stamps_ns=stamps,
+    )
+
+
+def _topic_values(topic: str, specs: list[SignalSpec], signals, terminals):
+    """The checked time vector and values of the signals that share one topic.
+
+    Refuses two signals writing one field, signals of one topic on different time
+    vectors, and non-integer values for an integer field.
+
+    Returns
+    -------
+    t_ref : ndarray, shape (n,)
+        The common times [s].
+    values : list of ndarray, shape (n,)
+        One per spec, in order.
+    """
+    type_name = specs[0].type
     seen: dict[tuple[str, str | None], str] = {}
     for s in specs:
         key = (s.field.replace(" ", ""), s.transform)
@@ -147,7 +192,15 @@ def _plan_topic(
                     f"signal {s.name!r}: {type_name} field {s.field!r} is {term.base}; "
                     "values must be finite integers after (value - offset) / scale"
                 )
+    return t_ref, values
 
+
+def _message_template(defs: FieldDefs, type_name: str, specs: list[SignalSpec]) -> dict:
+    """The message every sample of the topic is a copy of: frames, unmeasured markers, arrays.
+
+    Sets the header's frame, marks what the sensor does not measure (REP 145 for
+    ``Imu``, NaN for ``MotorState``) and sizes the arrays the specs' paths select into.
+    """
     msg = message_template(defs, type_name)
     if "header" in msg and isinstance(msg["header"], dict):
         msg["header"]["frame_id"] = specs[0].frame_id or _DEFAULT_FRAME.get(type_name, "base_link")
@@ -163,8 +216,20 @@ def _plan_topic(
         # MotorState.msg: a quantity not measured is NaN (0 V or 0 A would be a reading).
         for key in ("voltage", "current", "velocity"):
             msg[key] = math.nan
-    # [key=X] selections: the key array lists the selected names in map order (pass 1);
-    # every array selected into gets one entry per name, 0 where no signal writes (pass 2).
+    _size_selected_arrays(msg, specs)
+    if type_name == "sensor_msgs/msg/JointState":
+        for arr in ("position", "velocity", "effort"):
+            msg[arr] = [0.0] * len(msg["name"])
+    return msg
+
+
+def _size_selected_arrays(msg: dict, specs: list[SignalSpec]) -> None:
+    """Grow the arrays of ``msg`` the specs' paths index or select into (in place).
+
+    ``[key=X]`` selections: the key array lists the selected names in map order (pass
+    1); every array selected into gets one entry per name, 0 where no signal writes
+    (pass 2).
+    """
     for fill in (False, True):
         for s in specs:
             parent: Any = msg
@@ -185,36 +250,6 @@ def _plan_topic(
                     while len(obj) < len(names):
                         obj.append(0.0)
                     obj = obj[names.index(step.value)]
-    if type_name == "sensor_msgs/msg/JointState":
-        for arr in ("position", "velocity", "effort"):
-            msg[arr] = [0.0] * len(msg["name"])
-    has_header = dict(defs[type_name][1]).get("header", (0, ""))[1] == HEADER_TYPE
-    if specs[0].stamp == "header" and not has_header:
-        raise TopicMapError(
-            f"topic_map.{specs[0].name}.stamp: {type_name} has no std_msgs/Header, so its "
-            "samples cannot carry header stamps; set 'stamp: log'"
-        )
-    stamp = msg["header"]["stamp"] if has_header else {}
-    if t_ref.size and np.abs(t_ref).max() > 2.0**31:
-        raise SignalError(f"signal {specs[0].name!r}: |t| must stay below 2**31 s")
-    c_ns = int(round(specs[0].clock_offset_s * 1e9))
-    stamps = np.int64(start_time_ns) + np.rint(t_ref * 1e9).astype(np.int64) - np.int64(c_ns)
-    if stamps.size and (stamps.min() < 0 or stamps.max() // 1_000_000_000 > _INT32_MAX):
-        raise SignalError(
-            f"topic {topic}: stamps start_time_ns + t*1e9 - clock_offset must lie in "
-            f"[0, {_INT32_MAX}] s for a builtin_interfaces/Time; got "
-            f"[{stamps.min()}, {stamps.max()}] ns (signal {specs[0].name!r})"
-        )
-    return _TopicPlan(
-        topic=topic,
-        type=type_name,
-        specs=specs,
-        t=t_ref,
-        values=values,
-        template=msg,
-        stamp=stamp,
-        stamps_ns=stamps,
-    )
 
 
 def _umask() -> int:

@@ -260,12 +260,44 @@ def clean_rows(
     rep = _empty_repairs()
     t = np.asarray(t, dtype=np.float64).reshape(-1)
     n = t.size
-    idx = np.arange(n)
     key = np.asarray(stamp_ns, dtype=np.int64).reshape(-1) if stamp_ns is not None else None
     if key is not None and key.size != n:
         raise TimebaseError(f"{what}: stamp_ns has {key.size} samples but t has {n}")
-
     # 1. Non-finite values or times.
+    idx = _drop_nonfinite(t, values, p, what, rep)
+    # 1b. Values outside the physical range (a spike of 1e30, a wrong scale).
+    if valid_range is not None and idx.size:
+        idx = _drop_outliers(idx, values, valid_range, p, what, rep)
+    # 2. Stamp jumps: runs of samples cut off from the rest by a step beyond max_jump_s.
+    if idx.size > 1:
+        k = key[idx] if key is not None else t[idx]
+        jump = _jump_threshold(k, p, key is not None)
+        drop = _stamp_jumps(k, jump, p, what, idx, key is not None)
+        if drop.any():
+            rep["stamp_outliers"] = int(drop.sum())
+            idx = idx[~drop]
+    # 3. Order.
+    idx, order_key = _sort_rows(
+        idx, key[idx] if key is not None else t[idx], n_unsorted, p, what, rep
+    )
+    # 4. Duplicated stamps.
+    idx = _drop_duplicates(idx, order_key, p, what, rep)
+    # 5. Gaps (counted, never filled).
+    if idx.size < 2:
+        return idx, rep
+    tt = t[idx] if key is None else (key[idx] - key[idx][0]).astype(np.float64) / 1e9
+    _count_gaps(tt, p, what, rep)
+    return idx, rep
+
+
+def _drop_nonfinite(t, values, p: CleanPolicy, what: str, rep: dict[str, int]) -> np.ndarray:
+    """Indices of the rows with finite time and values; ``rep["nonfinite"]`` counts the rest.
+
+    Raises :class:`TimebaseError` on a column of the wrong length, or on a non-finite
+    row when ``p.nonfinite`` is ``error``.
+    """
+    n = t.size
+    idx = np.arange(n)
     ok = np.isfinite(t)
     for name, v in values.items():
         v = np.asarray(v, dtype=np.float64).reshape(-1)
@@ -282,37 +314,36 @@ def clean_rows(
             )
         rep["nonfinite"] = n_bad
         idx = idx[ok]
+    return idx
 
-    # 1b. Values outside the physical range (a spike of 1e30, a wrong scale).
-    if valid_range is not None and idx.size:
-        lo, hi = valid_range
-        out = np.zeros(idx.size, dtype=bool)
-        for v in values.values():
-            vv = np.asarray(v, dtype=np.float64).reshape(-1)[idx]
-            out |= (vv < lo) | (vv > hi)
-        n_out = int(out.sum())
-        if n_out:
-            j = int(idx[np.flatnonzero(out)[0]])
-            if p.outliers == "error":
-                raise TimebaseError(
-                    f"{what}: {n_out} sample(s) outside the physical range [{lo:g}, {hi:g}] "
-                    f"(first at sample {j}); expected values in range (log_policy.outliers: "
-                    "error)"
-                )
-            rep["outliers"] = n_out
-            idx = idx[~out]
 
-    # 2. Stamp jumps: runs of samples cut off from the rest by a step beyond max_jump_s.
-    if idx.size > 1:
-        k = key[idx] if key is not None else t[idx]
-        jump = _jump_threshold(k, p, key is not None)
-        drop = _stamp_jumps(k, jump, p, what, idx, key is not None)
-        if drop.any():
-            rep["stamp_outliers"] = int(drop.sum())
-            idx = idx[~drop]
+def _drop_outliers(idx, values, valid_range, p: CleanPolicy, what: str, rep) -> np.ndarray:
+    """``idx`` without the rows with a value outside ``valid_range`` (``rep["outliers"]``)."""
+    lo, hi = valid_range
+    out = np.zeros(idx.size, dtype=bool)
+    for v in values.values():
+        vv = np.asarray(v, dtype=np.float64).reshape(-1)[idx]
+        out |= (vv < lo) | (vv > hi)
+    n_out = int(out.sum())
+    if not n_out:
+        return idx
+    j = int(idx[np.flatnonzero(out)[0]])
+    if p.outliers == "error":
+        raise TimebaseError(
+            f"{what}: {n_out} sample(s) outside the physical range [{lo:g}, {hi:g}] "
+            f"(first at sample {j}); expected values in range (log_policy.outliers: "
+            "error)"
+        )
+    rep["outliers"] = n_out
+    return idx[~out]
 
-    # 3. Order.
-    order_key = key[idx] if key is not None else t[idx]
+
+def _sort_rows(idx, order_key, n_unsorted, p: CleanPolicy, what: str, rep):
+    """``idx`` and ``order_key`` (stamps of the rows) sorted, stably, by stamp.
+
+    Samples stamped earlier than their predecessor are counted (``n_unsorted`` when
+    the reader already knows) in ``rep["non_monotonic"]``, or refused by the policy.
+    """
     if n_unsorted is None:
         n_back = int(np.count_nonzero(np.diff(order_key) < 0))
     else:
@@ -327,10 +358,14 @@ def clean_rows(
             )
         rep["non_monotonic"] = n_back
     srt = np.argsort(order_key, kind="stable")
-    idx = idx[srt]
-    order_key = order_key[srt]
+    return idx[srt], order_key[srt]
 
-    # 4. Duplicated stamps.
+
+def _drop_duplicates(idx, order_key, p: CleanPolicy, what: str, rep) -> np.ndarray:
+    """``idx`` (sorted by ``order_key``) without the rows that repeat the previous stamp.
+
+    As the policy says: dropped and counted in ``rep["duplicates"]``, kept, or refused.
+    """
     dup = np.concatenate([[False], np.diff(order_key) == 0]) if idx.size else np.zeros(0, bool)
     n_dup = int(dup.sum())
     if n_dup:
@@ -343,26 +378,26 @@ def clean_rows(
         if p.duplicates == "drop":
             rep["duplicates"] = n_dup
             idx = idx[~dup]
+    return idx
 
-    # 5. Gaps (counted, never filled).
-    if idx.size < 2:
-        return idx, rep
-    tt = t[idx] if key is None else (key[idx] - key[idx][0]).astype(np.float64) / 1e9
+
+def _count_gaps(tt: np.ndarray, p: CleanPolicy, what: str, rep) -> None:
+    """Count the intervals of ``tt`` [s] longer than the gap threshold (``rep["gaps"]``)."""
     d = np.diff(tt)
-    if d.size:
-        thr = _gap_threshold(d, p.max_gap_s, p.gap_factor)
-        big = d > thr
-        n_gap = int(big.sum())
-        if n_gap:
-            j = int(np.flatnonzero(big)[0])
-            if p.gaps == "error":
-                raise TimebaseError(
-                    f"{what}: {n_gap} gap(s) longer than {thr:.4g} s (first: {d[j]:.4g} s after "
-                    f"t = {tt[j]:.6g} s from the signal's first sample); expected continuous "
-                    "sampling (log_policy.gaps: error)"
-                )
-            rep["gaps"] = n_gap
-    return idx, rep
+    if not d.size:
+        return
+    thr = _gap_threshold(d, p.max_gap_s, p.gap_factor)
+    big = d > thr
+    n_gap = int(big.sum())
+    if n_gap:
+        j = int(np.flatnonzero(big)[0])
+        if p.gaps == "error":
+            raise TimebaseError(
+                f"{what}: {n_gap} gap(s) longer than {thr:.4g} s (first: {d[j]:.4g} s after "
+                f"t = {tt[j]:.6g} s from the signal's first sample); expected continuous "
+                "sampling (log_policy.gaps: error)"
+            )
+        rep["gaps"] = n_gap
 
 
 #: A step forward longer than this many times the recorded data's own span is a clock

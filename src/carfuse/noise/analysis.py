@@ -637,6 +637,30 @@ def _units(unit: str, ct: dict) -> dict:
     }
 
 
+def _discrete_dict(D, T: float) -> dict:
+    """The filter-ready form of the error at ``T`` [s]: Φ, Qd, h, r, x0, P0 (a DiscreteError)."""
+    return {"T": T, "Phi": D.Phi, "Qd": D.Qd, "h": D.h, "r": D.r, "x0": D.x0, "P0": D.P0}
+
+
+def _time_domain_dict(td: dict) -> dict:
+    """The ``unit_root`` and ``selection`` entries of a channel result (time-domain fit ``td``)."""
+    return {
+        "unit_root": {
+            "level": td["ur"],
+            "trend": td.get("ur_ct"),
+            "class": td["class"],
+            "how": td["class_how"],
+        },
+        "selection": {
+            "criterion": td["criterion"],
+            "chosen_by": "smallest criterion among candidates with white innovations"
+            if td["any_white"]
+            else "smallest criterion (no candidate passed the whiteness tests)",
+            "candidates": [_summary(c) for c in td["cands"]],
+        },
+    }
+
+
 def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, quant, msgs):
     """The JSON-ready channel result (the old keys, plus the one sensor-error model)."""
     fit, ar1 = td["sel"]["fit"], td["ar1"]
@@ -650,16 +674,7 @@ def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, q
         "unit": unit,
         "model": "composite" if composite else model.name,
         "sensor_error": err.to_dict(),
-        "discrete": {
-            "T": T,
-            "Phi": D.Phi,
-            "Qd": D.Qd,
-            "h": D.h,
-            "r": D.r,
-            "x0": D.x0,
-            "P0": D.P0,
-            "n_states": err.n_states,
-        },
+        "discrete": {**_discrete_dict(D, T), "n_states": err.n_states},
         "sample_time_s": T,
         "n_samples": N,
         "duration_s": N * T,
@@ -675,19 +690,7 @@ def _result(channel, source, unit, T, N, dc, td, comp, err, w, ad, model_adev, q
         "whiteness_passed": w["white"],
         "gaussian_passed": w["gaussian"],
         "ar1": _ar1_summary(ar1),
-        "unit_root": {
-            "level": td["ur"],
-            "trend": td.get("ur_ct"),
-            "class": td["class"],
-            "how": td["class_how"],
-        },
-        "selection": {
-            "criterion": td["criterion"],
-            "chosen_by": "smallest criterion among candidates with white innovations"
-            if td["any_white"]
-            else "smallest criterion (no candidate passed the whiteness tests)",
-            "candidates": [_summary(c) for c in td["cands"]],
-        },
+        **_time_domain_dict(td),
         "allan": {
             **ad.to_dict(),
             "model_adev": np.asarray(model_adev).tolist(),

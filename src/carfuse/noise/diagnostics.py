@@ -404,107 +404,102 @@ def stationarity_checks(
     """
     d = np.asarray(d, dtype=float)
     n = np.asarray(innovations, dtype=float)
-    N, M = d.size, n.size
-    off = N - M
-    out = []
-
-    def add(test, stat, p, idx, text):
-        out.append(
-            {
-                "test": test,
-                "statistic": float(stat),
-                "p": float(p),
-                "index": None if idx is None else int(idx),
-                "t_s": None if idx is None else float(t0 + idx * T),
-                "passed": bool(p >= alpha),
-                "description": text,
-            }
-        )
-
-    s = n.std()
-    S = np.cumsum(n - n.mean())
-    k = int(np.argmax(np.abs(S)))
-    stat = float(np.abs(S[k]) / (s * math.sqrt(M)))
-    add(
-        "level_shift",
-        stat,
-        _p_sup_bridge(stat),
-        off + k,
-        f"level shift near t = {t0 + (off + k) * T:.2f} s (CUSUM of innovations "
-        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g})",
-    )
-
-    c = n * n
-    C = np.cumsum(c - c.mean())
-    k = int(np.argmax(np.abs(C)))
-    stat = float(np.abs(C[k]) / math.sqrt(M * c.var()))
-    add(
-        "variance_change",
-        stat,
-        _p_sup_bridge(stat),
-        off + k,
-        f"noise level changes near t = {t0 + (off + k) * T:.2f} s (CUSUM of squares "
-        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g}): the sensor was disturbed or moved",
-    )
-
-    k = int(np.argmax(np.abs(n)))
-    x = float(abs(n[k]))
-    p = float(-math.expm1(M * math.log1p(-min(2.0 * stats.norm.sf(x), 1.0 - 1e-16))))
-    add(
-        "outlier",
-        x,
-        p,
-        off + k,
-        f"jump/outlier of {x:.1f} standard deviations at t = {t0 + (off + k) * T:.2f} s "
-        f"(p = {p:.2g} for the largest of {M} Gaussian innovations)",
-    )
-
+    off = d.size - n.size
+    checks = _innovation_checks(n, off, T, t0)
     if integrated:
-        dd = np.diff(d)
-        se = math.sqrt(dd.size * q + 2.0 * r) / dd.size
-        z = float(dd.mean() / se) if se > 0 else 0.0
-        p = float(2 * stats.norm.sf(abs(z)))
-        add(
-            "drift",
-            abs(z),
-            p,
-            None,
-            f"drift of {dd.mean() / T:.3g} per s ({z:.1f} standard errors of a driftless "
-            f"random walk, p = {p:.2g})",
-        )
+        checks.append(_drift_check(d, q, r, T))
     else:
         if long_run_var is None or not long_run_var > 0:
             raise NoiseError(
                 "stationarity_checks: long_run_var > 0 is needed for a stationary model"
             )
-        h = N // 2
-        diff = float(d[h:].mean() - d[:h].mean())
-        se = math.sqrt(long_run_var / h + long_run_var / (N - h))
-        z = diff / se
-        p = float(2 * stats.norm.sf(abs(z)))
-        add(
-            "half_means",
-            abs(z),
-            p,
-            None,
-            f"second-half mean differs from first-half mean by {diff:.3g} "
-            f"({z:.1f} standard errors, p = {p:.2g})",
-        )
-        i = np.arange(N, dtype=float)
-        i -= i.mean()
-        sii = float(i @ i)
-        slope = float(i @ d) / sii
-        se = math.sqrt(long_run_var / sii)
-        z = slope / se
-        p = float(2 * stats.norm.sf(abs(z)))
-        add(
-            "trend",
-            abs(z),
-            p,
-            None,
-            f"linear trend of {slope / T:.3g} per s ({z:.1f} standard errors, p = {p:.2g})",
-        )
+        checks += _mean_checks(d, long_run_var, T)
+    return [
+        {
+            "test": test,
+            "statistic": float(stat),
+            "p": float(p),
+            "index": None if idx is None else int(idx),
+            "t_s": None if idx is None else float(t0 + idx * T),
+            "passed": bool(p >= alpha),
+            "description": text,
+        }
+        for test, stat, p, idx, text in checks
+    ]
+
+
+def _innovation_checks(n: np.ndarray, off: int, T: float, t0: float) -> list[tuple]:
+    """``level_shift``, ``variance_change`` and ``outlier`` checks of the innovations ``n``.
+
+    ``off``: index into the log of ``n[0]``; ``T`` [s] and ``t0`` [s] place the
+    reported locations. Each check is ``(test, statistic, p, index, description)``.
+    """
+    M = n.size
+    out = []
+    s = n.std()
+    S = np.cumsum(n - n.mean())
+    k = int(np.argmax(np.abs(S)))
+    stat = float(np.abs(S[k]) / (s * math.sqrt(M)))
+    out.append((
+        "level_shift", stat, _p_sup_bridge(stat), off + k,
+        f"level shift near t = {t0 + (off + k) * T:.2f} s (CUSUM of innovations "
+        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g})",
+    ))  # fmt: skip
+    c = n * n
+    C = np.cumsum(c - c.mean())
+    k = int(np.argmax(np.abs(C)))
+    stat = float(np.abs(C[k]) / math.sqrt(M * c.var()))
+    out.append((
+        "variance_change", stat, _p_sup_bridge(stat), off + k,
+        f"noise level changes near t = {t0 + (off + k) * T:.2f} s (CUSUM of squares "
+        f"{stat:.2f}, p = {_p_sup_bridge(stat):.2g}): the sensor was disturbed or moved",
+    ))  # fmt: skip
+    k = int(np.argmax(np.abs(n)))
+    x = float(abs(n[k]))
+    p = float(-math.expm1(M * math.log1p(-min(2.0 * stats.norm.sf(x), 1.0 - 1e-16))))
+    out.append((
+        "outlier", x, p, off + k,
+        f"jump/outlier of {x:.1f} standard deviations at t = {t0 + (off + k) * T:.2f} s "
+        f"(p = {p:.2g} for the largest of {M} Gaussian innovations)",
+    ))  # fmt: skip
     return out
+
+
+def _drift_check(d: np.ndarray, q: float, r: float, T: float) -> tuple:
+    """``drift`` of a random walk: the mean increment against ``sqrt((N-1) q + 2 r) / (N-1)``."""
+    dd = np.diff(d)
+    se = math.sqrt(dd.size * q + 2.0 * r) / dd.size
+    z = float(dd.mean() / se) if se > 0 else 0.0
+    p = float(2 * stats.norm.sf(abs(z)))
+    text = (
+        f"drift of {dd.mean() / T:.3g} per s ({z:.1f} standard errors of a driftless "
+        f"random walk, p = {p:.2g})"
+    )
+    return ("drift", abs(z), p, None, text)
+
+
+def _mean_checks(d: np.ndarray, long_run_var: float, T: float) -> list[tuple]:
+    """``half_means`` and ``trend`` of a stationary log, against its long-run variance."""
+    N = d.size
+    h = N // 2
+    diff = float(d[h:].mean() - d[:h].mean())
+    se = math.sqrt(long_run_var / h + long_run_var / (N - h))
+    z = diff / se
+    p = float(2 * stats.norm.sf(abs(z)))
+    half = (
+        "half_means", abs(z), p, None,
+        f"second-half mean differs from first-half mean by {diff:.3g} "
+        f"({z:.1f} standard errors, p = {p:.2g})",
+    )  # fmt: skip
+    i = np.arange(N, dtype=float)
+    i -= i.mean()
+    sii = float(i @ i)
+    slope = float(i @ d) / sii
+    se = math.sqrt(long_run_var / sii)
+    z = slope / se
+    p = float(2 * stats.norm.sf(abs(z)))
+    text = f"linear trend of {slope / T:.3g} per s ({z:.1f} standard errors, p = {p:.2g})"
+    return [half, ("trend", abs(z), p, None, text)]
 
 
 # ------------------------------------------------------- checks against a fitted model

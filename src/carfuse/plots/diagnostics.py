@@ -114,8 +114,6 @@ def plot_observability(data: Mapping[str, Any], source: str = "observability") -
     secs = observability_sections(data, source)
     n = data.get("n_states")
     fig, (ax_r, ax_s) = new_figure(2, 1, figsize=(7.0, 6.5), height_ratios=[1, 2])
-    cmap = matplotlib.colormaps["viridis"]
-    markers = {"recursion": "o", "gramian": "s", "run": "o"}
     along = any("rank" in s for s in secs.values())
     notes = []
     for k, (name, sec) in enumerate(secs.items()):
@@ -123,38 +121,9 @@ def plot_observability(data: Mapping[str, Any], source: str = "observability") -
         col = ["#0072B2", "#D55E00", "#009E73"][k % 3]
         tol = sec.get("rel_tol")
         if "rank" in sec:
-            t = np.asarray(sec["t"], float)
-            ax_r.step(t, np.asarray(sec["rank"], float), where="mid", color=col, label=lab)
-            sv = np.asarray(sec["singular_values"], float)
-            rel = sv / np.where(sv[:, :1] > 0, sv[:, :1], 1.0)
-            m = rel.shape[1]
-            for i in range(m):
-                ax_s.semilogy(
-                    t,
-                    np.clip(rel[:, i], 1e-300, None),
-                    color=cmap(i / max(m - 1, 1)),
-                    linestyle="solid" if k == 0 else (0, (4, 2)),
-                    linewidth=1.0,
-                    label=f"σ{i + 1} ({name})" if i in (0, m - 1) else None,
-                )
-            ax_s.set_xlabel("time t [s]")
+            _draw_rank_along(ax_r, ax_s, sec, name, k, col, lab)
         else:
-            lo, hi = int(sec.get("rank_min", sec["rank_max"])), int(sec["rank_max"])
-            ax_r.barh(k, hi - lo + 0.2, left=lo - 0.1, color=col, height=0.5, label=lab)
-            ax_r.text(hi + 0.25, k, f"rank {lo}" if lo == hi else f"rank {lo}–{hi}", va="center")
-            for key, ls in (("singular_values_median", "solid"), ("singular_values_min", ":")):
-                if key in sec:
-                    sv = np.asarray(sec[key], float)
-                    idx = np.arange(1, sv.size + 1)
-                    ax_s.semilogy(
-                        idx,
-                        np.clip(sv / sv[0], 1e-300, None),
-                        marker=markers.get(name, "o"),
-                        linestyle=ls,
-                        color=col,
-                        label=f"{key.removeprefix('singular_values_')} over the run ({name})",
-                    )
-            ax_s.set_xlabel("index i of the singular value")
+            _draw_rank_summary(ax_r, ax_s, sec, name, k, col, lab)
         if tol is not None:
             ax_s.axhline(
                 float(tol),
@@ -165,6 +134,71 @@ def plot_observability(data: Mapping[str, Any], source: str = "observability") -
             )
         for v in sec.get("null_space_readable") or []:
             notes.append(f"unobservable ({name}): {v}")
+    _rank_axis(ax_r, along, n)
+    ax_r.legend(loc="best")
+    ax_r.set_title("observability of the 11-state error model")
+    ax_s.set_ylabel("σᵢ / σ₁ [-]")
+    ax_s.legend(loc="best", ncols=2)
+    if notes:
+        ax_s.text(
+            0.01,
+            0.01,
+            "\n".join(notes[:4]),
+            transform=ax_s.transAxes,
+            fontsize=7,
+            va="bottom",
+            ha="left",
+            bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0},
+        )
+    return fig
+
+
+def _draw_rank_along(ax_r, ax_s, sec, name: str, k: int, col: str, lab: str) -> None:
+    """One section stored along the run: rank against time, one line per singular value.
+
+    ``k``: the section's index (its line style), ``col``/``lab``: its colour and label.
+    """
+    cmap = matplotlib.colormaps["viridis"]
+    t = np.asarray(sec["t"], float)
+    ax_r.step(t, np.asarray(sec["rank"], float), where="mid", color=col, label=lab)
+    sv = np.asarray(sec["singular_values"], float)
+    rel = sv / np.where(sv[:, :1] > 0, sv[:, :1], 1.0)
+    m = rel.shape[1]
+    for i in range(m):
+        ax_s.semilogy(
+            t,
+            np.clip(rel[:, i], 1e-300, None),
+            color=cmap(i / max(m - 1, 1)),
+            linestyle="solid" if k == 0 else (0, (4, 2)),
+            linewidth=1.0,
+            label=f"σ{i + 1} ({name})" if i in (0, m - 1) else None,
+        )
+    ax_s.set_xlabel("time t [s]")
+
+
+def _draw_rank_summary(ax_r, ax_s, sec, name: str, k: int, col: str, lab: str) -> None:
+    """One section stored as a summary: the range of ranks, the spectrum against the index."""
+    markers = {"recursion": "o", "gramian": "s", "run": "o"}
+    lo, hi = int(sec.get("rank_min", sec["rank_max"])), int(sec["rank_max"])
+    ax_r.barh(k, hi - lo + 0.2, left=lo - 0.1, color=col, height=0.5, label=lab)
+    ax_r.text(hi + 0.25, k, f"rank {lo}" if lo == hi else f"rank {lo}–{hi}", va="center")
+    for key, ls in (("singular_values_median", "solid"), ("singular_values_min", ":")):
+        if key in sec:
+            sv = np.asarray(sec[key], float)
+            idx = np.arange(1, sv.size + 1)
+            ax_s.semilogy(
+                idx,
+                np.clip(sv / sv[0], 1e-300, None),
+                marker=markers.get(name, "o"),
+                linestyle=ls,
+                color=col,
+                label=f"{key.removeprefix('singular_values_')} over the run ({name})",
+            )
+    ax_s.set_xlabel("index i of the singular value")
+
+
+def _rank_axis(ax_r, along: bool, n) -> None:
+    """Labels and the state-dimension line ``n`` of the rank panel (time or rank axis)."""
     if along:
         ax_r.set_xlabel("time t [s]")
         ax_r.set_ylabel("rank [-]")
@@ -182,22 +216,6 @@ def plot_observability(data: Mapping[str, Any], source: str = "observability") -
                 int(n), color="#000000", linewidth=0.8, linestyle=":", label=f"n = {int(n)} states"
             )
             ax_r.set_xlim(0, int(n) + 2)
-    ax_r.legend(loc="best")
-    ax_r.set_title("observability of the 11-state error model")
-    ax_s.set_ylabel("σᵢ / σ₁ [-]")
-    ax_s.legend(loc="best", ncols=2)
-    if notes:
-        ax_s.text(
-            0.01,
-            0.01,
-            "\n".join(notes[:4]),
-            transform=ax_s.transAxes,
-            fontsize=7,
-            va="bottom",
-            ha="left",
-            bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0},
-        )
-    return fig
 
 
 def envelope_columns(df: pd.DataFrame, q: str) -> tuple[str, str | None, str] | None:

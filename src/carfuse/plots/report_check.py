@@ -358,36 +358,7 @@ def browser_check(
         tmpd = Path(tmp)
         shots = Path(screenshot_dir) if screenshot_dir is not None else tmpd
         shots.mkdir(parents=True, exist_ok=True)
-        # 1. the app itself: menu rendered, each image shown by the app's image view
-        probe = tmpd / "probe.html"
-        probe.write_text(_inject(src, _PROBE_JS), encoding="utf-8")
-        budget = 5000 + 300 * len(images)
-        cmd = [
-            *chromium_command(exe, tmpd / "profile1"),
-            f"--virtual-time-budget={budget}",
-            "--dump-dom",
-            probe.as_uri(),
-        ]
-        res = _run(cmd, timeout)
-        m = re.search(r'<pre id="carfuse-probe">(.*?)</pre>', res.stdout, re.S)
-        if m is None:
-            chk.problems.append(
-                f"browser: the report's scripts did not finish (rc {res.returncode})"
-            )
-        else:
-            import html as _html
-
-            rec = json.loads(_html.unescape(m.group(1)))
-            chk.browser["probe"] = rec
-            if not rec.get("app"):
-                chk.problems.append("browser: the report app did not start")
-            for cat in chk.categories:
-                if cat not in rec.get("menu_text", ""):
-                    chk.problems.append(f"browser: category {cat!r} not in the rendered menu")
-            for p in images:
-                r = rec["images"].get(p, {})
-                if not (r.get("found") and r.get("w", 0) > 0 and r.get("h", 0) > 0):
-                    chk.problems.append(f"browser: the app's view of {p} did not render ({r})")
+        _probe_app(chk, exe, src, images, tmpd, timeout)
         # 2. the landing page as a user sees it
         landing = shots / "report_landing.png"
         cmd = [
@@ -402,31 +373,75 @@ def browser_check(
             chk.problems.append("browser: no screenshot of the landing page")
         elif image_is_blank(_decode_image(landing.read_bytes()), min_ink):
             chk.problems.append("browser: the landing page is blank")
-        # 3. every image, drawn by the browser from the report's data URIs, cell by cell
         if images:
-            gal = tmpd / "gallery.html"
-            gal.write_text(_inject(src, _gallery_js(len(images))), encoding="utf-8")
-            shot = shots / "report_gallery.png"
-            rows = -(-len(images) // _COLS)
-            cmd = [
-                *chromium_command(exe, tmpd / "profile3"),
-                "--virtual-time-budget=8000",
-                f"--screenshot={shot}",
-                f"--window-size={_COLS * _CELL_W},{rows * _CELL_H}",
-                gal.as_uri(),
-            ]
-            _run(cmd, timeout)
-            if not shot.is_file():
-                chk.problems.append("browser: no screenshot of the image gallery")
-            else:
-                arr = _decode_image(shot.read_bytes())
-                cells = {}
-                for i, p in enumerate(images):
-                    r0, c0 = (i // _COLS) * _CELL_H, (i % _COLS) * _CELL_W
-                    cell = arr[r0 + 5 : r0 + _CELL_H - 5, c0 + 5 : c0 + _CELL_W - 5]
-                    blank = cell.size == 0 or image_is_blank(cell, min_ink)
-                    cells[p] = not blank
-                    if blank:
-                        chk.problems.append(f"browser: {p} rendered blank in the screenshot")
-                chk.browser["rendered"] = cells
+            _check_gallery(chk, exe, src, images, (tmpd, shots), timeout, min_ink)
     return chk
+
+
+def _probe_app(chk: ReportCheck, exe: str, src: str, images, tmpd: Path, timeout: float) -> None:
+    """The app itself: menu rendered, each image shown by the app's image view.
+
+    Runs the report with a probe script injected (``--dump-dom``) and adds what fails to
+    ``chk.problems``; the probe's record goes to ``chk.browser["probe"]``.
+    """
+    import html as _html
+
+    probe = tmpd / "probe.html"
+    probe.write_text(_inject(src, _PROBE_JS), encoding="utf-8")
+    budget = 5000 + 300 * len(images)
+    cmd = [
+        *chromium_command(exe, tmpd / "profile1"),
+        f"--virtual-time-budget={budget}",
+        "--dump-dom",
+        probe.as_uri(),
+    ]
+    res = _run(cmd, timeout)
+    m = re.search(r'<pre id="carfuse-probe">(.*?)</pre>', res.stdout, re.S)
+    if m is None:
+        chk.problems.append(f"browser: the report's scripts did not finish (rc {res.returncode})")
+        return
+    rec = json.loads(_html.unescape(m.group(1)))
+    chk.browser["probe"] = rec
+    if not rec.get("app"):
+        chk.problems.append("browser: the report app did not start")
+    for cat in chk.categories:
+        if cat not in rec.get("menu_text", ""):
+            chk.problems.append(f"browser: category {cat!r} not in the rendered menu")
+    for p in images:
+        r = rec["images"].get(p, {})
+        if not (r.get("found") and r.get("w", 0) > 0 and r.get("h", 0) > 0):
+            chk.problems.append(f"browser: the app's view of {p} did not render ({r})")
+
+
+def _check_gallery(chk: ReportCheck, exe, src, images, dirs, timeout, min_ink) -> None:
+    """Every image, drawn by the browser from the report's data URIs, cell by cell.
+
+    ``dirs``: (temporary folder, screenshot folder). A blank cell is a problem;
+    ``chk.browser["rendered"]`` maps each image to whether it showed.
+    """
+    tmpd, shots = dirs
+    gal = tmpd / "gallery.html"
+    gal.write_text(_inject(src, _gallery_js(len(images))), encoding="utf-8")
+    shot = shots / "report_gallery.png"
+    rows = -(-len(images) // _COLS)
+    cmd = [
+        *chromium_command(exe, tmpd / "profile3"),
+        "--virtual-time-budget=8000",
+        f"--screenshot={shot}",
+        f"--window-size={_COLS * _CELL_W},{rows * _CELL_H}",
+        gal.as_uri(),
+    ]
+    _run(cmd, timeout)
+    if not shot.is_file():
+        chk.problems.append("browser: no screenshot of the image gallery")
+        return
+    arr = _decode_image(shot.read_bytes())
+    cells = {}
+    for i, p in enumerate(images):
+        r0, c0 = (i // _COLS) * _CELL_H, (i % _COLS) * _CELL_W
+        cell = arr[r0 + 5 : r0 + _CELL_H - 5, c0 + 5 : c0 + _CELL_W - 5]
+        blank = cell.size == 0 or image_is_blank(cell, min_ink)
+        cells[p] = not blank
+        if blank:
+            chk.problems.append(f"browser: {p} rendered blank in the screenshot")
+    chk.browser["rendered"] = cells

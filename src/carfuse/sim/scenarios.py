@@ -133,7 +133,25 @@ def simulate(
         "y": st["y"],
     }
     meas, etruth = apply_sensor_models(truth_for_sensors, dt, sensors, seed)
-    sig = {
+    sig = _vehicle_signals(meas, st, de)
+    sig.update({k: meas[k] for k in OPTIONAL_SIGNALS if k in meas})
+    signals = {k: signal_frame(t, v) for k, v in sig.items()}
+    info = {
+        "kind": "vehicle",
+        "duration_s": float(t[-1] - t[0]),
+        "sample_time_s": dt,
+        "n_samples": int(t.size),
+    }
+    return SimResult(signals=signals, error_truth=etruth, info=info)
+
+
+def _vehicle_signals(meas, st, de) -> dict[str, np.ndarray]:
+    """The log's signals of a vehicle run: the measurements, the inputs and the truth.
+
+    ``meas``: sensor readings; ``st`` / ``de``: the trajectory's states and derived
+    quantities (:func:`carfuse.sim.vehicle_sim.simulate_vehicle`).
+    """
+    return {
         "accel_x": meas["accel_x"],
         "accel_y": meas["accel_y"],
         "tachometer": meas["tachometer"],
@@ -158,15 +176,6 @@ def simulate(
         "truth_accel_x": de["accel_x"],
         "truth_accel_y": de["accel_y"],
     }
-    sig.update({k: meas[k] for k in OPTIONAL_SIGNALS if k in meas})
-    signals = {k: signal_frame(t, v) for k, v in sig.items()}
-    info = {
-        "kind": "vehicle",
-        "duration_s": float(t[-1] - t[0]),
-        "sample_time_s": dt,
-        "n_samples": int(t.size),
-    }
-    return SimResult(signals=signals, error_truth=etruth, info=info)
 
 
 def _simulate_bench(scenario, motors, sensors, seed, name, t, dt, duration) -> SimResult:

@@ -133,19 +133,11 @@ def run_vehicle_id(
     """
     from carfuse.ident.vehicle import (
         identify_vehicle,
-        predict_torques,
         validate_resimulation,
         vehicle_id_metrics,
         vehicle_params_from_result,
     )
     from carfuse.model.vehicle import VehicleParams
-    from carfuse.plots.style import plot_style
-    from carfuse.plots.vehicle_id import (
-        plot_identifiability,
-        plot_output_error,
-        plot_resimulation,
-        plot_torque_fit,
-    )
     from carfuse.sim import resimulate
 
     with stage_logging(log, "vehicle_id") as logger:
@@ -162,19 +154,7 @@ def run_vehicle_id(
             m: read_json_artifact(p, kind="motor_model")["data"] for m, p in motor_models.items()
         }
         base = VehicleParams.from_dict(params["vehicle"])
-        settings = dict(params["vehicle_id"].get("settings") or {})
-        if tachometer_noise is not None:
-            tn = read_json_artifact(tachometer_noise, kind="noise_model")["data"]
-            if tn.get("stationary_std") is not None:
-                settings.setdefault("noise_std_tachometer", float(tn["stationary_std"]))
-            if tn.get("correlation_time_s") is not None:
-                settings.setdefault("noise_corr_time_tachometer_s", float(tn["correlation_time_s"]))
-            logger.info(
-                "tachometer noise from %s: std %s rad/s, correlation time %s s",
-                tachometer_noise,
-                settings.get("noise_std_tachometer"),
-                settings.get("noise_corr_time_tachometer_s"),
-            )
+        settings = _settings(params, tachometer_noise, logger)
         traces: list = []
         result = identify_vehicle(
             [sig for _, sig in logs], models, base, settings or None, traces=traces
@@ -216,20 +196,61 @@ def run_vehicle_id(
             {**result, "parameters": _table(result), "not_identifiable": _not_identifiable(result)},
             prov,
         )
-        with plot_style():
-            figs = {
-                "torques": plot_torque_fit(predict_torques(result, logs[0][1], models)),
-                "identifiability": plot_identifiability(result),
-            }
-            if validation is not None:
-                figs["resimulation"] = plot_resimulation(validation)
-            if traces:
-                figs["output_error"] = plot_output_error(traces)
-            for key, fig in figs.items():
-                if key in out_figures:
-                    save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
+        _figures(result, logs[0][1], models, validation, traces, out_figures, prov)
         metrics = {**vehicle_id_metrics(result, validation, truth), **repairs}
         write_metrics(out_metrics, metrics, prov, stage="vehicle_id")
         # The identified parameters load back (what simulate/fusion will do).
         vehicle_params_from_result(result, base=base)
         return metrics
+
+
+def _settings(params: Mapping[str, Any], tachometer_noise, logger) -> dict[str, Any]:
+    """The identification settings: the config's, completed by the tachometer noise model.
+
+    The noise stage's stationary std and correlation time set
+    ``noise_std_tachometer`` / ``noise_corr_time_tachometer_s`` unless the settings
+    give them.
+    """
+    settings = dict(params["vehicle_id"].get("settings") or {})
+    if tachometer_noise is not None:
+        tn = read_json_artifact(tachometer_noise, kind="noise_model")["data"]
+        if tn.get("stationary_std") is not None:
+            settings.setdefault("noise_std_tachometer", float(tn["stationary_std"]))
+        if tn.get("correlation_time_s") is not None:
+            settings.setdefault("noise_corr_time_tachometer_s", float(tn["correlation_time_s"]))
+        logger.info(
+            "tachometer noise from %s: std %s rad/s, correlation time %s s",
+            tachometer_noise,
+            settings.get("noise_std_tachometer"),
+            settings.get("noise_corr_time_tachometer_s"),
+        )
+    return settings
+
+
+def _figures(result, first_log, models, validation, traces, out_figures, prov) -> None:
+    """Draw and save the stage's figures (those named in ``out_figures``).
+
+    Torque fit on the first identification log, identifiability, the held-out
+    re-simulation (when ``validation``) and the output-error traces (when any).
+    """
+    from carfuse.ident.vehicle import predict_torques
+    from carfuse.plots.style import plot_style
+    from carfuse.plots.vehicle_id import (
+        plot_identifiability,
+        plot_output_error,
+        plot_resimulation,
+        plot_torque_fit,
+    )
+
+    with plot_style():
+        figs = {
+            "torques": plot_torque_fit(predict_torques(result, first_log, models)),
+            "identifiability": plot_identifiability(result),
+        }
+        if validation is not None:
+            figs["resimulation"] = plot_resimulation(validation)
+        if traces:
+            figs["output_error"] = plot_output_error(traces)
+        for key, fig in figs.items():
+            if key in out_figures:
+                save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
