@@ -159,11 +159,21 @@ def real_data() -> None:
     if not path.exists():
         print(f"\n== real data: {path} absent, skipped")
         return
-    from carfuse.ident.adapters import load_f1tenth_core, uniform_segments
-    from carfuse.ident.motor import fit_motor_from_signals
+    import tempfile
 
-    sig = load_f1tenth_core(path)
-    segs = uniform_segments(sig, "drive", source=str(path))
+    import yaml
+
+    from carfuse.ident.motor import fit_motor_from_signals
+    from carfuse.logs import import_csv_log, read_signals, uniform_segments
+
+    # the F1TENTH profile's own import of the VESC telemetry, whole (gaps included)
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config/f1tenth.yaml").read_text())
+    spec = {"files": {"core": cfg["import"]["csv"]["ds5"]["files"]["core"]}}
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "core.mcap"
+        import_csv_log(spec, cfg["topic_map"], bag, name="ds5_core", data_dir=path.parent)
+        sig = read_signals(bag, cfg["topic_map"], ["drive_voltage", "drive_current"])
+    segs = uniform_segments(sig, names=["drive_voltage", "drive_current"])
     est, val = segs[0], segs[1]
     dt = float(est["drive_voltage"]["t"].iloc[1])
     print(

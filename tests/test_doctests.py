@@ -19,7 +19,7 @@ MODULES = sorted(
 )
 
 # Every package's public entry points carry a runnable example (issue 14 item 7).
-PACKAGES_WITH_EXAMPLES = ("carfuse.model",)
+PACKAGES_WITH_EXAMPLES = ("carfuse.model", "carfuse.logs", "carfuse.noise", "carfuse.sim")
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -28,7 +28,6 @@ from carfuse.ident.motor import (
     nrmse_fit_percent,
     physical_parameters,
     required_sample_rate_hz,
-    resample_uniform,
     residual_analysis,
     simulate_tf_zoh,
     truth_coefficients,
@@ -543,10 +542,11 @@ def test_signal_dict_wrapper_matches_arrays_and_checks_uniformity():
     # so only a loose 10 % agreement is expected here)
     fj = fit_motor_from_signals(sig_j, "steer", source="j.csv", resample_dt=DT)
     assert fj.coefficients["b1"] == pytest.approx(500.0, rel=0.1)
-    gap = t.copy()
+    gap = jitter.copy()
     gap[4000:] += 0.05
-    with pytest.raises(IdentificationError, match="gap of 0.05"):
-        resample_uniform(gap, {"x": v}, DT)
+    sig_g = {"steer_voltage": _frame(gap, v), "steer_current": _frame(gap, y)}
+    with pytest.raises(IdentificationError, match=r"g\.csv 'steer_voltage': gap of 0.05.*split"):
+        fit_motor_from_signals(sig_g, "steer", source="g.csv", resample_dt=DT)
 
 
 # --------------------------------------------------------------------------------------

@@ -11,49 +11,54 @@ reported honestly rather than that it is good.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
+from conftest import REPO, SHARED_DATA
 
-from carfuse.ident.adapters import load_f1tenth_core, split_at_gaps, uniform_segments
 from carfuse.ident.motor import (
     IdentificationError,
     fit_motor_from_signals,
     nrmse_fit_percent,
     required_sample_rate_hz,
 )
+from carfuse.logs import import_csv_log, read_signals, uniform_segments
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-CORE = DATA / "f1tenth-frictionmaps" / "DS5" / "coreData.csv"
+CORE = SHARED_DATA / "f1tenth-frictionmaps" / "DS5" / "coreData.csv"
 
 pytestmark = pytest.mark.realdata
 
 
 @pytest.fixture(scope="module")
-def core():
+def core(tmp_path_factory):
+    """DS5's whole VESC telemetry, imported by the F1TENTH profile's own CSV spec."""
     if not CORE.exists():
         pytest.skip(f"{CORE} not available")
-    return load_f1tenth_core(CORE)
+    cfg = yaml.safe_load((REPO / "config" / "f1tenth.yaml").read_text())
+    spec = {"files": {"core": cfg["import"]["csv"]["ds5"]["files"]["core"]}}
+    bag = tmp_path_factory.mktemp("ds5") / "core.mcap"
+    import_csv_log(spec, cfg["topic_map"], bag, name="ds5_core", data_dir=CORE.parent)
+    return read_signals(bag, cfg["topic_map"], ["drive_voltage", "drive_current"])
 
 
 @pytest.fixture(scope="module")
 def segments(core):
-    return uniform_segments(core, "drive", source=str(CORE))
+    return uniform_segments(core, names=["drive_voltage", "drive_current"])
 
 
-def test_adapter_conversions(core):
+def test_import_conversions(core):
     raw = pd.read_csv(CORE)
     v, c = core["drive_voltage"], core["drive_current"]
-    assert len(v) == len(raw) == len(c)
+    assert len(v) == len(raw) == len(c)  # no row dropped: DS5's core log has no defect
     # voltage = DC * VI; current = cM * sign(DC) (the VESC reports SIGN(vq) * iq)
     np.testing.assert_array_equal(
         v["value"].to_numpy(), raw["DC"].to_numpy() * raw["VI"].to_numpy()
     )
     np.testing.assert_array_equal(c["value"].to_numpy(), raw["cM"].to_numpy() * np.sign(raw["DC"]))
     stamp = raw["s"].to_numpy(np.int64) * 1_000_000_000 + raw["ns"].to_numpy(np.int64)
-    np.testing.assert_array_equal(v.attrs["stamp_ns"], stamp)
+    np.testing.assert_array_equal(v["stamp_ns"].to_numpy(), stamp)
     assert v["t"].iloc[0] == 0.0 and np.all(np.diff(v["t"]) > 0)
     # the sign convention is the one the armature equation V = R I + k rpm supports:
     # with the signed current the fitted R is positive, with the raw cM it is negative
@@ -66,14 +71,15 @@ def test_adapter_conversions(core):
 def test_segments_split_at_the_gap(core, segments):
     t = core["drive_voltage"]["t"].to_numpy()
     dt = float(np.median(np.diff(t)))
-    parts = split_at_gaps(t, 5 * dt)
+    cuts = np.flatnonzero(np.diff(t) > 5 * dt) + 1
     # DS5 has a 0.28 s and a 1.6 s gap back to back around t = 56.5 s: three pieces, the
     # middle one a single sample, which cannot be resampled and is dropped
-    assert [sl.stop - sl.start for sl in parts] == [1094, 1, 1131]
+    assert np.diff(np.r_[0, cuts, t.size]).tolist() == [1094, 1, 1131]
     assert len(segments) == 2
     for seg in segments:
         tt = seg["drive_voltage"]["t"].to_numpy()
         np.testing.assert_allclose(np.diff(tt), dt, rtol=1e-9)  # uniform grid at the median step
+        assert not seg["drive_current"]["value"].isna().any()  # nothing bridged, nothing lost
 
 
 def test_sample_rate_refuses_the_electrical_pole(segments):
@@ -120,18 +126,3 @@ def test_reduced_model_is_reported_honestly(segments):
     assert f.model.physical["parameters"]["R"]["value"] > 0
     assert any("physically impossible" in w for w in f0.warnings)
     json.dumps(f.report(), allow_nan=False)
-
-
-def test_adapter_errors(tmp_path):
-    bad = tmp_path / "core.csv"
-    bad.write_text(",s,ns,cM,DC\n0,1,0,1.0,0.1\n")
-    with pytest.raises(IdentificationError, match=r"core\.csv.*column 'VI' is missing"):
-        load_f1tenth_core(bad)
-    bad.write_text(",s,ns,cM,DC,VI\n0,1,5,1.0,0.1,12\n0,1,5,1.0,0.1,12\n")
-    with pytest.raises(IdentificationError, match="not increasing"):
-        load_f1tenth_core(bad)
-    bad.write_text(",s,ns,cM,DC,VI\n0,1,5,x,0.1,12\n")
-    with pytest.raises(IdentificationError, match="column 'cM'"):
-        load_f1tenth_core(bad)
-    with pytest.raises(IdentificationError, match="file not found"):
-        load_f1tenth_core(tmp_path / "missing.csv")

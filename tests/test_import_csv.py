@@ -152,9 +152,7 @@ def test_quaternion_heading_matches_scipy(tmp_path):
     assert np.abs(np.angle(np.exp(1j * (got - ref)))).max() < 1e-9  # float32-free path: ~1e-15
 
 
-def test_derived_columns_match_the_f1tenth_core_reader(tmp_path):
-    from carfuse.ident.adapters import load_f1tenth_core
-
+def test_derived_columns_match_the_f1tenth_core_conversions(tmp_path):
     rng = np.random.default_rng(2)
     n = 150
     s, ns = stamps(n, 0.054, seed=2)
@@ -176,10 +174,14 @@ def test_derived_columns_match_the_f1tenth_core_reader(tmp_path):
     }
     import_csv_log(spec, TOPIC_MAP, tmp_path / "c.mcap", data_dir=tmp_path)
     got = read_signals(tmp_path / "c.mcap", TOPIC_MAP)
-    ref = load_f1tenth_core(tmp_path / "coreData.csv")
+    # Reference: the VESC conversions written out here (voltage = DC * VI, current =
+    # cM * sign(DC), t from the first stamp); exact in float64 but the bag's float64 t.
+    st = s.astype(np.int64) * 10**9 + ns.astype(np.int64)
+    ref = {"drive_voltage": cols["DC"] * cols["VI"], "drive_current": cols["cM"] * np.sign(dc)}
     for name in ("drive_voltage", "drive_current"):
-        np.testing.assert_allclose(got[name]["value"], ref[name]["value"], rtol=1e-15, atol=0)
-        np.testing.assert_allclose(got[name]["t"], ref[name]["t"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[name]["value"], ref[name], rtol=1e-15, atol=0)
+        np.testing.assert_allclose(got[name]["t"], (st - st[0]) * 1e-9, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got[name]["stamp_ns"], st)
 
 
 def test_divide_by_vehicle_seconds_time_and_crop(tmp_path):

@@ -1,8 +1,8 @@
 """The library on real recorded logs through the two profiles (skipped without ../shared/data).
 
 F1TENTH (config/f1tenth.yaml, CSV imported): the import is checked against the CSV
-files themselves, the drive-motor signals against the motor helper's independent
-reader, then motor identification, still-segment detection + noise characterisation
+files themselves, the drive-motor signals against the VESC conversions written out
+on the raw columns, then motor identification, still-segment detection + noise characterisation
 and the estimators run on the imported bags. Husky (config/husky.yaml): the bag is read
 through the topic map alone and its heading/odometry paths are scored against the IMU
 orientation and GPS. The numbers asserted were measured with
@@ -97,15 +97,19 @@ def test_f1tenth_import_is_the_csv_in_ros2_layout(f1):
     assert rep["gaps"] > 0
 
 
-def test_f1tenth_motor_signals_match_the_independent_reader(f1):
-    from carfuse.ident.adapters import load_f1tenth_core
-
+def test_f1tenth_motor_signals_match_the_vesc_conversions(f1):
     cfg, bags, _ = f1
     got = read_signals(bags["ds5"], cfg["topic_map"], ["drive_voltage", "drive_current"])
-    ref = load_f1tenth_core(F1 / "DS5" / "coreData.csv")
     core = csv("coreData")
+    # Reference: the VESC telemetry's meaning, written out on the raw columns: the
+    # bridge's average voltage DC * VI, and the motor current cM, which the firmware
+    # reports as SIGN(vq) * iq ("positive = drawing"), back in the voltage's sign.
+    ref = {
+        "drive_voltage": core["DC"] * core["VI"],
+        "drive_current": core["cM"] * np.sign(core["DC"]),
+    }
     for name in ("drive_voltage", "drive_current"):
-        np.testing.assert_allclose(got[name]["value"], ref[name]["value"], rtol=1e-15, atol=0)
+        np.testing.assert_allclose(got[name]["value"], ref[name], rtol=1e-15, atol=0)
         np.testing.assert_array_equal(got[name]["stamp_ns"], core["s"] * 10**9 + core["ns"])
 
 

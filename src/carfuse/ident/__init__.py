@@ -1,8 +1,10 @@
 """carfuse.ident: identification of the motor transfer function (10) and the vehicle (9).
 
 Motor identification lives in :mod:`carfuse.ident.motor` (fit, model, metrics), its
-figures in :mod:`carfuse.plots.motor_id` (not imported here: it needs matplotlib)
-and third-party log adapters in :mod:`carfuse.ident.adapters`.
+figures in :mod:`carfuse.plots.motor_id` (not imported here: it needs matplotlib).
+Logs of any source come in through :mod:`carfuse.logs` (CSV files by
+:func:`carfuse.logs.import_csv_log`; jittery logs split and resampled by
+:func:`carfuse.logs.uniform_segments`).
 """
 
 from carfuse.ident.motor import (

@@ -88,7 +88,6 @@ __all__ = [
     "residual_analysis",
     "simulate_tf_zoh",
     "zoh_discretize",
-    "resample_uniform",
     "required_sample_rate_hz",
     "excitation_order",
 ]
@@ -2098,55 +2097,6 @@ def _signal_arrays(signals: Mapping[str, pd.DataFrame], name: str, source: str):
     return t, x
 
 
-def resample_uniform(
-    t: np.ndarray,
-    values: Mapping[str, np.ndarray],
-    dt: float,
-    *,
-    max_gap_s: float | None = None,
-    source: str = "<arrays>",
-) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Linear interpolation of jittery samples onto the grid ``t[0] + k dt``.
-
-    Linear interpolation (not a hold) because the series are samples of continuous
-    quantities taken at the same instants; a gap longer than ``max_gap_s`` would be
-    bridged by a straight line that no one measured, so it is refused (split the log
-    at its gaps first, :func:`carfuse.ident.adapters.split_at_gaps`).
-
-    Parameters
-    ----------
-    t : ndarray, shape (N,)
-        Increasing sample times [s].
-    values : mapping
-        Name -> ndarray (N,) sampled at ``t``.
-    dt : float
-        Grid step [s].
-    max_gap_s : float, optional
-        Longest accepted interval between samples; default ``5 dt``.
-    source : str
-        Named in error messages.
-
-    Returns
-    -------
-    t_grid : ndarray, shape (M,)
-    resampled : dict of ndarray, shape (M,)
-    """
-    t = np.asarray(t, float)
-    if not np.isfinite(dt) or dt <= 0:
-        raise IdentificationError(f"{source}: resample dt must be > 0, got {dt!r}")
-    gap = 5.0 * dt if max_gap_s is None else float(max_gap_s)
-    d = np.diff(t)
-    if d.size and np.max(d) > gap:
-        k = int(np.argmax(d))
-        raise IdentificationError(
-            f"{source}: gap of {d[k]:.3g} s between samples at t = {t[k]:.6g} s and "
-            f"{t[k + 1]:.6g} s exceeds max_gap_s = {gap:.3g} s; split the log at its gaps"
-        )
-    m = int(math.floor((t[-1] - t[0]) / dt + 1e-9)) + 1
-    grid = t[0] + dt * np.arange(m)
-    return grid, {k: np.interp(grid, t, np.asarray(x, float)) for k, x in values.items()}
-
-
 def _uniform_dt(t: np.ndarray) -> float | None:
     """Median interval if every interval is within 0.1 % of it, else ``None``.
 
@@ -2158,6 +2108,53 @@ def _uniform_dt(t: np.ndarray) -> float | None:
     if np.max(np.abs(d - med)) <= 1e-3 * med:
         return med
     return None
+
+
+def _resampled(sig, names, times, dt, max_gap_s, source):
+    """Voltage and current linearly interpolated onto one uniform grid of step ``dt`` [s].
+
+    A gap longer than ``max_gap_s`` (default ``5 dt``) would be bridged by a straight
+    line that no one measured, so it is refused (split the log at its gaps first,
+    :func:`carfuse.logs.timebase.uniform_segments`). The grid starts at the later
+    first sample and ends at the earlier of the two series' last grid points
+    ``t_0 + k dt``; the interpolation is :func:`carfuse.logs.timebase.resample_signals`.
+
+    Parameters
+    ----------
+    sig : mapping of DataFrame
+        The log.
+    names : (str, str)
+        Voltage and current signal names.
+    times : (ndarray, ndarray)
+        Their checked sample times [s].
+    dt, max_gap_s : float
+        Grid step and longest accepted interval [s].
+    source : str
+        Named in error messages.
+
+    Returns
+    -------
+    voltage, current : ndarray, shape (M,)
+    """
+    from carfuse.logs.timebase import resample_signals
+
+    if not np.isfinite(dt) or dt <= 0:
+        raise IdentificationError(f"{source}: resample dt must be > 0, got {dt!r}")
+    gap = 5.0 * dt if max_gap_s is None else float(max_gap_s)
+    ends = []
+    for name, t in zip(names, times, strict=True):
+        d = np.diff(t)
+        if d.size and np.max(d) > gap:
+            k = int(np.argmax(d))
+            raise IdentificationError(
+                f"{source} '{name}': gap of {d[k]:.3g} s between samples at t = {t[k]:.6g} s "
+                f"and {t[k + 1]:.6g} s exceeds max_gap_s = {gap:.3g} s; split the log at its "
+                "gaps (carfuse.logs.timebase.uniform_segments)"
+            )
+        ends.append(t[0] + dt * math.floor((t[-1] - t[0]) / dt + 1e-9))
+    lo, hi = max(times[0][0], times[1][0]), min(ends)
+    grid = resample_signals(sig, dt, "linear", t0=lo, t1=hi, max_gap_s=gap, names=list(names))
+    return grid[names[0]].to_numpy(), grid[names[1]].to_numpy()
 
 
 def fit_motor_from_signals(
@@ -2176,7 +2173,8 @@ def fit_motor_from_signals(
     [s] and ``value``). They must share one uniform time base (every interval within
     0.1 % of the median), unless
     ``resample_dt`` is given: then both are linearly interpolated onto a uniform grid
-    (:func:`resample_uniform`; gaps longer than ``max_gap_s`` are refused).
+    (:func:`carfuse.logs.timebase.resample_signals`; gaps longer than ``max_gap_s`` are
+    refused).
 
     Parameters
     ----------
@@ -2191,7 +2189,8 @@ def fit_motor_from_signals(
     resample_dt : float, optional
         Resample jittery logs onto this grid step [s].
     max_gap_s : float, optional
-        See :func:`resample_uniform`.
+        Longest accepted interval between samples [s] when resampling; default
+        ``5 resample_dt``.
     **kwargs
         Passed to :func:`fit_motor` (``structure``, ``known``, ...).
     """
@@ -2201,16 +2200,8 @@ def fit_motor_from_signals(
         tv, v = _signal_arrays(sig, vn, src)
         tc, c = _signal_arrays(sig, cn, src)
         if resample_dt is not None:
-            # each series onto its own grid (gap checks), then both onto the common span
-            gv, _ = resample_uniform(
-                tv, {"x": v}, resample_dt, max_gap_s=max_gap_s, source=f"{src} '{vn}'"
-            )
-            gc, _ = resample_uniform(
-                tc, {"x": c}, resample_dt, max_gap_s=max_gap_s, source=f"{src} '{cn}'"
-            )
-            lo, hi = max(gv[0], gc[0]), min(gv[-1], gc[-1])
-            grid = lo + resample_dt * np.arange(int(math.floor((hi - lo) / resample_dt + 1e-9)) + 1)
-            return np.interp(grid, tv, v), np.interp(grid, tc, c), float(resample_dt)
+            vr, cr = _resampled(sig, (vn, cn), (tv, tc), resample_dt, max_gap_s, src)
+            return vr, cr, float(resample_dt)
         if tv.size != tc.size or np.max(np.abs(tv - tc)) > 1e-9:
             raise IdentificationError(
                 f"{src}: signals '{vn}' and '{cn}' are not sampled at the same instants; "

@@ -58,6 +58,7 @@ from carfuse.logs.timebase import (
     resample_signals,
     stamp_delays,
     table_to_signals,
+    uniform_segments,
 )
 from carfuse.logs.topicmap import SignalSpec, default_topic_map, parse_topic_map
 
@@ -87,6 +88,7 @@ __all__ = [
     "resample_signals",
     "stamp_delays",
     "table_to_signals",
+    "uniform_segments",
     "LOG_RECORD",
     "MOTOR_STATE_TYPE",
     "TOPIC_MAP_RECORD",

@@ -67,6 +67,7 @@ __all__ = [
     "resample_signals",
     "stamp_delays",
     "table_to_signals",
+    "uniform_segments",
 ]
 
 _log = logging.getLogger("carfuse.logs.timebase")
@@ -825,6 +826,85 @@ def resample_signals(
         if is_angle:
             out[name] = _wrap(out[name])
     return pd.DataFrame(out)
+
+
+def uniform_segments(
+    signals: Mapping[str, pd.DataFrame],
+    dt: float | None = None,
+    max_gap_s: float | None = None,
+    *,
+    names: Sequence[str] | None = None,
+    method: str = "linear",
+) -> list[dict[str, pd.DataFrame]]:
+    """Split signals sampled together at their gaps and put each piece on a uniform grid.
+
+    For logs whose signals share their stamps (one message carries them all, as a
+    motor controller's voltage and current): the stamps are cut at every interval
+    longer than ``max_gap_s``, and each gap-free piece of at least 2 samples is
+    resampled by :func:`resample_signals` onto ``t_first + k dt`` (so nothing is
+    interpolated across a gap, and no piece gets a NaN).
+
+    Parameters
+    ----------
+    signals : mapping of str to DataFrame
+        Columns ``t`` [s] and ``value``, increasing times (run :func:`clean_signals`).
+    dt : float, optional
+        Grid step [s]; default the median sample interval.
+    max_gap_s : float, optional
+        Longer intervals split the log [s]; default ``5 dt``.
+    names : sequence of str, optional
+        Signals to take (default all); they must share their time stamps (to 1 ns).
+    method : {"linear", "zoh", "nearest"}
+        See :func:`resample_signals`.
+
+    Returns
+    -------
+    list of dict of DataFrame
+        One signal dict per piece (columns ``t``, restarting at 0, and ``value``), in
+        time order.
+
+    Raises
+    ------
+    TimebaseError
+        A missing signal, signals on different stamps, fewer than 2 samples, or no
+        piece of at least 2 samples.
+
+    Examples
+    --------
+    >>> import numpy as np, pandas as pd
+    >>> t = np.r_[0.0:1.0:0.1, 2.0:3.0:0.1]          # a 1.1 s gap at t = 0.9 s
+    >>> sig = {"v": pd.DataFrame({"t": t, "value": 2.0 * t})}
+    >>> segs = uniform_segments(sig)
+    >>> [len(s["v"]) for s in segs], float(segs[1]["v"]["value"].iloc[0])
+    ([10, 10], 4.0)
+    """
+    names = list(signals) if names is None else list(names)
+    if not names:
+        raise TimebaseError("uniform_segments: no signal")
+    t, _ = _arrays(signals, names[0])
+    for n in names[1:]:
+        tn, _ = _arrays(signals, n)
+        if tn.size != t.size or np.max(np.abs(tn - t)) > 1e-9:
+            raise TimebaseError(f"signals {names[0]!r} and {n!r} do not share their time stamps")
+    if t.size < 2:
+        raise TimebaseError(f"signal {names[0]!r} has fewer than 2 samples")
+    step = float(np.median(np.diff(t))) if dt is None else float(dt)
+    gap = 5.0 * step if max_gap_s is None else float(max_gap_s)
+    cuts = np.flatnonzero(np.diff(t) > gap) + 1
+    edges = np.concatenate([[0], cuts, [t.size]])
+    out = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b - a < 2:
+            continue
+        piece = {n: signals[n].iloc[a:b] for n in names}
+        grid = resample_signals(
+            piece, step, method, t0=t[a], t1=t[b - 1], max_gap_s=gap, names=names
+        )
+        tt = grid["t"].to_numpy() - grid["t"].iloc[0]
+        out.append({n: pd.DataFrame({"t": tt, "value": grid[n].to_numpy()}) for n in names})
+    if not out:
+        raise TimebaseError(f"signals {names}: no gap-free piece of at least 2 samples")
+    return out
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

@@ -446,6 +446,19 @@ def fit_ar1(d, T: float, method: str = "mle") -> ModelFit:
     ModelFit
         ``model.name == "gauss_markov"``; ``se["a"]``, ``k2_ci95``; the innovations are
         ``n(i)`` of (32), ``i = 1..N-1``.
+
+    Examples
+    --------
+    The paper's tachometer error (43), a = 0.8, k² = 0.0242, drawn for 20 000 samples
+    (standard error of â ≈ sqrt((1 - a²)/N) = 0.004) and fitted back:
+
+    >>> import numpy as np
+    >>> from carfuse.model.sensor_error import SensorError
+    >>> d = SensorError.from_ar1(0.8, 0.0242, 0.048).simulate(
+    ...     20000, 0.048, np.random.default_rng(0))
+    >>> fit = fit_ar1(d - d.mean(), 0.048)
+    >>> fit.model.name, round(fit.model.a, 2), round(fit.model.k2, 3)
+    ('gauss_markov', 0.8, 0.024)
     """
     d = _check_series(d)
     N = d.size

@@ -827,27 +827,26 @@ def monte_carlo_table(metrics: Mapping[str, Any]) -> pd.DataFrame:
 # -- writing ---------------------------------------------------------------------------
 
 
-def format_value(v: Any, digits: int = 4) -> str:
-    """A cell as text: ``digits`` significant digits for floats, '' for None/NaN."""
+def format_value(v: Any, digits: int | None = 4) -> str:
+    """A cell as text: ``digits`` significant digits for floats, '' for None/NaN.
+
+    ``digits=None``: the float's shortest round-trip text (``repr``), as in the CSV.
+    """
     if v is None:
         return ""
     if isinstance(v, (bool, np.bool_)):
         return "true" if v else "false"
     if isinstance(v, (float, np.floating)):
         x = float(v)
-        return "" if math.isnan(x) else f"{x:.{digits}g}"
+        if math.isnan(x):
+            return ""
+        return repr(x) if digits is None else f"{x:.{digits}g}"
     return str(v)
 
 
 def _csv_cell(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (float, np.floating)):
-        x = float(v)
-        return "" if math.isnan(x) else repr(x)
-    s = str(v)
+    """A CSV cell: :func:`format_value` at full precision, quoted where CSV needs it."""
+    s = format_value(v, None)
     if any(c in s for c in ',"\n\r'):
         s = '"' + s.replace('"', '""') + '"'
     return s

@@ -89,6 +89,20 @@ def build_profile(
         Needed by ``random_steps``.
     where : str
         Named in error messages (e.g. ``scenarios.paper.inputs.drive_voltage``).
+
+    Returns
+    -------
+    InputProfile
+        The sum of the components; its breakpoints are where it jumps.
+
+    Examples
+    --------
+    A 1 V offset plus a ±0.5 V square wave of period 2 s, over 4 s:
+
+    >>> u = build_profile([{"kind": "constant", "value": 1.0},
+    ...                    {"kind": "square", "amplitude": 0.5, "period_s": 2.0}], 4.0)
+    >>> u([0.0, 0.5, 1.5, 2.5]).tolist(), u.breakpoints.tolist()
+    ([1.5, 1.5, 0.5, 1.5], [1.0, 2.0, 3.0])
     """
     fns: list[Callable[[np.ndarray], np.ndarray]] = []
     bps: list[float] = []
