@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from mcap_ros2.writer import Writer as Ros2Writer
 
@@ -29,6 +30,7 @@ from carfuse.logs import (
     resample_signals,
     stamp_delays,
     table_to_signals,
+    uniform_segments,
     write_bag,
 )
 
@@ -320,3 +322,29 @@ def test_clean_empty_and_single_sample_signals():
     assert len(out["e"]) == 0 and len(out["one"]) == 1 and not any(rep.values())
     out, rep = clean_signals({"nan": frame([0.0, 1.0], [np.nan, np.nan])})
     assert len(out["nan"]) == 0 and rep["nonfinite"] == 2
+
+
+def test_uniform_segments_split_at_gaps_and_interpolate_linearly():
+    # Reference: a signal linear in t is reproduced exactly (to rounding) by linear
+    # interpolation, so each piece's values must equal the line on its grid; the gap of
+    # 1 s (> 5 median steps of 0.02 s) splits the log, the lone sample after the second
+    # gap is dropped (a piece of 1 sample has no interval to resample).
+    rng = np.random.default_rng(3)
+    t = np.r_[np.arange(0.0, 2.0, 0.02), np.arange(3.0, 4.0, 0.02), 5.0]
+    t = t + rng.uniform(0.0, 0.004, t.size)  # jitter, below a fifth of a step
+    sig = {
+        "v": pd.DataFrame({"t": t, "value": 3.0 * t - 1.0}),
+        "c": pd.DataFrame({"t": t, "value": -t}),
+    }
+    segs = uniform_segments(sig, dt=0.02)
+    assert len(segs) == 2
+    for seg, start in zip(segs, (t[0], t[100]), strict=True):
+        tt = seg["v"]["t"].to_numpy()
+        np.testing.assert_allclose(np.diff(tt), 0.02, rtol=1e-9)
+        np.testing.assert_allclose(seg["v"]["value"], 3.0 * (start + tt) - 1.0, atol=1e-12)
+        np.testing.assert_allclose(seg["c"]["value"], -(start + tt), atol=1e-12)
+    shifted = {"v": sig["v"], "c": sig["c"].assign(t=t + 1e-3)}
+    with pytest.raises(TimebaseError, match="do not share their time stamps"):
+        uniform_segments(shifted)
+    with pytest.raises(TimebaseError, match="no gap-free piece"):
+        uniform_segments({"v": pd.DataFrame({"t": [0.0, 1.0, 2.0], "value": [0.0] * 3})}, dt=0.1)
