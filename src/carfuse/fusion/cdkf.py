@@ -348,6 +348,14 @@ def _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1=False):
 
 
 @nb.njit(cache=True)
+def _discretize_em_seq(v, sdiag, h, F, Q, gx, gw, odo_ar1):
+    # _discretize_em on every interval k (v[k], h[k]) into F[k], Q[k]
+    Fn = np.zeros((F.shape[1], F.shape[2]))
+    for k in range(h.size):
+        _discretize_em(v[k], sdiag, h[k], F[k], Q[k], gx, gw, Fn, odo_ar1)
+
+
+@nb.njit(cache=True)
 def _cdkf_kernel(
     t,
     rows,
@@ -891,12 +899,29 @@ def discretize_error_model_sequence(
         raise FusionInputError(
             f"discretize_error_model_sequence: a_values must have shape {(t.size, 17)}"
         )
-    v = 0.5 * (vals[1:] + vals[:-1]) if average else vals[:-1]
+    S = np.asarray(S, dtype=np.float64)
+    if S.shape != (11, 11):
+        raise FusionInputError("discretize_error_model_sequence: needs S (11, 11)")
+    if odometry_model not in _ODO_MODELS:
+        raise FusionInputError(
+            f"discretize_error_model_sequence: odometry_model must be one of {_ODO_MODELS}, "
+            f"got {odometry_model!r}"
+        )
+    v = np.ascontiguousarray(0.5 * (vals[1:] + vals[:-1]) if average else vals[:-1])
     h = np.diff(t)
     F = np.zeros((h.size, 11, 11))
     Q = np.zeros((h.size, 11, 11))
-    for k in range(h.size):
-        F[k], Q[k] = discretize_error_model(v[k], S, h[k], odometry_model)
+    # one compiled loop over the intervals, each exactly discretize_error_model's
+    _discretize_em_seq(
+        v,
+        np.ascontiguousarray(np.diag(S)),
+        h,
+        F,
+        Q,
+        _GL_X,
+        _GL_W,
+        odometry_model == "ar1_linear",
+    )
     if qd_add is not None:
         qd = np.asarray(qd_add, float)
         idx = np.arange(11)
@@ -937,16 +962,25 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
         raise FusionInputError("rts_smooth: the filter run must store covariances and F")
     xs = res.x_filt.copy()
     Ps = res.P_filt.copy()
+    if N < 2:
+        return xs, Ps
+    # the gains do not depend on the recursion: all at once (the same LAPACK calls per
+    # step as a loop, batched)
+    Pp_all = res.P_pred[1:]
+    FP_all = res.F @ res.P_filt[:-1]
+    w = np.linalg.eigvalsh(Pp_all)
+    regular = w[:, 0] > 1e-12 * w[:, -1]
+    G_all = np.empty_like(FP_all)
+    if regular.any():
+        G_all[regular] = np.linalg.solve(Pp_all[regular], FP_all[regular])
+    for k in np.flatnonzero(~regular):
+        # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
+        # in its first steps): the pseudo-inverse gives the smoother on P's range
+        G_all[k] = np.linalg.pinv(Pp_all[k], rcond=1e-12, hermitian=True) @ FP_all[k]
+    G_all = G_all.transpose(0, 2, 1)
     for k in range(N - 2, -1, -1):
         Pp = res.P_pred[k + 1]
-        FP = res.F[k] @ res.P_filt[k]
-        w = np.linalg.eigvalsh(Pp)
-        if w[0] > 1e-12 * w[-1]:
-            G = np.linalg.solve(Pp, FP).T
-        else:
-            # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
-            # in its first steps): the pseudo-inverse gives the smoother on P's range
-            G = (np.linalg.pinv(Pp, rcond=1e-12, hermitian=True) @ FP).T
+        G = G_all[k]
         xs[k] = res.x_filt[k] + G @ (xs[k + 1] - res.x_pred[k + 1])
         Pk = res.P_filt[k] + G @ (Ps[k + 1] - Pp) @ G.T
         Ps[k] = 0.5 * (Pk + Pk.T)

@@ -715,14 +715,16 @@ def run_observable_filter(
     r = n - u
     O, Nb = T[:, :r], T[:, r:]
     A = problem.dense_A()
-    A1 = np.einsum("ji,kjl,lm->kim", O, A, O)  # Oᵀ A O  (62)
-    A12 = np.einsum("ji,kjl,lm->kim", O, A, Nb)
-    A2 = np.einsum("ji,kjl,lm->kim", Nb, A, O)
-    A3 = np.einsum("ji,kjl,lm->kim", Nb, A, Nb)
+    # Tᵀ A T per step by two matmuls (a 3-operand einsum loops over all n⁴ products)
+    AT = A @ T
+    A1 = O.T @ AT[:, :, :r]  # Oᵀ A O  (62)
+    A12 = O.T @ AT[:, :, r:]
+    A2 = Nb.T @ AT[:, :, :r]
+    A3 = Nb.T @ AT[:, :, r:]
     pat = [(i, j) for i in range(r) for j in range(r) if np.any(A1[:, i, j] != 0.0)]
     vals = np.stack([A1[:, i, j] for i, j in pat], axis=1)
     S1 = O.T @ problem.S @ O
-    qd1 = np.einsum("ji,kj,jm->kim", O, problem.qd_add, O)
+    qd1 = (O.T[None, :, :] * problem.qd_add[:, None, :]) @ O  # Oᵀ diag(q_k) O
     off = qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]
     if np.max(np.abs(off), initial=0.0) > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
         raise FusionInputError(
@@ -742,7 +744,7 @@ def run_observable_filter(
             cfg.average_A,
             problem.odometry_model,
         )
-        fq = (np.einsum("ji,kjl,lm->kim", O, F, O), np.einsum("ji,kjl,lm->kim", O, Q, O))
+        fq = (O.T @ F @ O, O.T @ Q @ O)
     kf = run_cdkf(
         problem.t,
         vals,
@@ -1297,7 +1299,7 @@ def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):
         Mo = M[:, np.all(np.abs(M.T @ ores.T[:, r:]) < 1e-9, axis=1)]
         G = Mo.T @ O
         s["nees"], s["nees_dof"] = nees(
-            ores.z1 @ G.T - np.nan_to_num(dx_true) @ Mo, np.einsum("ij,kjl,ml->kim", G, ores.P1, G)
+            ores.z1 @ G.T - np.nan_to_num(dx_true) @ Mo, G @ ores.P1 @ G.T
         )
     report = {
         "null_basis_source": nb_source,
@@ -1387,7 +1389,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         return p
 
     def nees_full(dx_est, P):
-        return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
+        return nees((dx_est - np.nan_to_num(dx_true)) @ M, M.T @ P @ M)
 
     problem = problem_at()
     kf, series, metrics = None, {}, {}
