@@ -73,7 +73,7 @@ t0 = time.perf_counter()
 from carfuse.stages.fusion import run_fusion_mc_merge
 key = lambda p: int(p.rsplit("_", 1)[-1].split(".")[0])
 sh = sorted(glob.glob("results/fusion/mc/level0/shard_*[0-9].json"), key=key)
-er = sorted(glob.glob("results/fusion/mc/level0/shard_*_errors.parquet"),
+er = sorted(glob.glob("results/fusion/mc/level0/shard_*_errors.npy"),
             key=lambda p: int(p.split("shard_")[1].split("_")[0]))
 run_fusion_mc_merge(sh, er, cfg, 0, sys.argv[2] + "_t.parquet", sys.argv[2] + "_e.parquet",
                     sys.argv[2] + "_m.json")

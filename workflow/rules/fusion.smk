@@ -141,7 +141,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             vehicle=FUSION_VEHICLE,
         output:
             shard="results/fusion/mc/level{level}/shard_{shard}.json",
-            errors="results/fusion/mc/level{level}/shard_{shard}_errors.parquet",
+            errors="results/fusion/mc/level{level}/shard_{shard}_errors.npy",
         log:
             "results/logs/fusion/mc/level{level}_shard_{shard}.log",
         wildcard_constraints:
@@ -163,7 +163,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
                 "results/fusion/mc/level{{level}}/shard_{shard}.json", shard=MC_SHARDS
             ),
             errors=expand(
-                "results/fusion/mc/level{{level}}/shard_{shard}_errors.parquet",
+                "results/fusion/mc/level{{level}}/shard_{shard}_errors.npy",
                 shard=MC_SHARDS,
             ),
             # the headline run, placed in the distribution (level 0 only)

@@ -977,11 +977,15 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
         # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
         # in its first steps): the pseudo-inverse gives the smoother on P's range
         G_all[k] = np.linalg.pinv(Pp_all[k], rcond=1e-12, hermitian=True) @ FP_all[k]
-    G_all = G_all.transpose(0, 2, 1)
-    for k in range(N - 2, -1, -1):
-        Pp = res.P_pred[k + 1]
-        G = G_all[k]
-        xs[k] = res.x_filt[k] + G @ (xs[k + 1] - res.x_pred[k + 1])
-        Pk = res.P_filt[k] + G @ (Ps[k + 1] - Pp) @ G.T
-        Ps[k] = 0.5 * (Pk + Pk.T)
+    _rts_backward(np.ascontiguousarray(G_all.transpose(0, 2, 1)), res.x_pred, res.P_pred, xs, Ps)
     return xs, Ps
+
+
+@nb.njit(cache=True)
+def _rts_backward(G_all, x_pred, P_pred, xs, Ps):
+    # the backward pass of rts_smooth on xs, Ps (holding the filtered values), in place
+    for k in range(xs.shape[0] - 2, -1, -1):
+        G = G_all[k]
+        xs[k] = xs[k] + G @ (xs[k + 1] - x_pred[k + 1])
+        Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ G.T
+        Ps[k] = 0.5 * (Pk + Pk.T)

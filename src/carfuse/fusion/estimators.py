@@ -45,6 +45,7 @@ reported beside it (``kf_full``). ``observable_recompute_y=False`` skips (64)–
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
@@ -803,6 +804,18 @@ NEES_COORDS: tuple[str, ...] = (
 )
 
 
+@functools.lru_cache(maxsize=1)
+def _spec_basis() -> np.ndarray:
+    T = decomposition_basis(spec_null_space())
+    T.setflags(write=False)
+    return T
+
+
+def _spec_decomposition() -> np.ndarray:
+    """decomposition_basis(spec_null_space()), computed once (a copy)."""
+    return _spec_basis().copy()
+
+
 def nees_coordinates(exclude=(), model: ErrorStateModel | None = None) -> np.ndarray:
     """Columns of T = [O, N] (SPEC §8's null space) for the NEES coordinates kept, shape (n, k).
 
@@ -812,7 +825,7 @@ def nees_coordinates(exclude=(), model: ErrorStateModel | None = None) -> np.nda
     """
     model = build_model() if model is None else model
     T = np.zeros((model.n, model.n))
-    T[:N_STATES, :N_STATES] = decomposition_basis(spec_null_space())
+    T[:N_STATES, :N_STATES] = _spec_decomposition()
     T[N_STATES:, N_STATES:] = np.eye(model.n - N_STATES)
     names = nees_coordinate_names(model)
     return T[:, [i for i, c in enumerate(names) if c not in exclude]]
@@ -867,9 +880,11 @@ def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarra
     dof = np.asarray(dof, float)
     a = 0.5 * (1.0 - confidence)
     k = n_runs * dof
+    # the quantiles of the few distinct dof values, spread back (element-wise the same)
+    uk, inv = np.unique(np.maximum(k, 1), return_inverse=True)
     with np.errstate(invalid="ignore"):
-        lo = np.where(k > 0, chi2.ppf(a, np.maximum(k, 1)) / n_runs, np.nan)
-        hi = np.where(k > 0, chi2.ppf(1.0 - a, np.maximum(k, 1)) / n_runs, np.nan)
+        lo = np.where(k > 0, (chi2.ppf(a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
+        hi = np.where(k > 0, (chi2.ppf(1.0 - a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
     return lo, hi
 
 
@@ -895,11 +910,11 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
     if "truth_x" not in df:
         return out
     for ax in ("x", "y"):
-        e = (df[ax] - df[f"truth_{ax}"]).to_numpy(float)
+        e = df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float)
         if np.all(np.isfinite(e)):
             out[f"{prefix}.{name}.pos_err_{ax}_max_m"] = float(np.max(np.abs(e)))
             out[f"{prefix}.{name}.pos_err_{ax}_rms_m"] = float(np.sqrt(np.mean(e**2)))
-    e = wrap_angle((df["theta"] - df["truth_theta"]).to_numpy(float))
+    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))
     if np.all(np.isfinite(e)):
         out[f"{prefix}.{name}.heading_err_max_rad"] = float(np.max(np.abs(e)))
         out[f"{prefix}.{name}.heading_err_rms_rad"] = float(np.sqrt(np.mean(e**2)))

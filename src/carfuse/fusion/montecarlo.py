@@ -35,6 +35,7 @@ distribution.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -53,6 +54,8 @@ __all__ = [
     "consistency_series",
     "headline_quantiles",
     "mc_envelopes",
+    "ErrorArrays",
+    "run_errors",
 ]
 
 #: Truth signals a Monte-Carlo run needs (the sensors are redrawn from them).
@@ -144,8 +147,8 @@ def run_mc_shard(
         :func:`redraw_sensors`.
     keep_errors : bool
         Also return every run's error time series (for the Monte-Carlo envelopes):
-        key ``"errors"``, a DataFrame with columns ``seed, estimator, t, err_x,
-        err_y, err_theta`` (not JSON-able; the caller stores it as a table).
+        key ``"errors"``, an :class:`ErrorArrays` (runs × estimators × instants × 3,
+        float32; not JSON-able, the caller stores it with :meth:`ErrorArrays.save`).
 
     Returns
     -------
@@ -165,12 +168,18 @@ def run_mc_shard(
     pf = cfg.metric_prefix + "."
     rows: list[dict] = []
     series: dict[str, dict] = {}
-    errors: list[pd.DataFrame] = []
+    errors: list[np.ndarray] = []
+    err_names: list[str] | None = None
     for s in range(int(s0), int(s1)):
         sig = redraw(truth_signals, sensors_cfg, seed_for(base_seed, s))
         est, metrics, rep = run_estimators(sig, vehicle, noise, cfg)
         if keep_errors:
-            errors.extend(_error_frames(est, s))
+            names, arr = run_errors(est)
+            if err_names is None:
+                err_names, err_t = names, est[names[0]]["t"].to_numpy(float)
+            elif names != err_names or arr.shape != errors[0].shape:
+                raise FusionInputError(f"run_mc_shard: seed {s} has other estimates than seed {s0}")
+            errors.append(arr)
         row = {"seed": s}
         row.update({k[len(pf) :]: v for k, v in metrics.items() if k.startswith(pf)})
         rows.append(row)
@@ -197,60 +206,152 @@ def run_mc_shard(
                 acc[k] = acc[k].tolist()
     out = {"s0": int(s0), "s1": int(s1), "rows": rows, "series": series}
     if keep_errors:
-        out["errors"] = pd.concat(errors, ignore_index=True) if errors else pd.DataFrame()
+        vals = np.stack(errors) if errors else np.zeros((0, 0, 0, 3), np.float32)
+        out["errors"] = ErrorArrays(tuple(err_names or ()), err_t if errors else np.zeros(0), vals)
     return out
 
 
-def _error_frames(estimates: Mapping[str, pd.DataFrame], seed: int) -> list[pd.DataFrame]:
-    """Per-estimator error series of one run (heading error wrapped to (−π, π])."""
-    frames = []
+#: The error components of :class:`ErrorArrays`, in the order of its last axis.
+ERROR_COMPONENTS = ("x", "y", "theta")
+
+
+@dataclass
+class ErrorArrays:
+    """Every run's error series of a shard (the Monte-Carlo envelopes' input).
+
+    Attributes
+    ----------
+    estimators : tuple of str
+        Estimator names, in the order of ``values``' axis 1.
+    t : ndarray, shape (N,)
+        The instants [s] (the navigation grid, shared by the runs).
+    values : ndarray of float32, shape (runs, estimators, N, 3)
+        Estimate minus truth: x [m], y [m], heading [rad] wrapped to (−π, π]
+        (NaN where an estimator has no such output).
+    """
+
+    estimators: tuple[str, ...]
+    t: np.ndarray
+    values: np.ndarray
+
+    def index(self) -> dict:
+        """The JSON-able index of ``values``: ``{"estimators": [...], "t": [...]}``."""
+        return {"estimators": list(self.estimators), "t": np.asarray(self.t, float).tolist()}
+
+    def save(self, path) -> None:
+        """``values`` as one ``.npy`` file (read back memory-mapped by :meth:`load`);
+        the index (:meth:`index`) is stored by the caller (in the shard's JSON)."""
+        import os
+
+        path = os.fspath(path)
+        if not path.endswith(".npy"):
+            raise FusionInputError(f"ErrorArrays.save: '{path}' must end with .npy")
+        np.save(path, np.ascontiguousarray(self.values, np.float32))
+
+    @classmethod
+    def load(cls, path, index: Mapping, mmap: bool = True) -> ErrorArrays:
+        """A shard's arrays saved by :meth:`save` with their ``index``, memory-mapped."""
+        import os
+
+        try:
+            vals = np.load(os.fspath(path), mmap_mode="r" if mmap else None)
+            names, t = tuple(index["estimators"]), np.asarray(index["t"], float)
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise FusionInputError(f"{path}: not a Monte-Carlo error array ({e})") from e
+        if vals.ndim != 4 or vals.shape[1:] != (len(names), t.size, 3):
+            raise FusionInputError(
+                f"{path}: error array of shape {vals.shape} does not match its index "
+                f"({len(names)} estimators, {t.size} instants, 3 components)"
+            )
+        return cls(names, t, vals)
+
+
+def run_errors(estimates: Mapping[str, pd.DataFrame]) -> tuple[list[str], np.ndarray]:
+    """Per-estimator error series of one run (heading error wrapped to (−π, π]).
+
+    Returns
+    -------
+    names : list of str
+        The estimates scored against the truth (``truth_x`` present), in order.
+    errors : ndarray of float32, shape (len(names), N, 3)
+        x, y, heading errors (:data:`ERROR_COMPONENTS`).
+    """
+    names, out = [], []
     for name, df in estimates.items():
         if name == "truth" or "truth_x" not in df:
             continue
-        dth = np.angle(
-            np.exp(1j * (df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float)))
-        )
-        frames.append(
-            pd.DataFrame(
-                {
-                    "seed": np.int32(seed),
-                    "estimator": name,
-                    "t": df["t"].to_numpy(float),
-                    "err_x": (df["x"] - df["truth_x"]).to_numpy(np.float32),
-                    "err_y": (df["y"] - df["truth_y"]).to_numpy(np.float32),
-                    "err_theta": dth.astype(np.float32),
-                }
-            )
-        )
-    return frames
+        col = {k: df[k].to_numpy(float) for k in ("x", "y", "theta")}
+        tru = {k: df[f"truth_{k}"].to_numpy(float) for k in ("x", "y", "theta")}
+        dth = np.angle(np.exp(1j * (col["theta"] - tru["theta"])))
+        names.append(name)
+        out.append(np.column_stack([col["x"] - tru["x"], col["y"] - tru["y"], dth]))
+    if not out:
+        return names, np.zeros((0, 0, 3), np.float32)
+    return names, np.stack(out).astype(np.float32)
 
 
-def mc_envelopes(errors: pd.DataFrame, quantiles=(0.5, 0.95)) -> pd.DataFrame:
+def _quantile_tags(quantiles) -> list[str]:
+    return ["median" if qq == 0.5 else f"p{round(qq * 100)}" for qq in quantiles]
+
+
+def mc_envelopes(
+    errors: Sequence[ErrorArrays], quantiles=(0.5, 0.95), max_block_bytes: int = 256 << 20
+) -> pd.DataFrame:
     """Median and 95 % envelopes of the absolute errors over the runs, per estimator and instant.
+
+    Exact quantiles (linear interpolation, as :func:`numpy.quantile`) of ``|error|``
+    over every run with a finite value. Streams: the shards' arrays may be
+    memory-mapped (:meth:`ErrorArrays.load`); one block of instants of one component
+    of one estimator over all runs (at most ``max_block_bytes`` in float64) is in
+    memory at a time.
 
     Parameters
     ----------
-    errors : DataFrame
-        Columns ``seed, estimator, t, err_x, err_y, err_theta`` (all shards concatenated).
+    errors : sequence of ErrorArrays
+        The shards' error arrays (same estimators and instants).
 
     Returns
     -------
     DataFrame
-        ``estimator, t, err_x_median, err_x_p95, err_y_median, ..., n_runs``.
+        ``estimator, t, n_runs, err_x_median, err_x_p95, err_y_median, ...``, sorted by
+        estimator and t.
     """
-    if errors.empty:
+    errors = [e for e in errors if e.values.shape[0] > 0]
+    if not errors:
         raise FusionInputError("mc_envelopes: no error series")
-    rows = []
-    for (name, t), g in errors.groupby(["estimator", "t"], sort=True):
-        row = {"estimator": name, "t": float(t), "n_runs": int(g["seed"].nunique())}
-        for q in ("x", "y", "theta"):
-            v = np.abs(g[f"err_{q}"].to_numpy(float))
-            v = v[np.isfinite(v)]
-            for qq in quantiles:
-                tag = "median" if qq == 0.5 else f"p{round(qq * 100)}"
-                row[f"err_{q}_{tag}"] = float(np.quantile(v, qq)) if v.size else np.nan
-        rows.append(row)
-    return pd.DataFrame(rows)
+    names, t = errors[0].estimators, np.asarray(errors[0].t, float)
+    for e in errors[1:]:
+        if e.estimators != names or not np.array_equal(np.asarray(e.t, float), t):
+            raise FusionInputError("mc_envelopes: shards disagree on the estimators or instants")
+    n_runs = sum(e.values.shape[0] for e in errors)
+    tags = _quantile_tags(quantiles)
+    step = max(1, int(max_block_bytes // (8 * n_runs)))
+    frames = []
+    for j in np.argsort(np.asarray(names, dtype=object), kind="stable"):
+        row: dict = {"estimator": names[j], "t": t, "n_runs": np.full(t.size, n_runs)}
+        for c, q in enumerate(ERROR_COMPONENTS):
+            res = np.full((len(quantiles), t.size), np.nan)
+            for a in range(0, t.size, step):
+                b = min(a + step, t.size)
+                v = np.abs(np.concatenate([e.values[:, j, a:b, c] for e in errors]).astype(float))
+                res[:, a:b] = _column_quantiles(v, quantiles)
+            for tag, r in zip(tags, res, strict=True):
+                row[f"err_{q}_{tag}"] = r
+        frames.append(pd.DataFrame(row))
+    return pd.concat(frames, ignore_index=True)
+
+
+def _column_quantiles(v: np.ndarray, quantiles) -> np.ndarray:
+    """Quantiles of each column of ``v`` (runs × instants) over its finite values, NaN
+    for a column without any; shape (len(quantiles), columns)."""
+    fin = np.isfinite(v)
+    out = np.full((len(quantiles), v.shape[1]), np.nan)
+    full = fin.all(axis=0)
+    if full.any():
+        out[:, full] = np.quantile(v[:, full], quantiles, axis=0)
+    for i in np.flatnonzero(~full & fin.any(axis=0)):
+        out[:, i] = np.quantile(v[fin[:, i], i], quantiles)
+    return out
 
 
 def _merge_series(shards: Sequence[Mapping]) -> dict[str, dict]:
@@ -375,6 +476,13 @@ def headline_quantiles(
     return out
 
 
+def shard_table(shard: Mapping) -> pd.DataFrame:
+    """A shard's per-seed rows as a DataFrame (``rows`` may already be one: a merge
+    converts each shard as it reads it, so only the scalar table is held)."""
+    rows = shard["rows"]
+    return rows if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
+
+
 def aggregate_mc(
     shards: Sequence[Mapping], prefix: str = "fusion", confidence: float = 0.95
 ) -> tuple[dict[str, float], pd.DataFrame]:
@@ -402,10 +510,11 @@ def aggregate_mc(
     table : DataFrame
         One row per seed, sorted by seed.
     """
-    rows = [r for sh in shards for r in sh["rows"]]
-    if not rows:
+    parts = [shard_table(sh) for sh in shards]
+    parts = [p for p in parts if len(p)]
+    if not parts:
         raise FusionInputError("aggregate_mc: no rows in the shards")
-    table = pd.DataFrame(rows).sort_values("seed").reset_index(drop=True)
+    table = pd.concat(parts, ignore_index=True).sort_values("seed").reset_index(drop=True)
     if table["seed"].duplicated().any():
         dup = sorted(set(table.loc[table["seed"].duplicated(), "seed"]))
         raise FusionInputError(f"aggregate_mc: seeds {dup[:5]} appear in more than one shard")

@@ -685,7 +685,8 @@ def run_fusion_mc_shard(
         errors = res.pop("errors")
         inputs = [bag, *noise_paths.values()] + ([vehicle_path] if vehicle_path else [])
         prov = provenance("fusion_mc", inputs, params, seed=int(mc["base_seed"]))
-        _write_parquet(errors, out_errors)
+        errors.save(out_errors)
+        res["errors"] = errors.index()
         write_json_artifact(out_json, "mc_shard", res, prov)
         logger.info("level %d, shard %d: seeds [%d, %d) done", level, shard, s0, s1)
 
@@ -725,14 +726,23 @@ def run_fusion_mc_merge(
     with their bands (:func:`carfuse.fusion.montecarlo.consistency_series`).
     """
     from carfuse.fusion.montecarlo import (
+        ErrorArrays,
         aggregate_mc,
         consistency_series,
         headline_quantiles,
         mc_envelopes,
+        shard_table,
     )
 
     with stage_logging(log, "fusion_mc_merge") as logger:
-        shards = [read_json_artifact(p, kind="mc_shard")["data"] for p in shard_jsons]
+        shards, err = [], []
+        for p, pe in zip(shard_jsons, shard_errors, strict=True):
+            sh = read_json_artifact(p, kind="mc_shard")["data"]
+            sh["rows"] = shard_table(sh)  # each shard's rows become a table as it is read
+            if "errors" not in sh:
+                raise LogError(f"{p}: a Monte-Carlo shard without its error index")
+            err.append(ErrorArrays.load(pe, sh.pop("errors")))  # memory-mapped
+            shards.append(sh)
         prefix = "fusion" if level == 0 else f"fusion.level{level}"
         conf = float(params["fusion"]["estimators_config"].get("nees_confidence", 0.95))
         metrics, table = aggregate_mc(shards, prefix=prefix, confidence=conf)
@@ -742,8 +752,7 @@ def run_fusion_mc_merge(
             single = read_metrics(single_metrics)
             metrics.update(headline_quantiles(single, table, single_prefix=f"fusion.{single_run}"))
             inputs.append(single_metrics)
-        errors = pd.concat([pd.read_parquet(p) for p in shard_errors], ignore_index=True)
-        env = mc_envelopes(errors)
+        env = mc_envelopes(err)
         prov = provenance("fusion_mc", inputs, params)
         _write_parquet(table, out_table)
         _write_parquet(env, out_envelopes)
