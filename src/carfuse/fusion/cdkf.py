@@ -973,10 +973,11 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     G_all = np.empty_like(FP_all)
     if regular.any():
         G_all[regular] = np.linalg.solve(Pp_all[regular], FP_all[regular])
-    for k in np.flatnonzero(~regular):
+    if not regular.all():
         # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
         # in its first steps): the pseudo-inverse gives the smoother on P's range
-        G_all[k] = np.linalg.pinv(Pp_all[k], rcond=1e-12, hermitian=True) @ FP_all[k]
+        sing = ~regular
+        G_all[sing] = np.linalg.pinv(Pp_all[sing], rcond=1e-12, hermitian=True) @ FP_all[sing]
     _rts_backward(np.ascontiguousarray(G_all.transpose(0, 2, 1)), res.x_pred, res.P_pred, xs, Ps)
     return xs, Ps
 

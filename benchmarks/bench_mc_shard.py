@@ -1,0 +1,87 @@
+"""Per-run cost of a Monte-Carlo shard (issue 18), this checkout beside a baseline.
+
+Times :func:`carfuse.fusion.montecarlo.run_mc_shard` (errors kept, as the rule
+``fusion_mc`` runs it) in fresh processes on the paper scenario of a results
+directory (``results/simulate/paper.mcap`` and the noise models, made by the
+pipeline), after one warm-up run (numba caches, imports), alternating the two
+sources ``--repeat`` times; prints the median seconds per run of each and their
+ratio. The machine is shared and noisy: compare within one run.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_mc_shard.py [--runs 20] [--repeat 3]
+        [--baseline-src /work/main/src] [--workdir .]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+_CODE = r"""
+import json, sys, time, yaml
+from carfuse.stages.params import fusion_params
+from carfuse.stages import fusion as sf
+from carfuse.fusion.montecarlo import run_mc_shard
+p = fusion_params(yaml.safe_load(open("config/config.yaml")))
+sig, _ = sf.read_evaluation_log("results/simulate/paper.mcap", p)
+veh = sf.load_vehicle(p, None)
+noise = sf._noise_model(p, {s: f"results/noise/{s}.json" for s in sf.NOISE_SENSORS}, sig)
+ecfg = dict(p["fusion"]["estimators_config"])
+ecfg["estimators"] = list(p["fusion"]["mc"]["estimators"])
+n = int(sys.argv[1])
+run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True)  # warm-up
+t0 = time.perf_counter()
+run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 1, 1 + n, 1, keep_errors=True)
+print(json.dumps({"per_run": (time.perf_counter() - t0) / n}))
+"""
+
+
+def per_run(src: Path, runs: int, workdir: Path, tag: str) -> float:
+    env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+    env["NUMBA_CACHE_DIR"] = f"/tmp/numba-bench-mc-{tag}"
+    res = subprocess.run(
+        [sys.executable, "-c", _CODE, str(runs)],
+        cwd=workdir,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        sys.stderr.write(res.stderr[-3000:])
+        raise SystemExit(f"the shard failed with {src}")
+    return json.loads(res.stdout.strip().splitlines()[-1])["per_run"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--baseline-src", type=Path, default=None)
+    ap.add_argument("--workdir", type=Path, default=REPO)
+    a = ap.parse_args()
+    srcs = {"this": REPO / "src"}
+    if a.baseline_src is not None:
+        srcs["baseline"] = a.baseline_src
+    times: dict[str, list[float]] = {k: [] for k in srcs}
+    for _ in range(a.repeat):
+        for k, src in srcs.items():
+            times[k].append(per_run(src, a.runs, a.workdir, k))
+    med = {k: statistics.median(v) for k, v in times.items()}
+    for k, v in times.items():
+        print(
+            f"{k:>9}: {1e3 * med[k]:7.1f} ms per run (median of {[round(1e3 * x, 1) for x in v]})"
+        )
+    if "baseline" in med:
+        print(f"  speed-up: {med['baseline'] / med['this']:.2f}x  ({a.runs} runs per shard)")
+
+
+if __name__ == "__main__":
+    main()
