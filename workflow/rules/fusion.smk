@@ -1,7 +1,8 @@
 # Stage fusion: every estimator on each evaluation run, and the Monte-Carlo campaign
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
-from carfuse.fusion.estimators import FusionConfig
+# the names only: carfuse.fusion.estimators loads numba and scipy.stats (~2 s of parse)
+from carfuse.fusion.names import configured_estimators
 from carfuse.stages.fusion import evaluation_runs, report_context
 
 # logs.evaluation: one bag (a run named after its stem: `paper` by default) or a
@@ -21,9 +22,9 @@ if FUSION_ON and not NOISE_ON:
         "set logs.stationary (a still log) or noise.fallback, or fusion.enabled: false"
     )
 # One TUM file per estimator of the config, and the reference's.
-FUSION_TUM = list(
-    FusionConfig.from_dict(config["fusion"]["estimators_config"]).estimators
-) + ["truth"]
+FUSION_TUM = list(configured_estimators(config["fusion"]["estimators_config"])) + [
+    "truth"
+]
 # Artifacts of the primary run that the figures read from results/fusion/.
 FUSION_PRIMARY = [
     "estimates.parquet",

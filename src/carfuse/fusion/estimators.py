@@ -69,6 +69,12 @@ from carfuse.fusion.error_model import (
     build_model,
 )
 from carfuse.fusion.errors import FusionConfigError, FusionInputError
+from carfuse.fusion.names import (  # noqa: F401  (re-exported)
+    DEFAULT_ESTIMATORS,
+    ESTIMATORS,
+    FILTER_ESTIMATORS,
+    check_estimators,
+)
 from carfuse.fusion.navigation import (
     NavSolution,
     align_signals,
@@ -105,11 +111,7 @@ __all__ = [
     "run_estimators",
 ]
 
-#: All estimator names (metric names).
-ESTIMATORS = ("odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts", "ukf")
-#: Estimators with a covariance of the error state (NEES).
-FILTER_ESTIMATORS = ("kf_full", "kf_observable", "rts")
-_DEFAULT_ESTIMATORS = ("odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts")
+_DEFAULT_ESTIMATORS = DEFAULT_ESTIMATORS
 _TRUTH_ERR = (
     "truth_x",
     "truth_y",
@@ -287,15 +289,7 @@ class FusionConfig:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         if not 0.0 < self.nis_gate <= 1.0:
             raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
-        est = tuple(self.estimators)
-        object.__setattr__(self, "estimators", est)
-        bad = [e for e in est if e not in ESTIMATORS]
-        if bad:
-            raise FusionConfigError(
-                f"fusion.estimators: unknown {bad}; expected a subset of {ESTIMATORS}"
-            )
-        if "rts" in est and "kf_full" not in est:
-            raise FusionConfigError("fusion.estimators: 'rts' needs 'kf_full'")
+        object.__setattr__(self, "estimators", check_estimators(self.estimators))
         if self.nav_method not in ("spline", "trapezoid", "euler"):
             raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
         if isinstance(self.calibration_passes, bool) or not (

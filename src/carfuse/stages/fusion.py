@@ -103,7 +103,7 @@ def evaluation_runs(logs: Mapping[str, Any]) -> dict[str, str]:
     {}
     """
     from carfuse.config import ConfigError
-    from carfuse.fusion.estimators import ESTIMATORS
+    from carfuse.fusion.names import ESTIMATORS  # not .estimators: the parse needs no numba
 
     ev = logs.get("evaluation")
     if not ev:

@@ -254,10 +254,10 @@ def figure_source_paths(config: Mapping[str, Any]) -> dict[str, str | None]:
 def fusion_outputs(config: Mapping[str, Any]) -> list[str]:
     """The fusion stage's files beyond the figures' sources: the primary run's estimates
     bag, one TUM file per run and estimator (and the reference's), the floors table."""
-    from carfuse.fusion.estimators import FusionConfig
+    from carfuse.fusion.names import configured_estimators  # no numba at parse time
     from carfuse.stages.fusion import evaluation_runs
 
-    estimators = FusionConfig.from_dict(config["fusion"]["estimators_config"]).estimators
+    estimators = configured_estimators(config["fusion"]["estimators_config"])
     runs = evaluation_runs(config["logs"])
     out = ["results/fusion/estimates.mcap"]
     out += [f"results/fusion/{r}/{e}.tum" for r in runs for e in (*estimators, "truth")]
