@@ -14,7 +14,9 @@ Prints
    ``--profile workflow/profiles/slurm``, and from it the cost per job through SLURM
    beyond the computation: ``wall x slots / jobs - runs per job x per-run cost - fixed``;
 4. an ESTIMATE (not a measurement) of the campaign's wall time on N nodes from the
-   measured per-run and per-job costs.
+   measured per-run and per-job costs;
+5. the merge's time and peak memory at ``--merge-runs`` runs (default 100,000) from
+   synthetic shards of the real shape (the local campaign's repeated, seeds shifted).
 
 The upstream stages (simulate, noise; default config) run once in a temporary
 working directory, outside the timings. The machine is shared and noisy: read the
@@ -185,6 +187,15 @@ def main() -> None:
     g.add_argument("--slurm", action="store_true", help="require the SLURM part")
     g.add_argument("--no-slurm", action="store_true", help="skip the SLURM part")
     ap.add_argument("--keep", type=Path, help="work in this directory and keep it")
+    ap.add_argument(
+        "--large-shard", type=int, default=None, help="seeds of the larger timed shard (4 x per)"
+    )
+    ap.add_argument(
+        "--merge-runs",
+        type=int,
+        default=100_000,
+        help="runs of the merge-memory measurement (0: skip; synthetic shards, see 5.)",
+    )
     args = ap.parse_args()
 
     root = args.keep or Path(tempfile.mkdtemp(prefix="carfuse-bench-campaign-"))
@@ -206,7 +217,7 @@ def run(args, root: Path) -> None:
 
     # 1. A shard job's computation, in fresh processes, at two sizes.
     params = fusion_params(up, [big])
-    small_n, large_n = 5, 4 * args.runs_per_shard
+    small_n, large_n = 5, args.large_shard or 4 * args.runs_per_shard
     walls: dict[int, list[float]] = {small_n: [], large_n: []}
     rss: dict[int, float] = {}
     for _ in range(args.repeats):
@@ -253,6 +264,10 @@ def run(args, root: Path) -> None:
         print(f"  rule {r} requests mem_mb={mem}, runtime={rt} min (first attempt)")
     fig = loc / "results" / "figures" / "mc_envelopes.png"
     print(f"  figure: {fig} ({fig.stat().st_size} bytes)" + (" [kept]" if args.keep else ""))
+
+    # 5. The merge at --merge-runs runs (before SLURM: it needs only the local shards).
+    if args.merge_runs > 0:
+        merge_at_scale(loc, root / "merge_scale", args.merge_runs, params)
 
     # 3. Through SLURM, a small campaign.
     slots = None if args.no_slurm else slurm_slots()
@@ -336,6 +351,38 @@ def run(args, root: Path) -> None:
             + " ".join(f"{x:>9s}" for x in cells)
             + f"  ~{mem / 1024:.1f} GB"
         )
+
+
+def merge_at_scale(loc: Path, dst: Path, n_runs: int, params: dict) -> None:
+    """Peak memory and time of the merge of ``n_runs`` runs: the local campaign's shards
+    repeated (JSON rows with shifted seeds, the error arrays linked) up to ``n_runs``,
+    merged by the rule's function in a fresh process. SYNTHETIC shards of the real shape
+    (same estimators, instants, metric columns): the numbers repeat, the sizes are real."""
+    from carfuse.artifacts import read_json_artifact, write_json_artifact
+
+    src = sorted((loc / "results/fusion/mc/level0").glob("shard_*[0-9].json"))
+    shards = [read_json_artifact(p, kind="mc_shard") for p in src]
+    per_copy = sum(len(sh["data"]["rows"]) for sh in shards)
+    out = dst / "results/fusion/mc/level0"
+    out.mkdir(parents=True, exist_ok=True)
+    k, made = 0, 0
+    while made < n_runs:
+        for p, sh in zip(src, shards, strict=True):
+            if made >= n_runs:
+                break
+            d = json.loads(json.dumps(sh["data"]))
+            d["rows"] = [dict(r, seed=r["seed"] + k * per_copy) for r in d["rows"]]
+            write_json_artifact(out / f"shard_{made}.json", "mc_shard", d, sh.get("provenance"))
+            os.symlink(p.with_name(p.stem + "_errors.npy"), out / f"shard_{made}_errors.npy")
+            made += len(d["rows"])
+        k += 1
+    m = in_process(dst, _MERGE, params, "merge_scale")
+    print(
+        f"\nmerge of {made:,} runs ({m['shards']} shards; SYNTHETIC: the local shards repeated "
+        f"with shifted seeds): {m['wall']:.1f} s, peak memory {m['rss_mb']:.0f} MB "
+        f"(floor: <= 2 GB at 100,000 runs)"
+    )
+    shutil.rmtree(dst, ignore_errors=True)
 
 
 def _fmt(seconds: float) -> str:

@@ -233,6 +233,18 @@ class ErrorArrays:
     estimators: tuple[str, ...]
     t: np.ndarray
     values: np.ndarray
+    path: str | None = None  #: the .npy file ``values`` is mapped from (see :meth:`block`)
+
+    def block(self, j: int, a: int, b: int, c: int) -> np.ndarray:
+        """``values[:, j, a:b, c]`` as float64; read through a fresh map of the file when
+        there is one, so the pages read do not stay resident after the block."""
+        if self.path is None:
+            return np.asarray(self.values[:, j, a:b, c], float)
+        m = np.load(self.path, mmap_mode="r")
+        try:
+            return np.array(m[:, j, a:b, c], dtype=float)
+        finally:
+            m._mmap.close()
 
     def index(self) -> dict:
         """The JSON-able index of ``values``: ``{"estimators": [...], "t": [...]}``."""
@@ -263,7 +275,7 @@ class ErrorArrays:
                 f"{path}: error array of shape {vals.shape} does not match its index "
                 f"({len(names)} estimators, {t.size} instants, 3 components)"
             )
-        return cls(names, t, vals)
+        return cls(names, t, vals, os.fspath(path) if mmap else None)
 
 
 def run_errors(estimates: Mapping[str, pd.DataFrame]) -> tuple[list[str], np.ndarray]:
@@ -333,7 +345,7 @@ def mc_envelopes(
             res = np.full((len(quantiles), t.size), np.nan)
             for a in range(0, t.size, step):
                 b = min(a + step, t.size)
-                v = np.abs(np.concatenate([e.values[:, j, a:b, c] for e in errors]).astype(float))
+                v = np.abs(np.concatenate([e.block(j, a, b, c) for e in errors]))
                 res[:, a:b] = _column_quantiles(v, quantiles)
             for tag, r in zip(tags, res, strict=True):
                 row[f"err_{q}_{tag}"] = r
