@@ -64,7 +64,7 @@ t0 = time.perf_counter()
 from carfuse.stages.fusion import NOISE_SENSORS, run_fusion_mc_shard
 run_fusion_mc_shard("results/simulate/paper.mcap",
     {s: f"results/noise/{s}.json" for s in NOISE_SENSORS}, cfg, shard=0, level=0,
-    out_json=sys.argv[2] + ".json", out_errors=sys.argv[2] + ".parquet")
+    out_json=sys.argv[2] + ".json", out_errors=sys.argv[2] + ".npy")
 print(json.dumps({"wall": time.perf_counter() - t0,
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
@@ -323,7 +323,6 @@ def run(args, root: Path) -> None:
     c = args.cores_per_node
     overhead = t_job_slurm if t_job_slurm is not None else 30.0
     src = "measured above" if t_job_slurm is not None else "ASSUMED, not measured here"
-    merge_mb_per_run = max(m["rss_mb"] - rss[small_n], 0.0) / args.runs
     print(
         f"\nESTIMATE (not measured): campaign wall time on N nodes of {c} cores =\n"
         f"  ceil(shards / (N x {c})) x (overhead + {t_fixed:.1f} s + runs/shard x {t_run:.3f} s)"
@@ -333,7 +332,6 @@ def run(args, root: Path) -> None:
     print(
         f"  {'runs':>8s} {'per shard':>9s} {'jobs':>6s} "
         + " ".join(f"{'N=' + str(n):>9s}" for n in (1, 4, 16, 64))
-        + "  merge memory"
     )
     for runs, per in (
         (args.runs, args.runs_per_shard),
@@ -345,12 +343,7 @@ def run(args, root: Path) -> None:
         t_sh = overhead + t_fixed + per * t_run
         t_merge = overhead + m["wall"] * runs / args.runs
         cells = [_fmt(math.ceil(shards / (n * c)) * t_sh + t_merge) for n in (1, 4, 16, 64)]
-        mem = rss[small_n] + merge_mb_per_run * runs
-        print(
-            f"  {runs:8d} {per:9d} {shards:6d} "
-            + " ".join(f"{x:>9s}" for x in cells)
-            + f"  ~{mem / 1024:.1f} GB"
-        )
+        print(f"  {runs:8d} {per:9d} {shards:6d} " + " ".join(f"{x:>9s}" for x in cells))
 
 
 def merge_at_scale(loc: Path, dst: Path, n_runs: int, params: dict) -> None:

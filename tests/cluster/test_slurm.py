@@ -86,7 +86,7 @@ FAST_POLL = [
 def _shard_files(k: int, s: int) -> list[str]:
     return [
         f"results/fusion/mc/level{k}/shard_{s}.json",
-        f"results/fusion/mc/level{k}/shard_{s}_errors.parquet",
+        f"results/fusion/mc/level{k}/shard_{s}_errors.npy",
     ]
 
 

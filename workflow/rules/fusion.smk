@@ -37,12 +37,13 @@ MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
 # Cluster requests of one shard / one merge job (doubled on each retry, so a job
 # killed for memory or time gets more). Measured by benchmarks/bench_campaign.py: a
-# shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-370 MB for 5-100 runs;
-# so ~2x that memory and 1 s per run (room for the UKF, ~10x slower). The merge holds
-# every run's error series: 674 MB peak and 4 s for 1000 runs.
+# shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-380 MB for 5-100 runs;
+# so ~2x that memory and 1 s per run (room for the UKF, ~10x slower). The merge keeps
+# the per-run scalar table and streams the error arrays (memory-mapped): peak 348 MB
+# for 200 runs, 1394 MB for 100,000 (bench_campaign.py --merge-runs, 2026-12-19).
 MC_SHARD_MEM_MB = 800 + int(MC["runs_per_shard"])  # [MB]
 MC_SHARD_RUNTIME_MIN = 5 + -(-int(MC["runs_per_shard"]) // 60)  # [min]
-MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"])  # [MB]
+MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"]) // 100  # [MB]
 MC_MERGE_RUNTIME_MIN = 10 + int(MC["n_runs"]) // 1000  # [min]
 FUSION_VEHICLE = (
     ["results/vehicle_id/params.json"] if config["fusion"]["use_identified"] else []
