@@ -129,7 +129,8 @@ def test_streamed_envelopes_equal_the_groupby(tmp_path):
     p = tmp_path / "shard_0_errors.npy"
     shards[0].save(p)
     loaded = ErrorArrays.load(p, shards[0].index())
-    assert isinstance(loaded.values, np.memmap)
+    assert loaded.values is None and loaded.runs == 5  # read block by block
+    np.testing.assert_array_equal(loaded.block(2, 1, 4, 0), shards[0].values[:, 2, 1:4, 0])
     got = mc_envelopes([loaded, shards[1]], (0.5, 0.95), max_block_bytes=8 * 9 * 2)
     ref = _envelopes_reference(shards, (0.5, 0.95))
     pd.testing.assert_frame_equal(got, ref, check_exact=True)

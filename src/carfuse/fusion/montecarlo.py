@@ -225,20 +225,34 @@ class ErrorArrays:
         Estimator names, in the order of ``values``' axis 1.
     t : ndarray, shape (N,)
         The instants [s] (the navigation grid, shared by the runs).
-    values : ndarray of float32, shape (runs, estimators, N, 3)
+    values : ndarray of float32, shape (runs, estimators, N, 3), or None
         Estimate minus truth: x [m], y [m], heading [rad] wrapped to (−π, π]
-        (NaN where an estimator has no such output).
+        (NaN where an estimator has no such output); None when the arrays stay in the
+        file ``path`` (:meth:`load`: read block by block, no map or file kept open, so a
+        merge of thousands of shards holds no file descriptor per shard).
+    path : str, optional
+        The ``.npy`` file of the values.
+    runs : int
+        Number of runs (``values.shape[0]``).
     """
 
     estimators: tuple[str, ...]
     t: np.ndarray
-    values: np.ndarray
-    path: str | None = None  #: the .npy file ``values`` is mapped from (see :meth:`block`)
+    values: np.ndarray | None
+    path: str | None = None
+    runs: int = -1
+
+    def __post_init__(self) -> None:
+        if self.values is not None:
+            self.runs = int(self.values.shape[0])
+        elif self.path is None or self.runs < 0:
+            raise FusionInputError("ErrorArrays: needs values, or a path and the run count")
 
     def block(self, j: int, a: int, b: int, c: int) -> np.ndarray:
-        """``values[:, j, a:b, c]`` as float64; read through a fresh map of the file when
-        there is one, so the pages read do not stay resident after the block."""
-        if self.path is None:
+        """``values[:, j, a:b, c]`` as float64 (runs × instants), from the file through a
+        fresh map when the values are not in memory (the pages read do not stay
+        resident after the block)."""
+        if self.values is not None:
             return np.asarray(self.values[:, j, a:b, c], float)
         m = np.load(self.path, mmap_mode="r")
         try:
@@ -261,21 +275,30 @@ class ErrorArrays:
         np.save(path, np.ascontiguousarray(self.values, np.float32))
 
     @classmethod
-    def load(cls, path, index: Mapping, mmap: bool = True) -> ErrorArrays:
-        """A shard's arrays saved by :meth:`save` with their ``index``, memory-mapped."""
+    def load(cls, path, index: Mapping, lazy: bool = True) -> ErrorArrays:
+        """A shard's arrays saved by :meth:`save` with their ``index``; ``lazy``: only
+        the header is read now (the values block by block later, :meth:`block`)."""
         import os
 
+        path = os.fspath(path)
         try:
-            vals = np.load(os.fspath(path), mmap_mode="r" if mmap else None)
             names, t = tuple(index["estimators"]), np.asarray(index["t"], float)
+            with open(path, "rb") as f:
+                fmt = np.lib.format
+                version = fmt.read_magic(f)
+                if version not in ((1, 0), (2, 0)):
+                    raise ValueError(f".npy format version {version}")
+                read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                shape, _, _ = read(f)
+            vals = None if lazy else np.load(path)
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise FusionInputError(f"{path}: not a Monte-Carlo error array ({e})") from e
-        if vals.ndim != 4 or vals.shape[1:] != (len(names), t.size, 3):
+        if len(shape) != 4 or tuple(shape[1:]) != (len(names), t.size, 3):
             raise FusionInputError(
-                f"{path}: error array of shape {vals.shape} does not match its index "
+                f"{path}: error array of shape {shape} does not match its index "
                 f"({len(names)} estimators, {t.size} instants, 3 components)"
             )
-        return cls(names, t, vals, os.fspath(path) if mmap else None)
+        return cls(names, t, vals, path, int(shape[0]))
 
 
 def run_errors(estimates: Mapping[str, pd.DataFrame]) -> tuple[list[str], np.ndarray]:
@@ -328,14 +351,14 @@ def mc_envelopes(
         ``estimator, t, n_runs, err_x_median, err_x_p95, err_y_median, ...``, sorted by
         estimator and t.
     """
-    errors = [e for e in errors if e.values.shape[0] > 0]
+    errors = [e for e in errors if e.runs > 0]
     if not errors:
         raise FusionInputError("mc_envelopes: no error series")
     names, t = errors[0].estimators, np.asarray(errors[0].t, float)
     for e in errors[1:]:
         if e.estimators != names or not np.array_equal(np.asarray(e.t, float), t):
             raise FusionInputError("mc_envelopes: shards disagree on the estimators or instants")
-    n_runs = sum(e.values.shape[0] for e in errors)
+    n_runs = sum(e.runs for e in errors)
     tags = _quantile_tags(quantiles)
     step = max(1, int(max_block_bytes // (8 * n_runs)))
     frames = []
