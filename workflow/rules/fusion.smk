@@ -1,7 +1,8 @@
 # Stage fusion: every estimator on each evaluation run, and the Monte-Carlo campaign
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
-from carfuse.fusion.estimators import FusionConfig
+# the names only: carfuse.fusion.estimators loads numba and scipy.stats (~2 s of parse)
+from carfuse.fusion.names import configured_estimators
 from carfuse.stages.fusion import evaluation_runs, report_context
 
 # logs.evaluation: one bag (a run named after its stem: `paper` by default) or a
@@ -21,9 +22,9 @@ if FUSION_ON and not NOISE_ON:
         "set logs.stationary (a still log) or noise.fallback, or fusion.enabled: false"
     )
 # One TUM file per estimator of the config, and the reference's.
-FUSION_TUM = list(
-    FusionConfig.from_dict(config["fusion"]["estimators_config"]).estimators
-) + ["truth"]
+FUSION_TUM = list(configured_estimators(config["fusion"]["estimators_config"])) + [
+    "truth"
+]
 # Artifacts of the primary run that the figures read from results/fusion/.
 FUSION_PRIMARY = [
     "estimates.parquet",
@@ -36,12 +37,13 @@ MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
 # Cluster requests of one shard / one merge job (doubled on each retry, so a job
 # killed for memory or time gets more). Measured by benchmarks/bench_campaign.py: a
-# shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-370 MB for 5-100 runs;
-# so ~2x that memory and 1 s per run (room for the UKF, ~10x slower). The merge holds
-# every run's error series: 674 MB peak and 4 s for 1000 runs.
+# shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-380 MB for 5-100 runs;
+# so ~2x that memory and 1 s per run (room for the UKF, ~10x slower). The merge keeps
+# the per-run scalar table and streams the error arrays (memory-mapped): peak 348 MB
+# for 200 runs, 1394 MB for 100,000 (bench_campaign.py --merge-runs, 2026-12-19).
 MC_SHARD_MEM_MB = 800 + int(MC["runs_per_shard"])  # [MB]
 MC_SHARD_RUNTIME_MIN = 5 + -(-int(MC["runs_per_shard"]) // 60)  # [min]
-MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"])  # [MB]
+MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"]) // 100  # [MB]
 MC_MERGE_RUNTIME_MIN = 10 + int(MC["n_runs"]) // 1000  # [min]
 FUSION_VEHICLE = (
     ["results/vehicle_id/params.json"] if config["fusion"]["use_identified"] else []
@@ -141,7 +143,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
             vehicle=FUSION_VEHICLE,
         output:
             shard="results/fusion/mc/level{level}/shard_{shard}.json",
-            errors="results/fusion/mc/level{level}/shard_{shard}_errors.parquet",
+            errors="results/fusion/mc/level{level}/shard_{shard}_errors.npy",
         log:
             "results/logs/fusion/mc/level{level}_shard_{shard}.log",
         wildcard_constraints:
@@ -163,7 +165,7 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
                 "results/fusion/mc/level{{level}}/shard_{shard}.json", shard=MC_SHARDS
             ),
             errors=expand(
-                "results/fusion/mc/level{{level}}/shard_{shard}_errors.parquet",
+                "results/fusion/mc/level{{level}}/shard_{shard}_errors.npy",
                 shard=MC_SHARDS,
             ),
             # the headline run, placed in the distribution (level 0 only)

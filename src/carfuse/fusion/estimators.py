@@ -45,6 +45,7 @@ reported beside it (``kf_full``). ``observable_recompute_y=False`` skips (64)–
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
@@ -72,6 +73,12 @@ from carfuse.fusion.error_model import (
 )
 from carfuse.fusion.errors import FusionConfigError, FusionInputError
 from carfuse.fusion.leapfrog import accel_block
+from carfuse.fusion.names import (  # noqa: F401  (re-exported)
+    DEFAULT_ESTIMATORS,
+    ESTIMATORS,
+    FILTER_ESTIMATORS,
+    check_estimators,
+)
 from carfuse.fusion.navigation import (
     ACCEL_METHODS,
     NavSolution,
@@ -109,11 +116,7 @@ __all__ = [
     "run_estimators",
 ]
 
-#: All estimator names (metric names).
-ESTIMATORS = ("odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts", "ukf")
-#: Estimators with a covariance of the error state (NEES).
-FILTER_ESTIMATORS = ("kf_full", "kf_observable", "rts")
-_DEFAULT_ESTIMATORS = ("odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts")
+_DEFAULT_ESTIMATORS = DEFAULT_ESTIMATORS
 _TRUTH_ERR = (
     "truth_x",
     "truth_y",
@@ -299,15 +302,7 @@ class FusionConfig:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         if not 0.0 < self.nis_gate <= 1.0:
             raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
-        est = tuple(self.estimators)
-        object.__setattr__(self, "estimators", est)
-        bad = [e for e in est if e not in ESTIMATORS]
-        if bad:
-            raise FusionConfigError(
-                f"fusion.estimators: unknown {bad}; expected a subset of {ESTIMATORS}"
-            )
-        if "rts" in est and "kf_full" not in est:
-            raise FusionConfigError("fusion.estimators: 'rts' needs 'kf_full'")
+        object.__setattr__(self, "estimators", check_estimators(self.estimators))
         if self.nav_method not in ("spline", "trapezoid", "euler"):
             raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
         if self.accel_method is not None and self.accel_method not in ACCEL_METHODS:
@@ -781,14 +776,16 @@ def run_observable_filter(
     r = n - u
     O, Nb = T[:, :r], T[:, r:]
     A = problem.dense_A()
-    A1 = np.einsum("ji,kjl,lm->kim", O, A, O)  # Oᵀ A O  (62)
-    A12 = np.einsum("ji,kjl,lm->kim", O, A, Nb)
-    A2 = np.einsum("ji,kjl,lm->kim", Nb, A, O)
-    A3 = np.einsum("ji,kjl,lm->kim", Nb, A, Nb)
+    # Tᵀ A T per step by two matmuls (a 3-operand einsum loops over all n⁴ products)
+    AT = A @ T
+    A1 = O.T @ AT[:, :, :r]  # Oᵀ A O  (62)
+    A12 = O.T @ AT[:, :, r:]
+    A2 = Nb.T @ AT[:, :, :r]
+    A3 = Nb.T @ AT[:, :, r:]
     pat = [(i, j) for i in range(r) for j in range(r) if np.any(A1[:, i, j] != 0.0)]
     vals = np.stack([A1[:, i, j] for i, j in pat], axis=1)
     S1 = O.T @ problem.S @ O
-    qd1 = np.einsum("ji,kj,jm->kim", O, problem.qd_add, O)
+    qd1 = (O.T[None, :, :] * problem.qd_add[:, None, :]) @ O  # Oᵀ diag(q_k) O
     off = qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]
     if np.max(np.abs(off), initial=0.0) > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
         raise FusionInputError(
@@ -799,7 +796,7 @@ def run_observable_filter(
     fq = None
     if problem.leapfrog is not None:
         F, Q = problem.discrete(cfg.average_A)  # F maps the position sums onto themselves
-        fq = (np.einsum("ji,kjl,lm->kim", O, F, O), np.einsum("ji,kjl,lm->kim", O, Q, O))
+        fq = (O.T @ F @ O, O.T @ Q @ O)
     elif problem.odometry_model != "continuous":
         # a discrete model: the reduced F₁ = Oᵀ F O, Q₁ = Oᵀ Q O (F maps the unobservable
         # span, the position sums, onto itself, so Oᵀ F N = 0 and this is exact)
@@ -811,7 +808,7 @@ def run_observable_filter(
             cfg.average_A,
             problem.odometry_model,
         )
-        fq = (np.einsum("ji,kjl,lm->kim", O, F, O), np.einsum("ji,kjl,lm->kim", O, Q, O))
+        fq = (O.T @ F @ O, O.T @ Q @ O)
     kf = run_cdkf(
         problem.t,
         vals,
@@ -870,6 +867,18 @@ NEES_COORDS: tuple[str, ...] = (
 )
 
 
+@functools.lru_cache(maxsize=1)
+def _spec_basis() -> np.ndarray:
+    T = decomposition_basis(spec_null_space())
+    T.setflags(write=False)
+    return T
+
+
+def _spec_decomposition() -> np.ndarray:
+    """decomposition_basis(spec_null_space()), computed once (a copy)."""
+    return _spec_basis().copy()
+
+
 def nees_coordinates(exclude=(), model: ErrorStateModel | None = None) -> np.ndarray:
     """Columns of T = [O, N] (SPEC §8's null space) for the NEES coordinates kept, shape (n, k).
 
@@ -879,7 +888,7 @@ def nees_coordinates(exclude=(), model: ErrorStateModel | None = None) -> np.nda
     """
     model = build_model() if model is None else model
     T = np.zeros((model.n, model.n))
-    T[:N_STATES, :N_STATES] = decomposition_basis(spec_null_space())
+    T[:N_STATES, :N_STATES] = _spec_decomposition()
     T[N_STATES:, N_STATES:] = np.eye(model.n - N_STATES)
     names = nees_coordinate_names(model)
     return T[:, [i for i, c in enumerate(names) if c not in exclude]]
@@ -934,9 +943,11 @@ def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarra
     dof = np.asarray(dof, float)
     a = 0.5 * (1.0 - confidence)
     k = n_runs * dof
+    # the quantiles of the few distinct dof values, spread back (element-wise the same)
+    uk, inv = np.unique(np.maximum(k, 1), return_inverse=True)
     with np.errstate(invalid="ignore"):
-        lo = np.where(k > 0, chi2.ppf(a, np.maximum(k, 1)) / n_runs, np.nan)
-        hi = np.where(k > 0, chi2.ppf(1.0 - a, np.maximum(k, 1)) / n_runs, np.nan)
+        lo = np.where(k > 0, (chi2.ppf(a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
+        hi = np.where(k > 0, (chi2.ppf(1.0 - a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
     return lo, hi
 
 
@@ -962,11 +973,11 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
     if "truth_x" not in df:
         return out
     for ax in ("x", "y"):
-        e = (df[ax] - df[f"truth_{ax}"]).to_numpy(float)
+        e = df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float)
         if np.all(np.isfinite(e)):
             out[f"{prefix}.{name}.pos_err_{ax}_max_m"] = float(np.max(np.abs(e)))
             out[f"{prefix}.{name}.pos_err_{ax}_rms_m"] = float(np.sqrt(np.mean(e**2)))
-    e = wrap_angle((df["theta"] - df["truth_theta"]).to_numpy(float))
+    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))
     if np.all(np.isfinite(e)):
         out[f"{prefix}.{name}.heading_err_max_rad"] = float(np.max(np.abs(e)))
         out[f"{prefix}.{name}.heading_err_rms_rad"] = float(np.sqrt(np.mean(e**2)))
@@ -1367,7 +1378,7 @@ def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):
         Mo = M[:, np.all(np.abs(M.T @ ores.T[:, r:]) < 1e-9, axis=1)]
         G = Mo.T @ O
         s["nees"], s["nees_dof"] = nees(
-            ores.z1 @ G.T - np.nan_to_num(dx_true) @ Mo, np.einsum("ij,kjl,ml->kim", G, ores.P1, G)
+            ores.z1 @ G.T - np.nan_to_num(dx_true) @ Mo, G @ ores.P1 @ G.T
         )
     report = {
         "null_basis_source": nb_source,
@@ -1457,7 +1468,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         return p
 
     def nees_full(dx_est, P):
-        return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
+        return nees((dx_est - np.nan_to_num(dx_true)) @ M, M.T @ P @ M)
 
     problem = problem_at()
     kf, series, metrics = None, {}, {}
