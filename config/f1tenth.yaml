@@ -77,13 +77,27 @@ vehicle_id:
 # channels use declared models (ASSUMED, not measured: a Gauss-Markov speed error like
 # the simulator's, and the yaw's drift as a random walk of 7 mrad/s over the run).
 noise:
+  # The gyro too (issue 13 item 6): its white part from the same still segment (the
+  # filters propagate the odometry's heading with it, fusion.estimators_config.gyro).
+  channels: [accel_x, accel_y, tachometer, compass, gyro_z]
   fallback:
     tachometer: {model: gauss_markov, a: 0.8, k2: 0.12, sample_time_s: 0.048}
     compass: {model: random_walk, a: 1.0, k2: 2.5e-6, sample_time_s: 0.048}
 
 fusion:
+  noise_settings:
+    # DECLARED, not measured: a MEMS gyro's zero-rate offset changes at each power-up
+    # (the BMI160 of a VESC 6 states +-3 deg/s = 0.052 rad/s), which the still log of
+    # another run cannot measure (it read -0.0071 rad/s at rest at the end of DS2).
+    gyro_bias_std_rad_s: 0.05
   estimators_config:
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]
+    # Start from the log, not from config.yaml's paper start (origin, heading 0, at
+    # rest): the runs start anywhere on the map (DS4 at (-2.26, -0.59) m, 0.36 rad;
+    # DS1 at 1.9 m/s), heading from the IMU yaw (aligned at import), speed from the
+    # VESC, position the reference's first sample (the known start on the map).
+    initial_state: log
+    start_position: reference
   mc:
     n_runs: 0
 

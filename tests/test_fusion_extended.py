@@ -33,14 +33,14 @@ def paper(default_config):
     return cfg["scenarios"]["paper"], cfg["motors"], copy.deepcopy(cfg["sensors"])
 
 
-def _run(paper, sensors_patch, error_states=(), settings=None, seed=7):
+def _run(paper, sensors_patch, error_states=(), settings=None, seed=7, **cfg_kw):
     scenario, motors, sensors = paper
     sensors = copy.deepcopy(sensors)
     for sec, kv in sensors_patch.items():
         sensors.setdefault(sec, {}).update(kv)
     log = simulate(scenario, VP, motors, sensors, seed=seed, name="paper").signals
     noise = NoiseModel.from_sim_sensors(sensors, T, **(settings or {}))
-    cfg = FusionConfig(**BASE, error_states=error_states)
+    cfg = FusionConfig(**{**BASE, **cfg_kw}, error_states=error_states)
     return run_estimators(log, VP, noise, cfg)
 
 
@@ -86,8 +86,8 @@ def test_gyro_bias_is_estimated_and_the_gyro_helps_the_heading(paper):
     b = 0.01  # [rad/s] constant gyro bias (no random walk: the truth is the declared value)
     gyro = {"gyro": {"white_std": 0.002, "bias_rw_density": 0.0, "bias_init": b}}
     _, m0, _ = _run(paper, {})
-    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0})
-    assert "dbg" in rep["model"]  # the gyro's states come with its signal
+    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0}, gyro="aiding")
+    assert "dtheta_g" in rep["model"] and "dbg" in rep["model"]  # they come with its signal
     i = rep["model"].index("dbg")
     x, sd = rep["kf_full_states"]["x"][i], rep["kf_full_states"]["std"][i]
     # the prior of the bias: |bias_init| (from_sim_sensors takes the declared size)
@@ -98,6 +98,29 @@ def test_gyro_bias_is_estimated_and_the_gyro_helps_the_heading(paper):
     # seconds (1.18 → 1.55 mrad on this 20 s run)
     h0, h1 = m0["fusion.rts.heading_err_rms_rad"], m1["fusion.rts.heading_err_rms_rad"]
     assert h1 <= 0.7 * h0, (h0, h1)
+
+
+def test_gyro_heading_estimates_the_bias_and_corrects_the_heading(paper):
+    # fusion.gyro "heading": the odometry's heading is the integrated gyro (no θ_g
+    # state, no extra row); the bias is learnt through the compass row y₃ and the
+    # position rows. Reference: the truth's bias b; without the bias state (gyro
+    # heading integrated as is) the heading drifts by b·t (0.2 rad in 20 s).
+    b = 0.01  # [rad/s]
+    gyro = {"gyro": {"white_std": 0.002, "bias_rw_density": 0.0, "bias_init": b}}
+    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0})
+    assert "dbg" in rep["model"] and "dtheta_g" not in rep["model"]
+    i = rep["model"].index("dbg")
+    x, sd = rep["kf_full_states"]["x"][i], rep["kf_full_states"]["std"][i]
+    # measured on seed 7: |x − b| = 3.5e-4 = 1.97 σ̂ (σ̂ = 1.8e-4): the filter's σ̂ is
+    # ~3x too small here as for the steering offset (test above, same cause), so the
+    # bound is 3 × 1.96 σ̂ (≈ 10 % of b)
+    assert abs(x - b) <= 3 * 1.96 * sd, (x, sd)
+    assert sd < 0.25 * b
+    # the bias's drift (b·t, RMS ≈ 0.12 rad over 20 s) is removed: measured kf_full
+    # heading RMS in the mrad range
+    h1 = m1["fusion.rts.heading_err_rms_rad"]
+    assert h1 < 0.1 * b * 20.0 / np.sqrt(3.0), h1
+    assert m1["fusion.odometry.heading_err_rms_rad"] > 0.5 * b * 20.0 / np.sqrt(3.0)
 
 
 def test_paper_model_is_the_configuration_without_extras():

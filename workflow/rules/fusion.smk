@@ -2,7 +2,11 @@
 # (SPEC sections 4-9). Shards are separate jobs, so a cluster executor spreads them.
 
 from carfuse.fusion.estimators import FusionConfig
-from carfuse.stages.fusion import evaluation_runs, report_context
+from carfuse.stages.fusion import (
+    OPTIONAL_NOISE_SENSORS,
+    evaluation_runs,
+    report_context,
+)
 
 # logs.evaluation: one bag (a run named after its stem: `paper` by default) or a
 # mapping run -> bag. The first run is the primary one: the Monte-Carlo campaign
@@ -43,6 +47,9 @@ MC_SHARD_MEM_MB = 800 + int(MC["runs_per_shard"])  # [MB]
 MC_SHARD_RUNTIME_MIN = 5 + -(-int(MC["runs_per_shard"]) // 60)  # [min]
 MC_MERGE_MEM_MB = 1000 + int(MC["n_runs"])  # [MB]
 MC_MERGE_RUNTIME_MIN = 10 + int(MC["n_runs"]) // 1000  # [min]
+# Optional sensors (the gyro) whose noise artifact the noise stage writes (noise.channels):
+# the filters then carry their error states.
+FUSION_NOISE_OPT = [s for s in OPTIONAL_NOISE_SENSORS if s in NOISE_CHANNELS]
 FUSION_VEHICLE = (
     ["results/vehicle_id/params.json"] if config["fusion"]["use_identified"] else []
 )
@@ -54,6 +61,7 @@ if FUSION_ON:
         input:
             bag=lambda wc: EVAL_RUNS[wc.run],
             noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
+            noise_opt=expand("results/noise/{sensor}.json", sensor=FUSION_NOISE_OPT),
             vehicle=FUSION_VEHICLE,
         output:
             estimates="results/fusion/{run}/estimates.parquet",
@@ -73,6 +81,7 @@ if FUSION_ON:
             runtime=20,
         params:
             cfg=lambda wc: P.fusion_params(config),
+            noise_opt=FUSION_NOISE_OPT,
         script:
             "../scripts/fusion.py"
 

@@ -7,7 +7,10 @@ outputs = {k: out[k] for k in ("estimates", "bag", "observability", "nees", "met
 outputs["tum"] = list(out.tum)
 run_fusion(
     snakemake.input.bag,
-    dict(zip(NOISE_SENSORS, snakemake.input.noise, strict=True)),
+    {
+        **dict(zip(NOISE_SENSORS, snakemake.input.noise, strict=True)),
+        **dict(zip(snakemake.params.noise_opt, snakemake.input.noise_opt, strict=True)),
+    },
     snakemake.params.cfg,
     outputs=outputs,
     vehicle_path=snakemake.input.vehicle[0] if snakemake.input.vehicle else None,

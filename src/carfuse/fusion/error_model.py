@@ -282,7 +282,9 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "dbg": ("rad/s", "gyro_z", "gyro bias b_g (random walk)"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
-FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z", "gnss")
+FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z", "gyro_heading", "gnss")
+#: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
+GYRO_FEATURES = ("gyro_z", "gyro_heading")
 
 
 class ErrorStateModel:
@@ -309,6 +311,13 @@ class ErrorStateModel:
         The gyro heading :math:`θ_g = θ_0 + ∫ ω_{z,m}` is a fourth navigation
         solution: :math:`δ\\dot θ_g = δb_g + w_g` (white part as process noise),
         :math:`δ\\dot b_g = w_b`; measurement row :math:`θ_o - θ_g = δθ_o - δθ_g`.
+    ``gyro_heading``
+        The odometry's heading is propagated by the gyro instead of (3):
+        :math:`\\dot θ_o = ω_{z,m}`, positions by (1)–(2) with that heading (the
+        steering enters only through the direction factors g₁, g₂). Then
+        :math:`δ\\dot θ_o = δb_g + w_g`: ``A[θ_o, ω₁] = 0``, ``A[θ_o, b_g] = 1`` (and
+        the wheel-scale and steering columns of θ_o vanish); no extra row (θ_o is the
+        gyro heading). Excludes ``gyro_z``.
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's
@@ -330,7 +339,20 @@ class ErrorStateModel:
 
             raise FusionConfigError(f"error model: unknown feature(s) {bad}; expected {FEATURES}")
         self.features = tuple(f for f in FEATURES if f in features)
-        extra = [s for s, (_, role, _) in EXTRA_STATES.items() if role in self.features]
+        if set(GYRO_FEATURES) <= set(self.features):
+            from carfuse.fusion.errors import FusionConfigError
+
+            raise FusionConfigError(
+                "error model: 'gyro_z' (gyro heading as a fourth source) and 'gyro_heading' "
+                "(the odometry's heading from the gyro) exclude each other"
+            )
+        self.gyro_heading = "gyro_heading" in self.features
+        roles = set(self.features) | ({"gyro_z"} if self.gyro_heading else set())
+        extra = [
+            s
+            for s, (_, role, _) in EXTRA_STATES.items()
+            if role in roles and not (self.gyro_heading and s == "dtheta_g")
+        ]
         self.states = STATE_NAMES + tuple(extra)
         self.units = STATE_UNITS + tuple(EXTRA_STATES[s][0] for s in extra)
         self.index = {s: i for i, s in enumerate(self.states)}
@@ -342,6 +364,8 @@ class ErrorStateModel:
                 pat += [(IX_O, ix[s]), (IY_O, ix[s]), (ITH_O, ix[s])]
         if "gyro_z" in self.features:
             pat.append((ix["dtheta_g"], ix["dbg"]))
+        if self.gyro_heading:
+            pat.append((ITH_O, ix["dbg"]))
         self.pattern = tuple(pat)
         meas = list(MEAS_NAMES)
         if "gyro_z" in self.features:
@@ -393,9 +417,14 @@ class ErrorStateModel:
             cols.append(off)
         if "steering_gain" in self.features:
             cols.append(off * d[:, None])
-        if "gyro_z" in self.features:
+        if "gyro_z" in self.features or self.gyro_heading:
             cols.append(np.ones((th.size, 1)))
-        return np.column_stack(cols)
+        vals = np.column_stack(cols)
+        if self.gyro_heading:  # θ_o no longer depends on ω₁, δ: only on the gyro's bias
+            for j, (row, col) in enumerate(self.pattern):
+                if row == ITH_O and col != self.index["dbg"]:
+                    vals[:, j] = 0.0
+        return vals
 
     def dense(self, values: np.ndarray) -> np.ndarray:
         """Dense A from :meth:`a_values`, shape (N, n, n)."""

@@ -61,6 +61,7 @@ from carfuse.fusion.cdkf import (
 )
 from carfuse.fusion.error_model import (
     FEATURES,
+    ITH_O,
     IVX,
     IVY,
     N_STATES,
@@ -199,9 +200,17 @@ class FusionConfig:
     error_states : tuple of str
         Optional error states of the assembled model
         (:data:`carfuse.fusion.error_model.FEATURES`: ``wheel_scale``,
-        ``steering_offset``, ``steering_gain``; ``gyro_z`` is added by itself when the
-        log has the gyro and the noise model its error). Their priors are the user's
-        declarations in ``noise_settings`` (``wheel_scale_std``, …).
+        ``steering_offset``, ``steering_gain``; the gyro's feature is added by itself
+        when the log has ``gyro_z`` and the noise model its error, see ``gyro``).
+        Their priors are the user's declarations in ``noise_settings``
+        (``wheel_scale_std``, …).
+    gyro : {"heading", "aiding"}
+        How a yaw-rate gyro enters (when present): ``heading`` (default) propagates
+        the odometry's heading with it (feature ``gyro_heading``: speed from the
+        wheels, heading from the gyro, the steering only in the velocity direction);
+        ``aiding`` keeps (3) and adds the gyro heading as a fourth source (feature
+        ``gyro_z``). With a steering *command* (no measured angle) or wheel slip, (3)
+        is the weak link, which ``heading`` removes.
     nis_gate : float
         χ² gate of every scalar innovation: a measurement component whose
         :math:`ν^2/s` exceeds the ``nis_gate`` quantile of χ²₁ is not used (predict
@@ -218,6 +227,11 @@ class FusionConfig:
         compass's and the tachometer's first error (correlated with δθ_c, δω₁).
         ``truth``: the truth's first sample (simulated logs; comparisons only).
         ``declared``: ``initial_pose``, ``initial_velocity``.
+    start_position : {"declared", "reference"}
+        The start position of ``log``: ``declared`` (``initial_pose[:2]`` or the
+        origin) or ``reference``: the reference's first sample (``truth_x``,
+        ``truth_y``), i.e. the known start on the map a recorded log is scored in (as
+        a car starting from a surveyed spot); only the position, at t₀.
     calibration_passes : int
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
@@ -267,8 +281,10 @@ class FusionConfig:
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
     error_states: tuple[str, ...] = ()
+    gyro: str = "heading"
     nis_gate: float = 1.0
     initial_state: str = "log"
+    start_position: str = "declared"
     calibration_passes: int = 2
 
     def __post_init__(self) -> None:
@@ -277,10 +293,19 @@ class FusionConfig:
         if bad:
             raise FusionConfigError(f"fusion.error_states: unknown {bad}; expected {FEATURES}")
         object.__setattr__(self, "error_states", ex)
+        if self.gyro not in ("heading", "aiding"):
+            raise FusionConfigError(
+                f"fusion.gyro: expected 'heading' or 'aiding', got {self.gyro!r}"
+            )
         if self.initial_state not in ("log", "truth", "declared"):
             raise FusionConfigError(
                 "fusion.initial_state: expected 'log', 'truth' or 'declared', "
                 f"got {self.initial_state!r}"
+            )
+        if self.start_position not in ("declared", "reference"):
+            raise FusionConfigError(
+                "fusion.start_position: expected 'declared' or 'reference', "
+                f"got {self.start_position!r}"
             )
         if self.initial_state == "declared" and self.initial_pose is None:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
@@ -563,6 +588,7 @@ def build_error_problem(
         qd[:, IVX] = q[:, 0]
         qd[:, IVY] = q[:, 1]
     S, r_diag, P0 = _covariances(noise, model)
+    _gyro_covariances(S, P0, noise, model)
     Y = nav.measurements()
     if "gyro_z" in model.features:
         if nav.theta_g is None:
@@ -585,9 +611,32 @@ def build_error_problem(
         Y=Y,
         x0=np.zeros(model.n),
         P0=P0,
-        odometry_model="ar1_linear" if cfg.tach_model == "ar1_linear" else "continuous",
+        # the AR(1)-between-samples odometry block is the 11-state closed form's only
+        odometry_model=(
+            "ar1_linear" if cfg.tach_model == "ar1_linear" and model.is_paper else "continuous"
+        ),
         model=model,
     )
+
+
+def _gyro_covariances(S: np.ndarray, P0: np.ndarray, noise: NoiseModel, model) -> None:
+    """Σ₁ and P₀ entries of the gyro heading (``gyro_heading``), in place.
+
+    δθ̇_o = δb_g + w_g: the gyro's white part drives δθ_o (PSD = per-sample variance · T,
+    as for θ_g of ``gyro_z``), the bias δb_g is its error model's correlated part (a
+    random walk: q) with the prior :meth:`NoiseModel.gyro_bias_var` (declared turn-on
+    bias, else the model's). The same prior is used by ``gyro_z``.
+    """
+    if not set(model.features) & {"gyro_z", "gyro_heading"}:
+        return
+    if "gyro_z" not in noise.errors:
+        raise FusionConfigError("fusion: the gyro's error states need the gyro's noise model")
+    ib = model.index["dbg"]
+    P0[ib, :] = P0[:, ib] = 0.0
+    P0[ib, ib] = noise.gyro_bias_var()
+    if model.gyro_heading:
+        S[ITH_O, ITH_O] = noise.white("gyro_z") * noise.sample_time_s
+        S[ib, ib] = noise.q("gyro_z")
 
 
 def true_error_states(
@@ -1006,6 +1055,12 @@ def _log_initial_state(signals, vehicle: VehicleParams, cfg: FusionConfig):
     sig0 = {k: float(signal_arrays(signals, k)[1][0]) for k in ("compass", "tachometer")}
     d0 = float(signal_arrays(signals, "potentiometer")[1][0])
     xy = (0.0, 0.0) if cfg.initial_pose is None else cfg.initial_pose[:2]
+    if cfg.start_position == "reference":
+        if not all(k in signals for k in ("truth_x", "truth_y")):
+            raise FusionInputError(
+                "fusion.start_position 'reference': the log has no truth_x, truth_y (topic map)"
+            )
+        xy = tuple(float(signal_arrays(signals, k)[1][0]) for k in ("truth_x", "truth_y"))
     th = sig0["compass"]
     vx, vy, _ = (float(v) for v in body_velocity(vehicle, d0, sig0["tachometer"]))
     c, s = math.cos(th), math.sin(th)
@@ -1033,11 +1088,14 @@ def _log_prior_coupling(P0: np.ndarray, nav: NavSolution, vehicle: VehicleParams
     return 0.5 * (P + P.T)
 
 
-def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution:
+def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig, model=None) -> NavSolution:
+    """The single-sensor navigations; with ``gyro_heading`` the odometry's heading is
+    the gyro's (:func:`carfuse.fusion.gyro_odometry.gyro_odometry`)."""
     pose0, vel0 = _initial_conditions(signals, cfg)
     if cfg.initial_state == "log":
         pose0, vel0 = _log_initial_state(signals, vehicle, cfg)
-    return navigate(
+    interp = "linear" if cfg.tach_model == "ar1_linear" else "spline"
+    nav = navigate(
         signals,
         vehicle,
         pose0,
@@ -1046,8 +1104,15 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution
         cfg.nav_method,
         cfg.nav_substeps,
         cfg.grid_signal,
-        "linear" if cfg.tach_model == "ar1_linear" else "spline",
+        interp,
     )
+    if model is not None and model.gyro_heading:
+        from carfuse.fusion.gyro_odometry import gyro_odometry
+
+        nav = gyro_odometry(
+            nav, signals, vehicle, cfg.nav_method, cfg.nav_substeps, cfg.grid_signal, interp
+        )
+    return nav
 
 
 #: Constant calibration states and the prior-std setting of NoiseModel they read.
@@ -1098,7 +1163,7 @@ def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: Er
         return signals, noise, {}
     sig = signals
     for _ in range(cfg.calibration_passes):
-        nav = _navigate(sig, vehicle, cfg)
+        nav = _navigate(sig, vehicle, cfg, model)
         problem = build_error_problem(nav, vehicle, noise, cfg, None, model)
         if cfg.initial_state == "log":
             problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
@@ -1197,10 +1262,11 @@ def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
 
 def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel:
     """The error-state model of the sensors present: the declared features, plus the gyro
-    when the log has ``gyro_z`` and the noise model has its error."""
+    (``gyro_heading`` or ``gyro_z`` by ``cfg.gyro``) when the log has ``gyro_z`` and the
+    noise model has its error."""
     feats = set(cfg.error_states)
-    if "gyro_z" in signals and "gyro_z" in noise.errors:
-        feats.add("gyro_z")
+    if "gyro_z" in signals and "gyro_z" in noise.errors and not feats & {"gyro_z", "gyro_heading"}:
+        feats.add("gyro_heading" if cfg.gyro == "heading" else "gyro_z")
     return build_model(tuple(feats))
 
 
@@ -1489,7 +1555,7 @@ def run_estimators(
     pf = cfg.metric_prefix
     model = _model_for(signals, noise, cfg)
     signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model)
-    nav = _navigate(signals, vehicle, cfg)
+    nav = _navigate(signals, vehicle, cfg, model)
     noise, derived = _derive_settings(signals, vehicle, cfg, noise, nav)
     t = nav.t
     truth = _truth_on_grid(signals, t)

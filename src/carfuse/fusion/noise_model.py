@@ -141,6 +141,11 @@ class NoiseModel:
         deviations of the states ``dscale``, ``ddelta_off``, ``ddelta_gain``.
     wheel_scale_rw_psd, steer_offset_rw_psd, steer_gain_rw_psd : float
         Their drift as random walks [unit²/s] (0: constant over the log).
+    gyro_bias_std_rad_s : float
+        The user's declaration of the gyro's turn-on bias [rad/s] (a MEMS gyro's
+        zero-rate offset changes from one power-up to the next, which a still log of
+        another run does not measure): the prior std of ``dbg``; 0 keeps the gyro
+        error model's own initial variance (:meth:`gyro_bias_var`).
     """
 
     errors: Mapping[str, SensorError]
@@ -157,6 +162,7 @@ class NoiseModel:
     wheel_scale_rw_psd: float = 0.0
     steer_offset_rw_psd: float = 0.0
     steer_gain_rw_psd: float = 0.0
+    gyro_bias_std_rad_s: float = 0.0
 
     def __post_init__(self) -> None:
         errs = dict(self.errors)
@@ -186,6 +192,7 @@ class NoiseModel:
             "wheel_scale_rw_psd",
             "steer_offset_rw_psd",
             "steer_gain_rw_psd",
+            "gyro_bias_std_rad_s",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not math.isfinite(v) or v < 0:
@@ -217,6 +224,13 @@ class NoiseModel:
         """Mean of the role's correlated error at the first sample [unit]."""
         c = _first(self.errors[role])
         return 0.0 if c is None else c.init_mean
+
+    def gyro_bias_var(self) -> float:
+        """Prior variance of the gyro bias ``dbg`` [(rad/s)²]: the declared
+        ``gyro_bias_std_rad_s`` squared, else the gyro error model's initial variance."""
+        if self.gyro_bias_std_rad_s > 0.0:
+            return self.gyro_bias_std_rad_s**2
+        return self.initial_var("gyro_z")
 
     def extra_prior(self, state: str) -> tuple[float, float]:
         """Prior std and random-walk PSD of an extra error state (``dscale``, ``ddelta_*``).
