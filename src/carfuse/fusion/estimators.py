@@ -232,6 +232,9 @@ class FusionConfig:
         origin) or ``reference``: the reference's first sample (``truth_x``,
         ``truth_y``), i.e. the known start on the map a recorded log is scored in (as
         a car starting from a surveyed spot); only the position, at t₀.
+    model_check_alpha : float
+        False-alarm probability of the check that a measurement row's error model holds
+        on the log (:func:`_refuted_rows`); 0 turns it off.
     calibration_passes : int
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
@@ -285,6 +288,7 @@ class FusionConfig:
     nis_gate: float = 1.0
     initial_state: str = "log"
     start_position: str = "declared"
+    model_check_alpha: float = 0.01
     calibration_passes: int = 2
 
     def __post_init__(self) -> None:
@@ -301,6 +305,10 @@ class FusionConfig:
             raise FusionConfigError(
                 "fusion.initial_state: expected 'log', 'truth' or 'declared', "
                 f"got {self.initial_state!r}"
+            )
+        if not 0.0 <= self.model_check_alpha < 1.0:
+            raise FusionConfigError(
+                f"fusion.model_check_alpha must be in [0, 1), got {self.model_check_alpha!r}"
             )
         if self.start_position not in ("declared", "reference"):
             raise FusionConfigError(
@@ -1437,6 +1445,69 @@ def _single_sensor_frames(nav: NavSolution, want: set, truth) -> dict[str, pd.Da
     return est
 
 
+def _refuted_rows(problem: ErrorStateProblem, kf: KFResult, alpha: float) -> dict:
+    r"""Measurement rows whose error model the log refutes: name → mean NIS.
+
+    Per row i, the innovation of the predicted state :math:`ν_k = y_{k,i} - C_i x_k^-`
+    and its predicted variance :math:`s_k = C_i P_k^- C_i^T + r_i`. For a filter whose
+    model holds, :math:`E[ν_k^2/s_k] = 1` at every k, so the mean over the run has
+    expectation 1 and, by Markov's inequality, exceeds 1/α with probability at most α
+    *whatever the correlation of the innovations*. A row above 1/α is refuted (the
+    sensors' error models measured at rest do not hold in motion, e.g. the F1TENTH
+    accelerometer: mean NIS ≈ 1.5e3 of X_o − X_a on DS4). When every row is refuted the
+    one with the smallest mean NIS is kept (a filter needs a measurement).
+    """
+    if alpha <= 0.0:
+        return {}
+    Y = problem.Y
+    r = np.broadcast_to(np.asarray(problem.r_diag, float), Y.shape)
+    out = {}
+    for i, name in enumerate(problem.model.meas_names):
+        c = problem.C[i]
+        inn = Y[:, i] - kf.x_pred @ c
+        s = np.einsum("j,kjl,l->k", c, kf.P_pred, c) + r[:, i]
+        ok = np.isfinite(inn) & (s > 0)
+        if ok.any():
+            m = float(np.mean(inn[ok] ** 2 / s[ok]))
+            if m > 1.0 / alpha:
+                out[name] = m
+    if len(out) == len(problem.model.meas_names):  # every row refuted: the least stays
+        out.pop(min(out, key=out.get))
+    return out
+
+
+def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
+    """The (relinearised) problem and its full filter, without the refuted rows.
+
+    The filter runs on every row; rows :func:`_refuted_rows` refutes are set missing
+    and the problem is rebuilt (and relinearised) once without them.
+    Returns ``(problem, kf, refuted)``.
+    """
+    drop: dict[str, float] = {}
+    for _ in range(2):
+        problem = problem_at()
+        cols = [problem.model.meas_names.index(n) for n in drop]
+
+        def without(p, cols=cols):
+            if cols:
+                p.Y = p.Y.copy()
+                p.Y[:, cols] = np.nan
+            return p
+
+        problem = without(problem)
+        if cfg.linearisation == "midpoint" and need:
+            for _ in range(cfg.relinearise_passes):
+                problem = without(problem_at(run_full_filter(problem, cfg, store=False).x_filt))
+        if not need:
+            return problem, None, drop
+        kf = run_full_filter(problem, cfg, store=True)
+        new = {} if drop else _refuted_rows(problem, kf, cfg.model_check_alpha)
+        if not new:
+            return problem, kf, drop
+        drop = new
+    return problem, kf, drop
+
+
 def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
     the calibration estimates; fills ``est`` and ``reports``.
@@ -1455,15 +1526,15 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     def nees_full(dx_est, P):
         return nees((dx_est - np.nan_to_num(dx_true)) @ M, np.einsum("ji,kjl,lm->kim", M, P, M))
 
-    problem = problem_at()
     kf, series, metrics = None, {}, {}
     need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
-    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
-        for _ in range(cfg.relinearise_passes):
-            problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
+    problem, kf, refuted = _checked_problem(problem_at, cfg, need_kf or "kf_observable" in want)
+    for name, v in refuted.items():  # "X_o-X_a" -> "x_o_minus_x_a"
+        key = name.replace("-", "_minus_").lower()
+        metrics[f"{pf}.model_check.{key}.mean_nis"] = v
+    reports["refuted_rows"] = refuted
     reports["problem"] = problem
     if need_kf:
-        kf = run_full_filter(problem, cfg, store=True)
         reports["kf"] = kf
     if "kf_full" in want:
         est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
