@@ -180,3 +180,24 @@ def test_magnetometer_calibration_and_heading_with_known_truth():
     assert np.sqrt(np.mean(e**2)) < 3 * std / (0.9 * B), np.sqrt(np.mean(e**2))
     with pytest.raises(FusionInputError, match="sectors|ellipse"):
         fit_hard_soft_iron(m["mag_x"][:50], m["mag_y"][:50])
+
+
+def test_model_check_refutes_a_row_whose_noise_is_understated():
+    # Two rows on one state (x = 0, P = 0): row 0's R is right (innovations N(0, 1)),
+    # row 1's understates it 100-fold in std. Reference: the mean NIS of 2000 χ²₁
+    # samples is 1 ± 0.03 (std √(2/2000)); row 1's is ≈ 1e4; the bound 1/α = 100.
+    from types import SimpleNamespace
+
+    from carfuse.fusion.estimators import _refuted_rows
+
+    rng = np.random.default_rng(3)
+    N = 2000
+    Y = np.column_stack([rng.normal(0.0, 1.0, N), rng.normal(0.0, 100.0, N)])
+    model = SimpleNamespace(meas_names=("good", "bad"))
+    prob = SimpleNamespace(Y=Y, r_diag=np.ones(2), C=np.ones((2, 1)), model=model)
+    kf = SimpleNamespace(x_pred=np.zeros((N, 1)), P_pred=np.zeros((N, 1, 1)))
+    out = _refuted_rows(prob, kf, 0.01)
+    assert list(out) == ["bad"] and out["bad"] > 1e3, out
+    assert _refuted_rows(prob, kf, 0.0) == {}  # off
+    prob.Y = 100.0 * Y  # both refuted: the least-refuted row stays in
+    assert list(_refuted_rows(prob, kf, 0.01)) == ["bad"]
