@@ -373,6 +373,7 @@ def _cdkf_kernel(
     Qpre,
     gate,
     diag_z,
+    readmit,
 ):
     N = t.size
     n = x0.size
@@ -388,6 +389,10 @@ def _cdkf_kernel(
     nis = np.full(N, np.nan)
     dof = np.zeros(N, dtype=np.int64)
     rej = np.zeros(N, dtype=np.int64)
+    readm = np.zeros(N, dtype=np.int64)
+    streak = np.zeros(m, dtype=np.int64)  # consecutive rejections per row
+    accp = np.zeros(m, dtype=np.int64)  # rows accepted at the previous step
+    accn = np.zeros(m, dtype=np.int64)  # rows accepted at this step
     x = x0.copy()
     P = P0.copy()
     F = np.zeros((n, n))
@@ -516,6 +521,9 @@ def _cdkf_kernel(
         nis_k = 0.0
         d = 0
         for i in range(m):
+            accp[i] = accn[i]
+            accn[i] = 0
+        for i in range(m):
             yi = Y[k, i]
             if np.isnan(yi):
                 continue
@@ -533,8 +541,29 @@ def _cdkf_kernel(
                 s += hval[z] * ph[hcol[z]]
                 inn -= hval[z] * x[hcol[z]]  # (16)
             if inn * inn > gate * s:
-                rej[k] += 1  # χ² gate: an outlier is counted, not used (predict only)
-                continue
+                hp0 = s - rdiag[k, i]
+                other = 0  # other components accepted now or at the previous step
+                for j in range(m):
+                    if j != i:
+                        other += accn[j] + accp[j]
+                if other == 0:
+                    streak[i] += 1  # uncontradicted rejection: towards re-admission
+                if readmit == 0 or streak[i] < readmit or hp0 <= 0.0:
+                    rej[k] += 1  # χ² gate: an outlier is counted, not used (predict only)
+                    continue
+                # re-admission after `readmit` rejections in a row: P is inflated along
+                # this row, P += λ (P hᵀ)(h P) / (h P hᵀ), so that ν²/s = gate; then the
+                # ordinary update. P hᵀ and h P hᵀ scale by (1 + λ).
+                lam = (inn * inn / gate - rdiag[k, i]) / hp0 - 1.0
+                for a in range(n):
+                    for b in range(n):
+                        P[a, b] += lam * ph[a] * ph[b] / hp0
+                for a in range(n):
+                    ph[a] *= 1.0 + lam
+                s = rdiag[k, i] + hp0 * (1.0 + lam)
+                readm[k] += 1
+            streak[i] = 0
+            accn[i] = 1
             for a in range(n):
                 K[a] = ph[a] / s
                 x[a] += K[a] * inn  # (17)
@@ -564,7 +593,7 @@ def _cdkf_kernel(
         for a in range(n):
             for b in range(n):
                 Pf[0, a, b] = P[a, b]
-    return xf, xp, Pf, Pp, Fs, nis, dof, rej
+    return xf, xp, Pf, Pp, Fs, nis, dof, rej, readm
 
 
 @dataclass
@@ -586,6 +615,8 @@ class KFResult:
         Number of measurement components used at each step.
     rejected : ndarray of int, shape (N,)
         Number of measurement components the χ² gate rejected at each step.
+    readmitted : ndarray of int, shape (N,)
+        Number of components re-admitted at each step (``nis_readmit``).
     """
 
     t: np.ndarray
@@ -597,6 +628,7 @@ class KFResult:
     nis: np.ndarray
     nis_dof: np.ndarray
     rejected: np.ndarray | None = None
+    readmitted: np.ndarray | None = None
 
 
 def _work(n: int, nnz: int) -> tuple:
@@ -662,6 +694,7 @@ def run_cdkf(
     odometry_model: str = "continuous",
     fq: tuple[np.ndarray, np.ndarray] | None = None,
     nis_gate: float = 1.0,
+    nis_readmit: int = 0,
 ) -> KFResult:
     """Run the continuous–discrete Kalman filter (13)–(18).
 
@@ -708,6 +741,17 @@ def run_cdkf(
         with :math:`ν^2/s` above the quantile is skipped (predict only) and counted in
         ``rejected``. Missing components (NaN in ``Y``, the per-step validity mask)
         are skipped before the gate.
+    nis_readmit : int
+        Re-admission rule of the gate (0: none): the ``nis_readmit``-th rejection in a
+        row of one component is used after all, with the filter's covariance inflated
+        along that component, :math:`P ← P + λ P h^T h P/(h P h^T)` with λ such that
+        :math:`ν^2/s` equals the gate (the smallest inflation that makes the sample
+        acceptable); counted in ``readmitted``. A rejection counts only when no other
+        component was accepted at this step (so far) or at the previous one: a sensor
+        contradicted by another that agrees with the filter stays rejected (a step in
+        one of two redundant sensors), while a filter whose model has drifted away
+        from every sensor (all rejected) is pulled back; isolated outliers (shorter
+        runs) stay rejected.
 
     Returns
     -------
@@ -776,7 +820,11 @@ def run_cdkf(
     if not 0.0 < nis_gate <= 1.0:
         raise FusionInputError(f"run_cdkf: nis_gate must be in (0, 1], got {nis_gate!r}")
     gate = math.inf if nis_gate == 1.0 else float(chi2.ppf(nis_gate, 1))
-    xf, xp, Pf, Pp, Fs, nis, dof, rej = _cdkf_kernel(
+    if isinstance(nis_readmit, bool) or not isinstance(nis_readmit, int) or nis_readmit < 0:
+        raise FusionInputError(
+            f"run_cdkf: nis_readmit must be an integer >= 0, got {nis_readmit!r}"
+        )
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
         t,
         rows,
         cols,
@@ -801,8 +849,9 @@ def run_cdkf(
         Qpre,
         gate,
         np.array([z for z, (r, c) in enumerate(zip(rows, cols, strict=True)) if r == c], np.int64),
+        int(nis_readmit),
     )
-    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej)
+    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -220,6 +220,11 @@ class FusionConfig:
         right sensor when the model is wrong: on the F1TENTH DS4 log (steering command
         for angle) 0.9999 rejects the IMU yaw and kf_full's heading RMS goes from 1.33
         to 1.70 rad, worse than the odometry's 1.68 (tests/test_realdata.py).
+    nis_readmit_after : int
+        The gate's re-admission rule (0: none; :func:`carfuse.fusion.cdkf.run_cdkf`'s
+        ``nis_readmit``): after that many uncontradicted rejections in a row a
+        component is used with the covariance inflated along it (counted in
+        ``kf_full.nis_readmitted`` when the gate is on). tests/test_fusion_gate.py.
     initial_state : {"log", "truth", "declared"}
         Where the navigations start. ``log`` (default): heading from the compass's first
         sample, speed from the wheels' (through (1)–(2)), position ``initial_pose[:2]``
@@ -286,6 +291,7 @@ class FusionConfig:
     error_states: tuple[str, ...] = ()
     gyro: str = "heading"
     nis_gate: float = 1.0
+    nis_readmit_after: int = 0
     initial_state: str = "log"
     start_position: str = "declared"
     model_check_alpha: float = 0.01
@@ -319,6 +325,11 @@ class FusionConfig:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         if not 0.0 < self.nis_gate <= 1.0:
             raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
+        r = self.nis_readmit_after
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise FusionConfigError(
+                f"fusion.nis_readmit_after: expected an integer >= 0, got {r!r}"
+            )
         est = tuple(self.estimators)
         object.__setattr__(self, "estimators", est)
         bad = [e for e in est if e not in ESTIMATORS]
@@ -709,6 +720,7 @@ def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool =
         average=cfg.average_A,
         odometry_model=problem.odometry_model,
         nis_gate=cfg.nis_gate,
+        nis_readmit=cfg.nis_readmit_after,
     )
 
 
@@ -1539,6 +1551,8 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     if "kf_full" in want:
         est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
         s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
+        if cfg.nis_gate < 1.0:  # only with the gate on (the default run has no such key)
+            metrics[f"{pf}.kf_full.nis_readmitted"] = int(np.sum(kf.readmitted))
         if dx_true is not None:
             s["nees"], s["nees_dof"] = nees_full(kf.x_filt, kf.P_filt)
         series["kf_full"] = s
