@@ -201,3 +201,48 @@ def test_model_check_refutes_a_row_whose_noise_is_understated():
     assert _refuted_rows(prob, kf, 0.0) == {}  # off
     prob.Y = 100.0 * Y  # both refuted: the least-refuted row stays in
     assert list(_refuted_rows(prob, kf, 0.01)) == ["bad"]
+
+
+def test_gap_noise_covers_what_the_odometry_integrates_across_a_gap():
+    # A robot turning at 0.5 rad/s and driving at 2 m/s, sampled at 0.1 s, with one
+    # interval of 5.1 s (9.9 -> 15 s, a recording gap, the tachometer flagged there).
+    # Reference: the heading variance added is min((0.5·5.1)², π²/3) = π²/3 (2.55 rad
+    # is beyond an angle uniform on the circle), the position variance (2·5.1)² =
+    # 104.04 m² (the speed from chords: 2·sinc, 1e-4 relative); 0 elsewhere.
+    from types import SimpleNamespace
+
+    from carfuse.fusion.estimators import _gap_noise
+
+    t = np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(15.0, 20.0, 0.1)])
+    th = 0.5 * t
+    x, y = (2.0 / 0.5) * np.sin(th), (2.0 / 0.5) * (1 - np.cos(th))
+    gap = np.zeros(t.size, bool)
+    gap[99] = True  # the last sample before the hole is the flagged one
+    nav = SimpleNamespace(t=t, theta_o=th, x_o=x, y_o=y, gaps={"tachometer": gap})
+    qd = np.zeros((t.size - 1, 11))
+    _gap_noise(nav, SimpleNamespace(gyro_heading=False), qd)
+    hole = np.argmax(np.diff(t))
+    assert qd[hole, 2] == pytest.approx(np.pi**2 / 3.0)
+    assert qd[hole, 0] == pytest.approx(104.04, rel=1e-3) and qd[hole, 1] == qd[hole, 0]
+    assert qd[98, 0] == pytest.approx((2.0 * 0.1) ** 2, rel=1e-2)  # the interval into it
+    rest = np.ones(t.size - 1, bool)
+    rest[[98, hole]] = False
+    assert np.all(qd[rest] == 0.0)
+
+
+def test_bracket_gaps_flag_holes_not_other_clocks():
+    # Reference: a 30 Hz signal sampled half an interval off the grid (another clock)
+    # has no gap; a NaN marker (the log policy's mark of a hole) makes the grid points
+    # bracketed by it gaps; points beyond the span by more than half an interval too.
+    from carfuse.fusion.gyro_odometry import bracket_gaps
+
+    grid = np.arange(0.0, 1.0, 1 / 30)
+    ts = grid + 0.5 / 30
+    vs = np.ones_like(ts)
+    assert not bracket_gaps(ts, vs, grid[1:]).any()
+    vs[10] = np.nan
+    g = bracket_gaps(ts, vs, grid[1:])
+    assert np.flatnonzero(g).tolist() == [9, 10]  # grid[10], grid[11] bracket ts[10]
+    assert bracket_gaps(ts[:-5], vs[:-5], grid)[-3:].all()
+    same = bracket_gaps(grid, np.where(np.arange(grid.size) == 4, np.nan, 1.0), grid)
+    assert np.flatnonzero(same).tolist() == [4]  # on its own grid: the NaN sample only

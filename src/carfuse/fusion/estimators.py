@@ -64,6 +64,8 @@ from carfuse.fusion.error_model import (
     ITH_O,
     IVX,
     IVY,
+    IX_O,
+    IY_O,
     N_STATES,
     ErrorStateModel,
     build_model,
@@ -608,6 +610,7 @@ def build_error_problem(
         qd[:, IVY] = q[:, 1]
     S, r_diag, P0 = _covariances(noise, model)
     _gyro_covariances(S, P0, noise, model)
+    _gap_noise(nav, model, qd)
     Y = nav.measurements()
     if "gyro_z" in model.features:
         if nav.theta_g is None:
@@ -636,6 +639,45 @@ def build_error_problem(
         ),
         model=model,
     )
+
+
+def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None:
+    r"""Discrete process noise of the odometry across gaps of its inputs, in place.
+
+    Across a gap the navigation integrates the inputs interpolated over it
+    (:mod:`carfuse.fusion.navigation`), which the error model (a continuous-time
+    process of the sensors' noise) does not describe: the robot may have turned and
+    moved in any way. Per interval :math:`h_k` that touches a gapped sample of the
+    heading's inputs (the gyro with ``gyro_heading``, else the tachometer or the
+    potentiometer), δθ_o gets the variance :math:`\min((\bar ω h_k)^2, π^2/3)`
+    (:math:`\bar ω` the RMS heading rate of the odometry over the ungapped intervals;
+    π²/3 that of an angle uniform on the circle); per interval touching a gap of the
+    tachometer, δX_o and δY_o get :math:`(\bar v h_k)^2` (:math:`\bar v` the RMS
+    odometry speed). Nothing is added without gaps (simulated logs).
+    """
+    if not nav.gaps or nav.t.size < 2:
+        return
+    h = np.diff(nav.t)
+
+    def gapped(*names):
+        out = np.zeros(h.size, bool)
+        for n in names:
+            g = nav.gaps.get(n)
+            if g is not None:
+                out |= g[:-1] | g[1:]
+        return out
+
+    head = gapped("gyro_z") if model.gyro_heading else gapped("tachometer", "potentiometer")
+    tach = gapped("tachometer")
+    ok = ~(head | tach)
+    if not (head.any() or tach.any()) or not ok.any():
+        return
+    w = np.diff(nav.theta_o)[ok] / h[ok]
+    v = np.hypot(np.diff(nav.x_o)[ok], np.diff(nav.y_o)[ok]) / h[ok]
+    w_rms, v_rms = float(np.sqrt(np.mean(w * w))), float(np.sqrt(np.mean(v * v)))
+    qd[head, ITH_O] += np.minimum((w_rms * h[head]) ** 2, np.pi**2 / 3.0)
+    qd[tach, IX_O] += (v_rms * h[tach]) ** 2
+    qd[tach, IY_O] += (v_rms * h[tach]) ** 2
 
 
 def _gyro_covariances(S: np.ndarray, P0: np.ndarray, noise: NoiseModel, model) -> None:
@@ -1126,13 +1168,14 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig, model=None) ->
         cfg.grid_signal,
         interp,
     )
-    if model is not None and model.gyro_heading:
-        from carfuse.fusion.gyro_odometry import gyro_odometry
+    from carfuse.fusion.gyro_odometry import gyro_odometry, with_bracket_gaps
 
+    gyro = model is not None and model.gyro_heading
+    if gyro:
         nav = gyro_odometry(
             nav, signals, vehicle, cfg.nav_method, cfg.nav_substeps, cfg.grid_signal, interp
         )
-    return nav
+    return with_bracket_gaps(nav, signals, gyro)
 
 
 #: Constant calibration states and the prior-std setting of NoiseModel they read.
