@@ -33,14 +33,14 @@ def paper(default_config):
     return cfg["scenarios"]["paper"], cfg["motors"], copy.deepcopy(cfg["sensors"])
 
 
-def _run(paper, sensors_patch, error_states=(), settings=None, seed=7):
+def _run(paper, sensors_patch, error_states=(), settings=None, seed=7, **cfg_kw):
     scenario, motors, sensors = paper
     sensors = copy.deepcopy(sensors)
     for sec, kv in sensors_patch.items():
         sensors.setdefault(sec, {}).update(kv)
     log = simulate(scenario, VP, motors, sensors, seed=seed, name="paper").signals
     noise = NoiseModel.from_sim_sensors(sensors, T, **(settings or {}))
-    cfg = FusionConfig(**BASE, error_states=error_states)
+    cfg = FusionConfig(**{**BASE, **cfg_kw}, error_states=error_states)
     return run_estimators(log, VP, noise, cfg)
 
 
@@ -86,8 +86,8 @@ def test_gyro_bias_is_estimated_and_the_gyro_helps_the_heading(paper):
     b = 0.01  # [rad/s] constant gyro bias (no random walk: the truth is the declared value)
     gyro = {"gyro": {"white_std": 0.002, "bias_rw_density": 0.0, "bias_init": b}}
     _, m0, _ = _run(paper, {})
-    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0})
-    assert "dbg" in rep["model"]  # the gyro's states come with its signal
+    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0}, gyro="aiding")
+    assert "dtheta_g" in rep["model"] and "dbg" in rep["model"]  # they come with its signal
     i = rep["model"].index("dbg")
     x, sd = rep["kf_full_states"]["x"][i], rep["kf_full_states"]["std"][i]
     # the prior of the bias: |bias_init| (from_sim_sensors takes the declared size)
@@ -98,6 +98,29 @@ def test_gyro_bias_is_estimated_and_the_gyro_helps_the_heading(paper):
     # seconds (1.18 → 1.55 mrad on this 20 s run)
     h0, h1 = m0["fusion.rts.heading_err_rms_rad"], m1["fusion.rts.heading_err_rms_rad"]
     assert h1 <= 0.7 * h0, (h0, h1)
+
+
+def test_gyro_heading_estimates_the_bias_and_corrects_the_heading(paper):
+    # fusion.gyro "heading": the odometry's heading is the integrated gyro (no θ_g
+    # state, no extra row); the bias is learnt through the compass row y₃ and the
+    # position rows. Reference: the truth's bias b; without the bias state (gyro
+    # heading integrated as is) the heading drifts by b·t (0.2 rad in 20 s).
+    b = 0.01  # [rad/s]
+    gyro = {"gyro": {"white_std": 0.002, "bias_rw_density": 0.0, "bias_init": b}}
+    _, m1, rep = _run(paper, gyro, settings={"init_heading_std_rad": 0.0})
+    assert "dbg" in rep["model"] and "dtheta_g" not in rep["model"]
+    i = rep["model"].index("dbg")
+    x, sd = rep["kf_full_states"]["x"][i], rep["kf_full_states"]["std"][i]
+    # measured on seed 7: |x − b| = 3.5e-4 = 1.97 σ̂ (σ̂ = 1.8e-4): the filter's σ̂ is
+    # ~3x too small here as for the steering offset (test above, same cause), so the
+    # bound is 3 × 1.96 σ̂ (≈ 10 % of b)
+    assert abs(x - b) <= 3 * 1.96 * sd, (x, sd)
+    assert sd < 0.25 * b
+    # the bias's drift (b·t, RMS ≈ 0.12 rad over 20 s) is removed: measured kf_full
+    # heading RMS in the mrad range
+    h1 = m1["fusion.rts.heading_err_rms_rad"]
+    assert h1 < 0.1 * b * 20.0 / np.sqrt(3.0), h1
+    assert m1["fusion.odometry.heading_err_rms_rad"] > 0.5 * b * 20.0 / np.sqrt(3.0)
 
 
 def test_paper_model_is_the_configuration_without_extras():
@@ -157,3 +180,69 @@ def test_magnetometer_calibration_and_heading_with_known_truth():
     assert np.sqrt(np.mean(e**2)) < 3 * std / (0.9 * B), np.sqrt(np.mean(e**2))
     with pytest.raises(FusionInputError, match="sectors|ellipse"):
         fit_hard_soft_iron(m["mag_x"][:50], m["mag_y"][:50])
+
+
+def test_model_check_refutes_a_row_whose_noise_is_understated():
+    # Two rows on one state (x = 0, P = 0): row 0's R is right (innovations N(0, 1)),
+    # row 1's understates it 100-fold in std. Reference: the mean NIS of 2000 χ²₁
+    # samples is 1 ± 0.03 (std √(2/2000)); row 1's is ≈ 1e4; the bound 1/α = 100.
+    from types import SimpleNamespace
+
+    from carfuse.fusion.estimators import _refuted_rows
+
+    rng = np.random.default_rng(3)
+    N = 2000
+    Y = np.column_stack([rng.normal(0.0, 1.0, N), rng.normal(0.0, 100.0, N)])
+    model = SimpleNamespace(meas_names=("good", "bad"))
+    prob = SimpleNamespace(Y=Y, r_diag=np.ones(2), C=np.ones((2, 1)), model=model)
+    kf = SimpleNamespace(x_pred=np.zeros((N, 1)), P_pred=np.zeros((N, 1, 1)))
+    out = _refuted_rows(prob, kf, 0.01)
+    assert list(out) == ["bad"] and out["bad"] > 1e3, out
+    assert _refuted_rows(prob, kf, 0.0) == {}  # off
+    prob.Y = 100.0 * Y  # both refuted: the least-refuted row stays in
+    assert list(_refuted_rows(prob, kf, 0.01)) == ["bad"]
+
+
+def test_gap_noise_covers_what_the_odometry_integrates_across_a_gap():
+    # A robot turning at 0.5 rad/s and driving at 2 m/s, sampled at 0.1 s, with one
+    # interval of 5.1 s (9.9 -> 15 s, a recording gap, the tachometer flagged there).
+    # Reference: the heading variance added is min((0.5·5.1)², π²/3) = π²/3 (2.55 rad
+    # is beyond an angle uniform on the circle), the position variance (2·5.1)² =
+    # 104.04 m² (the speed from chords: 2·sinc, 1e-4 relative); 0 elsewhere.
+    from types import SimpleNamespace
+
+    from carfuse.fusion.estimators import _gap_noise
+
+    t = np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(15.0, 20.0, 0.1)])
+    th = 0.5 * t
+    x, y = (2.0 / 0.5) * np.sin(th), (2.0 / 0.5) * (1 - np.cos(th))
+    gap = np.zeros(t.size, bool)
+    gap[99] = True  # the last sample before the hole is the flagged one
+    nav = SimpleNamespace(t=t, theta_o=th, x_o=x, y_o=y, gaps={"tachometer": gap})
+    qd = np.zeros((t.size - 1, 11))
+    _gap_noise(nav, SimpleNamespace(gyro_heading=False), qd)
+    hole = np.argmax(np.diff(t))
+    assert qd[hole, 2] == pytest.approx(np.pi**2 / 3.0)
+    assert qd[hole, 0] == pytest.approx(104.04, rel=1e-3) and qd[hole, 1] == qd[hole, 0]
+    assert qd[98, 0] == pytest.approx((2.0 * 0.1) ** 2, rel=1e-2)  # the interval into it
+    rest = np.ones(t.size - 1, bool)
+    rest[[98, hole]] = False
+    assert np.all(qd[rest] == 0.0)
+
+
+def test_bracket_gaps_flag_holes_not_other_clocks():
+    # Reference: a 30 Hz signal sampled half an interval off the grid (another clock)
+    # has no gap; a NaN marker (the log policy's mark of a hole) makes the grid points
+    # bracketed by it gaps; points beyond the span by more than half an interval too.
+    from carfuse.fusion.gyro_odometry import bracket_gaps
+
+    grid = np.arange(0.0, 1.0, 1 / 30)
+    ts = grid + 0.5 / 30
+    vs = np.ones_like(ts)
+    assert not bracket_gaps(ts, vs, grid[1:]).any()
+    vs[10] = np.nan
+    g = bracket_gaps(ts, vs, grid[1:])
+    assert np.flatnonzero(g).tolist() == [9, 10]  # grid[10], grid[11] bracket ts[10]
+    assert bracket_gaps(ts[:-5], vs[:-5], grid)[-3:].all()
+    same = bracket_gaps(grid, np.where(np.arange(grid.size) == 4, np.nan, 1.0), grid)
+    assert np.flatnonzero(same).tolist() == [4]  # on its own grid: the NaN sample only

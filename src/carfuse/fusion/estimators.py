@@ -63,10 +63,13 @@ from carfuse.fusion.cdkf import (
 )
 from carfuse.fusion.error_model import (
     FEATURES,
+    ITH_O,
     IVX,
     IVY,
     IX_A,
+    IX_O,
     IY_A,
+    IY_O,
     N_STATES,
     ErrorStateModel,
     build_model,
@@ -214,9 +217,17 @@ class FusionConfig:
     error_states : tuple of str
         Optional error states of the assembled model
         (:data:`carfuse.fusion.error_model.FEATURES`: ``wheel_scale``,
-        ``steering_offset``, ``steering_gain``; ``gyro_z`` is added by itself when the
-        log has the gyro and the noise model its error). Their priors are the user's
-        declarations in ``noise_settings`` (``wheel_scale_std``, …).
+        ``steering_offset``, ``steering_gain``; the gyro's feature is added by itself
+        when the log has ``gyro_z`` and the noise model its error, see ``gyro``).
+        Their priors are the user's declarations in ``noise_settings``
+        (``wheel_scale_std``, …).
+    gyro : {"heading", "aiding"}
+        How a yaw-rate gyro enters (when present): ``heading`` (default) propagates
+        the odometry's heading with it (feature ``gyro_heading``: speed from the
+        wheels, heading from the gyro, the steering only in the velocity direction);
+        ``aiding`` keeps (3) and adds the gyro heading as a fourth source (feature
+        ``gyro_z``). With a steering *command* (no measured angle) or wheel slip, (3)
+        is the weak link, which ``heading`` removes.
     nis_gate : float
         χ² gate of every scalar innovation: a measurement component whose
         :math:`ν^2/s` exceeds the ``nis_gate`` quantile of χ²₁ is not used (predict
@@ -226,6 +237,11 @@ class FusionConfig:
         right sensor when the model is wrong: on the F1TENTH DS4 log (steering command
         for angle) 0.9999 rejects the IMU yaw and kf_full's heading RMS goes from 1.33
         to 1.70 rad, worse than the odometry's 1.68 (tests/test_realdata.py).
+    nis_readmit_after : int
+        The gate's re-admission rule (0: none; :func:`carfuse.fusion.cdkf.run_cdkf`'s
+        ``nis_readmit``): after that many uncontradicted rejections in a row a
+        component is used with the covariance inflated along it (counted in
+        ``kf_full.nis_readmitted`` when the gate is on). tests/test_fusion_gate.py.
     initial_state : {"log", "truth", "declared"}
         Where the navigations start. ``log`` (default): heading from the compass's first
         sample, speed from the wheels' (through (1)–(2)), position ``initial_pose[:2]``
@@ -233,6 +249,14 @@ class FusionConfig:
         compass's and the tachometer's first error (correlated with δθ_c, δω₁).
         ``truth``: the truth's first sample (simulated logs; comparisons only).
         ``declared``: ``initial_pose``, ``initial_velocity``.
+    start_position : {"declared", "reference"}
+        The start position of ``log``: ``declared`` (``initial_pose[:2]`` or the
+        origin) or ``reference``: the reference's first sample (``truth_x``,
+        ``truth_y``), i.e. the known start on the map a recorded log is scored in (as
+        a car starting from a surveyed spot); only the position, at t₀.
+    model_check_alpha : float
+        False-alarm probability of the check that a measurement row's error model holds
+        on the log (:func:`_refuted_rows`); 0 turns it off.
     calibration_passes : int
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
@@ -283,8 +307,12 @@ class FusionConfig:
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
     error_states: tuple[str, ...] = ()
+    gyro: str = "heading"
     nis_gate: float = 1.0
+    nis_readmit_after: int = 0
     initial_state: str = "log"
+    start_position: str = "declared"
+    model_check_alpha: float = 0.01
     calibration_passes: int = 2
 
     def __post_init__(self) -> None:
@@ -293,15 +321,33 @@ class FusionConfig:
         if bad:
             raise FusionConfigError(f"fusion.error_states: unknown {bad}; expected {FEATURES}")
         object.__setattr__(self, "error_states", ex)
+        if self.gyro not in ("heading", "aiding"):
+            raise FusionConfigError(
+                f"fusion.gyro: expected 'heading' or 'aiding', got {self.gyro!r}"
+            )
         if self.initial_state not in ("log", "truth", "declared"):
             raise FusionConfigError(
                 "fusion.initial_state: expected 'log', 'truth' or 'declared', "
                 f"got {self.initial_state!r}"
             )
+        if not 0.0 <= self.model_check_alpha < 1.0:
+            raise FusionConfigError(
+                f"fusion.model_check_alpha must be in [0, 1), got {self.model_check_alpha!r}"
+            )
+        if self.start_position not in ("declared", "reference"):
+            raise FusionConfigError(
+                "fusion.start_position: expected 'declared' or 'reference', "
+                f"got {self.start_position!r}"
+            )
         if self.initial_state == "declared" and self.initial_pose is None:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         if not 0.0 < self.nis_gate <= 1.0:
             raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
+        r = self.nis_readmit_after
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise FusionConfigError(
+                f"fusion.nis_readmit_after: expected an integer >= 0, got {r!r}"
+            )
         object.__setattr__(self, "estimators", check_estimators(self.estimators))
         if self.nav_method not in ("spline", "trapezoid", "euler"):
             raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
@@ -608,6 +654,8 @@ def build_error_problem(
         qd[:, IVX] = q[:, 0]
         qd[:, IVY] = q[:, 1]
     S, r_diag, P0 = _covariances(noise, model)
+    _gyro_covariances(S, P0, noise, model)
+    _gap_noise(nav, model, qd)
     Y = nav.measurements()
     if "gyro_z" in model.features:
         if nav.theta_g is None:
@@ -639,9 +687,71 @@ def build_error_problem(
         Y=Y,
         x0=np.zeros(model.n),
         P0=P0,
-        odometry_model="ar1_linear" if cfg.tach_model == "ar1_linear" else "continuous",
+        # the AR(1)-between-samples odometry block is the 11-state closed form's only
+        odometry_model=(
+            "ar1_linear" if cfg.tach_model == "ar1_linear" and model.is_paper else "continuous"
+        ),
         model=model,
     )
+
+
+def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None:
+    r"""Discrete process noise of the odometry across gaps of its inputs, in place.
+
+    Across a gap the navigation integrates the inputs interpolated over it
+    (:mod:`carfuse.fusion.navigation`), which the error model (a continuous-time
+    process of the sensors' noise) does not describe: the robot may have turned and
+    moved in any way. Per interval :math:`h_k` that touches a gapped sample of the
+    heading's inputs (the gyro with ``gyro_heading``, else the tachometer or the
+    potentiometer), δθ_o gets the variance :math:`\min((\bar ω h_k)^2, π^2/3)`
+    (:math:`\bar ω` the RMS heading rate of the odometry over the ungapped intervals;
+    π²/3 that of an angle uniform on the circle); per interval touching a gap of the
+    tachometer, δX_o and δY_o get :math:`(\bar v h_k)^2` (:math:`\bar v` the RMS
+    odometry speed). Nothing is added without gaps (simulated logs).
+    """
+    if not nav.gaps or nav.t.size < 2:
+        return
+    h = np.diff(nav.t)
+
+    def gapped(*names):
+        out = np.zeros(h.size, bool)
+        for n in names:
+            g = nav.gaps.get(n)
+            if g is not None:
+                out |= g[:-1] | g[1:]
+        return out
+
+    head = gapped("gyro_z") if model.gyro_heading else gapped("tachometer", "potentiometer")
+    tach = gapped("tachometer")
+    ok = ~(head | tach)
+    if not (head.any() or tach.any()) or not ok.any():
+        return
+    w = np.diff(nav.theta_o)[ok] / h[ok]
+    v = np.hypot(np.diff(nav.x_o)[ok], np.diff(nav.y_o)[ok]) / h[ok]
+    w_rms, v_rms = float(np.sqrt(np.mean(w * w))), float(np.sqrt(np.mean(v * v)))
+    qd[head, ITH_O] += np.minimum((w_rms * h[head]) ** 2, np.pi**2 / 3.0)
+    qd[tach, IX_O] += (v_rms * h[tach]) ** 2
+    qd[tach, IY_O] += (v_rms * h[tach]) ** 2
+
+
+def _gyro_covariances(S: np.ndarray, P0: np.ndarray, noise: NoiseModel, model) -> None:
+    """Σ₁ and P₀ entries of the gyro heading (``gyro_heading``), in place.
+
+    δθ̇_o = δb_g + w_g: the gyro's white part drives δθ_o (PSD = per-sample variance · T,
+    as for θ_g of ``gyro_z``), the bias δb_g is its error model's correlated part (a
+    random walk: q) with the prior :meth:`NoiseModel.gyro_bias_var` (declared turn-on
+    bias, else the model's). The same prior is used by ``gyro_z``.
+    """
+    if not set(model.features) & {"gyro_z", "gyro_heading"}:
+        return
+    if "gyro_z" not in noise.errors:
+        raise FusionConfigError("fusion: the gyro's error states need the gyro's noise model")
+    ib = model.index["dbg"]
+    P0[ib, :] = P0[:, ib] = 0.0
+    P0[ib, ib] = noise.gyro_bias_var()
+    if model.gyro_heading:
+        S[ITH_O, ITH_O] = noise.white("gyro_z") * noise.sample_time_s
+        S[ib, ib] = noise.q("gyro_z")
 
 
 def true_error_states(
@@ -713,6 +823,7 @@ def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool =
         odometry_model=problem.odometry_model,
         fq=problem.discrete(cfg.average_A),
         nis_gate=cfg.nis_gate,
+        nis_readmit=cfg.nis_readmit_after,
     )
 
 
@@ -1086,6 +1197,12 @@ def _log_initial_state(signals, vehicle: VehicleParams, cfg: FusionConfig):
     sig0 = {k: float(signal_arrays(signals, k)[1][0]) for k in ("compass", "tachometer")}
     d0 = float(signal_arrays(signals, "potentiometer")[1][0])
     xy = (0.0, 0.0) if cfg.initial_pose is None else cfg.initial_pose[:2]
+    if cfg.start_position == "reference":
+        if not all(k in signals for k in ("truth_x", "truth_y")):
+            raise FusionInputError(
+                "fusion.start_position 'reference': the log has no truth_x, truth_y (topic map)"
+            )
+        xy = tuple(float(signal_arrays(signals, k)[1][0]) for k in ("truth_x", "truth_y"))
     th = sig0["compass"]
     vx, vy, _ = (float(v) for v in body_velocity(vehicle, d0, sig0["tachometer"]))
     c, s = math.cos(th), math.sin(th)
@@ -1113,11 +1230,14 @@ def _log_prior_coupling(P0: np.ndarray, nav: NavSolution, vehicle: VehicleParams
     return 0.5 * (P + P.T)
 
 
-def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution:
+def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig, model=None) -> NavSolution:
+    """The single-sensor navigations; with ``gyro_heading`` the odometry's heading is
+    the gyro's (:func:`carfuse.fusion.gyro_odometry.gyro_odometry`)."""
     pose0, vel0 = _initial_conditions(signals, cfg)
     if cfg.initial_state == "log":
         pose0, vel0 = _log_initial_state(signals, vehicle, cfg)
-    return navigate(
+    interp = "linear" if cfg.tach_model == "ar1_linear" else "spline"
+    nav = navigate(
         signals,
         vehicle,
         pose0,
@@ -1126,9 +1246,17 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig) -> NavSolution
         cfg.nav_method,
         cfg.nav_substeps,
         cfg.grid_signal,
-        "linear" if cfg.tach_model == "ar1_linear" else "spline",
+        interp,
         cfg.accel_method,
     )
+    from carfuse.fusion.gyro_odometry import gyro_odometry, with_bracket_gaps
+
+    gyro = model is not None and model.gyro_heading
+    if gyro:
+        nav = gyro_odometry(
+            nav, signals, vehicle, cfg.nav_method, cfg.nav_substeps, cfg.grid_signal, interp
+        )
+    return with_bracket_gaps(nav, signals, gyro)
 
 
 #: Constant calibration states and the prior-std setting of NoiseModel they read.
@@ -1179,7 +1307,7 @@ def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: Er
         return signals, noise, {}
     sig = signals
     for _ in range(cfg.calibration_passes):
-        nav = _navigate(sig, vehicle, cfg)
+        nav = _navigate(sig, vehicle, cfg, model)
         problem = build_error_problem(nav, vehicle, noise, cfg, None, model)
         if cfg.initial_state == "log":
             problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
@@ -1278,10 +1406,11 @@ def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
 
 def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel:
     """The error-state model of the sensors present: the declared features, plus the gyro
-    when the log has ``gyro_z`` and the noise model has its error."""
+    (``gyro_heading`` or ``gyro_z`` by ``cfg.gyro``) when the log has ``gyro_z`` and the
+    noise model has its error."""
     feats = set(cfg.error_states)
-    if "gyro_z" in signals and "gyro_z" in noise.errors:
-        feats.add("gyro_z")
+    if "gyro_z" in signals and "gyro_z" in noise.errors and not feats & {"gyro_z", "gyro_heading"}:
+        feats.add("gyro_heading" if cfg.gyro == "heading" else "gyro_z")
     return build_model(tuple(feats))
 
 
@@ -1452,6 +1581,69 @@ def _single_sensor_frames(nav: NavSolution, want: set, truth) -> dict[str, pd.Da
     return est
 
 
+def _refuted_rows(problem: ErrorStateProblem, kf: KFResult, alpha: float) -> dict:
+    r"""Measurement rows whose error model the log refutes: name → mean NIS.
+
+    Per row i, the innovation of the predicted state :math:`ν_k = y_{k,i} - C_i x_k^-`
+    and its predicted variance :math:`s_k = C_i P_k^- C_i^T + r_i`. For a filter whose
+    model holds, :math:`E[ν_k^2/s_k] = 1` at every k, so the mean over the run has
+    expectation 1 and, by Markov's inequality, exceeds 1/α with probability at most α
+    *whatever the correlation of the innovations*. A row above 1/α is refuted (the
+    sensors' error models measured at rest do not hold in motion, e.g. the F1TENTH
+    accelerometer: mean NIS ≈ 1.5e3 of X_o − X_a on DS4). When every row is refuted the
+    one with the smallest mean NIS is kept (a filter needs a measurement).
+    """
+    if alpha <= 0.0:
+        return {}
+    Y = problem.Y
+    r = np.broadcast_to(np.asarray(problem.r_diag, float), Y.shape)
+    out = {}
+    for i, name in enumerate(problem.model.meas_names):
+        c = problem.C[i]
+        inn = Y[:, i] - kf.x_pred @ c
+        s = np.einsum("j,kjl,l->k", c, kf.P_pred, c) + r[:, i]
+        ok = np.isfinite(inn) & (s > 0)
+        if ok.any():
+            m = float(np.mean(inn[ok] ** 2 / s[ok]))
+            if m > 1.0 / alpha:
+                out[name] = m
+    if len(out) == len(problem.model.meas_names):  # every row refuted: the least stays
+        out.pop(min(out, key=out.get))
+    return out
+
+
+def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
+    """The (relinearised) problem and its full filter, without the refuted rows.
+
+    The filter runs on every row; rows :func:`_refuted_rows` refutes are set missing
+    and the problem is rebuilt (and relinearised) once without them.
+    Returns ``(problem, kf, refuted)``.
+    """
+    drop: dict[str, float] = {}
+    for _ in range(2):
+        problem = problem_at()
+        cols = [problem.model.meas_names.index(n) for n in drop]
+
+        def without(p, cols=cols):
+            if cols:
+                p.Y = p.Y.copy()
+                p.Y[:, cols] = np.nan
+            return p
+
+        problem = without(problem)
+        if cfg.linearisation == "midpoint" and need:
+            for _ in range(cfg.relinearise_passes):
+                problem = without(problem_at(run_full_filter(problem, cfg, store=False).x_filt))
+        if not need:
+            return problem, None, drop
+        kf = run_full_filter(problem, cfg, store=True)
+        new = {} if drop else _refuted_rows(problem, kf, cfg.model_check_alpha)
+        if not new:
+            return problem, kf, drop
+        drop = new
+    return problem, kf, drop
+
+
 def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
     the calibration estimates; fills ``est`` and ``reports``.
@@ -1470,19 +1662,21 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     def nees_full(dx_est, P):
         return nees((dx_est - np.nan_to_num(dx_true)) @ M, M.T @ P @ M)
 
-    problem = problem_at()
     kf, series, metrics = None, {}, {}
     need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
-    if cfg.linearisation == "midpoint" and (need_kf or "kf_observable" in want):
-        for _ in range(cfg.relinearise_passes):
-            problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
+    problem, kf, refuted = _checked_problem(problem_at, cfg, need_kf or "kf_observable" in want)
+    for name, v in refuted.items():  # "X_o-X_a" -> "x_o_minus_x_a"
+        key = name.replace("-", "_minus_").lower()
+        metrics[f"{pf}.model_check.{key}.mean_nis"] = v
+    reports["refuted_rows"] = refuted
     reports["problem"] = problem
     if need_kf:
-        kf = run_full_filter(problem, cfg, store=True)
         reports["kf"] = kf
     if "kf_full" in want:
         est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
         s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
+        if cfg.nis_gate < 1.0:  # only with the gate on (the default run has no such key)
+            metrics[f"{pf}.kf_full.nis_readmitted"] = int(np.sum(kf.readmitted))
         if dx_true is not None:
             s["nees"], s["nees_dof"] = nees_full(kf.x_filt, kf.P_filt)
         series["kf_full"] = s
@@ -1570,7 +1764,7 @@ def run_estimators(
     pf = cfg.metric_prefix
     model = _model_for(signals, noise, cfg)
     signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model)
-    nav = _navigate(signals, vehicle, cfg)
+    nav = _navigate(signals, vehicle, cfg, model)
     noise, derived = _derive_settings(signals, vehicle, cfg, noise, nav)
     t = nav.t
     truth = _truth_on_grid(signals, t)
