@@ -228,6 +228,225 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
     return out
 
 
+# --------------------------------------------------------------------------- sensitivities
+
+
+@numba.njit(cache=True)
+def _stribeck_grad(v, Fk, Fs, Fv, Vs, alpha, eps, g):
+    """:func:`_stribeck` with its partials: ``g[:] = ∂F/∂(Fk, Fs, Fv, Vs, α, ε)``.
+
+    Returns ``(F, ∂F/∂v)``. With ``q = |v/V_s|``, ``e = exp(−q^α)``, ``T = tanh(v/ε)``:
+    ``∂e/∂V_s = e α q^α / V_s``, ``∂e/∂α = −e q^α ln q``, ``∂e/∂v = −e α q^α / v``
+    (0 at ``v = 0``, where ``T`` vanishes too).
+    """
+    q = abs(v / Vs)
+    qa = q**alpha
+    e = math.exp(-qa)
+    T = math.tanh(v / eps)
+    A = Fk + (Fs - Fk) * e
+    sech2 = 1.0 - T * T
+    g[0] = (1.0 - e) * T
+    g[1] = e * T
+    g[2] = v
+    g[3] = (Fs - Fk) * T * e * alpha * qa / Vs
+    g[4] = -(Fs - Fk) * T * e * qa * math.log(q) if q > 0.0 else 0.0
+    g[5] = -A * sech2 * v / (eps * eps)
+    de_T = -e * alpha * qa * T / v if v != 0.0 else 0.0
+    return A * T + Fv * v, A * sech2 / eps + (Fs - Fk) * de_T + Fv
+
+
+@numba.njit(cache=True)
+def _drive_jac(x, d, dd, u, th, eps, geom, mp, volt, f, A, B, g):
+    """Rates ``f`` of ``x = (ω₁, I_d)`` ((5), (7), (10)) with ``A = ∂f/∂x``, ``B = ∂f/∂θ``.
+
+    Same model as :func:`_drive_rate` / :func:`_armature`; with ``volt`` false the
+    input ``u`` is the torque and the current's rate is 0.
+    """
+    r, L, a, b = geom[0], geom[1], geom[2], geom[3]
+    w, c = x[0], x[1]
+    wb = a + b
+    s, co = math.sin(d), math.cos(d)
+    g1, g2, h = co + L * s / (2 * wb), b * s / wb, s / wb
+    dg1, dg2, dh = -s + L * co / (2 * wb), b * co / wb, co / wb
+    r2 = r * r
+    G, H2, GD, HD = g1 * g1 + g2 * g2, h * h, g1 * dg1 + g2 * dg2, h * dh
+    n5 = th[0] * r2 * G + th[1] * r2 * H2 + th[2]
+    n6 = th[0] * r2 * GD + th[1] * r2 * HD
+    gain = mp[3] * mp[4]
+    tau = gain * c if volt else u
+    fr, dfr = _stribeck_grad(r * w, th[4], th[5], th[6], th[7], th[8], eps, g)
+    acc = (tau - n6 * w * dd - th[3] * w * abs(w) - fr) / n5
+    f[0] = acc
+    A[0, 0] = (-n6 * dd - 2.0 * th[3] * abs(w) - r * dfr) / n5
+    A[0, 1] = gain / n5 if volt else 0.0
+    B[0, 0] = (-r2 * GD * w * dd - acc * r2 * G) / n5
+    B[0, 1] = (-r2 * HD * w * dd - acc * r2 * H2) / n5
+    B[0, 2] = -acc / n5
+    B[0, 3] = -w * abs(w) / n5
+    for i in range(5):
+        B[0, 4 + i] = -g[i] / n5
+    if volt:
+        f[1] = (u - mp[0] * c - mp[2] * mp[4] * w) / mp[1]
+        A[1, 0] = -mp[2] * mp[4] / mp[1]
+        A[1, 1] = -mp[0] / mp[1]
+    else:
+        f[1] = 0.0
+        A[1, 0] = 0.0
+        A[1, 1] = 0.0
+    for i in range(B.shape[1]):
+        B[1, i] = 0.0
+
+
+@numba.njit(cache=True)
+def _steer_jac(x, w1, u, th, eps, mp, volt, f, A, B, g):
+    """Rates of ``x = (δ, ω_δ, I_s)`` ((6), (8), (10)), ``A = ∂f/∂x``, ``B = ∂f/∂θ``.
+
+    ``θ`` in :data:`OE_STEER` order, with ``ε_s`` as a 9th entry when it is fitted.
+    """
+    d, wd, c = x[0], x[1], x[2]
+    p = th.size
+    e_s = th[8] if p == 9 else eps
+    gain = mp[3] * mp[4]
+    tau = gain * c if volt else u
+    fr, dfr = _stribeck_grad(wd, th[3], th[4], th[5], th[6], th[7], e_s, g)
+    sc, ww = math.sin(d) * math.cos(d), w1 * abs(w1)
+    J = th[0]
+    acc = (tau - th[1] * sc * ww - th[2] * d - fr) / J
+    f[0] = wd
+    f[1] = acc
+    for i in range(3):
+        A[0, i] = 0.0
+    A[0, 1] = 1.0
+    A[1, 0] = (-th[1] * math.cos(2.0 * d) * ww - th[2]) / J
+    A[1, 1] = -dfr / J
+    A[1, 2] = gain / J if volt else 0.0
+    for i in range(p):
+        B[0, i] = 0.0
+        B[2, i] = 0.0
+    B[1, 0] = -acc / J
+    B[1, 1] = -sc * ww / J
+    B[1, 2] = -d / J
+    for i in range(5):
+        B[1, 3 + i] = -g[i] / J
+    if p == 9:
+        B[1, 8] = -g[5] / J
+    if volt:
+        f[2] = (u - mp[0] * c - mp[2] * mp[4] * wd) / mp[1]
+        A[2, 0] = 0.0
+        A[2, 1] = -mp[2] * mp[4] / mp[1]
+        A[2, 2] = -mp[0] / mp[1]
+    else:
+        f[2] = 0.0
+        for i in range(3):
+            A[2, i] = 0.0
+
+
+@numba.njit(cache=True)
+def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g):
+    """The side's rates at sample ``k`` + fraction ``fr`` (inputs linear in between)."""
+    uu = _lerp(u, k, fr)
+    if side == 0:
+        _drive_jac(x, _lerp(in1, k, fr), _lerp(in2, k, fr), uu, th, eps, geom, mp, volt, f, A, B, g)
+    else:
+        _steer_jac(x, _lerp(in1, k, fr), uu, th, eps, mp, volt, f, A, B, g)
+
+
+@numba.njit(cache=True)
+def _jacobian_stack(side, th, eps, geom, u, in1, in2, xs, mp):
+    """``∂f/∂x`` of the side's rates at every sample ``k`` (state ``xs[k]``), (N, nx, nx)."""
+    nx = xs.shape[1]
+    volt = mp[1] > 0.0
+    out = np.empty((xs.shape[0], nx, nx))
+    f, A, B, g = np.zeros(nx), np.zeros((nx, nx)), np.zeros((nx, th.size)), np.zeros(6)
+    for k in range(xs.shape[0]):
+        x = xs[k].copy()
+        if side == 0:
+            _drive_jac(x, in1[k], in2[k], u[k], th, eps, geom, mp, volt, f, A, B, g)
+        else:
+            _steer_jac(x, in1[k], u[k], th, eps, mp, volt, f, A, B, g)
+        out[k] = A
+    return out
+
+
+@numba.njit(cache=True)
+def _stage(x, S, h, kx, KS, xo, So):
+    """``xo = x + h kx``, ``So = S + h KS``."""
+    for i in range(x.size):
+        xo[i] = x[i] + h * kx[i]
+        for j in range(S.shape[1]):
+            So[i, j] = S[i, j] + h * KS[i, j]
+
+
+@numba.njit(cache=True)
+def _sens_rate(A, B, S, KS):
+    """``KS = A S + [B, 0]``: the rate of the sensitivities (parameters, then states)."""
+    nx, ncol, p = S.shape[0], S.shape[1], B.shape[1]
+    for i in range(nx):
+        for j in range(ncol):
+            acc = B[i, j] if j < p else 0.0
+            for m in range(nx):
+                acc += A[i, m] * S[m, j]
+            KS[i, j] = acc
+
+
+@numba.njit(cache=True)
+def simulate_sens(side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D):
+    """Outputs and their exact derivatives of the RK4 recursion (forward mode).
+
+    ``side`` 0 (drive: state ``(ω₁, I_d)``, inputs ``in1 = δ``, ``in2 = δ̇``) or 1
+    (steering: state ``(δ, ω_δ, I_s)``, ``in1 = ω₁``); ``x0`` of shape
+    ``(segments, n0)`` the free initial states (``ω₁``; ``δ, ω_δ``), ``i0`` the
+    initial currents (given). Writes ``Y`` (N, 2): the outputs (drive ``ω₁, I_d``;
+    steering ``δ, ω_δ``) and ``D`` (N, 2, p + n0): their derivatives with respect to
+    ``θ`` (p) and the segment's initial state (n0). The same RK4 scheme as
+    :func:`simulate_drive` / :func:`simulate_steer` with the sensitivity equations
+    ``Ṡ = A S + B`` carried through every stage, so ``D`` is the derivative of the
+    discrete ``Y`` (no truncation mismatch with the residual).
+    """
+    nx = 2 if side == 0 else 3
+    n0 = x0.shape[1]
+    p = th.size
+    ncol = p + n0
+    volt = mp[1] > 0.0
+    x, xa = np.zeros(nx), np.zeros(nx)
+    S, Sa = np.zeros((nx, ncol)), np.zeros((nx, ncol))
+    k1, k2, k3, k4 = np.zeros(nx), np.zeros(nx), np.zeros(nx), np.zeros(nx)
+    K1, K2, K3, K4 = (np.zeros((nx, ncol)), np.zeros((nx, ncol)), np.zeros((nx, ncol)),
+                      np.zeros((nx, ncol)))  # fmt: skip
+    A, B, g = np.zeros((nx, nx)), np.zeros((nx, p)), np.zeros(6)
+    h = dt / n_sub
+    for j in range(starts.size):
+        x[:] = 0.0
+        S[:, :] = 0.0
+        for i in range(n0):
+            x[i] = x0[j, i]
+            S[i, p + i] = 1.0
+        x[nx - 1] = i0[j]
+        for k in range(starts[j], stops[j]):
+            Y[k, 0], Y[k, 1] = x[0], x[1]
+            D[k, 0, :], D[k, 1, :] = S[0, :], S[1, :]
+            if k == stops[j] - 1:
+                break
+            for i in range(n_sub):
+                f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
+                _rates(side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g)
+                _sens_rate(A, B, S, K1)
+                _stage(x, S, 0.5 * h, k1, K1, xa, Sa)
+                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g)
+                _sens_rate(A, B, Sa, K2)
+                _stage(x, S, 0.5 * h, k2, K2, xa, Sa)
+                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g)
+                _sens_rate(A, B, Sa, K3)
+                _stage(x, S, h, k3, K3, xa, Sa)
+                _rates(side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g)
+                _sens_rate(A, B, Sa, K4)
+                for m in range(nx):
+                    x[m] += h / 6.0 * (k1[m] + 2 * k2[m] + 2 * k3[m] + k4[m])
+                    for c in range(ncol):
+                        S[m, c] += h / 6.0 * (K1[m, c] + 2 * K2[m, c] + 2 * K3[m, c] + K4[m, c])
+    return Y
+
+
 @dataclass
 class OutputErrorFit:
     """Result of :func:`fit_output_error` for one row type.
@@ -280,9 +499,9 @@ def _segments(n: int, seg: int, steps=()) -> tuple[np.ndarray, np.ndarray]:
     return starts[keep], stops[keep]
 
 
-def _substeps(rate_bound: float, dt: float) -> int:
-    """RK4 substeps so that ``h λ ≤ 0.5`` for the stiffest linearised rate ``λ`` [1/s]."""
-    return int(min(max(math.ceil(dt * rate_bound / 0.5), 1), 400))
+def _substeps(rate_bound: float, dt: float, h_rho: float = 0.5) -> int:
+    """RK4 substeps so that ``h λ ≤ h_rho`` for the stiffest linearised rate ``λ`` [1/s]."""
+    return int(min(max(math.ceil(dt * rate_bound / h_rho), 1), 400))
 
 
 class _Problem:
@@ -334,21 +553,48 @@ class _Problem:
         return step_positions(np.asarray(x, float), self.step_threshold)
 
     def _n_sub(self, th) -> int:
-        dt = self.logs[0].dt
-        if self.side == "drive":
-            r = self.geom[0]
-            n5 = th[2] + th[0] * r * r * 0.5  # a lower bound of N5 over |δ| < π/3
-            lam = (abs(th[4]) + abs(th[5])) * r / self.eps / n5 + abs(th[6]) * r / n5
-            inertia = n5
-        else:
-            eps = self.eps if len(th) == 8 else th[8] / 3.0  # a fitted ε may shrink
-            lam = ((abs(th[3]) + abs(th[4])) / eps + abs(th[5])) / th[0]
-            lam += math.sqrt(abs(th[2]) / th[0])
-            inertia = th[0]
-        if self.mp[1] > 0:  # armature pole R/L and the back-EMF damping n² K_m K_b / R
-            R, L, Kb, Km, n = self.mp
-            lam = max(lam + n * n * Km * Kb / R / inertia, R / L)
-        return _substeps(2.0 * lam, dt)  # factor 2: room for the parameters to move
+        """RK4 substeps for ``h ρ ≤ 0.5``, ``ρ`` = :meth:`stiffness` at ``θ``.
+
+        RK4 is stable up to ``h ρ ≈ 2.8`` on the negative real axis; 0.5 leaves room
+        for the parameters to move during the fit (re-checked at the optimum,
+        :func:`fit_output_error`) and keeps the integration error orders of magnitude
+        below the sensor noise (measured on the default ident log: 1e-8 rad/s on
+        ``ω₁`` against a tachometer std of 0.26 rad/s, 3e-8 rad on ``δ``; see
+        tests/test_ident_output_error.py).
+        """
+        return _substeps(self.stiffness(th), self.logs[0].dt)
+
+    def stiffness(self, th) -> float:
+        """Largest modulus [1/s] of the eigenvalues of the rates' Jacobian ``∂f/∂x``
+        over the samples of the logs, at the measured state and with the sliding speed
+        set to 0 (where the smooth-sign friction is steepest)."""
+        th = np.asarray(th, float)
+        rho = 0.0
+        for q, lg in enumerate(self.logs):
+            volt = self.mp[1] > 0
+            if self.side == "drive":
+                u = lg.voltage_d if volt else lg.tau_d
+                cur = lg.current_d if lg.current_d is not None else np.zeros(u.size)
+                x = np.column_stack([lg.omega, cur])
+                in1, in2, side, iv = lg.delta, lg.delta_dot, 0, 0
+            else:
+                u = lg.voltage_s if volt else lg.tau_s
+                cur = lg.current_s if lg.current_s is not None else np.zeros(u.size)
+                x = np.column_stack([lg.delta, lg.delta_dot, cur])
+                in1, in2, side, iv = self.omega1[q], lg.delta, 1, 1
+            for still in (False, True):
+                xs = x.copy()
+                if still:
+                    xs[:, iv] = 0.0
+                A = _jacobian_stack(
+                    side, th, self.eps, self.geom, np.ascontiguousarray(u, dtype=float),
+                    np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
+                    np.ascontiguousarray(xs), self.mp,
+                )  # fmt: skip
+                ok = np.all(np.isfinite(A), axis=(1, 2))
+                if ok.any():
+                    rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(A[ok])))))
+        return rho
 
     def theta(self, z: np.ndarray) -> np.ndarray:
         p = len(self.names)
@@ -413,7 +659,63 @@ class _Problem:
         out = np.concatenate(res)
         return np.where(np.isfinite(out), out, 1e6)  # a diverged step costs, not crashes
 
-    def jacobian(self, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        """Exact Jacobian of :meth:`residual` from the forward sensitivities of the RK4
+        recursion (:func:`simulate_sens`), one compiled pass per log.
+
+        Columns: ``∂e/∂z`` with ``∂θ/∂z = θ`` (log-parameters) or the scale (signed),
+        then each segment's initial state (non-zero on that segment's rows only). The
+        whitening filter of :meth:`residual` is applied to the sensitivity rows.
+        """
+        th = self.theta(z)
+        p, n0 = len(self.names), self.n_state
+        dth = np.where(self.signed, self.scale, th)
+        n_rows = self.n_out * sum(int(np.sum(sp - st)) for st, sp in self.segs)
+        J = np.zeros((n_rows, z.size))
+        off, row0 = p, 0
+        for q, (lg, (st, sp)) in enumerate(zip(self.logs, self.segs, strict=True)):
+            ns = st.size
+            x0 = z[off : off + n0 * ns].reshape(n0, ns).T.copy()
+            D = self._sensitivities(q, lg, th, st, sp, x0)
+            for j, (s0, s1) in enumerate(zip(st, sp, strict=True)):
+                n = int(s1 - s0)
+                for o in range(self.n_out):
+                    W = D[s0:s1, o, :]
+                    if o == 1:  # the drive current, white
+                        W = W / self.current_std[q]
+                    elif self.side == "drive":
+                        std, a = self.noise
+                        W = np.vstack(
+                            [W[:1] / std, (W[1:] - a * W[:-1]) / (std * math.sqrt(1 - a * a))]
+                        )
+                    else:
+                        W = W / self.noise[0]
+                    J[row0 : row0 + n, :p] = W[:, :p] * dth
+                    J[row0 : row0 + n, off + j + ns * np.arange(n0)] = W[:, p:]
+                    row0 += n
+            off += n0 * ns
+        return np.where(np.isfinite(J), J, 0.0)
+
+    def _sensitivities(self, q, lg, th, st, sp, x0) -> np.ndarray:
+        """``D`` of :func:`simulate_sens` for log ``q``, shape (N, 2, p + n_state)."""
+        volt = self.mp[1] > 0
+        if self.side == "drive":
+            side, u, in1, in2 = 0, lg.voltage_d if volt else lg.tau_d, lg.delta, lg.delta_dot
+            cur = lg.current_d
+        else:
+            side, u, in1, in2 = 1, lg.voltage_s if volt else lg.tau_s, self.omega1[q], lg.delta
+            cur = lg.current_s
+        i0 = np.ascontiguousarray(cur[st] if cur is not None else np.zeros(st.size), dtype=float)
+        Y = np.full((u.size, 2), np.nan)
+        D = np.zeros((u.size, 2, th.size + self.n_state))
+        simulate_sens(
+            side, th, self.eps, self.geom, np.ascontiguousarray(u, dtype=float),
+            np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
+            lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D,
+        )  # fmt: skip
+        return D
+
+    def jacobian_fd(self, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """Forward-difference Jacobian, the segments' initial states perturbed together.
 
         A segment's initial state moves that segment's residuals only, so one
@@ -526,6 +828,14 @@ def _fisher_directions(cov_log: np.ndarray, names, rse_max: float) -> list[dict]
     return out
 
 
+def _solve(prob: _Problem, z0, lo, hi, max_nfev: int):
+    """Bounded Gauss–Newton (``trf``) on the whitened residual, analytic Jacobian."""
+    return least_squares(
+        prob.residual, z0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
+        x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10,
+    )  # fmt: skip
+
+
 def fit_output_error(
     side: str,
     logs: Sequence,
@@ -610,10 +920,11 @@ def fit_output_error(
     lo, hi = _bounds(prob, z0.size, shape_bounds)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
     cost0 = 0.5 * float(np.sum(prob.residual(z0) ** 2))
-    sol = least_squares(
-        prob.residual, z0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
-        x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10,
-    )  # fmt: skip
+    sol = _solve(prob, z0, lo, hi, max_nfev)
+    if _substeps(prob.stiffness(prob.theta(sol.x)), dt, 1.0) > prob.n_sub:
+        # the optimum is stiffer than the start: h ρ > 1 there; refit with h ρ ≤ 0.5
+        prob.n_sub = prob._n_sub(prob.theta(sol.x))
+        sol = _solve(prob, sol.x, lo, hi, max_nfev)
     p = len(names)
     groups = _segment_groups(prob)
     cov, B, lag = _profile_cov(sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)))
