@@ -216,10 +216,12 @@ vehicle_id:
   settings:                    # carfuse.ident.vehicle.VehicleIdSettings fields (documented there);
                                # unset ones take the defaults (Savitzky-Golay differentiation, IRLS
                                # weights, (V_s, alpha) fitted, singular-value threshold for identifiability)
-    output_error: false        # true: refine the LS estimate by output error (multiple shooting on
-                               # the measured wheel rate and steering angle, carfuse.ident.output_error):
-                               # 12 of the 13 rho within 3.1 % on the default robot, but 6-9 min of
-                               # CPU for this stage on 2 cores, so off in the default (a minute) run
+    output_error: true         # refine the LS estimate by output error (multiple shooting on the
+                               # measured wheel rate and steering angle, carfuse.ident.output_error;
+                               # exact Jacobian by forward sensitivities). Measured on this machine
+                               # (2 shared cores): the stage 15 s CPU with it against 9 s without
+                               # (+8 s once, compiling the kernels into the numba cache); all 13 rho
+                               # inside their 95 % intervals, 12 within 3.1 % (Fs_d not identified)
 
 # ---------------------------------------------------------------------------
 # Stage noise: inverse shaping filter (32) per sensor from logs.stationary (SPEC 6).

@@ -39,12 +39,22 @@ shapes can never come out zero or negative, and an estimate driven towards 0 hit
 bound ``θ ≥ 1e-6 θ_start`` and is reported as not identified (its interval has no
 meaning there).
 
-**Intervals.** From the Jacobian ``J`` of the whitened residuals at the optimum
-(finite differences): the nuisance initial states are eliminated by the Schur
-complement of the information matrix ``JᵀJ``; the covariance of the log-parameters is
-the sandwich ``B⁻¹ S B⁻¹`` with a Newey–West ``S`` (what whitening leaves of model
-and sampling error is autocorrelated); ``std_error = θ · se(log θ)`` and the 95 %
-interval ``θ e^{±1.96 se}`` (positive by construction; ``c_sa`` symmetric).
+**Jacobian.** Exact, from the forward sensitivities of the RK4 recursion
+(:func:`simulate_sens`: ``Ṡ = A S + B`` carried through every RK4 stage, so it is
+the derivative of the discrete simulation the residual uses), one compiled pass per
+log instead of ``p + n_state`` finite-difference simulations. The RK4 substeps come
+from the spectral radius ``ρ`` of the rates' Jacobian (``h ρ ≤ 0.5``,
+:meth:`_Problem.stiffness`; re-checked at the optimum).
+
+**Intervals.** From the Jacobian ``J`` of the whitened residuals at the optimum: the
+nuisance initial states are eliminated by the Schur complement of the information
+matrix ``JᵀJ``; the covariance of the log-parameters is the sandwich ``B⁻¹ S B⁻¹``
+with a Newey–West ``S`` (what whitening leaves of model and sampling error is
+autocorrelated), plus the motor model's uncertainty (``R, L, K_b, K_m`` with the
+motor identification's covariance, :func:`motor_electrics_cov`) propagated through
+the estimate's first-order response (:func:`_profile_cov`); ``std_error = θ ·
+se(log θ)`` and the 95 % interval ``θ e^{±1.96 se}`` (positive by construction;
+``c_sa`` symmetric).
 
 **Identifiability** from the Fisher information of the log-parameters (the inverse of
 that covariance): its eigen-directions with relative standard error
@@ -784,15 +794,13 @@ def _segment_groups(problem: _Problem) -> np.ndarray:
     return np.concatenate(g)
 
 
-def _profile_cov(J: np.ndarray, e: np.ndarray, p: int, groups, max_lag: int):
-    """Sandwich covariance of the first ``p`` unknowns with the rest profiled out.
+def _project_states(J: np.ndarray, p: int, groups) -> np.ndarray:
+    """The first ``p`` columns of ``J = [J_θ, J_x]`` with the nuisance block profiled out.
 
-    ``J = [J_θ, J_x]``: the nuisance block is eliminated by projecting ``J_θ`` on the
-    orthogonal complement of ``J_x`` *per segment* (each segment's initial state acts
-    on that segment only), which is the Schur complement of ``JᵀJ``.
+    ``J_θ`` is projected on the orthogonal complement of ``J_x`` *per segment* (each
+    segment's initial state acts on that segment only): ``J̃_θᵀ J̃_θ`` is the Schur
+    complement of ``JᵀJ``.
     """
-    from carfuse.ident.vehicle import _hac_meat  # one Newey–West estimator
-
     Jt = J[:, :p].copy()
     Jx = J[:, p:]
     for gid in np.unique(groups):
@@ -802,13 +810,38 @@ def _profile_cov(J: np.ndarray, e: np.ndarray, p: int, groups, max_lag: int):
             X = Jx[np.ix_(rows, cols)]
             coef, *_ = np.linalg.lstsq(X, Jt[rows], rcond=None)
             Jt[rows] -= X @ coef
-    B = Jt.T @ Jt
+    return Jt
+
+
+def _pinv_info(B: np.ndarray):
+    """Pseudo-inverse of the information ``B`` and the mask of its null eigen-directions."""
     lam, V = np.linalg.eigh(0.5 * (B + B.T))
     null = lam <= _NULL_RTOL * max(float(lam.max()), 1e-300)
     Vk = V[:, ~null] / np.sqrt(lam[~null])
-    Binv = Vk @ Vk.T
+    return Vk @ Vk.T, V, null
+
+
+def _profile_cov(J: np.ndarray, e: np.ndarray, p: int, groups, max_lag: int, Jm=None, cov_m=None):
+    """Sandwich covariance of the first ``p`` unknowns with the rest profiled out.
+
+    ``B⁻¹ S B⁻¹`` with ``B = J̃_θᵀ J̃_θ`` (:func:`_project_states`) and the Newey–West
+    ``S``. With ``Jm`` (rows × q: the residual's derivatives with respect to fixed
+    inputs of the model, the motor's ``R, L, K_b, K_m``) and their covariance
+    ``cov_m`` (q × q), the estimate's first-order response ``G = −B⁻¹ J̃_θᵀ J̃_m``
+    (implicit function theorem at the optimum) adds ``G cov_m Gᵀ``: the motor model's
+    own uncertainty, which no residual shows.
+    """
+    from carfuse.ident.vehicle import _hac_meat  # one Newey–West estimator
+
+    Jt = _project_states(J, p, groups)
+    B = Jt.T @ Jt
+    Binv, V, null = _pinv_info(B)
     S, L = _hac_meat(Jt, e, groups, max_lag)
     C = Binv @ S @ Binv
+    if Jm is not None and cov_m is not None:
+        Jmt = _project_states(np.hstack([Jm, J[:, p:]]), Jm.shape[1], groups)
+        G = -Binv @ (Jt.T @ Jmt)
+        C = C + G @ cov_m @ G.T
     # a direction the log does not inform at all has infinite, not zero, variance
     for k in np.nonzero(null)[0]:
         bad = np.abs(V[:, k]) >= 1e-3
@@ -828,11 +861,80 @@ def _fisher_directions(cov_log: np.ndarray, names, rse_max: float) -> list[dict]
     return out
 
 
+def _motor_jacobian(prob: _Problem, z: np.ndarray, f0: np.ndarray) -> np.ndarray | None:
+    """``∂e/∂(R, L, K_b, K_m)`` of the motor driving the simulation, central differences
+    (relative step 1e-5); None in torque-input mode (no motor in the model)."""
+    if prob.mp[1] <= 0:
+        return None
+    mp0 = prob.mp.copy()
+    J = np.zeros((f0.size, 4))
+    for i in range(4):
+        h = 1e-5 * mp0[i]
+        prob.mp = mp0.copy()
+        prob.mp[i] = mp0[i] + h
+        fp = prob.residual(z)
+        prob.mp[i] = mp0[i] - h
+        J[:, i] = (fp - prob.residual(z)) / (2 * h)
+    prob.mp = mp0
+    return J
+
+
+def motor_electrics_cov(model: Mapping) -> np.ndarray | None:
+    """Covariance (4, 4) of ``(R, L, K_b, K_m)`` of a motor-ID model [SI].
+
+    The delta method through :func:`carfuse.ident.motor.physical_parameters` (the one
+    map from the coefficients of (10) to the physical parameters) with the model's
+    coefficient covariance; the declared facts are those the model marks
+    ``declared`` (and ``K_m = K_b`` where it says so). None when the model lacks the
+    coefficients, their covariance or a parameter.
+    """
+    from carfuse.ident.motor import physical_parameters
+
+    names, coefs = model.get("coefficient_names"), model.get("coefficients")
+    cov, phys = model.get("covariance"), (model.get("physical") or {}).get("parameters")
+    if not (names and coefs and cov is not None and phys):
+        return None
+    status = {k: str((phys.get(k) or {}).get("status", "")) for k in phys}
+    known = {
+        k: phys[k]["value"]
+        for k in ("R", "L", "J", "K_f", "K_m", "K_b")
+        if status.get(k) == "declared"
+    }
+    if any("K_m = K_b" in v for v in status.values()):
+        known["K_m_equals_K_b"] = True
+    theta = np.array([float(coefs[n]) for n in names])
+    structure = model.get("structure", "second_order")
+    G = np.zeros((4, theta.size))
+    for j in range(theta.size):
+        h = 1e-6 * max(abs(theta[j]), 1e-12)
+        vals = []
+        for sgn in (1.0, -1.0):
+            t = theta.copy()
+            t[j] += sgn * h
+            par = physical_parameters(dict(zip(names, t, strict=True)), None, structure, known)[
+                "parameters"
+            ]
+            vals.append([par[k]["value"] for k in ("R", "L", "K_b", "K_m")])
+        if any(v is None for row in vals for v in row):
+            return None
+        G[:, j] = (np.array(vals[0]) - np.array(vals[1])) / (2 * h)
+    return G @ np.asarray(cov, float) @ G.T
+
+
+#: Stop when a step lowers the cost by less than this fraction of the residual variance
+#: ``σ̂² = 2F/n``: near the optimum such a step moves the estimate by
+#: ``sqrt(2 × 1e-3) ≈ 0.045`` standard errors (Mahalanobis), far inside its interval.
+#: Measured on the default ident log: 15 instead of 24 drive Jacobians, every ρ within
+#: 0.02 standard errors of the tightly converged (ftol 1e-10) estimate.
+_FTOL_VAR = 1e-3
+
+
 def _solve(prob: _Problem, z0, lo, hi, max_nfev: int):
     """Bounded Gauss–Newton (``trf``) on the whitened residual, analytic Jacobian."""
+    n = prob.n_out * sum(int(np.sum(sp - st)) for st, sp in prob.segs)
     return least_squares(
         prob.residual, z0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
-        x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=1e-10, gtol=1e-10,
+        x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=2.0 * _FTOL_VAR / n, gtol=1e-10,
     )  # fmt: skip
 
 
@@ -853,6 +955,7 @@ def fit_output_error(
     shape_bounds: Mapping[str, Sequence[float]] | None = None,
     omega1: Sequence[np.ndarray] | None = None,
     step_threshold: float | None = 10.0,
+    motor_cov: np.ndarray | None = None,
 ) -> OutputErrorFit:
     """Output-error fit of one row type (module docstring).
 
@@ -896,6 +999,12 @@ def fit_output_error(
     step_threshold : float or None
         Input steps (first differences above this many robust stds) start a new
         shooting segment (:func:`_segments`); None: no step nodes.
+    motor_cov : ndarray, shape (4, 4), optional
+        Covariance of the motor's ``(R, L, K_b, K_m)`` (:func:`motor_electrics_cov`):
+        propagated into the intervals (:func:`_profile_cov`) when the voltage drives
+        the simulation. Why: on the default robot the steering parameters are
+        determined ~100x better than the motor's ``K_m/R`` (the torque scale), so
+        without it their intervals missed the truth by the motor-ID error.
 
     Returns
     -------
@@ -927,7 +1036,10 @@ def fit_output_error(
         sol = _solve(prob, sol.x, lo, hi, max_nfev)
     p = len(names)
     groups = _segment_groups(prob)
-    cov, B, lag = _profile_cov(sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)))
+    Jm = _motor_jacobian(prob, sol.x, sol.fun) if motor_cov is not None else None
+    cov, B, lag = _profile_cov(
+        sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)), Jm, motor_cov
+    )
     th = prob.theta(sol.x)
     zt = sol.x[:p]
     bound = [
@@ -1015,6 +1127,12 @@ def _fill_segments(sim: Sequence[np.ndarray], prepared: Sequence) -> list[np.nda
     return [np.where(np.isfinite(y), y, lg.omega) for y, lg in zip(sim, prepared, strict=True)]
 
 
+def _side_motor_cov(motors, side: str) -> np.ndarray | None:
+    """:func:`motor_electrics_cov` of the side's motor-ID model (None if not a model dict)."""
+    m = (motors or {}).get(side, (motors or {}).get("steering") if side == "steer" else None)
+    return motor_electrics_cov(m) if isinstance(m, Mapping) else None
+
+
 def _natural_cov(fit: OutputErrorFit) -> np.ndarray:
     """Covariance of θ from that of the relative (log) coordinates."""
     d = np.abs(fit.estimate)
@@ -1085,6 +1203,7 @@ def refine_result(
             rse_max=s.rse_max,
             hac_max_lag_s=s.hac_max_lag_s,
             motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
+            motor_cov=_side_motor_cov(motors, side) if use_voltage else None,
             shape_bounds=bounds,
             omega1=omega_sim if side == "steer" else None,
             step_threshold=s.step_threshold,
