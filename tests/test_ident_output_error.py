@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from carfuse.ident import output_error as oe
 from carfuse.ident.vehicle import (
+    RHO_NAMES,
     PreparedLog,
     VehicleIdSettings,
     identify_vehicle,
@@ -127,6 +128,29 @@ def test_output_error_on_a_short_run_steering_and_signs(short_run):
         )  # fmt: skip
     for n in ("J_s", "k_c", "Fk_s", "Fs_s", "Fv_s"):
         assert res["rho"][n]["estimate"] == pytest.approx(getattr(truth, n), rel=0.03), n
+    # Intervals against the known truth (exact motors here, so no motor-ID error). With
+    # honest 95 % intervals the number of the 13 that miss is ~Binomial(13, 0.05):
+    # P(>= 3 misses) = 0.025, so at most 2 may miss; and no |z| beyond 3.95 (two-sided
+    # 1e-3 family-wise over 13, Bonferroni). An identified rho (rse <= 1/60) must be
+    # within the floor's 5 % (the seeded run gave: 1 miss, J_s z = -2.9; max identified
+    # error 0.7 %, J_d).
+    z, miss = {}, []
+    for n in RHO_NAMES:
+        e, ref = res["rho"][n], getattr(truth, n)
+        assert e["std_error"] is not None and e["std_error"] > 0, n
+        z[n] = (e["estimate"] - ref) / e["std_error"]
+        if not (e["ci95"][0] <= ref <= e["ci95"][1]):
+            miss.append(n)
+        if e["identified"]:
+            assert abs(e["estimate"] / ref - 1) <= 0.05, n
+    assert len(miss) <= 2, (miss, z)
+    assert max(abs(v) for v in z.values()) <= 3.95, z
+    # what is not identified is named by undetermined Fisher directions
+    und = res["identifiability"]["undetermined_combinations"]
+    named = {k for d in und for k in d["combination"]}
+    assert set(res["identifiability"]["not_identified"]) & set(RHO_NAMES) <= named | set(
+        res["identifiability"]["at_bound"]
+    )
     for n, e in res["rho"].items():
         if n != "c_sa":
             assert e["estimate"] > 0, n
@@ -169,3 +193,121 @@ def test_uninformed_direction_has_infinite_variance():
     e = rng.standard_normal(200)
     C, _, _ = oe._profile_cov(J, e, 2, np.zeros(200, int), 5)
     assert np.isfinite(C[0, 0]) and C[0, 0] > 0 and np.isinf(C[1, 1])
+
+
+def _problems(cfg, signals, truth, seconds=8.0):
+    """Drive and steering problems on the first ``seconds`` of the short run, voltage
+    input with the config's (true) motors, at the truth."""
+    from carfuse.ident.vehicle import motor_electrics
+
+    n = int(seconds / DT)
+    sig = {k: {kk: vv[:n] for kk, vv in v.items()} if isinstance(v, dict) else v
+           for k, v in signals.items()}  # fmt: skip
+    lg = _prepared(cfg, sig)
+    nz = _noise(cfg)
+    a = np.exp(-DT / nz["noise_corr_time_tachometer_s"])
+    geom = [truth.r, truth.L, truth.a, truth.b]
+    out = {}
+    for side, names, eps, noise in (
+        ("drive", oe.OE_DRIVE, truth.eps_d, (nz["noise_std_tachometer"], a)),
+        ("steer", (*oe.OE_STEER, "eps_s"), truth.eps_s, (1e-4, 0.0)),
+    ):
+        th = np.array([getattr(truth, k) for k in names])
+        mot = motor_electrics(cfg["motors"], side)
+        prob = oe._Problem(side, [lg], th, eps, geom, noise, 300, mot, None, 10.0)
+        out[side] = (prob, prob.pack(th, oe._initial_states(side, prob.logs, prob.segs)))
+    return out
+
+
+def test_sensitivity_jacobian_matches_finite_differences(short_run):
+    """The forward-sensitivity Jacobian (exact derivative of the RK4 recursion) against
+    central differences of the residual (step 1e-6 in the log-parameters / states:
+    truncation ~1e-12 relative, rounding ~1e-16/1e-6 = 1e-10 relative to the residual
+    scale, so 1e-4 of each column's largest entry is a wide margin for the smooth
+    kernels; measured 3e-5 at most, the steering's eps_s column)."""
+    cfg, truth, signals = short_run
+    for side, (prob, z) in _problems(cfg, signals, truth).items():
+        J = prob.jacobian(z)
+        Jf = np.zeros_like(J)
+        for i in range(z.size):
+            h = 1e-6 * max(1.0, abs(z[i]))
+            zp, zm = z.copy(), z.copy()
+            zp[i] += h
+            zm[i] -= h
+            Jf[:, i] = (prob.residual(zp) - prob.residual(zm)) / (2 * h)
+        scale = np.maximum(np.abs(Jf).max(axis=0), 1e-12)
+        assert np.all(np.abs(J - Jf).max(axis=0) / scale < 1e-4), side
+
+
+def test_substeps_keep_the_integration_error_far_below_the_noise(short_run):
+    """The RK4 substeps chosen from the spectral radius (h rho <= 0.5) against 8x as
+    many (error ~ (h rho)^4 smaller): the drive's omega1 error below 1e-4 of the
+    tachometer std, the steering angle's rms error below 1e-6 rad (70x below the
+    quantisation noise of a 12-bit potentiometer over +-0.5 rad, 2.4e-4/sqrt(12)
+    rad). Measured on the default 60 s ident log: 1.0e-9 rad/s and 1.9e-7 rad rms."""
+    cfg, truth, signals = short_run
+    for side, (prob, z) in _problems(cfg, signals, truth).items():
+        n = prob.n_sub
+        assert n == oe._substeps(prob.stiffness(prob.theta(z)), DT)
+        y = prob.simulate(z)[0]
+        prob.n_sub = 8 * n
+        ref = prob.simulate(z)[0]
+        ok = np.isfinite(ref)
+        err = y[ok] - ref[ok]
+        if side == "drive":
+            assert np.max(np.abs(err)) < 1e-4 * _noise(cfg)["noise_std_tachometer"]
+        else:
+            assert np.sqrt(np.mean(err**2)) < 1e-6
+
+
+def test_motor_uncertainty_is_propagated_into_the_interval():
+    """A linear stand-in of the fit: y = x theta + m w + noise, where the 'motor'
+    coefficient m is not fitted but known only as m_hat ~ N(m, s_m^2). With the
+    propagation (Jm = w, cov_m = s_m^2) the 95 % interval of theta covers in
+    0.95 +- 3 sqrt(0.05 0.95 / 400) = [0.917, 0.983] of 400 seeded draws; without it
+    (the motor error ~20x the noise-only se) far less (< 0.5)."""
+    rng = np.random.default_rng(7)
+    n, theta, m, s_m = 400, 1.0, 2.0, 0.05
+    x = rng.standard_normal(n)
+    w = 0.8 * x + 0.2 * rng.standard_normal(n)  # the motor's column, correlated with x
+    groups = np.zeros(n, int)
+    cover = {True: 0, False: 0}
+    for _ in range(400):
+        m_hat = m + s_m * rng.standard_normal()
+        y = x * theta + w * m + 0.01 * rng.standard_normal(n)
+        th = float(x @ (y - w * m_hat) / (x @ x))  # the fit with the motor fixed at m_hat
+        e = (x * th + w * m_hat - y) / 0.01
+        J = (x / 0.01)[:, None]
+        for prop in (True, False):
+            C, _, _ = oe._profile_cov(
+                J, e, 1, groups, 5, (w / 0.01)[:, None] if prop else None,
+                np.array([[s_m**2]]) if prop else None,
+            )  # fmt: skip
+            cover[prop] += abs(th - theta) <= 1.96 * np.sqrt(C[0, 0])
+    assert 0.917 <= cover[True] / 400 <= 0.983
+    assert cover[False] / 400 < 0.5
+
+
+def test_motor_electrics_cov_reproduces_the_motor_id_standard_errors():
+    """motor_electrics_cov from a motor-ID model's coefficients and covariance: its
+    diagonal equals the standard errors carfuse.ident.motor.physical_parameters gives
+    (the same delta method), with J declared and K_m = K_b."""
+    from carfuse.ident.motor import physical_parameters
+
+    coefs = {"b1": 500.0, "b0": 1250.0, "a1": 1002.5, "a0": 102500.0}
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((4, 4)) * np.array([0.3, 3.0, 0.6, 60.0])
+    cov = A @ A.T
+    known = {"J": 2e-6, "K_m_equals_K_b": True}
+    phys = physical_parameters(coefs, cov, "second_order", known)
+    model = {
+        "coefficient_names": ["b1", "b0", "a1", "a0"],
+        "coefficients": coefs,
+        "covariance": cov.tolist(),
+        "structure": "second_order",
+        "physical": phys,
+    }
+    C = oe.motor_electrics_cov(model)
+    se = [phys["parameters"][k]["se"] for k in ("R", "L", "K_b", "K_m")]
+    assert np.sqrt(np.diag(C)) == pytest.approx(se, rel=1e-5)
+    assert oe.motor_electrics_cov({"R": 1.0}) is None
