@@ -568,9 +568,11 @@ class _Problem:
         RK4 is stable up to ``h ρ ≈ 2.8`` on the negative real axis; 0.5 leaves room
         for the parameters to move during the fit (re-checked at the optimum,
         :func:`fit_output_error`) and keeps the integration error orders of magnitude
-        below the sensor noise (measured on the default ident log: 1e-8 rad/s on
-        ``ω₁`` against a tachometer std of 0.26 rad/s, 3e-8 rad on ``δ``; see
-        tests/test_ident_output_error.py).
+        below the sensor noise (measured on the default 60 s ident log against 8x the
+        substeps, benchmarks/bench_output_error.py: ``ω₁`` max 1.4e-8 rad/s against a
+        tachometer std of 0.26 rad/s; ``δ`` rms 1.9e-7 rad, max 3.9e-6 rad at the
+        smooth-sign transitions of the steering friction; the parameter estimates
+        agreed to 5 digits with 143 substeps).
         """
         return _substeps(self.stiffness(th), self.logs[0].dt)
 
