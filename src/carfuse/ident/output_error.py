@@ -405,7 +405,8 @@ class _Problem:
                     std, a = self.noise
                     e = np.empty_like(rs)
                     e[0] = rs[0] / std
-                    e[1:] = (rs[1:] - a * rs[:-1]) / math.sqrt(ar1_k2(a, std * std))
+                    # innovation spread: std times that of the unit-variance AR(1)
+                    e[1:] = (rs[1:] - a * rs[:-1]) / (std * math.sqrt(ar1_k2(a, 1.0)))
                 else:
                     e = rs / self.noise[0]
                 res.append(e)

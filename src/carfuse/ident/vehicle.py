@@ -1350,7 +1350,8 @@ def _perturbed_logs(prepared, s: VehicleIdSettings, rng) -> list[PreparedLog]:
             e = np.empty(n)
             z = rng.standard_normal(n)
             e[0] = sd_w * z[0]
-            q = math.sqrt(ar1_k2(a, sd_w * sd_w))  # innovation spread of the AR(1)
+            # innovation spread: sd_w times that of the unit-variance AR(1)
+            q = sd_w * math.sqrt(ar1_k2(a, 1.0))
             for k in range(1, n):
                 e[k] = a * e[k - 1] + q * z[k]
         else:

@@ -985,7 +985,7 @@ def simulate(model: NoiseModel, n: int, rng: np.random.Generator) -> np.ndarray:
         x = np.cumsum(k * rng.standard_normal(n))
     elif model.name in ("gauss_markov", "gauss_markov_plus_white"):
         a = model.a
-        x0 = math.sqrt(stationary_var_ar1(a, model.k2)) * rng.standard_normal()
+        x0 = k / math.sqrt(ar1_k2(a, 1.0)) * rng.standard_normal()  # stationary start
         w = k * rng.standard_normal(n)
         x = signal.lfilter([1.0], [1.0, -a], w, zi=[a * x0])[0]
     else:
