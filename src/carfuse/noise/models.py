@@ -487,7 +487,7 @@ def fit_ar1(d, T: float, method: str = "mle") -> ModelFit:
             return ar1_k2(a, y0sq) + (Syy - y0sq) - 2.0 * a * Sxy + a * a * Sxx
 
         def negll(a):  # concentrated over k2: N/2 log S(a) - 1/2 log(1 - a^2)
-            return 0.5 * N * math.log(S(a)) - 0.5 * math.log(1.0 - a * a)
+            return 0.5 * N * math.log(S(a)) - 0.5 * math.log(ar1_k2(a, 1.0))
 
         lim = 1.0 - 1e-12
         res = optimize.minimize_scalar(
