@@ -132,6 +132,29 @@ _TRUTH_ERR = (
 )
 
 
+#: FusionConfig settings with a fixed set of values.
+_CHOICES = {
+    "gyro": ("heading", "aiding"),
+    "initial_state": ("log", "truth", "declared"),
+    "start_position": ("declared", "reference"),
+    "nav_method": ("spline", "trapezoid", "euler"),
+    "tach_model": ("ar1_linear", "continuous"),
+    "linearisation": ("midpoint", "navigation"),
+}
+#: FusionConfig integer settings and their least value.
+_MIN_INT = {
+    "nis_readmit_after": 0,
+    "calibration_passes": 0,
+    "relinearise_passes": 1,
+    "nav_substeps": 1,
+    "obs_window": 1,
+    "obs_stride": 1,
+    "obs_n_blocks": 1,
+}
+#: FusionConfig probabilities: which ends of [0, 1] they may take.
+_UNIT_RANGES = {"model_check_alpha": "[)", "nis_gate": "(]", "nees_confidence": "()"}
+
+
 @dataclass(frozen=True)
 class FusionConfig:
     """Settings of :func:`run_estimators` (config section ``fusion``).
@@ -321,73 +344,34 @@ class FusionConfig:
         if bad:
             raise FusionConfigError(f"fusion.error_states: unknown {bad}; expected {FEATURES}")
         object.__setattr__(self, "error_states", ex)
-        if self.gyro not in ("heading", "aiding"):
-            raise FusionConfigError(
-                f"fusion.gyro: expected 'heading' or 'aiding', got {self.gyro!r}"
-            )
-        if self.initial_state not in ("log", "truth", "declared"):
-            raise FusionConfigError(
-                "fusion.initial_state: expected 'log', 'truth' or 'declared', "
-                f"got {self.initial_state!r}"
-            )
-        if not 0.0 <= self.model_check_alpha < 1.0:
-            raise FusionConfigError(
-                f"fusion.model_check_alpha must be in [0, 1), got {self.model_check_alpha!r}"
-            )
-        if self.start_position not in ("declared", "reference"):
-            raise FusionConfigError(
-                "fusion.start_position: expected 'declared' or 'reference', "
-                f"got {self.start_position!r}"
-            )
-        if self.initial_state == "declared" and self.initial_pose is None:
-            raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
-        if not 0.0 < self.nis_gate <= 1.0:
-            raise FusionConfigError(f"fusion.nis_gate must be in (0, 1], got {self.nis_gate!r}")
-        r = self.nis_readmit_after
-        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
-            raise FusionConfigError(
-                f"fusion.nis_readmit_after: expected an integer >= 0, got {r!r}"
-            )
-        object.__setattr__(self, "estimators", check_estimators(self.estimators))
-        if self.nav_method not in ("spline", "trapezoid", "euler"):
-            raise FusionConfigError(f"fusion.nav_method: got {self.nav_method!r}")
+        for name, choices in _CHOICES.items():
+            if getattr(self, name) not in choices:
+                raise FusionConfigError(
+                    f"fusion.{name}: expected one of {choices}, got {getattr(self, name)!r}"
+                )
         if self.accel_method is not None and self.accel_method not in ACCEL_METHODS:
             raise FusionConfigError(
                 f"fusion.accel_method: expected one of {ACCEL_METHODS}, got {self.accel_method!r}"
             )
-        if isinstance(self.calibration_passes, bool) or not (
-            isinstance(self.calibration_passes, int) and self.calibration_passes >= 0
-        ):
-            raise FusionConfigError(
-                "fusion.calibration_passes: expected an integer >= 0, "
-                f"got {self.calibration_passes!r}"
-            )
-        for name in ("nav_substeps", "obs_window", "obs_stride", "obs_n_blocks"):
+        for name, low in _MIN_INT.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise FusionConfigError(f"fusion.{name}: expected an integer >= 1, got {v!r}")
-        if self.tach_model not in ("ar1_linear", "continuous"):
-            raise FusionConfigError(
-                f"fusion.tach_model: expected 'ar1_linear' or 'continuous', got {self.tach_model!r}"
-            )
-        if self.linearisation not in ("midpoint", "navigation"):
-            raise FusionConfigError(
-                "fusion.linearisation: expected 'midpoint' or 'navigation', "
-                f"got {self.linearisation!r}"
-            )
-        if (
-            isinstance(self.relinearise_passes, bool)
-            or not isinstance(self.relinearise_passes, int)
-            or self.relinearise_passes < 1
-        ):
-            raise FusionConfigError(
-                "fusion.relinearise_passes: expected an integer >= 1, "
-                f"got {self.relinearise_passes!r}"
-            )
-        if not 0.0 < self.nees_confidence < 1.0:
-            raise FusionConfigError(
-                f"fusion.nees_confidence must be in (0, 1), got {self.nees_confidence}"
-            )
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise FusionConfigError(f"fusion.{name}: expected an integer >= {low}, got {v!r}")
+        for name, ends in _UNIT_RANGES.items():
+            v = getattr(self, name)
+            low_ok = v >= 0.0 if ends[0] == "[" else v > 0.0
+            high_ok = v <= 1.0 if ends[1] == "]" else v < 1.0
+            if not (low_ok and high_ok):
+                raise FusionConfigError(
+                    f"fusion.{name} must be in {ends[0]}0, 1{ends[1]}, got {v!r}"
+                )
+        if self.initial_state == "declared" and self.initial_pose is None:
+            raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
+        object.__setattr__(self, "estimators", check_estimators(self.estimators))
+        self._check_tuples()
+
+    def _check_tuples(self) -> None:
+        """``nees_exclude``, ``initial_pose``, ``initial_velocity``: known, finite, tuples."""
         if self.nees_exclude is not None:
             ex = tuple(self.nees_exclude)
             bad = [e for e in ex if e not in NEES_COORDS]

@@ -992,6 +992,27 @@ def _solve(prob: _Problem, z0, lo, hi, max_nfev: int):
     )  # fmt: skip
 
 
+def _fit_info(prob: _Problem, sol, cost0: float, groups, seg: int, lag: int, std: float, a: float):
+    """The ``info`` dict of an :class:`OutputErrorFit` (cost, iterations, set-up)."""
+    return {
+        "cost_start": cost0,
+        "cost": float(sol.cost),
+        "nfev": int(sol.nfev),
+        "status": int(sol.status),
+        "segments": int(groups.max() + 1),
+        "segment_samples": seg,
+        "substeps": prob.n_sub,
+        "residual_rms_whitened": float(np.sqrt(np.mean(sol.fun**2))),
+        "hac_lag_samples": int(lag),
+        "noise_std": std,
+        "noise_ar1_pole": a,
+        "input": "voltage (armature current simulated)" if prob.mp[1] > 0 else "torque",
+        "outputs": ["omega1", "current"]
+        if prob.n_out == 2
+        else ["omega1" if prob.side == "drive" else "delta"],
+    }
+
+
 def fit_output_error(
     side: str,
     logs: Sequence,
@@ -1099,23 +1120,7 @@ def fit_output_error(
         if not prob.signed[i] and (zt[i] - lo[i] < 1e-3 or hi[i] - zt[i] < 1e-3)
     ]
     se, ci, cov_rel = _errors(prob, th, cov, names, bound)
-    info = {
-        "cost_start": cost0,
-        "cost": float(sol.cost),
-        "nfev": int(sol.nfev),
-        "status": int(sol.status),
-        "segments": int(groups.max() + 1),
-        "segment_samples": seg,
-        "substeps": prob.n_sub,
-        "residual_rms_whitened": float(np.sqrt(np.mean(sol.fun**2))),
-        "hac_lag_samples": int(lag),
-        "noise_std": std,
-        "noise_ar1_pole": a,
-        "input": "voltage (armature current simulated)" if prob.mp[1] > 0 else "torque",
-        "outputs": ["omega1", "current"]
-        if prob.n_out == 2
-        else ["omega1" if side == "drive" else "delta"],
-    }
+    info = _fit_info(prob, sol, cost0, groups, seg, lag, std, a)
     return OutputErrorFit(
         names=names,
         estimate=th,
