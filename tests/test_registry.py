@@ -71,7 +71,10 @@ def test_final_outputs_are_every_figure_and_table_when_everything_is_produced(de
 
 def test_without_fusion_only_the_signal_figures_and_the_reproduction_table(default_config):
     made = _producer(["results/{x}/metrics.json", "results/simulate/{x}.mcap"])
-    out = REG.final_outputs(default_config, lambda p: made(p) and "fusion" not in p)
+    # nothing on disk counts (the checkout's own results/ must not decide the test)
+    out = REG.final_outputs(
+        default_config, lambda p: made(p) and "fusion" not in p, lambda p: False
+    )
     figs = {Path(p).stem for p in out if p.startswith("results/figures/")}
     assert figs == set(REG.figures_of_job("signals", default_config))
     assert {Path(p).stem for p in out if p.startswith("results/tables/")} == {"reproduction"}
