@@ -98,6 +98,13 @@ fusion:
     # VESC, position the reference's first sample (the known start on the map).
     initial_state: log
     start_position: reference
+    # The chi2 gate with its re-admission rule (issue 13 item 2): 1 in 1e4 good samples
+    # rejected (chi2_1 15.1); a component rejected 5 times in a row (0.2 s at the
+    # IMU's 24-30 Hz: DECLARED, the longest outlier burst to ride out) is re-admitted
+    # with the covariance inflated. Measured: 0-2 rejections per run, the floors
+    # table unchanged (without the gyro heading this gate had locked out the IMU yaw).
+    nis_gate: 0.9999
+    nis_readmit_after: 5
   mc:
     n_runs: 0
 
