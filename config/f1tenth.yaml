@@ -105,6 +105,10 @@ fusion:
     # table unchanged (without the gyro heading this gate had locked out the IMU yaw).
     nis_gate: 0.9999
     nis_readmit_after: 5
+    # Across the VESC log's gaps (19-29 per run, DS2 a 26 s hole) the odometry gets the
+    # process noise of "any turn, any motion" (FusionConfig.gap_noise): DS2's position
+    # ratio 1.19 -> 0.79 with it.
+    gap_noise: true
   mc:
     n_runs: 0
 

@@ -260,6 +260,14 @@ class FusionConfig:
         right sensor when the model is wrong: on the F1TENTH DS4 log (steering command
         for angle) 0.9999 rejects the IMU yaw and kf_full's heading RMS goes from 1.33
         to 1.70 rad, worse than the odometry's 1.68 (tests/test_realdata.py).
+    gap_noise : bool
+        Across gaps of the odometry's inputs, add the process noise of
+        :func:`_gap_noise` (the robot may have turned and moved in any way). Off by
+        default: it is conservative by design, and on the ``paper`` scenario with a
+        4 s tachometer hole it made kf_full worse than odometry over the hole (2-D RMS
+        0.51 against 0.44 m, tests/test_logs_policy.py) where without it kf_full is
+        the better; the F1TENTH profile turns it on (DS2's 26 s hole: position ratio
+        1.19 → 0.79).
     nis_readmit_after : int
         The gate's re-admission rule (0: none; :func:`carfuse.fusion.cdkf.run_cdkf`'s
         ``nis_readmit``): after that many uncontradicted rejections in a row a
@@ -333,6 +341,7 @@ class FusionConfig:
     gyro: str = "heading"
     nis_gate: float = 1.0
     nis_readmit_after: int = 0
+    gap_noise: bool = False
     initial_state: str = "log"
     start_position: str = "declared"
     model_check_alpha: float = 0.01
@@ -639,7 +648,8 @@ def build_error_problem(
         qd[:, IVY] = q[:, 1]
     S, r_diag, P0 = _covariances(noise, model)
     _gyro_covariances(S, P0, noise, model)
-    _gap_noise(nav, model, qd)
+    if cfg.gap_noise:
+        _gap_noise(nav, model, qd)
     Y = nav.measurements()
     if "gyro_z" in model.features:
         if nav.theta_g is None:

@@ -318,7 +318,7 @@ def _gm_from(name: str, d: dict, T_s: float) -> GaussMarkov:
         beta = ar1_to_gm(a, 0.0, T)[0]  # exact: same lag-T correlation (33)
     else:
         beta = _num(name, "beta_per_s", pole[1], strict=True)
-        a = math.exp(-beta * T)
+        a = gm_to_ar1(beta, 0.0, T)[0]  # the pole at T, exp(−βT)
     size = _one_of(name, d, ("k2", "stationary_std", "stationary_var", "q_continuous"))
     if size is None:
         raise FilterInputError(

@@ -34,6 +34,7 @@ properties:
       obs_window: {type: integer, minimum: 1, default: 50}
       obs_stride: {type: integer, minimum: 1, default: 10}
       observable_recompute_y: {type: boolean, default: true}
+      gap_noise: {type: boolean, default: false}
       nees_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.95}
   mc:
     type: object
