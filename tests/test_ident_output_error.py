@@ -311,3 +311,18 @@ def test_motor_electrics_cov_reproduces_the_motor_id_standard_errors():
     se = [phys["parameters"][k]["se"] for k in ("R", "L", "K_b", "K_m")]
     assert np.sqrt(np.diag(C)) == pytest.approx(se, rel=1e-5)
     assert oe.motor_electrics_cov({"R": 1.0}) is None
+
+
+def test_fisher_directions_report_a_null_direction_instead_of_failing():
+    """Reference: a hand-made relative covariance. Parameters that _profile_cov gave an
+    infinite variance (a null direction of the Fisher matrix) form one undetermined
+    combination; the finite block is eigen-analysed as before (its eigenvalues 4e-4
+    and 1e-6: standard errors 0.02 and 0.001 against rse_max 0.01)."""
+    from carfuse.ident.output_error import _fisher_directions
+
+    C = np.diag([4e-4, 1e-6, np.inf])  # as _profile_cov marks it: inf on the null block
+    out = _fisher_directions(C, ["a", "b", "c"], 0.01)
+    assert out[0] == {"rel_std_error": None, "combination": {"c": 1.0}, "determined": False}
+    assert [d["combination"] for d in out[1:]] == [{"a": 1.0}, {"b": 1.0}]
+    assert [d["determined"] for d in out[1:]] == [False, True]
+    assert out[1]["rel_std_error"] == pytest.approx(0.02)

@@ -854,12 +854,34 @@ def _profile_cov(J: np.ndarray, e: np.ndarray, p: int, groups, max_lag: int, Jm=
 
 
 def _fisher_directions(cov_log: np.ndarray, names, rse_max: float) -> list[dict]:
-    lam, vec = np.linalg.eigh(0.5 * (cov_log + cov_log.T))
+    """Eigen-directions of the relative covariance, least determined first.
+
+    Parameters in a null direction of the Fisher matrix carry an infinite variance
+    (:func:`_profile_cov`): they are reported together as one undetermined combination
+    (relative standard error None: none is finite), and the eigen-analysis runs on the
+    others.
+    """
+    C = 0.5 * (cov_log + cov_log.T)
+    finite = np.all(np.isfinite(C), axis=1)
     out = []
+    if not finite.all():
+        idx = np.flatnonzero(~finite)
+        w = round(1.0 / math.sqrt(idx.size), 3)
+        # None: no finite standard error (JSON has no infinity)
+        out.append({"rel_std_error": None, "combination": {names[i]: w for i in idx},
+                    "determined": False})  # fmt: skip
+    keep = np.flatnonzero(finite)
+    if keep.size == 0:
+        return out
+    lam, vec = np.linalg.eigh(C[np.ix_(keep, keep)])
     for k in np.argsort(-lam):
         v = vec[:, k] / np.linalg.norm(vec[:, k])
         v = v * np.sign(v[np.argmax(np.abs(v))])
-        comb = {names[i]: round(float(v[i]), 3) for i in np.argsort(-np.abs(v)) if abs(v[i]) >= 0.1}
+        comb = {
+            names[keep[i]]: round(float(v[i]), 3)
+            for i in np.argsort(-np.abs(v))
+            if abs(v[i]) >= 0.1
+        }
         rel = float(math.sqrt(max(lam[k], 0.0)))
         out.append({"rel_std_error": rel, "combination": comb, "determined": rel <= rse_max})
     return out
