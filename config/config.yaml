@@ -149,6 +149,7 @@ scenarios:
     seed_offset: 4
     duration_s: 60.0
     sample_time_s: 0.01
+    input_hold: zoh       # the voltages a digital controller applies: held between samples
     inputs:
       drive_voltage:
         - {kind: random_steps, low: -1.5, high: 5.0, min_hold_s: 0.5, max_hold_s: 3.0}
@@ -160,6 +161,7 @@ scenarios:
     seed_offset: 5
     duration_s: 30.0
     sample_time_s: 0.01
+    input_hold: zoh
     inputs:
       drive_voltage:
         - {kind: random_steps, low: -1.0, high: 4.5, min_hold_s: 0.5, max_hold_s: 3.0}

@@ -85,6 +85,7 @@ __all__ = [
     "simulate_steer",
     "fit_output_error",
     "OutputErrorFit",
+    "INPUT_HOLDS",
 ]
 
 #: Fitted parameters of each row type, in kernel order (``eps`` is passed separately).
@@ -93,6 +94,16 @@ OE_STEER: tuple[str, ...] = ("J_s", "c_sa", "k_c", "Fk_s", "Fs_s", "Fv_s", "Vs_s
 _SIGNED = {"c_sa"}
 _LOG_FLOOR = math.log(1e-6)  # θ ≥ 1e-6 θ_start: "driven to zero", reported as at a bound
 _LOG_CEIL = math.log(1e3)  # θ ≤ 1e3 θ_start: far beyond any start the LS fit gives
+#: How the logged motor voltage is taken between samples by the output-error model:
+#: ``zoh`` held from ``t_k`` to ``t_{k+1}`` (a digital controller's command, as the
+#: simulator's ``input_hold: zoh`` applies it), ``linear`` interpolated. Why it
+#: matters (``bench_ident_family.py``, robot 2 of the seed-1 family, noise-free log
+#: of a continuous chirp + steps at arbitrary instants): with the model's input
+#: differing from the applied one between samples the errors were m +0.56 %,
+#: J_d −0.70 %, I_z +5.1 %; with the applied input equal to the model's, +0.04 %,
+#: −0.04 %, +0.19 %: the input between samples, not the noise, set the errors.
+INPUT_HOLDS = ("zoh", "linear")
+
 _NULL_RTOL = 1e-10  # information eigenvalue below this × the largest: not determined at all
 
 
@@ -144,7 +155,9 @@ def _armature(u, cur, speed, mp):
 
 
 @numba.njit(cache=True)
-def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur):
+def simulate_drive(
+    th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur, lin=1.0
+):
     """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
 
     ``th`` in :data:`OE_DRIVE` order, ``geom = (r, L, a, b)``; inputs of shape (N,)
@@ -153,7 +166,8 @@ def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0
     current (10) is a state (starting at ``i0[j]``); with ``mp[1] == 0``, ``u`` is the
     measured torque [N m]. Segment ``j`` covers samples ``starts[j] .. stops[j]-1``
     and starts at ``w0[j]``. Returns shape (N,); the armature current [A] is written
-    into ``cur`` (shape (N,)).
+    into ``cur`` (shape (N,)). ``lin`` 1: ``u`` linear between samples; 0: ``u[k]``
+    held on ``[t_k, t_{k+1})`` (zero-order hold, :data:`INPUT_HOLDS`).
     """
     r, L, a, b = geom[0], geom[1], geom[2], geom[3]
     volt = mp[1] > 0.0
@@ -167,7 +181,7 @@ def simulate_drive(th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0
         for k in range(starts[j], stops[j] - 1):
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
-                u0, u1, u2 = _lerp(u, k, f0), _lerp(u, k, f1), _lerp(u, k, f2)
+                u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
                 d0, d1, d2 = _lerp(delta, k, f0), _lerp(delta, k, f1), _lerp(delta, k, f2)
                 e0, e1, e2 = _lerp(ddelta, k, f0), _lerp(ddelta, k, f1), _lerp(ddelta, k, f2)
                 if volt:
@@ -203,13 +217,13 @@ def _steer_all(d, wd, c, u, v, th, eps, mp, volt):
 
 
 @numba.njit(cache=True)
-def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0):
+def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0, lin=1.0):
     """δ of (6), (8) per segment by RK4 with ``n_sub`` steps per sample [rad].
 
     ``th`` in :data:`OE_STEER` order; ``u`` the steering voltage [V] (armature current
     a state, ``mp`` as in :func:`simulate_drive`) or, with ``mp[1] == 0``, the torque
     [N m]; ``omega1`` [rad/s]; inputs of shape (N,), linear between samples; segment
-    ``j`` starts at ``(d0s[j], wd0s[j], i0[j])``.
+    ``j`` starts at ``(d0s[j], wd0s[j], i0[j])``; ``lin`` as in :func:`simulate_drive`.
     """
     volt = mp[1] > 0.0
     out = np.full(u.size, np.nan)
@@ -220,7 +234,7 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
         for k in range(starts[j], stops[j] - 1):
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
-                u0, u1, u2 = _lerp(u, k, f0), _lerp(u, k, f1), _lerp(u, k, f2)
+                u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
                 v0, v1, v2 = _lerp(omega1, k, f0), _lerp(omega1, k, f1), _lerp(omega1, k, f2)
                 p1, q1, r1 = _steer_all(d, wd, c, u0, v0, th, eps, mp, volt)
                 p2, q2, r2 = _steer_all(
@@ -353,9 +367,9 @@ def _steer_jac(x, w1, u, th, eps, mp, volt, f, A, B, g):
 
 
 @numba.njit(cache=True)
-def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g):
-    """The side's rates at sample ``k`` + fraction ``fr`` (inputs linear in between)."""
-    uu = _lerp(u, k, fr)
+def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin):
+    """The side's rates at sample ``k`` + fraction ``fr`` (``u`` held when ``lin`` is 0)."""
+    uu = _lerp(u, k, lin * fr)
     if side == 0:
         _drive_jac(x, _lerp(in1, k, fr), _lerp(in2, k, fr), uu, th, eps, geom, mp, volt, f, A, B, g)
     else:
@@ -401,7 +415,9 @@ def _sens_rate(A, B, S, KS):
 
 
 @numba.njit(cache=True)
-def simulate_sens(side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D):
+def simulate_sens(
+    side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D, lin=1.0
+):
     """Outputs and their exact derivatives of the RK4 recursion (forward mode).
 
     ``side`` 0 (drive: state ``(ω₁, I_d)``, inputs ``in1 = δ``, ``in2 = δ̇``) or 1
@@ -440,16 +456,16 @@ def simulate_sens(side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0
                 break
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
-                _rates(side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g)
+                _rates(side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g, lin)
                 _sens_rate(A, B, S, K1)
                 _stage(x, S, 0.5 * h, k1, K1, xa, Sa)
-                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g)
+                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g, lin)
                 _sens_rate(A, B, Sa, K2)
                 _stage(x, S, 0.5 * h, k2, K2, xa, Sa)
-                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g)
+                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g, lin)
                 _sens_rate(A, B, Sa, K3)
                 _stage(x, S, h, k3, K3, xa, Sa)
-                _rates(side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g)
+                _rates(side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g, lin)
                 _sens_rate(A, B, Sa, K4)
                 for m in range(nx):
                     x[m] += h / 6.0 * (k1[m] + 2 * k2[m] + 2 * k3[m] + k4[m])
@@ -520,7 +536,7 @@ class _Problem:
 
     def __init__(
         self, side, logs, theta0, eps, geom, noise, seg_samples, motor=None, omega1=None,
-        step_threshold=10.0,
+        step_threshold=10.0, input_hold="zoh",
     ):  # fmt: skip
         self.side, self.logs, self.eps, self.geom = side, logs, float(eps), np.asarray(geom, float)
         self.step_threshold = step_threshold
@@ -528,6 +544,10 @@ class _Problem:
         usable = motor is not None and all(getattr(lg, key) is not None for lg in logs)
         # mp[1] = L = 0 selects the torque-input kernels
         self.mp = np.asarray(motor, float) if usable else np.zeros(5)
+        if input_hold not in INPUT_HOLDS:
+            raise ValueError(f"input_hold must be one of {INPUT_HOLDS}, got {input_hold!r}")
+        # the voltage (a command) is held or linear; a sampled torque is always linear
+        self.lin = 0.0 if (usable and input_hold == "zoh") else 1.0
         # with the voltage driving the drive model, the simulated armature current is a
         # second output: I = (V − K_b n ω₁ − L İ)/R sees ω₁ through the back-EMF with the
         # current sensor's white noise (0.05 rad/s per sample on the default robot,
@@ -634,6 +654,7 @@ class _Problem:
                 y = simulate_drive(
                     th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
                     self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0), cur,
+                    self.lin,
                 )  # fmt: skip
                 self.last_current[q] = cur
             else:
@@ -643,6 +664,7 @@ class _Problem:
                     th, th[8] if th.size == 9 else self.eps, u, self.omega1[q], lg.dt,
                     self.n_sub, st, sp,
                     x0[:ns].copy(), x0[ns:].copy(), self.mp, np.ascontiguousarray(i0),
+                    self.lin,
                 )  # fmt: skip
             out.append(y)
         return out
@@ -725,7 +747,7 @@ class _Problem:
         simulate_sens(
             side, th, self.eps, self.geom, np.ascontiguousarray(u, dtype=float),
             np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
-            lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D,
+            lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D, self.lin,
         )  # fmt: skip
         return D
 
@@ -1031,6 +1053,7 @@ def fit_output_error(
     omega1: Sequence[np.ndarray] | None = None,
     step_threshold: float | None = 10.0,
     motor_cov: np.ndarray | None = None,
+    input_hold: str = "zoh",
 ) -> OutputErrorFit:
     """Output-error fit of one row type (module docstring).
 
@@ -1080,6 +1103,8 @@ def fit_output_error(
         the simulation. Why: on the default robot the steering parameters are
         determined ~100x better than the motor's ``K_m/R`` (the torque scale), so
         without it their intervals missed the truth by the motor-ID error.
+    input_hold : {"zoh", "linear"}
+        How the logged voltage is taken between samples (:data:`INPUT_HOLDS`).
 
     Returns
     -------
@@ -1096,7 +1121,9 @@ def fit_output_error(
     std = max(float(noise_std), 1e-6)
     geom = [float(geometry[k]) for k in ("r", "L", "a", "b")]
     seg = max(int(round(segment_s / dt)), 10)
-    prob = _Problem(side, list(logs), th0, eps, geom, (std, a), seg, motor, omega1, step_threshold)
+    prob = _Problem(
+        side, list(logs), th0, eps, geom, (std, a), seg, motor, omega1, step_threshold, input_hold
+    )
     z0 = prob.pack(th0, _initial_states(side, prob.logs, prob.segs))
     lo, hi = _bounds(prob, z0.size, shape_bounds)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
@@ -1252,6 +1279,7 @@ def refine_result(
             shape_bounds=bounds,
             omega1=omega_sim if side == "steer" else None,
             step_threshold=s.step_threshold,
+            input_hold=s.oe_input_hold,
         )
         if side == "drive":
             omega_sim = _fill_segments(fit.simulated, prepared)

@@ -330,6 +330,11 @@ class VehicleIdSettings:
         most 0.3 standard errors (``eps_d`` does not matter and stays as given), but
         ``Fs_s`` by +238 % / −12 % and ``Vs_s`` by −80 % / +39 %: the steering friction
         shape trades with ``eps_s``, which therefore has to be estimated.
+    oe_input_hold : {"zoh", "linear"}
+        The logged voltage between samples in the output-error model
+        (:data:`carfuse.ident.output_error.INPUT_HOLDS`): ``zoh`` for a digitally
+        commanded motor (held until the next sample, as logged), ``linear`` for a
+        voltage that is itself a sampled continuous signal.
     oe_voltage_input_drive, oe_voltage_input_steer : bool
         Drive the output-error simulation of that row type by the motor voltage
         (armature current (10) simulated with the motor-ID model's R, L, K_b) instead of
@@ -387,6 +392,7 @@ class VehicleIdSettings:
     oe_voltage_input_drive: bool = True
     oe_fit_eps_steer: bool = True
     oe_voltage_input_steer: bool = True
+    oe_input_hold: str = "zoh"
 
     def __post_init__(self) -> None:
         if self.on_unidentifiable not in ("raise", "warn"):

@@ -24,7 +24,7 @@ import pandas as pd
 
 from carfuse.model.motor import MotorParams, simulate_bench_zoh
 from carfuse.model.vehicle import VehicleParams
-from carfuse.sim.inputs import build_profile
+from carfuse.sim.inputs import InputProfile, build_profile
 from carfuse.sim.sensors import OPTIONAL_SIGNALS, apply_sensor_models, stream
 from carfuse.sim.vehicle_sim import simulate_vehicle
 
@@ -67,6 +67,25 @@ def signal_frame(t: np.ndarray, value: np.ndarray) -> pd.DataFrame:
 
 def _motors(motors: Mapping) -> tuple[MotorParams, MotorParams]:
     return MotorParams.from_dict(motors["drive"]), MotorParams.from_dict(motors["steer"])
+
+
+def sample_and_hold(profile: InputProfile, t: np.ndarray) -> InputProfile:
+    """The input a digital controller applies: ``profile`` at each ``t[k]``, held on
+    ``[t[k], t[k+1])`` (a zero-order hold at the log's sample instants).
+
+    Why: a robot's motor command is computed and logged once per sample and held by
+    the driver until the next; a continuous profile (a chirp, steps at arbitrary
+    instants) differs from what the log records between samples, and on the
+    identification family that difference, not the sensor noise, dominated the
+    estimates' errors (``bench_ident_family.py``). Breakpoints at every sample instant.
+    """
+    vals = np.asarray(profile(t), dtype=float)
+
+    def held(s):
+        k = np.searchsorted(t, np.asarray(s, dtype=float), side="right") - 1
+        return vals[np.clip(k, 0, vals.size - 1)]
+
+    return InputProfile(held, np.asarray(t[1:], dtype=float))
 
 
 def simulate(
@@ -115,6 +134,13 @@ def simulate(
         stream(seed, "steer_input"),
         where=f"scenarios.{name}.inputs.steer_voltage",
     )
+    hold = scenario.get("input_hold", "continuous")
+    if hold == "zoh":
+        vd, vs = sample_and_hold(vd, t), sample_and_hold(vs, t)
+    elif hold != "continuous":
+        raise ValueError(
+            f"scenarios.{name}.input_hold: expected 'continuous' or 'zoh', got {hold!r}"
+        )
     bps = np.union1d(vd.breakpoints, vs.breakpoints)
     traj = simulate_vehicle(
         vehicle, drive, steer, vd, vs, t, x0=scenario.get("initial", {}), breakpoints=bps
