@@ -78,6 +78,42 @@ def test_steer_kernel_with_armature_matches_a_tight_ode_solution():
     assert np.max(np.abs(y - ref.y[0])) < 1e-6
 
 
+def test_steer_kernel_with_held_voltage_matches_a_tight_ode_solution():
+    """simulate_steer with ``lin = 0`` (the voltage held from t_k to t_{k+1}, as a
+    digital controller applies it) against Radau (rtol 1e-10) integrated interval by
+    interval with the held voltage; as above, 64 substeps keep the RK4 error far
+    below the 1e-6 rad tolerance. The linear kernel on the same log differs by far
+    more (> 1e-4 rad here): the test can tell the two input models apart."""
+    t, _, _, _ = _inputs()
+    u = np.where(t < 1.5, 0.8, -0.5) + 0.2 * np.sin(3 * t)
+    w1 = 20 + 5 * np.sin(t)
+    mp = np.array([2.0, 2e-3, 0.02, 0.02, 20.0])
+    th = np.array([getattr(P, n) for n in oe.OE_STEER])
+    st, sp = np.array([0], np.int64), np.array([t.size], np.int64)
+    x0 = (np.array([0.05]), np.array([0.0]), mp, np.array([0.1]))
+    y = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 0.0)
+    y_lin = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 1.0)
+    R, L, Kb, Km, n = mp
+    x, ref = np.array([0.05, 0.0, 0.1]), [0.05]
+    for k in range(t.size - 1):
+
+        def rhs(s, x, k=k):
+            wdd = accelerations(P, x[0], np.interp(s, t, w1), x[1], 0.0, n * Km * x[2])[1]
+            return [x[1], wdd, (u[k] - R * x[2] - Kb * n * x[1]) / L]
+
+        x = solve_ivp(rhs, (t[k], t[k + 1]), x, method="Radau", rtol=1e-10, atol=1e-12).y[:, -1]
+        ref.append(x[0])
+    assert np.max(np.abs(y - np.array(ref))) < 1e-6
+    assert np.max(np.abs(y_lin - np.array(ref))) > 1e-4
+
+
+def test_unknown_input_hold_is_refused():
+    lg = PreparedLog.__new__(PreparedLog)
+    with pytest.raises(ValueError, match="input_hold"):
+        oe._Problem("steer", [lg], [1.0] * 8, 0.01, [0.1] * 4, (1.0, 0.0), 10,
+                    motor=None, input_hold="cubic")  # fmt: skip
+
+
 def test_segments_start_at_every_step_and_drop_short_ones():
     st, sp = oe._segments(100, 40, steps=[9, 11, 60])
     # nodes 0, 40, 80 and after the steps 10, 12, 61; [10, 12) is shorter than 5: dropped

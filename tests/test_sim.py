@@ -199,3 +199,22 @@ def test_window_ramp_is_a_soft_start():
     np.testing.assert_array_equal(hard, plain)
     with pytest.raises(ValueError, match="ramp_s"):
         build_profile([saw, {"kind": "window", "start_s": 0.0, "end_s": 1.0, "ramp_s": 0.6}], 2.0)
+
+
+def test_sample_and_hold_is_the_profile_at_each_sample_held():
+    """input_hold: zoh applies u(t_k) on [t_k, t_{k+1}) and jumps only at samples."""
+    from carfuse.sim.scenarios import sample_and_hold
+
+    t = np.arange(5) * 0.1
+    u = build_profile([{"kind": "ramp", "start": 0.0, "end": 1.0}], 0.4)
+    h = sample_and_hold(u, t)
+    s = np.array([0.0, 0.05, 0.0999, 0.1, 0.25, 0.4])
+    assert np.allclose(h(s), u(np.array([0.0, 0.0, 0.0, 0.1, 0.2, 0.4])), atol=1e-12)
+    assert np.allclose(h.breakpoints, t[1:])
+
+
+def test_unknown_input_hold_is_named(default_config):
+    sc = dict(default_config["scenarios"]["ident"], input_hold="cubic", duration_s=0.5)
+    v = VehicleParams.from_dict(default_config["vehicle"])
+    with pytest.raises(ValueError, match="scenarios.ident.input_hold"):
+        simulate(sc, v, default_config["motors"], default_config["sensors"], 0, "ident")

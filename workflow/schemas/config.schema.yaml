@@ -203,6 +203,7 @@ properties:
         kind: {enum: [vehicle, bench]}
         motor: {enum: [drive, steer]}
         seed_offset: {type: integer, minimum: 0}
+        input_hold: {enum: [continuous, zoh]}  # zoh: voltages held between samples
         duration_s: {$ref: "#/$defs/posnum"}
         sample_time_s: {$ref: "#/$defs/posnum"}
         initial:
