@@ -9,6 +9,9 @@ if from the bench: motor identification is benchmarked by bench_motor_id.py) and
 tachometer's Gauss–Markov std and correlation time (here the drawn truth, as the
 noise stage would estimate them).
 
+The ident scenario is the config's (``input_hold: zoh``: the voltages a digital
+controller applies, held between samples, as the identification assumes).
+
 Prints per robot, worst first (by the largest error of a parameter reported as
 identified): every ρ and shape parameter's relative error, whether its 95 % interval
 covers the truth, and whether it is reported identified; then the floor figures:

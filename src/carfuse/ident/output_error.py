@@ -14,7 +14,10 @@ Steering (6), (8)
     :math:`J_s \dot ω_δ = τ_s - c_{sa}\sin δ\cos δ\,ω_1|ω_1| - k_c δ - F_s(ω_δ)`, driven
     by ``τ_s`` and the smoothed tachometer ``ω₁``; outputs ``δ``.
 
-The two row types share no parameter, so they are fitted separately.
+The two row types share no parameter, so they are fitted separately. With the motor
+models the simulation is driven by the logged *voltage* (armature current (10) a
+state), held from one sample to the next by default (``input_hold``,
+:data:`INPUT_HOLDS`): a motor command is computed and logged once per sample.
 
 **Multiple shooting.** Each log is cut into segments of ``oe_segment_s``; every
 segment starts from its own initial state (``ω₁`` for the drive, ``δ, ω_δ`` for the
