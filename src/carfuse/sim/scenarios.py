@@ -247,12 +247,14 @@ def resimulate(
     vehicle: VehicleParams,
     motors: Mapping,
     x0: Mapping[str, float] | None = None,
+    input_hold: str = "zoh",
 ) -> dict[str, pd.DataFrame]:
     """Re-simulate a logged run from its logged motor voltages (for validation).
 
-    The voltages are interpolated linearly between their samples; the initial state
-    is taken from ``x0`` or, where the log has them, from the first potentiometer
-    and tachometer samples (and zero currents).
+    The voltages are held from one sample to the next (``input_hold="zoh"``, a
+    digital controller's command, :func:`sample_and_hold`) or interpolated linearly
+    (``"linear"``); the initial state is taken from ``x0`` or, where the log has
+    them, from the first potentiometer and tachometer samples (and zero currents).
 
     Parameters
     ----------
@@ -263,6 +265,9 @@ def resimulate(
         ``drive`` and ``steer`` motor parameter mappings.
     x0 : mapping, optional
         Initial state by :data:`carfuse.sim.vehicle_sim.STATE_NAMES`.
+    input_hold : {"zoh", "linear"}
+        The voltages between their samples (as the identification's
+        ``oe_input_hold``).
 
     Returns
     -------
@@ -277,6 +282,14 @@ def resimulate(
     tsv = signals["steer_voltage"]["t"].to_numpy(dtype=float)
     vsv = signals["steer_voltage"]["value"].to_numpy(dtype=float)
     drive, steer = _motors(motors)
+    fd, fs = (lambda s: np.interp(s, t, vdv)), (lambda s: np.interp(s, tsv, vsv))
+    bps = None
+    if input_hold == "zoh":
+        fd = sample_and_hold(InputProfile(fd, np.zeros(0)), t)
+        fs = sample_and_hold(InputProfile(fs, np.zeros(0)), t)
+        bps = t[1:]
+    elif input_hold != "linear":
+        raise ValueError(f"resimulate: input_hold must be 'zoh' or 'linear', got {input_hold!r}")
     if x0 is None:
         x0 = {}
         if "potentiometer" in signals:
@@ -287,10 +300,11 @@ def resimulate(
         vehicle,
         drive,
         steer,
-        lambda s: np.interp(s, t, vdv),
-        lambda s: np.interp(s, tsv, vsv),
+        fd,
+        fs,
         t,
         x0=x0,
+        breakpoints=bps,
         rtol=1e-8,
         atol=1e-10,
     )
