@@ -218,3 +218,22 @@ def test_unknown_input_hold_is_named(default_config):
     v = VehicleParams.from_dict(default_config["vehicle"])
     with pytest.raises(ValueError, match="scenarios.ident.input_hold"):
         simulate(sc, v, default_config["motors"], default_config["sensors"], 0, "ident")
+
+
+def test_resimulate_holds_the_logged_voltages_like_the_zoh_scenario(default_config):
+    """A zoh-simulated log re-simulated from its own voltages: held, the steering
+    angle agrees with the truth to the integrators' tolerance (< 1e-6 rad); linear
+    (the continuous-input reading) it does not (> 1e-5 rad over 3 s of steps)."""
+    from carfuse.sim.scenarios import resimulate
+
+    cfg = default_config
+    sc = dict(cfg["scenarios"]["ident"], duration_s=3.0, input_hold="zoh")
+    v = VehicleParams.from_dict(cfg["vehicle"])
+    log = simulate(sc, v, cfg["motors"], cfg["sensors"], 0, "ident")
+    truth = log.signals["truth_delta"]["value"].to_numpy()
+    x0 = {"delta": truth[0], "omega1": log.signals["truth_omega1"]["value"].iloc[0]}
+    err = {}
+    for hold in ("zoh", "linear"):
+        re = resimulate(log.signals, v, cfg["motors"], x0=x0, input_hold=hold)
+        err[hold] = np.max(np.abs(re["truth_delta"]["value"].to_numpy() - truth))
+    assert err["zoh"] < 1e-6 < 1e-5 < err["linear"]
