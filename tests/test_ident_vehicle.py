@@ -521,7 +521,12 @@ def test_project_ident_scenario_noise_free_floor_and_resimulate():
     sens["current"]["drive"]["white_std"] = 0.0
     sens["current"]["steer"]["white_std"] = 0.0
     p = VehicleParams.from_dict(cfg["vehicle"])
-    sim = simulate(cfg["scenarios"]["ident"], p, cfg["motors"], sens, cfg["seed"] + 4, "ident")
+    # the equation error's floor is for a continuous input: with the config's held
+    # (zoh) voltages the chirp steps the current at every sample and the sampled
+    # convolutions are first-order there (noise-free drive errors up to 3.6 %, Fv_d):
+    # the output error (simulating the held input exactly) is what fits such logs
+    scn = dict(cfg["scenarios"]["ident"], input_hold="continuous")
+    sim = simulate(scn, p, cfg["motors"], sens, cfg["seed"] + 4, "ident")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
         res = identify_vehicle(sim.signals, cfg["motors"], p)
