@@ -24,7 +24,7 @@ import pandas as pd
 
 from carfuse.model.motor import MotorParams, simulate_bench_zoh
 from carfuse.model.vehicle import VehicleParams
-from carfuse.sim.inputs import build_profile
+from carfuse.sim.inputs import InputProfile, build_profile
 from carfuse.sim.sensors import OPTIONAL_SIGNALS, apply_sensor_models, stream
 from carfuse.sim.vehicle_sim import simulate_vehicle
 
@@ -67,6 +67,25 @@ def signal_frame(t: np.ndarray, value: np.ndarray) -> pd.DataFrame:
 
 def _motors(motors: Mapping) -> tuple[MotorParams, MotorParams]:
     return MotorParams.from_dict(motors["drive"]), MotorParams.from_dict(motors["steer"])
+
+
+def sample_and_hold(profile: InputProfile, t: np.ndarray) -> InputProfile:
+    """The input a digital controller applies: ``profile`` at each ``t[k]``, held on
+    ``[t[k], t[k+1])`` (a zero-order hold at the log's sample instants).
+
+    Why: a robot's motor command is computed and logged once per sample and held by
+    the driver until the next; a continuous profile (a chirp, steps at arbitrary
+    instants) differs from what the log records between samples, and on the
+    identification family that difference, not the sensor noise, dominated the
+    estimates' errors (``bench_ident_family.py``). Breakpoints at every sample instant.
+    """
+    vals = np.asarray(profile(t), dtype=float)
+
+    def held(s):
+        k = np.searchsorted(t, np.asarray(s, dtype=float), side="right") - 1
+        return vals[np.clip(k, 0, vals.size - 1)]
+
+    return InputProfile(held, np.asarray(t[1:], dtype=float))
 
 
 def simulate(
@@ -115,6 +134,13 @@ def simulate(
         stream(seed, "steer_input"),
         where=f"scenarios.{name}.inputs.steer_voltage",
     )
+    hold = scenario.get("input_hold", "continuous")
+    if hold == "zoh":
+        vd, vs = sample_and_hold(vd, t), sample_and_hold(vs, t)
+    elif hold != "continuous":
+        raise ValueError(
+            f"scenarios.{name}.input_hold: expected 'continuous' or 'zoh', got {hold!r}"
+        )
     bps = np.union1d(vd.breakpoints, vs.breakpoints)
     traj = simulate_vehicle(
         vehicle, drive, steer, vd, vs, t, x0=scenario.get("initial", {}), breakpoints=bps
@@ -221,12 +247,14 @@ def resimulate(
     vehicle: VehicleParams,
     motors: Mapping,
     x0: Mapping[str, float] | None = None,
+    input_hold: str = "zoh",
 ) -> dict[str, pd.DataFrame]:
     """Re-simulate a logged run from its logged motor voltages (for validation).
 
-    The voltages are interpolated linearly between their samples; the initial state
-    is taken from ``x0`` or, where the log has them, from the first potentiometer
-    and tachometer samples (and zero currents).
+    The voltages are held from one sample to the next (``input_hold="zoh"``, a
+    digital controller's command, :func:`sample_and_hold`) or interpolated linearly
+    (``"linear"``); the initial state is taken from ``x0`` or, where the log has
+    them, from the first potentiometer and tachometer samples (and zero currents).
 
     Parameters
     ----------
@@ -237,6 +265,9 @@ def resimulate(
         ``drive`` and ``steer`` motor parameter mappings.
     x0 : mapping, optional
         Initial state by :data:`carfuse.sim.vehicle_sim.STATE_NAMES`.
+    input_hold : {"zoh", "linear"}
+        The voltages between their samples (as the identification's
+        ``oe_input_hold``).
 
     Returns
     -------
@@ -251,6 +282,14 @@ def resimulate(
     tsv = signals["steer_voltage"]["t"].to_numpy(dtype=float)
     vsv = signals["steer_voltage"]["value"].to_numpy(dtype=float)
     drive, steer = _motors(motors)
+    fd, fs = (lambda s: np.interp(s, t, vdv)), (lambda s: np.interp(s, tsv, vsv))
+    bps = None
+    if input_hold == "zoh":
+        fd = sample_and_hold(InputProfile(fd, np.zeros(0)), t)
+        fs = sample_and_hold(InputProfile(fs, np.zeros(0)), t)
+        bps = t[1:]
+    elif input_hold != "linear":
+        raise ValueError(f"resimulate: input_hold must be 'zoh' or 'linear', got {input_hold!r}")
     if x0 is None:
         x0 = {}
         if "potentiometer" in signals:
@@ -261,10 +300,11 @@ def resimulate(
         vehicle,
         drive,
         steer,
-        lambda s: np.interp(s, t, vdv),
-        lambda s: np.interp(s, tsv, vsv),
+        fd,
+        fs,
         t,
         x0=x0,
+        breakpoints=bps,
         rtol=1e-8,
         atol=1e-10,
     )
