@@ -19,7 +19,16 @@ MODULES = sorted(
 )
 
 # Every package's public entry points carry a runnable example (issue 14 item 7).
-PACKAGES_WITH_EXAMPLES = ("carfuse.model", "carfuse.logs", "carfuse.noise", "carfuse.sim")
+PACKAGES_WITH_EXAMPLES = (
+    "carfuse.model",
+    "carfuse.logs",
+    "carfuse.noise",
+    "carfuse.sim",
+    "carfuse.fusion",
+    "carfuse.ident",
+    "carfuse.plots",
+    "carfuse.stages",
+)
 
 
 @pytest.mark.parametrize("name", MODULES)
