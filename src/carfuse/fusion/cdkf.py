@@ -75,6 +75,7 @@ from scipy.stats import chi2
 
 from carfuse.fusion.error_model import A_PATTERN
 from carfuse.fusion.errors import FusionInputError
+from carfuse.model.sensor_error import ar1_k2, stationary_var_gm
 
 __all__ = [
     "KFResult",
@@ -92,6 +93,9 @@ _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
 _GL_X = 0.5 * (_GL_X + 1.0)
 _ODO_MODELS = ("continuous", "ar1_linear")
 _GL_W = 0.5 * _GL_W
+# carfuse.model.sensor_error's conversions compiled for the kernels (one definition)
+_stationary_var_gm = nb.njit(cache=True)(stationary_var_gm)
+_ar1_k2 = nb.njit(cache=True)(ar1_k2)
 
 
 @nb.njit(cache=True)
@@ -288,8 +292,9 @@ def _odo_ar1_linear(v, q_w, h, F, Q):
     p, qq, u, ww, c = v[0], v[1], v[2], v[3], v[4]
     beta = -v[5]
     if beta > 0.0:
+        # gm_to_ar1: the same stationary variance as the GM (43)
         a = math.exp(-beta * h)
-        k2 = q_w / (2.0 * beta) * (1.0 - a * a)  # same stationary variance as the GM (43)
+        k2 = _ar1_k2(a, _stationary_var_gm(beta, q_w))
     else:
         a = 1.0
         k2 = q_w * h  # random walk
@@ -684,6 +689,110 @@ def _f64(a, shape, name):
     return a
 
 
+def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tuple:
+    """:func:`run_cdkf`'s arrays as contiguous float64 (int64 pattern), shapes checked.
+
+    Returns
+    -------
+    tuple
+        ``t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd``: ``r_diag`` broadcast to
+        (N, m) with 1 where ``Y`` is NaN; ``qd`` of shape (max(N−1, 1), n), zeros when
+        ``qd_add`` is None.
+
+    Raises
+    ------
+    FusionInputError
+        A shape, a non-finite entry, ``t`` not strictly increasing, a pattern index
+        outside [0, n), or an ``r_diag`` entry ≤ 0.
+    """
+    t = _f64(t, None, "t").reshape(-1)
+    N = t.size
+    if N < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
+    rows = np.array([p[0] for p in pattern], dtype=np.int64)
+    cols = np.array([p[1] for p in pattern], dtype=np.int64)
+    x0 = _f64(x0, None, "x0").reshape(-1)
+    n = x0.size
+    if rows.size and (rows.max() >= n or cols.max() >= n or rows.min() < 0 or cols.min() < 0):
+        raise FusionInputError(f"run_cdkf: pattern indices must lie in [0, {n})")
+    vals = _f64(a_values, (N, rows.size), "a_values")
+    S = _f64(S, (n, n), "S")
+    P0 = _f64(P0, (n, n), "P0")
+    H = _f64(H, None, "H")
+    if H.ndim != 2 or H.shape[1] != n:
+        raise FusionInputError(f"run_cdkf: 'H' must have shape (m, {n}), got {H.shape}")
+    m = H.shape[0]
+    Y = _f64(Y, (N, m), "Y")
+    r_diag = _f64(r_diag, None, "r_diag")
+    if r_diag.shape not in ((m,), (N, m)):
+        raise FusionInputError(f"run_cdkf: 'r_diag' must have shape {(m,)} or {(N, m)}")
+    r_diag = np.ascontiguousarray(np.where(np.isnan(Y), 1.0, np.broadcast_to(r_diag, (N, m))))
+    if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
+        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
+    qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
+    for name, arr in (
+        ("a_values", vals),
+        ("S", S),
+        ("P0", P0),
+        ("H", H),
+        ("x0", x0),
+        ("qd_add", qd),
+    ):
+        if not np.all(np.isfinite(arr)):
+            raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
+    return t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd
+
+
+def _is_error_model(pattern, S: np.ndarray) -> bool:
+    """Whether (``pattern``, ``S``) is the 11-state error model: :data:`A_PATTERN`, diagonal S."""
+    return bool(
+        S.shape[0] == 11
+        and tuple(tuple(int(i) for i in p) for p in pattern) == A_PATTERN
+        and np.count_nonzero(S - np.diag(np.diag(S))) == 0
+    )
+
+
+def _checked_odometry_model(odometry_model: str, fast: bool, has_fq: bool) -> bool:
+    """``odometry_model == "ar1_linear"``, checked against the closed form it needs."""
+    if odometry_model not in _ODO_MODELS:
+        raise FusionInputError(
+            f"run_cdkf: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
+        )
+    odo_ar1 = odometry_model == "ar1_linear"
+    if odo_ar1 and not fast and not has_fq:
+        raise FusionInputError(
+            "run_cdkf: odometry_model='ar1_linear' needs the 11-state error model "
+            "(pattern A_PATTERN, diagonal S) and closed_form=True"
+        )
+    return odo_ar1
+
+
+def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Precomputed (F, Q) per interval as float64, shapes (N−1, n, n); zero placeholders
+    of shape (1, n, n) when ``fq`` is None."""
+    if fq is None:
+        Fpre = Qpre = np.zeros((1, n, n))
+        return Fpre, Qpre
+    shp = (max(N - 1, 1), n, n) if N > 1 else None
+    Fpre = _f64(fq[0], shp, "fq[0]")
+    Qpre = _f64(fq[1], shp, "fq[1]")
+    if not (np.all(np.isfinite(Fpre)) and np.all(np.isfinite(Qpre))):
+        raise FusionInputError("run_cdkf: 'fq' has non-finite entries")
+    return Fpre, Qpre
+
+
+def _gate_threshold(nis_gate: float, nis_readmit: int) -> float:
+    """The χ²₁ quantile of ``nis_gate`` on ν²/s (inf for 1: no gate); both options checked."""
+    if not 0.0 < nis_gate <= 1.0:
+        raise FusionInputError(f"run_cdkf: nis_gate must be in (0, 1], got {nis_gate!r}")
+    gate = math.inf if nis_gate == 1.0 else float(chi2.ppf(nis_gate, 1))
+    if isinstance(nis_readmit, bool) or not isinstance(nis_readmit, int) or nis_readmit < 0:
+        raise FusionInputError(
+            f"run_cdkf: nis_readmit must be an integer >= 0, got {nis_readmit!r}"
+        )
+    return gate
+
+
 def run_cdkf(
     t,
     a_values,
@@ -765,73 +874,15 @@ def run_cdkf(
     -------
     KFResult
     """
-    t = _f64(t, None, "t").reshape(-1)
-    N = t.size
-    if N < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
-    rows = np.array([p[0] for p in pattern], dtype=np.int64)
-    cols = np.array([p[1] for p in pattern], dtype=np.int64)
-    x0 = _f64(x0, None, "x0").reshape(-1)
-    n = x0.size
-    if rows.size and (rows.max() >= n or cols.max() >= n or rows.min() < 0 or cols.min() < 0):
-        raise FusionInputError(f"run_cdkf: pattern indices must lie in [0, {n})")
-    vals = _f64(a_values, (N, rows.size), "a_values")
-    S = _f64(S, (n, n), "S")
-    P0 = _f64(P0, (n, n), "P0")
-    H = _f64(H, None, "H")
-    if H.ndim != 2 or H.shape[1] != n:
-        raise FusionInputError(f"run_cdkf: 'H' must have shape (m, {n}), got {H.shape}")
-    m = H.shape[0]
-    Y = _f64(Y, (N, m), "Y")
-    r_diag = _f64(r_diag, None, "r_diag")
-    if r_diag.shape not in ((m,), (N, m)):
-        raise FusionInputError(f"run_cdkf: 'r_diag' must have shape {(m,)} or {(N, m)}")
-    r_diag = np.ascontiguousarray(np.where(np.isnan(Y), 1.0, np.broadcast_to(r_diag, (N, m))))
-    if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
-        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
-    qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
-    for name, arr in (
-        ("a_values", vals),
-        ("S", S),
-        ("P0", P0),
-        ("H", H),
-        ("x0", x0),
-        ("qd_add", qd),
-    ):
-        if not np.all(np.isfinite(arr)):
-            raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
-    blocks = _blocks(rows, cols, S, n)
-    fast = bool(
-        closed_form
-        and n == 11
-        and tuple(tuple(int(i) for i in p) for p in pattern) == A_PATTERN
-        and np.count_nonzero(S - np.diag(np.diag(S))) == 0
+    t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd = _checked_arrays(
+        t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add
     )
-    if odometry_model not in _ODO_MODELS:
-        raise FusionInputError(
-            f"run_cdkf: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
-        )
-    odo_ar1 = odometry_model == "ar1_linear"
-    if odo_ar1 and not fast and fq is None:
-        raise FusionInputError(
-            "run_cdkf: odometry_model='ar1_linear' needs the 11-state error model "
-            "(pattern A_PATTERN, diagonal S) and closed_form=True"
-        )
-    if fq is None:
-        Fpre = Qpre = np.zeros((1, n, n))
-    else:
-        shp = (max(N - 1, 1), n, n) if N > 1 else None
-        Fpre = _f64(fq[0], shp, "fq[0]")
-        Qpre = _f64(fq[1], shp, "fq[1]")
-        if not (np.all(np.isfinite(Fpre)) and np.all(np.isfinite(Qpre))):
-            raise FusionInputError("run_cdkf: 'fq' has non-finite entries")
-    if not 0.0 < nis_gate <= 1.0:
-        raise FusionInputError(f"run_cdkf: nis_gate must be in (0, 1], got {nis_gate!r}")
-    gate = math.inf if nis_gate == 1.0 else float(chi2.ppf(nis_gate, 1))
-    if isinstance(nis_readmit, bool) or not isinstance(nis_readmit, int) or nis_readmit < 0:
-        raise FusionInputError(
-            f"run_cdkf: nis_readmit must be an integer >= 0, got {nis_readmit!r}"
-        )
+    n = x0.size
+    blocks = _blocks(rows, cols, S, n)
+    fast = bool(closed_form) and _is_error_model(pattern, S)
+    odo_ar1 = _checked_odometry_model(odometry_model, fast, fq is not None)
+    Fpre, Qpre = _checked_fq(fq, t.size, n)
+    gate = _gate_threshold(nis_gate, nis_readmit)
     xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
         t,
         rows,
