@@ -26,8 +26,6 @@ ALLOWED = {
     # numba kernel of the CDKF; its split into the model's structure as data is issue
     # 14 item 4's fusion part, in progress elsewhere.
     "carfuse.fusion.cdkf._cdkf_kernel": "numba kernel, fusion work",
-    "carfuse.fusion.ukf.filter_vehicle": "fusion work",
-    "carfuse.fusion.observability.analyse_observability": "fusion work",
 }
 
 

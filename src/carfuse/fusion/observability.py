@@ -259,6 +259,77 @@ def transformed_system(t, T_seq, A_seq, C):
     return Ti @ A_seq @ T_seq - Ti @ Tdot, C @ T_seq
 
 
+def _summarise(ranks, svs, nulls, tol, extra, names, spec) -> dict:
+    """One section of :func:`analyse_observability`'s report from the per-instant ranks,
+    singular values and null-space bases (``nulls``: arrays of shape (n, u))."""
+    ranks = np.asarray(ranks)
+    sec = {
+        "rel_tol": tol,
+        "rank_min": int(ranks.min()),
+        "rank_max": int(ranks.max()),
+        "rank_mode": int(np.bincount(ranks).argmax()),
+        "fraction_rank_mode": float(np.mean(ranks == np.bincount(ranks).argmax())),
+        "singular_values_median": np.median(np.asarray(svs), axis=0).tolist(),
+        "singular_values_min": np.min(np.asarray(svs), axis=0).tolist(),
+        **extra,
+    }
+    dims = {nb.shape[1] for nb in nulls}
+    if len(dims) == 1 and dims.pop() > 0:
+        ref = nulls[0]
+        sec["null_space_basis"] = ref.T.tolist()
+        sec["null_space_readable"] = [describe_vector(v, names) for v in ref.T] if names else None
+        sec["null_space_max_angle_over_time_rad"] = float(
+            max(np.max(subspace_angles(ref, nb)) for nb in nulls)
+        )
+        if spec is not None and ref.shape[1] == spec.shape[1]:
+            sec["null_space_angle_to_spec_rad"] = float(
+                max(np.max(subspace_angles(spec, nb)) for nb in nulls)
+            )
+    return sec
+
+
+def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
+    """The ``recursion`` section: rank of the block-normalised observability matrix
+    (51)–(53) at every instant but the one-sided ends of the finite differences."""
+    n = A_seq.shape[1]
+    Qo = observability_matrix(t, A_seq, C, n_blocks)
+    # normalise each block: growth through the finite differences is not information
+    norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
+    Qn = Qo / np.where(norms > 0, norms, 1.0)
+    Qn = Qn.reshape(Qn.shape[0], -1, n)
+    # the ends of np.gradient are one-sided; skip the p outermost samples each side
+    p = Qo.shape[1]
+    idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
+    ranks, svs, nulls = [], [], []
+    for k in idx:
+        r, sv, nb = rank_and_nullspace(Qn[k], scale, tol)
+        ranks.append(r)
+        svs.append(sv)
+        nulls.append(nb)
+    extra = {"n_blocks": int(p), "n_instants": int(idx.size)}
+    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+
+
+def _gramian_section(t, F_seq, C, r_diag, scale, tol, window, stride, names, spec) -> dict:
+    """The ``gramian`` section: rank of the windowed observability Gramians of the
+    filter's transition matrices ``F_seq`` (weights 1/r_diag, default ones)."""
+    rd = np.ones(C.shape[0]) if r_diag is None else np.asarray(r_diag, float)
+    w = int(min(window, t.size))
+    starts, W = windowed_gramians(F_seq, C, rd, w, stride)
+    ranks, svs, nulls = [], [], []
+    for Wi in W:
+        r, sv, nb = rank_and_nullspace(Wi, scale, tol, gram=True)
+        ranks.append(r)
+        svs.append(sv)
+        nulls.append(nb)
+    extra = {
+        "window_samples": w,
+        "window_s": float(t[w - 1] - t[0]),
+        "n_windows": int(starts.size),
+    }
+    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+
+
 def analyse_observability(
     t,
     A_seq,
@@ -316,71 +387,12 @@ def analyse_observability(
     spec = spec_null_space(n) if paper_like else None
     rep: dict = {"n_states": int(n), "state_names": list(names) if names else None}
 
-    def summarise(ranks, svs, nulls, tol, extra):
-        ranks = np.asarray(ranks)
-        sec = {
-            "rel_tol": tol,
-            "rank_min": int(ranks.min()),
-            "rank_max": int(ranks.max()),
-            "rank_mode": int(np.bincount(ranks).argmax()),
-            "fraction_rank_mode": float(np.mean(ranks == np.bincount(ranks).argmax())),
-            "singular_values_median": np.median(np.asarray(svs), axis=0).tolist(),
-            "singular_values_min": np.min(np.asarray(svs), axis=0).tolist(),
-            **extra,
-        }
-        dims = {nb.shape[1] for nb in nulls}
-        if len(dims) == 1 and dims.pop() > 0:
-            ref = nulls[0]
-            sec["null_space_basis"] = ref.T.tolist()
-            sec["null_space_readable"] = (
-                [describe_vector(v, names) for v in ref.T] if names else None
-            )
-            sec["null_space_max_angle_over_time_rad"] = float(
-                max(np.max(subspace_angles(ref, nb)) for nb in nulls)
-            )
-            if spec is not None and ref.shape[1] == spec.shape[1]:
-                sec["null_space_angle_to_spec_rad"] = float(
-                    max(np.max(subspace_angles(spec, nb)) for nb in nulls)
-                )
-        return sec
-
-    Qo = observability_matrix(t, A_seq, C, n_blocks)
-    # normalise each block: growth through the finite differences is not information
-    norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
-    Qn = Qo / np.where(norms > 0, norms, 1.0)
-    Qn = Qn.reshape(Qn.shape[0], -1, n)
-    # the ends of np.gradient are one-sided; skip the p outermost samples each side
-    p = Qo.shape[1]
-    idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
-    ranks, svs, nulls = [], [], []
-    for k in idx:
-        r, sv, nb = rank_and_nullspace(Qn[k], scale, rel_tol_recursion)
-        ranks.append(r)
-        svs.append(sv)
-        nulls.append(nb)
-    rep["recursion"] = summarise(
-        ranks, svs, nulls, rel_tol_recursion, {"n_blocks": int(p), "n_instants": int(idx.size)}
+    rep["recursion"] = _recursion_section(
+        t, A_seq, C, n_blocks, scale, rel_tol_recursion, names, spec
     )
     if F_seq is not None:
-        rd = np.ones(C.shape[0]) if r_diag is None else np.asarray(r_diag, float)
-        w = int(min(window, t.size))
-        starts, W = windowed_gramians(F_seq, C, rd, w, stride)
-        ranks, svs, nulls = [], [], []
-        for Wi in W:
-            r, sv, nb = rank_and_nullspace(Wi, scale, rel_tol_gramian, gram=True)
-            ranks.append(r)
-            svs.append(sv)
-            nulls.append(nb)
-        rep["gramian"] = summarise(
-            ranks,
-            svs,
-            nulls,
-            rel_tol_gramian,
-            {
-                "window_samples": w,
-                "window_s": float(t[w - 1] - t[0]),
-                "n_windows": int(starts.size),
-            },
+        rep["gramian"] = _gramian_section(
+            t, F_seq, C, r_diag, scale, rel_tol_gramian, window, stride, names, spec
         )
     if spec is not None:
         # exact structural check: A spec = 0 and C spec = 0 at every instant

@@ -715,6 +715,100 @@ def _jacobian(f, x: np.ndarray, m: int) -> np.ndarray:
     return ((fx[:n] - fx[n:]) / (2 * h)[:, None]).T.reshape(m, n)
 
 
+def _check_options(vehicle, method: str, sigma_alpha: float, max_substep_s: float) -> None:
+    """:func:`filter_vehicle`'s scalar options, checked (:class:`FilterInputError`)."""
+    if not isinstance(vehicle, VehicleParams):
+        raise FilterInputError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
+    if method not in ("ukf", "ekf"):
+        raise FilterInputError(f"method must be 'ukf' or 'ekf', got {method!r}")
+    if not (math.isfinite(sigma_alpha) and sigma_alpha > 0):
+        raise FilterInputError(f"sigma_alpha must be > 0, got {sigma_alpha!r}")
+    if not (math.isfinite(max_substep_s) and max_substep_s > 0):
+        raise FilterInputError(f"max_substep_s must be > 0, got {max_substep_s!r}")
+
+
+def _measurement_grid(sig: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """The filter's instants (union of the sensors' stamps) and the readings on them.
+
+    Returns
+    -------
+    t_all : ndarray, shape (n_t,)
+        Sorted unique sample instants [s].
+    Z : ndarray, shape (n_t, len(MEASUREMENT_NAMES))
+        ``Z[k, j]``: reading of sensor j at instant k (NaN: no sample then).
+    """
+    t_all = np.unique(np.concatenate([t for t, _ in sig.values()]))
+    Z = np.full((t_all.size, len(MEASUREMENT_NAMES)), np.nan)
+    for j, name in enumerate(MEASUREMENT_NAMES):
+        t, v = sig[name]
+        Z[np.searchsorted(t_all, t), j] = v
+    return t_all, Z
+
+
+def _checked_prior(x0, P0, sig: Mapping, nz: VehicleFilterNoise) -> tuple[np.ndarray, np.ndarray]:
+    """``x0``, ``P0`` as given (checked: finite, shapes (11,), (11, 11), P0 SPD) or,
+    where None, :func:`_default_prior`'s from the first readings."""
+    first = {name: float(sig[name][1][0]) for name in MEASUREMENT_NAMES}
+    dx0, dP0 = _default_prior(first, nz)
+    x0 = dx0 if x0 is None else np.asarray(x0, dtype=float)
+    P0 = dP0 if P0 is None else np.asarray(P0, dtype=float)
+    if x0.shape != (_NX,) or not np.isfinite(x0).all():
+        raise FilterInputError(f"x0 must be a finite array of shape ({_NX},), got shape {x0.shape}")
+    if P0.shape != (_NX, _NX) or not np.isfinite(P0).all():
+        raise FilterInputError(f"P0 must be a finite array of shape ({_NX}, {_NX}), got {P0.shape}")
+    if not np.allclose(P0, P0.T) or np.linalg.eigvalsh(0.5 * (P0 + P0.T)).min() <= 0:
+        raise FilterInputError("P0 must be symmetric positive definite")
+    return x0, P0
+
+
+def _new_filter(method: str, sigma_alpha: float, fx, hx):
+    """filterpy's filter for ``method``: the sigma-vectorised UKF (Van der Merwe points,
+    β = 2, κ = 0) or the EKF with the nonlinear prediction ``fx``."""
+    if method == "ukf":
+        pts = MerweScaledSigmaPoints(_NX, alpha=sigma_alpha, beta=2.0, kappa=0.0)
+        return _SigmaVectorisedUKF(_NX, len(MEASUREMENT_NAMES), 0.0, hx, fx, pts)
+    return _NonlinearEKF(_NX, len(MEASUREMENT_NAMES), fx)
+
+
+def _predict(kf, method: str, dt: float, fx, nz: VehicleFilterNoise) -> None:
+    """Propagate ``kf`` over ``dt`` [s] (the EKF through the Jacobian of ``fx``)."""
+    kf.Q = process_noise(dt, nz)
+    if method == "ukf":
+        kf.predict(dt=dt)
+    else:
+        kf.F = _jacobian(lambda X, dt=dt: fx(X, dt), kf.x, _NX)
+        kf._dt = dt
+        kf.predict()
+
+
+def _update(kf, method: str, z_all: np.ndarray, idx: np.ndarray, r_white, hx) -> float:
+    """Update ``kf`` with the readings ``z_all[idx]`` (the compass wrapped to the
+    prediction's branch); returns the normalised innovation squared."""
+    z = z_all[idx].copy()
+    R = np.diag(r_white[idx])
+    # Wrap the compass innovation: bring the reading to the branch of the prediction.
+    if _COMPASS_Z in idx:
+        jc = int(np.flatnonzero(idx == _COMPASS_Z)[0])
+        pred = kf.x[_ITH] + kf.x[_IDC]
+        z[jc] = pred + _wrap(z[jc] - pred)
+
+    def h_sub(x, idx=idx):
+        return hx(x)[..., idx]
+
+    if method == "ukf":
+        kf.update(z, R=R, hx=h_sub)  # 1-D z: filterpy 2.0 UKF expects shape (dim_z,)
+    else:
+        kf.update(
+            z,
+            HJacobian=lambda x, idx=idx: _jacobian(h_sub, x, idx.size),
+            Hx=h_sub,
+            R=R,
+        )
+    kf.P = 0.5 * (kf.P + kf.P.T)  # the updates are not symmetric to round-off
+    y = np.asarray(kf.y, dtype=float).reshape(-1)
+    return float(y @ np.asarray(kf.SI) @ y)
+
+
 def filter_vehicle(
     signals: Mapping[str, pd.DataFrame],
     vehicle: VehicleParams,
@@ -760,35 +854,14 @@ def filter_vehicle(
     -------
     VehicleFilterResult
     """
-    if not isinstance(vehicle, VehicleParams):
-        raise FilterInputError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
-    if method not in ("ukf", "ekf"):
-        raise FilterInputError(f"method must be 'ukf' or 'ekf', got {method!r}")
-    if not (math.isfinite(sigma_alpha) and sigma_alpha > 0):
-        raise FilterInputError(f"sigma_alpha must be > 0, got {sigma_alpha!r}")
-    if not (math.isfinite(max_substep_s) and max_substep_s > 0):
-        raise FilterInputError(f"max_substep_s must be > 0, got {max_substep_s!r}")
+    _check_options(vehicle, method, sigma_alpha, max_substep_s)
     sig = _check_signals(signals)
     nz = parse_noise(
         noise, {k: float(np.median(np.diff(t))) for k, (t, _) in sig.items()}, strict=strict_noise
     )
-    t_all = np.unique(np.concatenate([t for t, _ in sig.values()]))
+    t_all, Z = _measurement_grid(sig)
     n_t = t_all.size
-    # Z[k, j]: reading of sensor j at instant k (NaN: no sample then).
-    Z = np.full((n_t, len(MEASUREMENT_NAMES)), np.nan)
-    for j, name in enumerate(MEASUREMENT_NAMES):
-        t, v = sig[name]
-        Z[np.searchsorted(t_all, t), j] = v
-    first = {name: float(sig[name][1][0]) for name in MEASUREMENT_NAMES}
-    dx0, dP0 = _default_prior(first, nz)
-    x0 = dx0 if x0 is None else np.asarray(x0, dtype=float)
-    P0 = dP0 if P0 is None else np.asarray(P0, dtype=float)
-    if x0.shape != (_NX,) or not np.isfinite(x0).all():
-        raise FilterInputError(f"x0 must be a finite array of shape ({_NX},), got shape {x0.shape}")
-    if P0.shape != (_NX, _NX) or not np.isfinite(P0).all():
-        raise FilterInputError(f"P0 must be a finite array of shape ({_NX}, {_NX}), got {P0.shape}")
-    if not np.allclose(P0, P0.T) or np.linalg.eigvalsh(0.5 * (P0 + P0.T)).min() <= 0:
-        raise FilterInputError("P0 must be symmetric positive definite")
+    x0, P0 = _checked_prior(x0, P0, sig, nz)
     r_white = nz.white_vars()
 
     def fx(x, dt):
@@ -797,11 +870,7 @@ def filter_vehicle(
     def hx(x):
         return measurement_model(x, vehicle)
 
-    if method == "ukf":
-        pts = MerweScaledSigmaPoints(_NX, alpha=sigma_alpha, beta=2.0, kappa=0.0)
-        kf = _SigmaVectorisedUKF(_NX, len(MEASUREMENT_NAMES), 0.0, hx, fx, pts)
-    else:
-        kf = _NonlinearEKF(_NX, len(MEASUREMENT_NAMES), fx)
+    kf = _new_filter(method, sigma_alpha, fx, hx)
     kf.x = x0.copy()
     kf.P = P0.copy()
     xs = np.empty((n_t, _NX))
@@ -816,38 +885,10 @@ def filter_vehicle(
             # At the first instant a zero-length, noise-free prediction (exact for the unscented
             # transform) draws the sigma points that filterpy's update needs.
             if k > 0 or method == "ukf":
-                kf.Q = process_noise(dt, nz)
-                if method == "ukf":
-                    kf.predict(dt=dt)
-                else:
-                    kf.F = _jacobian(lambda X, dt=dt: fx(X, dt), kf.x, _NX)
-                    kf._dt = dt
-                    kf.predict()
+                _predict(kf, method, dt, fx, nz)
             idx = np.flatnonzero(~np.isnan(Z[k]))
             if idx.size:
-                z = Z[k, idx].copy()
-                R = np.diag(r_white[idx])
-                # Wrap the compass innovation: bring the reading to the branch of the prediction.
-                if _COMPASS_Z in idx:
-                    jc = int(np.flatnonzero(idx == _COMPASS_Z)[0])
-                    pred = kf.x[_ITH] + kf.x[_IDC]
-                    z[jc] = pred + _wrap(z[jc] - pred)
-
-                def h_sub(x, idx=idx):
-                    return hx(x)[..., idx]
-
-                if method == "ukf":
-                    kf.update(z, R=R, hx=h_sub)  # 1-D z: filterpy 2.0 UKF expects shape (dim_z,)
-                else:
-                    kf.update(
-                        z,
-                        HJacobian=lambda x, idx=idx: _jacobian(h_sub, x, idx.size),
-                        Hx=h_sub,
-                        R=R,
-                    )
-                kf.P = 0.5 * (kf.P + kf.P.T)  # the updates are not symmetric to round-off
-                y = np.asarray(kf.y, dtype=float).reshape(-1)
-                nis[k] = float(y @ np.asarray(kf.SI) @ y)
+                nis[k] = _update(kf, method, Z[k], idx, r_white, hx)
                 n_z[k] = idx.size
         except np.linalg.LinAlgError as e:
             raise FilterInputError(
