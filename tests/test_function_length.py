@@ -14,19 +14,13 @@ import io
 import tokenize
 from pathlib import Path
 
-import pytest
-
 SRC = Path(__file__).resolve().parents[1] / "src" / "carfuse"
 MAX_CODE_LINES = 80
 
-# Functions allowed over the limit, each with its reason. Only the fusion package's,
-# which other work owns (issue 14's split of the numba kernel is done there); the entry
-# is removed when that work lands. ``qualified name -> reason``.
-ALLOWED = {
-    # numba kernel of the CDKF; its split into the model's structure as data is issue
-    # 14 item 4's fusion part, in progress elsewhere.
-    "carfuse.fusion.cdkf._cdkf_kernel": "numba kernel, fusion work",
-}
+# Functions allowed over the limit, each with its reason: none today (the fusion
+# package's four, the CDKF kernel among them, were split for issue 14 item 4). An entry
+# is ``qualified name -> reason`` and leaves the list when the function is short again.
+ALLOWED: dict[str, str] = {}
 
 
 def _code_lines(path: Path) -> set[int]:
@@ -96,10 +90,10 @@ def test_library_has_functions():
     assert len(LENGTHS) > 200  # the walk found the library
 
 
-@pytest.mark.parametrize("name", sorted(ALLOWED))
-def test_allow_list_is_current(name):
+def test_allow_list_is_current():
     # An entry that is no longer long (or gone) must leave the list.
-    assert LENGTHS.get(name, 0) > MAX_CODE_LINES, f"{name} is short now: remove it from ALLOWED"
+    short = sorted(n for n in ALLOWED if LENGTHS.get(n, 0) <= MAX_CODE_LINES)
+    assert not short, f"short now (or gone), remove from ALLOWED: {short}"
 
 
 def test_no_function_longer_than_a_screen():

@@ -162,6 +162,23 @@ def _series_w(rows, cols, vals, S, m, h, F, Q, x, term, M, tmp):
 
 
 @nb.njit(cache=True)
+def _work(n, nnz):
+    # scratch arrays of _discretize_blocks (vb, rs, Sb, Fb, Qb, term, M, tmp, W1, W2)
+    return (
+        np.zeros(max(nnz, 1)),
+        np.zeros(n),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+        np.zeros((n, n)),
+    )
+
+
+@nb.njit(cache=True)
 def _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work):
     # F, Q of a block-diagonal (A, S): each block on its own indices, no allocation
     n = perm.size
@@ -361,6 +378,237 @@ def _discretize_em_seq(v, sdiag, h, F, Q, gx, gw, odo_ar1):
 
 
 @nb.njit(cache=True)
+def _sparse_rows(H):
+    # H by rows (CSR): the non-zeros of row i are hcol/hval[hstart[i]:hstart[i + 1]]
+    m, n = H.shape
+    hstart = np.zeros(m + 1, dtype=np.int64)
+    hcol = np.zeros(m * n, dtype=np.int64)
+    hval = np.zeros(m * n)
+    nzh = 0
+    for i in range(m):
+        for c in range(n):
+            if H[i, c] != 0.0:
+                hcol[nzh] = c
+                hval[nzh] = H[i, c]
+                nzh += 1
+        hstart[i + 1] = nzh
+    return hstart, hcol, hval
+
+
+@nb.njit(cache=True)
+def _max_decay(vals, diag_z):
+    # the largest decay rate β = −A[i, i] over the run: it decides whether the closed
+    # form's quadrature is accurate (βh ≤ 1); diag_z: the diagonal entries of A
+    bmax = 0.0
+    for z in diag_z:
+        for k in range(vals.shape[0]):
+            if abs(vals[k, z]) > bmax:
+                bmax = abs(vals[k, z])
+    return bmax
+
+
+@nb.njit(cache=True)
+def _permuted(S, perm):
+    # S[perm][:, perm]: Σ₁ in the block order of _discretize_blocks
+    n = perm.size
+    Sp = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            Sp[a, b] = S[perm[a], perm[b]]
+    return Sp
+
+
+@nb.njit(cache=True)
+def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
+    # F, Q of the interval [t_{k−1}, t_k] into F, Q (v: scratch for A on the pattern).
+    # pre = (use_pre, Fpre, Qpre); em = (fast, odo_ar1, bmax, sdiag, gx, gw, Fn): the
+    # closed form of the error model; series = (blocks, Sp, work): the blocked series.
+    use_pre, Fpre, Qpre = pre
+    fast, odo_ar1, bmax, sdiag, gx, gw, Fn = em
+    blocks, Sp, work = series
+    n = F.shape[0]
+    h = t[k] - t[k - 1]
+    if average:
+        for z in range(v.size):
+            v[z] = 0.5 * (vals[k - 1, z] + vals[k, z])
+    else:
+        for z in range(v.size):
+            v[z] = vals[k - 1, z]
+    if use_pre:
+        for a in range(n):
+            for b in range(n):
+                F[a, b] = Fpre[k - 1, a, b]
+                Q[a, b] = Qpre[k - 1, a, b]
+    elif fast and (odo_ar1 or bmax * h <= 1.0):
+        _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1)
+    else:
+        perm, bstart, zorder, zstart, lrows, lcols = blocks
+        _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
+    if not use_pre:
+        for a in range(n):
+            Q[a, a] += qd_add[k - 1, a]
+
+
+@nb.njit(cache=True)
+def _predict(F, Q, x, P, fi, fc, fv, xn, FP, Pn):
+    # x ← F x (13), P ← F P Fᵀ + Q (14) on the non-zeros of F (upper triangle, mirrored)
+    n = x.size
+    nf = 0
+    for i in range(n):
+        for c in range(n):
+            if F[i, c] != 0.0:
+                fi[nf] = i
+                fc[nf] = c
+                fv[nf] = F[i, c]
+                nf += 1
+    for i in range(n):
+        xn[i] = 0.0
+    for z in range(nf):
+        xn[fi[z]] += fv[z] * x[fc[z]]
+    for i in range(n):
+        x[i] = xn[i]
+    for i in range(n):
+        for b in range(n):
+            FP[i, b] = 0.0
+    for z in range(nf):
+        i = fi[z]
+        c = fc[z]
+        f = fv[z]
+        for b in range(n):
+            FP[i, b] += f * P[c, b]
+    for i in range(n):
+        for j in range(i, n):
+            Pn[i, j] = Q[i, j]
+    for z in range(nf):
+        j = fi[z]
+        c = fc[z]
+        f = fv[z]
+        for i in range(j + 1):
+            Pn[i, j] += FP[i, c] * f
+    for i in range(n):
+        for j in range(i, n):
+            P[i, j] = Pn[i, j]
+            P[j, i] = Pn[i, j]
+
+
+@nb.njit(cache=True)
+def _innovation(x, P, hstart, hcol, hval, i, yi, ri, ph):
+    # ph = P hᵀ, s = h P hᵀ + r (15) and ν = y − h x (16) of row i, on the non-zeros of h
+    h0 = hstart[i]
+    h1 = hstart[i + 1]
+    for a in range(x.size):
+        acc = 0.0
+        for z in range(h0, h1):
+            acc += P[a, hcol[z]] * hval[z]
+        ph[a] = acc
+    s = ri
+    inn = yi
+    for z in range(h0, h1):
+        s += hval[z] * ph[hcol[z]]
+        inn -= hval[z] * x[hcol[z]]  # (16)
+    return s, inn
+
+
+@nb.njit(cache=True)
+def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
+    # χ² gate of row i: returns (status, s), status 0 (used), 1 (rejected: an outlier is
+    # counted, not used) or 2 (re-admitted after `readmit` rejections in a row: P is
+    # inflated along this row, P += λ (P hᵀ)(h P) / (h P hᵀ), so that ν²/s = gate; P hᵀ
+    # and h P hᵀ then scale by (1 + λ)).
+    if not inn * inn > gate * s:
+        return 0, s
+    n = ph.size
+    hp0 = s - ri
+    other = 0  # other components accepted now or at the previous step
+    for j in range(streak.size):
+        if j != i:
+            other += accn[j] + accp[j]
+    if other == 0:
+        streak[i] += 1  # uncontradicted rejection: towards re-admission
+    if readmit == 0 or streak[i] < readmit or hp0 <= 0.0:
+        return 1, s
+    lam = (inn * inn / gate - ri) / hp0 - 1.0
+    for a in range(n):
+        for b in range(n):
+            P[a, b] += lam * ph[a] * ph[b] / hp0
+    for a in range(n):
+        ph[a] *= 1.0 + lam
+    return 2, ri + hp0 * (1.0 + lam)
+
+
+@nb.njit(cache=True)
+def _joseph_update(x, P, ph, inn, s, ri, K, wh):
+    # K = P hᵀ/s, x ← x + K ν (17); Joseph form of (18): W = (I − K h) P,
+    # P ← W (I − K h)ᵀ + r K Kᵀ, with W hᵀ = ph − K (h ph) = ph − K (s − r) (exact
+    # algebra, no product needed)
+    n = x.size
+    for a in range(n):
+        K[a] = ph[a] / s
+        x[a] += K[a] * inn  # (17)
+    hp = s - ri
+    for a in range(n):
+        wh[a] = ph[a] - K[a] * hp
+    for a in range(n):
+        for b in range(a, n):
+            pab = P[a, b] - K[a] * ph[b] - wh[a] * K[b] + ri * K[a] * K[b]
+            P[a, b] = pab
+            P[b, a] = pab
+
+
+@nb.njit(cache=True)
+def _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm):
+    # the sequential update (15)–(18) of step k over the components of Y[k] (NaN:
+    # skipped); hrows = (hstart, hcol, hval); gating = (gate, readmit, streak, accp,
+    # accn); scratch = (ph, K, wh). Returns the NIS and its degrees of freedom.
+    hstart, hcol, hval = hrows
+    gate, readmit, streak, accp, accn = gating
+    ph, K, wh = scratch
+    m = Y.shape[1]
+    nis_k = 0.0
+    d = 0
+    for i in range(m):
+        accp[i] = accn[i]
+        accn[i] = 0
+    for i in range(m):
+        yi = Y[k, i]
+        if np.isnan(yi):
+            continue
+        ri = rdiag[k, i]
+        s, inn = _innovation(x, P, hstart, hcol, hval, i, yi, ri, ph)
+        status, s = _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph)
+        if status == 1:
+            rej[k] += 1
+            continue
+        if status == 2:
+            readm[k] += 1
+        streak[i] = 0
+        accn[i] = 1
+        _joseph_update(x, P, ph, inn, s, ri, K, wh)
+        nis_k += inn * inn / s
+        d += 1
+    return nis_k, d
+
+
+@nb.njit(cache=True)
+def _outputs(N, n, store_cov, store_F):
+    # the kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
+    # they are not stored)
+    nc = N if store_cov else 1
+    nF = (N - 1 if N > 1 else 1) if store_F else 1
+    return (
+        np.zeros((N, n)),
+        np.zeros((N, n)),
+        np.zeros((nc, n, n)),
+        np.zeros((nc, n, n)),
+        np.zeros((nF, n, n)),
+        np.full(N, np.nan),
+        np.zeros(N, dtype=np.int64),
+        np.zeros(N, dtype=np.int64),
+        np.zeros(N, dtype=np.int64),
+    )
+
+
+@nb.njit(cache=True)
 def _cdkf_kernel(
     t,
     rows,
@@ -392,17 +640,7 @@ def _cdkf_kernel(
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
-    xf = np.zeros((N, n))
-    xp = np.zeros((N, n))
-    nc = N if store_cov else 1
-    nF = (N - 1 if N > 1 else 1) if store_F else 1
-    Pf = np.zeros((nc, n, n))
-    Pp = np.zeros((nc, n, n))
-    Fs = np.zeros((nF, n, n))
-    nis = np.full(N, np.nan)
-    dof = np.zeros(N, dtype=np.int64)
-    rej = np.zeros(N, dtype=np.int64)
-    readm = np.zeros(N, dtype=np.int64)
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _outputs(N, n, store_cov, store_F)
     streak = np.zeros(m, dtype=np.int64)  # consecutive rejections per row
     accp = np.zeros(m, dtype=np.int64)  # rows accepted at the previous step
     accn = np.zeros(m, dtype=np.int64)  # rows accepted at this step
@@ -410,202 +648,38 @@ def _cdkf_kernel(
     P = P0.copy()
     F = np.zeros((n, n))
     Q = np.zeros((n, n))
-    FP = np.zeros((n, n))
-    Pn = np.zeros((n, n))
-    ph = np.zeros(n)
-    K = np.zeros(n)
-    wh = np.zeros(n)
-    xn = np.zeros(n)
     v = np.zeros(nnz)
-    fi = np.zeros(n * n, dtype=np.int64)
-    fc = np.zeros(n * n, dtype=np.int64)
-    fv = np.zeros(n * n)
-    hstart = np.zeros(m + 1, dtype=np.int64)
-    hcol = np.zeros(m * n, dtype=np.int64)
-    hval = np.zeros(m * n)
-    nzh = 0
-    for i in range(m):
-        for c in range(n):
-            if H[i, c] != 0.0:
-                hcol[nzh] = c
-                hval[nzh] = H[i, c]
-                nzh += 1
-        hstart[i + 1] = nzh
-    perm, bstart, zorder, zstart, lrows, lcols = blocks
-    Sp = np.empty((n, n))
-    for a in range(n):
-        for b in range(n):
-            Sp[a, b] = S[perm[a], perm[b]]
-    work = (
-        np.zeros(max(nnz, 1)),
-        np.zeros(n),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-        np.zeros((n, n)),
-    )
+    pred = (np.zeros(n * n, dtype=np.int64), np.zeros(n * n, dtype=np.int64), np.zeros(n * n))
+    pred_w = (np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
+    scratch = (np.zeros(n), np.zeros(n), np.zeros(n))
+    hrows = _sparse_rows(H)
+    gating = (gate, readmit, streak, accp, accn)
     sdiag = np.zeros(n)
     for a in range(n):
         sdiag[a] = S[a, a]
-    Fn = np.zeros((n, n))
-    bmax = 0.0
-    if fast:
-        # the largest decay rate β = −A[i, i] over the run decides whether the closed
-        # form's quadrature is accurate (βh ≤ 1); diag_z: the diagonal entries of A
-        for z in diag_z:
-            for k in range(N):
-                if abs(vals[k, z]) > bmax:
-                    bmax = abs(vals[k, z])
+    bmax = _max_decay(vals, diag_z) if fast else 0.0
+    em = (fast, odo_ar1, bmax, sdiag, gx, gw, np.zeros((n, n)))
+    series = (blocks, _permuted(S, blocks[0]), _work(n, nnz))
+    pre = (use_pre, Fpre, Qpre)
     for k in range(N):
         if k > 0:
-            h = t[k] - t[k - 1]
-            if average:
-                for z in range(nnz):
-                    v[z] = 0.5 * (vals[k - 1, z] + vals[k, z])
-            else:
-                for z in range(nnz):
-                    v[z] = vals[k - 1, z]
-            if use_pre:
-                for a in range(n):
-                    for b in range(n):
-                        F[a, b] = Fpre[k - 1, a, b]
-                        Q[a, b] = Qpre[k - 1, a, b]
-            elif fast and (odo_ar1 or bmax * h <= 1.0):
-                _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1)
-            else:
-                _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
-            if not use_pre:
-                for a in range(n):
-                    Q[a, a] += qd_add[k - 1, a]
+            _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q)
             if store_F:
-                for a in range(n):
-                    for b in range(n):
-                        Fs[k - 1, a, b] = F[a, b]
-            # non-zeros of F, once per step
-            nf = 0
-            for i in range(n):
-                for c in range(n):
-                    if F[i, c] != 0.0:
-                        fi[nf] = i
-                        fc[nf] = c
-                        fv[nf] = F[i, c]
-                        nf += 1
-            # x <- F x   (13)
-            for i in range(n):
-                xn[i] = 0.0
-            for z in range(nf):
-                xn[fi[z]] += fv[z] * x[fc[z]]
-            for i in range(n):
-                x[i] = xn[i]
-            # P <- F P Fᵀ + Q   (14), upper triangle then mirrored
-            for i in range(n):
-                for b in range(n):
-                    FP[i, b] = 0.0
-            for z in range(nf):
-                i = fi[z]
-                c = fc[z]
-                f = fv[z]
-                for b in range(n):
-                    FP[i, b] += f * P[c, b]
-            for i in range(n):
-                for j in range(i, n):
-                    Pn[i, j] = Q[i, j]
-            for z in range(nf):
-                j = fi[z]
-                c = fc[z]
-                f = fv[z]
-                for i in range(j + 1):
-                    Pn[i, j] += FP[i, c] * f
-            for i in range(n):
-                for j in range(i, n):
-                    P[i, j] = Pn[i, j]
-                    P[j, i] = Pn[i, j]
+                Fs[k - 1] = F
+            _predict(F, Q, x, P, pred[0], pred[1], pred[2], pred_w[0], pred_w[1], pred_w[2])
         ci = k if store_cov else 0
-        for a in range(n):
-            xp[k, a] = x[a]
+        xp[k] = x
         if store_cov:
-            for a in range(n):
-                for b in range(n):
-                    Pp[ci, a, b] = P[a, b]
-        nis_k = 0.0
-        d = 0
-        for i in range(m):
-            accp[i] = accn[i]
-            accn[i] = 0
-        for i in range(m):
-            yi = Y[k, i]
-            if np.isnan(yi):
-                continue
-            # ph = P hᵀ, s = h P hᵀ + r   (15), on the non-zeros of h
-            h0 = hstart[i]
-            h1 = hstart[i + 1]
-            for a in range(n):
-                acc = 0.0
-                for z in range(h0, h1):
-                    acc += P[a, hcol[z]] * hval[z]
-                ph[a] = acc
-            s = rdiag[k, i]
-            inn = yi
-            for z in range(h0, h1):
-                s += hval[z] * ph[hcol[z]]
-                inn -= hval[z] * x[hcol[z]]  # (16)
-            if inn * inn > gate * s:
-                hp0 = s - rdiag[k, i]
-                other = 0  # other components accepted now or at the previous step
-                for j in range(m):
-                    if j != i:
-                        other += accn[j] + accp[j]
-                if other == 0:
-                    streak[i] += 1  # uncontradicted rejection: towards re-admission
-                if readmit == 0 or streak[i] < readmit or hp0 <= 0.0:
-                    rej[k] += 1  # χ² gate: an outlier is counted, not used (predict only)
-                    continue
-                # re-admission after `readmit` rejections in a row: P is inflated along
-                # this row, P += λ (P hᵀ)(h P) / (h P hᵀ), so that ν²/s = gate; then the
-                # ordinary update. P hᵀ and h P hᵀ scale by (1 + λ).
-                lam = (inn * inn / gate - rdiag[k, i]) / hp0 - 1.0
-                for a in range(n):
-                    for b in range(n):
-                        P[a, b] += lam * ph[a] * ph[b] / hp0
-                for a in range(n):
-                    ph[a] *= 1.0 + lam
-                s = rdiag[k, i] + hp0 * (1.0 + lam)
-                readm[k] += 1
-            streak[i] = 0
-            accn[i] = 1
-            for a in range(n):
-                K[a] = ph[a] / s
-                x[a] += K[a] * inn  # (17)
-            # Joseph form of (18): W = (I − K h) P, P ← W (I − K h)ᵀ + r K Kᵀ, with
-            # W hᵀ = ph − K (h ph) = ph − K (s − r) (exact algebra, no product needed)
-            hp = s - rdiag[k, i]
-            for a in range(n):
-                wh[a] = ph[a] - K[a] * hp
-            ri = rdiag[k, i]
-            for a in range(n):
-                for b in range(a, n):
-                    pab = P[a, b] - K[a] * ph[b] - wh[a] * K[b] + ri * K[a] * K[b]
-                    P[a, b] = pab
-                    P[b, a] = pab
-            nis_k += inn * inn / s
-            d += 1
+            Pp[ci] = P
+        nis_k, d = _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm)
         if d > 0:
             nis[k] = nis_k
         dof[k] = d
-        for a in range(n):
-            xf[k, a] = x[a]
+        xf[k] = x
         if store_cov:
-            for a in range(n):
-                for b in range(n):
-                    Pf[ci, a, b] = P[a, b]
+            Pf[ci] = P
     if not store_cov:
-        for a in range(n):
-            for b in range(n):
-                Pf[0, a, b] = P[a, b]
+        Pf[0] = P
     return xf, xp, Pf, Pp, Fs, nis, dof, rej, readm
 
 
@@ -642,11 +716,6 @@ class KFResult:
     nis_dof: np.ndarray
     rejected: np.ndarray | None = None
     readmitted: np.ndarray | None = None
-
-
-def _work(n: int, nnz: int) -> tuple:
-    """Scratch arrays of :func:`_discretize_blocks`."""
-    return (np.zeros(max(nnz, 1)), np.zeros(n), *(np.zeros((n, n)) for _ in range(8)))
 
 
 def _blocks(rows, cols, S, n):
