@@ -590,6 +590,21 @@ def _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm):
 
 
 @nb.njit(cache=True)
+def _store_vec(out, k, x):
+    # out[k] = x (explicit loop: numba's slice assignment is the slower generic path)
+    for a in range(x.size):
+        out[k, a] = x[a]
+
+
+@nb.njit(cache=True)
+def _store_mat(out, k, P):
+    # out[k] = P (explicit loop, as _store_vec)
+    for a in range(P.shape[0]):
+        for b in range(P.shape[1]):
+            out[k, a, b] = P[a, b]
+
+
+@nb.njit(cache=True)
 def _outputs(N, n, store_cov, store_F):
     # the kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
     # they are not stored)
@@ -665,21 +680,21 @@ def _cdkf_kernel(
         if k > 0:
             _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q)
             if store_F:
-                Fs[k - 1] = F
+                _store_mat(Fs, k - 1, F)
             _predict(F, Q, x, P, pred[0], pred[1], pred[2], pred_w[0], pred_w[1], pred_w[2])
         ci = k if store_cov else 0
-        xp[k] = x
+        _store_vec(xp, k, x)
         if store_cov:
-            Pp[ci] = P
+            _store_mat(Pp, ci, P)
         nis_k, d = _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm)
         if d > 0:
             nis[k] = nis_k
         dof[k] = d
-        xf[k] = x
+        _store_vec(xf, k, x)
         if store_cov:
-            Pf[ci] = P
+            _store_mat(Pf, ci, P)
     if not store_cov:
-        Pf[0] = P
+        _store_mat(Pf, 0, P)
     return xf, xp, Pf, Pp, Fs, nis, dof, rej, readm
 
 
