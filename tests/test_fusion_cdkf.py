@@ -9,6 +9,7 @@ import pytest
 from filterpy.kalman import KalmanFilter
 from scipy.linalg import solve_discrete_are
 
+from carfuse.fusion import synthetic
 from carfuse.fusion.cdkf import (
     discretize,
     discretize_error_model,
@@ -26,16 +27,7 @@ from carfuse.model.vehicle import VehicleParams
 
 T = 0.048
 VP = VehicleParams()
-SENSORS = {
-    "accelerometer": {
-        "white_std": 0.005,
-        "bias_rw_density": 2e-4,
-        "bias_init": {"x": 0.0, "y": 0.0},
-    },
-    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
-    "compass": {"beta_per_s": 1.0, "stationary_std": 0.01},
-    "potentiometer": {"white_std": 0.0},
-}
+SENSORS = synthetic.SENSORS
 
 
 @pytest.fixture(scope="module")

@@ -7,6 +7,7 @@ import re
 import numpy as np
 import pytest
 
+from carfuse.fusion import synthetic
 from carfuse.fusion.errors import FusionConfigError, FusionInputError
 from carfuse.fusion.estimators import (
     NEES_COORDS,
@@ -54,14 +55,7 @@ MOTORS = {
     },
 }
 SENSORS = {
-    "accelerometer": {
-        "white_std": 0.005,
-        "bias_rw_density": 2e-4,
-        "bias_init": {"x": 0.0, "y": 0.0},
-    },
-    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
-    "compass": {"beta_per_s": 1.0, "stationary_std": 0.01},
-    "potentiometer": {"white_std": 0.0},
+    **synthetic.SENSORS,
     "current": {"drive": {"white_std": 0.005}, "steer": {"white_std": 0.002}},
 }
 KEY = re.compile(r"^[a-z][a-z0-9_]*(\.[a-z0-9_]+)+$")

@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from carfuse.fusion import synthetic
 from carfuse.fusion.errors import FusionInputError
 from carfuse.fusion.estimators import FusionConfig
 from carfuse.fusion.montecarlo import (
@@ -22,16 +23,7 @@ from carfuse.model.vehicle import VehicleParams
 
 T = 0.048
 VP = VehicleParams()
-SENSORS = {
-    "accelerometer": {
-        "white_std": 0.005,
-        "bias_rw_density": 2e-4,
-        "bias_init": {"x": 0.0, "y": 0.0},
-    },
-    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
-    "compass": {"beta_per_s": 1.0, "stationary_std": 0.01},
-    "potentiometer": {"white_std": 0.0},
-}
+SENSORS = synthetic.SENSORS
 CFG = FusionConfig(
     estimators=("odometry", "accelerometer", "compass", "kf_full", "kf_observable", "rts")
 )

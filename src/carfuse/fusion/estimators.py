@@ -493,19 +493,19 @@ class ErrorStateProblem:
         """
         if self.leapfrog is None:
             return None
+        A = self.dense_A()
         if self.model.is_paper:
             F, Q = discretize_error_model_sequence(
                 self.t, self.a_values, self.S, None, average, self.odometry_model
             )
         else:
-            A = self.dense_A()
             Am = 0.5 * (A[1:] + A[:-1]) if average else A[:-1]
             h = np.diff(self.t)
             pairs = [discretize_van_loan(Am[k], self.S, h[k]) for k in range(h.size)]
             F = np.stack([f for f, _ in pairs])
             Q = np.stack([q for _, q in pairs])
         theta_c, r_xy = self.leapfrog
-        accel_block(F, Q, self.t, self.dense_A(), theta_c, r_xy, (IX_A, IY_A), (IVX, IVY))
+        accel_block(F, Q, self.t, A, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY))
         idx = np.arange(self.model.n)
         Q[:, idx, idx] += self.qd_add
         return F, Q

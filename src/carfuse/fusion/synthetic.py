@@ -25,7 +25,21 @@ from scipy.interpolate import CubicSpline
 
 from carfuse.model.vehicle import VehicleParams, body_velocity, pose_rates, specific_force
 
-__all__ = ["KinematicProfile", "kinematic_truth", "kinematic_log"]
+__all__ = ["SENSORS", "KinematicProfile", "kinematic_truth", "kinematic_log"]
+
+#: A sensor set for kinematic test runs (config section ``sensors`` shape): noisier
+#: than the paper's accelerometer and compass, the paper's tachometer (43), an
+#: error-free potentiometer. Tests and benchmarks share it instead of copying it.
+SENSORS: dict = {
+    "accelerometer": {
+        "white_std": 0.005,
+        "bias_rw_density": 2e-4,
+        "bias_init": {"x": 0.0, "y": 0.0},
+    },
+    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
+    "compass": {"beta_per_s": 1.0, "stationary_std": 0.01},
+    "potentiometer": {"white_std": 0.0},
+}
 
 
 class KinematicProfile:
