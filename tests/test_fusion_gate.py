@@ -142,19 +142,12 @@ def test_readmission_inflates_along_the_row_to_the_gate():
     t = np.arange(N, dtype=float)
     y = np.array([[0.0], [10.0 * np.sqrt(2.0)], [10.0 * np.sqrt(2.0)], [10.0 * np.sqrt(2.0)]])
     kw = dict(store_cov=True, store_F=False, closed_form=False, nis_gate=0.99)
-    res = run_cdkf(
-        t,
-        np.zeros((N, 0)),
-        (),
-        np.zeros((1, 1)),
-        np.ones((1, 1)),
-        np.ones(1),
-        y,
-        np.zeros(1),
-        np.ones((1, 1)),
-        nis_readmit=3,
-        **kw,
-    )
+
+    def scalar_filter(readmit):  # x' = 0 (no dynamics), Q = 0, H = R = P0 = 1
+        z = (np.zeros((N, 0)), (), np.zeros((1, 1)), np.ones((1, 1)), np.ones(1))
+        return run_cdkf(t, *z, y, np.zeros(1), np.ones((1, 1)), nis_readmit=readmit, **kw)
+
+    res = scalar_filter(3)
     assert list(res.rejected) == [0, 1, 1, 0] and list(res.readmitted) == [0, 0, 0, 1]
     g = chi2.ppf(0.99, 1)
     x1 = res.x_filt[0, 0]  # after the first (accepted) update of y = 0
@@ -163,16 +156,4 @@ def test_readmission_inflates_along_the_row_to_the_gate():
     np.testing.assert_allclose(res.x_filt[3, 0], x1 + nu * (s_new - 1.0) / s_new, rtol=1e-12)
     np.testing.assert_allclose(res.nis[3], g, rtol=1e-12)
     with pytest.raises(FusionInputError, match="nis_readmit"):
-        run_cdkf(
-            t,
-            np.zeros((N, 0)),
-            (),
-            np.zeros((1, 1)),
-            np.ones((1, 1)),
-            np.ones(1),
-            y,
-            np.zeros(1),
-            np.ones((1, 1)),
-            nis_readmit=-1,
-            **kw,
-        )
+        scalar_filter(-1)
