@@ -54,16 +54,22 @@ def test_drive_kernel_matches_a_tight_ode_solution():
     assert np.max(np.abs(y - ref.y[0])) < 1e-6
 
 
-def test_steer_kernel_with_armature_matches_a_tight_ode_solution():
-    """simulate_steer in voltage mode (δ, ω_δ, I_s with (10)) against solve_ivp
-    (Radau, rtol 1e-10). The armature pole R/L = 1000 1/s sets the RK4 step; with
-    64 substeps (hλ = 0.16) the error is far below the 1e-6 rad tolerance."""
+def _steer_case():
+    """A steering log in voltage mode: times, voltage, wheel rate, motor (R, L, K_b,
+    K_m, n), the default robot's steering parameters, one segment."""
     t, _, _, _ = _inputs()
     u = np.where(t < 1.5, 0.8, -0.5) + 0.2 * np.sin(3 * t)
     w1 = 20 + 5 * np.sin(t)
     mp = np.array([2.0, 2e-3, 0.02, 0.02, 20.0])
     th = np.array([getattr(P, n) for n in oe.OE_STEER])
-    st, sp = np.array([0], np.int64), np.array([t.size], np.int64)
+    return t, u, w1, mp, th, np.array([0], np.int64), np.array([t.size], np.int64)
+
+
+def test_steer_kernel_with_armature_matches_a_tight_ode_solution():
+    """simulate_steer in voltage mode (δ, ω_δ, I_s with (10)) against solve_ivp
+    (Radau, rtol 1e-10). The armature pole R/L = 1000 1/s sets the RK4 step; with
+    64 substeps (hλ = 0.16) the error is far below the 1e-6 rad tolerance."""
+    t, u, w1, mp, th, st, sp = _steer_case()
     y = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, np.array([0.05]),
                           np.array([0.0]), mp, np.array([0.1]))  # fmt: skip
     R, L, Kb, Km, n = mp
@@ -84,12 +90,7 @@ def test_steer_kernel_with_held_voltage_matches_a_tight_ode_solution():
     interval with the held voltage; as above, 64 substeps keep the RK4 error far
     below the 1e-6 rad tolerance. The linear kernel on the same log differs by far
     more (> 1e-4 rad here): the test can tell the two input models apart."""
-    t, _, _, _ = _inputs()
-    u = np.where(t < 1.5, 0.8, -0.5) + 0.2 * np.sin(3 * t)
-    w1 = 20 + 5 * np.sin(t)
-    mp = np.array([2.0, 2e-3, 0.02, 0.02, 20.0])
-    th = np.array([getattr(P, n) for n in oe.OE_STEER])
-    st, sp = np.array([0], np.int64), np.array([t.size], np.int64)
+    t, u, w1, mp, th, st, sp = _steer_case()
     x0 = (np.array([0.05]), np.array([0.0]), mp, np.array([0.1]))
     y = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 0.0)
     y_lin = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 1.0)
