@@ -234,7 +234,7 @@ def test_bracket_gaps_flag_holes_not_other_clocks():
     # Reference: a 30 Hz signal sampled half an interval off the grid (another clock)
     # has no gap; a NaN marker (the log policy's mark of a hole) makes the grid points
     # bracketed by it gaps; points beyond the span by more than half an interval too.
-    from carfuse.fusion.gyro_odometry import bracket_gaps
+    from carfuse.fusion.navigation import bracket_gaps
 
     grid = np.arange(0.0, 1.0, 1 / 30)
     ts = grid + 0.5 / 30

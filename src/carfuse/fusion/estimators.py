@@ -1243,14 +1243,13 @@ def _navigate(signals, vehicle: VehicleParams, cfg: FusionConfig, model=None) ->
         interp,
         cfg.accel_method,
     )
-    from carfuse.fusion.gyro_odometry import gyro_odometry, with_bracket_gaps
+    from carfuse.fusion.gyro_odometry import gyro_odometry
 
-    gyro = model is not None and model.gyro_heading
-    if gyro:
+    if model is not None and model.gyro_heading:
         nav = gyro_odometry(
             nav, signals, vehicle, cfg.nav_method, cfg.nav_substeps, cfg.grid_signal, interp
         )
-    return with_bracket_gaps(nav, signals, gyro)
+    return nav
 
 
 #: Constant calibration states and the prior-std setting of NoiseModel they read.

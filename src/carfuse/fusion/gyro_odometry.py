@@ -35,7 +35,7 @@ from carfuse.fusion.navigation import (
 )
 from carfuse.model.vehicle import VehicleParams, pose_rates
 
-__all__ = ["gyro_odometry", "bracket_gaps", "with_bracket_gaps"]
+__all__ = ["gyro_odometry"]
 
 
 def _integrate(t, f, method: str) -> np.ndarray:
@@ -94,44 +94,3 @@ def gyro_odometry(
     gap = nav.gaps.get("gyro_z", np.zeros(t.size, bool))
     mg = None if nav.meas_gap is None else nav.meas_gap | gap[:, None]
     return dataclasses.replace(nav, x_o=x, y_o=y, theta_o=nav.theta_g.copy(), meas_gap=mg)
-
-
-def bracket_gaps(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Grid points inside a gap of a signal: a bracketing sample is missing, shape (N,).
-
-    A gap of a recorded log is a NaN sample (the log policy marks every hole longer
-    than ``gap_factor`` median intervals so, :func:`carfuse.logs.mark_gaps`). A grid
-    point is in the gap when the signal's sample at it, or one of the two samples
-    bracketing it, is NaN, or when it lies more than half a median interval outside
-    the signal's span. Unlike a nearest-sample distance this does not flag a signal
-    that is merely sampled at other instants (another clock, another rate): on the
-    F1TENTH logs the nearest-sample rule flagged 9-25 % of the grid for the IMU and
-    30-35 % for the steering command, and the filters dropped 40 % of their updates.
-    """
-    ts = np.asarray(ts, float)
-    ok = np.isfinite(np.asarray(vs, float))
-    n = ts.size
-    i = np.searchsorted(ts, grid, side="left")
-    ic = np.clip(i, 0, n - 1)
-    exact = (i < n) & (ts[ic] == grid)
-    lo, hi = np.clip(i - 1, 0, n - 1), ic
-    gap = np.where(exact, ~ok[ic], ~ok[lo] | ~ok[hi])
-    half = 0.5 * float(np.median(np.diff(ts))) if n > 1 else 0.0
-    return gap | (grid < ts[0] - half) | (grid > ts[-1] + half)
-
-
-def with_bracket_gaps(nav: NavSolution, signals: Mapping[str, pd.DataFrame], gyro: bool):
-    """``nav`` with its gap masks and measurement gaps from :func:`bracket_gaps`.
-
-    The measurement gaps follow :func:`carfuse.fusion.navigation.navigate`'s rule: y₁,
-    y₂ need the odometry's and the accelerometer's inputs, y₃ the odometry's and the
-    compass; with the gyro heading (``gyro``) the gyro is one of the odometry's.
-    """
-    g = {}
-    for name in nav.gaps:
-        df = signals[name]
-        g[name] = bracket_gaps(df["t"].to_numpy(float), df["value"].to_numpy(float), nav.t)
-    odo = g["tachometer"] | g["potentiometer"] | (g["gyro_z"] if gyro and "gyro_z" in g else False)
-    acc = g["accel_x"] | g["accel_y"] | g["compass"]
-    mg = np.column_stack([odo | acc, odo | acc, odo | g["compass"]])
-    return dataclasses.replace(nav, gaps=g, meas_gap=mg)

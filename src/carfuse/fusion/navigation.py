@@ -34,9 +34,11 @@ NEES leave its band (see :mod:`carfuse.fusion.montecarlo`).
 
 Gaps. All signals are put on the time grid of one signal (``tachometer`` by default)
 by linear interpolation over their valid samples; a grid point is a *gap* of a
-signal when that signal's nearest sample is NaN or farther than half a sample
-period. The navigation integrates through gaps (with the interpolated inputs); the
-filter takes no measurement that depends on a gapped sample.
+signal when its sample there, or a sample bracketing it, is NaN (the log policy's
+mark of a hole), or when it lies more than half a sample period outside the
+signal's span (:func:`bracket_gaps`). The navigation integrates through gaps (with
+the interpolated inputs); the filter takes no measurement that depends on a gapped
+sample.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ __all__ = [
     "gnss_on_grid",
     "navsat_to_local",
     "ACCEL_METHODS",
+    "bracket_gaps",
     "wrap_angle",
 ]
 
@@ -112,6 +115,30 @@ def signal_arrays(signals: Mapping[str, pd.DataFrame], name: str) -> tuple[np.nd
     return t, v
 
 
+def bracket_gaps(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Grid points inside a gap of a signal: a bracketing sample is missing, shape (N,).
+
+    A gap of a recorded log is a NaN sample (the log policy marks every hole longer
+    than ``gap_factor`` median intervals so, :func:`carfuse.logs.mark_gaps`). A grid
+    point is in the gap when the signal's sample at it, or one of the two samples
+    bracketing it, is NaN, or when it lies more than half a median interval outside
+    the signal's span. Unlike a nearest-sample distance this does not flag a signal
+    that is merely sampled at other instants (another clock, another rate): on the
+    F1TENTH logs the nearest-sample rule flagged 9-25 % of the grid for the IMU and
+    30-35 % for the steering command, and the filters dropped 40 % of their updates.
+    """
+    ts = np.asarray(ts, float)
+    ok = np.isfinite(np.asarray(vs, float))
+    n = ts.size
+    i = np.searchsorted(ts, grid, side="left")
+    ic = np.clip(i, 0, n - 1)
+    exact = (i < n) & (ts[ic] == grid)
+    lo, hi = np.clip(i - 1, 0, n - 1), ic
+    gap = np.where(exact, ~ok[ic], ~ok[lo] | ~ok[hi])
+    half = 0.5 * float(np.median(np.diff(ts))) if n > 1 else 0.0
+    return gap | (grid < ts[0] - half) | (grid > ts[-1] + half)
+
+
 def _to_grid(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, name: str):
     ok = np.isfinite(vs)
     if ok.sum() < 2:
@@ -123,13 +150,7 @@ def _to_grid(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray, name: str):
         if gap.any():
             vals[gap] = np.interp(grid[gap], ts[ok], vs[ok])
         return vals, gap
-    vals = np.interp(grid, ts[ok], vs[ok])
-    idx = np.clip(np.searchsorted(ts, grid), 1, ts.size - 1)
-    left_closer = (grid - ts[idx - 1]) <= (ts[idx] - grid)
-    nearest = np.where(left_closer, idx - 1, idx)
-    half = 0.5 * float(np.median(np.diff(ts)))
-    gap = (~ok[nearest]) | (np.abs(ts[nearest] - grid) > half * (1 + 1e-9))
-    return vals, gap
+    return np.interp(grid, ts[ok], vs[ok]), bracket_gaps(ts, vs, grid)
 
 
 def align_signals(
