@@ -32,14 +32,19 @@ innovation squared :math:`ν^T S^{-1} ν` is recorded (the sum of the sequential
 :math:`ν_i^2/s_i`, equal to the joint value), with its number of degrees of freedom.
 P is symmetrised after every step.
 
-For the 11-state error model the propagation has a closed form (used by default):
-with :math:`φ_1(s) = \int_0^s e^{-βr}dr`, :math:`φ_2(s) = \int_0^s φ_1`, the odometry
+For the error models (the paper's 11 states and every model
+:mod:`carfuse.fusion.error_model` assembles) the propagation has a closed form, used by
+default, which takes the model's structure as data
+(:mod:`carfuse.fusion.closed_form`: the sources, the paths of the integrator chains
+and their edges, found once from A's pattern). For the paper's model it reads: with
+:math:`φ_1(s) = \int_0^s e^{-βr}dr`, :math:`φ_2(s) = \int_0^s φ_1`, the odometry
 block gives ``F[θ,ω] = A₃₄ φ₁``, ``F[X,ω] = A₁₃A₃₄ φ₂ + A₁₄ φ₁``, ``F[X,θ] = A₁₃ h``,
 ``F[ω,ω] = e^{-βh}`` (likewise for Y), and the accelerometer block
 ``F[V,a] = B φ₁``, ``F[X_a,a] = B φ₂``, ``F[X_a,V] = h`` with B the 2×3 matrix of
 (28)–(29); then :math:`Q = \int_0^h F(s) Σ_1 F(s)^T ds` by 6-point Gauss–Legendre
 (integrand: polynomials × exponentials; ≤ 1e-12 relative for βh ≤ 1, tested against
-Van Loan). Other models (e.g. the reduced observable filter) use the series.
+Van Loan). Models outside that shape (e.g. the reduced observable filter of a
+continuous model, when its pattern mixes states) use the series.
 
 Tachometer between samples (``odometry_model="ar1_linear"``). A tachometer log is the
 AR(1) :math:`d_{k+1} = a d_k + w_k` (32) at its sample instants; the continuous
@@ -51,10 +56,12 @@ average (c = A₃₄, p = A₁₃, q = A₁₄, likewise u, w for Y), is
 ``F[ω,ω] = a``, ``F[θ,ω] = c h (1+a)/2``, ``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2``,
 ``F[X,θ] = p h`` and ``Q = k² g gᵀ`` with ``g = [p c h²/6 + q h/2, u c h²/6 + w h/2,
 c h/2, 1]``, :math:`a = e^{-βh}`, :math:`k^2 = q_ω (1-a^2)/(2β)` (the same stationary
-variance; ``k² = q_ω h`` for a random walk). Q is of rank 1 on that block, so the
-predicted covariance can be singular in the first steps: the smoother then uses the
-pseudo-inverse. Precomputed per-interval F, Q (``fq``) can replace the discretisation
-(the reduced observable filter of a discrete model uses Oᵀ F O, Oᵀ Q O).
+variance; ``k² = q_ω h`` for a random walk); the closed form's general rule for an
+AR(1) source at any path length is in :mod:`carfuse.fusion.closed_form`. Q is of rank 1
+on that block, so the predicted covariance can be singular in the first steps: the
+smoother then uses the pseudo-inverse. Precomputed per-interval F, Q (``fq``) can
+replace the discretisation (the reduced observable filter of a discrete model uses
+Oᵀ F O, Oᵀ Q O).
 
 The kernel is compiled with numba (``cache=True``; explicit loops that skip the
 structural zeros of A, F and C). A and Σ₁ of the error model have two decoupled blocks
@@ -73,9 +80,17 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.stats import chi2
 
-from carfuse.fusion.error_model import A_PATTERN
+from carfuse.fusion.closed_form import (
+    _GL_W,
+    _GL_X,
+    _discretize,
+    closed_form_structure,
+    empty_structure,
+)
+from carfuse.fusion.closed_form import _work as _cf_work
+from carfuse.fusion.closed_form import discretize as _cf_discretize
+from carfuse.fusion.error_model import A_PATTERN, IW
 from carfuse.fusion.errors import FusionInputError
-from carfuse.model.sensor_error import ar1_k2, stationary_var_gm
 
 __all__ = [
     "KFResult",
@@ -87,15 +102,7 @@ __all__ = [
     "rts_smooth",
 ]
 
-# Gauss–Legendre nodes/weights on [0, 1] for Q of the closed form: 6 points integrate the
-# integrand (polynomials × e^{−2βs}) to ~(2βh)^12/12!·… ≈ 1e-12 relative at βh = 1.
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
-_GL_X = 0.5 * (_GL_X + 1.0)
 _ODO_MODELS = ("continuous", "ar1_linear")
-_GL_W = 0.5 * _GL_W
-# carfuse.model.sensor_error's conversions compiled for the kernels (one definition)
-_stationary_var_gm = nb.njit(cache=True)(stationary_var_gm)
-_ar1_k2 = nb.njit(cache=True)(ar1_k2)
 
 
 @nb.njit(cache=True)
@@ -246,138 +253,6 @@ def _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, 
 
 
 @nb.njit(cache=True)
-def _phi12(beta, s):
-    # φ₁(s) = ∫₀ˢ e^{−βr} dr, φ₂(s) = ∫₀ˢ φ₁, without cancellation for small βs
-    x = beta * s
-    if x == 0.0:
-        return s, 0.5 * s * s
-    phi1 = -math.expm1(-x) / beta
-    if abs(x) < 0.1:
-        acc = 0.0
-        fact = 2.0
-        term = 1.0
-        for k in range(12):
-            acc += term / fact
-            term *= -x
-            fact *= k + 3
-        phi2 = s * s * acc
-    else:
-        phi2 = (s - phi1) / beta
-    return phi1, phi2
-
-
-@nb.njit(cache=True)
-def _em_F(v, s, F):
-    # closed-form e^{A s} of the 11-state error model on its structural entries
-    # (A_PATTERN order of v); entries outside the pattern of F are never written
-    p, q, u, w, c = v[0], v[1], v[2], v[3], v[4]
-    bw = -v[5]
-    e_w = math.exp(-bw * s)
-    f1, f2 = _phi12(bw, s)
-    F[0, 0] = 1.0
-    F[1, 1] = 1.0
-    F[2, 2] = 1.0
-    F[0, 2] = p * s  # X_o ← θ_o  (40)
-    F[1, 2] = u * s  # Y_o ← θ_o  (41)
-    F[0, 3] = p * c * f2 + q * f1  # X_o ← ω₁ through θ_o and directly
-    F[1, 3] = u * c * f2 + w * f1
-    F[2, 3] = c * f1  # θ_o ← ω₁  (42)
-    F[3, 3] = e_w  # (43)
-    v46, v57 = v[6], v[7]
-    F[4, 4] = 1.0
-    F[5, 5] = 1.0
-    F[6, 6] = 1.0
-    F[7, 7] = 1.0
-    F[4, 6] = v46 * s
-    F[5, 7] = v57 * s
-    for i in range(3):
-        beta = -v[14 + i]
-        g1, g2 = _phi12(beta, s)
-        j = 8 + i
-        F[j, j] = math.exp(-beta * s)
-        F[6, j] = v[8 + i] * g1  # (28)
-        F[7, j] = v[11 + i] * g1  # (29)
-        F[4, j] = v46 * v[8 + i] * g2  # (30) through (28)
-        F[5, j] = v57 * v[11 + i] * g2  # (31) through (29)
-
-
-@nb.njit(cache=True)
-def _odo_ar1_linear(v, q_w, h, F, Q):
-    # Odometry block {δX_o, δY_o, δθ_o, δω₁} when δω₁ is the AR(1) d_{k+1} = a d_k + w_k at
-    # the samples, linear in between (how the navigation integrates the tachometer with
-    # omega_interp="linear"); exact for A frozen at its interval average v.
-    p, qq, u, ww, c = v[0], v[1], v[2], v[3], v[4]
-    beta = -v[5]
-    if beta > 0.0:
-        # gm_to_ar1: the same stationary variance as the GM (43)
-        a = math.exp(-beta * h)
-        k2 = _ar1_k2(a, _stationary_var_gm(beta, q_w))
-    else:
-        a = 1.0
-        k2 = q_w * h  # random walk
-    F[0, 0] = 1.0
-    F[1, 1] = 1.0
-    F[2, 2] = 1.0
-    F[0, 2] = p * h  # (40)
-    F[1, 2] = u * h  # (41)
-    F[3, 3] = a  # (43) at the samples
-    # ∫ of the linear d over [0, h]: h (d_k + d_{k+1})/2; of θ: through ∫∫ d
-    F[2, 3] = c * h * (1.0 + a) / 2.0  # (42)
-    F[0, 3] = p * c * h * h * (2.0 + a) / 6.0 + qq * h * (1.0 + a) / 2.0
-    F[1, 3] = u * c * h * h * (2.0 + a) / 6.0 + ww * h * (1.0 + a) / 2.0
-    g0 = p * c * h * h / 6.0 + qq * h / 2.0  # coefficients of w_k
-    g1 = u * c * h * h / 6.0 + ww * h / 2.0
-    g2 = c * h / 2.0
-    g = (g0, g1, g2, 1.0)
-    for i in range(4):
-        for j in range(4):
-            Q[i, j] = k2 * g[i] * g[j]
-
-
-@nb.njit(cache=True)
-def _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1=False):
-    # F = e^{Ā h} in closed form; Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre on [0, h]
-    # (Σ₁ diagonal). The two blocks {0..3}, {4..10} of A never mix. odo_ar1: the
-    # odometry block is the discrete AR(1)-between-samples model of _odo_ar1_linear.
-    n = F.shape[0]
-    for a in range(n):
-        for b in range(n):
-            F[a, b] = 0.0
-            Q[a, b] = 0.0
-    _em_F(v, h, F)
-    if odo_ar1:
-        _odo_ar1_linear(v, sdiag[3], h, F, Q)
-    for k in range(gx.size):
-        s = h * gx[k]
-        _em_F(v, s, Fn)
-        wk = h * gw[k]
-        for j in range(n):
-            sj = sdiag[j]
-            if sj == 0.0 or (odo_ar1 and j < 4):
-                continue
-            lo = 0 if j < 4 else 4
-            hi = 4 if j < 4 else n
-            ws = wk * sj
-            for a in range(lo, hi):
-                fa = Fn[a, j]
-                if fa == 0.0:
-                    continue
-                for b in range(a, hi):
-                    Q[a, b] += ws * fa * Fn[b, j]
-    for a in range(n):
-        for b in range(a + 1, n):
-            Q[b, a] = Q[a, b]
-
-
-@nb.njit(cache=True)
-def _discretize_em_seq(v, sdiag, h, F, Q, gx, gw, odo_ar1):
-    # _discretize_em on every interval k (v[k], h[k]) into F[k], Q[k]
-    Fn = np.zeros((F.shape[1], F.shape[2]))
-    for k in range(h.size):
-        _discretize_em(v[k], sdiag, h[k], F[k], Q[k], gx, gw, Fn, odo_ar1)
-
-
-@nb.njit(cache=True)
 def _sparse_rows(H):
     # H by rows (CSR): the non-zeros of row i are hcol/hval[hstart[i]:hstart[i + 1]]
     m, n = H.shape
@@ -421,10 +296,11 @@ def _permuted(S, perm):
 @nb.njit(cache=True)
 def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
     # F, Q of the interval [t_{k−1}, t_k] into F, Q (v: scratch for A on the pattern).
-    # pre = (use_pre, Fpre, Qpre); em = (fast, odo_ar1, bmax, sdiag, gx, gw, Fn): the
-    # closed form of the error model; series = (blocks, Sp, work): the blocked series.
+    # pre = (use_pre, Fpre, Qpre); em = (fast, st, bmax, sdiag, gx, gw, cfw): the
+    # closed form of the model's structure st (carfuse.fusion.closed_form); series =
+    # (blocks, Sp, work): the blocked series.
     use_pre, Fpre, Qpre = pre
-    fast, odo_ar1, bmax, sdiag, gx, gw, Fn = em
+    fast, st, bmax, sdiag, gx, gw, cfw = em
     blocks, Sp, work = series
     n = F.shape[0]
     h = t[k] - t[k - 1]
@@ -439,8 +315,8 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
             for b in range(n):
                 F[a, b] = Fpre[k - 1, a, b]
                 Q[a, b] = Qpre[k - 1, a, b]
-    elif fast and (odo_ar1 or bmax * h <= 1.0):
-        _discretize_em(v, sdiag, h, F, Q, gx, gw, Fn, odo_ar1)
+    elif fast and bmax * h <= 1.0:
+        _discretize(st, v, sdiag, h, F, Q, gx, gw, cfw)
     else:
         perm, bstart, zorder, zstart, lrows, lcols = blocks
         _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
@@ -641,14 +517,11 @@ def _cdkf_kernel(
     average,
     blocks,
     fast,
-    gx,
-    gw,
-    odo_ar1,
+    st,
     use_pre,
     Fpre,
     Qpre,
     gate,
-    diag_z,
     readmit,
 ):
     N = t.size
@@ -672,8 +545,8 @@ def _cdkf_kernel(
     sdiag = np.zeros(n)
     for a in range(n):
         sdiag[a] = S[a, a]
-    bmax = _max_decay(vals, diag_z) if fast else 0.0
-    em = (fast, odo_ar1, bmax, sdiag, gx, gw, np.zeros((n, n)))
+    bmax = _max_decay(vals, st.diag_cont) if fast else 0.0
+    em = (fast, st, bmax, sdiag, _GL_X, _GL_W, _cf_work(n))
     series = (blocks, _permuted(S, blocks[0]), _work(n, nnz))
     pre = (use_pre, Fpre, Qpre)
     for k in range(N):
@@ -827,28 +700,27 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     return t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd
 
 
-def _is_error_model(pattern, S: np.ndarray) -> bool:
-    """Whether (``pattern``, ``S``) is the 11-state error model: :data:`A_PATTERN`, diagonal S."""
-    return bool(
-        S.shape[0] == 11
-        and tuple(tuple(int(i) for i in p) for p in pattern) == A_PATTERN
-        and np.count_nonzero(S - np.diag(np.diag(S))) == 0
-    )
-
-
-def _checked_odometry_model(odometry_model: str, fast: bool, has_fq: bool) -> bool:
-    """``odometry_model == "ar1_linear"``, checked against the closed form it needs."""
+def _structure(pattern, S, n: int, closed_form: bool, odometry_model: str, has_fq: bool):
+    """The closed form's structure of the model (or None: the series), with the
+    tachometer error δω₁ an AR(1) between samples for ``odometry_model="ar1_linear"``."""
     if odometry_model not in _ODO_MODELS:
         raise FusionInputError(
             f"run_cdkf: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
         )
-    odo_ar1 = odometry_model == "ar1_linear"
-    if odo_ar1 and not fast and not has_fq:
+    if has_fq or not closed_form:
+        st = None
+    else:
+        ar1 = (IW,) if odometry_model == "ar1_linear" and n > IW else ()
+        st = closed_form_structure(pattern, S, ar1)
+        if odometry_model == "ar1_linear" and not ar1:
+            st = None
+    if st is None and odometry_model == "ar1_linear" and not has_fq:
         raise FusionInputError(
-            "run_cdkf: odometry_model='ar1_linear' needs the 11-state error model "
-            "(pattern A_PATTERN, diagonal S) and closed_form=True"
+            "run_cdkf: odometry_model='ar1_linear' needs an error model in the closed "
+            "form's shape (carfuse.fusion.closed_form: δω₁ a source, integrator chains, "
+            "diagonal S) and closed_form=True"
         )
-    return odo_ar1
+    return st
 
 
 def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -925,15 +797,17 @@ def run_cdkf(
     average : bool
         Average A over each interval (True) or freeze it at the interval's start.
     closed_form : bool
-        For the 11-state error model (``pattern`` = :data:`A_PATTERN`, diagonal S) use
-        the closed-form F and Gauss–Legendre Q (see the module docstring) when
-        β·h ≤ 1 for every β; otherwise, or when False, the series.
+        For a model in the closed form's shape (:mod:`carfuse.fusion.closed_form`:
+        every error model, diagonal S) use the closed-form F and Gauss–Legendre Q (see
+        the module docstring) when β·h ≤ 1 for every continuous β; otherwise, or when
+        False, the series.
     odometry_model : {"continuous", "ar1_linear"}
-        Model of δω₁ in the 11-state error model. ``continuous``: the Gauss–Markov
+        Model of δω₁ in the error model. ``continuous``: the Gauss–Markov
         process (43) in continuous time. ``ar1_linear``: the AR(1) d_{k+1} = a d_k + w_k
         at the sample instants (a = e^{−βh}, Var w = q(1 − a²)/(2β)), linear in between,
         which is what the navigation integrates with ``omega_interp="linear"`` (the
-        module docstring); needs the closed form.
+        module docstring); needs the closed form (δω₁ = state
+        :data:`~carfuse.fusion.error_model.IW`, a source) or ``fq``.
     fq : (F, Q), optional
         Precomputed transition and process-noise matrices per interval, shapes
         (N−1, n, n); when given, A, S and ``qd_add`` are not used for the propagation.
@@ -963,8 +837,7 @@ def run_cdkf(
     )
     n = x0.size
     blocks = _blocks(rows, cols, S, n)
-    fast = bool(closed_form) and _is_error_model(pattern, S)
-    odo_ar1 = _checked_odometry_model(odometry_model, fast, fq is not None)
+    st = _structure(pattern, S, n, bool(closed_form), odometry_model, fq is not None)
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     gate = _gate_threshold(nis_gate, nis_readmit)
     xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
@@ -983,15 +856,12 @@ def run_cdkf(
         store_F,
         average,
         blocks,
-        fast,
-        _GL_X,
-        _GL_W,
-        odo_ar1,
+        st is not None,
+        empty_structure(n) if st is None else st,
         fq is not None,
         Fpre,
         Qpre,
         gate,
-        np.array([z for z, (r, c) in enumerate(zip(rows, cols, strict=True)) if r == c], np.int64),
         int(nis_readmit),
     )
     return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
@@ -1018,98 +888,99 @@ def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
     return F, Q
 
 
+def _model_structure(where: str, pattern, S: np.ndarray, nnz: int, odometry_model: str):
+    """The closed-form structure of an error model, or a clear error."""
+    if S.ndim != 2 or S.shape[0] != S.shape[1] or nnz != len(pattern):
+        raise FusionInputError(
+            f"{where}: needs S (n, n) and a_values with one column per entry of the "
+            f"pattern ({len(pattern)}), got S {S.shape} and {nnz} columns"
+        )
+    if odometry_model not in _ODO_MODELS:
+        raise FusionInputError(
+            f"{where}: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
+        )
+    ar1 = (IW,) if odometry_model == "ar1_linear" else ()
+    st = closed_form_structure(pattern, S, ar1) if S.shape[0] > IW else None
+    if st is None:
+        raise FusionInputError(
+            f"{where}: the model is not in the closed form's shape (carfuse.fusion."
+            "closed_form: sources, integrator chains, diagonal S)"
+        )
+    return st
+
+
 def discretize_error_model(
-    a_values, S, h: float, odometry_model: str = "continuous"
+    a_values, S, h: float, odometry_model: str = "continuous", pattern=A_PATTERN
 ) -> tuple[np.ndarray, np.ndarray]:
-    """F, Q of the 11-state error model by the filter's closed form (numba).
+    """F, Q of an error model by the filter's closed form (numba).
 
     Parameters
     ----------
-    a_values : array_like, shape (17,)
-        A on :data:`carfuse.fusion.error_model.A_PATTERN`.
-    S : array_like, shape (11, 11)
+    a_values : array_like, shape (nnz,)
+        A on ``pattern``.
+    S : array_like, shape (n, n)
         Diagonal Σ₁.
     h : float
+        Interval [s].
     odometry_model : {"continuous", "ar1_linear"}
         See :func:`run_cdkf`.
+    pattern : sequence of (row, col)
+        A's structural non-zeros (the paper's :data:`A_PATTERN` by default, or an
+        assembled model's :attr:`~carfuse.fusion.error_model.ErrorStateModel.pattern`).
+
+    Returns
+    -------
+    F, Q : ndarray, shape (n, n)
     """
-    v = np.ascontiguousarray(np.asarray(a_values, dtype=np.float64))
+    v = np.asarray(a_values, dtype=np.float64).reshape(-1)
     S = np.asarray(S, dtype=np.float64)
-    if v.shape != (len(A_PATTERN),) or S.shape != (11, 11):
-        raise FusionInputError("discretize_error_model: needs a_values (17,) and S (11, 11)")
-    if odometry_model not in _ODO_MODELS:
-        raise FusionInputError(
-            f"discretize_error_model: odometry_model must be one of {_ODO_MODELS}, "
-            f"got {odometry_model!r}"
-        )
-    F = np.zeros((11, 11))
-    Q = np.zeros((11, 11))
-    _discretize_em(
-        v,
-        np.ascontiguousarray(np.diag(S)),
-        float(h),
-        F,
-        Q,
-        _GL_X,
-        _GL_W,
-        np.zeros((11, 11)),
-        odometry_model == "ar1_linear",
-    )
-    return F, Q
+    st = _model_structure("discretize_error_model", pattern, S, v.size, odometry_model)
+    return _cf_discretize(st, v, np.diag(S), float(h))
 
 
 def discretize_error_model_sequence(
-    t, a_values, S, qd_add=None, average: bool = True, odometry_model: str = "continuous"
+    t,
+    a_values,
+    S,
+    qd_add=None,
+    average: bool = True,
+    odometry_model: str = "continuous",
+    pattern=A_PATTERN,
 ) -> tuple[np.ndarray, np.ndarray]:
     """F_k, Q_k of every interval, exactly as :func:`run_cdkf` propagates the error model.
 
     Parameters
     ----------
     t : array_like, shape (N,)
-    a_values : array_like, shape (N, 17)
-    S : array_like, shape (11, 11)
+    a_values : array_like, shape (N, nnz)
+    S : array_like, shape (n, n)
         Diagonal Σ₁.
-    qd_add : array_like, shape (N−1, 11), optional
+    qd_add : array_like, shape (N−1, n), optional
         Added to the diagonal of Q_k.
     average, odometry_model : see :func:`run_cdkf`.
+    pattern : see :func:`discretize_error_model`.
 
     Returns
     -------
-    F, Q : ndarray, shape (N−1, 11, 11)
+    F, Q : ndarray, shape (N−1, n, n)
     """
     t = np.asarray(t, float).reshape(-1)
     vals = np.asarray(a_values, float)
-    if vals.shape != (t.size, len(A_PATTERN)):
+    if vals.ndim != 2 or vals.shape[0] != t.size:
         raise FusionInputError(
-            f"discretize_error_model_sequence: a_values must have shape {(t.size, 17)}"
+            f"discretize_error_model_sequence: a_values must have shape ({t.size}, nnz), "
+            f"got {vals.shape}"
         )
     S = np.asarray(S, dtype=np.float64)
-    if S.shape != (11, 11):
-        raise FusionInputError("discretize_error_model_sequence: needs S (11, 11)")
-    if odometry_model not in _ODO_MODELS:
-        raise FusionInputError(
-            f"discretize_error_model_sequence: odometry_model must be one of {_ODO_MODELS}, "
-            f"got {odometry_model!r}"
-        )
-    v = np.ascontiguousarray(0.5 * (vals[1:] + vals[:-1]) if average else vals[:-1])
-    h = np.diff(t)
-    F = np.zeros((h.size, 11, 11))
-    Q = np.zeros((h.size, 11, 11))
-    # one compiled loop over the intervals, each exactly discretize_error_model's
-    _discretize_em_seq(
-        v,
-        np.ascontiguousarray(np.diag(S)),
-        h,
-        F,
-        Q,
-        _GL_X,
-        _GL_W,
-        odometry_model == "ar1_linear",
+    st = _model_structure(
+        "discretize_error_model_sequence", pattern, S, vals.shape[1], odometry_model
     )
+    v = 0.5 * (vals[1:] + vals[:-1]) if average else vals[:-1]
+    # one compiled loop over the intervals, each exactly discretize_error_model's
+    F, Q = _cf_discretize(st, v.reshape(-1, vals.shape[1]), np.diag(S), np.diff(t))
     if qd_add is not None:
-        qd = np.asarray(qd_add, float)
-        idx = np.arange(11)
-        Q[:, idx, idx] += qd
+        idx = np.arange(S.shape[0])
+        Q[:, idx, idx] += np.asarray(qd_add, float)
     return F, Q
 
 

@@ -57,7 +57,6 @@ from scipy.stats import chi2
 from carfuse.fusion.cdkf import (
     KFResult,
     discretize_error_model_sequence,
-    discretize_van_loan,
     rts_smooth,
     run_cdkf,
 )
@@ -485,25 +484,18 @@ class ErrorStateProblem:
     def discrete(self, average: bool = True) -> tuple[np.ndarray, np.ndarray] | None:
         """F_k, Q_k, shape (N−1, n, n), of a leapfrog-mechanised problem (else None).
 
-        The continuous model's discretisation (the 11-state closed form of
-        :func:`carfuse.fusion.cdkf.discretize_error_model_sequence`, or Van Loan's
-        exponential for an assembled model with other states), its accelerometer block
+        The continuous model's discretisation (the closed form of
+        :func:`carfuse.fusion.cdkf.discretize_error_model_sequence`, which takes every
+        model :mod:`carfuse.fusion.error_model` assembles), its accelerometer block
         replaced by the leapfrog's exact one (:func:`carfuse.fusion.leapfrog.accel_block`),
         then ``qd_add`` on the diagonal.
         """
         if self.leapfrog is None:
             return None
         A = self.dense_A()
-        if self.model.is_paper:
-            F, Q = discretize_error_model_sequence(
-                self.t, self.a_values, self.S, None, average, self.odometry_model
-            )
-        else:
-            Am = 0.5 * (A[1:] + A[:-1]) if average else A[:-1]
-            h = np.diff(self.t)
-            pairs = [discretize_van_loan(Am[k], self.S, h[k]) for k in range(h.size)]
-            F = np.stack([f for f, _ in pairs])
-            Q = np.stack([q for _, q in pairs])
+        F, Q = discretize_error_model_sequence(
+            self.t, self.a_values, self.S, None, average, self.odometry_model, self.model.pattern
+        )
         theta_c, r_xy = self.leapfrog
         accel_block(F, Q, self.t, A, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY))
         idx = np.arange(self.model.n)
@@ -681,10 +673,7 @@ def build_error_problem(
         Y=Y,
         x0=np.zeros(model.n),
         P0=P0,
-        # the AR(1)-between-samples odometry block is the 11-state closed form's only
-        odometry_model=(
-            "ar1_linear" if cfg.tach_model == "ar1_linear" and model.is_paper else "continuous"
-        ),
+        odometry_model=cfg.tach_model,
         model=model,
     )
 
@@ -912,6 +901,7 @@ def run_observable_filter(
             problem.qd_add,
             cfg.average_A,
             problem.odometry_model,
+            problem.model.pattern,
         )
         fq = (O.T @ F @ O, O.T @ Q @ O)
     kf = run_cdkf(

@@ -1,0 +1,422 @@
+r"""Closed-form discretisation of an error-state model given by its structure (13)–(14).
+
+The error models of :mod:`carfuse.fusion.error_model` (the paper's 11 states (49) and
+every assembled model) share one shape: each state is either a *source* — a sensor
+error that is a Gauss–Markov process (43)–(45) (``A[j, j] = −β_j``) or a random walk /
+constant (no diagonal entry) — or a pure *integrator* of other states (the navigation
+errors (40)–(42), (28)–(31)): no diagonal entry, fed by sources or other integrators,
+without cycles. Write :math:`A = D + N` with D the diagonal (non-zero only on sources)
+and N the off-diagonal part. A source has no incoming edge, so row j of N is zero
+where :math:`D_{jj} ≠ 0`, hence :math:`DN = 0` and N is nilpotent; every power of A is
+a sum of :math:`N^a D^b` and
+
+.. math::
+
+    e^{A s}_{ij} = \sum_{L ≥ 0} (N^L)_{ij}\, φ_L(β_j, s),\qquad
+    φ_L(β, s) = \int_0^s \frac{(s-r)^{L-1}}{(L-1)!} e^{-β r}\,dr
+              = \sum_{b≥0} \frac{(-β)^b s^{L+b}}{(L+b)!}
+
+(:math:`φ_0 = e^{-βs}`), where :math:`(N^L)_{ij}` is the sum over the paths of length L
+from j to i of the products of A's entries along them. The structure — which entries
+are sources, the paths and their edges — is found once from A's sparsity pattern
+(:func:`closed_form_structure`); the values of A at each interval only fill it in.
+For the paper's model this is the closed form of the module docstring of
+:mod:`carfuse.fusion.cdkf`: ``F[θ,ω] = A₃₄ φ₁``, ``F[X,ω] = A₁₃A₃₄ φ₂ + A₁₄ φ₁``, …
+
+Process noise :math:`Q = \int_0^h F(s) Σ_1 F(s)^T ds` (Σ₁ diagonal) by Gauss–Legendre
+on [0, h] (the integrand is polynomials × exponentials; 6 points reach ~1e-12
+relative for βh ≤ 1), each noise source j contributing on the states it reaches.
+
+A source may instead be declared *AR(1) between samples* (the tachometer error as it
+is sampled and integrated by the navigation with linear interpolation,
+``odometry_model="ar1_linear"`` of :func:`carfuse.fusion.cdkf.run_cdkf`): the AR(1)
+:math:`d_{k+1} = a d_k + w_k` (32), :math:`a = e^{-βh}` (1 for a random walk), linear
+in between. An integrator at path length L from it then receives
+:math:`d_k ψ^0_L + d_{k+1} ψ^1_L` with :math:`ψ^1_L = h^L/(L+1)!`,
+:math:`ψ^0_L = L h^L/(L+1)!` (the iterated integrals of the two hat functions), so
+
+.. math::
+
+    F_{ij} = (N^L)_{ij} \frac{h^L (L + a)}{(L+1)!},\qquad F_{jj} = a,\qquad
+    Q \mathrel{+}= k^2 g g^T,\ g_i = (N^L)_{ij} \frac{h^L}{(L+1)!},\ g_j = 1
+
+with :math:`k^2` of the same stationary variance as the Gauss–Markov process
+(:func:`carfuse.model.sensor_error.gm_to_ar1`; :math:`q h` for a random walk). For the
+paper's odometry block this is ``F[θ,ω] = c h (1+a)/2``,
+``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2`` of :mod:`carfuse.fusion.cdkf`.
+
+Models outside this shape (a diagonal entry on a state with inputs, a cycle, paths
+longer than :data:`MAX_PATH`, a non-diagonal Σ₁) get ``None`` from
+:func:`closed_form_structure`, and the filter uses its Taylor series.
+
+Examples
+--------
+>>> import numpy as np
+>>> from carfuse.fusion.closed_form import closed_form_structure, discretize
+>>> # a random-walk position fed by a Gauss–Markov velocity error: ẋ = v, v̇ = −βv + w
+>>> st = closed_form_structure([(0, 1), (1, 1)], np.diag([0.0, 2.0]))
+>>> F, Q = discretize(st, np.array([1.0, -0.5]), np.array([0.0, 2.0]), 0.1)
+>>> bool(np.isclose(F[0, 1], (1 - np.exp(-0.05)) / 0.5)), bool(np.isclose(F[1, 1], np.exp(-0.05)))
+(True, True)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from carfuse.model.sensor_error import ar1_k2, stationary_var_gm
+
+__all__ = ["MAX_PATH", "ClosedForm", "closed_form_structure", "discretize"]
+
+#: Longest path (in edges) of the integrator chains the closed form takes; the error
+#: models have 2 (X_o ← θ_o ← ω₁, X_a ← V_x ← a_x). Longer chains use the series.
+MAX_PATH = 4
+
+# Gauss–Legendre nodes/weights on [0, 1] for Q: 6 points integrate the integrand
+# (polynomials × e^{−2βs}) to ~(2βh)^12/12!·… ≈ 1e-12 relative at βh = 1.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
+_GL_X = 0.5 * (_GL_X + 1.0)
+_GL_W = 0.5 * _GL_W
+# carfuse.model.sensor_error's conversions compiled for the kernels (one definition)
+_stationary_var_gm = nb.njit(cache=True)(stationary_var_gm)
+_ar1_k2 = nb.njit(cache=True)(ar1_k2)
+
+
+class ClosedForm(NamedTuple):
+    """The structure of an error model for the closed form (arrays for the kernels).
+
+    Attributes
+    ----------
+    dz : ndarray of int64, shape (n,)
+        Index into A's values of ``A[j, j]`` (−β_j), −1 where the state has no diagonal.
+    ti, tj, tl : ndarray of int64, shape (T,)
+        One term per path: its end state i, its start state j and its length L ≥ 1.
+    te : ndarray of int64, shape (T, MAX_PATH)
+        The values' indices of the path's edges from j onwards (−1 after the L-th).
+    ar1 : ndarray of int64, shape (n,)
+        1 for a source that is an AR(1) between samples (see the module docstring).
+    rptr, ridx : ndarray of int64, shapes (n + 1,), (R,)
+        The states reachable from j (j included, ascending): ``ridx[rptr[j]:rptr[j+1]]``.
+    diag_cont : ndarray of int64
+        Values' indices of the diagonals of the continuous (not AR(1)) states: their
+        largest β decides whether the quadrature is accurate (βh ≤ 1).
+    lmax : ndarray of int64, shape (n,)
+        The longest path from each state (the φ_L it needs).
+    """
+
+    dz: np.ndarray
+    ti: np.ndarray
+    tj: np.ndarray
+    tl: np.ndarray
+    te: np.ndarray
+    ar1: np.ndarray
+    rptr: np.ndarray
+    ridx: np.ndarray
+    diag_cont: np.ndarray
+    lmax: np.ndarray
+
+
+def _paths(n: int, edges: dict[int, list[tuple[int, int]]]) -> list | None:
+    """Every path (end i, start j, edge value indices) of length 1..MAX_PATH; None for
+    a cycle or a longer path. ``edges[j]``: (i, z) with A[i, j] = values[z], i ≠ j."""
+    out = []
+
+    def walk(j0, node, zs):
+        for i, z in edges.get(node, ()):
+            # a cycle comes back to its start or, through another loop, grows too long
+            if i == j0 or len(zs) == MAX_PATH:
+                return False
+            out.append((i, j0, [*zs, z]))
+            if not walk(j0, i, [*zs, z]):
+                return False
+        return True
+
+    for j in range(n):
+        if not walk(j, j, []):
+            return None
+    return out
+
+
+def closed_form_structure(pattern, S, ar1_states=()) -> ClosedForm | None:
+    """The closed form's structure of (``pattern``, ``S``), or None outside its shape.
+
+    Parameters
+    ----------
+    pattern : sequence of (row, col)
+        Positions of A's structural non-zeros (the order of its values).
+    S : array_like, shape (n, n)
+        Σ₁; must be diagonal.
+    ar1_states : sequence of int
+        Sources modelled as AR(1) between samples (module docstring); each must be a
+        source (no incoming edge).
+
+    Returns
+    -------
+    ClosedForm or None
+        None when S is not diagonal, a state with a diagonal entry has inputs, the
+        off-diagonal graph has a cycle or a path longer than :data:`MAX_PATH`.
+    """
+    S = np.asarray(S, dtype=float)
+    n = S.shape[0]
+    if np.count_nonzero(S - np.diag(np.diag(S))):
+        return None
+    dz = -np.ones(n, dtype=np.int64)
+    edges: dict[int, list[tuple[int, int]]] = {}
+    fed = np.zeros(n, dtype=bool)
+    for z, (i, j) in enumerate(pattern):
+        i, j = int(i), int(j)
+        if i == j:
+            dz[i] = z
+        else:
+            edges.setdefault(j, []).append((i, z))
+            fed[i] = True
+    if np.any(fed & (dz >= 0)) or any(fed[j] for j in ar1_states):
+        return None
+    paths = _paths(n, edges)
+    if paths is None:
+        return None
+    return _pack(n, dz, paths, ar1_states)
+
+
+def _pack(n, dz, paths, ar1_states) -> ClosedForm:
+    """The arrays of :class:`ClosedForm` from the paths."""
+    te = -np.ones((len(paths), MAX_PATH), dtype=np.int64)
+    for k, (_, _, zs) in enumerate(paths):
+        te[k, : len(zs)] = zs
+    reach = [{j} | {i for i, jj, _ in paths if jj == j} for j in range(n)]
+    rptr = np.cumsum([0] + [len(r) for r in reach]).astype(np.int64)
+    ar1 = np.zeros(n, dtype=np.int64)
+    ar1[list(ar1_states)] = 1
+    return ClosedForm(
+        dz=dz,
+        ti=np.array([p[0] for p in paths], dtype=np.int64),
+        tj=np.array([p[1] for p in paths], dtype=np.int64),
+        tl=np.array([len(p[2]) for p in paths], dtype=np.int64),
+        te=te,
+        ar1=ar1,
+        rptr=rptr,
+        ridx=np.array([i for r in reach for i in sorted(r)], dtype=np.int64),
+        diag_cont=np.array([dz[j] for j in range(n) if dz[j] >= 0 and not ar1[j]], np.int64),
+        lmax=np.array([max([len(p[2]) for p in paths if p[1] == j], default=0) for j in range(n)],
+                      dtype=np.int64),
+    )  # fmt: skip
+
+
+def empty_structure(n: int) -> ClosedForm:
+    """A structure of the right types for the kernels when the closed form is not used."""
+    z = np.zeros(0, dtype=np.int64)
+    return ClosedForm(
+        -np.ones(n, np.int64), z, z, z, np.zeros((0, MAX_PATH), np.int64),
+        np.zeros(n, np.int64), np.zeros(n + 1, np.int64), z, z, np.zeros(n, np.int64),
+    )  # fmt: skip
+
+
+@nb.njit(cache=True)
+def _phi12(beta, s):
+    # φ₁(s) = ∫₀ˢ e^{−βr} dr, φ₂(s) = ∫₀ˢ φ₁, without cancellation for small βs
+    x = beta * s
+    if x == 0.0:
+        return s, 0.5 * s * s
+    phi1 = -math.expm1(-x) / beta
+    if abs(x) < 0.1:
+        acc = 0.0
+        fact = 2.0
+        term = 1.0
+        for k in range(12):
+            acc += term / fact
+            term *= -x
+            fact *= k + 3
+        phi2 = s * s * acc
+    else:
+        phi2 = (s - phi1) / beta
+    return phi1, phi2
+
+
+@nb.njit(cache=True)
+def _phis(beta, s, out, lmax):
+    # out[L] = φ_L(β, s) for L = 0..lmax (module docstring). L ≥ 3: the recursion
+    # φ_L = (s^{L−1}/(L−1)! − φ_{L−1})/β loses ~L/(βs) per level to cancellation, so
+    # the power series (30 terms: remainder < 2^30/30! relative) is used for |βs| < 2
+    x = beta * s
+    if x == 0.0:  # a random walk or an integrator: s^L/L!
+        acc = 1.0
+        out[0] = 1.0
+        for L in range(1, lmax + 1):
+            acc = acc * s / L
+            out[L] = acc
+        if lmax >= 2:
+            out[2] = 0.5 * s * s  # as _phi12
+        return
+    out[0] = math.exp(-x)
+    if lmax == 0:
+        return
+    out[1], out[2] = _phi12(beta, s)
+    pw = 0.5 * s * s  # s^{L−1}/(L−1)! for L = 3
+    for L in range(3, lmax + 1):
+        if abs(x) < 2.0:
+            acc = 0.0
+            term = pw * s / L  # s^L/L!
+            for k in range(30):
+                acc += term
+                term *= -x / (L + k + 1)
+            out[L] = acc
+        else:
+            out[L] = (pw - out[L - 1]) / beta
+        pw = pw * s / L
+
+
+@nb.njit(cache=True)
+def _beta(st, v, j):
+    # β_j = −A[j, j] (0 for a state without a diagonal entry)
+    z = st.dz[j]
+    return -v[z] if z >= 0 else 0.0
+
+
+@nb.njit(cache=True)
+def _path_value(st, v, t):
+    # the product of A's entries along path t, from its start
+    prod = 1.0
+    for e in range(st.tl[t]):
+        prod *= v[st.te[t, e]]
+    return prod
+
+
+@nb.njit(cache=True)
+def _F(st, v, s, F, phi):
+    # F = e^{A s} on its structural entries (entries outside them are never written);
+    # phi: scratch (n, MAX_PATH + 1)
+    n = st.dz.size
+    for j in range(n):
+        _phis(_beta(st, v, j), s, phi[j], st.lmax[j])
+        F[j, j] = phi[j, 0]
+    for t in range(st.ti.size):
+        F[st.ti[t], st.tj[t]] = 0.0
+    for t in range(st.ti.size):
+        j = st.tj[t]
+        F[st.ti[t], j] += _path_value(st, v, t) * phi[j, st.tl[t]]
+
+
+@nb.njit(cache=True)
+def _ar1_sources(st, v, sdiag, h, F, Q, g):
+    # the AR(1)-between-samples sources: their columns of F and k² g gᵀ into Q
+    # (module docstring); g: scratch (n,)
+    for j in range(st.dz.size):
+        if st.ar1[j] == 0:
+            continue
+        beta = _beta(st, v, j)
+        if beta > 0.0:
+            # gm_to_ar1: the same stationary variance as the Gauss–Markov process
+            a = math.exp(-beta * h)
+            k2 = _ar1_k2(a, _stationary_var_gm(beta, sdiag[j]))
+        else:
+            a = 1.0
+            k2 = sdiag[j] * h  # random walk
+        F[j, j] = a
+        for r in range(st.rptr[j], st.rptr[j + 1]):
+            g[st.ridx[r]] = 0.0
+        g[j] = 1.0
+        for t in range(st.ti.size):
+            if st.tj[t] == j:
+                F[st.ti[t], j] = 0.0
+        for t in range(st.ti.size):
+            if st.tj[t] != j:
+                continue
+            L = st.tl[t]
+            x = _path_value(st, v, t)
+            fact = 1.0
+            for q in range(L):
+                x = x * h
+                fact *= q + 2
+            F[st.ti[t], j] += x * (L + a) / fact
+            g[st.ti[t]] += x / fact
+        for r in range(st.rptr[j], st.rptr[j + 1]):
+            ia = st.ridx[r]
+            for r2 in range(r, st.rptr[j + 1]):
+                Q[ia, st.ridx[r2]] += k2 * g[ia] * g[st.ridx[r2]]
+
+
+@nb.njit(cache=True)
+def _quadrature(st, v, sdiag, h, Q, gx, gw, Fn, phi):
+    # Q += ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds (Σ₁ diagonal) by Gauss–Legendre, over the continuous
+    # noise sources, each on the states it reaches (upper triangle)
+    for k in range(gx.size):
+        _F(st, v, h * gx[k], Fn, phi)
+        wk = h * gw[k]
+        for j in range(st.dz.size):
+            sj = sdiag[j]
+            if sj == 0.0 or st.ar1[j] != 0:
+                continue
+            ws = wk * sj
+            for r in range(st.rptr[j], st.rptr[j + 1]):
+                ia = st.ridx[r]
+                fa = Fn[ia, j]
+                if fa == 0.0:
+                    continue
+                for r2 in range(r, st.rptr[j + 1]):
+                    ib = st.ridx[r2]
+                    Q[ia, ib] += ws * fa * Fn[ib, j]
+
+
+@nb.njit(cache=True)
+def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
+    # F = e^{Ā h} and Q over one interval (module docstring); work = (Fn, phi, g)
+    Fn, phi, g = work
+    n = F.shape[0]
+    for a in range(n):
+        for b in range(n):
+            F[a, b] = 0.0
+            Q[a, b] = 0.0
+    _F(st, v, h, F, phi)
+    _ar1_sources(st, v, sdiag, h, F, Q, g)
+    _quadrature(st, v, sdiag, h, Q, gx, gw, Fn, phi)
+    for a in range(n):
+        for b in range(a + 1, n):
+            Q[b, a] = Q[a, b]
+
+
+@nb.njit(cache=True)
+def _work(n):
+    # scratch of _discretize: (Fn, phi, g)
+    return np.zeros((n, n)), np.zeros((n, MAX_PATH + 1)), np.zeros(n)
+
+
+@nb.njit(cache=True)
+def _discretize_seq(st, v, sdiag, h, F, Q, gx, gw):
+    # _discretize on every interval k (v[k], h[k]) into F[k], Q[k]
+    work = _work(F.shape[1])
+    for k in range(h.size):
+        _discretize(st, v[k], sdiag, h[k], F[k], Q[k], gx, gw, work)
+
+
+def discretize(st: ClosedForm, a_values, s_diag, h):
+    """F, Q of the closed form over intervals of length ``h``.
+
+    Parameters
+    ----------
+    st : ClosedForm
+        From :func:`closed_form_structure`.
+    a_values : array_like, shape (nnz,) or (K, nnz)
+        A on its pattern (one interval, or K intervals).
+    s_diag : array_like, shape (n,)
+        Diagonal of Σ₁.
+    h : float or array_like, shape (K,)
+        Interval lengths [s].
+
+    Returns
+    -------
+    F, Q : ndarray, shapes (n, n) or (K, n, n)
+    """
+    v = np.ascontiguousarray(np.asarray(a_values, dtype=np.float64))
+    sd = np.ascontiguousarray(np.asarray(s_diag, dtype=np.float64))
+    n = st.dz.size
+    one = v.ndim == 1
+    v2 = v[None, :] if one else v
+    hh = np.ascontiguousarray(np.broadcast_to(np.asarray(h, np.float64), (v2.shape[0],)))
+    F = np.zeros((hh.size, n, n))
+    Q = np.zeros((hh.size, n, n))
+    _discretize_seq(st, v2, sd, hh, F, Q, _GL_X, _GL_W)
+    return (F[0], Q[0]) if one else (F, Q)
