@@ -725,7 +725,7 @@ class _Problem:
                     elif self.side == "drive":
                         std, a = self.noise
                         W = np.vstack(
-                            [W[:1] / std, (W[1:] - a * W[:-1]) / (std * math.sqrt(1 - a * a))]
+                            [W[:1] / std, (W[1:] - a * W[:-1]) / math.sqrt(ar1_k2(a, std * std))]
                         )
                     else:
                         W = W / self.noise[0]

@@ -173,7 +173,7 @@ def ar1_to_gm(a: float, k2: float, T: float) -> tuple[float, float]:
     if a == 1.0:
         return 0.0, k2 / T
     beta = -math.log(a) / T
-    return beta, 2.0 * beta * k2 / (1.0 - a * a)
+    return beta, 2.0 * beta * stationary_var_ar1(a, k2)  # q = 2β σ² (43)
 
 
 def gm_to_ar1(beta_per_s: float, q_continuous: float, T: float) -> tuple[float, float]:
