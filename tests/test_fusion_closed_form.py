@@ -51,9 +51,8 @@ def _random_dag(rng, n):
 def test_phi_matches_its_exact_series():
     # φ_L(β, s) = Σ_b (−β)^b s^{L+b}/(L+b)! summed exactly (Fraction, 80 terms: the
     # remainder is below 1e-40 for |βs| ≤ 4); bound 1e-14 relative (a few roundings)
-    out = np.zeros(MAX_PATH + 1)
     for beta, s in itertools.product((0.0, 1e-6, 0.03, 0.9, 4.0, -0.2), (0.01, 0.048, 1.0)):
-        _phis(beta, s, out, MAX_PATH)
+        out = _phis(beta, s, MAX_PATH)
         fb, fs = Fraction(beta), Fraction(s)
         for L in range(MAX_PATH + 1):
             exact = sum((-fb) ** b * fs ** (L + b) / math.factorial(L + b) for b in range(80))

@@ -546,7 +546,7 @@ def _cdkf_kernel(
     for a in range(n):
         sdiag[a] = S[a, a]
     bmax = _max_decay(vals, st.diag_cont) if fast else 0.0
-    em = (fast, st, bmax, sdiag, _GL_X, _GL_W, _cf_work(n))
+    em = (fast, st, bmax, sdiag, _GL_X, _GL_W, _cf_work(n, st.ti.size))
     series = (blocks, _permuted(S, blocks[0]), _work(n, nnz))
     pre = (use_pre, Fpre, Qpre)
     for k in range(N):

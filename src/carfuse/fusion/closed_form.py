@@ -94,7 +94,8 @@ class ClosedForm(NamedTuple):
     dz : ndarray of int64, shape (n,)
         Index into A's values of ``A[j, j]`` (−β_j), −1 where the state has no diagonal.
     ti, tj, tl : ndarray of int64, shape (T,)
-        One term per path: its end state i, its start state j and its length L ≥ 1.
+        One term per path: its end state i, its start state j and its length L ≥ 1;
+        sorted by j, the terms of j being ``tptr[j]:tptr[j+1]``.
     te : ndarray of int64, shape (T, MAX_PATH)
         The values' indices of the path's edges from j onwards (−1 after the L-th).
     ar1 : ndarray of int64, shape (n,)
@@ -106,6 +107,8 @@ class ClosedForm(NamedTuple):
         largest β decides whether the quadrature is accurate (βh ≤ 1).
     lmax : ndarray of int64, shape (n,)
         The longest path from each state (the φ_L it needs).
+    tptr : ndarray of int64, shape (n + 1,)
+        Where each state's terms start.
     """
 
     dz: np.ndarray
@@ -118,6 +121,7 @@ class ClosedForm(NamedTuple):
     ridx: np.ndarray
     diag_cont: np.ndarray
     lmax: np.ndarray
+    tptr: np.ndarray
 
 
 def _paths(n: int, edges: dict[int, list[tuple[int, int]]]) -> list | None:
@@ -184,6 +188,7 @@ def closed_form_structure(pattern, S, ar1_states=()) -> ClosedForm | None:
 
 def _pack(n, dz, paths, ar1_states) -> ClosedForm:
     """The arrays of :class:`ClosedForm` from the paths."""
+    paths = sorted(paths, key=lambda p: p[1])  # by start (stable: the walk's order within)
     te = -np.ones((len(paths), MAX_PATH), dtype=np.int64)
     for k, (_, _, zs) in enumerate(paths):
         te[k, : len(zs)] = zs
@@ -203,6 +208,7 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
         diag_cont=np.array([dz[j] for j in range(n) if dz[j] >= 0 and not ar1[j]], np.int64),
         lmax=np.array([max([len(p[2]) for p in paths if p[1] == j], default=0) for j in range(n)],
                       dtype=np.int64),
+        tptr=np.searchsorted([p[1] for p in paths], np.arange(n + 1)).astype(np.int64),
     )  # fmt: skip
 
 
@@ -212,7 +218,12 @@ def empty_structure(n: int) -> ClosedForm:
     return ClosedForm(
         -np.ones(n, np.int64), z, z, z, np.zeros((0, MAX_PATH), np.int64),
         np.zeros(n, np.int64), np.zeros(n + 1, np.int64), z, z, np.zeros(n, np.int64),
+        np.zeros(n + 1, np.int64),
     )  # fmt: skip
+
+
+# 1/k! for the power series of φ_L (Horner, multiplications only)
+_RFACT = np.array([1.0 / math.factorial(k) for k in range(MAX_PATH + 32)])
 
 
 @nb.njit(cache=True)
@@ -237,157 +248,139 @@ def _phi12(beta, s):
 
 
 @nb.njit(cache=True)
-def _phis(beta, s, out, lmax):
-    # out[L] = φ_L(β, s) for L = 0..lmax (module docstring). L ≥ 3: the recursion
-    # φ_L = (s^{L−1}/(L−1)! − φ_{L−1})/β loses ~L/(βs) per level to cancellation, so
-    # the power series (30 terms: remainder < 2^30/30! relative) is used for |βs| < 2
+def _phi_next(L, beta, s, prev):
+    # φ_L(β, s) (L ≥ 3) from φ_{L−1} = prev: the recursion φ_L = (s^{L−1}/(L−1)! −
+    # φ_{L−1})/β loses ~L/(βs) per level to cancellation, so the power series
+    # s^L Σ_k (−βs)^k/(L+k)! (Horner, 21 terms: remainder below 1e-19 relative) is
+    # used for |βs| < 1
     x = beta * s
-    if x == 0.0:  # a random walk or an integrator: s^L/L!
-        acc = 1.0
-        out[0] = 1.0
-        for L in range(1, lmax + 1):
-            acc = acc * s / L
-            out[L] = acc
-        if lmax >= 2:
-            out[2] = 0.5 * s * s  # as _phi12
-        return
-    out[0] = math.exp(-x)
+    if x == 0.0:
+        return s**L * _RFACT[L]
+    if abs(x) < 1.0:
+        acc = _RFACT[L + 20]
+        for k in range(19, -1, -1):
+            acc = acc * (-x) + _RFACT[L + k]
+        return acc * s**L
+    return (s ** (L - 1) * _RFACT[L - 1] - prev) / beta
+
+
+@nb.njit(cache=True)
+def _phis(beta, s, lmax):
+    # (φ₀, …, φ₄)(β, s) up to L = lmax, the rest 0 (module docstring); scalars, as an
+    # array argument would cost more than the arithmetic
+    x = beta * s
+    f0 = 1.0 if x == 0.0 else math.exp(-x)
     if lmax == 0:
-        return
-    out[1], out[2] = _phi12(beta, s)
-    pw = 0.5 * s * s  # s^{L−1}/(L−1)! for L = 3
-    for L in range(3, lmax + 1):
-        if abs(x) < 2.0:
-            acc = 0.0
-            term = pw * s / L  # s^L/L!
-            for k in range(30):
-                acc += term
-                term *= -x / (L + k + 1)
-            out[L] = acc
-        else:
-            out[L] = (pw - out[L - 1]) / beta
-        pw = pw * s / L
+        return f0, 0.0, 0.0, 0.0, 0.0
+    f1, f2 = _phi12(beta, s)
+    f3 = _phi_next(3, beta, s, f2) if lmax >= 3 else 0.0
+    f4 = _phi_next(4, beta, s, f3) if lmax >= 4 else 0.0
+    return f0, f1, f2, f3, f4
 
 
 @nb.njit(cache=True)
-def _beta(st, v, j):
-    # β_j = −A[j, j] (0 for a state without a diagonal entry)
+def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
+    # an AR(1)-between-samples source j: its column of F and k² g gᵀ into Q (module
+    # docstring); g: scratch (n,)
     z = st.dz[j]
-    return -v[z] if z >= 0 else 0.0
-
-
-@nb.njit(cache=True)
-def _path_value(st, v, t):
-    # the product of A's entries along path t, from its start
-    prod = 1.0
-    for e in range(st.tl[t]):
-        prod *= v[st.te[t, e]]
-    return prod
-
-
-@nb.njit(cache=True)
-def _F(st, v, s, F, phi):
-    # F = e^{A s} on its structural entries (entries outside them are never written);
-    # phi: scratch (n, MAX_PATH + 1)
-    n = st.dz.size
-    for j in range(n):
-        _phis(_beta(st, v, j), s, phi[j], st.lmax[j])
-        F[j, j] = phi[j, 0]
-    for t in range(st.ti.size):
-        F[st.ti[t], st.tj[t]] = 0.0
-    for t in range(st.ti.size):
-        j = st.tj[t]
-        F[st.ti[t], j] += _path_value(st, v, t) * phi[j, st.tl[t]]
-
-
-@nb.njit(cache=True)
-def _ar1_sources(st, v, sdiag, h, F, Q, g):
-    # the AR(1)-between-samples sources: their columns of F and k² g gᵀ into Q
-    # (module docstring); g: scratch (n,)
-    for j in range(st.dz.size):
-        if st.ar1[j] == 0:
-            continue
-        beta = _beta(st, v, j)
-        if beta > 0.0:
-            # gm_to_ar1: the same stationary variance as the Gauss–Markov process
-            a = math.exp(-beta * h)
-            k2 = _ar1_k2(a, _stationary_var_gm(beta, sdiag[j]))
-        else:
-            a = 1.0
-            k2 = sdiag[j] * h  # random walk
-        F[j, j] = a
-        for r in range(st.rptr[j], st.rptr[j + 1]):
-            g[st.ridx[r]] = 0.0
-        g[j] = 1.0
-        for t in range(st.ti.size):
-            if st.tj[t] == j:
-                F[st.ti[t], j] = 0.0
-        for t in range(st.ti.size):
-            if st.tj[t] != j:
-                continue
-            L = st.tl[t]
-            x = _path_value(st, v, t)
-            fact = 1.0
-            for q in range(L):
-                x = x * h
-                fact *= q + 2
-            F[st.ti[t], j] += x * (L + a) / fact
-            g[st.ti[t]] += x / fact
-        for r in range(st.rptr[j], st.rptr[j + 1]):
-            ia = st.ridx[r]
-            for r2 in range(r, st.rptr[j + 1]):
-                Q[ia, st.ridx[r2]] += k2 * g[ia] * g[st.ridx[r2]]
-
-
-@nb.njit(cache=True)
-def _quadrature(st, v, sdiag, h, Q, gx, gw, Fn, phi):
-    # Q += ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds (Σ₁ diagonal) by Gauss–Legendre, over the continuous
-    # noise sources, each on the states it reaches (upper triangle)
-    for k in range(gx.size):
-        _F(st, v, h * gx[k], Fn, phi)
-        wk = h * gw[k]
-        for j in range(st.dz.size):
-            sj = sdiag[j]
-            if sj == 0.0 or st.ar1[j] != 0:
-                continue
-            ws = wk * sj
-            for r in range(st.rptr[j], st.rptr[j + 1]):
-                ia = st.ridx[r]
-                fa = Fn[ia, j]
-                if fa == 0.0:
-                    continue
-                for r2 in range(r, st.rptr[j + 1]):
-                    ib = st.ridx[r2]
-                    Q[ia, ib] += ws * fa * Fn[ib, j]
+    beta = -v[z] if z >= 0 else 0.0
+    if beta > 0.0:
+        # gm_to_ar1: the same stationary variance as the Gauss–Markov process
+        a = math.exp(-beta * h)
+        k2 = _ar1_k2(a, _stationary_var_gm(beta, sdiag[j]))
+    else:
+        a = 1.0
+        k2 = sdiag[j] * h  # random walk
+    F[j, j] = a
+    ti, tl, ridx = st.ti, st.tl, st.ridx
+    r0, r1 = st.rptr[j], st.rptr[j + 1]
+    for r in range(r0, r1):
+        g[ridx[r]] = 0.0
+    g[j] = 1.0
+    for t in range(st.tptr[j], st.tptr[j + 1]):
+        F[ti[t], j] = 0.0
+    for t in range(st.tptr[j], st.tptr[j + 1]):
+        L = tl[t]
+        x = pv[t]
+        fact = 1.0
+        for q in range(L):
+            x = x * h
+            fact *= q + 2
+        F[ti[t], j] += x * (L + a) / fact
+        g[ti[t]] += x / fact
+    for r in range(r0, r1):
+        ia = ridx[r]
+        for r2 in range(r, r1):
+            Q[ia, ridx[r2]] += k2 * g[ia] * g[ridx[r2]]
 
 
 @nb.njit(cache=True)
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
-    # F = e^{Ā h} and Q over one interval (module docstring); work = (Fn, phi, g)
-    Fn, phi, g = work
-    n = F.shape[0]
+    # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
+    # e^{As} at the m + 1 points s = h, h·gx[0..m−1] in one pass over the paths; then
+    # Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the continuous noise sources,
+    # each on the states it reaches (upper triangle). The loops are written out here,
+    # not in helpers: a numba call with many array arguments costs ~100 ns.
+    Fs, g, pv = work
+    dz, ti, tl, te, tptr, lmax = st.dz, st.ti, st.tl, st.te, st.tptr, st.lmax
+    ar1, rptr, ridx = st.ar1, st.rptr, st.ridx
+    n, m = F.shape[0], gx.size
+    for t in range(ti.size):  # the products of A's entries along each path
+        prod = 1.0
+        for e in range(tl[t]):
+            prod *= v[te[t, e]]
+        pv[t] = prod
+    for p in range(m + 1):
+        s = h if p == 0 else h * gx[p - 1]
+        for j in range(n):
+            if p > 0 and (sdiag[j] == 0.0 or ar1[j] != 0):
+                continue  # the quadrature needs the columns of its noise sources only
+            z = dz[j]
+            f0, f1, f2, f3, f4 = _phis(-v[z] if z >= 0 else 0.0, s, lmax[j])
+            Fs[p, j, j] = f0
+            for t in range(tptr[j], tptr[j + 1]):
+                Fs[p, ti[t], j] = 0.0
+            for t in range(tptr[j], tptr[j + 1]):
+                L = tl[t]
+                fl = f1 if L == 1 else (f2 if L == 2 else (f3 if L == 3 else f4))
+                Fs[p, ti[t], j] += pv[t] * fl
     for a in range(n):
         for b in range(n):
-            F[a, b] = 0.0
+            F[a, b] = Fs[0, a, b]
             Q[a, b] = 0.0
-    _F(st, v, h, F, phi)
-    _ar1_sources(st, v, sdiag, h, F, Q, g)
-    _quadrature(st, v, sdiag, h, Q, gx, gw, Fn, phi)
+    for j in range(n):
+        if ar1[j] != 0:
+            _ar1_column(st, v, pv, sdiag, h, F, Q, g, j)
+    for p in range(1, m + 1):
+        wk = h * gw[p - 1]
+        for j in range(n):
+            sj = sdiag[j]
+            if sj == 0.0 or ar1[j] != 0:
+                continue
+            ws = wk * sj
+            for r in range(rptr[j], rptr[j + 1]):
+                ia = ridx[r]
+                fa = Fs[p, ia, j]
+                if fa == 0.0:
+                    continue
+                for r2 in range(r, rptr[j + 1]):
+                    ib = ridx[r2]
+                    Q[ia, ib] += ws * fa * Fs[p, ib, j]
     for a in range(n):
         for b in range(a + 1, n):
             Q[b, a] = Q[a, b]
 
 
 @nb.njit(cache=True)
-def _work(n):
-    # scratch of _discretize: (Fn, phi, g)
-    return np.zeros((n, n)), np.zeros((n, MAX_PATH + 1)), np.zeros(n)
+def _work(n, nterms):
+    # scratch of _discretize: e^{As} at the m + 1 points, g, the path values
+    return np.zeros((_GL_X.size + 1, n, n)), np.zeros(n), np.zeros(max(nterms, 1))
 
 
 @nb.njit(cache=True)
 def _discretize_seq(st, v, sdiag, h, F, Q, gx, gw):
     # _discretize on every interval k (v[k], h[k]) into F[k], Q[k]
-    work = _work(F.shape[1])
+    work = _work(F.shape[1], st.ti.size)
     for k in range(h.size):
         _discretize(st, v[k], sdiag, h[k], F[k], Q[k], gx, gw, work)
 
