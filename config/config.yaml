@@ -268,7 +268,10 @@ fusion:
                                # (carfuse.fusion.leapfrog: NIS consistent, but the NEES then exposes the
                                # integration error at the sawtooth's kinks; measured there, issue 17)
     linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate)
-    relinearise_passes: 1
+    relinearise_passes: 10     # at most (a compute bound): a robot whose odometry drifts far needs several
+    relinearise_tol: 0.1       # stop once a pass moves A's linearisation point by < 0.1 sigma of the filter
+                               # (what is left is second order, (0.1 sigma)^2); measured: the paper run
+                               # stops after 2-3 passes; family robot 3 (heading error 0.08 rad) needs 10
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its

@@ -214,7 +214,16 @@ class FusionConfig:
         inside its band 0.60 → 0.89 of the time (the odometry's δθ² term, ~v δθ²/2,
         is otherwise an unmodelled position-error rate).
     relinearise_passes : int
-        Extra passes for ``midpoint`` (≥ 1).
+        Extra passes for ``midpoint`` (≥ 1): exactly this many, or, with
+        ``relinearise_tol``, at most this many.
+    relinearise_tol : float or None
+        Stop relinearising once a pass moves the linearisation point by less than
+        ``relinearise_tol`` times the filter's own standard deviation (at the run's end)
+        on every state A depends on (δθ_o, δω₁, δa_x, δa_y, δθ_c and the calibration
+        states): the linearisation error left is then second order in a change the
+        filter cannot resolve. None: ``relinearise_passes`` passes. A robot whose
+        odometry drifts far (large heading errors) needs more passes than the paper's
+        run: its position errors' δθ² terms are then not small.
     nees_confidence : float
         Two-sided probability of the χ² band (0.95).
     nees_exclude : tuple of str or None
@@ -332,6 +341,7 @@ class FusionConfig:
     )
     linearisation: str = "midpoint"
     relinearise_passes: int = 1
+    relinearise_tol: float | None = None
     nees_confidence: float = 0.95
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
@@ -375,6 +385,12 @@ class FusionConfig:
                 )
         if self.initial_state == "declared" and self.initial_pose is None:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
+        tol = self.relinearise_tol
+        if tol is not None and (isinstance(tol, bool) or not (float(tol) > 0.0)
+                                or not math.isfinite(float(tol))):  # fmt: skip
+            raise FusionConfigError(
+                f"fusion.relinearise_tol: expected a finite number > 0 or null, got {tol!r}"
+            )
         object.__setattr__(self, "estimators", check_estimators(self.estimators))
         self._check_tuples()
 
@@ -457,6 +473,8 @@ class ErrorStateProblem:
         Set when the accelerometer was mechanised by the leapfrog: the heading it
         rotated by [rad], shape (N,), and the white variances per sample of its two
         axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
+    relinearise_passes_used : int
+        How many times A(t) was relinearised (``FusionConfig.relinearise_tol``).
     """
 
     t: np.ndarray
@@ -471,6 +489,7 @@ class ErrorStateProblem:
     odometry_model: str = "continuous"
     model: ErrorStateModel = field(default_factory=build_model)
     leapfrog: tuple | None = None
+    relinearise_passes_used: int = 0
 
     @property
     def n(self) -> int:
@@ -1595,6 +1614,30 @@ def _refuted_rows(problem: ErrorStateProblem, kf: KFResult, alpha: float) -> dic
     return out
 
 
+#: The error states the linearisation point of A(t) depends on (_linearisation_point).
+_LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelta_off",
+               "ddelta_gain")  # fmt: skip
+
+
+def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+    """The problem relinearised at the previous pass's filtered estimate
+    (``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)`` is the problem at ``x``.
+    The number of rebuilds is recorded on the result as ``relinearise_passes_used``."""
+    idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
+    prev, used = None, 0
+    for _ in range(cfg.relinearise_passes):
+        kf = run_full_filter(problem, cfg, store=False)
+        x = kf.x_filt
+        if prev is not None and cfg.relinearise_tol is not None:
+            sd = np.sqrt(np.maximum(np.diag(kf.P_filt[-1])[idx], 0.0))
+            moved = np.max(np.abs(x[:, idx] - prev[:, idx]), axis=0)
+            if np.all(moved <= cfg.relinearise_tol * sd):
+                break
+        problem, prev, used = rebuild(x), x, used + 1
+    problem.relinearise_passes_used = used
+    return problem
+
+
 def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
     """The (relinearised) problem and its full filter, without the refuted rows.
 
@@ -1615,8 +1658,7 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
 
         problem = without(problem)
         if cfg.linearisation == "midpoint" and need:
-            for _ in range(cfg.relinearise_passes):
-                problem = without(problem_at(run_full_filter(problem, cfg, store=False).x_filt))
+            problem = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
         if not need:
             return problem, None, drop
         kf = run_full_filter(problem, cfg, store=True)
@@ -1653,6 +1695,8 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         metrics[f"{pf}.model_check.{key}.mean_nis"] = v
     reports["refuted_rows"] = refuted
     reports["problem"] = problem
+    if cfg.relinearise_tol is not None and cfg.linearisation == "midpoint":
+        metrics[f"{pf}.kf_full.relinearise_passes"] = problem.relinearise_passes_used
     if need_kf:
         reports["kf"] = kf
     if "kf_full" in want:

@@ -88,6 +88,29 @@ def sample_and_hold(profile: InputProfile, t: np.ndarray) -> InputProfile:
     return InputProfile(held, np.asarray(t[1:], dtype=float))
 
 
+def _electrical_equilibrium(initial, drive, steer, vd, vs, t0: float) -> dict:
+    r"""The initial state with each motor current not given at its electrical equilibrium.
+
+    The armature (10), :math:`L\,\dot\imath = V - R i - K_b n ω`, settles within
+    :math:`L/R` (about a millisecond), far below a sample time, so a robot that is
+    already moving at the log's start carries :math:`i_0 = (V(t_0) - K_b n ω_0)/R`.
+    Starting it at 0 A instead steps the torque, hence the specific force, within the
+    first sample: a jump the sampled accelerometer cannot resolve, which left the
+    accelerometer navigation of moving family robots with a constant velocity error
+    (measured: −0.17 m/s, 3.1 m in 19 s, with noise-free sensors, on a robot starting at
+    0.82 m/s). At rest with no voltage (the paper's run) the current stays 0.
+    """
+    x0 = dict(initial)
+    for key, m, u, speed in (
+        ("drive_current", drive, vd, "omega1"),
+        ("steer_current", steer, vs, "omega_delta"),
+    ):
+        if key not in x0:
+            v = float(np.asarray(u.fn(np.asarray([t0])), float).reshape(-1)[0])
+            x0[key] = (v - m.K_b * m.gear_ratio * float(x0.get(speed, 0.0))) / m.R
+    return x0
+
+
 def simulate(
     scenario: Mapping,
     vehicle: VehicleParams,
@@ -142,9 +165,8 @@ def simulate(
             f"scenarios.{name}.input_hold: expected 'continuous' or 'zoh', got {hold!r}"
         )
     bps = np.union1d(vd.breakpoints, vs.breakpoints)
-    traj = simulate_vehicle(
-        vehicle, drive, steer, vd, vs, t, x0=scenario.get("initial", {}), breakpoints=bps
-    )
+    x0 = _electrical_equilibrium(scenario.get("initial", {}), drive, steer, vd, vs, float(t[0]))
+    traj = simulate_vehicle(vehicle, drive, steer, vd, vs, t, x0=x0, breakpoints=bps)
     st, de = traj.states, traj.derived
     truth_for_sensors = {
         "accel_x": de["accel_x"],

@@ -29,6 +29,7 @@ properties:
       nav_substeps: {type: integer, minimum: 1, default: 8}
       linearisation: {enum: [navigation, midpoint], default: midpoint}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
+      relinearise_tol: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
       accel_step_noise: {type: boolean, default: true}
       observability: {type: boolean, default: true}
       obs_window: {type: integer, minimum: 1, default: 50}
