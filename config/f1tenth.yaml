@@ -109,6 +109,13 @@ fusion:
     # process noise of "any turn, any motion" (FusionConfig.gap_noise): DS2's position
     # ratio 1.19 -> 0.79 with it.
     gap_noise: true
+    # The gyro bias from the run's own still parts (carfuse.fusion.gyro_bias): where the
+    # wheels stand still the car does not turn, so the gyro reads its bias. DECLARED:
+    # the VESC reports exactly 0 at rest, and 0.01 rad/s (0.5 mm/s at r = 0.05 m) is
+    # the same still threshold as ds2_still's import below. Without it the IMU yaw,
+    # which is the same gyro integrated (same bias), made the filter read the yaw's
+    # own drift as the gyro's bias (prior 0.05 rad/s): heading ratio DS1 2.35 -> 0.37.
+    still_wheel_rate_rad_s: 0.01
   mc:
     n_runs: 0
 

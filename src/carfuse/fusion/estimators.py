@@ -288,6 +288,15 @@ class FusionConfig:
     model_check_alpha : float
         False-alarm probability of the check that a measurement row's error model holds
         on the log (:func:`_refuted_rows`); 0 turns it off.
+    still_wheel_rate_rad_s : float or None
+        Turns on the gyro-bias prior from the run's still parts
+        (:func:`carfuse.fusion.gyro_bias.still_gyro_bias`): the largest |ω₁| [rad/s]
+        counted as standing still (a declaration about the tachometer: its resolution).
+        The prior of ``dbg`` is then the still segments' pooled gyro mean and its
+        variance (metrics ``<prefix>.gyro_bias.*``) instead of N(0, declared turn-on
+        bias²), so that the heading difference θ_o − θ_c, which cannot separate a bias
+        the compass shares with the gyro (an IMU's own gyro-integrated yaw), is not read
+        as the gyro's bias. None (default): off.
     calibration_passes : int
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
@@ -346,6 +355,7 @@ class FusionConfig:
     start_position: str = "declared"
     model_check_alpha: float = 0.01
     calibration_passes: int = 2
+    still_wheel_rate_rad_s: float | None = None
 
     def __post_init__(self) -> None:
         ex = tuple(self.error_states)
@@ -374,6 +384,11 @@ class FusionConfig:
                 raise FusionConfigError(
                     f"fusion.{name} must be in {ends[0]}0, 1{ends[1]}, got {v!r}"
                 )
+        v = self.still_wheel_rate_rad_s
+        if v is not None and (isinstance(v, bool) or not math.isfinite(float(v)) or v < 0):
+            raise FusionConfigError(
+                f"fusion.still_wheel_rate_rad_s: expected null or a finite number >= 0, got {v!r}"
+            )
         if self.initial_state == "declared" and self.initial_pose is None:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         object.__setattr__(self, "estimators", check_estimators(self.estimators))
@@ -695,13 +710,18 @@ def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None
     Across a gap the navigation integrates the inputs interpolated over it
     (:mod:`carfuse.fusion.navigation`), which the error model (a continuous-time
     process of the sensors' noise) does not describe: the robot may have turned and
-    moved in any way. Per interval :math:`h_k` that touches a gapped sample of the
-    heading's inputs (the gyro with ``gyro_heading``, else the tachometer or the
-    potentiometer), δθ_o gets the variance :math:`\min((\bar ω h_k)^2, π^2/3)`
-    (:math:`\bar ω` the RMS heading rate of the odometry over the ungapped intervals;
-    π²/3 that of an angle uniform on the circle); per interval touching a gap of the
-    tachometer, δX_o and δY_o get :math:`(\bar v h_k)^2` (:math:`\bar v` the RMS
-    odometry speed). Nothing is added without gaps (simulated logs).
+    moved in any way. A gap is a run of consecutive intervals that touch a gapped sample
+    of the heading's inputs (the gyro with ``gyro_heading``, else the tachometer or the
+    potentiometer), of total duration H; over it δθ_o gets the variance
+    :math:`\min((\bar ω H)^2, π^2/3)` (:math:`\bar ω` the RMS heading rate of the
+    odometry over the ungapped intervals: a turn at that rate for the whole gap; π²/3
+    that of an angle uniform on the circle), spread over the gap's intervals in
+    proportion to their :math:`h_k` (the grid holds samples inside a gap, and a
+    per-interval :math:`(\bar ω h_k)^2` would shrink the gap's variance by the number of
+    its intervals: DS2's 26 s hole, 1100 intervals, got a heading std of 0.4 rad for a
+    turn of 2.4 rad). Likewise δX_o and δY_o get :math:`(\bar v H)^2` over a gap of the
+    tachometer (:math:`\bar v` the RMS odometry speed). Nothing is added without gaps
+    (simulated logs).
     """
     if not nav.gaps or nav.t.size < 2:
         return
@@ -723,9 +743,23 @@ def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None
     w = np.diff(nav.theta_o)[ok] / h[ok]
     v = np.hypot(np.diff(nav.x_o)[ok], np.diff(nav.y_o)[ok]) / h[ok]
     w_rms, v_rms = float(np.sqrt(np.mean(w * w))), float(np.sqrt(np.mean(v * v)))
-    qd[head, ITH_O] += np.minimum((w_rms * h[head]) ** 2, np.pi**2 / 3.0)
-    qd[tach, IX_O] += (v_rms * h[tach]) ** 2
-    qd[tach, IY_O] += (v_rms * h[tach]) ** 2
+    qd[head, ITH_O] += _spread_over_gaps(
+        head, h, lambda H: np.minimum((w_rms * H) ** 2, np.pi**2 / 3.0)
+    )
+    q_pos = _spread_over_gaps(tach, h, lambda H: (v_rms * H) ** 2)
+    qd[tach, IX_O] += q_pos
+    qd[tach, IY_O] += q_pos
+
+
+def _spread_over_gaps(mask: np.ndarray, h: np.ndarray, total) -> np.ndarray:
+    """Per masked interval, ``total(H)·h_k/H`` of the run of masked intervals it is in
+    (H the run's duration), shape (mask.sum(),)."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return np.zeros(0)
+    run = np.concatenate([[0], np.cumsum(np.diff(idx) > 1)])  # run number of each interval
+    H = np.bincount(run, weights=h[idx])
+    return total(H)[run] * h[idx] / H[run]
 
 
 def _gyro_covariances(S: np.ndarray, P0: np.ndarray, noise: NoiseModel, model) -> None:
@@ -1077,13 +1111,17 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
     out: dict[str, float] = {}
     if "truth_x" not in df:
         return out
+    # samples without a reference (inside a gap of the truth) are not scored
+    ref = np.logical_and.reduce(
+        [np.isfinite(df[f"truth_{c}"].to_numpy(float)) for c in ("x", "y", "theta")]
+    )
     for ax in ("x", "y"):
-        e = df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float)
-        if np.all(np.isfinite(e)):
+        e = (df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float))[ref]
+        if e.size and np.all(np.isfinite(e)):
             out[f"{prefix}.{name}.pos_err_{ax}_max_m"] = float(np.max(np.abs(e)))
             out[f"{prefix}.{name}.pos_err_{ax}_rms_m"] = float(np.sqrt(np.mean(e**2)))
-    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))
-    if np.all(np.isfinite(e)):
+    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))[ref]
+    if e.size and np.all(np.isfinite(e)):
         out[f"{prefix}.{name}.heading_err_max_rad"] = float(np.max(np.abs(e)))
         out[f"{prefix}.{name}.heading_err_rms_rad"] = float(np.sqrt(np.mean(e**2)))
     return out
@@ -1276,7 +1314,9 @@ def _corrected_inputs(signals, applied: Mapping[str, float]) -> dict:
     return out
 
 
-def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: ErrorStateModel):
+def _calibrate(
+    signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: ErrorStateModel, bias=None
+):
     """Calibration passes for the constant states (wheel scale, steering offset/gain).
 
     A constant error of the inputs makes the navigation errors large (0.02 rad of
@@ -1287,6 +1327,8 @@ def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: Er
     smoother's std). The final filters then estimate the (small) residual. This uses
     the log twice (as an offline identification would): the kf_full of such a model is
     the filter *given the log's calibration*, which the report says.
+
+    ``bias``: the gyro-bias prior (:func:`_gyro_bias_prior`) or None.
 
     Returns
     -------
@@ -1301,15 +1343,11 @@ def _calibrate(signals, vehicle, noise: NoiseModel, cfg: FusionConfig, model: Er
     sig = signals
     for _ in range(cfg.calibration_passes):
         nav = _navigate(sig, vehicle, cfg, model)
-        problem = build_error_problem(nav, vehicle, noise, cfg, None, model)
-        if cfg.initial_state == "log":
-            problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
+        problem_at = _problem_builder(nav, vehicle, noise, cfg, model, bias)
+        problem = problem_at()
         if cfg.linearisation == "midpoint":
             for _ in range(cfg.relinearise_passes):
-                dx = run_full_filter(problem, cfg, store=False).x_filt
-                problem = build_error_problem(nav, vehicle, noise, cfg, dx, model)
-                if cfg.initial_state == "log":
-                    problem.P0 = _log_prior_coupling(problem.P0, nav, vehicle)
+                problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
         xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
         for n in names:
             applied[n] += float(xs[0, model.index[n]])
@@ -1393,8 +1431,10 @@ def _truth_on_grid(signals, t: np.ndarray) -> dict | None:
     sig = dict(signals)
     sig["_grid"] = pd.DataFrame({"t": t, "value": np.zeros_like(t)})
     keys = ("truth_x", "truth_y", "truth_theta")
-    _, tr, _ = align_signals(sig, keys, "_grid", unwrap=("truth_theta",))
-    return {k: tr[k] for k in keys}
+    _, tr, gaps = align_signals(sig, keys, "_grid", unwrap=("truth_theta",))
+    # no reference inside its own gaps (bracket_gaps): interpolating the reference over
+    # a hole would score every estimate against a straight line (F1TENTH DS2: 27.8 s)
+    return {k: np.where(gaps[k], np.nan, tr[k]) for k in keys}
 
 
 def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel:
@@ -1637,6 +1677,41 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
     return problem, kf, drop
 
 
+def _gyro_bias_prior(signals, noise: NoiseModel, cfg: FusionConfig, model: ErrorStateModel):
+    """The still segments' gyro-bias prior (``still_wheel_rate_rad_s``), or None."""
+    if cfg.still_wheel_rate_rad_s is None or "dbg" not in model.index:
+        return None
+    from carfuse.fusion.gyro_bias import still_gyro_bias
+
+    return still_gyro_bias(
+        signals,
+        float(cfg.still_wheel_rate_rad_s),
+        noise.white("gyro_z"),
+        noise.gyro_bias_var(),
+        cfg.nis_gate,
+    )
+
+
+def _problem_builder(nav, vehicle, noise, cfg, model, bias):
+    """``problem_at(dx_lin=None)``: the error problem, its start prior coupled to the log
+    start (``initial_state="log"``) and the gyro bias's prior from the still parts."""
+
+    def problem_at(dx_lin=None):
+        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
+        if cfg.initial_state == "log":
+            p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
+        if bias is not None:
+            i = model.index["dbg"]
+            p.x0 = p.x0.copy()
+            p.x0[i] = bias.mean  # δb_g = measured − true rate = the bias
+            p.P0 = p.P0.copy()
+            p.P0[i, :] = p.P0[:, i] = 0.0
+            p.P0[i, i] = bias.var
+        return p
+
+    return problem_at
+
+
 def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
     the calibration estimates; fills ``est`` and ``reports``.
@@ -1645,12 +1720,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     """
     dx_true, M = nees_of
     want, pf, t = set(cfg.estimators), cfg.metric_prefix, nav.t
-
-    def problem_at(dx_lin=None):
-        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
-        if cfg.initial_state == "log":
-            p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
-        return p
+    problem_at = _problem_builder(nav, vehicle, noise, cfg, model, reports.get("gyro_bias"))
 
     def nees_full(dx_est, P):
         return nees((dx_est - np.nan_to_num(dx_true)) @ M, M.T @ P @ M)
@@ -1756,7 +1826,8 @@ def run_estimators(
         raise FusionInputError(f"noise must be a NoiseModel, got {type(noise).__name__}")
     pf = cfg.metric_prefix
     model = _model_for(signals, noise, cfg)
-    signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model)
+    bias = _gyro_bias_prior(signals, noise, cfg, model)
+    signals, noise, calib = _calibrate(signals, vehicle, noise, cfg, model, bias)
     nav = _navigate(signals, vehicle, cfg, model)
     noise, derived = _derive_settings(signals, vehicle, cfg, noise, nav)
     t = nav.t
@@ -1765,6 +1836,7 @@ def run_estimators(
     est = _single_sensor_frames(nav, want, truth)
     dx_true = true_error_states(nav, signals, model)
     reports: dict = {"nav": nav, "true_errors": dx_true, "model": list(model.states)}
+    reports["gyro_bias"] = bias
     excl = _nees_exclusions(cfg, noise, model, dx_true)
     M = nees_coordinates(excl, model)
     reports["nees_coordinates"] = [c for c in nees_coordinate_names(model) if c not in excl]
@@ -1790,6 +1862,8 @@ def run_estimators(
     metrics.update(metrics_obs)
     metrics.update(metrics_cal)
     metrics.update({f"{pf}.derived.{k}": v for k, v in derived.items()})
+    if bias is not None:
+        metrics.update(bias.metrics(pf))
     cons, m_cons = _consistency(series, cfg, pf)
     metrics.update(m_cons)
     reports["consistency"] = cons
