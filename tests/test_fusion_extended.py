@@ -206,9 +206,11 @@ def test_model_check_refutes_a_row_whose_noise_is_understated():
 def test_gap_noise_covers_what_the_odometry_integrates_across_a_gap():
     # A robot turning at 0.5 rad/s and driving at 2 m/s, sampled at 0.1 s, with one
     # interval of 5.1 s (9.9 -> 15 s, a recording gap, the tachometer flagged there).
-    # Reference: the heading variance added is min((0.5·5.1)², π²/3) = π²/3 (2.55 rad
-    # is beyond an angle uniform on the circle), the position variance (2·5.1)² =
-    # 104.04 m² (the speed from chords: 2·sinc, 1e-4 relative); 0 elsewhere.
+    # The flagged sample 9.9 s touches the intervals 9.8-9.9 s and 9.9-15 s: one gap of
+    # H = 5.2 s. Reference: the heading variance of the gap min((0.5·5.2)², π²/3) = π²/3
+    # (2.6 rad is beyond an angle uniform on the circle), the position variance
+    # (2·5.2)² = 108.16 m² (the speed from chords: 2·sinc, 1e-4 relative), each spread
+    # over the two intervals in proportion to their length (0.1 : 5.1); 0 elsewhere.
     from types import SimpleNamespace
 
     from carfuse.fusion.estimators import _gap_noise
@@ -222,9 +224,12 @@ def test_gap_noise_covers_what_the_odometry_integrates_across_a_gap():
     qd = np.zeros((t.size - 1, 11))
     _gap_noise(nav, SimpleNamespace(gyro_heading=False), qd)
     hole = np.argmax(np.diff(t))
-    assert qd[hole, 2] == pytest.approx(np.pi**2 / 3.0)
-    assert qd[hole, 0] == pytest.approx(104.04, rel=1e-3) and qd[hole, 1] == qd[hole, 0]
-    assert qd[98, 0] == pytest.approx((2.0 * 0.1) ** 2, rel=1e-2)  # the interval into it
+    H = 5.2
+    assert qd[[98, hole], 2].sum() == pytest.approx(np.pi**2 / 3.0)
+    assert qd[hole, 2] == pytest.approx(np.pi**2 / 3.0 * 5.1 / H, rel=1e-9)
+    assert qd[[98, hole], 0].sum() == pytest.approx((2.0 * H) ** 2, rel=1e-3)
+    assert qd[98, 0] == pytest.approx((2.0 * H) ** 2 * 0.1 / H, rel=1e-3)
+    assert np.array_equal(qd[:, 1], qd[:, 0])
     rest = np.ones(t.size - 1, bool)
     rest[[98, hole]] = False
     assert np.all(qd[rest] == 0.0)
