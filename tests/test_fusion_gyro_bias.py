@@ -87,3 +87,109 @@ def test_gap_noise_is_the_gaps_total_whatever_its_intervals():
     assert q.shape == (13,)
     assert np.isclose(q[:10].sum(), 1.0**2) and np.isclose(q[10:].sum(), 0.3**2)
     assert np.allclose(q[:10], 0.1)
+
+
+class _StopGoProfile:
+    """Wheel rate 0 for the first and last 2 s (the car at rest), a smooth start and
+    stop over 1 s, laps of a circuit in between: a steady steering angle D0 with a weave
+    D (KinematicProfile's interface)."""
+
+    def __init__(self, duration, W=20.0, D0=0.15, D=0.1, P_d=8.0):
+        self.T, self.W, self.D0, self.D, self.P_d = duration, W, D0, D, P_d
+
+    def _window(self, t):
+        up = np.clip(t - 2.0, 0.0, 1.0)
+        down = np.clip(self.T - 2.0 - t, 0.0, 1.0)
+        s = 0.5 * (1 - np.cos(np.pi * np.minimum(up, down)))
+        ds = 0.5 * np.pi * np.sin(np.pi * np.minimum(up, down))
+        ds = np.where(
+            (up > 0) & (up < 1) & (up <= down), ds, np.where((down > 0) & (down < 1), -ds, 0)
+        )
+        return s, ds
+
+    def omega(self, t):
+        t = np.asarray(t, float)
+        s, ds = self._window(t)
+        return self.W * s, self.W * ds
+
+    def delta(self, t):
+        t = np.asarray(t, float)
+        k = 2 * np.pi / self.P_d
+        return self.D0 + self.D * np.sin(k * t), self.D * k * np.cos(k * t)
+
+
+def _shared_gyro_log(seed, duration=40.0, dt=0.04, compass_scale=0.05):
+    """A log whose compass is the IMU's own yaw: the same biased gyro integrated with a
+    5 % scale error (the F1TENTH's IMU yaw runs 6-7 % fast against its gyro), a
+    tachometer that reads exactly 0 at rest (a VESC), the steering exact."""
+    from scipy.integrate import cumulative_trapezoid
+
+    from carfuse.fusion.synthetic import kinematic_truth
+    from carfuse.model.vehicle import VehicleParams
+
+    rng = np.random.default_rng(seed)
+    vp = VehicleParams()
+    tr = kinematic_truth(vp, _StopGoProfile(duration), duration, dt)
+    t, n = tr["t"], tr["t"].size
+    gyro = tr["yaw_rate"] + BIAS + WHITE_STD * rng.standard_normal(n)
+    moving = tr["omega1"] > 0
+    tach = np.where(moving, tr["omega1"] + 0.1 * rng.standard_normal(n), 0.0)
+    compass = tr["theta"][0] + (1 + compass_scale) * cumulative_trapezoid(gyro, t, initial=0.0)
+    vals = {
+        "accel_x": tr["accel_x"] + 0.05 * rng.standard_normal(n),
+        "accel_y": tr["accel_y"] + 0.05 * rng.standard_normal(n),
+        "tachometer": tach,
+        "potentiometer": tr["delta"],
+        "compass": compass,
+        "gyro_z": gyro,
+        **{f"truth_{k}": tr[k] for k in ("x", "y", "theta")},
+    }
+    return vp, {k: pd.DataFrame({"t": t, "value": v}) for k, v in vals.items()}
+
+
+def test_a_compass_that_shares_the_gyro_no_longer_drags_the_fused_heading():
+    # Reference: the odometry with the gyro's heading and the gyro yaw (the same gyro,
+    # integrated as is) and the gyro bias BIAS drawn into the log; 17.4 rad turned in
+    # 40 s, so the compass's 5 % scale drifts 0.87 rad. With the still parts (2 s at
+    # each end) the bias is pinned (its std 1.6e-4 rad/s against the declared 0.05) and
+    # the fused heading must be no worse than the same gyro alone. Measured, seeds 3/4/5:
+    # kf_full heading RMS 0.104/0.093/0.117 rad without the still parts, 0.077/0.065/
+    # 0.090 with them, the odometry and the gyro yaw 0.160-0.162 (the bias's drift).
+    from carfuse.fusion.estimators import run_estimators
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.fusion.scoring import score_run
+
+    vp, sig = _shared_gyro_log(seed=3)
+    sensors = {
+        "accelerometer": {
+            "white_std": 0.05,
+            "bias_rw_density": 1e-4,
+            "bias_init": {"x": 0.0, "y": 0.0},
+        },
+        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": 0.048},
+        "compass": {"beta_per_s": 0.05, "stationary_std": 0.05},
+        "potentiometer": {"white_std": 0.0},
+        "gyro": {"white_std": WHITE_STD, "bias_rw_density": 0.0, "bias_init": 0.05},
+    }
+    noise = NoiseModel.from_sim_sensors(sensors, 0.04)
+    base = {
+        "observability": False,
+        "estimators": ("odometry", "compass", "kf_full", "rts"),
+        "initial_state": "log",
+        "start_position": "reference",
+    }
+    out = {}
+    for name, extra in (("off", {}), ("on", {"still_wheel_rate_rad_s": 0.01})):
+        est, m, rep = run_estimators(sig, vp, noise, {**base, **extra})
+        m.update(score_run(est, sig, vp.r, "fusion"))
+        out[name] = (m, rep)
+    m_on, rep_on = out["on"]
+    b = rep_on["gyro_bias"]
+    assert b.used == 2 and abs(b.mean - BIAS) < 4.0 * np.sqrt(b.var), b
+    odo = m_on["fusion.odometry.heading_err_rms_rad"]
+    gyro_yaw = m_on["fusion.gyro_yaw.heading_err_rms_rad"]
+    kf_on = m_on["fusion.kf_full.heading_err_rms_rad"]
+    kf_off = out["off"][0]["fusion.kf_full.heading_err_rms_rad"]
+    assert kf_on <= min(odo, gyro_yaw), (kf_on, odo, gyro_yaw)
+    assert kf_on < kf_off, (kf_on, kf_off)
+    assert m_on["fusion.floors.heading_ratio"] <= 1.0
