@@ -284,6 +284,13 @@ def floors(workdir: Path) -> None:
                 )
             )
         print(run, row)
+        gb = {
+            q: m[f"fusion.{run}.gyro_bias.{q}"]
+            for q in ("estimate_rad_s", "std_rad_s", "segments_used", "segments_rejected")
+            if f"fusion.{run}.gyro_bias.{q}" in m
+        }
+        if gb:
+            print(f"  {run} gyro bias from the still parts: {gb}")
 
 
 def main() -> None:

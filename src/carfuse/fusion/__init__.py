@@ -13,6 +13,8 @@ Modules
     :class:`~carfuse.fusion.noise_model.NoiseModel`: the
     :class:`~carfuse.model.sensor_error.SensorError` of each role (noise-stage artifacts
     or the simulator's sensor config) and the filter's settings.
+``gyro_bias``
+    The gyro's bias from the run's still parts (the prior of ``dbg``).
 ``magnetometer``
     Hard/soft-iron ellipse fit and heading with a declared declination.
 ``family``
@@ -36,6 +38,8 @@ Metric keys (``fusion.`` prefix): ``<estimator>.pos_err_{x,y}_{max,rms}_m``,
 ``<estimator>.heading_err_{max,rms}_rad``, ``<filter>.nees_in_bounds_fraction``,
 ``<filter>.nis_in_bounds_fraction``, ``<filter>.nees_mean``, ``<filter>.nis_mean``,
 ``<filter>.nis_rejected`` (χ² gate), ``calibration.<state>[_std]``, ``derived.r_*``,
+``gyro_bias.{estimate_rad_s,std_rad_s,tau_rad_s,segments_used,segments_rejected}``
+(the bias prior from the still parts, when ``still_wheel_rate_rad_s`` is set),
 ``observability.rank_{min,max}``, ``observability.gramian_rank_{min,max}``,
 ``observability.null_space_angle_to_spec_rad``, ``checks.rts_rms_not_worse_than_kf_full``,
 and from the Monte-Carlo ``mc.<estimator>.<metric>_{mean,median,p95}``,
@@ -49,6 +53,7 @@ __all__ = [
     "errors",
     "estimators",
     "family",
+    "gyro_bias",
     "magnetometer",
     "montecarlo",
     "navigation",
