@@ -718,10 +718,10 @@ def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None
     that of an angle uniform on the circle), spread over the gap's intervals in
     proportion to their :math:`h_k` (the grid holds samples inside a gap, and a
     per-interval :math:`(\bar ω h_k)^2` would shrink the gap's variance by the number of
-    its intervals: DS2's 26 s hole, 1100 intervals, got a heading std of 0.4 rad for a
-    turn of 2.4 rad). Likewise δX_o and δY_o get :math:`(\bar v H)^2` over a gap of the
-    tachometer (:math:`\bar v` the RMS odometry speed). Nothing is added without gaps
-    (simulated logs).
+    its intervals: DS2's 26 s hole, 1100 intervals, got a heading std of 0.4 rad where
+    θ_o − θ_c jumped by 2.4 rad). Likewise δX_o and δY_o get :math:`(\bar v H)^2` over a
+    gap of the tachometer (:math:`\bar v` the RMS odometry speed). Nothing is added
+    without gaps (simulated logs).
     """
     if not nav.gaps or nav.t.size < 2:
         return
