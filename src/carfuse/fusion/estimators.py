@@ -1355,8 +1355,7 @@ def _calibrate(
         problem_at = _problem_builder(nav, vehicle, noise, cfg, model, bias)
         problem = problem_at()
         if cfg.linearisation == "midpoint":
-            for _ in range(cfg.relinearise_passes):
-                problem = problem_at(run_full_filter(problem, cfg, store=False).x_filt)
+            problem = _relinearised(problem, problem_at, cfg)
         xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
         for n in names:
             applied[n] += float(xs[0, model.index[n]])
