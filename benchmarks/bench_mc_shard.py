@@ -5,7 +5,11 @@ Times :func:`carfuse.fusion.montecarlo.run_mc_shard` (errors kept, as the rule
 directory (``results/simulate/paper.mcap`` and the noise models, made by the
 pipeline), after one warm-up run (numba caches, imports), alternating the two
 sources ``--repeat`` times; prints the median seconds per run of each and their
-ratio. The machine is shared and noisy: compare within one run.
+ratio. Within each process both paths of a source that has them are timed on the
+same seeds: the per-run reference (``batched=False``: ``redraw_sensors`` +
+``run_estimators`` per seed) and the run-batched shard
+(:mod:`carfuse.fusion.mc_batch`), and their ratio printed. The machine is shared and
+noisy: compare within one run.
 
 Usage::
 
@@ -37,14 +41,22 @@ noise = sf._noise_model(p, {s: f"results/noise/{s}.json" for s in sf.NOISE_SENSO
 ecfg = dict(p["fusion"]["estimators_config"])
 ecfg["estimators"] = list(p["fusion"]["mc"]["estimators"])
 n = int(sys.argv[1])
-run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True)  # warm-up
-t0 = time.perf_counter()
-run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 1, 1 + n, 1, keep_errors=True)
-print(json.dumps({"per_run": (time.perf_counter() - t0) / n}))
+kw = {"batched": False} if "batched" in run_mc_shard.__code__.co_varnames else {}
+out = {}
+for path, batched in (("per_run", False), ("batched", True)):
+    if batched and not kw:
+        break  # a source without the batched path
+    if kw:
+        kw["batched"] = batched
+    run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True, **kw)  # warm-up
+    t0 = time.perf_counter()
+    run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 1, 1 + n, 1, keep_errors=True, **kw)
+    out[path] = (time.perf_counter() - t0) / n
+print(json.dumps(out))
 """
 
 
-def per_run(src: Path, runs: int, workdir: Path, tag: str) -> float:
+def per_run(src: Path, runs: int, workdir: Path, tag: str) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
     env["NUMBA_CACHE_DIR"] = f"/tmp/numba-bench-mc-{tag}"
     res = subprocess.run(
@@ -57,7 +69,7 @@ def per_run(src: Path, runs: int, workdir: Path, tag: str) -> float:
     if res.returncode != 0:
         sys.stderr.write(res.stderr[-3000:])
         raise SystemExit(f"the shard failed with {src}")
-    return json.loads(res.stdout.strip().splitlines()[-1])["per_run"]
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -70,17 +82,22 @@ def main() -> None:
     srcs = {"this": REPO / "src"}
     if a.baseline_src is not None:
         srcs["baseline"] = a.baseline_src
-    times: dict[str, list[float]] = {k: [] for k in srcs}
+    times: dict[str, list[float]] = {}
     for _ in range(a.repeat):
         for k, src in srcs.items():
-            times[k].append(per_run(src, a.runs, a.workdir, k))
+            for path, v in per_run(src, a.runs, a.workdir, k).items():
+                times.setdefault(f"{k} {path}", []).append(v)
     med = {k: statistics.median(v) for k, v in times.items()}
     for k, v in times.items():
         print(
-            f"{k:>9}: {1e3 * med[k]:7.1f} ms per run (median of {[round(1e3 * x, 1) for x in v]})"
+            f"{k:>18}: {1e3 * med[k]:7.1f} ms per run (median of {[round(1e3 * x, 1) for x in v]})"
         )
-    if "baseline" in med:
-        print(f"  speed-up: {med['baseline'] / med['this']:.2f}x  ({a.runs} runs per shard)")
+    if "this batched" in med:
+        r = med["this per_run"] / med["this batched"]
+        print(f"  batched vs per-run, same processes: {r:.2f}x  ({a.runs} runs per shard)")
+    if "baseline per_run" in med:
+        best = med.get("this batched", med["this per_run"])
+        print(f"  this vs baseline: {med['baseline per_run'] / best:.2f}x")
 
 
 if __name__ == "__main__":

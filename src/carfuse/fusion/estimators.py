@@ -115,6 +115,7 @@ __all__ = [
     "chi2_band",
     "in_band_fraction",
     "trajectory_metrics",
+    "trajectory_metrics_arrays",
     "ukf_noise_from",
     "run_estimators",
 ]
@@ -1050,9 +1051,21 @@ def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarra
     k = n_runs * dof
     # the quantiles of the few distinct dof values, spread back (element-wise the same)
     uk, inv = np.unique(np.maximum(k, 1), return_inverse=True)
+    qlo, qhi = _chi2_quantiles(tuple(uk.tolist()), a)
     with np.errstate(invalid="ignore"):
-        lo = np.where(k > 0, (chi2.ppf(a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
-        hi = np.where(k > 0, (chi2.ppf(1.0 - a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
+        lo = np.where(k > 0, (qlo / n_runs)[inv].reshape(k.shape), np.nan)
+        hi = np.where(k > 0, (qhi / n_runs)[inv].reshape(k.shape), np.nan)
+    return lo, hi
+
+
+@functools.lru_cache(maxsize=256)
+def _chi2_quantiles(dofs: tuple[float, ...], a: float) -> tuple[np.ndarray, np.ndarray]:
+    """χ²(a) and χ²(1 − a) quantiles of the degrees of freedom ``dofs`` (cached: the
+    runs of a Monte-Carlo shard ask for the same few); read-only arrays."""
+    uk = np.asarray(dofs, float)
+    lo, hi = chi2.ppf(a, uk), chi2.ppf(1.0 - a, uk)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
     return lo, hi
 
 
@@ -1074,15 +1087,29 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
     Position metrics when ``x`` is finite, heading metrics when ``theta`` is; keys
     ``<prefix>.<name>.pos_err_{x,y}_{max,rms}_m`` and ``.heading_err_{max,rms}_rad``.
     """
-    out: dict[str, float] = {}
     if "truth_x" not in df:
-        return out
+        return {}
+    est = {k: df[k].to_numpy(float) for k in ("x", "y", "theta")}
+    truth = {k: df[f"truth_{k}"].to_numpy(float) for k in ("x", "y", "theta")}
+    return trajectory_metrics_arrays(est, truth, name, prefix)
+
+
+def trajectory_metrics_arrays(
+    est: Mapping[str, np.ndarray], truth: Mapping[str, np.ndarray], name: str, prefix: str
+) -> dict[str, float]:
+    """:func:`trajectory_metrics` of arrays: ``est`` has ``x, y, theta``, ``truth`` has
+    ``x, y, theta`` (or ``truth_x, …``), all shape (N,) [m, m, rad]."""
+    out: dict[str, float] = {}
+
+    def tru(k):
+        return truth[k] if k in truth else truth[f"truth_{k}"]
+
     for ax in ("x", "y"):
-        e = df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float)
+        e = est[ax] - tru(ax)
         if np.all(np.isfinite(e)):
             out[f"{prefix}.{name}.pos_err_{ax}_max_m"] = float(np.max(np.abs(e)))
             out[f"{prefix}.{name}.pos_err_{ax}_rms_m"] = float(np.sqrt(np.mean(e**2)))
-    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))
+    e = wrap_angle(est["theta"] - tru("theta"))
     if np.all(np.isfinite(e)):
         out[f"{prefix}.{name}.heading_err_max_rad"] = float(np.max(np.abs(e)))
         out[f"{prefix}.{name}.heading_err_rms_rad"] = float(np.sqrt(np.mean(e**2)))
@@ -1701,13 +1728,19 @@ def _scores(est, series, cfg: FusionConfig, truth) -> dict:
     for name, df in est.items():
         metrics.update(trajectory_metrics(df, name, pf))
     if "rts" in est and "kf_full" in est and truth is not None:
-        worse = [
-            k
-            for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
-            if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
-        ]
-        metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
+        rts_check(metrics, pf)
     return metrics
+
+
+def rts_check(metrics: dict, pf: str) -> None:
+    """``<pf>.checks.rts_rms_not_worse_than_kf_full``: the smoother's three RMS errors
+    are all ≤ the filter's (in place; both estimators' metrics must be in ``metrics``)."""
+    worse = [
+        k
+        for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
+        if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
+    ]
+    metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
 
 
 def run_estimators(

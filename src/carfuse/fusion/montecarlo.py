@@ -153,8 +153,15 @@ def run_mc_shard(
     base_seed: int,
     redraw: Callable[[Mapping, Mapping, int], Mapping] | None = None,
     keep_errors: bool = False,
+    batched: bool = True,
 ) -> dict:
     """Run Monte-Carlo seeds ``[s0, s1)``.
+
+    With ``batched`` (and no custom ``redraw``, on a configuration
+    :func:`batch_unsupported` accepts) the runs go through the run-batched path of
+    :mod:`carfuse.fusion.mc_batch` (shared truth, sensors redrawn for many seeds at
+    once, no DataFrame per run); its rows, series and errors equal the per-run path's
+    (:func:`redraw_sensors` + :func:`run_estimators` per seed) to the last bit (tested).
 
     Parameters
     ----------
@@ -178,6 +185,8 @@ def run_mc_shard(
         Also return every run's error time series (for the Monte-Carlo envelopes):
         key ``"errors"``, an :class:`ErrorArrays` (runs × estimators × instants × 3,
         float32; not JSON-able, the caller stores it with :meth:`ErrorArrays.save`).
+    batched : bool
+        False: always the per-run reference path.
 
     Returns
     -------
@@ -193,42 +202,31 @@ def run_mc_shard(
     d["observability"] = False
     d["estimators"] = tuple(d["estimators"])
     cfg = FusionConfig(**d)
-    redraw = redraw_sensors if redraw is None else redraw
     pf = cfg.metric_prefix + "."
+    if batched and redraw is None and batch_unsupported(cfg, noise) is None:
+        from carfuse.fusion.mc_batch import batched_runs
+
+        runs = batched_runs(truth_signals, vehicle, noise, cfg, sensors_cfg, s0, s1, base_seed)
+    else:
+        runs = _single_runs(
+            truth_signals, vehicle, noise, cfg, sensors_cfg, s0, s1, base_seed, redraw
+        )
     rows: list[dict] = []
     series: dict[str, dict] = {}
     errors: list[np.ndarray] = []
     err_names: list[str] | None = None
-    for s in range(int(s0), int(s1)):
-        sig = redraw(truth_signals, sensors_cfg, seed_for(base_seed, s))
-        est, metrics, rep = run_estimators(sig, vehicle, noise, cfg)
+    for s, run in runs:
         if keep_errors:
-            names, arr = run_errors(est)
+            names, arr = error_rows(run.poses, run.truth)
             if err_names is None:
-                err_names, err_t = names, est[names[0]]["t"].to_numpy(float)
+                err_names, err_t = names, run.t
             elif names != err_names or arr.shape != errors[0].shape:
                 raise FusionInputError(f"run_mc_shard: seed {s} has other estimates than seed {s0}")
             errors.append(arr)
         row = {"seed": s}
-        row.update({k[len(pf) :]: v for k, v in metrics.items() if k.startswith(pf)})
+        row.update({k[len(pf) :]: v for k, v in run.metrics.items() if k.startswith(pf)})
         rows.append(row)
-        for name, ser in rep["series"].items():
-            acc = series.setdefault(name, {"n": 0})
-            if "t" not in acc:
-                acc["t"] = est[next(iter(est))]["t"].to_numpy(float)
-            for key in ("nees", "nis"):
-                if key not in ser:
-                    continue
-                v = np.nan_to_num(np.asarray(ser[key], float), nan=0.0)
-                dof = np.asarray(ser[f"{key}_dof"], int)
-                if f"{key}_sum" not in acc:
-                    acc[f"{key}_sum"] = np.zeros_like(v)
-                    acc[f"{key}_dof"] = dof.copy()
-                elif not np.array_equal(acc[f"{key}_dof"], dof):
-                    # dof differ between runs (e.g. a gap): keep the smallest, mark it
-                    acc[f"{key}_dof"] = np.minimum(acc[f"{key}_dof"], dof)
-                acc[f"{key}_sum"] = acc[f"{key}_sum"] + v
-            acc["n"] += 1
+        _accumulate_series(series, run.series, run.t)
     for acc in series.values():
         for k in list(acc):
             if isinstance(acc[k], np.ndarray):
@@ -238,6 +236,88 @@ def run_mc_shard(
         vals = np.stack(errors) if errors else np.zeros((0, 0, 0, 3), np.float32)
         out["errors"] = ErrorArrays(tuple(err_names or ()), err_t if errors else np.zeros(0), vals)
     return out
+
+
+@dataclass
+class RunOutput:
+    """What a shard keeps of one run.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        The navigation grid [s].
+    poses : dict of (x, y, theta)
+        Per estimate, in :func:`run_estimators`' order: arrays of shape (N,) [m, m, rad]
+        (NaN where the estimator has no such output).
+    truth : dict of ndarray or None
+        ``truth_x, truth_y, truth_theta`` on the grid.
+    metrics : dict
+        The run's flat metrics (:func:`run_estimators`).
+    series : dict
+        Per filter: ``nees``, ``nees_dof``, ``nis``, ``nis_dof``, … arrays.
+    """
+
+    t: np.ndarray
+    poses: dict
+    truth: dict | None
+    metrics: dict
+    series: dict
+
+
+def batch_unsupported(cfg: FusionConfig, noise: NoiseModel) -> str | None:
+    """Why the run-batched shard (:mod:`carfuse.fusion.mc_batch`) cannot run ``cfg``, or
+    None: it needs the shared truth and no per-run calibration, UKF or truth-started pose."""
+    from carfuse.fusion.estimators import _CALIBRATION, _model_for
+
+    model = _model_for({}, noise, cfg)
+    if cfg.calibration_passes > 0 and any(n in model.index for n in _CALIBRATION):
+        return "calibration passes"
+    if "ukf" in cfg.estimators:
+        return "the UKF"
+    if cfg.initial_state == "truth":
+        return "initial_state 'truth'"
+    if cfg.observability:
+        return "the observability analysis"
+    return None
+
+
+def _single_runs(truth_signals, vehicle, noise, cfg, sensors_cfg, s0, s1, base_seed, redraw):
+    """One :func:`run_estimators` per seed on :func:`redraw_sensors`' log (the reference)."""
+    redraw = redraw_sensors if redraw is None else redraw
+    for s in range(int(s0), int(s1)):
+        sig = redraw(truth_signals, sensors_cfg, seed_for(base_seed, s))
+        est, metrics, rep = run_estimators(sig, vehicle, noise, cfg)
+        first = est[next(iter(est))]
+        truth = None
+        if "truth_x" in first:
+            truth = {k: first[k].to_numpy(float) for k in ("truth_x", "truth_y", "truth_theta")}
+        poses = {
+            n: tuple(df[k].to_numpy(float) for k in ("x", "y", "theta"))
+            for n, df in est.items()
+            if n != "truth"
+        }
+        yield s, RunOutput(first["t"].to_numpy(float), poses, truth, metrics, rep["series"])
+
+
+def _accumulate_series(series: dict, run_series: Mapping, t: np.ndarray) -> None:
+    """Add one run's NEES/NIS series to the shard's per-instant sums (in place)."""
+    for name, ser in run_series.items():
+        acc = series.setdefault(name, {"n": 0})
+        if "t" not in acc:
+            acc["t"] = np.asarray(t, float)
+        for key in ("nees", "nis"):
+            if key not in ser:
+                continue
+            v = np.nan_to_num(np.asarray(ser[key], float), nan=0.0)
+            dof = np.asarray(ser[f"{key}_dof"], int)
+            if f"{key}_sum" not in acc:
+                acc[f"{key}_sum"] = np.zeros_like(v)
+                acc[f"{key}_dof"] = dof.copy()
+            elif not np.array_equal(acc[f"{key}_dof"], dof):
+                # dof differ between runs (e.g. a gap): keep the smallest, mark it
+                acc[f"{key}_dof"] = np.minimum(acc[f"{key}_dof"], dof)
+            acc[f"{key}_sum"] = acc[f"{key}_sum"] + v
+        acc["n"] += 1
 
 
 #: The error components of :class:`ErrorArrays`, in the order of its last axis.
@@ -340,15 +420,26 @@ def run_errors(estimates: Mapping[str, pd.DataFrame]) -> tuple[list[str], np.nda
     errors : ndarray of float32, shape (len(names), N, 3)
         x, y, heading errors (:data:`ERROR_COMPONENTS`).
     """
-    names, out = [], []
+    poses, truth = {}, None
     for name, df in estimates.items():
         if name == "truth" or "truth_x" not in df:
             continue
-        col = {k: df[k].to_numpy(float) for k in ("x", "y", "theta")}
-        tru = {k: df[f"truth_{k}"].to_numpy(float) for k in ("x", "y", "theta")}
-        dth = np.angle(np.exp(1j * (col["theta"] - tru["theta"])))
-        names.append(name)
-        out.append(np.column_stack([col["x"] - tru["x"], col["y"] - tru["y"], dth]))
+        poses[name] = tuple(df[k].to_numpy(float) for k in ("x", "y", "theta"))
+        if truth is None:
+            truth = {k: df[k].to_numpy(float) for k in ("truth_x", "truth_y", "truth_theta")}
+    return error_rows(poses, truth)
+
+
+def error_rows(poses: Mapping[str, tuple], truth: Mapping | None) -> tuple[list[str], np.ndarray]:
+    """:func:`run_errors` of arrays: ``poses`` name → (x, y, theta), ``truth`` with
+    ``truth_x, truth_y, truth_theta`` (None: nothing is scored)."""
+    names, out = [], []
+    if truth is not None:
+        tru = [truth[k] for k in ("truth_x", "truth_y", "truth_theta")]
+        for name, (x, y, th) in poses.items():
+            dth = np.angle(np.exp(1j * (th - tru[2])))
+            names.append(name)
+            out.append(np.column_stack([x - tru[0], y - tru[1], dth]))
     if not out:
         return names, np.zeros((0, 0, 3), np.float32)
     return names, np.stack(out).astype(np.float32)

@@ -224,6 +224,13 @@ def _interp_inputs(t, arrays, n_sub):
     return tf, [CubicSpline(t, a)(tf) for a in arrays]
 
 
+def _interp_columns(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """``np.interp(x, xp, fp)``, column by column when ``fp`` is 2-D (samples × runs)."""
+    if fp.ndim == 1:
+        return np.interp(x, xp, fp)
+    return np.column_stack([np.interp(x, xp, fp[:, j]) for j in range(fp.shape[1])])
+
+
 def dead_reckon_odometry(
     t,
     omega,
@@ -238,7 +245,10 @@ def dead_reckon_odometry(
 
     Parameters
     ----------
-    t, omega, delta : array_like, shape (N,)
+    t : array_like, shape (N,)
+    omega, delta : array_like, shape (N,) or (N, R)
+        (N, R) with ``method="spline"``: R runs on one grid at once (as R calls, to
+        the last bit).
     vehicle : VehicleParams
     pose0 : (X₀ [m], Y₀ [m], θ₀ [rad])
     method : {"spline", "trapezoid", "euler"}
@@ -271,7 +281,7 @@ def dead_reckon_odometry(
     if method == "spline":
         tf, (wf, df) = _interp_inputs(t, (w, d), n_sub)
         if omega_interp == "linear":
-            wf = np.interp(tf, t, w)
+            wf = _interp_columns(tf, t, w)
         _, _, hf, *_ = kinematic_factors(vehicle, df)
         thf = th0 + cumulative_integral(tf, vehicle.r * wf * hf)  # (3)
         xd, yd, _ = pose_rates(vehicle, thf, df, wf)  # (1)–(2)

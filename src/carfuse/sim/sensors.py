@@ -51,7 +51,14 @@ import numpy as np
 
 from carfuse.model.sensor_error import Component, SensorError
 
-__all__ = ["stream", "sim_sensor_errors", "apply_sensor_models", "OPTIONAL_SIGNALS"]
+__all__ = [
+    "stream",
+    "sim_sensor_errors",
+    "apply_sensor_models",
+    "redraw_navigation_sensors",
+    "OPTIONAL_SIGNALS",
+    "NAV_SENSOR_STREAMS",
+]
 
 #: Sensor signals the simulator writes only when their config section asks for them.
 OPTIONAL_SIGNALS = ("gyro_z", "mag_x", "mag_y", "gnss_x", "gnss_y", "gnss_var")
@@ -136,6 +143,66 @@ def _draw(err: SensorError, n: int, dt: float, seed: int, names: tuple[str, ...]
     return err.simulate(n, dt, [stream(seed, s) for s in names])
 
 
+#: The noise streams of the five navigation sensors: per component, then the white part.
+NAV_SENSOR_STREAMS = {
+    "accel_x": ("accel_x_bias", "accel_x_white"),  # (19)–(20), (34)–(35)
+    "accel_y": ("accel_y_bias", "accel_y_white"),
+    "tachometer": ("tachometer", "tachometer_white"),  # (36), (43)
+    "compass": ("compass", "compass_white"),  # (44)–(45)
+    "potentiometer": ("potentiometer",),
+}
+
+
+def _nav_true_values(truth: Mapping[str, np.ndarray], sensors: Mapping) -> dict[str, np.ndarray]:
+    """What the five navigation sensors measure without noise (their constant errors in)."""
+    scale = float(sensors["tachometer"].get("scale_error", 0.0))
+    pot = sensors.get("potentiometer", {})
+    off, gain = float(pot.get("offset_rad", 0.0)), float(pot.get("gain_error", 0.0))
+    return {
+        "accel_x": np.asarray(truth["accel_x"], float),
+        "accel_y": np.asarray(truth["accel_y"], float),
+        "tachometer": (1.0 + scale) * np.asarray(truth["omega1"], float),
+        "compass": np.asarray(truth["theta"], float),
+        "potentiometer": (1.0 + gain) * np.asarray(truth["delta"], float) + off,
+    }
+
+
+def redraw_navigation_sensors(
+    truth: Mapping[str, np.ndarray], dt: float, sensors: Mapping, seeds
+) -> dict[str, np.ndarray]:
+    """The five navigation sensors of :func:`apply_sensor_models` for many seeds at once.
+
+    The truth is shared: the noise-free values and the sensor errors are built once,
+    each seed's noise is drawn from its own streams (:func:`stream`, the same draws as
+    :func:`apply_sensor_models` with that seed) and the runs are stacked.
+
+    Parameters
+    ----------
+    truth : mapping of ndarray, shape (N,)
+        ``accel_x``, ``accel_y`` [m/s²], ``omega1`` [rad/s], ``theta`` [rad],
+        ``delta`` [rad].
+    dt : float
+        Sample time [s].
+    sensors : mapping
+        The config section ``sensors``.
+    seeds : sequence of int, length R
+
+    Returns
+    -------
+    dict of ndarray, shape (R, N)
+        ``accel_x, accel_y, tachometer, compass, potentiometer``; row i equals
+        ``apply_sensor_models(truth, dt, sensors, seeds[i])[0][role]`` to the last bit.
+    """
+    n = len(truth["omega1"])
+    errs = sim_sensor_errors(sensors, dt)
+    true_value = _nav_true_values(truth, sensors)
+    out = {}
+    for role, names in NAV_SENSOR_STREAMS.items():
+        draws = np.stack([_draw(errs[role], n, dt, int(s), names) for s in seeds])
+        out[role] = true_value[role][None, :] + draws
+    return out
+
+
 def apply_sensor_models(
     truth: Mapping[str, np.ndarray], dt: float, sensors: Mapping, seed: int
 ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
@@ -169,24 +236,11 @@ def apply_sensor_models(
     n = len(truth["omega1"])
     errs = sim_sensor_errors(sensors, dt)
     out: dict[str, np.ndarray] = {}
-    streams = {
-        "accel_x": ("accel_x_bias", "accel_x_white"),  # (19)–(20), (34)–(35)
-        "accel_y": ("accel_y_bias", "accel_y_white"),
-        "tachometer": ("tachometer", "tachometer_white"),  # (36), (43)
-        "compass": ("compass", "compass_white"),  # (44)–(45)
-        "potentiometer": ("potentiometer",),
-        "gyro_z": ("gyro_z_bias", "gyro_z_white"),
-    }
+    streams = {**NAV_SENSOR_STREAMS, "gyro_z": ("gyro_z_bias", "gyro_z_white")}
     scale = float(sensors["tachometer"].get("scale_error", 0.0))
     pot = sensors.get("potentiometer", {})
     off, gain = float(pot.get("offset_rad", 0.0)), float(pot.get("gain_error", 0.0))
-    true_value = {
-        "accel_x": np.asarray(truth["accel_x"], float),
-        "accel_y": np.asarray(truth["accel_y"], float),
-        "tachometer": (1.0 + scale) * np.asarray(truth["omega1"], float),
-        "compass": np.asarray(truth["theta"], float),
-        "potentiometer": (1.0 + gain) * np.asarray(truth["delta"], float) + off,
-    }
+    true_value = _nav_true_values(truth, sensors)
     if "gyro_z" in errs:
         if "yaw_rate" not in truth:
             raise KeyError("apply_sensor_models: the gyro needs truth['yaw_rate']")
