@@ -760,12 +760,26 @@ def true_error_states(
     are split out of the sensors' total errors only by the model) are NaN, and δω₁
     too when the wheel scale is modelled (it is then the total minus the scale's part).
     """
-    model = build_model() if model is None else model
+    tr = aligned_error_truth(signals, nav.t)
+    return None if tr is None else true_error_states_aligned(nav, tr, model)
+
+
+def aligned_error_truth(signals: Mapping[str, pd.DataFrame], t: np.ndarray) -> dict | None:
+    """The truth signals :func:`true_error_states` needs, on the grid ``t`` (heading
+    unwrapped), or None when one is missing; dict of ndarray, shape (N,)."""
     if any(k not in signals for k in _TRUTH_ERR):
         return None
     sig = dict(signals)
-    sig["_grid"] = pd.DataFrame({"t": nav.t, "value": np.zeros_like(nav.t)})
-    _, tr, _ = align_signals(sig, _TRUTH_ERR, "_grid", unwrap=("truth_theta",))
+    sig["_grid"] = pd.DataFrame({"t": t, "value": np.zeros_like(t)})
+    return align_signals(sig, _TRUTH_ERR, "_grid", unwrap=("truth_theta",))[1]
+
+
+def true_error_states_aligned(
+    nav: NavSolution, tr: Mapping[str, np.ndarray], model: ErrorStateModel | None = None
+) -> np.ndarray:
+    """:func:`true_error_states` from the truth on ``nav``'s grid (:func:`aligned_error_truth`:
+    the same for every run of a Monte-Carlo shard), shape (N, n)."""
+    model = build_model() if model is None else model
     th = tr["truth_theta"]
     c, s = np.cos(th), np.sin(th)
     vxn = c * tr["truth_vx"] - s * tr["truth_vy"]
@@ -856,6 +870,21 @@ class ObservableFilterResult:
     kf: KFResult
 
 
+def _decomposition(null_basis: np.ndarray) -> np.ndarray:
+    """:func:`decomposition_basis` of ``null_basis``, remembered for the last few bases
+    (a Monte-Carlo shard asks for the same one every run); a fresh copy."""
+    key = (null_basis.shape, null_basis.tobytes())
+    T = _DECOMPOSITIONS.get(key)
+    if T is None:
+        if len(_DECOMPOSITIONS) >= 8:
+            _DECOMPOSITIONS.pop(next(iter(_DECOMPOSITIONS)))
+        T = _DECOMPOSITIONS[key] = decomposition_basis(null_basis)
+    return T.copy()
+
+
+_DECOMPOSITIONS: dict = {}
+
+
 def _trapz_cum(t: np.ndarray, f: np.ndarray, f0) -> np.ndarray:
     h = np.diff(t)
     inc = 0.5 * h[:, None] * (f[1:] + f[:-1])
@@ -876,7 +905,7 @@ def run_observable_filter(
         Orthonormal basis of the (constant) unobservable subspace.
     cfg : FusionConfig
     """
-    T = decomposition_basis(null_basis)
+    T = _decomposition(np.asarray(null_basis, float))
     n = problem.n
     u = null_basis.shape[1]
     r = n - u
@@ -1664,14 +1693,17 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
     return problem, kf, drop
 
 
-def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
+def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports, frame=None):
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
-    the calibration estimates; fills ``est`` and ``reports``.
+    the calibration estimates; fills ``est`` and ``reports``. ``frame(t, nav, dx, truth)``
+    makes an estimate of the error-state estimate ``dx`` (default :func:`_error_frame`;
+    the Monte-Carlo shard keeps the arrays).
 
     Returns ``(problem, kf, series, metrics)``.
     """
     dx_true, M = nees_of
     want, pf, t = set(cfg.estimators), cfg.metric_prefix, nav.t
+    frame = _error_frame if frame is None else frame
 
     def problem_at(dx_lin=None):
         p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
@@ -1693,7 +1725,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     if need_kf:
         reports["kf"] = kf
     if "kf_full" in want:
-        est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
+        est["kf_full"] = frame(t, nav, kf.x_filt, truth)
         s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
         if cfg.nis_gate < 1.0:  # only with the gate on (the default run has no such key)
             metrics[f"{pf}.kf_full.nis_readmitted"] = int(np.sum(kf.readmitted))
@@ -1713,7 +1745,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         reports["calibration"] = calib
     if "rts" in want:
         xs, Ps = rts_smooth(kf)
-        est["rts"] = _error_frame(t, nav, xs, truth)
+        est["rts"] = frame(t, nav, xs, truth)
         series["rts"] = {}
         if dx_true is not None:
             series["rts"]["nees"], series["rts"]["nees_dof"] = nees_full(xs, Ps)

@@ -38,10 +38,11 @@ from carfuse.fusion.estimators import (
     _nees_exclusions,
     _observable_estimate,
     _truth_on_grid,
+    aligned_error_truth,
     nees_coordinates,
     rts_check,
     trajectory_metrics_arrays,
-    true_error_states,
+    true_error_states_aligned,
 )
 from carfuse.fusion.montecarlo import MC_TRUTH_SIGNALS, RunOutput, seed_for
 from carfuse.fusion.navigation import (
@@ -82,6 +83,9 @@ class ShardTruth:
     grid_truth : dict of ndarray or None
         ``truth_x, truth_y, truth_theta`` on the navigation grid (the tachometer's
         samples, i.e. ``t``).
+    error_truth : dict of ndarray or None
+        The truth of the error states on that grid
+        (:func:`carfuse.fusion.estimators.aligned_error_truth`).
     """
 
     def __init__(self, truth_signals: Mapping[str, pd.DataFrame]):
@@ -108,6 +112,7 @@ class ShardTruth:
             for k in ("accel_x", "accel_y", "omega1", "theta", "delta")
         }
         self.grid_truth = _truth_on_grid(self.signals, t)
+        self.error_truth = aligned_error_truth(self.signals, t)
 
     def run_signals(self, meas: Mapping[str, np.ndarray], i: int) -> dict:
         """Run ``i``'s log: the truth signals and row ``i`` of the drawn sensors."""
@@ -144,7 +149,7 @@ def batched_runs(
         for i, s in enumerate(idx):
             sig = shared.run_signals(meas, i)
             nav = _navigate(sig, vehicle, cfg, model) if navs is None else navs[i]
-            yield s, _one_run(sig, nav, shared.grid_truth, vehicle, noise, cfg, model)
+            yield s, _one_run(sig, nav, shared, vehicle, noise, cfg, model)
 
 
 def navigate_runs(
@@ -215,22 +220,26 @@ def navigate_runs(
     return out
 
 
-def _one_run(sig, nav, truth, vehicle, noise, cfg: FusionConfig, model) -> RunOutput:
+def _one_run(sig, nav, shared: ShardTruth, vehicle, noise, cfg: FusionConfig, model) -> RunOutput:
     """:func:`run_estimators` of one redrawn log and its navigation ``nav``, on arrays (no
     calibration, UKF or observability analysis: see ``batch_unsupported``)."""
-    pf = cfg.metric_prefix
+    pf, truth = cfg.metric_prefix, shared.grid_truth
+    if not np.array_equal(nav.t, shared.t):
+        raise FusionInputError("mc_batch: the navigation grid is not the truth's time base")
     noise, derived = _derive_settings(sig, vehicle, cfg, noise, nav)
     want = set(cfg.estimators)
     poses = _single_sensor_poses(nav, want)
-    dx_true = true_error_states(nav, sig, model)
+    dx_true = None
+    if shared.error_truth is not None:
+        dx_true = true_error_states_aligned(nav, shared.error_truth, model)
     excl = _nees_exclusions(cfg, noise, model, dx_true)
     M = nees_coordinates(excl, model)
-    est: dict[str, pd.DataFrame] = {}
+    dxs: dict[str, np.ndarray] = {}
     problem, _, series, metrics_cal = _full_filters(
-        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, est, {}
+        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, dxs, {}, frame=_keep_dx
     )
-    for name, df in est.items():  # kf_full, rts: X̂ = X_o − δX̂_o, built by _error_frame
-        poses[name] = tuple(df[k].to_numpy(float) for k in ("x", "y", "theta"))
+    for name, dx in dxs.items():  # kf_full, rts: X̂ = X_o − δX̂_o (as _error_frame)
+        poses[name] = (nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2])
     if "kf_observable" in want:
         ores, s, _ = _observable_estimate(problem, None, None, cfg, M, dx_true)
         dx = ores.dx
@@ -247,6 +256,11 @@ def _one_run(sig, nav, truth, vehicle, noise, cfg: FusionConfig, model) -> RunOu
     metrics.update({f"{pf}.derived.{k}": v for k, v in derived.items()})
     metrics.update(_consistency(series, cfg, pf)[1])
     return RunOutput(nav.t, poses, truth, metrics, series)
+
+
+def _keep_dx(t, nav, dx, truth) -> np.ndarray:
+    """The ``frame`` of ``_full_filters`` that keeps the error-state estimate itself."""
+    return dx
 
 
 def _single_sensor_poses(nav, want: set) -> dict[str, tuple]:
