@@ -128,5 +128,6 @@ def test_unsupported_configurations_are_named():
         ({"initial_state": "truth"}, "truth"),
         ({"observability": True}, "observability"),
         ({"error_states": ["wheel_scale"]}, "calibration"),
+        ({"grid_signal": "truth_x"}, "grid_signal"),
     ):
         assert word in batch_unsupported(FusionConfig.from_dict({**d, **change}), noise)

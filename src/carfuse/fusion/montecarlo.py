@@ -266,7 +266,8 @@ class RunOutput:
 
 def batch_unsupported(cfg: FusionConfig, noise: NoiseModel) -> str | None:
     """Why the run-batched shard (:mod:`carfuse.fusion.mc_batch`) cannot run ``cfg``, or
-    None: it needs the shared truth and no per-run calibration, UKF or truth-started pose."""
+    None: it needs the shared truth (the grid one of the redrawn sensors) and no per-run
+    calibration, UKF, observability analysis or truth-started pose."""
     from carfuse.fusion.estimators import _CALIBRATION, _model_for
 
     model = _model_for({}, noise, cfg)
@@ -278,6 +279,8 @@ def batch_unsupported(cfg: FusionConfig, noise: NoiseModel) -> str | None:
         return "initial_state 'truth'"
     if cfg.observability:
         return "the observability analysis"
+    if cfg.grid_signal not in ("accel_x", "accel_y", "tachometer", "potentiometer", "compass"):
+        return f"grid_signal '{cfg.grid_signal}' (not a redrawn sensor on the truth's time base)"
     return None
 
 

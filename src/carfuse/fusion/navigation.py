@@ -279,9 +279,11 @@ def dead_reckon_odometry(
     d = np.asarray(delta, float)
     x0, y0, th0 = (float(v) for v in pose0)
     if method == "spline":
-        tf, (wf, df) = _interp_inputs(t, (w, d), n_sub)
         if omega_interp == "linear":
+            tf, (df,) = _interp_inputs(t, (d,), n_sub)
             wf = _interp_columns(tf, t, w)
+        else:
+            tf, (wf, df) = _interp_inputs(t, (w, d), n_sub)
         _, _, hf, *_ = kinematic_factors(vehicle, df)
         thf = th0 + cumulative_integral(tf, vehicle.r * wf * hf)  # (3)
         xd, yd, _ = pose_rates(vehicle, thf, df, wf)  # (1)–(2)
