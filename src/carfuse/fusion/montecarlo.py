@@ -9,6 +9,15 @@ with base seed ``b`` always draws its sensor noise from
 ``run_mc_shard(…, 50, 100)`` merged by :func:`aggregate_mc` equal one shard
 ``[0, 100)``.
 
+Two paths, one result. The reference runs :func:`redraw_sensors` and
+:func:`run_estimators` per seed; the default, run-batched path
+(:mod:`carfuse.fusion.mc_batch`, issue 18) reads the truth once per shard, draws the
+sensors of many seeds at once, integrates their navigations over a run axis and runs
+the same estimator functions on arrays; its rows, NEES/NIS sums and error arrays equal
+the reference's to the last bit (``tests/test_fusion_mc_batch.py``). A configuration it
+does not cover (:func:`batch_unsupported`: calibration passes, the UKF, …) takes the
+reference path.
+
 A shard also returns, per filter, the per-instant sums of the NEES (and NIS) over
 its runs, so that the run-averaged NEES can be tested against the χ² band of
 ``n_runs · dof`` degrees of freedom after merging.
@@ -76,6 +85,9 @@ from carfuse.model.vehicle import VehicleParams
 
 __all__ = [
     "MC_TRUTH_SIGNALS",
+    "RunOutput",
+    "batch_unsupported",
+    "error_rows",
     "seed_for",
     "redraw_sensors",
     "run_mc_shard",
