@@ -114,6 +114,7 @@ __all__ = [
     "chi2_band",
     "in_band_fraction",
     "trajectory_metrics",
+    "trajectory_metrics_arrays",
     "ukf_noise_from",
     "run_estimators",
 ]
@@ -801,12 +802,26 @@ def true_error_states(
     are split out of the sensors' total errors only by the model) are NaN, and δω₁
     too when the wheel scale is modelled (it is then the total minus the scale's part).
     """
-    model = build_model() if model is None else model
+    tr = aligned_error_truth(signals, nav.t)
+    return None if tr is None else true_error_states_aligned(nav, tr, model)
+
+
+def aligned_error_truth(signals: Mapping[str, pd.DataFrame], t: np.ndarray) -> dict | None:
+    """The truth signals :func:`true_error_states` needs, on the grid ``t`` (heading
+    unwrapped), or None when one is missing; dict of ndarray, shape (N,)."""
     if any(k not in signals for k in _TRUTH_ERR):
         return None
     sig = dict(signals)
-    sig["_grid"] = pd.DataFrame({"t": nav.t, "value": np.zeros_like(nav.t)})
-    _, tr, _ = align_signals(sig, _TRUTH_ERR, "_grid", unwrap=("truth_theta",))
+    sig["_grid"] = pd.DataFrame({"t": t, "value": np.zeros_like(t)})
+    return align_signals(sig, _TRUTH_ERR, "_grid", unwrap=("truth_theta",))[1]
+
+
+def true_error_states_aligned(
+    nav: NavSolution, tr: Mapping[str, np.ndarray], model: ErrorStateModel | None = None
+) -> np.ndarray:
+    """:func:`true_error_states` from the truth on ``nav``'s grid (:func:`aligned_error_truth`:
+    the same for every run of a Monte-Carlo shard), shape (N, n)."""
+    model = build_model() if model is None else model
     th = tr["truth_theta"]
     c, s = np.cos(th), np.sin(th)
     vxn = c * tr["truth_vx"] - s * tr["truth_vy"]
@@ -897,6 +912,21 @@ class ObservableFilterResult:
     kf: KFResult
 
 
+def _decomposition(null_basis: np.ndarray) -> np.ndarray:
+    """:func:`decomposition_basis` of ``null_basis``, remembered for the last few bases
+    (a Monte-Carlo shard asks for the same one every run); a fresh copy."""
+    key = (null_basis.shape, null_basis.tobytes())
+    T = _DECOMPOSITIONS.get(key)
+    if T is None:
+        if len(_DECOMPOSITIONS) >= 8:
+            _DECOMPOSITIONS.pop(next(iter(_DECOMPOSITIONS)))
+        T = _DECOMPOSITIONS[key] = decomposition_basis(null_basis)
+    return T.copy()
+
+
+_DECOMPOSITIONS: dict = {}
+
+
 def _trapz_cum(t: np.ndarray, f: np.ndarray, f0) -> np.ndarray:
     h = np.diff(t)
     inc = 0.5 * h[:, None] * (f[1:] + f[:-1])
@@ -917,7 +947,7 @@ def run_observable_filter(
         Orthonormal basis of the (constant) unobservable subspace.
     cfg : FusionConfig
     """
-    T = decomposition_basis(null_basis)
+    T = _decomposition(np.asarray(null_basis, float))
     n = problem.n
     u = null_basis.shape[1]
     r = n - u
@@ -1093,9 +1123,21 @@ def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarra
     k = n_runs * dof
     # the quantiles of the few distinct dof values, spread back (element-wise the same)
     uk, inv = np.unique(np.maximum(k, 1), return_inverse=True)
+    qlo, qhi = _chi2_quantiles(tuple(uk.tolist()), a)
     with np.errstate(invalid="ignore"):
-        lo = np.where(k > 0, (chi2.ppf(a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
-        hi = np.where(k > 0, (chi2.ppf(1.0 - a, uk) / n_runs)[inv].reshape(k.shape), np.nan)
+        lo = np.where(k > 0, (qlo / n_runs)[inv].reshape(k.shape), np.nan)
+        hi = np.where(k > 0, (qhi / n_runs)[inv].reshape(k.shape), np.nan)
+    return lo, hi
+
+
+@functools.lru_cache(maxsize=256)
+def _chi2_quantiles(dofs: tuple[float, ...], a: float) -> tuple[np.ndarray, np.ndarray]:
+    """χ²(a) and χ²(1 − a) quantiles of the degrees of freedom ``dofs`` (cached: the
+    runs of a Monte-Carlo shard ask for the same few); read-only arrays."""
+    uk = np.asarray(dofs, float)
+    lo, hi = chi2.ppf(a, uk), chi2.ppf(1.0 - a, uk)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
     return lo, hi
 
 
@@ -1117,19 +1159,31 @@ def trajectory_metrics(df: pd.DataFrame, name: str, prefix: str = "fusion") -> d
     Position metrics when ``x`` is finite, heading metrics when ``theta`` is; keys
     ``<prefix>.<name>.pos_err_{x,y}_{max,rms}_m`` and ``.heading_err_{max,rms}_rad``.
     """
-    out: dict[str, float] = {}
     if "truth_x" not in df:
-        return out
-    # samples without a reference (inside a gap of the truth) are not scored
-    ref = np.logical_and.reduce(
-        [np.isfinite(df[f"truth_{c}"].to_numpy(float)) for c in ("x", "y", "theta")]
-    )
+        return {}
+    est = {k: df[k].to_numpy(float) for k in ("x", "y", "theta")}
+    truth = {k: df[f"truth_{k}"].to_numpy(float) for k in ("x", "y", "theta")}
+    return trajectory_metrics_arrays(est, truth, name, prefix)
+
+
+def trajectory_metrics_arrays(
+    est: Mapping[str, np.ndarray], truth: Mapping[str, np.ndarray], name: str, prefix: str
+) -> dict[str, float]:
+    """:func:`trajectory_metrics` of arrays: ``est`` has ``x, y, theta``, ``truth`` has
+    ``x, y, theta`` (or ``truth_x, …``), all shape (N,) [m, m, rad]. Samples without a
+    reference (NaN truth: inside a gap of the reference) are not scored."""
+    out: dict[str, float] = {}
+
+    def tru(k):
+        return truth[k] if k in truth else truth[f"truth_{k}"]
+
+    ref = np.logical_and.reduce([np.isfinite(tru(c)) for c in ("x", "y", "theta")])
     for ax in ("x", "y"):
-        e = (df[ax].to_numpy(float) - df[f"truth_{ax}"].to_numpy(float))[ref]
+        e = (est[ax] - tru(ax))[ref]
         if e.size and np.all(np.isfinite(e)):
             out[f"{prefix}.{name}.pos_err_{ax}_max_m"] = float(np.max(np.abs(e)))
             out[f"{prefix}.{name}.pos_err_{ax}_rms_m"] = float(np.sqrt(np.mean(e**2)))
-    e = wrap_angle(df["theta"].to_numpy(float) - df["truth_theta"].to_numpy(float))[ref]
+    e = wrap_angle(est["theta"] - tru("theta"))[ref]
     if e.size and np.all(np.isfinite(e)):
         out[f"{prefix}.{name}.heading_err_max_rad"] = float(np.max(np.abs(e)))
         out[f"{prefix}.{name}.heading_err_rms_rad"] = float(np.sqrt(np.mean(e**2)))
@@ -1743,14 +1797,17 @@ def _problem_builder(nav, vehicle, noise, cfg, model, bias):
     return problem_at
 
 
-def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports):
+def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports, frame=None):
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
-    the calibration estimates; fills ``est`` and ``reports``.
+    the calibration estimates; fills ``est`` and ``reports``. ``frame(t, nav, dx, truth)``
+    makes an estimate of the error-state estimate ``dx`` (default :func:`_error_frame`;
+    the Monte-Carlo shard keeps the arrays).
 
     Returns ``(problem, kf, series, metrics)``.
     """
     dx_true, M = nees_of
     want, pf, t = set(cfg.estimators), cfg.metric_prefix, nav.t
+    frame = _error_frame if frame is None else frame
     problem_at = _problem_builder(nav, vehicle, noise, cfg, model, reports.get("gyro_bias"))
 
     def nees_full(dx_est, P):
@@ -1769,7 +1826,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     if need_kf:
         reports["kf"] = kf
     if "kf_full" in want:
-        est["kf_full"] = _error_frame(t, nav, kf.x_filt, truth)
+        est["kf_full"] = frame(t, nav, kf.x_filt, truth)
         s = {"nis": kf.nis, "nis_dof": kf.nis_dof, "nis_rejected": kf.rejected}
         if cfg.nis_gate < 1.0:  # only with the gate on (the default run has no such key)
             metrics[f"{pf}.kf_full.nis_readmitted"] = int(np.sum(kf.readmitted))
@@ -1789,7 +1846,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         reports["calibration"] = calib
     if "rts" in want:
         xs, Ps = rts_smooth(kf)
-        est["rts"] = _error_frame(t, nav, xs, truth)
+        est["rts"] = frame(t, nav, xs, truth)
         series["rts"] = {}
         if dx_true is not None:
             series["rts"]["nees"], series["rts"]["nees_dof"] = nees_full(xs, Ps)
@@ -1804,13 +1861,19 @@ def _scores(est, series, cfg: FusionConfig, truth) -> dict:
     for name, df in est.items():
         metrics.update(trajectory_metrics(df, name, pf))
     if "rts" in est and "kf_full" in est and truth is not None:
-        worse = [
-            k
-            for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
-            if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
-        ]
-        metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
+        rts_check(metrics, pf)
     return metrics
+
+
+def rts_check(metrics: dict, pf: str) -> None:
+    """``<pf>.checks.rts_rms_not_worse_than_kf_full``: the smoother's three RMS errors
+    are all ≤ the filter's (in place; both estimators' metrics must be in ``metrics``)."""
+    worse = [
+        k
+        for k in ("pos_err_x_rms_m", "pos_err_y_rms_m", "heading_err_rms_rad")
+        if metrics[f"{pf}.rts.{k}"] > metrics[f"{pf}.kf_full.{k}"]
+    ]
+    metrics[f"{pf}.checks.rts_rms_not_worse_than_kf_full"] = not worse
 
 
 def run_estimators(
