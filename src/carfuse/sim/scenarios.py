@@ -318,6 +318,8 @@ def resimulate(
             x0["delta"] = float(signals["potentiometer"]["value"].iloc[0])
         if "tachometer" in signals:
             x0["omega1"] = float(signals["tachometer"]["value"].iloc[0])
+    fd = fd if isinstance(fd, InputProfile) else InputProfile(fd, np.zeros(0))
+    fs = fs if isinstance(fs, InputProfile) else InputProfile(fs, np.zeros(0))
     traj = simulate_vehicle(
         vehicle,
         drive,
@@ -325,7 +327,7 @@ def resimulate(
         fd,
         fs,
         t,
-        x0=x0,
+        x0=_electrical_equilibrium(x0, drive, steer, fd, fs, float(t[0])),
         breakpoints=bps,
         rtol=1e-8,
         atol=1e-10,
