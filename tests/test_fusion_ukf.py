@@ -245,21 +245,80 @@ def test_ekf_agrees_with_ukf(truth):
 def test_sensors_on_different_time_bases(truth):
     """Compass at half rate and the accelerometer offset by 10 ms: the filter steps through
     the union of the instants with measurement vectors of varying length."""
-    sig = make_sensors(truth, seed=5)
-    sig["compass"] = sig["compass"].iloc[::2].reset_index(drop=True)
-    acc_t = truth["t"][:-1] + 0.010
-    rng = np.random.default_rng(55)
-    w, wdot, d, dd = _profile(acc_t)
-    for k, f in zip(("accel_x", "accel_y"), specific_force(P, d, w, dd, wdot), strict=True):
-        b = BIAS0[k == "accel_y"]
-        sig[k] = pd.DataFrame({"t": acc_t, "value": f + b + 0.02 * rng.standard_normal(acc_t.size)})
+    sig = _two_time_bases(truth, 5)
     r = filter_vehicle(sig, P, NOISE)
-    assert r.t.size == truth["t"].size + acc_t.size
+    assert r.t.size == truth["t"].size + truth["t"].size - 1
     # tachometer + potentiometer (+ compass at even samples), or the two accelerometer axes
     assert set(np.unique(r.n_z)) == {2, 3}
     k = np.searchsorted(r.t, truth["t"])
     e = r.x[k, :2] - truth["pose"][:, :2]
     assert np.all(np.abs(e) < 4 * np.sqrt(np.stack([r.P[k, 0, 0], r.P[k, 1, 1]], axis=1)))
+
+
+def _two_time_bases(truth, seed):
+    """Compass at half rate, the accelerometer offset by 10 ms (its own noise draw)."""
+    sig = make_sensors(truth, seed=seed)
+    sig["compass"] = sig["compass"].iloc[::2].reset_index(drop=True)
+    acc_t = truth["t"][:-1] + 0.010
+    rng = np.random.default_rng(seed + 50)
+    w, wdot, d, dd = _profile(acc_t)
+    for k, f in zip(("accel_x", "accel_y"), specific_force(P, d, w, dd, wdot), strict=True):
+        b = BIAS0[k == "accel_y"]
+        sig[k] = pd.DataFrame({"t": acc_t, "value": f + b + 0.02 * rng.standard_normal(acc_t.size)})
+    return sig
+
+
+@pytest.mark.parametrize("layout", ["one_time_base", "two_time_bases"])
+def test_compiled_ukf_equals_filterpy_step_by_step(truth, layout):
+    """The compiled kernel against filterpy's UnscentedKalmanFilter (the reference backend)
+    on the same model: at every instant the state differs by < 1e-9 of its own σ, the
+    covariance by < 1e-9 σ_i σ_j, the NIS by < 1e-9 of its scale n_z, the update sizes equal.
+
+    The two compute the same floating-point operations up to their order (BLAS sums,
+    LAPACK vs explicit Cholesky, P − K S Kᵀ vs P − Pxz Kᵀ), so they differ by round-off
+    amplified along the run; measured ≤ 1e-12 here. ``two_time_bases`` exercises
+    measurement vectors of 2 and 3 components, the compass wrap and steps of 10 and 38 ms
+    (one and two RK4 sub-steps); both runs cross an initial transient of the wheel rate.
+    """
+    sig = make_sensors(truth, seed=3) if layout == "one_time_base" else _two_time_bases(truth, 5)
+    a = filter_vehicle(sig, P, NOISE, backend="compiled")
+    b = filter_vehicle(sig, P, NOISE, backend="filterpy")
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.n_z, b.n_z)
+    sd = np.sqrt(np.einsum("kii->ki", b.P))
+    assert np.max(np.abs(a.x - b.x) / sd) < 1e-9
+    assert np.max(np.abs(a.P - b.P) / (sd[:, :, None] * sd[:, None, :])) < 1e-9
+    ok = b.n_z > 0
+    # NIS ~ χ²(n_z): its scale is n_z (at t = 0 it is ~1e-30, the prior centred on the data)
+    assert np.all(np.abs(a.nis[ok] - b.nis[ok]) < 1e-9 * b.n_z[ok])
+    assert np.isnan(a.nis[~ok]).all()
+
+
+def test_compiled_model_pieces_equal_numpy_originals():
+    """The kernel's compiled copies of process_noise, process_model and measurement_model
+    against the numpy functions on random states (dt = 0.01 s, 0.048 s: one and two RK4
+    sub-steps), to 1e-13 relative of each component's scale (round-off of a few terms)."""
+    from carfuse.fusion import ukf as u
+
+    nz = parse_noise(NOISE)
+    geo, qn = u._kernel_params(P, nz)
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(23, 11)) * [1, 1, 3, 20, 5, 0.3, 1, 0.05, 0.05, 0.3, 0.01]
+    for dt in (0.01, 0.048):
+        Q = np.empty((11, 11))
+        u._q_into(Q, dt, qn)
+        np.testing.assert_allclose(Q, u.process_noise(dt, nz), rtol=1e-13, atol=0)
+        S = X.copy()
+        n_sub = max(1, math.ceil(dt / 0.025 - 1e-9))
+        pole_t, pole_c = nz.tach.discrete(dt)[0], nz.compass.discrete(dt)[0]
+        for i in range(S.shape[0]):
+            u._fx_point(S, i, dt, dt / n_sub, n_sub, geo, pole_t, pole_c)
+        ref = process_model(X, dt, P, nz)
+        np.testing.assert_allclose(S, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    h = np.empty(5)
+    Hk = np.array([(u._hx_point(x, geo, h), h.copy())[1] for x in X])
+    ref = u.measurement_model(X, P)
+    assert np.max(np.abs(Hk - ref) / np.abs(ref).max(axis=0)) < 1e-13
 
 
 def test_filterpy_ukf_needs_1d_measurement():
@@ -312,6 +371,8 @@ def test_bad_signals_raise_named_errors(truth):
         run_ukf(sig, P, NOISE, x0=np.zeros(9))
     with pytest.raises(FilterInputError, match="P0 must be symmetric positive definite"):
         run_ukf(sig, P, NOISE, P0=-np.eye(11))
+    with pytest.raises(FilterInputError, match=r"backend must be .*'ekf'"):
+        run_ekf(sig, P, NOISE, backend="compiled")
 
 
 @pytest.mark.parametrize(

@@ -2,8 +2,16 @@ r"""Direct nonlinear filters (UKF, EKF) on the vehicle state, fusing all four se
 
 This is the *direct* counterpart of the paper's indirect feedforward filter (SPEC §7):
 one nonlinear filter whose state is the vehicle's own state and whose process model is
-the kinematics (1)–(4), with every sensor as a measurement. It uses
-``filterpy.kalman.UnscentedKalmanFilter`` (and ``ExtendedKalmanFilter``).
+the kinematics (1)–(4), with every sensor as a measurement. The UKF runs by default in a
+compiled kernel (numba, ``cache=True``: :func:`_ukf_run`, all sigma points and steps in
+one loop, no Python per step); ``backend="filterpy"`` runs the same filter through
+``filterpy.kalman.UnscentedKalmanFilter``, the reference the kernel is tested against
+step by step (state and covariance within 1e-9 of their σ; measured ~1e-12). The EKF
+uses filterpy's ``ExtendedKalmanFilter``.
+
+Cost (``benchmarks/bench_fusion_ukf.py --runs 5``, this 2-core machine, one BLAS
+thread, 417 steps of 5 measurements): compiled about 20 µs per step against about
+660 µs per step for the filterpy backend in the same run (≈ 33×).
 
 State (11, in this order; :data:`STATE_NAMES`)
     ``x, y`` [m], ``theta`` [rad] — pose of the reference point (1)–(3);
@@ -70,12 +78,13 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import pandas as pd
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from carfuse.fusion.errors import FusionInputError
-from carfuse.model.sensor_error import ar1_to_gm, gm_to_ar1, stationary_var_gm
+from carfuse.model.sensor_error import ar1_k2, ar1_to_gm, gm_to_ar1, stationary_var_gm
 from carfuse.model.vehicle import VehicleParams, pose_rates, specific_force
 
 __all__ = [
@@ -715,8 +724,9 @@ def _jacobian(f, x: np.ndarray, m: int) -> np.ndarray:
     return ((fx[:n] - fx[n:]) / (2 * h)[:, None]).T.reshape(m, n)
 
 
-def _check_options(vehicle, method: str, sigma_alpha: float, max_substep_s: float) -> None:
-    """:func:`filter_vehicle`'s scalar options, checked (:class:`FilterInputError`)."""
+def _check_options(vehicle, method: str, sigma_alpha: float, max_substep_s: float, backend) -> str:
+    """:func:`filter_vehicle`'s scalar options, checked (:class:`FilterInputError`);
+    returns the backend (``None`` resolved: compiled for the UKF, filterpy for the EKF)."""
     if not isinstance(vehicle, VehicleParams):
         raise FilterInputError(f"vehicle must be a VehicleParams, got {type(vehicle).__name__}")
     if method not in ("ukf", "ekf"):
@@ -725,6 +735,13 @@ def _check_options(vehicle, method: str, sigma_alpha: float, max_substep_s: floa
         raise FilterInputError(f"sigma_alpha must be > 0, got {sigma_alpha!r}")
     if not (math.isfinite(max_substep_s) and max_substep_s > 0):
         raise FilterInputError(f"max_substep_s must be > 0, got {max_substep_s!r}")
+    if backend is None:
+        return "compiled" if method == "ukf" else "filterpy"
+    if backend not in ("compiled", "filterpy") or (backend == "compiled" and method == "ekf"):
+        raise FilterInputError(
+            f"backend must be 'compiled' (UKF only) or 'filterpy', got {backend!r} for {method!r}"
+        )
+    return backend
 
 
 def _measurement_grid(sig: Mapping) -> tuple[np.ndarray, np.ndarray]:
@@ -809,6 +826,284 @@ def _update(kf, method: str, z_all: np.ndarray, idx: np.ndarray, r_white, hx) ->
     return float(y @ np.asarray(kf.SI) @ y)
 
 
+# ---------------------------------------------------------------- compiled UKF
+# The same filter as the filterpy path (``backend="filterpy"``, kept as the reference
+# that tests/test_fusion_ukf.py checks it against step by step): Van der Merwe points
+# from the lower Cholesky factor of (λ + n) P, the unscented transform of
+# :func:`process_model` and :func:`measurement_model` written out per sigma point,
+# filterpy 2.0's redraw of the points from the prior before the update, the additive
+# ``Q`` of :func:`process_noise` and ``R = diag(white_vars)``. The formulas below are
+# compiled copies of those functions (numba cannot call the numpy versions); the tests
+# pin each one to its numpy original.
+_ar1_k2 = nb.njit(cache=True)(ar1_k2)
+_stationary_var_gm = nb.njit(cache=True)(stationary_var_gm)
+
+
+@nb.njit(cache=True)
+def _gm_discrete(beta, var, dt):
+    # GaussMarkov.discrete (gm_to_ar1 with q = 2βσ²; β > 0 here)
+    a = math.exp(-beta * dt)
+    return a, _ar1_k2(a, _stationary_var_gm(beta, 2.0 * beta * var))
+
+
+@nb.njit(cache=True)
+def _q_into(Q, dt, qn):
+    # process_noise(dt) into Q; qn = (q_ω̇₁, q_ωδ, q_bx, q_by, β_t, σ²_t, β_c, σ²_c)
+    Q[:, :] = 0.0
+    for i, j, q in ((_IW, _IWD, qn[0]), (_ID, _IDD, qn[1])):
+        Q[i, i] = q * dt**3 / 3
+        Q[i, j] = q * dt**2 / 2
+        Q[j, i] = Q[i, j]
+        Q[j, j] = q * dt
+    Q[_IBX, _IBX] = qn[2] * dt  # (34)
+    Q[_IBY, _IBY] = qn[3] * dt  # (35)
+    Q[_IDT, _IDT] = _gm_discrete(qn[4], qn[5], dt)[1]  # (43)
+    Q[_IDC, _IDC] = _gm_discrete(qn[6], qn[7], dt)[1]  # (45)
+
+
+@nb.njit(cache=True)
+def _rates(geo, th, d, w):
+    # pose_rates (1)-(3); geo = (r, L, a, b)
+    wb = geo[2] + geo[3]
+    s, c = math.sin(d), math.cos(d)
+    rw = geo[0] * w
+    vx = rw * (c + geo[1] * s / (2 * wb))
+    vy = rw * (geo[3] * s / wb)
+    ct, st = math.cos(th), math.sin(th)
+    return vx * ct - vy * st, vx * st + vy * ct, rw * (s / wb)
+
+
+@nb.njit(cache=True)
+def _fx_point(S, i, dt, h, n_sub, geo, pole_t, pole_c):
+    # process_model on sigma point S[i] in place (dt > 0): RK4 on (X, Y, θ) over n_sub steps
+    w0, wd, d0, dd = S[i, _IW], S[i, _IWD], S[i, _ID], S[i, _IDD]
+    X, Y, th = S[i, _IX], S[i, _IY], S[i, _ITH]
+    s = 0.0
+    for _ in range(n_sub):
+        x1, y1, t1 = _rates(geo, th, d0 + dd * s, w0 + wd * s)
+        sm = s + h / 2
+        x2, y2, t2 = _rates(geo, th + h / 2 * t1, d0 + dd * sm, w0 + wd * sm)
+        x3, y3, t3 = _rates(geo, th + h / 2 * t2, d0 + dd * sm, w0 + wd * sm)
+        x4, y4, t4 = _rates(geo, th + h * t3, d0 + dd * (s + h), w0 + wd * (s + h))
+        X = X + h / 6 * (x1 + 2 * x2 + 2 * x3 + x4)
+        Y = Y + h / 6 * (y1 + 2 * y2 + 2 * y3 + y4)
+        th = th + h / 6 * (t1 + 2 * t2 + 2 * t3 + t4)
+        s += h
+    S[i, _IX], S[i, _IY], S[i, _ITH] = X, Y, th
+    S[i, _IW] = w0 + wd * dt
+    S[i, _ID] = d0 + dd * dt  # (4)
+    S[i, _IDT] *= pole_t  # (43)
+    S[i, _IDC] *= pole_c  # (45)
+
+
+@nb.njit(cache=True)
+def _hx_point(x, geo, out):
+    # measurement_model of one state: [ω₁ + δω₁, δ, θ + δθ_c, f_x + b_x, f_y + b_y]
+    wb = geo[2] + geo[3]
+    d, w, wdd, wdot = x[_ID], x[_IW], x[_IDD], x[_IWD]
+    s, c = math.sin(d), math.cos(d)
+    g1, g2, hh = c + geo[1] * s / (2 * wb), geo[3] * s / wb, s / wb
+    dg1, dg2 = -s + geo[1] * c / (2 * wb), geo[3] * c / wb
+    r = geo[0]
+    yaw, vx, vy = r * w * hh, r * w * g1, r * w * g2
+    out[0] = w + x[_IDT]  # (36)
+    out[1] = d
+    out[2] = x[_ITH] + x[_IDC]  # (44)
+    out[3] = r * (wdot * g1 + w * dg1 * wdd) - yaw * vy + x[_IBX]  # (19)
+    out[4] = r * (wdot * g2 + w * dg2 * wdd) + yaw * vx + x[_IBY]  # (20)
+
+
+@nb.njit(cache=True)
+def _chol(A, L):
+    # lower Cholesky factor of A into L; False if A is not positive definite
+    n = A.shape[0]
+    L[:, :] = 0.0
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True
+
+
+@nb.njit(cache=True)
+def _sigma_points(x, P, c, S, A, L):
+    # Van der Merwe points: x, x ± columns of chol(c P) (c = λ + n); False if P is not PD
+    n = x.size
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = c * P[i, j]
+    if not _chol(A, L):
+        return False
+    for j in range(n):
+        S[0, j] = x[j]
+    for k in range(n):
+        for j in range(n):
+            S[1 + k, j] = x[j] + L[j, k]
+            S[1 + n + k, j] = x[j] - L[j, k]
+    return True
+
+
+@nb.njit(cache=True)
+def _ut_mean_cov(S, Wm, Wc, m, mean, cov):
+    # unscented transform of the first m columns of S: weighted mean and covariance
+    n_s = S.shape[0]
+    for j in range(m):
+        acc = 0.0
+        for i in range(n_s):
+            acc += Wm[i] * S[i, j]
+        mean[j] = acc
+    for a in range(m):
+        for b in range(a, m):
+            acc = 0.0
+            for i in range(n_s):
+                acc += Wc[i] * (S[i, a] - mean[a]) * (S[i, b] - mean[b])
+            cov[a, b] = acc
+            cov[b, a] = acc
+
+
+@nb.njit(cache=True)
+def _inv_spd(A, m, L, Ai):
+    # inverse of the leading m×m block of the SPD matrix A (by its Cholesky factor)
+    if not _chol(A[:m, :m], L[:m, :m]):
+        return False
+    for col in range(m):  # Y = L⁻¹ by forward substitution, into Ai's lower triangle
+        for i in range(m):
+            s = 1.0 if i == col else 0.0
+            for k in range(col, i):
+                s -= L[i, k] * Ai[k, col]
+            Ai[i, col] = s / L[i, i] if i >= col else 0.0
+    for a in range(m):  # A⁻¹ = Yᵀ Y, built in place from the bottom row up
+        for b in range(a, m):
+            s = 0.0
+            for k in range(b, m):
+                s += Ai[k, a] * Ai[k, b]
+            L[a, b] = s
+    for a in range(m):
+        for b in range(a, m):
+            Ai[a, b] = L[a, b]
+            Ai[b, a] = L[a, b]
+    return True
+
+
+@nb.njit(cache=True)
+def _ukf_update(S, x, P, zk, r_white, geo, Wm, Wc, w):
+    # filterpy's UKF.update with the readings of zk that are not NaN; returns (m, NIS),
+    # m = -1 if the innovation covariance is not positive definite
+    n_s, n = S.shape
+    H, hrow, zp, Sz, L, SI, y, Pxz, K = w
+    idx = np.flatnonzero(~np.isnan(zk))
+    m = idx.size
+    if m == 0:
+        return 0, np.nan
+    for i in range(n_s):
+        _hx_point(S[i], geo, hrow)
+        for j in range(m):
+            H[i, j] = hrow[idx[j]]
+    _ut_mean_cov(H, Wm, Wc, m, zp, Sz)
+    for j in range(m):
+        Sz[j, j] += r_white[idx[j]]
+        z = zk[idx[j]]
+        if idx[j] == _COMPASS_Z:  # the reading on the prediction's branch
+            pred = x[_ITH] + x[_IDC]
+            z = pred + ((z - pred + np.pi) % (2 * np.pi) - np.pi)
+        y[j] = z - zp[j]
+    if not _inv_spd(Sz, m, L, SI):
+        return -1, np.nan
+    for a in range(n):  # cross-covariance Pxz and gain K = Pxz S⁻¹
+        for j in range(m):
+            acc = 0.0
+            for i in range(n_s):
+                acc += Wc[i] * (S[i, a] - x[a]) * (H[i, j] - zp[j])
+            Pxz[a, j] = acc
+    for a in range(n):
+        for j in range(m):
+            acc = 0.0
+            for jj in range(m):
+                acc += Pxz[a, jj] * SI[jj, j]
+            K[a, j] = acc
+    nis = 0.0
+    for j in range(m):
+        for jj in range(m):
+            nis += y[j] * SI[j, jj] * y[jj]
+    for a in range(n):
+        for j in range(m):
+            x[a] += K[a, j] * y[j]
+    for a in range(n):  # P − K S Kᵀ = P − Pxz Kᵀ, symmetrised
+        for b in range(a, n):
+            acc = 0.0
+            for j in range(m):
+                acc += Pxz[a, j] * K[b, j] + Pxz[b, j] * K[a, j]
+            v = 0.5 * (P[a, b] + P[b, a] - acc)
+            P[a, b] = v
+            P[b, a] = v
+    return m, nis
+
+
+@nb.njit(cache=True)
+def _ukf_predict(S, x, P, dt, geo, qn, max_substep_s, Wm, Wc, c, A, L, Q):
+    # filterpy's UKF.predict: points of (x, P) through process_model, mean and covariance
+    # plus Q, then the points redrawn from the prior; False if P is not positive definite
+    n_s = S.shape[0]
+    if not _sigma_points(x, P, c, S, A, L):
+        return False
+    if dt != 0.0:  # process_model is the identity over dt = 0
+        n_sub = max(1, math.ceil(dt / max_substep_s - 1e-9))
+        h = dt / n_sub
+        pole_t = _gm_discrete(qn[4], qn[5], dt)[0]
+        pole_c = _gm_discrete(qn[6], qn[7], dt)[0]
+        for i in range(n_s):
+            _fx_point(S, i, dt, h, n_sub, geo, pole_t, pole_c)
+    _ut_mean_cov(S, Wm, Wc, x.size, x, P)
+    _q_into(Q, dt, qn)
+    P += Q
+    return _sigma_points(x, P, c, S, A, L)
+
+
+@nb.njit(cache=True)
+def _ukf_run(t, Z, x0, P0, r_white, geo, qn, max_substep_s, Wm, Wc, c, xs, Ps, nis, n_z):
+    # the whole run; returns -1, or the instant at which a covariance lost definiteness
+    n = x0.size
+    nm = Z.shape[1]
+    n_s = 2 * n + 1
+    x, P = x0.copy(), P0.copy()
+    S = np.empty((n_s, n))
+    A, L, Q = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+    w = (
+        np.empty((n_s, nm)),
+        np.empty(nm),
+        np.empty(nm),
+        np.empty((nm, nm)),
+        np.empty((nm, nm)),
+        np.empty((nm, nm)),
+        np.empty(nm),
+        np.empty((n, nm)),
+        np.empty((n, nm)),
+    )
+    t_prev = t[0]
+    for k in range(t.size):
+        dt = t[k] - t_prev
+        t_prev = t[k]
+        if not _ukf_predict(S, x, P, dt, geo, qn, max_substep_s, Wm, Wc, c, A, L, Q):
+            return k
+        m, v = _ukf_update(S, x, P, Z[k], r_white, geo, Wm, Wc, w)
+        if m < 0:
+            return k
+        n_z[k] = m
+        nis[k] = v
+        xs[k] = x
+        Ps[k] = P
+    return -1
+
+
 def filter_vehicle(
     signals: Mapping[str, pd.DataFrame],
     vehicle: VehicleParams,
@@ -820,6 +1115,7 @@ def filter_vehicle(
     sigma_alpha: float = 1.0,
     max_substep_s: float = 0.025,
     strict_noise: bool = True,
+    backend: str | None = None,
 ) -> VehicleFilterResult:
     """Run the UKF or EKF over the logs of the four sensors.
 
@@ -849,19 +1145,69 @@ def filter_vehicle(
         Largest RK4 sub-step of the pose integration [s].
     strict_noise : bool
         Passed to :func:`parse_noise` as ``strict``.
+    backend : {None, "compiled", "filterpy"}
+        ``"compiled"`` (the UKF's default): the numba kernel :func:`_ukf_run`, the same
+        filter as filterpy's step by step (``tests/test_fusion_ukf.py``: state and
+        covariance within 1e-9 relative of it over the test scenario);
+        ``"filterpy"``: ``filterpy.kalman.UnscentedKalmanFilter`` with the sigma points
+        vectorised (the reference), and the only backend of the EKF (its default).
 
     Returns
     -------
     VehicleFilterResult
     """
-    _check_options(vehicle, method, sigma_alpha, max_substep_s)
+    backend = _check_options(vehicle, method, sigma_alpha, max_substep_s, backend)
     sig = _check_signals(signals)
     nz = parse_noise(
         noise, {k: float(np.median(np.diff(t))) for k, (t, _) in sig.items()}, strict=strict_noise
     )
     t_all, Z = _measurement_grid(sig)
-    n_t = t_all.size
     x0, P0 = _checked_prior(x0, P0, sig, nz)
+    run = _run_compiled if backend == "compiled" else _run_filterpy
+    return run(t_all, Z, x0, P0, vehicle, nz, method, sigma_alpha, max_substep_s)
+
+
+def _kernel_params(vehicle: VehicleParams, nz: VehicleFilterNoise):
+    """The kernel's ``geo = (r, L, a, b)`` and ``qn = (q_ω̇₁, q_ωδ, q_bx, q_by, β_t, σ²_t,
+    β_c, σ²_c)`` (see :func:`process_noise`)."""
+    geo = np.array([vehicle.r, vehicle.L, vehicle.a, vehicle.b])
+    qn = np.array(
+        [
+            nz.omega1_dot_rw_psd,
+            nz.omega_delta_rw_psd,
+            *nz.accel_bias_rw_psd,
+            nz.tach.beta_per_s,
+            nz.tach.var,
+            nz.compass.beta_per_s,
+            nz.compass.var,
+        ]
+    )
+    return geo, qn
+
+
+def _run_compiled(t_all, Z, x0, P0, vehicle, nz, method, sigma_alpha, max_substep_s):
+    """:func:`filter_vehicle`'s UKF by the compiled kernel :func:`_ukf_run`."""
+    pts = MerweScaledSigmaPoints(_NX, alpha=sigma_alpha, beta=2.0, kappa=0.0)
+    c = sigma_alpha**2 * (_NX + 0.0)  # λ + n, λ = α²(n + κ) − n
+    geo, qn = _kernel_params(vehicle, nz)
+    n_t = t_all.size
+    xs, Ps = np.empty((n_t, _NX)), np.empty((n_t, _NX, _NX))
+    nis, n_z = np.full(n_t, np.nan), np.zeros(n_t, dtype=np.int64)
+    k = _ukf_run(
+        t_all, Z, x0, P0, nz.white_vars(), geo, qn, float(max_substep_s), pts.Wm, pts.Wc, c,
+        xs, Ps, nis, n_z,
+    )  # fmt: skip
+    if k >= 0:
+        raise FilterInputError(
+            f"UKF covariance lost positive definiteness at t = {t_all[k]!r} s (instant {k}): "
+            "check the noise settings, x0 and P0"
+        )
+    return VehicleFilterResult(t=t_all, x=xs, P=Ps, nis=nis, n_z=n_z)
+
+
+def _run_filterpy(t_all, Z, x0, P0, vehicle, nz, method, sigma_alpha, max_substep_s):
+    """:func:`filter_vehicle` by filterpy's filters (the UKF's reference; the EKF)."""
+    n_t = t_all.size
     r_white = nz.white_vars()
 
     def fx(x, dt):
