@@ -3,7 +3,9 @@
 Uses the synthetic scenario of ``tests/test_fusion_ukf.py`` (20 s, T = 0.048 s, the
 simulator's sensor defaults) and prints, over ``--runs`` seeds: the median and 95th
 percentile of the maximum |error| in x, y, θ; the time-averaged NEES of the pose (3
-dof) and of the 2-D position; the time-averaged NIS per measurement; the run time.
+dof) and of the 2-D position; the time-averaged NIS per measurement; the run time and
+the cost per filter step (µs), for the compiled UKF, the same UKF through filterpy (the
+reference backend) and the EKF, in the same run.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion_ukf.py --runs 50
 """
@@ -31,16 +33,19 @@ def main() -> None:
     args = ap.parse_args()
     truth = scen.make_truth()
     pose = truth["pose"]
+    runs = {"ukf": ("ukf", "compiled"), "ukf_filterpy": ("ukf", "filterpy"), "ekf": ("ekf", None)}
     rows: dict[str, dict[str, list]] = {
-        m: {"maxerr": [], "nees3": [], "nees2": [], "nis": [], "sec": []} for m in ("ukf", "ekf")
+        m: {"maxerr": [], "nees3": [], "nees2": [], "nis": [], "sec": []} for m in runs
     }
+    filter_vehicle(scen.make_sensors(truth, seed=args.seed0), scen.P, scen.NOISE)  # compile
     dr_max = []
     for i in range(args.runs):
         sig = scen.make_sensors(truth, seed=args.seed0 + i)
         dr_max.append(np.abs(scen.dead_reckoning(sig) - pose).max(axis=0))
         for m, acc in rows.items():
             t0 = time.perf_counter()
-            r = filter_vehicle(sig, scen.P, scen.NOISE, method=m)
+            method, backend = runs[m]
+            r = filter_vehicle(sig, scen.P, scen.NOISE, method=method, backend=backend)
             acc["sec"].append(time.perf_counter() - t0)
             e = r.x[:, :3] - pose
             acc["maxerr"].append(np.abs(e).max(axis=0))
@@ -71,7 +76,8 @@ def main() -> None:
         print(
             f"{m.upper()}  max|err| median {np.median(me, 0)}, p95 {np.percentile(me, 95, 0)}; "
             f"NEES pose {np.mean(acc['nees3']):.2f} (3), position {np.mean(acc['nees2']):.2f} (2); "
-            f"NIS/dim {np.mean(acc['nis']):.2f} (1); {np.median(acc['sec']):.3f} s/run"
+            f"NIS/dim {np.mean(acc['nis']):.2f} (1); {np.median(acc['sec']):.3f} s/run, "
+            f"{np.median(acc['sec']) / pose.shape[0] * 1e6:.1f} us/step"
         )
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import subspace_angles
 
+from carfuse.fusion import observability as obs
 from carfuse.fusion.cdkf import run_cdkf
 from carfuse.fusion.error_model import A_PATTERN, a_matrix, measurement_matrix
 from carfuse.fusion.observability import (
@@ -16,6 +17,7 @@ from carfuse.fusion.observability import (
     rank_and_nullspace,
     spec_null_space,
     transformed_system,
+    windowed_gramians,
 )
 from carfuse.fusion.synthetic import KinematicProfile, kinematic_truth
 from carfuse.model.vehicle import VehicleParams
@@ -52,26 +54,114 @@ def test_recursion_rank_is_9_and_null_space_is_the_common_position_error(traj):
     assert rep["structural_null_space_ok"]
 
 
-def test_gramian_agrees(traj):
+@pytest.fixture(scope="module")
+def transitions(traj):
+    """The filter's transition matrices F_k along ``traj`` (cdkf, no measurements)."""
     t, A = traj
-    C = measurement_matrix()
     N = t.size
     res = run_cdkf(
         t,
         np.stack([A[:, r, c] for r, c in A_PATTERN], 1),
         A_PATTERN,
         np.zeros((11, 11)),
-        C,
+        measurement_matrix(),
         np.ones(3),
         np.full((N, 3), np.nan),
         np.zeros(11),
         np.eye(11),
         store_cov=False,
     )
-    rep = analyse_observability(t, A, C, F_seq=res.F, scale=SCALE, window=50, stride=25)
+    return res.F
+
+
+def test_gramian_agrees(traj, transitions):
+    t, A = traj
+    rep = analyse_observability(
+        t, A, measurement_matrix(), F_seq=transitions, scale=SCALE, window=50, stride=25
+    )
     g = rep["gramian"]
     assert g["rank_min"] == g["rank_max"] == 9
     assert g["null_space_angle_to_spec_rad"] < 1e-6
+
+
+def _reference_section(mats, gram, tol, spec):
+    """The per-instant analysis the batched one replaces: rank_and_nullspace and
+    scipy's subspace_angles one matrix at a time."""
+    out = [rank_and_nullspace(M, SCALE, tol, gram=gram) for M in mats]
+    nulls = [nb for _, _, nb in out]
+    return {
+        "ranks": np.array([r for r, _, _ in out]),
+        "sv": np.array([sv for _, sv, _ in out]),
+        "basis": nulls[0],
+        "angle_time": max(np.max(subspace_angles(nulls[0], nb)) for nb in nulls),
+        "angle_spec": max(np.max(subspace_angles(spec, nb)) for nb in nulls),
+    }
+
+
+def test_batched_analysis_equals_per_instant_reference(traj, transitions, monkeypatch):
+    """analyse_observability (stacked LAPACK calls in batches, the recursion's singular
+    values from R of Ms = QR, a compiled Gramian) against the per-instant computation it
+    replaced, with batches of 64 instants so that the batch margins are exercised.
+
+    Tolerances: ranks equal. Recursion: singular values within 1e-12 of the largest
+    (backward-stable QR and SVD: round-off ~1e-15 of the norm), the null space within
+    1e-10 rad of the reference's (a perturbation δ ~ 1e-15 tilts it by ~δ/σ₉, σ₉ ~ 1e-3
+    of the largest here), the angles over time to 1e-12 rad (both ~1e-15). Gramian: its
+    "singular values" are square roots of eigenvalues, whose round-off is ~1e-15 of the
+    largest eigenvalue, so those of the null space are ~3e-8 of the largest in either
+    computation: 1e-7 for them and for the angles, 1e-8 rad for the null space (tilt
+    ~1e-15/σ₉² ~ 1e-10).
+    """
+    monkeypatch.setattr(obs, "_CHUNK", 64)
+    t, A = traj
+    C = measurement_matrix()
+    rep = analyse_observability(t, A, C, F_seq=transitions, scale=SCALE, window=20, stride=3)
+    p = 11
+    Qo = observability_matrix(t, A, C)
+    Qn = Qo / np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
+    idx = np.arange(p, t.size - p)
+    spec = spec_null_space()
+    ref_rec = _reference_section(Qn[idx].reshape(idx.size, -1, 11), False, 1e-8, spec)
+    starts = np.arange(0, t.size - 20 + 1, 3)
+    W_ref = []
+    for s0 in starts:  # the Gramian window by window, as it was computed
+        Phi, Wi = np.eye(11), C.T @ C
+        for k in range(s0, s0 + 19):
+            Phi = transitions[k] @ Phi
+            Wi = Wi + Phi.T @ C.T @ C @ Phi
+        W_ref.append(0.5 * (Wi + Wi.T))
+    W_ref = np.array(W_ref)
+    _, W = windowed_gramians(transitions, C, np.ones(3), 20, 3)
+    assert np.max(np.abs(W - W_ref)) < 1e-12 * np.max(np.abs(W_ref))
+    ref_gram = _reference_section(W_ref, True, 1e-7, spec)
+    cases = (("recursion", ref_rec, 1e-12, 1e-10, 1e-12), ("gramian", ref_gram, 1e-7, 1e-8, 1e-7))
+    for sec, ref, sv_tol, basis_tol, ang in cases:
+        got = rep[sec]
+        assert got["rank_min"] == ref["ranks"].min() and got["rank_max"] == ref["ranks"].max()
+        for key, fn in (("singular_values_median", np.median), ("singular_values_min", np.min)):
+            np.testing.assert_allclose(
+                got[key], fn(ref["sv"], axis=0), rtol=0, atol=sv_tol * ref["sv"].max()
+            )
+        basis = np.asarray(got["null_space_basis"]).T
+        assert np.max(subspace_angles(basis, ref["basis"])) < basis_tol
+        assert abs(got["null_space_max_angle_over_time_rad"] - ref["angle_time"]) < ang
+        assert abs(got["null_space_angle_to_spec_rad"] - ref["angle_spec"]) < ang
+
+
+def test_max_principal_angles_equal_scipy():
+    """The batched largest principal angle against scipy.linalg.subspace_angles, from
+    1e-12 rad (the sine branch) to above 45° (the cosine branch), to 1e-14 rad."""
+    rng = np.random.default_rng(4)
+    A = np.linalg.qr(rng.normal(size=(11, 2)))[0]
+    Bs = []
+    for eps in (1e-12, 1e-6, 0.3, 1.2):
+        B = np.linalg.qr(A + eps * rng.normal(size=(11, 2)))[0]
+        Bs.append(B)
+    Bs.append(np.linalg.qr(rng.normal(size=(11, 2)))[0])
+    got = obs._max_principal_angles(A, np.array(Bs))
+    want = [np.max(subspace_angles(A, B)) for B in Bs]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    assert want[0] < 1e-10 and want[3] > np.pi / 4
 
 
 def test_at_rest_rank_depends_on_the_compass_dynamics():

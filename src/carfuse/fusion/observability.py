@@ -31,8 +31,8 @@ Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
-from scipy.linalg import subspace_angles
 
 from carfuse.fusion.error_model import N_STATES, STATE_NAMES
 from carfuse.fusion.errors import FusionInputError
@@ -107,24 +107,57 @@ def windowed_gramians(
         Index of each window's first sample.
     W : ndarray, shape (K, n, n)
     """
-    F_seq = np.asarray(F_seq, float)
-    C = np.asarray(C, float)
+    F_seq = np.ascontiguousarray(F_seq, dtype=float)
+    C = np.ascontiguousarray(C, dtype=float)
     Ri = 1.0 / np.asarray(r_diag, float)
-    n = F_seq.shape[1]
     N = F_seq.shape[0] + 1
     if window < 2 or window > N:
         raise FusionInputError(f"windowed_gramians: window must be in [2, {N}], got {window}")
-    CtRC = C.T @ (Ri[:, None] * C)
     starts = np.arange(0, N - window + 1, max(1, int(stride)))
-    W = np.zeros((starts.size, n, n))
-    for i, s in enumerate(starts):
-        Phi = np.eye(n)
-        Wi = CtRC.copy()
-        for k in range(s, s + window - 1):
-            Phi = F_seq[k] @ Phi
-            Wi += Phi.T @ CtRC @ Phi
-        W[i] = 0.5 * (Wi + Wi.T)
+    W = np.empty((starts.size, F_seq.shape[1], F_seq.shape[1]))
+    _gramians(F_seq, C, Ri, starts, int(window), W)
     return starts, W
+
+
+@nb.njit(cache=True)
+def _gramians(F, C, Ri, starts, window, W):
+    # W[i] = Σ_k Φᵀ Cᵀ R⁻¹ C Φ over the window from starts[i], Φ = F_{k-1}⋯F_s, with
+    # G = C Φ (m × n) so that each term is Gᵀ R⁻¹ G; symmetrised
+    n, m = F.shape[1], C.shape[0]
+    Phi, Pn, G = np.empty((n, n)), np.empty((n, n)), C.copy()
+    Wi = np.empty((n, n))
+    for i in range(starts.size):
+        Phi[:, :] = 0.0
+        for a in range(n):
+            Phi[a, a] = 1.0
+        G[:, :] = C
+        Wi[:, :] = 0.0
+        for k in range(starts[i], starts[i] + window):
+            if k > starts[i]:
+                Fk = F[k - 1]
+                for a in range(n):  # Φ ← F_{k-1} Φ
+                    for b in range(n):
+                        acc = 0.0
+                        for c in range(n):
+                            acc += Fk[a, c] * Phi[c, b]
+                        Pn[a, b] = acc
+                Phi[:, :] = Pn
+                for r in range(m):  # G = C Φ
+                    for b in range(n):
+                        acc = 0.0
+                        for c in range(n):
+                            acc += C[r, c] * Phi[c, b]
+                        G[r, b] = acc
+            for a in range(n):
+                for b in range(a, n):
+                    acc = 0.0
+                    for r in range(m):
+                        acc += G[r, a] * Ri[r] * G[r, b]
+                    Wi[a, b] += acc
+        for a in range(n):
+            for b in range(a, n):
+                W[i, a, b] = Wi[a, b]
+                W[i, b, a] = Wi[a, b]
 
 
 def rank_and_nullspace(M, scale=None, rel_tol: float = 1e-9, gram: bool = False):
@@ -259,9 +292,91 @@ def transformed_system(t, T_seq, A_seq, C):
     return Ti @ A_seq @ T_seq - Ti @ Tdot, C @ T_seq
 
 
-def _summarise(ranks, svs, nulls, tol, extra, names, spec) -> dict:
+# Instants per batch of the analysis: bounds the memory of the stacked matrices (a chunk
+# of the recursion holds ~ chunk · p · m · n floats, 30 MB for the paper's 11 states).
+_CHUNK = 8192
+
+
+def _batched_rank(M, scale, tol: float, gram: bool):
+    """:func:`rank_and_nullspace` over a stack ``M`` of shape (K, r, n) (or (K, n, n)
+    Gramians), in LAPACK's stacked calls.
+
+    Returns
+    -------
+    ranks : ndarray of int, shape (K,)
+    sv : ndarray, shape (K, n)
+        Descending singular values (square roots of the eigenvalues for a Gramian).
+    nulls : dict of int to ndarray
+        Rank → (indices into the stack, orthonormal null-space bases, shape (k, n, n − rank)).
+    """
+    K, r, n = M.shape
+    D = np.ones(n) if scale is None else np.asarray(scale, float)
+    if gram:
+        Ms = D[:, None] * M * D[None, :]
+        w, V = np.linalg.eigh(0.5 * (Ms + np.swapaxes(Ms, 1, 2)))
+        sv = np.sqrt(np.clip(w[:, ::-1], 0.0, None))
+        V = V[:, :, ::-1]
+    else:
+        Ms = M * D
+        if r > n:  # the same singular values and right vectors as those of R in Ms = QR
+            Ms = np.linalg.qr(Ms, mode="r")
+        _, sv, Vt = np.linalg.svd(Ms)
+        if sv.shape[1] < n:
+            sv = np.concatenate([sv, np.zeros((K, n - sv.shape[1]))], axis=1)
+        V = np.swapaxes(Vt, 1, 2)
+    top = sv[:, 0]
+    ranks = np.where(top > 0, np.sum(sv > tol * top[:, None], axis=1), 0)
+    nulls = {}
+    for rk in np.unique(ranks):
+        idx = np.flatnonzero(ranks == rk)
+        if rk < n:  # a null vector v of M D maps to D v in the original coordinates
+            nulls[int(rk)] = (idx, np.linalg.qr(D[:, None] * V[idx][:, :, rk:])[0])
+    return ranks, sv, nulls
+
+
+def _max_principal_angles(A, B):
+    """Largest principal angle between span(A) and each span(B[k]) [rad], shape (K,).
+
+    ``A`` (n, u) and ``B`` (K, n, u) have orthonormal columns. Same algorithm as
+    ``scipy.linalg.subspace_angles`` (cosines from the singular values of AᵀB, small
+    angles from the sines, the singular values of B − A AᵀB), batched.
+    """
+    AtB = np.einsum("iu,kiv->kuv", A, B)
+    sigma = np.linalg.svd(AtB, compute_uv=False)
+    Bp = B - np.einsum("iu,kuv->kiv", A, AtB)
+    mu = np.arcsin(np.clip(np.linalg.svd(Bp, compute_uv=False), -1.0, 1.0))
+    theta = np.where(sigma**2 >= 0.5, mu, np.arccos(np.clip(sigma[:, ::-1], -1.0, 1.0)))
+    return theta.max(axis=1)
+
+
+class _NullTracker:
+    """The null spaces along a run, batch by batch: their dimensions, the first one and
+    the largest principal angles to it and to SPEC §8's span."""
+
+    def __init__(self, spec):
+        self.spec, self.ref, self.dims, self.seen = spec, None, set(), False
+        self.angle_ref, self.angle_spec = 0.0, 0.0
+
+    def add(self, nulls: dict, n_items: int) -> None:
+        """One batch of :func:`_batched_rank`'s ``nulls`` (``n_items`` instants)."""
+        if n_items > sum(idx.size for idx, _ in nulls.values()):
+            self.dims.add(0)  # some instants of full rank
+        self.dims.update(Q.shape[2] for _, Q in nulls.values())
+        if not self.seen:  # the reference: the null space at the first instant
+            self.ref = next((Q[0] for idx, Q in nulls.values() if idx[0] == 0), None)
+            self.seen = True
+        if self.ref is None or len(self.dims) > 1:
+            return
+        for _, Q in nulls.values():
+            self.angle_ref = max(self.angle_ref, float(_max_principal_angles(self.ref, Q).max()))
+            if self.spec is not None and Q.shape[2] == self.spec.shape[1]:
+                a = float(_max_principal_angles(self.spec, Q).max())
+                self.angle_spec = max(self.angle_spec, a)
+
+
+def _summarise(ranks, svs, tracker: _NullTracker, tol, extra, names) -> dict:
     """One section of :func:`analyse_observability`'s report from the per-instant ranks,
-    singular values and null-space bases (``nulls``: arrays of shape (n, u))."""
+    singular values (arrays) and the null spaces' :class:`_NullTracker`."""
     ranks = np.asarray(ranks)
     sec = {
         "rel_tol": tol,
@@ -273,41 +388,40 @@ def _summarise(ranks, svs, nulls, tol, extra, names, spec) -> dict:
         "singular_values_min": np.min(np.asarray(svs), axis=0).tolist(),
         **extra,
     }
-    dims = {nb.shape[1] for nb in nulls}
-    if len(dims) == 1 and dims.pop() > 0:
-        ref = nulls[0]
+    ref = tracker.ref
+    if len(tracker.dims) == 1 and ref is not None:
         sec["null_space_basis"] = ref.T.tolist()
         sec["null_space_readable"] = [describe_vector(v, names) for v in ref.T] if names else None
-        sec["null_space_max_angle_over_time_rad"] = float(
-            max(np.max(subspace_angles(ref, nb)) for nb in nulls)
-        )
+        sec["null_space_max_angle_over_time_rad"] = tracker.angle_ref
+        spec = tracker.spec
         if spec is not None and ref.shape[1] == spec.shape[1]:
-            sec["null_space_angle_to_spec_rad"] = float(
-                max(np.max(subspace_angles(spec, nb)) for nb in nulls)
-            )
+            sec["null_space_angle_to_spec_rad"] = tracker.angle_spec
     return sec
 
 
 def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
     """The ``recursion`` section: rank of the block-normalised observability matrix
-    (51)–(53) at every instant but the one-sided ends of the finite differences."""
+    (51)–(53) at every instant but the one-sided ends of the finite differences,
+    batch by batch (each batch's recursion with a margin of p samples each side, so
+    its finite differences are those of the whole run)."""
     n = A_seq.shape[1]
-    Qo = observability_matrix(t, A_seq, C, n_blocks)
-    # normalise each block: growth through the finite differences is not information
-    norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
-    Qn = Qo / np.where(norms > 0, norms, 1.0)
-    Qn = Qn.reshape(Qn.shape[0], -1, n)
+    p = n if n_blocks is None else int(n_blocks)
     # the ends of np.gradient are one-sided; skip the p outermost samples each side
-    p = Qo.shape[1]
     idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
-    ranks, svs, nulls = [], [], []
-    for k in idx:
-        r, sv, nb = rank_and_nullspace(Qn[k], scale, tol)
+    ranks, svs, tracker = [], [], _NullTracker(spec)
+    for lo in range(0, idx.size, _CHUNK):
+        part = idx[lo : lo + _CHUNK]
+        a, b = max(0, part[0] - p - 1), min(t.size, part[-1] + p + 2)
+        Qo = observability_matrix(t[a:b], A_seq[a:b], C, p)[part - a]
+        # normalise each block: growth through the finite differences is not information
+        norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
+        Qn = (Qo / np.where(norms > 0, norms, 1.0)).reshape(part.size, -1, n)
+        r, sv, nulls = _batched_rank(Qn, scale, tol, gram=False)
         ranks.append(r)
         svs.append(sv)
-        nulls.append(nb)
+        tracker.add(nulls, part.size)
     extra = {"n_blocks": int(p), "n_instants": int(idx.size)}
-    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+    return _summarise(np.concatenate(ranks), np.concatenate(svs), tracker, tol, extra, names)
 
 
 def _gramian_section(t, F_seq, C, r_diag, scale, tol, window, stride, names, spec) -> dict:
@@ -316,18 +430,18 @@ def _gramian_section(t, F_seq, C, r_diag, scale, tol, window, stride, names, spe
     rd = np.ones(C.shape[0]) if r_diag is None else np.asarray(r_diag, float)
     w = int(min(window, t.size))
     starts, W = windowed_gramians(F_seq, C, rd, w, stride)
-    ranks, svs, nulls = [], [], []
-    for Wi in W:
-        r, sv, nb = rank_and_nullspace(Wi, scale, tol, gram=True)
+    ranks, svs, tracker = [], [], _NullTracker(spec)
+    for lo in range(0, starts.size, _CHUNK):
+        r, sv, nulls = _batched_rank(W[lo : lo + _CHUNK], scale, tol, gram=True)
         ranks.append(r)
         svs.append(sv)
-        nulls.append(nb)
+        tracker.add(nulls, r.size)
     extra = {
         "window_samples": w,
         "window_s": float(t[w - 1] - t[0]),
         "n_windows": int(starts.size),
     }
-    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+    return _summarise(np.concatenate(ranks), np.concatenate(svs), tracker, tol, extra, names)
 
 
 def analyse_observability(
