@@ -148,6 +148,30 @@ def test_batched_analysis_equals_per_instant_reference(traj, transitions, monkey
         assert abs(got["null_space_angle_to_spec_rad"] - ref["angle_spec"]) < ang
 
 
+@pytest.mark.parametrize("grid", ["sampled", "uniform", "jittered"])
+def test_compiled_recursion_equals_observability_matrix(traj, grid):
+    """The compiled recursion (52)-(53) of the analysis against observability_matrix
+    (numpy.gradient) on the trajectory's grid (k·0.048 s: steps equal to round-off only,
+    np.gradient's general weights), on an exactly uniform one (k·3/64 s: its uniform
+    formulas) and on one jittered by up to ±20 % of a step: every block q_jᵀ(t_k) within
+    1e-10 of its norm. Both evaluate the same differences in a different order of the
+    sums; each differentiation of a slowly varying block cancels most of its digits, so
+    the relative round-off grows along the blocks (measured up to 1.5e-11 at j = 10)."""
+    t, A = traj
+    if grid == "uniform":
+        t = np.arange(t.size) * (3 / 64)
+    elif grid == "jittered":
+        t = t + 0.2 * 0.048 * np.random.default_rng(2).uniform(-1, 1, t.size)
+    C = measurement_matrix()
+    ref = observability_matrix(t, A, C)
+    got = np.empty_like(ref)
+    dx = obs._uniform_step(t)
+    assert (dx > 0) == (grid == "uniform")
+    obs._recursion_blocks(t, np.ascontiguousarray(A), np.ascontiguousarray(C), 11, dx, got)
+    norms = np.linalg.norm(ref, axis=(2, 3), keepdims=True)
+    assert np.max(np.abs(got - ref) / norms) < 1e-10
+
+
 def test_max_principal_angles_equal_scipy():
     """The batched largest principal angle against scipy.linalg.subspace_angles, from
     1e-12 rad (the sine branch) to above 45° (the cosine branch), to 1e-14 rad."""

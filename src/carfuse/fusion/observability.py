@@ -84,6 +84,66 @@ def observability_matrix(t, A_seq, C, n_blocks: int | None = None) -> np.ndarray
     return out
 
 
+@nb.njit(cache=True)
+def _grad_coefs(t, k, dx):
+    # np.gradient's second-order weights at sample k (edge_order=2 at the ends): its
+    # uniform-spacing ones when dx > 0 (numpy's test: all steps equal), else the general
+    N = t.size
+    if dx > 0.0:
+        if k == 0:
+            return 0, -1.5 / dx, 2.0 / dx, -0.5 / dx
+        if k == N - 1:
+            return N - 3, 0.5 / dx, -2.0 / dx, 1.5 / dx
+        return k - 1, -1.0, 0.0, 1.0  # (f[k+1] − f[k−1]) / (2 dx), scaled by the caller
+    i = min(max(k, 1), N - 2)
+    d1, d2 = t[i] - t[i - 1], t[i + 1] - t[i]
+    if k == 0:
+        return 0, -(2 * d1 + d2) / (d1 * (d1 + d2)), (d1 + d2) / (d1 * d2), -d1 / (d2 * (d1 + d2))
+    if k == N - 1:
+        return (
+            N - 3,
+            d2 / (d1 * (d1 + d2)),
+            -(d2 + d1) / (d1 * d2),
+            (2 * d2 + d1) / (d2 * (d1 + d2)),
+        )
+    return k - 1, -d2 / (d1 * (d1 + d2)), (d2 - d1) / (d1 * d2), d1 / (d2 * (d1 + d2))
+
+
+@nb.njit(cache=True)
+def _recursion_blocks(t, A, C, p, dx, out):
+    # observability_matrix compiled: q₀ = Cᵀ, q_{j+1} = Aᵀ q_j + q̇_j (52)-(53), out[k, j] = q_jᵀ;
+    # dx > 0: the run's uniform step (numpy.gradient's uniform formulas), else 0
+    N, n, m = A.shape[0], A.shape[1], C.shape[0]
+    q, qn = np.empty((N, n, m)), np.empty((N, n, m))
+    for k in range(N):
+        for a in range(n):
+            for r in range(m):
+                q[k, a, r] = C[r, a]
+                out[k, 0, r, a] = C[r, a]
+    for j in range(1, p):
+        for k in range(N):
+            i0, w0, w1, w2 = _grad_coefs(t, k, dx)
+            central = dx > 0.0 and 0 < k < N - 1
+            for a in range(n):
+                for r in range(m):
+                    if central:
+                        g = (q[k + 1, a, r] - q[k - 1, a, r]) / (2.0 * dx)
+                    else:
+                        g = w0 * q[i0, a, r] + w1 * q[i0 + 1, a, r] + w2 * q[i0 + 2, a, r]
+                    acc = 0.0
+                    for c in range(n):
+                        acc += A[k, c, a] * q[k, c, r]
+                    qn[k, a, r] = acc + g
+                    out[k, j, r, a] = acc + g
+        q, qn = qn, q
+
+
+def _uniform_step(t) -> float:
+    """The step of ``t`` if all steps are equal (numpy.gradient's test), else 0."""
+    d = np.diff(t)
+    return float(d[0]) if d.size and (d == d[0]).all() else 0.0
+
+
 def windowed_gramians(
     F_seq, C, r_diag, window: int, stride: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -402,17 +462,21 @@ def _summarise(ranks, svs, tracker: _NullTracker, tol, extra, names) -> dict:
 def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
     """The ``recursion`` section: rank of the block-normalised observability matrix
     (51)–(53) at every instant but the one-sided ends of the finite differences,
-    batch by batch (each batch's recursion with a margin of p samples each side, so
-    its finite differences are those of the whole run)."""
+    batch by batch (each batch's recursion, compiled, with a margin of p samples each
+    side, so its finite differences are those of the whole run; the same recursion as
+    :func:`observability_matrix`, the reference the tests hold it to)."""
     n = A_seq.shape[1]
     p = n if n_blocks is None else int(n_blocks)
     # the ends of np.gradient are one-sided; skip the p outermost samples each side
     idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
     ranks, svs, tracker = [], [], _NullTracker(spec)
+    dx, Cc = _uniform_step(t), np.ascontiguousarray(C, dtype=float)
     for lo in range(0, idx.size, _CHUNK):
         part = idx[lo : lo + _CHUNK]
         a, b = max(0, part[0] - p - 1), min(t.size, part[-1] + p + 2)
-        Qo = observability_matrix(t[a:b], A_seq[a:b], C, p)[part - a]
+        Qo = np.empty((b - a, p, C.shape[0], n))
+        _recursion_blocks(t[a:b], np.ascontiguousarray(A_seq[a:b]), Cc, p, dx, Qo)
+        Qo = Qo[part - a]
         # normalise each block: growth through the finite differences is not information
         norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
         Qn = (Qo / np.where(norms > 0, norms, 1.0)).reshape(part.size, -1, n)
