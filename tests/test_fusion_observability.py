@@ -98,6 +98,33 @@ def _reference_section(mats, gram, tol, spec):
     }
 
 
+def _reference_gramians(F, C, window, stride, r=None):
+    """The windowed Gramians window by window, Φ forward, as they were computed."""
+    CtRC = C.T @ (C / (np.ones(C.shape[0]) if r is None else r)[:, None])
+    out = []
+    for s0 in range(0, F.shape[0] + 1 - window + 1, stride):
+        Phi, Wi = np.eye(F.shape[1]), CtRC.copy()
+        for k in range(s0, s0 + window - 1):
+            Phi = F[k] @ Phi
+            Wi = Wi + Phi.T @ CtRC @ Phi
+        out.append(0.5 * (Wi + Wi.T))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(("window", "stride"), [(20, 3), (20, 20), (21, 5), (7, 10), (2, 1)])
+def test_windowed_gramians_equal_the_window_by_window_sum(transitions, window, stride):
+    """The block recursion (Gramian and transition of each block of ``stride`` samples
+    once, then Horner over a window's blocks) against the direct sum over each window,
+    with weights R⁻¹, when the window is a multiple of the stride, is not, or is shorter:
+    within 1e-12 of the largest entry (the same products in another association)."""
+    C = measurement_matrix()
+    r = np.array([0.5, 2.0, 4.0])
+    ref = _reference_gramians(transitions, C, window, stride, r)
+    starts, W = windowed_gramians(transitions, C, r, window, stride)
+    assert W.shape == ref.shape and starts[1] - starts[0] == stride
+    assert np.max(np.abs(W - ref)) < 1e-12 * np.max(np.abs(ref))
+
+
 def test_batched_analysis_equals_per_instant_reference(traj, transitions, monkeypatch):
     """analyse_observability (stacked LAPACK calls in batches, the recursion's singular
     values from R of Ms = QR, a compiled Gramian) against the per-instant computation it
@@ -122,15 +149,7 @@ def test_batched_analysis_equals_per_instant_reference(traj, transitions, monkey
     idx = np.arange(p, t.size - p)
     spec = spec_null_space()
     ref_rec = _reference_section(Qn[idx].reshape(idx.size, -1, 11), False, 1e-8, spec)
-    starts = np.arange(0, t.size - 20 + 1, 3)
-    W_ref = []
-    for s0 in starts:  # the Gramian window by window, as it was computed
-        Phi, Wi = np.eye(11), C.T @ C
-        for k in range(s0, s0 + 19):
-            Phi = transitions[k] @ Phi
-            Wi = Wi + Phi.T @ C.T @ C @ Phi
-        W_ref.append(0.5 * (Wi + Wi.T))
-    W_ref = np.array(W_ref)
+    W_ref = _reference_gramians(transitions, C, 20, 3)
     _, W = windowed_gramians(transitions, C, np.ones(3), 20, 3)
     assert np.max(np.abs(W - W_ref)) < 1e-12 * np.max(np.abs(W_ref))
     ref_gram = _reference_section(W_ref, True, 1e-7, spec)

@@ -175,49 +175,85 @@ def windowed_gramians(
         raise FusionInputError(f"windowed_gramians: window must be in [2, {N}], got {window}")
     starts = np.arange(0, N - window + 1, max(1, int(stride)))
     W = np.empty((starts.size, F_seq.shape[1], F_seq.shape[1]))
-    _gramians(F_seq, C, Ri, starts, int(window), W)
+    _gramians(F_seq, C, Ri, starts.size, int(window), max(1, int(stride)), W)
     return starts, W
 
 
 @nb.njit(cache=True)
-def _gramians(F, C, Ri, starts, window, W):
-    # W[i] = Σ_k Φᵀ Cᵀ R⁻¹ C Φ over the window from starts[i], Φ = F_{k-1}⋯F_s, with
-    # G = C Φ (m × n) so that each term is Gᵀ R⁻¹ G; symmetrised
+def _block(F, C, Ri, b0, n_terms, L, S_full, S_part, M):
+    # over samples b0 … b0+n_terms−1 from Φ = I: S_full = Σ Φᵀ Cᵀ R⁻¹ C Φ (all terms),
+    # S_part = the first L terms, M = the last Φ advanced once more (Φ_{b0+n_terms, b0},
+    # when F has it); with G = C Φ each term is Gᵀ R⁻¹ G
     n, m = F.shape[1], C.shape[0]
-    Phi, Pn, G = np.empty((n, n)), np.empty((n, n)), C.copy()
-    Wi = np.empty((n, n))
-    for i in range(starts.size):
-        Phi[:, :] = 0.0
-        for a in range(n):
-            Phi[a, a] = 1.0
-        G[:, :] = C
-        Wi[:, :] = 0.0
-        for k in range(starts[i], starts[i] + window):
-            if k > starts[i]:
-                Fk = F[k - 1]
-                for a in range(n):  # Φ ← F_{k-1} Φ
-                    for b in range(n):
-                        acc = 0.0
-                        for c in range(n):
-                            acc += Fk[a, c] * Phi[c, b]
-                        Pn[a, b] = acc
-                Phi[:, :] = Pn
-                for r in range(m):  # G = C Φ
-                    for b in range(n):
-                        acc = 0.0
-                        for c in range(n):
-                            acc += C[r, c] * Phi[c, b]
-                        G[r, b] = acc
-            for a in range(n):
-                for b in range(a, n):
+    Phi, Pn, G = np.eye(n), np.empty((n, n)), C.copy()
+    S_full[:, :] = 0.0
+    for k in range(n_terms + 1):
+        if k > 0:
+            if b0 + k - 1 >= F.shape[0]:
+                break
+            Fk = F[b0 + k - 1]
+            for a in range(n):  # Φ ← F Φ
+                for b in range(n):
                     acc = 0.0
-                    for r in range(m):
-                        acc += G[r, a] * Ri[r] * G[r, b]
-                    Wi[a, b] += acc
+                    for c in range(n):
+                        acc += Fk[a, c] * Phi[c, b]
+                    Pn[a, b] = acc
+            Phi[:, :] = Pn
+        if k == n_terms:
+            break
+        if k > 0:
+            for r in range(m):  # G = C Φ
+                for b in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += C[r, c] * Phi[c, b]
+                    G[r, b] = acc
         for a in range(n):
             for b in range(a, n):
-                W[i, a, b] = Wi[a, b]
-                W[i, b, a] = Wi[a, b]
+                acc = 0.0
+                for r in range(m):
+                    acc += G[r, a] * Ri[r] * G[r, b]
+                S_full[a, b] += acc
+                S_full[b, a] = S_full[a, b]
+        if k == L - 1:
+            S_part[:, :] = S_full
+    M[:, :] = Phi
+
+
+@nb.njit(cache=True)
+def _gramians(F, C, Ri, n_windows, window, stride, W):
+    # W[i] for windows of `window` samples from i·stride: the window is q = ⌈window/stride⌉
+    # blocks of `stride` samples, the last one of its first L; each block's Gramian S and
+    # transition M once, then W = S₀ + M₀ᵀ(S₁ + M₁ᵀ(… S_{q−1}^{(L)} …)M₁)M₀ (Horner),
+    # with the q blocks of the current window in a ring buffer
+    n = F.shape[1]
+    q = (window + stride - 1) // stride
+    L = window - (q - 1) * stride
+    S_full, S_part, M = np.empty((q, n, n)), np.empty((q, n, n)), np.empty((q, n, n))
+    X, T = np.empty((n, n)), np.empty((n, n))
+    for j in range(q - 1):
+        _block(F, C, Ri, j * stride, stride, L, S_full[j], S_part[j], M[j])
+    for i in range(n_windows):
+        j = i + q - 1  # the window's last block enters the ring
+        _block(F, C, Ri, j * stride, stride if q > 1 else L, L, S_full[j % q], S_part[j % q],
+               M[j % q])  # fmt: skip
+        X[:, :] = S_part[j % q]
+        for jj in range(j - 1, i - 1, -1):
+            Mj, Sj = M[jj % q], S_full[jj % q]
+            for a in range(n):  # T = X M
+                for b in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += X[a, c] * Mj[c, b]
+                    T[a, b] = acc
+            for a in range(n):  # X = S + Mᵀ T, symmetric
+                for b in range(a, n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += Mj[c, a] * T[c, b]
+                    X[a, b] = Sj[a, b] + acc
+                    X[b, a] = X[a, b]
+        W[i] = X
 
 
 def rank_and_nullspace(M, scale=None, rel_tol: float = 1e-9, gram: bool = False):
