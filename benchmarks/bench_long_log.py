@@ -10,7 +10,9 @@ one process so the parts' costs are ratios of the same run:
 * plus the observability analysis (rank (51)-(53) and the windowed Gramian);
 * plus the UKF (every default estimator: the floor's configuration).
 
-Prints wall seconds, seconds per hour of log and the process's peak RSS after each.
+Prints wall and CPU seconds (this process's, all threads: on a shared machine the wall
+time also counts the waits for a core), seconds per hour of log and the process's peak
+RSS after each.
 
 Run::
 
@@ -66,10 +68,10 @@ def main() -> None:
     }
     for part in args.parts.split(","):
         ecfg = {**base, **sets[part]}
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         run_estimators(log, vehicle, noise, ecfg)
-        dt = time.perf_counter() - t1
-        print(f"{part:14s} {dt:8.1f} s  ({dt / args.hours:7.1f} s per hour of log; "
+        dt, dc = time.perf_counter() - t1, time.process_time() - c1
+        print(f"{part:14s} {dt:8.1f} s wall, {dc:8.1f} s CPU  ({dt / args.hours:7.1f} s per hour; "
               f"observability {ecfg.get('observability', True)}, {ecfg['estimators']}); "
               f"peak RSS {_peak_gb():.2f} GB")  # fmt: skip
     print("floor: every default estimator (the 'ukf' line) <= 60 s for 1 h at 100 Hz")

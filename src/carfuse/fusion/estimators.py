@@ -884,24 +884,29 @@ def run_observable_filter(
     # Tᵀ A T per step by two matmuls (a 3-operand einsum loops over all n⁴ products)
     AT = A @ T
     A1 = O.T @ AT[:, :, :r]  # Oᵀ A O  (62)
-    A12 = O.T @ AT[:, :, r:]
+    a12_max = float(np.max(np.abs(O.T @ AT[:, :, r:])))
     A2 = Nb.T @ AT[:, :, :r]
-    A3 = Nb.T @ AT[:, :, r:]
+    a3_max = float(np.max(np.abs(Nb.T @ AT[:, :, r:])))
+    a_y = A[:, 1, :].copy()  # the row of (41) that (64) needs; A itself is freed below
+    del A, AT  # (N, n, n) each: not held through the filter run (peak memory)
     pat = [(i, j) for i in range(r) for j in range(r) if np.any(A1[:, i, j] != 0.0)]
     vals = np.stack([A1[:, i, j] for i, j in pat], axis=1)
+    del A1
     S1 = O.T @ problem.S @ O
     qd1 = (O.T[None, :, :] * problem.qd_add[:, None, :]) @ O  # Oᵀ diag(q_k) O
-    off = qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]
-    if np.max(np.abs(off), initial=0.0) > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
+    off = np.max(np.abs(qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]), initial=0.0)
+    if off > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
         raise FusionInputError(
             "run_observable_filter: the extra process noise is not diagonal in the decomposed "
             "coordinates; this decomposition basis is not supported"
         )
+    qd1 = np.einsum("kii->ki", qd1).copy()
     C1 = problem.C @ O  # (63)
     fq = None
     if problem.leapfrog is not None:
         F, Q = problem.discrete(cfg.average_A)  # F maps the position sums onto themselves
         fq = (O.T @ F @ O, O.T @ Q @ O)
+        del F, Q
     elif problem.odometry_model != "continuous":
         # a discrete model: the reduced F₁ = Oᵀ F O, Q₁ = Oᵀ Q O (F maps the unobservable
         # span, the position sums, onto itself, so Oᵀ F N = 0 and this is exact)
@@ -914,6 +919,7 @@ def run_observable_filter(
             problem.odometry_model,
         )
         fq = (O.T @ F @ O, O.T @ Q @ O)
+        del F, Q
     kf = run_cdkf(
         problem.t,
         vals,
@@ -924,7 +930,7 @@ def run_observable_filter(
         problem.Y,
         O.T @ problem.x0,
         O.T @ problem.P0 @ O,
-        qd_add=np.einsum("kii->ki", qd1),
+        qd_add=qd1,
         store_cov=True,
         store_F=False,
         average=cfg.average_A,
@@ -936,9 +942,9 @@ def run_observable_filter(
     dx = z1 @ O.T + z2 @ Nb.T  # X = T Z
     if cfg.observable_recompute_y:
         # (64) = (41): δẎ_o = A₂₃ δθ_o + A₂₄ δω₁ ;  (65): δẎ_a = δV_ya
-        rate_o = A[:, 1, 2] * dx[:, 2] + A[:, 1, 3] * dx[:, 3]
+        rate_o = a_y[:, 2] * dx[:, 2] + a_y[:, 3] * dx[:, 3]
         if n > N_STATES:  # the extra states' terms of (41) (wheel scale, steering)
-            rate_o = rate_o + np.einsum("kj,kj->k", A[:, 1, N_STATES:], dx[:, N_STATES:])
+            rate_o = rate_o + np.einsum("kj,kj->k", a_y[:, N_STATES:], dx[:, N_STATES:])
         rate_a = dx[:, IVY]
         ys = _trapz_cum(problem.t, np.column_stack([rate_o, rate_a]), dx[0, [1, 5]])
         dx = dx.copy()
@@ -950,8 +956,8 @@ def run_observable_filter(
         P1=kf.P_filt,
         z2=z2,
         dx=dx,
-        a3_max=float(np.max(np.abs(A3))),
-        a12_max=float(np.max(np.abs(A12))),
+        a3_max=a3_max,
+        a12_max=a12_max,
         kf=kf,
     )
 

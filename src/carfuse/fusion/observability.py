@@ -389,8 +389,8 @@ def transformed_system(t, T_seq, A_seq, C):
 
 
 # Instants per batch of the analysis: bounds the memory of the stacked matrices (a chunk
-# of the recursion holds ~ chunk · p · m · n floats, 30 MB for the paper's 11 states).
-_CHUNK = 8192
+# of the recursion holds ~ chunk · p · m · n floats, 6 MB for the paper's 11 states).
+_CHUNK = 2048
 
 
 def _batched_rank(M, scale, tol: float, gram: bool):
