@@ -191,6 +191,20 @@ def test_compiled_recursion_equals_observability_matrix(traj, grid):
     assert np.max(np.abs(got - ref) / norms) < 1e-10
 
 
+def test_recursion_every_kth_instant_is_the_subset(traj, monkeypatch):
+    """``recursion_every=k`` evaluates the same instants' ranks as the full analysis,
+    every k-th of them (batches of 16 instants: the margins of a strided batch)."""
+    monkeypatch.setattr(obs, "_CHUNK", 16)
+    t, A = traj
+    C = measurement_matrix()
+    full = analyse_observability(t, A, C, scale=SCALE)["recursion"]
+    sub = analyse_observability(t, A, C, scale=SCALE, recursion_every=7)["recursion"]
+    assert sub["n_instants"] == -(-full["n_instants"] // 7) and sub["every"] == 7
+    assert sub["rank_min"] == sub["rank_max"] == 9
+    assert np.all(np.array(sub["singular_values_min"]) >= np.array(full["singular_values_min"]))
+    assert sub["null_space_angle_to_spec_rad"] <= full["null_space_angle_to_spec_rad"] + 1e-15
+
+
 def test_max_principal_angles_equal_scipy():
     """The batched largest principal angle against scipy.linalg.subspace_angles, from
     1e-12 rad (the sine branch) to above 45° (the cosine branch), to 1e-14 rad."""

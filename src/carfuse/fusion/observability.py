@@ -495,7 +495,7 @@ def _summarise(ranks, svs, tracker: _NullTracker, tol, extra, names) -> dict:
     return sec
 
 
-def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
+def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec, every: int = 1) -> dict:
     """The ``recursion`` section: rank of the block-normalised observability matrix
     (51)–(53) at every instant but the one-sided ends of the finite differences,
     batch by batch (each batch's recursion, compiled, with a margin of p samples each
@@ -505,6 +505,7 @@ def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
     p = n if n_blocks is None else int(n_blocks)
     # the ends of np.gradient are one-sided; skip the p outermost samples each side
     idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
+    idx = idx[:: max(1, int(every))]
     ranks, svs, tracker = [], [], _NullTracker(spec)
     dx, Cc = _uniform_step(t), np.ascontiguousarray(C, dtype=float)
     for lo in range(0, idx.size, _CHUNK):
@@ -521,6 +522,8 @@ def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
         svs.append(sv)
         tracker.add(nulls, part.size)
     extra = {"n_blocks": int(p), "n_instants": int(idx.size)}
+    if every > 1:
+        extra["every"] = int(every)
     return _summarise(np.concatenate(ranks), np.concatenate(svs), tracker, tol, extra, names)
 
 
@@ -557,6 +560,7 @@ def analyse_observability(
     window: int = 50,
     stride: int = 10,
     state_names=None,
+    recursion_every: int = 1,
 ) -> dict:
     """Rank, singular values and unobservable directions of the error model along a run.
 
@@ -581,6 +585,11 @@ def analyse_observability(
     state_names : sequence of str, optional
         Names of the n states (default: the paper's 11 when n = 11), for the readable
         unobservable directions.
+    recursion_every : int
+        Evaluate the recursion's rank at every ``recursion_every``-th instant (default
+        every instant). Its SVD per instant is the analysis's main cost on long logs
+        (about 30 µs each on this machine: ~11 s per hour of a 100 Hz log); a rank drop
+        shorter than ``recursion_every`` samples can then be missed.
 
     Returns
     -------
@@ -602,7 +611,7 @@ def analyse_observability(
     rep: dict = {"n_states": int(n), "state_names": list(names) if names else None}
 
     rep["recursion"] = _recursion_section(
-        t, A_seq, C, n_blocks, scale, rel_tol_recursion, names, spec
+        t, A_seq, C, n_blocks, scale, rel_tol_recursion, names, spec, recursion_every
     )
     if F_seq is not None:
         rep["gramian"] = _gramian_section(
