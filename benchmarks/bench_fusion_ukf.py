@@ -8,6 +8,11 @@ the cost per filter step (µs), for the compiled UKF, the same UKF through filte
 reference backend) and the EKF, in the same run.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion_ukf.py --runs 50
+
+``--log-seconds S`` (default 180, 0 to skip) also times the UKF per step (CPU) on a
+100 Hz :func:`carfuse.fusion.synthetic.kinematic_log` of S seconds with the config's
+sensors and the pipeline's noise mapping (one RK4 sub-step per step), compiled against
+filterpy in the same run.
 """
 
 from __future__ import annotations
@@ -26,10 +31,42 @@ import test_fusion_ukf as scen  # noqa: E402
 from carfuse.fusion.ukf import filter_vehicle  # noqa: E402
 
 
+def _per_step_on_log(seconds: float) -> None:
+    """Compiled and filterpy UKF on a 100 Hz kinematic log: CPU µs per step."""
+    import yaml
+
+    from carfuse.fusion.estimators import FusionConfig, ukf_noise_from
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
+    from carfuse.model.vehicle import VehicleParams
+
+    cfg = yaml.safe_load(
+        (Path(__file__).resolve().parents[1] / "config" / "config.yaml").read_text()
+    )
+    sensors, T = cfg["sensors"], 0.01
+    vehicle = VehicleParams.from_dict(cfg["vehicle"])
+    log = kinematic_log(vehicle, KinematicProfile(), seconds, T, sensors, seed=1, fine_dt=T / 4)
+    noise = NoiseModel.from_sim_sensors(sensors, T, **cfg["fusion"]["noise_settings"])
+    un = ukf_noise_from(noise, FusionConfig.from_dict(cfg["fusion"]["estimators_config"]).ukf_model)
+    us = {}
+    for backend, reps in (("compiled", 5), ("filterpy", 1)):
+        best = float("inf")
+        for _ in range(reps):
+            c = time.process_time()
+            r = filter_vehicle(log, vehicle, un, backend=backend)
+            best = min(best, time.process_time() - c)
+        us[backend] = best / r.t.size * 1e6
+    print(
+        f"100 Hz log, {r.t.size} steps: UKF compiled {us['compiled']:.1f} us/step, filterpy "
+        f"{us['filterpy']:.1f} us/step (CPU; {us['filterpy'] / us['compiled']:.0f}x)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--seed0", type=int, default=5000)
+    ap.add_argument("--log-seconds", type=float, default=180.0)
     args = ap.parse_args()
     truth = scen.make_truth()
     pose = truth["pose"]
@@ -79,6 +116,9 @@ def main() -> None:
             f"NIS/dim {np.mean(acc['nis']):.2f} (1); {np.median(acc['sec']):.3f} s/run, "
             f"{np.median(acc['sec']) / pose.shape[0] * 1e6:.1f} us/step"
         )
+
+    if args.log_seconds > 0:
+        _per_step_on_log(args.log_seconds)
 
 
 if __name__ == "__main__":

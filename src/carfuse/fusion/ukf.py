@@ -9,9 +9,11 @@ one loop, no Python per step); ``backend="filterpy"`` runs the same filter throu
 step by step (state and covariance within 1e-9 of their σ; measured ~1e-12). The EKF
 uses filterpy's ``ExtendedKalmanFilter``.
 
-Cost (``benchmarks/bench_fusion_ukf.py --runs 5``, this 2-core machine, one BLAS
-thread, 417 steps of 5 measurements): compiled about 20 µs per step against about
-660 µs per step for the filterpy backend in the same run (≈ 33×).
+Cost (``benchmarks/bench_fusion_ukf.py``, 2 shared cores, one BLAS thread, CPU time):
+on a 100 Hz log with all five sensors at every step (one RK4 sub-step) the compiled
+kernel takes 7.5–11 µs per step against 470–600 µs for the filterpy backend in the
+same run (53–63×), i.e. 3–4 s per hour of 100 Hz log; at T = 0.048 s (two sub-steps)
+about 15 µs per step.
 
 State (11, in this order; :data:`STATE_NAMES`)
     ``x, y`` [m], ``theta`` [rad] — pose of the reference point (1)–(3);
