@@ -23,6 +23,17 @@ C e₀ = −C e₄, so :math:`e(δX_o) + e(δX_a)` (and likewise :math:`e(δY_o)
 in the null space of every :math:`q_k^T`: a position error common to both sources is
 unobservable, whatever the trajectory.
 
+Implementation (long logs): the recursion is compiled (:func:`_recursion_blocks`, the
+weights of ``numpy.gradient``) and run in batches of instants with margins; the ranks,
+singular values and null spaces of a batch come from stacked LAPACK calls (for the
+recursion, the SVD of R in Ms = QR), the principal angles from a batched form of
+``scipy.linalg.subspace_angles``'s algorithm, and the Gramians from each block of one
+stride once (Horner over a window's blocks). The tests hold each piece to the
+per-instant computation it replaced (:func:`observability_matrix`,
+:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost on a
+1-hour 100 Hz log (``benchmarks/bench_long_log.py``): about 11–16 s of CPU, most of it
+the recursion's SVD per instant (``recursion_every`` thins it), against 225 s before.
+
 Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 :math:`O` of its orthogonal complement, :math:`T = [O, N]`, :math:`Z = T^{-1} δX` and
 :math:`\bar A = T^{-1} A T - T^{-1}\dot T = [[A_1, 0], [A_2, A_3]]`, :math:`\bar C = C T = [C_1, 0]`
