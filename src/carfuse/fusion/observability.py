@@ -23,6 +23,17 @@ C e₀ = −C e₄, so :math:`e(δX_o) + e(δX_a)` (and likewise :math:`e(δY_o)
 in the null space of every :math:`q_k^T`: a position error common to both sources is
 unobservable, whatever the trajectory.
 
+Implementation (long logs): the recursion is compiled (:func:`_recursion_blocks`, the
+weights of ``numpy.gradient``) and run in batches of instants with margins; the ranks,
+singular values and null spaces of a batch come from stacked LAPACK calls (for the
+recursion, the SVD of R in Ms = QR), the principal angles from a batched form of
+``scipy.linalg.subspace_angles``'s algorithm, and the Gramians from each block of one
+stride once (Horner over a window's blocks). The tests hold each piece to the
+per-instant computation it replaced (:func:`observability_matrix`,
+:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost on a
+1-hour 100 Hz log (``benchmarks/bench_long_log.py``): about 11–16 s of CPU, most of it
+the recursion's SVD per instant (``recursion_every`` thins it), against 225 s before.
+
 Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 :math:`O` of its orthogonal complement, :math:`T = [O, N]`, :math:`Z = T^{-1} δX` and
 :math:`\bar A = T^{-1} A T - T^{-1}\dot T = [[A_1, 0], [A_2, A_3]]`, :math:`\bar C = C T = [C_1, 0]`
@@ -31,8 +42,8 @@ Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
-from scipy.linalg import subspace_angles
 
 from carfuse.fusion.error_model import N_STATES, STATE_NAMES
 from carfuse.fusion.errors import FusionInputError
@@ -84,6 +95,66 @@ def observability_matrix(t, A_seq, C, n_blocks: int | None = None) -> np.ndarray
     return out
 
 
+@nb.njit(cache=True)
+def _grad_coefs(t, k, dx):
+    # np.gradient's second-order weights at sample k (edge_order=2 at the ends): its
+    # uniform-spacing ones when dx > 0 (numpy's test: all steps equal), else the general
+    N = t.size
+    if dx > 0.0:
+        if k == 0:
+            return 0, -1.5 / dx, 2.0 / dx, -0.5 / dx
+        if k == N - 1:
+            return N - 3, 0.5 / dx, -2.0 / dx, 1.5 / dx
+        return k - 1, -1.0, 0.0, 1.0  # (f[k+1] − f[k−1]) / (2 dx), scaled by the caller
+    i = min(max(k, 1), N - 2)
+    d1, d2 = t[i] - t[i - 1], t[i + 1] - t[i]
+    if k == 0:
+        return 0, -(2 * d1 + d2) / (d1 * (d1 + d2)), (d1 + d2) / (d1 * d2), -d1 / (d2 * (d1 + d2))
+    if k == N - 1:
+        return (
+            N - 3,
+            d2 / (d1 * (d1 + d2)),
+            -(d2 + d1) / (d1 * d2),
+            (2 * d2 + d1) / (d2 * (d1 + d2)),
+        )
+    return k - 1, -d2 / (d1 * (d1 + d2)), (d2 - d1) / (d1 * d2), d1 / (d2 * (d1 + d2))
+
+
+@nb.njit(cache=True)
+def _recursion_blocks(t, A, C, p, dx, out):
+    # observability_matrix compiled: q₀ = Cᵀ, q_{j+1} = Aᵀ q_j + q̇_j (52)-(53), out[k, j] = q_jᵀ;
+    # dx > 0: the run's uniform step (numpy.gradient's uniform formulas), else 0
+    N, n, m = A.shape[0], A.shape[1], C.shape[0]
+    q, qn = np.empty((N, n, m)), np.empty((N, n, m))
+    for k in range(N):
+        for a in range(n):
+            for r in range(m):
+                q[k, a, r] = C[r, a]
+                out[k, 0, r, a] = C[r, a]
+    for j in range(1, p):
+        for k in range(N):
+            i0, w0, w1, w2 = _grad_coefs(t, k, dx)
+            central = dx > 0.0 and 0 < k < N - 1
+            for a in range(n):
+                for r in range(m):
+                    if central:
+                        g = (q[k + 1, a, r] - q[k - 1, a, r]) / (2.0 * dx)
+                    else:
+                        g = w0 * q[i0, a, r] + w1 * q[i0 + 1, a, r] + w2 * q[i0 + 2, a, r]
+                    acc = 0.0
+                    for c in range(n):
+                        acc += A[k, c, a] * q[k, c, r]
+                    qn[k, a, r] = acc + g
+                    out[k, j, r, a] = acc + g
+        q, qn = qn, q
+
+
+def _uniform_step(t) -> float:
+    """The step of ``t`` if all steps are equal (numpy.gradient's test), else 0."""
+    d = np.diff(t)
+    return float(d[0]) if d.size and (d == d[0]).all() else 0.0
+
+
 def windowed_gramians(
     F_seq, C, r_diag, window: int, stride: int = 1
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -107,24 +178,93 @@ def windowed_gramians(
         Index of each window's first sample.
     W : ndarray, shape (K, n, n)
     """
-    F_seq = np.asarray(F_seq, float)
-    C = np.asarray(C, float)
+    F_seq = np.ascontiguousarray(F_seq, dtype=float)
+    C = np.ascontiguousarray(C, dtype=float)
     Ri = 1.0 / np.asarray(r_diag, float)
-    n = F_seq.shape[1]
     N = F_seq.shape[0] + 1
     if window < 2 or window > N:
         raise FusionInputError(f"windowed_gramians: window must be in [2, {N}], got {window}")
-    CtRC = C.T @ (Ri[:, None] * C)
     starts = np.arange(0, N - window + 1, max(1, int(stride)))
-    W = np.zeros((starts.size, n, n))
-    for i, s in enumerate(starts):
-        Phi = np.eye(n)
-        Wi = CtRC.copy()
-        for k in range(s, s + window - 1):
-            Phi = F_seq[k] @ Phi
-            Wi += Phi.T @ CtRC @ Phi
-        W[i] = 0.5 * (Wi + Wi.T)
+    W = np.empty((starts.size, F_seq.shape[1], F_seq.shape[1]))
+    _gramians(F_seq, C, Ri, starts.size, int(window), max(1, int(stride)), W)
     return starts, W
+
+
+@nb.njit(cache=True)
+def _block(F, C, Ri, b0, n_terms, L, S_full, S_part, M):
+    # over samples b0 … b0+n_terms−1 from Φ = I: S_full = Σ Φᵀ Cᵀ R⁻¹ C Φ (all terms),
+    # S_part = the first L terms, M = the last Φ advanced once more (Φ_{b0+n_terms, b0},
+    # when F has it); with G = C Φ each term is Gᵀ R⁻¹ G
+    n, m = F.shape[1], C.shape[0]
+    Phi, Pn, G = np.eye(n), np.empty((n, n)), C.copy()
+    S_full[:, :] = 0.0
+    for k in range(n_terms + 1):
+        if k > 0:
+            if b0 + k - 1 >= F.shape[0]:
+                break
+            Fk = F[b0 + k - 1]
+            for a in range(n):  # Φ ← F Φ
+                for b in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += Fk[a, c] * Phi[c, b]
+                    Pn[a, b] = acc
+            Phi[:, :] = Pn
+        if k == n_terms:
+            break
+        if k > 0:
+            for r in range(m):  # G = C Φ
+                for b in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += C[r, c] * Phi[c, b]
+                    G[r, b] = acc
+        for a in range(n):
+            for b in range(a, n):
+                acc = 0.0
+                for r in range(m):
+                    acc += G[r, a] * Ri[r] * G[r, b]
+                S_full[a, b] += acc
+                S_full[b, a] = S_full[a, b]
+        if k == L - 1:
+            S_part[:, :] = S_full
+    M[:, :] = Phi
+
+
+@nb.njit(cache=True)
+def _gramians(F, C, Ri, n_windows, window, stride, W):
+    # W[i] for windows of `window` samples from i·stride: the window is q = ⌈window/stride⌉
+    # blocks of `stride` samples, the last one of its first L; each block's Gramian S and
+    # transition M once, then W = S₀ + M₀ᵀ(S₁ + M₁ᵀ(… S_{q−1}^{(L)} …)M₁)M₀ (Horner),
+    # with the q blocks of the current window in a ring buffer
+    n = F.shape[1]
+    q = (window + stride - 1) // stride
+    L = window - (q - 1) * stride
+    S_full, S_part, M = np.empty((q, n, n)), np.empty((q, n, n)), np.empty((q, n, n))
+    X, T = np.empty((n, n)), np.empty((n, n))
+    for j in range(q - 1):
+        _block(F, C, Ri, j * stride, stride, L, S_full[j], S_part[j], M[j])
+    for i in range(n_windows):
+        j = i + q - 1  # the window's last block enters the ring
+        _block(F, C, Ri, j * stride, stride if q > 1 else L, L, S_full[j % q], S_part[j % q],
+               M[j % q])  # fmt: skip
+        X[:, :] = S_part[j % q]
+        for jj in range(j - 1, i - 1, -1):
+            Mj, Sj = M[jj % q], S_full[jj % q]
+            for a in range(n):  # T = X M
+                for b in range(n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += X[a, c] * Mj[c, b]
+                    T[a, b] = acc
+            for a in range(n):  # X = S + Mᵀ T, symmetric
+                for b in range(a, n):
+                    acc = 0.0
+                    for c in range(n):
+                        acc += Mj[c, a] * T[c, b]
+                    X[a, b] = Sj[a, b] + acc
+                    X[b, a] = X[a, b]
+        W[i] = X
 
 
 def rank_and_nullspace(M, scale=None, rel_tol: float = 1e-9, gram: bool = False):
@@ -259,9 +399,91 @@ def transformed_system(t, T_seq, A_seq, C):
     return Ti @ A_seq @ T_seq - Ti @ Tdot, C @ T_seq
 
 
-def _summarise(ranks, svs, nulls, tol, extra, names, spec) -> dict:
+# Instants per batch of the analysis: bounds the memory of the stacked matrices (a chunk
+# of the recursion holds ~ chunk · p · m · n floats, 6 MB for the paper's 11 states).
+_CHUNK = 2048
+
+
+def _batched_rank(M, scale, tol: float, gram: bool):
+    """:func:`rank_and_nullspace` over a stack ``M`` of shape (K, r, n) (or (K, n, n)
+    Gramians), in LAPACK's stacked calls.
+
+    Returns
+    -------
+    ranks : ndarray of int, shape (K,)
+    sv : ndarray, shape (K, n)
+        Descending singular values (square roots of the eigenvalues for a Gramian).
+    nulls : dict of int to ndarray
+        Rank → (indices into the stack, orthonormal null-space bases, shape (k, n, n − rank)).
+    """
+    K, r, n = M.shape
+    D = np.ones(n) if scale is None else np.asarray(scale, float)
+    if gram:
+        Ms = D[:, None] * M * D[None, :]
+        w, V = np.linalg.eigh(0.5 * (Ms + np.swapaxes(Ms, 1, 2)))
+        sv = np.sqrt(np.clip(w[:, ::-1], 0.0, None))
+        V = V[:, :, ::-1]
+    else:
+        Ms = M * D
+        if r > n:  # the same singular values and right vectors as those of R in Ms = QR
+            Ms = np.linalg.qr(Ms, mode="r")
+        _, sv, Vt = np.linalg.svd(Ms)
+        if sv.shape[1] < n:
+            sv = np.concatenate([sv, np.zeros((K, n - sv.shape[1]))], axis=1)
+        V = np.swapaxes(Vt, 1, 2)
+    top = sv[:, 0]
+    ranks = np.where(top > 0, np.sum(sv > tol * top[:, None], axis=1), 0)
+    nulls = {}
+    for rk in np.unique(ranks):
+        idx = np.flatnonzero(ranks == rk)
+        if rk < n:  # a null vector v of M D maps to D v in the original coordinates
+            nulls[int(rk)] = (idx, np.linalg.qr(D[:, None] * V[idx][:, :, rk:])[0])
+    return ranks, sv, nulls
+
+
+def _max_principal_angles(A, B):
+    """Largest principal angle between span(A) and each span(B[k]) [rad], shape (K,).
+
+    ``A`` (n, u) and ``B`` (K, n, u) have orthonormal columns. Same algorithm as
+    ``scipy.linalg.subspace_angles`` (cosines from the singular values of AᵀB, small
+    angles from the sines, the singular values of B − A AᵀB), batched.
+    """
+    AtB = np.einsum("iu,kiv->kuv", A, B)
+    sigma = np.linalg.svd(AtB, compute_uv=False)
+    Bp = B - np.einsum("iu,kuv->kiv", A, AtB)
+    mu = np.arcsin(np.clip(np.linalg.svd(Bp, compute_uv=False), -1.0, 1.0))
+    theta = np.where(sigma**2 >= 0.5, mu, np.arccos(np.clip(sigma[:, ::-1], -1.0, 1.0)))
+    return theta.max(axis=1)
+
+
+class _NullTracker:
+    """The null spaces along a run, batch by batch: their dimensions, the first one and
+    the largest principal angles to it and to SPEC §8's span."""
+
+    def __init__(self, spec):
+        self.spec, self.ref, self.dims, self.seen = spec, None, set(), False
+        self.angle_ref, self.angle_spec = 0.0, 0.0
+
+    def add(self, nulls: dict, n_items: int) -> None:
+        """One batch of :func:`_batched_rank`'s ``nulls`` (``n_items`` instants)."""
+        if n_items > sum(idx.size for idx, _ in nulls.values()):
+            self.dims.add(0)  # some instants of full rank
+        self.dims.update(Q.shape[2] for _, Q in nulls.values())
+        if not self.seen:  # the reference: the null space at the first instant
+            self.ref = next((Q[0] for idx, Q in nulls.values() if idx[0] == 0), None)
+            self.seen = True
+        if self.ref is None or len(self.dims) > 1:
+            return
+        for _, Q in nulls.values():
+            self.angle_ref = max(self.angle_ref, float(_max_principal_angles(self.ref, Q).max()))
+            if self.spec is not None and Q.shape[2] == self.spec.shape[1]:
+                a = float(_max_principal_angles(self.spec, Q).max())
+                self.angle_spec = max(self.angle_spec, a)
+
+
+def _summarise(ranks, svs, tracker: _NullTracker, tol, extra, names) -> dict:
     """One section of :func:`analyse_observability`'s report from the per-instant ranks,
-    singular values and null-space bases (``nulls``: arrays of shape (n, u))."""
+    singular values (arrays) and the null spaces' :class:`_NullTracker`."""
     ranks = np.asarray(ranks)
     sec = {
         "rel_tol": tol,
@@ -273,41 +495,47 @@ def _summarise(ranks, svs, nulls, tol, extra, names, spec) -> dict:
         "singular_values_min": np.min(np.asarray(svs), axis=0).tolist(),
         **extra,
     }
-    dims = {nb.shape[1] for nb in nulls}
-    if len(dims) == 1 and dims.pop() > 0:
-        ref = nulls[0]
+    ref = tracker.ref
+    if len(tracker.dims) == 1 and ref is not None:
         sec["null_space_basis"] = ref.T.tolist()
         sec["null_space_readable"] = [describe_vector(v, names) for v in ref.T] if names else None
-        sec["null_space_max_angle_over_time_rad"] = float(
-            max(np.max(subspace_angles(ref, nb)) for nb in nulls)
-        )
+        sec["null_space_max_angle_over_time_rad"] = tracker.angle_ref
+        spec = tracker.spec
         if spec is not None and ref.shape[1] == spec.shape[1]:
-            sec["null_space_angle_to_spec_rad"] = float(
-                max(np.max(subspace_angles(spec, nb)) for nb in nulls)
-            )
+            sec["null_space_angle_to_spec_rad"] = tracker.angle_spec
     return sec
 
 
-def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec) -> dict:
+def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec, every: int = 1) -> dict:
     """The ``recursion`` section: rank of the block-normalised observability matrix
-    (51)–(53) at every instant but the one-sided ends of the finite differences."""
+    (51)–(53) at every instant but the one-sided ends of the finite differences,
+    batch by batch (each batch's recursion, compiled, with a margin of p samples each
+    side, so its finite differences are those of the whole run; the same recursion as
+    :func:`observability_matrix`, the reference the tests hold it to)."""
     n = A_seq.shape[1]
-    Qo = observability_matrix(t, A_seq, C, n_blocks)
-    # normalise each block: growth through the finite differences is not information
-    norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
-    Qn = Qo / np.where(norms > 0, norms, 1.0)
-    Qn = Qn.reshape(Qn.shape[0], -1, n)
+    p = n if n_blocks is None else int(n_blocks)
     # the ends of np.gradient are one-sided; skip the p outermost samples each side
-    p = Qo.shape[1]
     idx = np.arange(p, t.size - p) if t.size > 2 * p + 2 else np.arange(t.size)
-    ranks, svs, nulls = [], [], []
-    for k in idx:
-        r, sv, nb = rank_and_nullspace(Qn[k], scale, tol)
+    idx = idx[:: max(1, int(every))]
+    ranks, svs, tracker = [], [], _NullTracker(spec)
+    dx, Cc = _uniform_step(t), np.ascontiguousarray(C, dtype=float)
+    for lo in range(0, idx.size, _CHUNK):
+        part = idx[lo : lo + _CHUNK]
+        a, b = max(0, part[0] - p - 1), min(t.size, part[-1] + p + 2)
+        Qo = np.empty((b - a, p, C.shape[0], n))
+        _recursion_blocks(t[a:b], np.ascontiguousarray(A_seq[a:b]), Cc, p, dx, Qo)
+        Qo = Qo[part - a]
+        # normalise each block: growth through the finite differences is not information
+        norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
+        Qn = (Qo / np.where(norms > 0, norms, 1.0)).reshape(part.size, -1, n)
+        r, sv, nulls = _batched_rank(Qn, scale, tol, gram=False)
         ranks.append(r)
         svs.append(sv)
-        nulls.append(nb)
+        tracker.add(nulls, part.size)
     extra = {"n_blocks": int(p), "n_instants": int(idx.size)}
-    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+    if every > 1:
+        extra["every"] = int(every)
+    return _summarise(np.concatenate(ranks), np.concatenate(svs), tracker, tol, extra, names)
 
 
 def _gramian_section(t, F_seq, C, r_diag, scale, tol, window, stride, names, spec) -> dict:
@@ -316,18 +544,18 @@ def _gramian_section(t, F_seq, C, r_diag, scale, tol, window, stride, names, spe
     rd = np.ones(C.shape[0]) if r_diag is None else np.asarray(r_diag, float)
     w = int(min(window, t.size))
     starts, W = windowed_gramians(F_seq, C, rd, w, stride)
-    ranks, svs, nulls = [], [], []
-    for Wi in W:
-        r, sv, nb = rank_and_nullspace(Wi, scale, tol, gram=True)
+    ranks, svs, tracker = [], [], _NullTracker(spec)
+    for lo in range(0, starts.size, _CHUNK):
+        r, sv, nulls = _batched_rank(W[lo : lo + _CHUNK], scale, tol, gram=True)
         ranks.append(r)
         svs.append(sv)
-        nulls.append(nb)
+        tracker.add(nulls, r.size)
     extra = {
         "window_samples": w,
         "window_s": float(t[w - 1] - t[0]),
         "n_windows": int(starts.size),
     }
-    return _summarise(ranks, svs, nulls, tol, extra, names, spec)
+    return _summarise(np.concatenate(ranks), np.concatenate(svs), tracker, tol, extra, names)
 
 
 def analyse_observability(
@@ -343,6 +571,7 @@ def analyse_observability(
     window: int = 50,
     stride: int = 10,
     state_names=None,
+    recursion_every: int = 1,
 ) -> dict:
     """Rank, singular values and unobservable directions of the error model along a run.
 
@@ -367,6 +596,11 @@ def analyse_observability(
     state_names : sequence of str, optional
         Names of the n states (default: the paper's 11 when n = 11), for the readable
         unobservable directions.
+    recursion_every : int
+        Evaluate the recursion's rank at every ``recursion_every``-th instant (default
+        every instant). Its SVD per instant is the analysis's main cost on long logs
+        (about 30 µs each on this machine: ~11 s per hour of a 100 Hz log); a rank drop
+        shorter than ``recursion_every`` samples can then be missed.
 
     Returns
     -------
@@ -388,7 +622,7 @@ def analyse_observability(
     rep: dict = {"n_states": int(n), "state_names": list(names) if names else None}
 
     rep["recursion"] = _recursion_section(
-        t, A_seq, C, n_blocks, scale, rel_tol_recursion, names, spec
+        t, A_seq, C, n_blocks, scale, rel_tol_recursion, names, spec, recursion_every
     )
     if F_seq is not None:
         rep["gramian"] = _gramian_section(
