@@ -933,6 +933,41 @@ def _trapz_cum(t: np.ndarray, f: np.ndarray, f0) -> np.ndarray:
     return np.asarray(f0)[None, :] + np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(inc, 0)])
 
 
+def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig):
+    """F₁ = Oᵀ F O, Q₁ = Oᵀ Q O per interval for a discrete model (leapfrog, or the
+    tachometer's AR(1) between samples), else None (the reduced continuous model). F
+    maps the unobservable span, the position sums, onto itself, so Oᵀ F N = 0 and this
+    is exact."""
+    if problem.leapfrog is not None:
+        F, Q = problem.discrete(cfg.average_A)
+    elif problem.odometry_model != "continuous":
+        F, Q = discretize_error_model_sequence(
+            problem.t,
+            problem.a_values,
+            problem.S,
+            problem.qd_add,
+            cfg.average_A,
+            problem.odometry_model,
+            problem.model.pattern,
+        )
+    else:
+        return None
+    return O.T @ F @ O, O.T @ Q @ O
+
+
+def _recomputed_y(t: np.ndarray, dx: np.ndarray, a_y: np.ndarray) -> np.ndarray:
+    """δY_o, δY_a recomputed by (64) = (41), δẎ_o = A₂₃ δθ_o + A₂₄ δω₁ (plus the extra
+    states' terms), and (65), δẎ_a = δV_ya; ``a_y`` is A's row of δY_o, shape (N, n)."""
+    rate_o = a_y[:, 2] * dx[:, 2] + a_y[:, 3] * dx[:, 3]
+    if dx.shape[1] > N_STATES:  # the extra states' terms of (41) (wheel scale, steering)
+        rate_o = rate_o + np.einsum("kj,kj->k", a_y[:, N_STATES:], dx[:, N_STATES:])
+    ys = _trapz_cum(t, np.column_stack([rate_o, dx[:, IVY]]), dx[0, [1, 5]])
+    dx = dx.copy()
+    dx[:, 1] = ys[:, 0]
+    dx[:, 5] = ys[:, 1]
+    return dx
+
+
 def run_observable_filter(
     problem: ErrorStateProblem,
     null_basis: np.ndarray,
@@ -974,25 +1009,7 @@ def run_observable_filter(
         )
     qd1 = np.einsum("kii->ki", qd1).copy()
     C1 = problem.C @ O  # (63)
-    fq = None
-    if problem.leapfrog is not None:
-        F, Q = problem.discrete(cfg.average_A)  # F maps the position sums onto themselves
-        fq = (O.T @ F @ O, O.T @ Q @ O)
-        del F, Q
-    elif problem.odometry_model != "continuous":
-        # a discrete model: the reduced F₁ = Oᵀ F O, Q₁ = Oᵀ Q O (F maps the unobservable
-        # span, the position sums, onto itself, so Oᵀ F N = 0 and this is exact)
-        F, Q = discretize_error_model_sequence(
-            problem.t,
-            problem.a_values,
-            problem.S,
-            problem.qd_add,
-            cfg.average_A,
-            problem.odometry_model,
-            problem.model.pattern,
-        )
-        fq = (O.T @ F @ O, O.T @ Q @ O)
-        del F, Q
+    fq = _reduced_fq(problem, O, cfg)
     kf = run_cdkf(
         problem.t,
         vals,
@@ -1014,15 +1031,7 @@ def run_observable_filter(
     z2 = _trapz_cum(problem.t, np.einsum("kij,kj->ki", A2, z1), Nb.T @ problem.x0)
     dx = z1 @ O.T + z2 @ Nb.T  # X = T Z
     if cfg.observable_recompute_y:
-        # (64) = (41): δẎ_o = A₂₃ δθ_o + A₂₄ δω₁ ;  (65): δẎ_a = δV_ya
-        rate_o = a_y[:, 2] * dx[:, 2] + a_y[:, 3] * dx[:, 3]
-        if n > N_STATES:  # the extra states' terms of (41) (wheel scale, steering)
-            rate_o = rate_o + np.einsum("kj,kj->k", a_y[:, N_STATES:], dx[:, N_STATES:])
-        rate_a = dx[:, IVY]
-        ys = _trapz_cum(problem.t, np.column_stack([rate_o, rate_a]), dx[0, [1, 5]])
-        dx = dx.copy()
-        dx[:, 1] = ys[:, 0]
-        dx[:, 5] = ys[:, 1]
+        dx = _recomputed_y(problem.t, dx, a_y)
     return ObservableFilterResult(
         T=T,
         z1=z1,
