@@ -1019,29 +1019,25 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     Ps = res.P_filt.copy()
     if N < 2:
         return xs, Ps
-    # the gains do not depend on the recursion: all at once (the same LAPACK calls per
-    # step as a loop, batched)
-    Pp_all = res.P_pred[1:]
-    FP_all = res.F @ res.P_filt[:-1]
-    w = np.linalg.eigvalsh(Pp_all)
-    regular = w[:, 0] > 1e-12 * w[:, -1]
-    G_all = np.empty_like(FP_all)
-    if regular.any():
-        G_all[regular] = np.linalg.solve(Pp_all[regular], FP_all[regular])
-    if not regular.all():
-        # singular prediction (a discrete Q of low rank, e.g. the AR(1) odometry model
-        # in its first steps): the pseudo-inverse gives the smoother on P's range
-        sing = ~regular
-        G_all[sing] = np.linalg.pinv(Pp_all[sing], rcond=1e-12, hermitian=True) @ FP_all[sing]
-    _rts_backward(np.ascontiguousarray(G_all.transpose(0, 2, 1)), res.x_pred, res.P_pred, xs, Ps)
+    _rts_pass(res.F, res.P_filt, res.x_pred, res.P_pred, xs, Ps)
     return xs, Ps
 
 
 @nb.njit(cache=True)
-def _rts_backward(G_all, x_pred, P_pred, xs, Ps):
-    # the backward pass of rts_smooth on xs, Ps (holding the filtered values), in place
+def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
+    # the backward pass of rts_smooth on xs, Ps (holding the filtered values), in place,
+    # each gain made at its step (no (N, n, n) arrays of gains: 0.7 GB per hour of
+    # 100 Hz log): Gᵀ = P_{k+1|k}⁻¹ F_k P_{k|k}; a singular prediction (a discrete Q of
+    # low rank, e.g. the AR(1) odometry model in its first steps) takes the
+    # pseudo-inverse, the smoother on P's range
     for k in range(xs.shape[0] - 2, -1, -1):
-        G = G_all[k]
+        Pp = P_pred[k + 1]
+        FP = F[k] @ P_filt[k]
+        w = np.linalg.eigvalsh(Pp)
+        if w[0] > 1e-12 * w[-1]:
+            G = np.ascontiguousarray(np.linalg.solve(Pp, FP).T)
+        else:
+            G = np.ascontiguousarray((np.linalg.pinv(Pp, rcond=1e-12) @ FP).T)
         xs[k] = xs[k] + G @ (xs[k + 1] - x_pred[k + 1])
-        Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ G.T
+        Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ np.ascontiguousarray(G.T)
         Ps[k] = 0.5 * (Pk + Pk.T)
