@@ -165,9 +165,9 @@ def test_discretised_sequence_equals_one_interval_at_a_time():
 
 
 def test_rts_smoother_equals_the_textbook_recursion():
-    """Against the loop G = P_f Fᵀ P_p⁻¹ step by step (random SPD covariances); the
-    covariances agree exactly, the states to 1e-12 relative (matrix-vector products
-    summed in another order)."""
+    """Against the loop G = P_f Fᵀ P_p⁻¹ step by step (random SPD covariances, condition
+    numbers below ~50): states and covariances to 1e-12 relative (the compiled pass
+    solves with numba's LAPACK binding and sums the products in another order)."""
     rng = np.random.default_rng(2)
     N, n = 50, 11
     A = rng.normal(size=(N, n, n))
@@ -192,4 +192,4 @@ def test_rts_smoother_equals_the_textbook_recursion():
         Pk = Pf[k] + G @ (Pr[k + 1] - Pp[k + 1]) @ G.T
         Pr[k] = 0.5 * (Pk + Pk.T)
     np.testing.assert_allclose(xs, xr, rtol=1e-12, atol=1e-12 * np.max(np.abs(xr)))
-    np.testing.assert_array_equal(Ps, Pr)
+    np.testing.assert_allclose(Ps, Pr, rtol=1e-12, atol=1e-12 * np.max(np.abs(Pr)))

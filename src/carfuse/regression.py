@@ -339,6 +339,24 @@ def _format_override(key: str, value: Any) -> str:
     return f"{key}={value}"
 
 
+#: Seconds a stopped run gets to shut down before it is killed: Snakemake catches
+#: SIGTERM to finish its jobs and was seen to hang there for good once the scheduler's
+#: solver (cbc) had died of the same signal.
+STOP_GRACE_S = 10.0
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """SIGTERM to the run's process group, then SIGKILL after :data:`STOP_GRACE_S`."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
 def run_ci(
     workdir: str | os.PathLike,
     repo: str | os.PathLike | None = None,
@@ -417,9 +435,7 @@ def run_ci(
         try:
             returncode = proc.wait(timeout=timeout_s)
         except BaseException as exc:  # timeout or Ctrl-C
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait()
+            _stop_group(proc)
             if isinstance(exc, subprocess.TimeoutExpired):
                 raise RegressionError(
                     f"CI run in {wd} exceeded {timeout_s} s (log: {log})"
