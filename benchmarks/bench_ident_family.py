@@ -18,7 +18,12 @@ covers the truth, and whether it is reported identified; then the floor figures:
 
 * share of (robot, parameter) cases reported identified that are within 10 % of the
   truth AND inside their interval (floor: >= 90 %);
-* number of negative inertia / friction / drag estimates ever reported (floor: 0).
+* number of negative inertia / friction / drag estimates ever reported (floor: 0);
+* the robots refused (identification raised): listed, never counted as successes.
+
+Each row also prints ``z = (estimate − truth) / std_error``: a large ``|z|`` on a
+parameter outside its interval is a bias (model error), a modest one with a small
+error a too-narrow interval.
 
 Optionally (``--eps-sensitivity``) the smooth-sign widths' sensitivity run of issue 16
 item 2: the default robot identified with ``eps_d, eps_s`` x 1/3 and x 3 of the truth
@@ -28,6 +33,8 @@ standard error.
 Run::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_ident_family.py --n 10 --seed 1
+
+``--robots 3 5`` runs only those robots of the family (a diagnosis, not the floor).
 """
 
 from __future__ import annotations
@@ -84,7 +91,7 @@ def score(result: dict, truth: dict) -> list[dict]:
     rows = []
     for n in (*RHO_NAMES, *SHAPES):
         e = result["rho"].get(n) or result["shape"].get(n)
-        est, ci = e["estimate"], e.get("ci95")
+        est, ci, se = e["estimate"], e.get("ci95"), e.get("std_error")
         rows.append(
             {
                 "name": n,
@@ -92,6 +99,7 @@ def score(result: dict, truth: dict) -> list[dict]:
                 "estimate": est,
                 "err": est / truth[n] - 1.0 if truth[n] else float("nan"),
                 "covers": bool(ci is not None and ci[0] <= truth[n] <= ci[1]),
+                "z": (est - truth[n]) / se if se else float("nan"),  # bias or covariance?
                 "identified": bool(e.get("identified")),
                 "negative": n in POSITIVE and est < 0,
             }
@@ -99,9 +107,9 @@ def score(result: dict, truth: dict) -> list[dict]:
     return rows
 
 
-def run_family(n: int, seed: int, base: dict) -> list[tuple[int, dict, list[dict], float]]:
+def run_family(robots, seed: int, base: dict) -> list[tuple[int, dict, list[dict], float]]:
     out = []
-    for i in range(n):
+    for i in robots:
         cfg = draw_robot(base, i, seed)
         t0 = time.perf_counter()
         try:
@@ -122,15 +130,19 @@ def print_family(results, summary: bool = True) -> None:
         return max(errs) if errs else 0.0
 
     cases = good = negatives = 0
+    refused = [i for i, _, rows, _ in results if not rows]
     for i, cfg, rows, secs in sorted(results, key=lambda x: -worst(x[2]) if x[2] else -1e9):
         rate = 1.0 / cfg["scenarios"]["ident"]["sample_time_s"]
         print(
             f"\nrobot {i} ({rate:.0f} Hz, {secs:.0f} s): worst identified error {worst(rows):.2%}"
         )
-        print(f"  {'param':8s} {'truth':>11s} {'estimate':>11s} {'error':>9s} cover ident")
+        print(
+            f"  {'param':8s} {'truth':>11s} {'estimate':>11s} {'error':>9s} {'z':>7s} cover ident"
+        )
         for r in rows:
             print(
                 f"  {r['name']:8s} {r['truth']:11.4g} {r['estimate']:11.4g} {r['err']:9.2%} "
+                f"{r['z']:7.2f} "
                 f"{'yes' if r['covers'] else 'NO ':5s} {'yes' if r['identified'] else '-'}"
             )
             if r["identified"]:
@@ -145,6 +157,8 @@ def print_family(results, summary: bool = True) -> None:
         f"= {share:.1%} (floor >= 90 %)"
     )
     print(f"negative inertia/friction/drag estimates reported: {negatives} (floor 0)")
+    # a refused robot reports nothing identified: it is neither a case nor a success
+    print(f"robots refused (identification failed, no case counted): {len(refused)} {refused}")
 
 
 def eps_sensitivity(base: dict) -> None:
@@ -170,13 +184,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--n", type=int, default=10, help="robots (>= 10 for the floor)")
     ap.add_argument("--seed", type=int, default=1, help="family seed")
+    ap.add_argument(
+        "--robots", type=int, nargs="+", help="only these robot indices (diagnosis; not the floor)"
+    )
     ap.add_argument("--eps-sensitivity", action="store_true")
     args = ap.parse_args()
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     if args.eps_sensitivity:
         eps_sensitivity(base)
         return
-    print_family(run_family(args.n, args.seed, base))
+    print_family(run_family(args.robots or range(args.n), args.seed, base))
 
 
 if __name__ == "__main__":

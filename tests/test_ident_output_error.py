@@ -54,6 +54,45 @@ def test_drive_kernel_matches_a_tight_ode_solution():
     assert np.max(np.abs(y - ref.y[0])) < 1e-6
 
 
+def test_drive_dense_omega1_between_samples_matches_a_tight_ode_solution():
+    """The drive kernel's dense ω₁ (values and rates at its RK4 substep points, the
+    steering's ω₁ input) interpolated by cubic Hermite at mid-sample against solve_ivp
+    (rtol 1e-11, dense output) of the same model: within 1e-6 rad/s, the RK4 error
+    bound of the test above (measured 9e-8; the Hermite error h⁴|ω⁗|/384 at h =
+    2.5 ms is far smaller). The chord between samples misses by 2.4e-3 rad/s here
+    (bound 1e-4): the test can tell the two apart. The samples themselves equal the
+    kernel's output exactly."""
+    t, d, dd, tau = _inputs()
+    th = np.array([getattr(P, n) for n in oe.OE_DRIVE])
+    geom = np.array([P.r, P.L, P.a, P.b])
+    st, sp = np.array([0], np.int64), np.array([t.size], np.int64)
+    cur, q = np.zeros(t.size), np.full((t.size, 5, 2), np.nan)
+    w0, mp, i0 = np.array([2.0]), np.zeros(5), np.zeros(1)
+    y = oe.simulate_drive(th, P.eps_d, geom, tau, d, dd, DT, 4, st, sp, w0, mp, i0, cur, 1.0, q)
+    assert np.array_equal(q[:-1, 0, 0], y[:-1]) and np.array_equal(q[:-1, 4, 0], y[1:])
+
+    def rhs(s, w):
+        args = (np.interp(s, t, d), w[0], np.interp(s, t, dd), np.interp(s, t, tau), 0.0)
+        return [accelerations(P, *args)[0]]
+
+    ref = solve_ivp(rhs, (0, t[-1]), [2.0], dense_output=True, rtol=1e-11, atol=1e-12,
+                    max_step=DT / 4)  # fmt: skip
+    k = np.arange(t.size - 1)
+    mid = np.array([oe._hermite(q, int(i), 0.5, DT) for i in k])
+    true = ref.sol(t[k] + DT / 2)[0]
+    assert np.max(np.abs(mid - true)) < 1e-6
+    assert np.max(np.abs(0.5 * (y[:-1] + y[1:]) - true)) > 1e-4
+
+
+def test_omega1_linear_is_the_chord():
+    """omega1_linear + _hermite reproduce np.interp between samples (to rounding)."""
+    w = np.array([1.0, 3.0, 2.0, -1.0])
+    q = oe.omega1_linear(w, 0.1)
+    got = [oe._hermite(q, k, f, 0.1) for k in range(3) for f in (0.0, 0.3, 1.0)]
+    ref = [np.interp(k + f, np.arange(4), w) for k in range(3) for f in (0.0, 0.3, 1.0)]
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+
+
 def _steer_case():
     """A steering log in voltage mode: times, voltage, wheel rate, motor (R, L, K_b,
     K_m, n), the default robot's steering parameters, one segment."""
@@ -70,7 +109,8 @@ def test_steer_kernel_with_armature_matches_a_tight_ode_solution():
     (Radau, rtol 1e-10). The armature pole R/L = 1000 1/s sets the RK4 step; with
     64 substeps (hλ = 0.16) the error is far below the 1e-6 rad tolerance."""
     t, u, w1, mp, th, st, sp = _steer_case()
-    y = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, np.array([0.05]),
+    q1 = oe.omega1_linear(w1, DT)
+    y = oe.simulate_steer(th, P.eps_s, u, q1, DT, 64, st, sp, np.array([0.05]),
                           np.array([0.0]), mp, np.array([0.1]))  # fmt: skip
     R, L, Kb, Km, n = mp
 
@@ -92,8 +132,8 @@ def test_steer_kernel_with_held_voltage_matches_a_tight_ode_solution():
     more (> 1e-4 rad here): the test can tell the two input models apart."""
     t, u, w1, mp, th, st, sp = _steer_case()
     x0 = (np.array([0.05]), np.array([0.0]), mp, np.array([0.1]))
-    y = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 0.0)
-    y_lin = oe.simulate_steer(th, P.eps_s, u, w1, DT, 64, st, sp, *x0, 1.0)
+    y = oe.simulate_steer(th, P.eps_s, u, oe.omega1_linear(w1, DT), DT, 64, st, sp, *x0, 0.0)
+    y_lin = oe.simulate_steer(th, P.eps_s, u, oe.omega1_linear(w1, DT), DT, 64, st, sp, *x0, 1.0)
     R, L, Kb, Km, n = mp
     x, ref = np.array([0.05, 0.0, 0.1]), [0.05]
     for k in range(t.size - 1):
@@ -363,3 +403,25 @@ def test_fisher_directions_report_a_null_direction_instead_of_failing():
     assert [d["combination"] for d in out[1:]] == [{"a": 1.0}, {"b": 1.0}]
     assert [d["determined"] for d in out[1:]] == [False, True]
     assert out[1]["rel_std_error"] == pytest.approx(0.02)
+
+
+def test_inertia_start_is_never_below_the_reflected_rotor():
+    """_inertia_floor: a start of J_s below n² J (the rotor through the gear, which the
+    axis always carries) is raised to it, one above is kept, and without a motor J
+    nothing changes; the same from a motor-ID model dict (physical.parameters)."""
+    names = list(oe.OE_STEER)
+    i = names.index("J_s")
+    motor = {"J": 2e-6, "gear_ratio": 50.0}  # n² J = 5e-3
+    for given, want in ((-1e-3, 5e-3), (8e-3, 8e-3)):
+        start = [1.0] * len(names)
+        start[i] = given
+        oe._inertia_floor(start, names, "steer", {"steer": motor})
+        assert start[i] == pytest.approx(want, rel=1e-12)
+    model = {"gear_ratio": 50.0, "physical": {"parameters": {"J": {"value": 2e-6}}}}
+    start = [1.0] * len(names)
+    start[i] = -1.0
+    oe._inertia_floor(start, names, "steer", {"steering": model})
+    assert start[i] == pytest.approx(5e-3, rel=1e-12)
+    start = [-1.0] * len(names)
+    oe._inertia_floor(start, names, "steer", {"steer": {"gear_ratio": 50.0}})
+    assert start == [-1.0] * len(names)

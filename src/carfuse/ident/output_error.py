@@ -12,7 +12,9 @@ Drive (5), (7)
     potentiometer (interpolated linearly between samples); output ``ω₁``.
 Steering (6), (8)
     :math:`J_s \dot ω_δ = τ_s - c_{sa}\sin δ\cos δ\,ω_1|ω_1| - k_c δ - F_s(ω_δ)`, driven
-    by ``τ_s`` and the smoothed tachometer ``ω₁``; outputs ``δ``.
+    by ``τ_s`` and the drive fit's simulated ``ω₁`` at every RK4 substep of the drive
+    simulation (cubic Hermite between them, :func:`_hermite`; not a chord between
+    samples, :func:`_fill_segments`); outputs ``δ``.
 
 The two row types share no parameter, so they are fitted separately. With the motor
 models the simulation is driven by the logged *voltage* (armature current (10) a
@@ -35,6 +37,10 @@ first sample of a segment by ``r_0/σ``): the maximum-likelihood cost of an outp
 error with that noise. The steering residual ``δ̂ − δ_m`` is scaled by the
 potentiometer's white-noise std (floored at 1e-6 rad: a noise-free potentiometer
 leaves only model and sampling error, and the scale does not change the estimate).
+
+**Starts.** The equation-error estimate, and the same with the friction shape
+``(V_s, α)`` at two fixed points of its declared bounds (:data:`_SHAPE_STARTS`); the
+lowest cost after a few iterations is continued (:func:`_multi_start`).
 
 **Physical bounds.** Every parameter except ``c_sa`` (a self-aligning moment may have
 either sign) is fitted as ``log θ``: inertias, friction levels, drag, stiffness and
@@ -76,6 +82,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.linalg import block_diag
 from scipy.optimize import least_squares
 
 from carfuse.ident.differentiate import white_noise_std
@@ -106,6 +113,9 @@ _LOG_CEIL = math.log(1e3)  # θ ≤ 1e3 θ_start: far beyond any start the LS fi
 #: J_d −0.70 %, I_z +5.1 %; with the applied input equal to the model's, +0.04 %,
 #: −0.04 %, +0.19 %: the input between samples, not the noise, set the errors.
 INPUT_HOLDS = ("zoh", "linear")
+
+#: A one-row placeholder for the kernels' dense-input arguments ("not given").
+_NO_DENSE = np.zeros((1, 1, 2))
 
 _NULL_RTOL = 1e-10  # information eigenvalue below this × the largest: not determined at all
 
@@ -152,6 +162,63 @@ def _lerp(x, k, f):
 
 
 @numba.njit(cache=True)
+def _hermite(q, k, f, dt, c=0):
+    """Input ``c`` at sample ``k`` + fraction ``f`` from its dense samples ``q``.
+
+    ``q`` of shape (N, M+1, 2 n): for interval ``k``, input ``c``'s value
+    ``q[k, i, 2c]`` and rate ``q[k, i, 2c+1]`` at ``t_k + i Δt/M``, ``i = 0..M``
+    (the steering's ``ω₁``; the drive's ``δ, δ̇``); cubic Hermite between neighbouring
+    points (interpolation error ``h⁴ max|x⁗| / 384``, ``h = Δt/M``). With ``M = 1``
+    and both rates the secant's it is the linear interpolation (:func:`omega1_linear`).
+    """
+    m = q.shape[1] - 1
+    s = f * m
+    i = min(int(s), m - 1)
+    g = s - i
+    hs = dt / m
+    g2, g3 = g * g, g * g * g
+    return (
+        (2 * g3 - 3 * g2 + 1) * q[k, i, 2 * c]
+        + (g3 - 2 * g2 + g) * hs * q[k, i, 2 * c + 1]
+        + (3 * g2 - 2 * g3) * q[k, i + 1, 2 * c]
+        + (g3 - g2) * hs * q[k, i + 1, 2 * c + 1]
+    )
+
+
+def omega1_linear(omega1: np.ndarray, dt: float) -> np.ndarray:
+    """Dense samples (:func:`_hermite`) of ``ω₁`` linear between its samples, (N, 2, 2).
+
+    The steering kernels' ω₁ input when no drive simulation gives a finer one (the
+    last sample's interval, never integrated, holds the last value).
+    """
+    return _linear_dense([omega1], dt)
+
+
+def _linear_dense(xs: Sequence[np.ndarray], dt: float) -> np.ndarray:
+    """Dense samples (N, 2, 2 n) of the inputs ``xs`` (each (N,)) linear between samples."""
+    q = np.empty((np.asarray(xs[0]).size, 2, 2 * len(xs)))
+    for c, x in enumerate(xs):
+        w = np.asarray(x, float)
+        slope = np.append(np.diff(w), 0.0) / dt
+        q[:, 0, 2 * c], q[:, 1, 2 * c] = w, np.append(w[1:], w[-1])
+        q[:, 0, 2 * c + 1], q[:, 1, 2 * c + 1] = slope, slope
+    return q
+
+
+def _dense_or_linear(q: np.ndarray, xs: Sequence[np.ndarray], dt: float) -> np.ndarray:
+    """``q`` (N, M+1, 2 n) where a simulation filled it; elsewhere (NaN: between the
+    segments) the chord of ``xs`` on the same substep grid."""
+    lin = _linear_dense(xs, dt)
+    m = q.shape[1] - 1
+    f = (np.arange(m + 1) / m)[None, :]
+    chord = np.empty_like(q)
+    chord[:, :, 0::2] = lin[:, :1, 0::2] + f[:, :, None] * (lin[:, 1:, 0::2] - lin[:, :1, 0::2])
+    chord[:, :, 1::2] = lin[:, :1, 1::2]
+    bad = ~np.all(np.isfinite(q), axis=(1, 2))
+    return np.where(bad[:, None, None], chord, q)
+
+
+@numba.njit(cache=True)
 def _armature(u, cur, speed, mp):
     """(10): ``L İ = V − R I − K_b n ω`` for ``mp = (R, L, K_b, K_m, n)`` [A/s]."""
     return (u - mp[0] * cur - mp[2] * mp[4] * speed) / mp[1]
@@ -159,8 +226,9 @@ def _armature(u, cur, speed, mp):
 
 @numba.njit(cache=True)
 def simulate_drive(
-    th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur, lin=1.0
-):
+    th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur, lin=1.0,
+    dense=_NO_DENSE,
+):  # fmt: skip
     """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
 
     ``th`` in :data:`OE_DRIVE` order, ``geom = (r, L, a, b)``; inputs of shape (N,)
@@ -170,10 +238,13 @@ def simulate_drive(
     measured torque [N m]. Segment ``j`` covers samples ``starts[j] .. stops[j]-1``
     and starts at ``w0[j]``. Returns shape (N,); the armature current [A] is written
     into ``cur`` (shape (N,)). ``lin`` 1: ``u`` linear between samples; 0: ``u[k]``
-    held on ``[t_k, t_{k+1})`` (zero-order hold, :data:`INPUT_HOLDS`).
+    held on ``[t_k, t_{k+1})`` (zero-order hold, :data:`INPUT_HOLDS`). ``dense`` of
+    shape (N, n_sub+1, 2), when given, receives ω₁ and ω̇₁ at every substep point of
+    every integrated interval (:func:`_hermite`; the steering's ω₁ input).
     """
     r, L, a, b = geom[0], geom[1], geom[2], geom[3]
     volt = mp[1] > 0.0
+    keep = dense.shape[0] == u.size
     gain = mp[3] * mp[4]
     out = np.full(u.size, np.nan)
     h = dt / n_sub
@@ -205,7 +276,13 @@ def simulate_drive(
                     k2 = _drive_rate(w + 0.5 * h * k1, d1, e1, u1, th, eps, r, L, a, b)
                     k3 = _drive_rate(w + 0.5 * h * k2, d1, e1, u1, th, eps, r, L, a, b)
                     k4 = _drive_rate(w + h * k3, d2, e2, u2, th, eps, r, L, a, b)
+                if keep:
+                    dense[k, i, 0], dense[k, i, 1] = w, k1
                 w = w + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if keep:  # the interval's end, with the rate of the input at its end
+                t_end = gain * c if volt else _lerp(u, k, 1.0)
+                dense[k, n_sub, 0] = w
+                dense[k, n_sub, 1] = _drive_rate(w, d2, e2, t_end, th, eps, r, L, a, b)
             out[k + 1] = w
             cur[k + 1] = c
     return out
@@ -225,7 +302,9 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
 
     ``th`` in :data:`OE_STEER` order; ``u`` the steering voltage [V] (armature current
     a state, ``mp`` as in :func:`simulate_drive`) or, with ``mp[1] == 0``, the torque
-    [N m]; ``omega1`` [rad/s]; inputs of shape (N,), linear between samples; segment
+    [N m]; ``omega1`` [rad/s] as dense samples of shape (N, M+1, 2) (:func:`_hermite`;
+    :func:`omega1_linear` for the sampled ω₁ linear between samples); ``u`` of shape
+    (N,); segment
     ``j`` starts at ``(d0s[j], wd0s[j], i0[j])``; ``lin`` as in :func:`simulate_drive`.
     """
     volt = mp[1] > 0.0
@@ -238,7 +317,8 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
                 u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
-                v0, v1, v2 = _lerp(omega1, k, f0), _lerp(omega1, k, f1), _lerp(omega1, k, f2)
+                v0 = _hermite(omega1, k, f0, dt)
+                v1, v2 = _hermite(omega1, k, f1, dt), _hermite(omega1, k, f2, dt)
                 p1, q1, r1 = _steer_all(d, wd, c, u0, v0, th, eps, mp, volt)
                 p2, q2, r2 = _steer_all(
                     d + 0.5 * h * p1, wd + 0.5 * h * q1, c + 0.5 * h * r1, u1, v1, th, eps, mp, volt
@@ -370,13 +450,14 @@ def _steer_jac(x, w1, u, th, eps, mp, volt, f, A, B, g):
 
 
 @numba.njit(cache=True)
-def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin):
-    """The side's rates at sample ``k`` + fraction ``fr`` (``u`` held when ``lin`` is 0)."""
+def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin, q, dt):
+    """The side's rates at sample ``k`` + fraction ``fr`` (``u`` held when ``lin`` is 0;
+    the steering's ω₁ from its dense samples ``q``, :func:`_hermite`)."""
     uu = _lerp(u, k, lin * fr)
     if side == 0:
         _drive_jac(x, _lerp(in1, k, fr), _lerp(in2, k, fr), uu, th, eps, geom, mp, volt, f, A, B, g)
     else:
-        _steer_jac(x, _lerp(in1, k, fr), uu, th, eps, mp, volt, f, A, B, g)
+        _steer_jac(x, _hermite(q, k, fr, dt), uu, th, eps, mp, volt, f, A, B, g)
 
 
 @numba.njit(cache=True)
@@ -419,12 +500,14 @@ def _sens_rate(A, B, S, KS):
 
 @numba.njit(cache=True)
 def simulate_sens(
-    side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D, lin=1.0
-):
+    side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D, lin=1.0,
+    q=_NO_DENSE,
+):  # fmt: skip
     """Outputs and their exact derivatives of the RK4 recursion (forward mode).
 
     ``side`` 0 (drive: state ``(ω₁, I_d)``, inputs ``in1 = δ``, ``in2 = δ̇``) or 1
-    (steering: state ``(δ, ω_δ, I_s)``, ``in1 = ω₁``); ``x0`` of shape
+    (steering: state ``(δ, ω_δ, I_s)``, ``in1 = ω₁`` at the samples, ``q`` its dense
+    samples, :func:`_hermite`); ``x0`` of shape
     ``(segments, n0)`` the free initial states (``ω₁``; ``δ, ω_δ``), ``i0`` the
     initial currents (given). Writes ``Y`` (N, 2): the outputs (drive ``ω₁, I_d``;
     steering ``δ, ω_δ``) and ``D`` (N, 2, p + n0): their derivatives with respect to
@@ -459,16 +542,24 @@ def simulate_sens(
                 break
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
-                _rates(side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g, lin)
+                _rates(
+                    side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g, lin, q, dt
+                )
                 _sens_rate(A, B, S, K1)
                 _stage(x, S, 0.5 * h, k1, K1, xa, Sa)
-                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g, lin)
+                _rates(
+                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g, lin, q, dt
+                )
                 _sens_rate(A, B, Sa, K2)
                 _stage(x, S, 0.5 * h, k2, K2, xa, Sa)
-                _rates(side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g, lin)
+                _rates(
+                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g, lin, q, dt
+                )
                 _sens_rate(A, B, Sa, K3)
                 _stage(x, S, h, k3, K3, xa, Sa)
-                _rates(side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g, lin)
+                _rates(
+                    side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g, lin, q, dt
+                )
                 _sens_rate(A, B, Sa, K4)
                 for m in range(nx):
                     x[m] += h / 6.0 * (k1[m] + 2 * k2[m] + 2 * k3[m] + k4[m])
@@ -499,6 +590,12 @@ class OutputErrorFit:
         Cost before/after, evaluations, segments, residual rms, HAC lag, substeps.
     simulated, measured : list of ndarray
         Per log, the simulated and measured output at the optimum.
+    dense : list of ndarray or None
+        Drive: per log, ω₁ and ω̇₁ at every RK4 substep point, shape (N, n_sub+1, 2)
+        (NaN outside the segments; :func:`simulate_drive`); None for the steering.
+    omega1_dirs : list or None
+        Drive: the simulated ω₁'s uncertainty as the steering's input
+        (:func:`_input_response`); None for the steering.
     """
 
     names: tuple
@@ -511,6 +608,8 @@ class OutputErrorFit:
     info: dict
     simulated: list
     measured: list
+    dense: list | None = None
+    omega1_dirs: list | None = None
 
 
 def _segments(n: int, seg: int, steps=()) -> tuple[np.ndarray, np.ndarray]:
@@ -561,11 +660,14 @@ class _Problem:
             max(white_noise_std(lg.current_d), 1e-6) if self.n_out == 2 else 1.0 for lg in logs
         ]
         self.last_current = [None] * len(logs)
-        self.omega1 = (
-            [np.ascontiguousarray(w, dtype=float) for w in omega1]
-            if omega1 is not None
-            else [lg.omega for lg in logs]
-        )
+        # the steering's ω₁: dense samples (N, M+1, 2) of a drive simulation, or the
+        # sampled ω₁ (given, else the reconstruction) linear between samples
+        q1 = omega1 if omega1 is not None else [lg.omega for lg in logs]
+        self.omega1_q = [
+            np.ascontiguousarray(w, dtype=float) if np.ndim(w) == 3 else omega1_linear(w, lg.dt)
+            for w, lg in zip(q1, logs, strict=True)
+        ]
+        self.omega1 = [np.ascontiguousarray(w[:, 0, 0]) for w in self.omega1_q]
         self.names = OE_DRIVE if side == "drive" else OE_STEER
         if len(theta0) == len(self.names) + 1:  # the smooth-sign width is fitted too
             self.names = (*self.names, "eps_s" if side == "steer" else "eps_d")
@@ -641,7 +743,9 @@ class _Problem:
         z = np.where(self.signed, th / self.scale, np.log(np.maximum(th, 1e-300) / self.scale))
         return np.concatenate([z, *x0s])
 
-    def simulate(self, z: np.ndarray) -> list[np.ndarray]:
+    def simulate(self, z: np.ndarray, dense: list | None = None) -> list[np.ndarray]:
+        """Simulated outputs per log; ``dense`` (a list, drive only) receives per log the
+        dense ω₁ samples of :func:`simulate_drive` (NaN outside the segments)."""
         th = self.theta(z)
         self.last_current = [None] * len(self.logs)
         p, out, off = len(self.names), [], 0
@@ -654,17 +758,20 @@ class _Problem:
                 u = lg.voltage_d if volt else lg.tau_d
                 i0 = lg.current_d[st] if lg.current_d is not None else np.zeros(ns)
                 cur = np.full(u.size, np.nan)
+                q1 = np.full((u.size if dense is not None else 1, self.n_sub + 1, 2), np.nan)
                 y = simulate_drive(
                     th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
                     self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0), cur,
-                    self.lin,
+                    self.lin, q1,
                 )  # fmt: skip
                 self.last_current[q] = cur
+                if dense is not None:
+                    dense.append(q1)
             else:
                 u = lg.voltage_s if volt else lg.tau_s
                 i0 = lg.current_s[st] if lg.current_s is not None else np.zeros(ns)
                 y = simulate_steer(
-                    th, th[8] if th.size == 9 else self.eps, u, self.omega1[q], lg.dt,
+                    th, th[8] if th.size == 9 else self.eps, u, self.omega1_q[q], lg.dt,
                     self.n_sub, st, sp,
                     x0[:ns].copy(), x0[ns:].copy(), self.mp, np.ascontiguousarray(i0),
                     self.lin,
@@ -751,6 +858,7 @@ class _Problem:
             side, th, self.eps, self.geom, np.ascontiguousarray(u, dtype=float),
             np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
             lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D, self.lin,
+            self.omega1_q[q] if self.side == "steer" else _NO_DENSE,
         )  # fmt: skip
         return D
 
@@ -1039,6 +1147,102 @@ def _solve(prob: _Problem, z0, lo, hi, max_nfev: int):
     )  # fmt: skip
 
 
+#: Friction-shape starts tried besides the equation error's: ``(V_s, α)`` at these
+#: fractions of their declared bounds on a log scale (the geometric centre, and V_s at
+#: the lower quarter). Why: from the equation error's shape the fit stalled in a local
+#: minimum on 3 robots of the seed-1 family (bench_ident_family.py): robot 0's drive
+#: (V_s at its upper bound, c_d +80 %, F_k +124 %, z ≈ 40), robots 4 and 7's steering
+#: (V_s_s ≈ 1 m against 0.12–0.16, F_v_s → 0, F_k_s +122–152 %).
+_SHAPE_STARTS = ((0.5, 0.5), (0.25, 0.5))
+#: Evaluations of each start before the lowest cost is continued.
+_START_NFEV = 10
+
+
+def _multi_start(prob: _Problem, z0, lo, hi, max_nfev: int):
+    """:func:`_solve` from ``z0`` and from the shape starts :data:`_SHAPE_STARTS` (the
+    other unknowns as in ``z0``); the lowest cost after :data:`_START_NFEV` evaluations
+    is continued to convergence (deterministic)."""
+    vs = [i for i, n in enumerate(prob.names) if n.startswith("Vs_")]
+    al = [i for i, n in enumerate(prob.names) if n.startswith("alpha_")]
+    idx = vs[:1] + al[:1]
+    if len(idx) < 2 or not np.all(np.isfinite(np.r_[lo[idx], hi[idx]])):
+        return _solve(prob, z0, lo, hi, max_nfev)
+    starts = [z0]
+    for fr in _SHAPE_STARTS:
+        z = z0.copy()
+        z[idx] = lo[idx] + np.asarray(fr) * (hi[idx] - lo[idx])
+        starts.append(z)
+    best = min((_solve(prob, z, lo, hi, _START_NFEV) for z in starts), key=lambda r: r.cost)
+    return best if best.status != 0 else _solve(prob, best.x, lo, hi, max_nfev)
+
+
+def _input_response(prob: _Problem, z: np.ndarray, cov_log: np.ndarray) -> list:
+    """Drive: the sampled ω₁'s response to the parameters' uncertainty, per log.
+
+    For each eigen-direction ``v_k`` (variance ``λ_k``) of the log-parameters'
+    covariance (the finite block; a parameter at a bound is left out), the change of
+    the simulated ω₁ for a one-σ move ``±√λ_k v_k`` (central difference, the segments'
+    initial states held; 0 outside the segments). The steering's ω₁ input then has
+    covariance ``Σ_k d_k d_kᵀ`` (:func:`_input_jacobian`). Why: without it the
+    steering's intervals took the simulated ω₁ as exact, and ``c_sa`` (which sees it
+    through ``c_sa ω₁|ω₁|``) missed the truth at errors below 0.01 % (robots 2 and 8
+    of the seed-1 family, bench_ident_family.py: z = 5.1 and 6.5).
+
+    Returns
+    -------
+    list of list of ndarray
+        ``[direction][log]`` arrays of shape (N,) [rad/s].
+    """
+    ok = np.isfinite(np.diag(cov_log))
+    if not ok.any():
+        return []
+    C = cov_log[np.ix_(ok, ok)]
+    lam, V = np.linalg.eigh(np.where(np.isfinite(C), C, 0.0))
+    out = []
+    for k in np.nonzero(lam > 0)[0]:
+        dz = np.zeros_like(z)
+        dz[np.nonzero(ok)[0]] = math.sqrt(lam[k]) * V[:, k]
+        yp, ym = prob.simulate(z + dz), prob.simulate(z - dz)
+        out.append([np.nan_to_num(0.5 * (a - b)) for a, b in zip(yp, ym, strict=True)])
+    return out
+
+
+def _input_jacobian(prob: _Problem, z: np.ndarray, dirs: Sequence) -> np.ndarray:
+    """Steering: ``∂e/∂c_k`` for the ω₁ input moved by ``c_k d_k`` (``d_k`` of
+    :func:`_input_response`, chord between samples), central differences at ``c = ±1``;
+    ``c`` has unit covariance."""
+    q0 = prob.omega1_q
+    cols = []
+    for d in dirs:
+        dq = [
+            _dense_or_linear(np.full(q.shape, np.nan), [x], lg.dt)
+            for q, x, lg in zip(q0, d, prob.logs, strict=True)
+        ]
+        prob.omega1_q = [q + e for q, e in zip(q0, dq, strict=True)]
+        fp = prob.residual(z)
+        prob.omega1_q = [q - e for q, e in zip(q0, dq, strict=True)]
+        cols.append(0.5 * (fp - prob.residual(z)))
+    prob.omega1_q = q0
+    return np.column_stack(cols)
+
+
+def _external_inputs(prob: _Problem, sol, motor_cov, omega1_dirs):
+    """The residual's Jacobian and covariance of the model's fixed inputs, for
+    :func:`_profile_cov`: the motor's ``R, L, K_b, K_m`` (``motor_cov``) and the
+    steering's ω₁ (``omega1_dirs``, unit variance each); ``(None, None)`` without any."""
+    blocks, covs = [], []
+    Jm = _motor_jacobian(prob, sol.x, sol.fun) if motor_cov is not None else None
+    if Jm is not None:
+        blocks.append(Jm)
+        covs.append(np.asarray(motor_cov, float))
+    if omega1_dirs:
+        blocks.append(_input_jacobian(prob, sol.x, omega1_dirs))
+        covs.append(np.eye(len(omega1_dirs)))
+    if not blocks:
+        return None, None
+    return np.hstack(blocks), block_diag(*covs)
+
+
 def _fit_info(prob: _Problem, sol, cost0: float, groups, seg: int, lag: int, std: float, a: float):
     """The ``info`` dict of an :class:`OutputErrorFit` (cost, iterations, set-up)."""
     return {
@@ -1079,6 +1283,7 @@ def fit_output_error(
     step_threshold: float | None = 10.0,
     motor_cov: np.ndarray | None = None,
     input_hold: str = "zoh",
+    omega1_dirs: Sequence | None = None,
 ) -> OutputErrorFit:
     """Output-error fit of one row type (module docstring).
 
@@ -1130,6 +1335,10 @@ def fit_output_error(
         without it their intervals missed the truth by the motor-ID error.
     input_hold : {"zoh", "linear"}
         How the logged voltage is taken between samples (:data:`INPUT_HOLDS`).
+    omega1_dirs : sequence, optional
+        Steering only: the uncertainty of the ``omega1`` input (the drive fit's
+        ``OutputErrorFit.omega1_dirs``), propagated into the intervals like
+        ``motor_cov`` (:func:`_input_jacobian`).
 
     Returns
     -------
@@ -1153,16 +1362,16 @@ def fit_output_error(
     lo, hi = _bounds(prob, z0.size, shape_bounds)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
     cost0 = 0.5 * float(np.sum(prob.residual(z0) ** 2))
-    sol = _solve(prob, z0, lo, hi, max_nfev)
+    sol = _multi_start(prob, z0, lo, hi, max_nfev)
     if _substeps(prob.stiffness(prob.theta(sol.x)), dt, 1.0) > prob.n_sub:
         # the optimum is stiffer than the start: h ρ > 1 there; refit with h ρ ≤ 0.5
         prob.n_sub = prob._n_sub(prob.theta(sol.x))
         sol = _solve(prob, sol.x, lo, hi, max_nfev)
     p = len(names)
     groups = _segment_groups(prob)
-    Jm = _motor_jacobian(prob, sol.x, sol.fun) if motor_cov is not None else None
+    Jm, cov_m = _external_inputs(prob, sol, motor_cov, omega1_dirs)
     cov, B, lag = _profile_cov(
-        sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)), Jm, motor_cov
+        sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)), Jm, cov_m
     )
     th = prob.theta(sol.x)
     zt = sol.x[:p]
@@ -1173,6 +1382,8 @@ def fit_output_error(
     ]
     se, ci, cov_rel = _errors(prob, th, cov, names, bound)
     info = _fit_info(prob, sol, cost0, groups, seg, lag, std, a)
+    dense = [] if side == "drive" else None
+    dirs = _input_response(prob, sol.x, cov_rel) if side == "drive" else None
     return OutputErrorFit(
         names=names,
         estimate=th,
@@ -1182,8 +1393,10 @@ def fit_output_error(
         at_bound=bound,
         fisher_eig=_fisher_directions(cov_rel, list(names), rse_max),
         info=info,
-        simulated=prob.simulate(sol.x),
+        simulated=prob.simulate(sol.x, dense),
         measured=prob.measured(),
+        dense=dense,
+        omega1_dirs=dirs,
     )
 
 
@@ -1219,9 +1432,20 @@ def _entry(fit: OutputErrorFit, i: int, unit: str, rse_max: float) -> dict:
     }
 
 
-def _fill_segments(sim: Sequence[np.ndarray], prepared: Sequence) -> list[np.ndarray]:
-    """The drive fit's simulated ω₁ per log (finite everywhere: NaN → the tachometer)."""
-    return [np.where(np.isfinite(y), y, lg.omega) for y, lg in zip(sim, prepared, strict=True)]
+def _fill_segments(fit: OutputErrorFit, prepared: Sequence) -> list[np.ndarray]:
+    """The drive fit's simulated ω₁ per log as the steering's dense input (:func:`_hermite`).
+
+    At every RK4 substep point of the drive simulation, so that the steering model sees
+    ω₁ between samples as the drive model has it, not a chord: linear between samples
+    it was off by 0.016–0.048 rad/s on the seed-1 family (bench_ident_family.py), an
+    error of ``2 Δω₁/ω₁`` in the self-aligning moment ``c_sa ω₁|ω₁|``. Where the
+    drive was not simulated (between segments, NaN) the sampled ω₁ (the simulated one,
+    else the reconstruction) linear between samples.
+    """
+    return [
+        _dense_or_linear(q, [np.where(np.isfinite(y), y, lg.omega)], lg.dt)
+        for y, q, lg in zip(fit.simulated, fit.dense, prepared, strict=True)
+    ]
 
 
 def _side_motor_cov(motors, side: str) -> np.ndarray | None:
@@ -1241,6 +1465,62 @@ def _natural_cov(fit: OutputErrorFit) -> np.ndarray:
     return C
 
 
+def _inertia_floor(start: list, names, side: str, motors) -> None:
+    """Raise the start of the side's inertia (``J_d``, ``J_s``) to the motor rotor
+    reflected through the gear, ``n² J``, where the equation error left it below.
+
+    The axis carries at least the rotor (the wheel, gear and shaft add to it), so a
+    start below is impossible; from the 10 %-of-magnitude replacement of a negative
+    equation-error ``J_s`` (:func:`_positive_start`) the steering fit stalled 60x below
+    the truth, at the RK4 substep cap (robot 0 of the seed-1 family,
+    bench_ident_family.py: J_s −82 %, c_sa −0.46 %, z −3.8). No motor ``J``: no change.
+    """
+    key = "J_d" if side == "drive" else "J_s"
+    m = (motors or {}).get(side) or (motors or {}).get("steering" if side == "steer" else "")
+    if key not in names or m is None:
+        return
+    get = m.get if isinstance(m, Mapping) else (lambda k: getattr(m, k, None))
+    phys = (get("physical") or {}).get("parameters") or {} if isinstance(m, Mapping) else {}
+    J = (phys.get("J") or {}).get("value") if isinstance(phys.get("J"), Mapping) else get("J")
+    n = get("gear_ratio")
+    if J is None or n is None or not (float(J) > 0 and float(n) > 0):
+        return
+    i = list(names).index(key)
+    start[i] = max(float(start[i]), float(n) ** 2 * float(J))
+
+
+def _side_fitter(result, prepared, vehicle, s, motors, noise):
+    """``fit(side, start=None, omega1=None, omega1_dirs=None) -> (OutputErrorFit, names)``
+    with the settings ``s`` (start: the equation error's, :func:`_start`)."""
+    from carfuse.ident.vehicle import motor_electrics
+
+    def fit(side, start=None, omega1=None, omega1_dirs=None):
+        names = OE_DRIVE if side == "drive" else OE_STEER
+        eps = vehicle.eps_d if side == "drive" else vehicle.eps_s
+        use_voltage = getattr(s, f"oe_voltage_input_{side}")
+        start = list(start) if start is not None else _start(result, names)
+        _inertia_floor(start, names, side, motors)
+        bounds = dict(s.shape_bounds)
+        if side == "steer" and s.oe_fit_eps_steer:
+            names = (*names, "eps_s")
+            start = start if len(start) == len(names) else [*start, eps]
+            bounds["eps_s"] = (eps / 30.0, eps * 30.0)
+        f = fit_output_error(
+            side, prepared, start, eps, result["geometry"],
+            noise_std=noise[side],
+            noise_corr_time_s=s.noise_corr_time_tachometer_s if side == "drive" else 0.0,
+            segment_s=s.oe_segment_s, max_nfev=s.oe_max_nfev, rse_max=s.rse_max,
+            hac_max_lag_s=s.hac_max_lag_s,
+            motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
+            motor_cov=_side_motor_cov(motors, side) if use_voltage else None,
+            shape_bounds=bounds, omega1=omega1, step_threshold=s.step_threshold,
+            input_hold=s.oe_input_hold, omega1_dirs=omega1_dirs,
+        )  # fmt: skip
+        return f, names
+
+    return fit
+
+
 def refine_result(
     result: dict, prepared: Sequence, vehicle, s, motors=None, traces: list | None = None
 ) -> dict:
@@ -1256,9 +1536,8 @@ def refine_result(
     ``traces``, when a list, receives per log the measured and simulated ``ω₁`` and
     ``δ`` (:func:`_traces`) for the identification figures.
     """
-    from carfuse.ident.vehicle import RHO_UNITS, SHAPE_UNITS, motor_electrics
+    from carfuse.ident.vehicle import RHO_UNITS, SHAPE_UNITS
 
-    geometry = result["geometry"]
     names_all = list(result["parameter_names"])
     cov = np.array(
         [[np.nan if v is None else v for v in row] for row in result["covariance"]], float
@@ -1275,40 +1554,12 @@ def refine_result(
         ),
         "steer": float(np.mean([lg.noise_std_pot for lg in prepared])),
     }
-    omega_sim = None
-    for side, names, eps in (
-        ("drive", OE_DRIVE, vehicle.eps_d),
-        ("steer", OE_STEER, vehicle.eps_s),
-    ):
-        use_voltage = getattr(s, f"oe_voltage_input_{side}")
-        start = _start(result, names)
-        bounds = dict(s.shape_bounds)
-        if side == "steer" and s.oe_fit_eps_steer:
-            names = (*names, "eps_s")
-            start.append(eps)
-            bounds["eps_s"] = (eps / 30.0, eps * 30.0)
-        fit = fit_output_error(
-            side,
-            prepared,
-            start,
-            eps,
-            geometry,
-            noise_std=noise[side],
-            noise_corr_time_s=s.noise_corr_time_tachometer_s if side == "drive" else 0.0,
-            segment_s=s.oe_segment_s,
-            max_nfev=s.oe_max_nfev,
-            rse_max=s.rse_max,
-            hac_max_lag_s=s.hac_max_lag_s,
-            motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
-            motor_cov=_side_motor_cov(motors, side) if use_voltage else None,
-            shape_bounds=bounds,
-            omega1=omega_sim if side == "steer" else None,
-            step_threshold=s.step_threshold,
-            input_hold=s.oe_input_hold,
-        )
-        if side == "drive":
-            omega_sim = _fill_segments(fit.simulated, prepared)
-            drive_fit = fit
+    fit_side = _side_fitter(result, prepared, vehicle, s, motors, noise)
+    drive_fit, drive_names = fit_side("drive")
+    steer_fit, steer_names = fit_side(
+        "steer", omega1=_fill_segments(drive_fit, prepared), omega1_dirs=drive_fit.omega1_dirs
+    )
+    for side, fit, names in (("drive", drive_fit, drive_names), ("steer", steer_fit, steer_names)):
         for i, n in enumerate(names):
             group, units = ("rho", RHO_UNITS) if n in result["rho"] else ("shape", SHAPE_UNITS)
             extra = {k: v for k, v in result[group][n].items() if k in ("bounds",)}
@@ -1327,7 +1578,7 @@ def refine_result(
         at_bound += fit.at_bound
         oe_info[side] = {**fit.info, "at_bound": list(fit.at_bound)}
     _write_identifiability(result, cov, names_all, determined, undetermined, at_bound, oe_info)
-    per_log = _traces(prepared, drive_fit, fit)
+    per_log = _traces(prepared, drive_fit, steer_fit)
     if traces is not None:
         traces.extend(per_log)
     for lg_info, tr in zip(result.get("logs", []), per_log, strict=False):

@@ -808,6 +808,8 @@ class _SideRows:
         self.classes: list[np.ndarray] = []
         self.n_steps = 0
         self.reduced = False  # Coulomb + viscous only (Fs = Fk), see identify_vehicle
+        self.step_threshold = step_threshold  # None: rows across the steps kept
+        self.steps_kept = False  # rows across the input steps kept (_side_rows)
         self.weights: np.ndarray | None = None
         next_group = 0
         for lg in logs:
@@ -1192,9 +1194,7 @@ def identify_vehicle(
             "set vehicle_id.dt to align them"
         )
     sig = _prefilter_sigmas(s, prepared[0].dt)
-    rows = {
-        side: _SideRows(side, prepared, vehicle, sig[side], s.step_threshold) for side in _SIDES
-    }
+    rows = {side: _side_rows(side, prepared, vehicle, sig[side], s) for side in _SIDES}
     shape = {
         "drive": (vehicle.Vs_d, vehicle.alpha_d),
         "steer": (vehicle.Vs_s, vehicle.alpha_s),
@@ -1206,6 +1206,35 @@ def identify_vehicle(
         refine_result(result, prepared, vehicle, s, motors, traces)
     _enforce(result, s)
     return result
+
+
+def _side_rows(side, prepared, vehicle, sigma: float, s: VehicleIdSettings) -> _SideRows:
+    """The side's equation-error rows; across the input steps when only a start is needed.
+
+    The rows within the filter's support of an input step are dropped (the sampled
+    convolutions are only first-order accurate across a step). On a slow log with
+    dense steps that can leave too few rows (robot 6 of the seed-1 family,
+    bench_ident_family.py: 14 Hz, steering steps held 0.3–2 s, a 12-sample cut either
+    side of each step left 12 of 822 rows). With the output-error refinement on, the
+    equation error is only its start: the output error restarts a shooting segment at
+    every step, so the steps do not bias it, and the rows across the steps (biased, a
+    start only) are used. Without it the log is refused as before.
+    """
+    try:
+        return _SideRows(side, prepared, vehicle, sigma, s.step_threshold)
+    except IdentifiabilityError:
+        if not s.output_error or s.step_threshold is None:
+            raise
+    warnings.warn(
+        IdentifiabilityWarning(
+            f"too few {side} rows away from the input steps: the equation-error start uses "
+            "the rows across the steps (biased); the output error refines it"
+        ),
+        stacklevel=3,
+    )
+    rows = _SideRows(side, prepared, vehicle, sigma, None)
+    rows.steps_kept = True
+    return rows
 
 
 def _equation_error(prepared, rows, shape, vehicle, s: VehicleIdSettings) -> dict:
@@ -1396,7 +1425,8 @@ def _noise_draws(prepared, rows, shape, weights, vehicle, s: VehicleIdSettings) 
     for _ in range(s.excitation_draws):
         pert = _perturbed_logs(prepared, s, rng)
         for side in _SIDES:
-            Ap = _SideRows(side, pert, vehicle, sig[side], s.step_threshold).matrix(*shape[side])
+            thr = rows[side].step_threshold  # the rows the fit used
+            Ap = _SideRows(side, pert, vehicle, sig[side], thr).matrix(*shape[side])
             out[side].append(Ap * np.sqrt(weights[side])[:, None] - base[side])
     return out
 
@@ -1619,7 +1649,7 @@ def _assemble_side(side, rows, shape, draws, s, max_lag, acc) -> None:
         "residual_rms": float(np.sqrt(np.mean(r**2))),
         "r2": float(1.0 - np.sum(r**2) / max(np.sum((b - b.mean()) ** 2), 1e-300)),
         "hac_lag_samples": int(L),
-        "steps_excluded": int(rows.n_steps),
+        "steps_excluded": 0 if rows.steps_kept else int(rows.n_steps),
         "bias_compensation": compensation,
     }
 
