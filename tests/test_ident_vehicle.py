@@ -542,3 +542,20 @@ def test_project_ident_scenario_noise_free_floor_and_resimulate():
 
 def test_drive_and_steer_parameter_lists_cover_rho():
     assert DRIVE_PARAMS + STEER_PARAMS == RHO_NAMES
+
+
+def test_dense_steps_refuse_the_equation_error_but_not_the_output_error_start(clean_log):
+    """With every input change counted as a step (step_threshold 1e-9 robust stds, so
+    no row stays clear of a step) the equation error alone refuses the log; with the
+    output error on, its start uses the rows across the steps instead, says so in a
+    warning, and reports no step excluded (carfuse.ident.vehicle._side_rows)."""
+    from carfuse.ident.vehicle import _side_rows
+
+    lg = prepare_log(clean_log, MOTORS)
+    s_ee = VehicleIdSettings(step_threshold=1e-9)
+    with pytest.raises(IdentifiabilityError, match="steer rows are left"):
+        _side_rows("steer", [lg], TRUTH, 0.02, s_ee)
+    s_oe = VehicleIdSettings(step_threshold=1e-9, output_error=True)
+    with pytest.warns(IdentifiabilityWarning, match="rows across the steps"):
+        rows = _side_rows("steer", [lg], TRUTH, 0.02, s_oe)
+    assert rows.steps_kept and rows.step_threshold is None and rows.b.size > 1000
