@@ -425,3 +425,29 @@ def test_inertia_start_is_never_below_the_reflected_rotor():
     start = [-1.0] * len(names)
     oe._inertia_floor(start, names, "steer", {"steer": {"gear_ratio": 50.0}})
     assert start == [-1.0] * len(names)
+
+
+def test_dense_output_covers_each_segments_last_interval_and_leaves_the_outputs():
+    """With dense output requested, simulate_drive and simulate_steer also integrate
+    each segment's last interval (up to the next segment's start; the other row type's
+    input there), leaving the sampled outputs bit-identical; only the log's last
+    sample, never integrated, stays NaN."""
+    t, d, dd, tau = _inputs()
+    th = np.array([getattr(P, n) for n in oe.OE_DRIVE])
+    geom = np.array([P.r, P.L, P.a, P.b])
+    st, sp = np.array([0, 200], np.int64), np.array([200, t.size], np.int64)
+    args = (th, P.eps_d, geom, tau, d, dd, DT, 4, st, sp, np.array([2.0, 2.5]))
+    mp, i0 = np.zeros(5), np.zeros(2)
+    y0 = oe.simulate_drive(*args, mp, i0, np.zeros(t.size))
+    q = np.full((t.size, 5, 2), np.nan)
+    y1 = oe.simulate_drive(*args, mp, i0, np.zeros(t.size), 1.0, q)
+    assert np.array_equal(y0, y1)
+    assert np.all(np.isfinite(q[:-1])) and np.all(np.isnan(q[-1]))
+    _, u, w1, mps, ths, _, _ = _steer_case()
+    x0 = (np.array([0.05, 0.04]), np.array([0.0, 0.1]), mps, np.array([0.1, 0.0]))
+    q1 = oe.omega1_linear(w1, DT)
+    s0 = oe.simulate_steer(ths, P.eps_s, u, q1, DT, 64, st, sp, *x0, 0.0)
+    qs = np.full((u.size, 65, 4), np.nan)
+    s1 = oe.simulate_steer(ths, P.eps_s, u, q1, DT, 64, st, sp, *x0, 0.0, qs)
+    assert np.array_equal(s0, s1)
+    assert np.all(np.isfinite(qs[:-1])) and np.all(np.isnan(qs[-1]))

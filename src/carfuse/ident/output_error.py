@@ -9,12 +9,15 @@ sensor signal is differentiated:
 Drive (5), (7)
     :math:`N_5(δ)\dot ω_1 = τ_d - N_6(δ) ω_1 δ̇ - c_d ω_1|ω_1| - F_d(r ω_1)`, driven by
     ``τ_d`` (motor current × ``n K_m``) and by ``δ, δ̇`` reconstructed from the
-    potentiometer (interpolated linearly between samples); output ``ω₁``.
+    potentiometer (interpolated linearly between samples); output ``ω₁``. Fitted
+    twice: then again with the steering fit's simulated ``δ, δ̇`` at its RK4 substeps
+    (:func:`_steer_dense`).
 Steering (6), (8)
     :math:`J_s \dot ω_δ = τ_s - c_{sa}\sin δ\cos δ\,ω_1|ω_1| - k_c δ - F_s(ω_δ)`, driven
     by ``τ_s`` and the drive fit's simulated ``ω₁`` at every RK4 substep of the drive
     simulation (cubic Hermite between them, :func:`_hermite`; not a chord between
-    samples, :func:`_fill_segments`); outputs ``δ``.
+    samples, :func:`_fill_segments`); outputs ``δ``. Each simulated input's uncertainty
+    (from the other fit's covariance, :func:`_input_response`) enters the intervals.
 
 The two row types share no parameter, so they are fitted separately. With the motor
 models the simulation is driven by the logged *voltage* (armature current (10) a
@@ -116,6 +119,7 @@ INPUT_HOLDS = ("zoh", "linear")
 
 #: A one-row placeholder for the kernels' dense-input arguments ("not given").
 _NO_DENSE = np.zeros((1, 1, 2))
+_NO_DENSE4 = np.zeros((1, 1, 4))
 
 _NULL_RTOL = 1e-10  # information eigenvalue below this × the largest: not determined at all
 
@@ -185,6 +189,15 @@ def _hermite(q, k, f, dt, c=0):
     )
 
 
+@numba.njit(cache=True)
+def _steer_in(delta, ddelta, qd, k, f, dt):
+    """The drive model's ``δ, δ̇`` at sample ``k`` + fraction ``f``: from the steering
+    simulation's dense samples ``qd`` (N, M+1, 4) when given, else linear."""
+    if qd.shape[0] == delta.size:
+        return _hermite(qd, k, f, dt, 0), _hermite(qd, k, f, dt, 1)
+    return _lerp(delta, k, f), _lerp(ddelta, k, f)
+
+
 def omega1_linear(omega1: np.ndarray, dt: float) -> np.ndarray:
     """Dense samples (:func:`_hermite`) of ``ω₁`` linear between its samples, (N, 2, 2).
 
@@ -227,7 +240,7 @@ def _armature(u, cur, speed, mp):
 @numba.njit(cache=True)
 def simulate_drive(
     th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur, lin=1.0,
-    dense=_NO_DENSE,
+    dense=_NO_DENSE, qd=_NO_DENSE4,
 ):  # fmt: skip
     """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
 
@@ -240,7 +253,9 @@ def simulate_drive(
     into ``cur`` (shape (N,)). ``lin`` 1: ``u`` linear between samples; 0: ``u[k]``
     held on ``[t_k, t_{k+1})`` (zero-order hold, :data:`INPUT_HOLDS`). ``dense`` of
     shape (N, n_sub+1, 2), when given, receives ω₁ and ω̇₁ at every substep point of
-    every integrated interval (:func:`_hermite`; the steering's ω₁ input).
+    every integrated interval (:func:`_hermite`; the steering's ω₁ input), the last
+    interval of each segment (up to the next one's start) included. ``qd`` of shape
+    (N, M+1, 4), when given, is ``δ, δ̇`` between samples (:func:`_steer_in`).
     """
     r, L, a, b = geom[0], geom[1], geom[2], geom[3]
     volt = mp[1] > 0.0
@@ -252,12 +267,14 @@ def simulate_drive(
         w, c = w0[j], i0[j]
         out[starts[j]] = w
         cur[starts[j]] = c
-        for k in range(starts[j], stops[j] - 1):
+        last = stops[j] if keep and stops[j] < u.size else stops[j] - 1
+        for k in range(starts[j], last):
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
                 u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
-                d0, d1, d2 = _lerp(delta, k, f0), _lerp(delta, k, f1), _lerp(delta, k, f2)
-                e0, e1, e2 = _lerp(ddelta, k, f0), _lerp(ddelta, k, f1), _lerp(ddelta, k, f2)
+                d0, e0 = _steer_in(delta, ddelta, qd, k, f0, dt)
+                d1, e1 = _steer_in(delta, ddelta, qd, k, f1, dt)
+                d2, e2 = _steer_in(delta, ddelta, qd, k, f2, dt)
                 if volt:
                     k1 = _drive_rate(w, d0, e0, gain * c, th, eps, r, L, a, b)
                     l1 = _armature(u0, c, w, mp)
@@ -283,8 +300,9 @@ def simulate_drive(
                 t_end = gain * c if volt else _lerp(u, k, 1.0)
                 dense[k, n_sub, 0] = w
                 dense[k, n_sub, 1] = _drive_rate(w, d2, e2, t_end, th, eps, r, L, a, b)
-            out[k + 1] = w
-            cur[k + 1] = c
+            if k + 1 < stops[j]:  # else the next segment's first sample
+                out[k + 1] = w
+                cur[k + 1] = c
     return out
 
 
@@ -297,7 +315,9 @@ def _steer_all(d, wd, c, u, v, th, eps, mp, volt):
 
 
 @numba.njit(cache=True)
-def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0, lin=1.0):
+def simulate_steer(
+    th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0, lin=1.0, dense=_NO_DENSE4
+):  # fmt: skip
     """δ of (6), (8) per segment by RK4 with ``n_sub`` steps per sample [rad].
 
     ``th`` in :data:`OE_STEER` order; ``u`` the steering voltage [V] (armature current
@@ -306,14 +326,18 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
     :func:`omega1_linear` for the sampled ω₁ linear between samples); ``u`` of shape
     (N,); segment
     ``j`` starts at ``(d0s[j], wd0s[j], i0[j])``; ``lin`` as in :func:`simulate_drive`.
+    ``dense`` of shape (N, n_sub+1, 4), when given, receives ``δ, ω_δ, ω_δ, ω̇_δ`` at
+    every substep point as ``dense`` of :func:`simulate_drive` (the drive's input).
     """
     volt = mp[1] > 0.0
+    keep = dense.shape[0] == u.size
     out = np.full(u.size, np.nan)
     h = dt / n_sub
     for j in range(starts.size):
         d, wd, c = d0s[j], wd0s[j], i0[j]
         out[starts[j]] = d
-        for k in range(starts[j], stops[j] - 1):
+        last = stops[j] if keep and stops[j] < u.size else stops[j] - 1
+        for k in range(starts[j], last):
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
                 u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
@@ -329,10 +353,19 @@ def simulate_steer(th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, 
                 p4, q4, r4 = _steer_all(
                     d + h * p3, wd + h * q3, c + h * r3, u2, v2, th, eps, mp, volt
                 )
+                if keep:
+                    dense[k, i, 0], dense[k, i, 1], dense[k, i, 2], dense[k, i, 3] = d, p1, wd, q1
                 d += h / 6.0 * (p1 + 2 * p2 + 2 * p3 + p4)
                 wd += h / 6.0 * (q1 + 2 * q2 + 2 * q3 + q4)
                 c += h / 6.0 * (r1 + 2 * r2 + 2 * r3 + r4)
-            out[k + 1] = d
+            if keep:  # the interval's end
+                p1, q1, r1 = _steer_all(
+                    d, wd, c, _lerp(u, k, lin), omega1[k, -1, 0], th, eps, mp, volt
+                )
+                dense[k, n_sub, 0], dense[k, n_sub, 1] = d, p1
+                dense[k, n_sub, 2], dense[k, n_sub, 3] = wd, q1
+            if k + 1 < stops[j]:  # else the next segment's first sample
+                out[k + 1] = d
     return out
 
 
@@ -455,7 +488,8 @@ def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin
     the steering's ω₁ from its dense samples ``q``, :func:`_hermite`)."""
     uu = _lerp(u, k, lin * fr)
     if side == 0:
-        _drive_jac(x, _lerp(in1, k, fr), _lerp(in2, k, fr), uu, th, eps, geom, mp, volt, f, A, B, g)
+        d, e = _steer_in(in1, in2, q, k, fr, dt)
+        _drive_jac(x, d, e, uu, th, eps, geom, mp, volt, f, A, B, g)
     else:
         _steer_jac(x, _hermite(q, k, fr, dt), uu, th, eps, mp, volt, f, A, B, g)
 
@@ -591,11 +625,12 @@ class OutputErrorFit:
     simulated, measured : list of ndarray
         Per log, the simulated and measured output at the optimum.
     dense : list of ndarray or None
-        Drive: per log, ω₁ and ω̇₁ at every RK4 substep point, shape (N, n_sub+1, 2)
-        (NaN outside the segments; :func:`simulate_drive`); None for the steering.
-    omega1_dirs : list or None
-        Drive: the simulated ω₁'s uncertainty as the steering's input
-        (:func:`_input_response`); None for the steering.
+        Per log, the simulated inputs of the other row type at every RK4 substep point
+        (NaN where not simulated): drive ``ω₁, ω̇₁`` (N, n_sub+1, 2)
+        (:func:`simulate_drive`), steering ``δ, ω_δ, ω_δ, ω̇_δ`` (N, n_sub+1, 4).
+    input_dirs : list
+        The uncertainty of the simulated inputs of the other row type (drive ω₁,
+        steering ``δ, δ̇``; :func:`_input_response`).
     """
 
     names: tuple
@@ -609,7 +644,7 @@ class OutputErrorFit:
     simulated: list
     measured: list
     dense: list | None = None
-    omega1_dirs: list | None = None
+    input_dirs: list | None = None
 
 
 def _segments(n: int, seg: int, steps=()) -> tuple[np.ndarray, np.ndarray]:
@@ -638,7 +673,7 @@ class _Problem:
 
     def __init__(
         self, side, logs, theta0, eps, geom, noise, seg_samples, motor=None, omega1=None,
-        step_threshold=10.0, input_hold="zoh",
+        step_threshold=10.0, input_hold="zoh", delta_dense=None,
     ):  # fmt: skip
         self.side, self.logs, self.eps, self.geom = side, logs, float(eps), np.asarray(geom, float)
         self.step_threshold = step_threshold
@@ -668,6 +703,12 @@ class _Problem:
             for w, lg in zip(q1, logs, strict=True)
         ]
         self.omega1 = [np.ascontiguousarray(w[:, 0, 0]) for w in self.omega1_q]
+        # the drive's δ, δ̇ between samples: a steering simulation's dense samples, or
+        # (the placeholder) the reconstruction linear between samples
+        self.delta_q = [
+            np.ascontiguousarray(d, dtype=float) if d is not None else _NO_DENSE4
+            for d in (delta_dense if delta_dense is not None else [None] * len(logs))
+        ]
         self.names = OE_DRIVE if side == "drive" else OE_STEER
         if len(theta0) == len(self.names) + 1:  # the smooth-sign width is fitted too
             self.names = (*self.names, "eps_s" if side == "steer" else "eps_d")
@@ -744,8 +785,9 @@ class _Problem:
         return np.concatenate([z, *x0s])
 
     def simulate(self, z: np.ndarray, dense: list | None = None) -> list[np.ndarray]:
-        """Simulated outputs per log; ``dense`` (a list, drive only) receives per log the
-        dense ω₁ samples of :func:`simulate_drive` (NaN outside the segments)."""
+        """Simulated outputs per log; ``dense`` (a list) receives per log the dense input
+        samples of :func:`simulate_drive` (ω₁) or :func:`simulate_steer` (δ, δ̇), NaN
+        where not simulated."""
         th = self.theta(z)
         self.last_current = [None] * len(self.logs)
         p, out, off = len(self.names), [], 0
@@ -762,7 +804,7 @@ class _Problem:
                 y = simulate_drive(
                     th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
                     self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0), cur,
-                    self.lin, q1,
+                    self.lin, q1, self.delta_q[q],
                 )  # fmt: skip
                 self.last_current[q] = cur
                 if dense is not None:
@@ -770,12 +812,15 @@ class _Problem:
             else:
                 u = lg.voltage_s if volt else lg.tau_s
                 i0 = lg.current_s[st] if lg.current_s is not None else np.zeros(ns)
+                q4 = np.full((u.size if dense is not None else 1, self.n_sub + 1, 4), np.nan)
                 y = simulate_steer(
                     th, th[8] if th.size == 9 else self.eps, u, self.omega1_q[q], lg.dt,
                     self.n_sub, st, sp,
                     x0[:ns].copy(), x0[ns:].copy(), self.mp, np.ascontiguousarray(i0),
-                    self.lin,
+                    self.lin, q4,
                 )  # fmt: skip
+                if dense is not None:
+                    dense.append(q4)
             out.append(y)
         return out
 
@@ -858,7 +903,7 @@ class _Problem:
             side, th, self.eps, self.geom, np.ascontiguousarray(u, dtype=float),
             np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
             lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D, self.lin,
-            self.omega1_q[q] if self.side == "steer" else _NO_DENSE,
+            self.omega1_q[q] if self.side == "steer" else self.delta_q[q],
         )  # fmt: skip
         return D
 
@@ -1177,21 +1222,23 @@ def _multi_start(prob: _Problem, z0, lo, hi, max_nfev: int):
 
 
 def _input_response(prob: _Problem, z: np.ndarray, cov_log: np.ndarray) -> list:
-    """Drive: the sampled ω₁'s response to the parameters' uncertainty, per log.
+    """The simulated inputs of the other row type: their response to the parameters'
+    uncertainty, per log (drive: ``ω₁``; steering: ``δ, δ̇``).
 
     For each eigen-direction ``v_k`` (variance ``λ_k``) of the log-parameters'
     covariance (the finite block; a parameter at a bound is left out), the change of
-    the simulated ω₁ for a one-σ move ``±√λ_k v_k`` (central difference, the segments'
-    initial states held; 0 outside the segments). The steering's ω₁ input then has
-    covariance ``Σ_k d_k d_kᵀ`` (:func:`_input_jacobian`). Why: without it the
-    steering's intervals took the simulated ω₁ as exact, and ``c_sa`` (which sees it
-    through ``c_sa ω₁|ω₁|``) missed the truth at errors below 0.01 % (robots 2 and 8
-    of the seed-1 family, bench_ident_family.py: z = 5.1 and 6.5).
+    the simulated input at the samples for a one-σ move ``±√λ_k v_k`` (central
+    difference, the segments' initial states held; 0 where not simulated). The other
+    row type's input then has covariance ``Σ_k d_k d_kᵀ`` (:func:`_input_jacobian`).
+    Why: without it the steering's intervals took the simulated ω₁ as exact, and
+    ``c_sa`` (which sees it through ``c_sa ω₁|ω₁|``) missed the truth at errors below
+    0.01 % (robots 2 and 8 of the seed-1 family, bench_ident_family.py: z = 5.1 and
+    6.5); the same for the drive's ``m, J_d`` through ``δ, δ̇``.
 
     Returns
     -------
     list of list of ndarray
-        ``[direction][log]`` arrays of shape (N,) [rad/s].
+        ``[direction][log]`` arrays of shape (N, 1) [rad/s] or (N, 2) [rad, rad/s].
     """
     ok = np.isfinite(np.diag(cov_log))
     if not ok.any():
@@ -1202,42 +1249,52 @@ def _input_response(prob: _Problem, z: np.ndarray, cov_log: np.ndarray) -> list:
     for k in np.nonzero(lam > 0)[0]:
         dz = np.zeros_like(z)
         dz[np.nonzero(ok)[0]] = math.sqrt(lam[k]) * V[:, k]
-        yp, ym = prob.simulate(z + dz), prob.simulate(z - dz)
-        out.append([np.nan_to_num(0.5 * (a - b)) for a, b in zip(yp, ym, strict=True)])
+        qp, qm = [], []
+        prob.simulate(z + dz, qp)
+        prob.simulate(z - dz, qm)
+        out.append(
+            [
+                np.nan_to_num(0.5 * (a[:, 0, 0::2] - b[:, 0, 0::2]))
+                for a, b in zip(qp, qm, strict=True)
+            ]
+        )
     return out
 
 
 def _input_jacobian(prob: _Problem, z: np.ndarray, dirs: Sequence) -> np.ndarray:
-    """Steering: ``∂e/∂c_k`` for the ω₁ input moved by ``c_k d_k`` (``d_k`` of
-    :func:`_input_response`, chord between samples), central differences at ``c = ±1``;
-    ``c`` has unit covariance."""
-    q0 = prob.omega1_q
+    """``∂e/∂c_k`` for the dense input (steering: ω₁; drive: ``δ, δ̇``) moved by
+    ``c_k d_k`` (``d_k`` of :func:`_input_response`, chord between samples), central
+    differences at ``c = ±1``; ``c`` has unit covariance."""
+    attr = "omega1_q" if prob.side == "steer" else "delta_q"
+    q0 = getattr(prob, attr)
     cols = []
     for d in dirs:
         dq = [
-            _dense_or_linear(np.full(q.shape, np.nan), [x], lg.dt)
+            _dense_or_linear(np.full(q.shape, np.nan), list(x.T), lg.dt)
             for q, x, lg in zip(q0, d, prob.logs, strict=True)
         ]
-        prob.omega1_q = [q + e for q, e in zip(q0, dq, strict=True)]
+        setattr(prob, attr, [q + e for q, e in zip(q0, dq, strict=True)])
         fp = prob.residual(z)
-        prob.omega1_q = [q - e for q, e in zip(q0, dq, strict=True)]
+        setattr(prob, attr, [q - e for q, e in zip(q0, dq, strict=True)])
         cols.append(0.5 * (fp - prob.residual(z)))
-    prob.omega1_q = q0
+    setattr(prob, attr, q0)
     return np.column_stack(cols)
 
 
-def _external_inputs(prob: _Problem, sol, motor_cov, omega1_dirs):
+def _external_inputs(prob: _Problem, sol, motor_cov, input_dirs):
     """The residual's Jacobian and covariance of the model's fixed inputs, for
     :func:`_profile_cov`: the motor's ``R, L, K_b, K_m`` (``motor_cov``) and the
-    steering's ω₁ (``omega1_dirs``, unit variance each); ``(None, None)`` without any."""
+    simulated input of the other row type (``input_dirs``, unit variance each);
+    ``(None, None)`` without any."""
     blocks, covs = [], []
     Jm = _motor_jacobian(prob, sol.x, sol.fun) if motor_cov is not None else None
     if Jm is not None:
         blocks.append(Jm)
         covs.append(np.asarray(motor_cov, float))
-    if omega1_dirs:
-        blocks.append(_input_jacobian(prob, sol.x, omega1_dirs))
-        covs.append(np.eye(len(omega1_dirs)))
+    usable = prob.side == "steer" or prob.delta_q[0].shape[0] > 1  # a dense input
+    if input_dirs and usable:
+        blocks.append(_input_jacobian(prob, sol.x, input_dirs))
+        covs.append(np.eye(len(input_dirs)))
     if not blocks:
         return None, None
     return np.hstack(blocks), block_diag(*covs)
@@ -1283,7 +1340,8 @@ def fit_output_error(
     step_threshold: float | None = 10.0,
     motor_cov: np.ndarray | None = None,
     input_hold: str = "zoh",
-    omega1_dirs: Sequence | None = None,
+    input_dirs: Sequence | None = None,
+    delta_dense: Sequence[np.ndarray] | None = None,
 ) -> OutputErrorFit:
     """Output-error fit of one row type (module docstring).
 
@@ -1335,10 +1393,13 @@ def fit_output_error(
         without it their intervals missed the truth by the motor-ID error.
     input_hold : {"zoh", "linear"}
         How the logged voltage is taken between samples (:data:`INPUT_HOLDS`).
-    omega1_dirs : sequence, optional
-        Steering only: the uncertainty of the ``omega1`` input (the drive fit's
-        ``OutputErrorFit.omega1_dirs``), propagated into the intervals like
+    input_dirs : sequence, optional
+        The uncertainty of the simulated input (``omega1``; ``delta_dense``): the
+        other fit's ``OutputErrorFit.input_dirs``, propagated into the intervals like
         ``motor_cov`` (:func:`_input_jacobian`).
+    delta_dense : sequence of ndarray, optional
+        Drive only: per log, ``δ, δ̇`` between samples from a steering fit
+        (:func:`_steer_dense`) instead of the reconstruction linear between samples.
 
     Returns
     -------
@@ -1356,8 +1417,9 @@ def fit_output_error(
     geom = [float(geometry[k]) for k in ("r", "L", "a", "b")]
     seg = max(int(round(segment_s / dt)), 10)
     prob = _Problem(
-        side, list(logs), th0, eps, geom, (std, a), seg, motor, omega1, step_threshold, input_hold
-    )
+        side, list(logs), th0, eps, geom, (std, a), seg, motor, omega1, step_threshold,
+        input_hold, delta_dense,
+    )  # fmt: skip
     z0 = prob.pack(th0, _initial_states(side, prob.logs, prob.segs))
     lo, hi = _bounds(prob, z0.size, shape_bounds)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
@@ -1369,7 +1431,7 @@ def fit_output_error(
         sol = _solve(prob, sol.x, lo, hi, max_nfev)
     p = len(names)
     groups = _segment_groups(prob)
-    Jm, cov_m = _external_inputs(prob, sol, motor_cov, omega1_dirs)
+    Jm, cov_m = _external_inputs(prob, sol, motor_cov, input_dirs)
     cov, B, lag = _profile_cov(
         sol.jac, sol.fun, p, groups, max(1, int(hac_max_lag_s / dt)), Jm, cov_m
     )
@@ -1382,8 +1444,8 @@ def fit_output_error(
     ]
     se, ci, cov_rel = _errors(prob, th, cov, names, bound)
     info = _fit_info(prob, sol, cost0, groups, seg, lag, std, a)
-    dense = [] if side == "drive" else None
-    dirs = _input_response(prob, sol.x, cov_rel) if side == "drive" else None
+    dense = []
+    dirs = _input_response(prob, sol.x, cov_rel)
     return OutputErrorFit(
         names=names,
         estimate=th,
@@ -1396,7 +1458,7 @@ def fit_output_error(
         simulated=prob.simulate(sol.x, dense),
         measured=prob.measured(),
         dense=dense,
-        omega1_dirs=dirs,
+        input_dirs=dirs,
     )
 
 
@@ -1490,11 +1552,11 @@ def _inertia_floor(start: list, names, side: str, motors) -> None:
 
 
 def _side_fitter(result, prepared, vehicle, s, motors, noise):
-    """``fit(side, start=None, omega1=None, omega1_dirs=None) -> (OutputErrorFit, names)``
+    """``fit(side, start=None, **inputs) -> (OutputErrorFit, names)``
     with the settings ``s`` (start: the equation error's, :func:`_start`)."""
     from carfuse.ident.vehicle import motor_electrics
 
-    def fit(side, start=None, omega1=None, omega1_dirs=None):
+    def fit(side, start=None, omega1=None, input_dirs=None, delta_dense=None):
         names = OE_DRIVE if side == "drive" else OE_STEER
         eps = vehicle.eps_d if side == "drive" else vehicle.eps_s
         use_voltage = getattr(s, f"oe_voltage_input_{side}")
@@ -1514,11 +1576,30 @@ def _side_fitter(result, prepared, vehicle, s, motors, noise):
             motor=motor_electrics(motors, side) if motors is not None and use_voltage else None,
             motor_cov=_side_motor_cov(motors, side) if use_voltage else None,
             shape_bounds=bounds, omega1=omega1, step_threshold=s.step_threshold,
-            input_hold=s.oe_input_hold, omega1_dirs=omega1_dirs,
+            input_hold=s.oe_input_hold, input_dirs=input_dirs, delta_dense=delta_dense,
         )  # fmt: skip
         return f, names
 
     return fit
+
+
+def _steer_dense(fit: OutputErrorFit, prepared: Sequence) -> list[np.ndarray]:
+    """The steering fit's simulated ``δ, δ̇`` per log as the drive's dense input.
+
+    The drive model sees the steering through ``N₅(δ)`` and ``N₆(δ) ω₁ δ̇`` (5), the
+    only terms that separate ``m`` from ``J_d``; ``δ̇`` moves on the steering's fast
+    mode (tens of ms) after each step, which the reconstruction between samples
+    misses. Where the steering was not simulated, the reconstruction, linear.
+    Measured (robot 9 of the seed-1 family, bench_ident_family.py): m +0.32 % (z 5.9),
+    J_d −0.31 % (z −5.3) with the reconstruction; −0.04 %, +0.06 % with this. The
+    kernels simulate each segment's last interval too (up to the next segment's start)
+    for these dense inputs: filled with the chord there instead, the step intervals
+    (where the steering transient starts) gave m −0.65 % (z −13).
+    """
+    return [
+        _dense_or_linear(q, [lg.delta, lg.delta_dot], lg.dt)
+        for q, lg in zip(fit.dense, prepared, strict=True)
+    ]
 
 
 def refine_result(
@@ -1557,7 +1638,20 @@ def refine_result(
     fit_side = _side_fitter(result, prepared, vehicle, s, motors, noise)
     drive_fit, drive_names = fit_side("drive")
     steer_fit, steer_names = fit_side(
-        "steer", omega1=_fill_segments(drive_fit, prepared), omega1_dirs=drive_fit.omega1_dirs
+        "steer", omega1=_fill_segments(drive_fit, prepared), input_dirs=drive_fit.input_dirs
+    )
+    # the drive again, with δ, δ̇ between samples from the steering simulation, from its
+    # first optimum (a parameter at its bound from the equation error's start again)
+    ee = _start(result, OE_DRIVE)
+    restart = [
+        ee[i] if n in drive_fit.at_bound else float(drive_fit.estimate[i])
+        for i, n in enumerate(OE_DRIVE)
+    ]
+    drive_fit, drive_names = fit_side(
+        "drive",
+        start=restart,
+        delta_dense=_steer_dense(steer_fit, prepared),
+        input_dirs=steer_fit.input_dirs,
     )
     for side, fit, names in (("drive", drive_fit, drive_names), ("steer", steer_fit, steer_names)):
         for i, n in enumerate(names):
