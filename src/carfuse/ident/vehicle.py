@@ -309,9 +309,10 @@ class VehicleIdSettings:
     hac_max_lag_s : float
         Upper bound of the Newey–West lag [s].
     output_error : bool
-        (Default off in the library, on in ``config/config.yaml``: measured 11 s CPU
-        on the default 60 s, 100 Hz log with the shape multi-start and the steering's
-        ω₁ uncertainty, 6 s before them.) Refine the equation-error estimate by output error
+        (Default off in the library, on in ``config/config.yaml``: measured 24 s CPU
+        on the default 60 s, 100 Hz log with the shape multi-start, the drive's second
+        fit and the simulated inputs' uncertainty, 6 s before them.) Refine the
+        equation-error estimate by output error
         (simulated ``ω₁`` and ``δ`` against the sensors,
         :mod:`carfuse.ident.output_error`); its estimates, intervals and
         identifiability then replace the equation-error ones (which are kept under
