@@ -297,7 +297,7 @@ fusion:
     runs_per_shard: 25         # seeds per Snakemake job (a job should be seconds to minutes)
     base_seed: 1               # seed s draws from SeedSequence(base_seed, spawn_key=(s,))
     noise_scales: [1.0]        # grid of sensor-noise multipliers (the filters keep the nominal model)
-    estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]  # the UKF is 10x slower
+    estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]  # the UKF is left out (not batched)
 
 # ---------------------------------------------------------------------------
 # Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes
