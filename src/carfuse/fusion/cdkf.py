@@ -700,21 +700,28 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     return t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd
 
 
-def _structure(pattern, S, n: int, closed_form: bool, odometry_model: str, has_fq: bool):
-    """The closed form's structure of the model (or None: the series), with the
-    tachometer error δω₁ an AR(1) between samples for ``odometry_model="ar1_linear"``."""
+def _checked_ar1(where: str, odometry_model: str) -> bool:
+    """Whether ``odometry_model`` is ``"ar1_linear"``; a clear error for another name."""
     if odometry_model not in _ODO_MODELS:
         raise FusionInputError(
-            f"run_cdkf: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
+            f"{where}: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
         )
-    if has_fq or not closed_form:
-        st = None
-    else:
-        ar1 = (IW,) if odometry_model == "ar1_linear" and n > IW else ()
-        st = closed_form_structure(pattern, S, ar1)
-        if odometry_model == "ar1_linear" and not ar1:
-            st = None
-    if st is None and odometry_model == "ar1_linear" and not has_fq:
+    return odometry_model == "ar1_linear"
+
+
+def _odometry_structure(pattern, S, ar1: bool):
+    """The closed form's structure of (``pattern``, ``S``), the tachometer error δω₁ an
+    AR(1) between samples when ``ar1``, or None (not in the closed form's shape)."""
+    if S.shape[0] <= IW:
+        return None
+    return closed_form_structure(pattern, S, (IW,) if ar1 else ())
+
+
+def _structure(pattern, S, closed_form: bool, odometry_model: str, has_fq: bool):
+    """The structure :func:`run_cdkf` propagates with (None: the series, or ``fq``)."""
+    ar1 = _checked_ar1("run_cdkf", odometry_model)
+    st = None if has_fq or not closed_form else _odometry_structure(pattern, S, ar1)
+    if st is None and ar1 and not has_fq:
         raise FusionInputError(
             "run_cdkf: odometry_model='ar1_linear' needs an error model in the closed "
             "form's shape (carfuse.fusion.closed_form: δω₁ a source, integrator chains, "
@@ -837,7 +844,7 @@ def run_cdkf(
     )
     n = x0.size
     blocks = _blocks(rows, cols, S, n)
-    st = _structure(pattern, S, n, bool(closed_form), odometry_model, fq is not None)
+    st = _structure(pattern, S, bool(closed_form), odometry_model, fq is not None)
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     gate = _gate_threshold(nis_gate, nis_readmit)
     xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
@@ -895,12 +902,7 @@ def _model_structure(where: str, pattern, S: np.ndarray, nnz: int, odometry_mode
             f"{where}: needs S (n, n) and a_values with one column per entry of the "
             f"pattern ({len(pattern)}), got S {S.shape} and {nnz} columns"
         )
-    if odometry_model not in _ODO_MODELS:
-        raise FusionInputError(
-            f"{where}: odometry_model must be one of {_ODO_MODELS}, got {odometry_model!r}"
-        )
-    ar1 = (IW,) if odometry_model == "ar1_linear" else ()
-    st = closed_form_structure(pattern, S, ar1) if S.shape[0] > IW else None
+    st = _odometry_structure(pattern, S, _checked_ar1(where, odometry_model))
     if st is None:
         raise FusionInputError(
             f"{where}: the model is not in the closed form's shape (carfuse.fusion."

@@ -93,9 +93,9 @@ class ClosedForm(NamedTuple):
     ----------
     dz : ndarray of int64, shape (n,)
         Index into A's values of ``A[j, j]`` (−β_j), −1 where the state has no diagonal.
-    ti, tj, tl : ndarray of int64, shape (T,)
-        One term per path: its end state i, its start state j and its length L ≥ 1;
-        sorted by j, the terms of j being ``tptr[j]:tptr[j+1]``.
+    ti, tl : ndarray of int64, shape (T,)
+        One term per path: its end state i and its length L ≥ 1; sorted by the start
+        state j, the terms of j being ``tptr[j]:tptr[j+1]``.
     te : ndarray of int64, shape (T, MAX_PATH)
         The values' indices of the path's edges from j onwards (−1 after the L-th).
     ar1 : ndarray of int64, shape (n,)
@@ -113,7 +113,6 @@ class ClosedForm(NamedTuple):
 
     dz: np.ndarray
     ti: np.ndarray
-    tj: np.ndarray
     tl: np.ndarray
     te: np.ndarray
     ar1: np.ndarray
@@ -199,7 +198,6 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
     return ClosedForm(
         dz=dz,
         ti=np.array([p[0] for p in paths], dtype=np.int64),
-        tj=np.array([p[1] for p in paths], dtype=np.int64),
         tl=np.array([len(p[2]) for p in paths], dtype=np.int64),
         te=te,
         ar1=ar1,
@@ -214,11 +212,10 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
 
 def empty_structure(n: int) -> ClosedForm:
     """A structure of the right types for the kernels when the closed form is not used."""
-    z = np.zeros(0, dtype=np.int64)
+    z, zn, zn1 = (np.zeros(k, dtype=np.int64) for k in (0, n, n + 1))
     return ClosedForm(
-        -np.ones(n, np.int64), z, z, z, np.zeros((0, MAX_PATH), np.int64),
-        np.zeros(n, np.int64), np.zeros(n + 1, np.int64), z, z, np.zeros(n, np.int64),
-        np.zeros(n + 1, np.int64),
+        dz=-np.ones(n, np.int64), ti=z, tl=z, te=np.zeros((0, MAX_PATH), np.int64),
+        ar1=zn, rptr=zn1, ridx=z, diag_cont=z, lmax=zn, tptr=zn1,
     )  # fmt: skip
 
 

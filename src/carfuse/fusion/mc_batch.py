@@ -44,7 +44,7 @@ from carfuse.fusion.estimators import (
     trajectory_metrics_arrays,
     true_error_states_aligned,
 )
-from carfuse.fusion.montecarlo import MC_TRUTH_SIGNALS, RunOutput, seed_for
+from carfuse.fusion.montecarlo import RunOutput, seed_for, truth_time_base
 from carfuse.fusion.navigation import (
     NAV_SIGNALS,
     NavSolution,
@@ -67,7 +67,8 @@ class ShardTruth:
     Parameters
     ----------
     truth_signals : mapping of DataFrame
-        A simulated log; :data:`MC_TRUTH_SIGNALS` on one time base (checked as
+        A simulated log; :data:`carfuse.fusion.montecarlo.MC_TRUTH_SIGNALS` on one time
+        base (checked by :func:`carfuse.fusion.montecarlo.truth_time_base`, as
         :func:`carfuse.fusion.montecarlo.redraw_sensors` does).
 
     Attributes
@@ -89,17 +90,7 @@ class ShardTruth:
     """
 
     def __init__(self, truth_signals: Mapping[str, pd.DataFrame]):
-        missing = [k for k in MC_TRUTH_SIGNALS if k not in truth_signals]
-        if missing:
-            raise FusionInputError(f"redraw_sensors: truth signals {missing} are required")
-        t = np.asarray(truth_signals["truth_omega1"]["t"], float)
-        for k in MC_TRUTH_SIGNALS:
-            if not np.array_equal(np.asarray(truth_signals[k]["t"], float), t):
-                raise FusionInputError(
-                    f"redraw_sensors: '{k}' is not on the time base of truth_omega1"
-                )
-        if t.size < 2:
-            raise FusionInputError("redraw_sensors: need at least 2 samples")
+        t = truth_time_base(truth_signals)
         self.t = t
         self.dt = float(np.median(np.diff(t)))
         self.signals = {

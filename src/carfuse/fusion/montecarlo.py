@@ -110,6 +110,21 @@ def seed_for(base_seed: int, index: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
+def truth_time_base(truth_signals) -> np.ndarray:
+    """The shared time base [s] of the truth signals :data:`MC_TRUTH_SIGNALS`, shape (N,),
+    N ≥ 2; a clear error when one is missing or on another time base."""
+    missing = [k for k in MC_TRUTH_SIGNALS if k not in truth_signals]
+    if missing:
+        raise FusionInputError(f"redraw_sensors: truth signals {missing} are required")
+    t = np.asarray(truth_signals["truth_omega1"]["t"], float)
+    for k in MC_TRUTH_SIGNALS:
+        if not np.array_equal(np.asarray(truth_signals[k]["t"], float), t):
+            raise FusionInputError(f"redraw_sensors: '{k}' is not on the time base of truth_omega1")
+    if t.size < 2:
+        raise FusionInputError("redraw_sensors: need at least 2 samples")
+    return t
+
+
 def redraw_sensors(
     truth_signals: Mapping[str, pd.DataFrame], sensors_cfg: Mapping, seed: int
 ) -> dict[str, pd.DataFrame]:
@@ -130,15 +145,7 @@ def redraw_sensors(
     """
     from carfuse.sim.sensors import apply_sensor_models
 
-    missing = [k for k in MC_TRUTH_SIGNALS if k not in truth_signals]
-    if missing:
-        raise FusionInputError(f"redraw_sensors: truth signals {missing} are required")
-    t = np.asarray(truth_signals["truth_omega1"]["t"], float)
-    for k in MC_TRUTH_SIGNALS:
-        if not np.array_equal(np.asarray(truth_signals[k]["t"], float), t):
-            raise FusionInputError(f"redraw_sensors: '{k}' is not on the time base of truth_omega1")
-    if t.size < 2:
-        raise FusionInputError("redraw_sensors: need at least 2 samples")
+    t = truth_time_base(truth_signals)
     dt = float(np.median(np.diff(t)))
     truth = {
         "accel_x": truth_signals["truth_accel_x"]["value"].to_numpy(float),

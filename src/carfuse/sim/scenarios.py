@@ -106,7 +106,7 @@ def _electrical_equilibrium(initial, drive, steer, vd, vs, t0: float) -> dict:
         ("steer_current", steer, vs, "omega_delta"),
     ):
         if key not in x0:
-            v = float(np.asarray(u.fn(np.asarray([t0])), float).reshape(-1)[0])
+            v = float(np.asarray(u(np.asarray([t0])), float).reshape(-1)[0])
             x0[key] = (v - m.K_b * m.gear_ratio * float(x0.get(speed, 0.0))) / m.R
     return x0
 
@@ -318,8 +318,6 @@ def resimulate(
             x0["delta"] = float(signals["potentiometer"]["value"].iloc[0])
         if "tachometer" in signals:
             x0["omega1"] = float(signals["tachometer"]["value"].iloc[0])
-    fd = fd if isinstance(fd, InputProfile) else InputProfile(fd, np.zeros(0))
-    fs = fs if isinstance(fs, InputProfile) else InputProfile(fs, np.zeros(0))
     traj = simulate_vehicle(
         vehicle,
         drive,
