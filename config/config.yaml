@@ -298,6 +298,9 @@ fusion:
     base_seed: 1               # seed s draws from SeedSequence(base_seed, spawn_key=(s,))
     noise_scales: [1.0]        # grid of sensor-noise multipliers (the filters keep the nominal model)
     estimators: [odometry, accelerometer, compass, kf_full, kf_observable, rts]  # the UKF is left out (not batched)
+    headline: typical          # the headline run (figures, fusion.paper.*) is the campaign's most central draw:
+                               # the run nearest the median in all §9 numbers at once, its sensors redrawn
+                               # with that run's seed (carfuse.fusion.headline; `log`: the bag's own draw)
 
 # ---------------------------------------------------------------------------
 # Topic map: signal name -> where it lives in a ROS 2 bag. The simulator writes

@@ -6,6 +6,7 @@ from carfuse.fusion.names import configured_estimators
 from carfuse.stages.fusion import (
     OPTIONAL_NOISE_SENSORS,
     evaluation_runs,
+    nominal_level,
     report_context,
 )
 
@@ -39,6 +40,17 @@ FUSION_PRIMARY = [
 MC = config["fusion"]["mc"]
 MC_LEVELS = list(range(len(MC["noise_scales"])))
 MC_SHARDS = list(range(-(-int(MC["n_runs"]) // int(MC["runs_per_shard"]))))
+# The headline (primary) run as the campaign's most central draw (carfuse.fusion.headline):
+# its rule reads the nominal level's shards, so it runs after the campaign.
+HEADLINE_SHARDS = (
+    expand(
+        "results/fusion/mc/level{level}/shard_{shard}.json",
+        level=nominal_level(MC),
+        shard=MC_SHARDS,
+    )
+    if MC.get("headline", "log") == "typical" and MC_SHARDS
+    else []
+)
 # Cluster requests of one shard / one merge job (doubled on each retry, so a job
 # killed for memory or time gets more). Measured by benchmarks/bench_campaign.py: a
 # shard 2.3 s fixed + 0.1 s per run without the UKF, peak 305-380 MB for 5-100 runs;
@@ -65,6 +77,7 @@ if FUSION_ON:
             noise=expand("results/noise/{sensor}.json", sensor=P.NOISE_SENSORS),
             noise_opt=expand("results/noise/{sensor}.json", sensor=FUSION_NOISE_OPT),
             vehicle=FUSION_VEHICLE,
+            mc=lambda wc: HEADLINE_SHARDS if wc.run == PRIMARY_RUN else [],
         output:
             estimates="results/fusion/{run}/estimates.parquet",
             bag="results/fusion/{run}/estimates.mcap",

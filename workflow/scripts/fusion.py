@@ -16,4 +16,5 @@ run_fusion(
     vehicle_path=snakemake.input.vehicle[0] if snakemake.input.vehicle else None,
     log=snakemake.log[0],
     run=snakemake.wildcards.run,
+    mc_shards=list(snakemake.input.mc),
 )

@@ -114,7 +114,8 @@ class PaperNumber:
 
 _DRIFT = (
     "sensor-only drift, judged on the Monte-Carlo median (ours_mc; the headline run is "
-    "one draw, placed by headline_quantile): the tachometer has the paper's a, k² and "
+    "one draw, the campaign's most central with fusion.mc.headline: typical, placed by "
+    "headline_quantile): the tachometer has the paper's a, k² and "
     "the manoeuvre's steering amplitude sets the odometry drift; the accelerometer's "
     "and compass's noise, which the paper gives without units, are set so these grow "
     "like the paper's, within about ±30 % (SPEC §9)"
@@ -305,7 +306,7 @@ PAPER_NUMBERS: tuple[PaperNumber, ...] = (
         0.0,
         "not judged: the paper gives no unit; read as (m/s²)² per sample the random "
         "walk would drift ~240 m in 20 s. Our accelerometer-only drift comes mostly "
-        "from the compass's heading error rotating the specific force (headline run: "
+        "from the compass's heading error rotating the specific force (the config seed's draw: "
         "0.325 → 0.063 m in X without compass error, 0.330 without the bias random "
         "walk), so the drift is matched by the compass and white-noise levels, which "
         "the paper does not give either (SPEC §9)",

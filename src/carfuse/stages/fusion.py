@@ -549,6 +549,7 @@ def run_fusion(
     vehicle_path: str | os.PathLike | None = None,
     log: str | os.PathLike | None = None,
     run: str = "paper",
+    mc_shards: Sequence[str | os.PathLike] = (),
 ) -> dict[str, Any]:
     """Run every estimator on one evaluation run and write its artifacts.
 
@@ -570,6 +571,10 @@ def run_fusion(
     log : path-like, optional
     run : str
         Run name: the metrics are ``fusion.<run>.*``.
+    mc_shards : sequence of path-like
+        The nominal Monte-Carlo shards of this (primary, simulated) run: when given, the
+        headline is the campaign's most central draw (``fusion.mc.headline: typical``,
+        :mod:`carfuse.fusion.headline`), not the log's own.
     """
     from carfuse.fusion.estimators import run_estimators
     from carfuse.fusion.scoring import score_run
@@ -580,11 +585,17 @@ def run_fusion(
         signals, repairs = read_evaluation_log(bag, params, prefix)
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
+        headline = {}
+        if mc_shards:
+            signals, headline = _typical_draw(signals, mc_shards, params, prefix)
+            logger.info("headline: Monte-Carlo run %d (centrality %.3f)", *headline.values())
         ecfg = {**fcfg["estimators_config"], "metric_prefix": prefix}
         est, metrics, reports = run_estimators(signals, vehicle, noise, ecfg)
         metrics.update(score_run(est, signals, vehicle.r, prefix))
         metrics.update(repairs)
-        inputs = [bag, *noise_paths.values()] + ([vehicle_path] if vehicle_path else [])
+        metrics.update(headline)
+        inputs = [bag, *noise_paths.values(), *mc_shards]
+        inputs += [vehicle_path] if vehicle_path else []
         prov = provenance("fusion", inputs, {**params, "run": run})
         t0_ns = _log_t0_ns(signals, int(params["start_time_ns"]))
         source = {"run": run, "log": os.fspath(bag)}
@@ -597,6 +608,48 @@ def run_fusion(
         write_metrics(outputs["metrics"], metrics, prov, stage="fusion")
         _log_scores(logger, metrics, prefix, est)
         return metrics
+
+
+def headline_columns() -> list[str]:
+    """The Monte-Carlo columns (``<estimator>.<metric>``) of the reproduction table's
+    §9 numbers: those the headline run must be typical in (one list, the table's)."""
+    from carfuse.plots.tables import PAPER_NUMBERS, has_mc
+
+    cols = [".".join(n.metric.split(".")[2:]) for n in PAPER_NUMBERS if has_mc(n.metric)]
+    return list(dict.fromkeys(cols))
+
+
+def nominal_level(mc: Mapping[str, Any]) -> int:
+    """Index of the nominal noise (scale 1.0) in ``fusion.mc.noise_scales``.
+
+    Raises
+    ------
+    FusionConfigError
+        When the grid has no 1.0: the headline must be a draw of the nominal noise.
+    """
+    scales = [float(k) for k in mc["noise_scales"]]
+    if 1.0 not in scales:
+        raise FusionConfigError(
+            "config: fusion.mc.headline 'typical' needs 1.0 in fusion.mc.noise_scales, "
+            f"got {scales}"
+        )
+    return scales.index(1.0)
+
+
+def _typical_draw(signals, mc_shards, params, prefix: str) -> tuple[dict, dict]:
+    """The primary run's log redrawn with the seed of the campaign's most central run."""
+    from carfuse.fusion.headline import typical_run
+    from carfuse.fusion.montecarlo import redraw_sensors, seed_for, shard_table
+
+    rows = [shard_table(read_json_artifact(p, kind="mc_shard")["data"]) for p in mc_shards]
+    table = pd.concat(rows, ignore_index=True)
+    index, centrality = typical_run(table, headline_columns())
+    mc = params["fusion"]["mc"]
+    drawn = redraw_sensors(signals, params["sensors"], seed_for(int(mc["base_seed"]), index))
+    return drawn, {
+        f"{prefix}.headline.mc_index": index,
+        f"{prefix}.headline.centrality": centrality,
+    }
 
 
 def _nees_table(est: Mapping[str, pd.DataFrame], reports: Mapping) -> pd.DataFrame:

@@ -47,3 +47,4 @@ properties:
       base_seed: {type: integer, minimum: 0}
       noise_scales: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 1}
       estimators: {type: array, items: {$ref: "#/$defs/estimator"}, uniqueItems: true, default: [odometry, accelerometer, compass, kf_full, kf_observable, rts]}
+      headline: {enum: [typical, log], default: log, description: "the primary run shown as the headline: the campaign's most central draw (typical, carfuse.fusion.headline) or the evaluation log's own draw (log)"}
