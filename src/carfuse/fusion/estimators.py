@@ -103,6 +103,7 @@ __all__ = [
     "FusionConfig",
     "ErrorStateProblem",
     "build_error_problem",
+    "split_linearisation_points",
     "accel_step_noise",
     "true_error_states",
     "run_full_filter",
@@ -139,7 +140,7 @@ _CHOICES = {
     "start_position": ("declared", "reference"),
     "nav_method": ("spline", "trapezoid", "euler"),
     "tach_model": ("ar1_linear", "continuous"),
-    "linearisation": ("midpoint", "navigation"),
+    "linearisation": ("split", "midpoint", "navigation"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -204,9 +205,14 @@ class FusionConfig:
         :class:`NoiseModel` with ``ukf_model``.
     ukf_model : dict
         Process-model intensities of the UKF (``omega1_dot_rw_psd``, ``omega_delta_rw_psd``).
-    linearisation : {"midpoint", "navigation"}
+    linearisation : {"split", "midpoint", "navigation"}
         Where A(t) is evaluated. ``navigation``: along the navigation solution, as the
-        paper. ``midpoint``: a first filter pass along the navigation, then
+        paper. ``split`` (:func:`split_linearisation_points`): as ``midpoint``, but each
+        column of A at the point that makes the error dynamics exact to second order
+        whatever the filter knows of the sensor errors: the heading columns (δθ_o, δθ_c)
+        with the *measured* wheel rate and specific force at the midpoint heading, the
+        sensor-error columns (δω₁, δa, calibration states) at the estimated *true*
+        heading. ``midpoint``: a first filter pass along the navigation, then
         ``relinearise_passes`` passes with A at the midpoint between the navigation and
         the previous pass's *filtered* estimate of the truth (causal: the estimate at
         t_k uses data up to t_k). All filters (kf_full, kf_observable, rts) use the
@@ -564,6 +570,55 @@ def accel_step_noise(nav: NavSolution, noise: NoiseModel) -> np.ndarray:
     return np.maximum(0.0, e**2 - 5.0 * r) * (h**2)[:, None] / 12.0
 
 
+#: Columns of A evaluated at the midpoint heading by ``linearisation: split``: the
+#: navigation headings (the other columns are sensor errors, or constant).
+_HEADING_STATES = ("dtheta_o", "dtheta_c")
+
+
+def split_linearisation_points(nav: NavSolution, model: ErrorStateModel, dx_lin) -> tuple:
+    r"""The two linearisation points of ``linearisation: split``: (heading columns, others).
+
+    Each rate of (40)–(41), (28)–(29) is :math:`f(u, θ)` of a measured input u (ω₁, δ,
+    a) and a heading θ (θ_o, θ_c); its error, measured minus true, splits exactly as
+
+    .. math::
+
+        f(u_m, θ_m) - f(u, θ) = [f(u_m, θ_m) - f(u_m, θ)] + [f(u_m, θ) - f(u, θ)].
+
+    The first bracket is the secant in θ at the *measured* input, i.e.
+    :math:`∂f/∂θ` at :math:`(u_m, θ_m - δθ/2)` to third order; the second is linear in
+    the sensor error for ω₁ and a (exact at the *true* heading :math:`θ_m - δθ`), and
+    its secant at the midpoint input for δ. With the midpoint point of ``midpoint``
+    instead, an error δω₁ that the filter has not resolved leaves the product
+    :math:`\tfrac12 r \sin θ\, (δω_1 - δ\hat ω_1)\, δθ_o` in the position rates
+    (second order, of a sensor error the filter cannot know well: the tachometer's
+    AR(1) noise); here the residual is :math:`r \sin θ\, δω_1 (δθ_o - δ\hat θ_o)`, of
+    the well-determined heading. ``dx_lin`` is the previous pass's estimate, shape
+    (N, n); the points are dicts as :func:`_linearisation_point`'s.
+    """
+    x = np.asarray(dx_lin, float)
+    mid = _linearisation_point(nav, model, dx_lin)
+    heading = {**mid, "omega_m": nav.omega_m, "delta_m": nav.delta_m,
+               "ax_m": nav.ax_m, "ay_m": nav.ay_m}  # fmt: skip
+    sensor = {**mid, "theta_o": nav.theta_o - x[:, 2], "theta_c": nav.theta_c - x[:, 10],
+              "omega_m": nav.omega_m, "ax_m": nav.ax_m, "ay_m": nav.ay_m}  # fmt: skip
+    return heading, sensor
+
+
+def _a_values_at(nav, model, vehicle, noise, cfg: FusionConfig, dx_lin) -> np.ndarray:
+    """A(t)'s values on ``model.pattern`` at the linearisation of ``cfg``, shape (N, nnz)."""
+    if cfg.linearisation != "split" or dx_lin is None:
+        return model.a_values(vehicle, _linearisation_point(nav, model, dx_lin), noise.betas)
+    heading, sensor = split_linearisation_points(nav, model, dx_lin)
+    cols = {model.index[s] for s in _HEADING_STATES if s in model.index}
+    at_heading = np.array([c in cols for _, c in model.pattern])
+    return np.where(
+        at_heading[None, :],
+        model.a_values(vehicle, heading, noise.betas),
+        model.a_values(vehicle, sensor, noise.betas),
+    )
+
+
 def _linearisation_point(nav: NavSolution, model: ErrorStateModel, dx_lin) -> dict:
     """Where A is evaluated: the navigation, or the midpoint ``nav − δX̂/2`` (see below)."""
     N = nav.t.size
@@ -665,8 +720,7 @@ def build_error_problem(
         The assembled model (default: the paper's 11 states).
     """
     model = build_model() if model is None else model
-    lin = _linearisation_point(nav, model, dx_lin)
-    vals = model.a_values(vehicle, lin, noise.betas)
+    vals = _a_values_at(nav, model, vehicle, noise, cfg, dx_lin)
     N = nav.t.size
     qd = np.zeros((max(N - 1, 1), model.n))
     if cfg.accel_step_noise and N > 1:
@@ -1423,7 +1477,7 @@ def _calibrate(
         nav = _navigate(sig, vehicle, cfg, model)
         problem_at = _problem_builder(nav, vehicle, noise, cfg, model, bias)
         problem = problem_at()
-        if cfg.linearisation == "midpoint":
+        if cfg.linearisation != "navigation":
             problem = _relinearised(problem, problem_at, cfg)
         xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
         for n in names:
@@ -1765,7 +1819,7 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
             return p
 
         problem = without(problem)
-        if cfg.linearisation == "midpoint" and need:
+        if cfg.linearisation != "navigation" and need:
             problem = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
         if not need:
             return problem, None, drop
@@ -1836,7 +1890,7 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
         metrics[f"{pf}.model_check.{key}.mean_nis"] = v
     reports["refuted_rows"] = refuted
     reports["problem"] = problem
-    if cfg.relinearise_tol is not None and cfg.linearisation == "midpoint":
+    if cfg.relinearise_tol is not None and cfg.linearisation != "navigation":
         metrics[f"{pf}.kf_full.relinearise_passes"] = problem.relinearise_passes_used
     if need_kf:
         reports["kf"] = kf

@@ -27,7 +27,7 @@ properties:
       nav_method: {enum: [spline, trapezoid, euler], default: spline}
       accel_method: {enum: [leapfrog, spline, trapezoid, euler, null], default: null}
       nav_substeps: {type: integer, minimum: 1, default: 8}
-      linearisation: {enum: [navigation, midpoint], default: midpoint}
+      linearisation: {enum: [navigation, midpoint, split], default: midpoint}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
       relinearise_tol: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
       accel_step_noise: {type: boolean, default: true}
