@@ -267,10 +267,10 @@ fusion:
                                # enters the velocity once and the filters carry its exact discrete model
                                # (carfuse.fusion.leapfrog: NIS consistent, but the NEES then exposes the
                                # integration error at the sawtooth's kinks; measured there, issue 17)
-    linearisation: split       # where A(t) is evaluated: navigation | midpoint (nav and causal estimate) | split:
-                               # heading columns at the measured inputs, sensor-error columns at the estimated
-                               # true heading (exact to 2nd order in an unresolved tachometer error; 100 MC runs:
-                               # kf_full ANEES in band 0.18 -> 0.47, rts 0.08 -> 0.68)
+    linearisation: midpoint    # where A(t) is evaluated: navigation | midpoint (nav and causal estimate) | split
+                               # (FusionConfig). split on 100 MC runs of `paper`: kf_full ANEES in band 0.18 -> 0.47,
+                               # rts 0.08 -> 0.68; but on the robot family (bench_vehicle_family --robots 20 --mc 20)
+                               # robots 8, 9, 12, 15 get worse (e.g. 15: position ratio 0.08 -> 0.38), so not the default
     relinearise_passes: 10     # at most (a compute bound): a robot whose odometry drifts far needs several
     relinearise_tol: 0.1       # stop once a pass moves A's linearisation point by < 0.1 sigma of the filter
                                # (what is left is second order, (0.1 sigma)^2); measured: the paper run
