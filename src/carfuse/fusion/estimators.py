@@ -212,7 +212,10 @@ class FusionConfig:
         whatever the filter knows of the sensor errors: the heading columns (δθ_o, δθ_c)
         with the *measured* wheel rate and specific force at the midpoint heading, the
         sensor-error columns (δω₁, δa, calibration states) at the estimated *true*
-        heading. ``midpoint``: a first filter pass along the navigation, then
+        heading (measured: on 100 Monte-Carlo runs of ``paper`` the ANEES inside its band
+        0.18 → 0.47 for kf_full, 0.08 → 0.68 for rts; on the robot family worse for 4 of
+        20 robots, whose heading estimate early in the passes is poor: not the default).
+        ``midpoint``: a first filter pass along the navigation, then
         ``relinearise_passes`` passes with A at the midpoint between the navigation and
         the previous pass's *filtered* estimate of the truth (causal: the estimate at
         t_k uses data up to t_k). All filters (kf_full, kf_observable, rts) use the
