@@ -116,6 +116,18 @@ fusion:
     # which is the same gyro integrated (same bias), made the filter read the yaw's
     # own drift as the gyro's bias (prior 0.05 rad/s): heading ratio DS1 2.35 -> 0.37.
     still_wheel_rate_rad_s: 0.01
+    # The IMU yaw (compass role) is the VESC's own integral of its gyro, with a scale
+    # error of its own (carfuse.fusion.error_model feature compass_scale): measured
+    # without the reference, yaw = k * integral(gyro) + c t by least squares gives
+    # k = 1.040-1.067 on DS1-DS5. DECLARED prior std 0.1: wider than that (the VESC
+    # firmware states no accuracy for its yaw); 0.05, 0.3 and 1.0 give the same floors
+    # table to 0.005 (config/README.md). Without it y = theta_o - theta_c read that
+    # scale as a random walk (DS2 heading ratio 1.70 -> 1.53, DS5 0.44 -> 0.34).
+    # NOT modelled: the gyro's own scale factor (gyro_scale_std). The car has no
+    # heading sensor independent of its gyro, so that scale is unobservable here; with
+    # it (prior 1 %) the filter read the IMU yaw's own drift as gyro scale (DS1 heading
+    # ratio 0.37 -> 0.87, 2.85 with a 2 % prior).
+    compass_scale_std: 0.1
   mc:
     n_runs: 0
 

@@ -280,9 +280,21 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "ddelta_gain": ("-", "steering_gain", "steering gain error g"),
     "dtheta_g": ("rad", "gyro_z", "error of the gyro-integrated heading θ_g = ∫ω_z,m"),
     "dbg": ("rad/s", "gyro_z", "gyro bias b_g (random walk)"),
+    "dsg": ("-", "gyro_scale", "gyro scale-factor error s_g: ω_z,m = (1+s_g)ω_z + b_g + w"),
+    "dtheta_cs": ("rad", "compass_scale", "the compass error's scale part: δθ̇_cs = s_c θ̇_c"),
+    "dsc": ("-", "compass_scale", "scale-factor error s_c of a rate-integrating compass"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
-FEATURES = ("wheel_scale", "steering_offset", "steering_gain", "gyro_z", "gyro_heading", "gnss")
+FEATURES = (
+    "wheel_scale",
+    "steering_offset",
+    "steering_gain",
+    "gyro_z",
+    "gyro_heading",
+    "gyro_scale",
+    "compass_scale",
+    "gnss",
+)
 #: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
 GYRO_FEATURES = ("gyro_z", "gyro_heading")
 
@@ -318,6 +330,23 @@ class ErrorStateModel:
         :math:`δ\\dot θ_o = δb_g + w_g`: ``A[θ_o, ω₁] = 0``, ``A[θ_o, b_g] = 1`` (and
         the wheel-scale and steering columns of θ_o vanish); no extra row (θ_o is the
         gyro heading). Excludes ``gyro_z``.
+    ``gyro_scale``
+        The gyro's scale-factor error δs_g, a random constant (a MEMS gyro's
+        sensitivity tolerance): :math:`ω_{z,m} - ω_z = s_g ω_z + b_g + w_g ≈ s_g ω_{z,m}
+        + b_g + w_g`, so δs_g enters the gyro-integrated heading through the measured
+        rate: ``A[θ, s_g] = ω_{z,m}`` with θ = θ_o (``gyro_heading``) or θ_g
+        (``gyro_z``). Its effect on the heading is s_g ∫ω_z: it is observable only
+        against a heading source whose scale is independent of the gyro's (a compass,
+        a magnetometer), through the turns. Needs ``gyro_z`` or ``gyro_heading``.
+    ``compass_scale``
+        A compass role played by a heading that integrates a rate (an IMU's own yaw
+        output: the F1TENTH's VESC yaw is its gyro integrated with a 4–7 % scale error)
+        has a scale-factor error s_c of its own: its error is
+        :math:`δθ_c + δθ_{cs}` with :math:`δ\\dot θ_{cs} = s_c \\dot θ_{c,m}` (s_c a random
+        constant). The part δθ_cs is a state of its own (no diagonal: the closed form's
+        shape), fed by δs_c (``A[θ_cs, s_c] = θ̇_c,m``), entering the mechanisation (28)–(29)
+        like δθ_c (``A[V, θ_cs] = A[V, θ_c]``) and y₃ with −1. Without it the rows
+        θ_o − θ_c read the compass's scale as the gyro's (``gyro_scale``).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's
@@ -347,6 +376,13 @@ class ErrorStateModel:
                 "(the odometry's heading from the gyro) exclude each other"
             )
         self.gyro_heading = "gyro_heading" in self.features
+        if "gyro_scale" in self.features and not set(GYRO_FEATURES) & set(self.features):
+            from carfuse.fusion.errors import FusionConfigError
+
+            raise FusionConfigError(
+                "error model: 'gyro_scale' needs the gyro in the model ('gyro_z' or "
+                "'gyro_heading': a log with a 'gyro_z' signal and its noise model)"
+            )
         roles = set(self.features) | ({"gyro_z"} if self.gyro_heading else set())
         extra = [
             s
@@ -366,6 +402,10 @@ class ErrorStateModel:
             pat.append((ix["dtheta_g"], ix["dbg"]))
         if self.gyro_heading:
             pat.append((ITH_O, ix["dbg"]))
+        if "dsg" in ix:  # the heading the gyro integrates: θ_o or θ_g
+            pat.append((ITH_O if self.gyro_heading else ix["dtheta_g"], ix["dsg"]))
+        if "dsc" in ix:  # (28)-(29) see θ_cs as δθ_c; θ_cs integrates s_c θ̇_c
+            pat += [(IVX, ix["dtheta_cs"]), (IVY, ix["dtheta_cs"]), (ix["dtheta_cs"], ix["dsc"])]
         self.pattern = tuple(pat)
         meas = list(MEAS_NAMES)
         if "gyro_z" in self.features:
@@ -384,6 +424,8 @@ class ErrorStateModel:
         """C, shape (m, n): (46)–(48) then the rows of the optional features."""
         C = np.zeros((self.m, self.n))
         C[:N_MEAS, :N_STATES] = measurement_matrix()
+        if "dtheta_cs" in self.index:  # y₃ = δθ_o − (δθ_c + δθ_cs)
+            C[2, self.index["dtheta_cs"]] = -1.0
         row = N_MEAS
         if "gyro_z" in self.features:
             C[row, ITH_O], C[row, self.index["dtheta_g"]] = 1.0, -1.0
@@ -397,7 +439,9 @@ class ErrorStateModel:
 
         ``lin`` holds the linearisation point (arrays of shape (N,)): ``theta_o``,
         ``omega_m``, ``delta_m``, ``theta_c``, ``ax_m``, ``ay_m`` (as
-        :func:`a_matrix_values`); the extra columns use the same point.
+        :func:`a_matrix_values`), ``omega_z`` (the gyro's rate [rad/s]) with
+        ``gyro_scale`` and ``omega_c`` (the compass heading's rate [rad/s]) with
+        ``compass_scale``; the extra columns use the same point.
         """
         keys = ("theta_o", "omega_m", "delta_m", "theta_c", "ax_m", "ay_m")
         base = a_matrix_values(vehicle, *(lin[k] for k in keys), betas)
@@ -419,10 +463,16 @@ class ErrorStateModel:
             cols.append(off * d[:, None])
         if "gyro_z" in self.features or self.gyro_heading:
             cols.append(np.ones((th.size, 1)))
+        if "dsg" in self.index:  # δθ̇ = s_g ω_z,m + δb_g
+            cols.append(np.broadcast_to(np.asarray(lin["omega_z"], float), th.shape)[:, None])
+        if "dsc" in self.index:  # A[V, θ_cs] = A[V, θ_c] (28)-(29); δθ̇_cs = s_c θ̇_c
+            wc = np.broadcast_to(np.asarray(lin["omega_c"], float), th.shape)
+            cols.append(np.column_stack([base[:, 10], base[:, 13], wc]))
         vals = np.column_stack(cols)
-        if self.gyro_heading:  # θ_o no longer depends on ω₁, δ: only on the gyro's bias
+        if self.gyro_heading:  # θ_o no longer depends on ω₁, δ: only on the gyro's errors
+            gyro_cols = {self.index[s] for s in ("dbg", "dsg") if s in self.index}
             for j, (row, col) in enumerate(self.pattern):
-                if row == ITH_O and col != self.index["dbg"]:
+                if row == ITH_O and col not in gyro_cols:
                     vals[:, j] = 0.0
         return vals
 

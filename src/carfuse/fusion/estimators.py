@@ -306,6 +306,15 @@ class FusionConfig:
         bias²), so that the heading difference θ_o − θ_c, which cannot separate a bias
         the compass shares with the gyro (an IMU's own gyro-integrated yaw), is not read
         as the gyro's bias. None (default): off.
+    gyro_scale_std : float or None
+        Turns on the gyro's scale-factor error state ``dsg`` (feature ``gyro_scale`` of
+        :class:`carfuse.fusion.error_model.ErrorStateModel`) when the model has the
+        gyro: its prior std [-], a random constant (a declaration about the sensor, e.g.
+        a MEMS gyro's sensitivity tolerance from its datasheet). None (default): off.
+    compass_scale_std : float or None
+        Turns on the compass's scale-factor error (feature ``compass_scale``: states
+        ``dtheta_cs``, ``dsc``) for a compass role played by a rate-integrating heading
+        (an IMU's yaw output): the prior std [-] of s_c. None (default): off.
     calibration_passes : int
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
@@ -366,6 +375,8 @@ class FusionConfig:
     model_check_alpha: float = 0.01
     calibration_passes: int = 2
     still_wheel_rate_rad_s: float | None = None
+    gyro_scale_std: float | None = None
+    compass_scale_std: float | None = None
 
     def __post_init__(self) -> None:
         ex = tuple(self.error_states)
@@ -399,6 +410,12 @@ class FusionConfig:
             raise FusionConfigError(
                 f"fusion.still_wheel_rate_rad_s: expected null or a finite number >= 0, got {v!r}"
             )
+        for name in ("gyro_scale_std", "compass_scale_std"):
+            g = getattr(self, name)
+            if g is not None and (isinstance(g, bool) or not math.isfinite(float(g)) or g <= 0):
+                raise FusionConfigError(
+                    f"fusion.{name}: expected null or a finite number > 0, got {g!r}"
+                )
         if self.initial_state == "declared" and self.initial_pose is None:
             raise FusionConfigError("fusion.initial_state 'declared' needs initial_pose")
         tol = self.relinearise_tol
@@ -584,7 +601,14 @@ def _linearisation_point(nav: NavSolution, model: ErrorStateModel, dx_lin) -> di
         delta = delta - h[:, ix["ddelta_off"]]
     if "ddelta_gain" in ix:
         delta = delta - h[:, ix["ddelta_gain"]] * nav.delta_m
-    return {
+    extra = {}
+    if "dsg" in ix:  # the gyro's rate, the derivative of the heading it integrates
+        wz = np.gradient(nav.theta_g, nav.t) if nav.t.size > 1 else np.zeros(N)
+        extra["omega_z"] = wz - h[:, ix["dbg"]] - h[:, ix["dsg"]] * wz
+    if "dsc" in ix:  # the compass heading's rate
+        wc = np.gradient(nav.theta_c, nav.t) if nav.t.size > 1 else np.zeros(N)
+        extra["omega_c"] = wc - h[:, ix["dsc"]] * wc
+    return extra | {
         "theta_o": nav.theta_o - h[:, 2],
         "omega_m": omega,
         "delta_m": delta,
@@ -675,6 +699,12 @@ def build_error_problem(
         qd[:, IVY] = q[:, 1]
     S, r_diag, P0 = _covariances(noise, model)
     _gyro_covariances(S, P0, noise, model)
+    for state, std in (("dsg", cfg.gyro_scale_std), ("dsc", cfg.compass_scale_std)):
+        if state in model.index:  # random constants with their declared priors
+            if std is None:
+                key = "gyro_scale_std" if state == "dsg" else "compass_scale_std"
+                raise FusionConfigError(f"fusion.error_states: {state} needs {key}")
+            P0[model.index[state], model.index[state]] = float(std) ** 2
     if cfg.gap_noise:
         _gap_noise(nav, model, qd)
     Y = nav.measurements()
@@ -850,6 +880,8 @@ def true_error_states_aligned(
     )
     if "dscale" in model.index:
         out[:, 3] = np.nan
+    if "dtheta_cs" in model.index:  # the log defines only the sum δθ_c + δθ_cs
+        out[:, 10] = np.nan
     if "dtheta_g" in model.index and nav.theta_g is not None:
         out[:, model.index["dtheta_g"]] = wrap_angle(nav.theta_g - th)
     return out
@@ -1521,6 +1553,10 @@ def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel
     feats = set(cfg.error_states)
     if "gyro_z" in signals and "gyro_z" in noise.errors and not feats & {"gyro_z", "gyro_heading"}:
         feats.add("gyro_heading" if cfg.gyro == "heading" else "gyro_z")
+    if cfg.gyro_scale_std is not None and feats & {"gyro_z", "gyro_heading"}:
+        feats.add("gyro_scale")  # the gyro's scale factor, with its declared prior
+    if cfg.compass_scale_std is not None:
+        feats.add("compass_scale")
     return build_model(tuple(feats))
 
 
