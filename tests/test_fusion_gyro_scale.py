@@ -103,3 +103,29 @@ def test_gyro_scale_is_estimated_and_removes_the_heading_drift(paper):
     h0, h1 = m0["fusion.rts.heading_err_rms_rad"], m1["fusion.rts.heading_err_rms_rad"]
     assert h1 <= 0.5 * h0, (h0, h1)
     assert h1 <= 0.1 * m1["fusion.odometry.heading_err_rms_rad"]
+
+
+def test_compass_scale_is_estimated_and_no_longer_drags_the_heading(paper):
+    # A compass role played by a rate-integrating heading with a 5 % scale error: the
+    # simulated compass plus (k − 1)(θ − θ₀), so its error is the simulator's
+    # Gauss–Markov (as modelled) plus (k − 1)Δθ. With θ̇_c ≈ k θ̇ the model's
+    # δθ̇_cs = s_c θ̇_c holds with s_c = (k − 1)/k. Without the state y₃ = θ_o − θ_c
+    # pulls the fused heading onto the compass's scale drift.
+    k = 1.05
+    log, noise = _scaled_gyro_log(paper, 0.0)
+    th = log["truth_theta"]
+    c = log["compass"].copy()
+    tc = c["t"].to_numpy(float)
+    dth = np.interp(tc, th["t"].to_numpy(float), np.unwrap(th["value"].to_numpy(float)))
+    c["value"] = c["value"].to_numpy(float) + (k - 1.0) * (dth - dth[0])
+    log["compass"] = c
+    _, m0, _ = run_estimators(log, VP, noise, BASE)
+    _, m1, rep = run_estimators(log, VP, noise, {**BASE, "compass_scale_std": 0.1})
+    i = rep["model"].index("dsc")
+    x, sd = rep["rts_states"]["x"][i], rep["rts_states"]["std"][i]
+    # measured: 0.04834 ± 0.00114 against 0.04762 (0.6 σ̂)
+    assert abs(x - (k - 1.0) / k) <= 1.96 * sd, (x, sd)
+    # measured rts heading RMS 0.0227 -> 0.0060 rad (the compass alone 0.081, the
+    # odometry with the gyro's heading 0.115)
+    h0, h1 = m0["fusion.rts.heading_err_rms_rad"], m1["fusion.rts.heading_err_rms_rad"]
+    assert h1 <= 0.5 * h0, (h0, h1)
