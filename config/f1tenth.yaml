@@ -120,9 +120,10 @@ fusion:
     # error of its own (carfuse.fusion.error_model feature compass_scale): measured
     # without the reference, yaw = k * integral(gyro) + c t by least squares gives
     # k = 1.040-1.067 on DS1-DS5. DECLARED prior std 0.1: wider than that (the VESC
-    # firmware states no accuracy for its yaw); 0.05, 0.3 and 1.0 give the same floors
-    # table to 0.005 (config/README.md). Without it y = theta_o - theta_c read that
-    # scale as a random walk (DS2 heading ratio 1.70 -> 1.53, DS5 0.44 -> 0.34).
+    # firmware states no accuracy for its yaw); 0.05, 0.3 and 1.0 give the same heading
+    # ratios to 0.005, position ratios to 0.03 (config/README.md). Without it
+    # y = theta_o - theta_c read that scale as the yaw's random walk (DS2 heading ratio
+    # 1.70 -> 1.53, DS5 0.44 -> 0.34; position DS2 0.85 -> 0.69, DS5 0.64 -> 0.51).
     # NOT modelled: the gyro's own scale factor (gyro_scale_std). The car has no
     # heading sensor independent of its gyro, so that scale is unobservable here; with
     # it (prior 1 %) the filter read the IMU yaw's own drift as gyro scale (DS1 heading
