@@ -1760,7 +1760,7 @@ def _refuted_rows(problem: ErrorStateProblem, kf: KFResult, alpha: float) -> dic
 
 #: The error states the linearisation point of A(t) depends on (_linearisation_point).
 _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelta_off",
-               "ddelta_gain")  # fmt: skip
+               "ddelta_gain", "dsg", "dsc")  # fmt: skip
 
 
 def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
