@@ -126,8 +126,8 @@ fusion:
     # 1.70 -> 1.53, DS5 0.44 -> 0.34; position DS2 0.85 -> 0.69, DS5 0.64 -> 0.51).
     # NOT modelled: the gyro's own scale factor (gyro_scale_std). The car has no
     # heading sensor independent of its gyro, so that scale is unobservable here; with
-    # it (prior 1 %) the filter read the IMU yaw's own drift as gyro scale (DS1 heading
-    # ratio 0.37 -> 0.87, 2.85 with a 2 % prior).
+    # it (prior 1 %) the filter moved it to +1.6 % on DS1 (the reference's fit: +0.2 %;
+    # heading ratio 0.37 -> 0.87, 2.85 with a 2 % prior).
     compass_scale_std: 0.1
   mc:
     n_runs: 0
