@@ -237,3 +237,25 @@ def test_resimulate_holds_the_logged_voltages_like_the_zoh_scenario(default_conf
         re = resimulate(log.signals, v, cfg["motors"], x0=x0, input_hold=hold)
         err[hold] = np.max(np.abs(re["truth_delta"]["value"].to_numpy() - truth))
     assert err["zoh"] < 1e-6 < 1e-5 < err["linear"]
+
+
+def test_gyro_scale_error_scales_the_true_rate_only():
+    """ω_z,m = (1 + s_g) θ̇ + b + w: with the same seed the noise is the same draw, so two
+    gyros differing only in ``scale_error`` differ by exactly s_g·θ̇ (reference: the
+    definition; 1e-15 relative: one multiplication)."""
+    from carfuse.fusion import synthetic
+    from carfuse.sim.sensors import apply_sensor_models
+
+    rng = np.random.default_rng(4)
+    n = 300
+    truth = {k: rng.normal(size=n) for k in ("accel_x", "accel_y", "omega1", "theta", "delta")}
+    truth["yaw_rate"] = rng.normal(0.0, 0.5, n)
+    gyro = {"white_std": 1e-3, "bias_rw_density": 1e-4, "bias_init": 0.01}
+    base = {**synthetic.SENSORS, "gyro": gyro}
+    scaled = {**synthetic.SENSORS, "gyro": {**gyro, "scale_error": 0.02}}
+    m0, _ = apply_sensor_models(truth, 0.01, base, 3)
+    m1, et = apply_sensor_models(truth, 0.01, scaled, 3)
+    np.testing.assert_allclose(
+        m1["gyro_z"] - m0["gyro_z"], 0.02 * truth["yaw_rate"], rtol=0, atol=1e-15
+    )
+    assert et["gyro_z"]["scale_error"] == 0.02

@@ -25,8 +25,9 @@ Potentiometer
     error-free: 0), optional ``offset_rad`` o and ``gain_error`` g [-] (a mis-centred or
     mis-scaled steering sensor, a CAN angle or a command).
 Gyroscope (optional section ``gyro``)
-    :math:`ω_{z,m} = \dot θ + b_g + w`: random-walk bias (``bias_rw_density``
-    [rad/s/√s], ``bias_init`` [rad/s]) and white noise ``white_std`` [rad/s].
+    :math:`ω_{z,m} = (1 + s_g)\,\dot θ + b_g + w`: random-walk bias (``bias_rw_density``
+    [rad/s/√s], ``bias_init`` [rad/s]), white noise ``white_std`` [rad/s] and an optional
+    ``scale_error`` :math:`s_g` [-] (a MEMS gyro's scale-factor error; 0 by default).
 Magnetometer (optional section ``magnetometer``)
     The horizontal field ``field_T`` [T] points to magnetic north, which lies
     ``declination_rad`` east of the frame's north (+y; the frame is ENU, θ from east):
@@ -244,12 +245,15 @@ def apply_sensor_models(
     if "gyro_z" in errs:
         if "yaw_rate" not in truth:
             raise KeyError("apply_sensor_models: the gyro needs truth['yaw_rate']")
-        true_value["gyro_z"] = np.asarray(truth["yaw_rate"], float)
+        s_g = float(sensors["gyro"].get("scale_error", 0.0))
+        true_value["gyro_z"] = (1.0 + s_g) * np.asarray(truth["yaw_rate"], float)
     etruth: dict[str, dict] = {}
     for role, err in errs.items():
         out[role] = true_value[role] + _draw(err, n, dt, seed, streams[role])
         etruth[role] = {**_legacy_truth(err, dt), "sensor_error": err.to_dict()}
     etruth["tachometer"]["scale_error"] = scale
+    if "gyro_z" in etruth:
+        etruth["gyro_z"]["scale_error"] = float(sensors["gyro"].get("scale_error", 0.0))
     etruth["potentiometer"].update({"offset_rad": off, "gain_error": gain})
     if sensors.get("magnetometer"):
         out.update(_magnetometer(truth, sensors["magnetometer"], seed))
