@@ -1,11 +1,15 @@
 """Benchmark of the fusion stage: filter throughput against filterpy, Monte-Carlo wall time.
 
 Prints
-1. steps/s of the error-state filter (numba kernel; discretisation of A(t) by the
-   Van Loan series and Joseph update included) on a 1-hour 100 Hz log, and of
-   ``filterpy.kalman.KalmanFilter`` running the same model (same F_k, Q_k, C, R) in
-   the same process — filterpy is given the F_k, Q_k precomputed (its timing excludes
-   the discretisation, which favours it), on the first ``--filterpy-steps`` steps;
+1. filter steps/s in one process on the paper's 11-state, 3-measurement model along a
+   1-hour 100 Hz kinematic log, with the same F_k, Q_k (the closed form run_cdkf
+   propagates with, ``discretize_error_model_sequence``), C, R for all:
+   (a) ``filterpy.kalman.KalmanFilter`` (Joseph form), (b) the dense compiled kernel
+   :func:`carfuse.fusion.kf_kernels.run_kf_dense`, (c) the structure-aware kernel of
+   :func:`carfuse.fusion.cdkf.run_cdkf` given the F_k, Q_k (``fq``), all three on the
+   first ``--filterpy-steps`` steps; (d) ``run_cdkf`` on the whole log, its
+   discretisation of A(t) included. Each with its ratio to (a) and the difference of
+   its last state from filterpy's;
 2. the wall time of ``--mc-runs`` Monte-Carlo runs of the paper scenario sharded
    over ``--workers`` processes, the MC statistics next to the paper's numbers, the
    NEES consistency and the RTS check.
@@ -35,8 +39,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from carfuse.fusion.cdkf import discretize, run_cdkf  # noqa: E402
-from carfuse.fusion.error_model import A_PATTERN, dense_from_values  # noqa: E402
+from carfuse.fusion.cdkf import discretize_error_model_sequence, run_cdkf  # noqa: E402
+from carfuse.fusion.error_model import A_PATTERN  # noqa: E402
 from carfuse.fusion.estimators import FusionConfig, build_error_problem  # noqa: E402
 from carfuse.fusion.montecarlo import aggregate_mc, run_mc_shard  # noqa: E402
 from carfuse.fusion.navigation import navigate  # noqa: E402
@@ -65,7 +69,41 @@ def _config(sensors_json: str | None):
     return cfg, sens
 
 
-def bench_throughput(hours: float, dt: float, fp_steps: int, sens) -> None:
+def _best(fn, repeats: int) -> tuple[float, object]:
+    """The shortest wall time of ``repeats`` calls of ``fn`` [s] and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _filterpy(F, Q, C, r_diag, Y, x0, P0, repeats: int):
+    """filterpy ``KalmanFilter`` (Joseph form) over the steps of Y: (best time [s], x_N)."""
+    from filterpy.kalman import KalmanFilter
+
+    R = np.diag(r_diag)
+    zs = Y[:, :, None]  # column vectors (filterpy 2.0, see the measured-here notes)
+
+    def run():
+        kf = KalmanFilter(dim_x=x0.size, dim_z=Y.shape[1])
+        kf.x = x0.reshape(-1, 1).copy()
+        kf.P = P0.copy()
+        for k in range(Y.shape[0]):
+            if k > 0:
+                kf.predict(F=F[k - 1], Q=Q[k - 1])
+            kf.update(zs[k], R=R, H=C)
+        return kf.x.ravel()
+
+    return _best(run, repeats)
+
+
+def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int = 3) -> None:
+    """Filter steps/s in one run on one model: filterpy, the dense kernel, the
+    structure-aware kernel (both on the same precomputed F_k, Q_k), the full kernel."""
+    from carfuse.fusion.kf_kernels import run_kf_dense
+
     vp = VehicleParams()
     t0 = time.perf_counter()
     log = kinematic_log(
@@ -75,75 +113,47 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens) -> None:
     noise = NoiseModel.from_sim_sensors(sens, dt, accel_bias_init_std=0.01)
     pb = build_error_problem(nav, vp, noise, FusionConfig())
     N = pb.t.size
-    print(
-        f"log: {hours:g} h at {1 / dt:g} Hz = {N} steps (built in {time.perf_counter() - t0:.1f} s)"
-    )
-    # warm-up (compilation is cached, but the first call still loads it)
-    run_cdkf(
-        pb.t[:50],
-        pb.a_values[:50],
-        A_PATTERN,
-        pb.S,
-        pb.C,
-        pb.r_diag,
-        pb.Y[:50],
-        pb.x0,
-        pb.P0,
-        qd_add=pb.qd_add[:49],
-        store_cov=False,
-        store_F=False,
-    )
-    times = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        res = run_cdkf(
-            pb.t,
-            pb.a_values,
-            A_PATTERN,
-            pb.S,
-            pb.C,
-            pb.r_diag,
-            pb.Y,
-            pb.x0,
-            pb.P0,
-            qd_add=pb.qd_add,
-            store_cov=False,
-            store_F=False,
-        )
-        times.append(time.perf_counter() - t0)
-    ours = N / min(times)
-    print(
-        f"error-state CD-KF (numba, propagation + Joseph update): {ours:,.0f} steps/s "
-        f"(best of 3: {min(times):.2f} s for {N} steps)"
-    )
-    from filterpy.kalman import KalmanFilter
-
     n = min(fp_steps, N)
-    A = dense_from_values(pb.a_values[:n])
-    Fs, Qs = [], []
-    for k in range(1, n):
-        F, Q = discretize(0.5 * (A[k - 1] + A[k]), pb.S, pb.t[k] - pb.t[k - 1])
-        Fs.append(F)
-        Qs.append(Q + np.diag(pb.qd_add[k - 1]))
-    kf = KalmanFilter(dim_x=11, dim_z=3)
-    kf.x = pb.x0.reshape(11, 1).copy()
-    kf.P = pb.P0.copy()
-    R = np.diag(pb.r_diag)
-    zs = pb.Y[:n, :, None]
-    t0 = time.perf_counter()
-    for k in range(n):
-        if k > 0:
-            kf.predict(F=Fs[k - 1], Q=Qs[k - 1])
-        kf.update(zs[k], R=R, H=pb.C)
-    tfp = time.perf_counter() - t0
-    fp = n / tfp
-    err = np.max(np.abs(kf.x.ravel() - res.x_filt[n - 1])) if n == N else None
     print(
-        f"filterpy KalmanFilter, same F_k/Q_k/C/R precomputed (first {n} steps): {fp:,.0f} steps/s"
+        f"log: {hours:g} h at {1 / dt:g} Hz = {N} steps "
+        f"(built in {time.perf_counter() - t0:.1f} s); model: {pb.x0.size} states, "
+        f"{pb.C.shape[0]} measurements, FusionConfig() defaults"
     )
-    print(f"ratio ours / filterpy: {ours / fp:.1f}x  (target >= 5x)")
-    if err is not None:
-        print(f"  final-state difference ours vs filterpy: {err:.2e}")
+    # the F_k, Q_k run_cdkf propagates with (closed form, qd_add included), first n steps
+    F, Q = discretize_error_model_sequence(pb.t[:n], pb.a_values[:n], pb.S, pb.qd_add[: n - 1])
+    cd = (pb.t, pb.a_values, A_PATTERN, pb.S, pb.C, pb.r_diag, pb.Y, pb.x0, pb.P0)
+    kw = {"qd_add": pb.qd_add, "store_cov": False, "store_F": False}
+    first = (pb.t[:n], pb.a_values[:n], A_PATTERN, pb.S, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0)
+    kw_n = {**kw, "qd_add": pb.qd_add[: n - 1]}
+    # warm-up: compilation is cached, the first call still loads it
+    run_cdkf(*first, **kw_n)
+    run_cdkf(*first, **kw_n, fq=(F, Q))
+    run_kf_dense(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0)
+    t_fp, x_fp = _filterpy(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0, repeats)
+    t_dense, (xd, _) = _best(
+        lambda: run_kf_dense(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0), repeats
+    )
+    t_pre, r_pre = _best(lambda: run_cdkf(*first, **kw_n, fq=(F, Q)), repeats)
+    t_full, r_full = _best(lambda: run_cdkf(*cd, **kw), repeats)
+    fp = n / t_fp
+    print(f"filter throughput, best of {repeats}, one process (ratios: same run)")
+    print(f"{'':58s} {'steps/s':>11s} {'ns/step':>8s} {'x filterpy':>10s} {'|dx_N| vs fp':>12s}")
+    rows = [
+        ("(a) filterpy KalmanFilter, F_k/Q_k precomputed", n, t_fp, x_fp),
+        ("(b) dense kernel run_kf_dense, F_k/Q_k precomputed", n, t_dense, xd[-1]),
+        ("(c) structure-aware run_cdkf(fq=...), F_k/Q_k precomp.", n, t_pre, r_pre.x_filt[-1]),
+        ("(d) run_cdkf, discretisation of A(t) included", N, t_full, r_full.x_filt[n - 1]),
+    ]
+    for name, steps, tt, xN in rows:
+        rate = steps / tt
+        print(
+            f"{name:58s} {rate:11,.0f} {1e9 / rate:8.0f} {rate / fp:9.1f}x "
+            f"{np.max(np.abs(xN - x_fp)):12.1e}"
+        )
+    print(
+        f"  (a)-(c) on the first {n} steps, (d) on all {N}; |dx_N|: max over the state of "
+        f"x_{{N|N}} minus filterpy's at step {n - 1}. Floor (issue 18): (b) >= 20x filterpy"
+    )
 
 
 def _shard(args):
@@ -237,10 +247,16 @@ def bench_mc(cfg, sens, runs: int, workers: int, ukf: bool, fusion_json: str | N
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--hours", type=float, default=None, help="log length [h] (1; --quick 0.1)")
     ap.add_argument("--rate-hz", type=float, default=100.0)
-    ap.add_argument("--filterpy-steps", type=int, default=36000)
-    ap.add_argument("--mc-runs", type=int, default=100)
+    ap.add_argument(
+        "--filterpy-steps",
+        type=int,
+        default=None,
+        help="steps of filterpy and of the kernels on precomputed F_k, Q_k (36000; --quick 5000)",
+    )
+    ap.add_argument("--repeats", type=int, default=3, help="timings: best of this many")
+    ap.add_argument("--mc-runs", type=int, default=None, help="Monte-Carlo runs (100; --quick 20)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ukf", action="store_true", help="include the UKF in the Monte-Carlo")
     ap.add_argument("--sensors-json", default=None)
@@ -256,10 +272,17 @@ def main(argv=None) -> int:
         help="set fall_s [s] of the paper scenario's sawtooth (carfuse.sim.inputs; default 0)",
     )
     ap.add_argument("--skip-throughput", action="store_true")
-    ap.add_argument("--quick", action="store_true", help="0.1 h log, 20 MC runs")
+    ap.add_argument(
+        "--quick", action="store_true", help="0.1 h log, 5000 filterpy steps, 20 MC runs"
+    )
     a = ap.parse_args(argv)
-    if a.quick:
-        a.hours, a.mc_runs, a.filterpy_steps = 0.1, 20, 5000
+    for key, full, quick in (
+        ("hours", 1.0, 0.1),
+        ("mc_runs", 100, 20),
+        ("filterpy_steps", 36000, 5000),
+    ):
+        if getattr(a, key) is None:  # explicit values win over --quick
+            setattr(a, key, quick if a.quick else full)
     cfg, sens = _config(a.sensors_json)
     if a.sawtooth_fall_s is not None:
         for comp in cfg["scenarios"]["paper"]["inputs"]["drive_voltage"]:
@@ -267,7 +290,7 @@ def main(argv=None) -> int:
                 comp["fall_s"] = a.sawtooth_fall_s
         print(f"paper scenario: sawtooth fall_s = {a.sawtooth_fall_s} s")
     if not a.skip_throughput:
-        bench_throughput(a.hours, 1.0 / a.rate_hz, a.filterpy_steps, sens)
+        bench_throughput(a.hours, 1.0 / a.rate_hz, a.filterpy_steps, sens, a.repeats)
     if a.mc_runs > 0:
         bench_mc(cfg, sens, a.mc_runs, a.workers, a.ukf, a.fusion_json)
     return 0

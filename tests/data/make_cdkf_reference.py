@@ -9,7 +9,8 @@ simulation, navigation or noise code: a 250-step, 100 Hz stretch of the benchmar
 kinematic log (``benchmarks/bench_fusion.py``) through the paper's error model, with
 seeded outliers and NaN gaps added to its measurements. P_filt and P_pred are kept at
 the steps :data:`KEEP`, F at ``KEEP[:-1]`` (size); the ``fq`` case's F_k, Q_k are
-recomputed by the test with ``discretize_error_model_sequence`` (not stored: 0.5 MB). ``tests/test_fusion_kernel_speed.py``
+recomputed by the test with ``discretize_error_model_sequence`` (not stored: 0.5 MB).
+``tests/test_fusion_kernel_speed.py``
 runs the current kernel on every case and compares.
 """
 
@@ -51,7 +52,9 @@ def _problem():
     sens = copy.deepcopy(cfg["sensors"])
     vp = VehicleParams()
     dt = 0.01
-    log = kinematic_log(vp, KinematicProfile(P_w=20.0, P_d=30.0), 30.0, dt, sens, seed=1, fine_dt=dt / 4)
+    log = kinematic_log(
+        vp, KinematicProfile(P_w=20.0, P_d=30.0), 30.0, dt, sens, seed=1, fine_dt=dt / 4
+    )
     nav = navigate(log, vp, pose0=(0.0, 0.0, 0.0), vel0=(0.0, 0.0))
     noise = NoiseModel.from_sim_sensors(sens, dt, accel_bias_init_std=0.01)
     return build_error_problem(nav, vp, noise, FusionConfig())

@@ -293,7 +293,7 @@ def _permuted(S, perm):
     return Sp
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
     # F, Q of the interval [t_{k−1}, t_k] into F, Q (v: scratch for A on the pattern).
     # pre = (use_pre, Fpre, Qpre); em = (fast, st, bmax, sdiag, gx, gw, cfw): the
@@ -327,23 +327,20 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
 
 @nb.njit(cache=True)
 def _predict(F, Q, x, P, fi, fc, fv, xn, FP, Pn):
-    # x ← F x (13), P ← F P Fᵀ + Q (14) on the non-zeros of F (upper triangle, mirrored)
+    # x ← F x (13), P ← F P Fᵀ + Q (14) on F's structural non-zeros (fi, fc: fixed for
+    # the run, row-major; see _f_pattern), the upper triangle of P, mirrored. A
+    # structural zero that is numerically 0 adds ±0: the sums are those of the
+    # non-zeros alone, in the same order
     n = x.size
-    nf = 0
-    for i in range(n):
-        for c in range(n):
-            if F[i, c] != 0.0:
-                fi[nf] = i
-                fc[nf] = c
-                fv[nf] = F[i, c]
-                nf += 1
+    nf = fi.size
+    for z in range(nf):
+        fv[z] = F[fi[z], fc[z]]
     for i in range(n):
         xn[i] = 0.0
     for z in range(nf):
         xn[fi[z]] += fv[z] * x[fc[z]]
     for i in range(n):
         x[i] = xn[i]
-    for i in range(n):
         for b in range(n):
             FP[i, b] = 0.0
     for z in range(nf):
@@ -367,15 +364,17 @@ def _predict(F, Q, x, P, fi, fc, fv, xn, FP, Pn):
             P[j, i] = Pn[i, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _innovation(x, P, hstart, hcol, hval, i, yi, ri, ph):
-    # ph = P hᵀ, s = h P hᵀ + r (15) and ν = y − h x (16) of row i, on the non-zeros of h
+    # ph = P hᵀ, s = h P hᵀ + r (15) and ν = y − h x (16) of row i, on the non-zeros of h;
+    # P read on its upper triangle only (the update keeps only that one current)
     h0 = hstart[i]
     h1 = hstart[i + 1]
     for a in range(x.size):
         acc = 0.0
         for z in range(h0, h1):
-            acc += P[a, hcol[z]] * hval[z]
+            c = hcol[z]
+            acc += (P[a, c] if a <= c else P[c, a]) * hval[z]
         ph[a] = acc
     s = ri
     inn = yi
@@ -385,12 +384,12 @@ def _innovation(x, P, hstart, hcol, hval, i, yi, ri, ph):
     return s, inn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
     # χ² gate of row i: returns (status, s), status 0 (used), 1 (rejected: an outlier is
     # counted, not used) or 2 (re-admitted after `readmit` rejections in a row: P is
     # inflated along this row, P += λ (P hᵀ)(h P) / (h P hᵀ), so that ν²/s = gate; P hᵀ
-    # and h P hᵀ then scale by (1 + λ)).
+    # and h P hᵀ then scale by (1 + λ)). P: upper triangle.
     if not inn * inn > gate * s:
         return 0, s
     n = ph.size
@@ -405,18 +404,19 @@ def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
         return 1, s
     lam = (inn * inn / gate - ri) / hp0 - 1.0
     for a in range(n):
-        for b in range(n):
+        for b in range(a, n):
             P[a, b] += lam * ph[a] * ph[b] / hp0
     for a in range(n):
         ph[a] *= 1.0 + lam
     return 2, ri + hp0 * (1.0 + lam)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _joseph_update(x, P, ph, inn, s, ri, K, wh):
     # K = P hᵀ/s, x ← x + K ν (17); Joseph form of (18): W = (I − K h) P,
     # P ← W (I − K h)ᵀ + r K Kᵀ, with W hᵀ = ph − K (h ph) = ph − K (s − r) (exact
-    # algebra, no product needed)
+    # algebra, no product needed): three rank-1 terms on the upper triangle of P (the
+    # caller mirrors it once per step)
     n = x.size
     for a in range(n):
         K[a] = ph[a] / s
@@ -425,20 +425,23 @@ def _joseph_update(x, P, ph, inn, s, ri, K, wh):
     for a in range(n):
         wh[a] = ph[a] - K[a] * hp
     for a in range(n):
+        ka = K[a]
+        wa = wh[a]
+        rka = ri * ka
         for b in range(a, n):
-            pab = P[a, b] - K[a] * ph[b] - wh[a] * K[b] + ri * K[a] * K[b]
-            P[a, b] = pab
-            P[b, a] = pab
+            P[a, b] = P[a, b] - ka * ph[b] - wa * K[b] + rka * K[b]
 
 
-@nb.njit(cache=True)
-def _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm):
+@nb.njit(cache=True, inline="always")
+def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm):
     # the sequential update (15)–(18) of step k over the components of Y[k] (NaN:
-    # skipped); hrows = (hstart, hcol, hval); gating = (gate, readmit, streak, accp,
-    # accn); scratch = (ph, K, wh). Returns the NIS and its degrees of freedom.
-    hstart, hcol, hval = hrows
-    gate, readmit, streak, accp, accn = gating
-    ph, K, wh = scratch
+    # skipped); H by rows (hstart, hcol, hval); istate = (streak, accp, accn) of the
+    # gate, rows of one (3, m) int array; scratch ph, K, wh. P is worked on its upper
+    # triangle and mirrored at the end. Returns the NIS and its degrees of freedom.
+    # (Arrays passed one by one, not in tuples: each tuple of arrays cost ~100 ns.)
+    streak = istate[0]
+    accp = istate[1]
+    accn = istate[2]
     m = Y.shape[1]
     nis_k = 0.0
     d = 0
@@ -462,6 +465,11 @@ def _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm):
         _joseph_update(x, P, ph, inn, s, ri, K, wh)
         nis_k += inn * inn / s
         d += 1
+    if d > 0:
+        n = x.size
+        for a in range(n):
+            for b in range(a + 1, n):
+                P[b, a] = P[a, b]
     return nis_k, d
 
 
@@ -523,25 +531,27 @@ def _cdkf_kernel(
     Qpre,
     gate,
     readmit,
+    fi,
+    fc,
 ):
     N = t.size
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
     xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _outputs(N, n, store_cov, store_F)
-    streak = np.zeros(m, dtype=np.int64)  # consecutive rejections per row
-    accp = np.zeros(m, dtype=np.int64)  # rows accepted at the previous step
-    accn = np.zeros(m, dtype=np.int64)  # rows accepted at this step
+    # per row: consecutive rejections, accepted at the previous step, at this step
+    istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
     P = P0.copy()
     F = np.zeros((n, n))
     Q = np.zeros((n, n))
     v = np.zeros(nnz)
-    pred = (np.zeros(n * n, dtype=np.int64), np.zeros(n * n, dtype=np.int64), np.zeros(n * n))
+    fv = np.zeros(fi.size)
     pred_w = (np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
-    scratch = (np.zeros(n), np.zeros(n), np.zeros(n))
-    hrows = _sparse_rows(H)
-    gating = (gate, readmit, streak, accp, accn)
+    ph = np.zeros(n)
+    K = np.zeros(n)
+    wh = np.zeros(n)
+    hstart, hcol, hval = _sparse_rows(H)
     sdiag = np.zeros(n)
     for a in range(n):
         sdiag[a] = S[a, a]
@@ -554,12 +564,14 @@ def _cdkf_kernel(
             _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q)
             if store_F:
                 _store_mat(Fs, k - 1, F)
-            _predict(F, Q, x, P, pred[0], pred[1], pred[2], pred_w[0], pred_w[1], pred_w[2])
+            _predict(F, Q, x, P, fi, fc, fv, pred_w[0], pred_w[1], pred_w[2])
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
         if store_cov:
             _store_mat(Pp, ci, P)
-        nis_k, d = _update(k, x, P, Y, rdiag, hrows, gating, scratch, rej, readm)
+        nis_k, d = _update(
+            k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm
+        )
         if d > 0:
             nis[k] = nis_k
         dof[k] = d
@@ -637,6 +649,30 @@ def _blocks(rows, cols, S, n):
     lrows = local[rows[zorder]].astype(np.int64)
     lcols = local[cols[zorder]].astype(np.int64)
     return perm, bstart, zorder, zstart, lrows, lcols
+
+
+def _f_pattern(rows, cols, n: int, Fpre=None) -> tuple[np.ndarray, np.ndarray]:
+    """F's structural non-zeros (row, col), row-major, int64: every F_k of the run is zero
+    elsewhere, exactly.
+
+    Without ``Fpre``: the reflexive–transitive closure of A's pattern (the non-zeros of
+    any :math:`e^{Ah}`, by the series, its squaring or the closed form: an entry (i, j)
+    is zero unless a path leads from j to i). With ``Fpre`` (shape (K, n, n)): the
+    union of the non-zeros of its matrices.
+    """
+    if Fpre is not None:
+        nz = np.any(Fpre != 0.0, axis=0)
+    else:
+        adj = np.zeros((n, n), dtype=bool)
+        adj[rows, cols] = True
+        nz = np.eye(n, dtype=bool)
+        while True:
+            nxt = nz | ((adj.astype(np.int64) @ nz.astype(np.int64)) > 0)
+            if np.array_equal(nxt, nz):
+                break
+            nz = nxt
+    fi, fc = np.nonzero(nz)
+    return fi.astype(np.int64), fc.astype(np.int64)
 
 
 def _f64(a, shape, name):
@@ -870,6 +906,7 @@ def run_cdkf(
         Qpre,
         gate,
         int(nis_readmit),
+        *_f_pattern(rows, cols, n, Fpre if fq is not None else None),
     )
     return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
 

@@ -312,14 +312,40 @@ def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
 
 
 @nb.njit(cache=True)
+def _phi_table(st, v, sdiag, h, gx, work):
+    # φ₀…φ₄(β_j, s) of every state j at s = h (row 0) and s = h·gx (rows 1…m, noise
+    # sources only) into work's table, recomputed only for the j whose (β_j, h) changed
+    # since the last call (β and h are constant over most runs; a hit reuses the very
+    # numbers, so the result is bit-identical): the exponentials were ~60 % of the time
+    _, _, _, phi, key = work
+    dz, ar1, lmax = st.dz, st.ar1, st.lmax
+    for j in range(dz.size):
+        z = dz[j]
+        beta = -v[z] if z >= 0 else 0.0
+        if key[j, 0] == beta and key[j, 1] == h:
+            continue
+        key[j, 0] = beta
+        key[j, 1] = h
+        quad = sdiag[j] != 0.0 and ar1[j] == 0  # the quadrature needs its columns
+        for p in range(gx.size + 1 if quad else 1):
+            s = h if p == 0 else h * gx[p - 1]
+            f0, f1, f2, f3, f4 = _phis(beta, s, lmax[j])
+            phi[p, j, 0] = f0
+            phi[p, j, 1] = f1
+            phi[p, j, 2] = f2
+            phi[p, j, 3] = f3
+            phi[p, j, 4] = f4
+
+
+@nb.njit(cache=True)
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
     # e^{As} at the m + 1 points s = h, h·gx[0..m−1] in one pass over the paths; then
     # Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the continuous noise sources,
     # each on the states it reaches (upper triangle). The loops are written out here,
     # not in helpers: a numba call with many array arguments costs ~100 ns.
-    Fs, g, pv = work
-    dz, ti, tl, te, tptr, lmax = st.dz, st.ti, st.tl, st.te, st.tptr, st.lmax
+    Fs, g, pv, phi, _ = work
+    ti, tl, te, tptr = st.ti, st.tl, st.te, st.tptr
     ar1, rptr, ridx = st.ar1, st.rptr, st.ridx
     n, m = F.shape[0], gx.size
     for t in range(ti.size):  # the products of A's entries along each path
@@ -327,20 +353,16 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
         for e in range(tl[t]):
             prod *= v[te[t, e]]
         pv[t] = prod
+    _phi_table(st, v, sdiag, h, gx, work)
     for p in range(m + 1):
-        s = h if p == 0 else h * gx[p - 1]
         for j in range(n):
             if p > 0 and (sdiag[j] == 0.0 or ar1[j] != 0):
                 continue  # the quadrature needs the columns of its noise sources only
-            z = dz[j]
-            f0, f1, f2, f3, f4 = _phis(-v[z] if z >= 0 else 0.0, s, lmax[j])
-            Fs[p, j, j] = f0
+            Fs[p, j, j] = phi[p, j, 0]
             for t in range(tptr[j], tptr[j + 1]):
                 Fs[p, ti[t], j] = 0.0
             for t in range(tptr[j], tptr[j + 1]):
-                L = tl[t]
-                fl = f1 if L == 1 else (f2 if L == 2 else (f3 if L == 3 else f4))
-                Fs[p, ti[t], j] += pv[t] * fl
+                Fs[p, ti[t], j] += pv[t] * phi[p, j, tl[t]]
     for a in range(n):
         for b in range(n):
             F[a, b] = Fs[0, a, b]
@@ -370,8 +392,11 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
 
 @nb.njit(cache=True)
 def _work(n, nterms):
-    # scratch of _discretize: e^{As} at the m + 1 points, g, the path values
-    return np.zeros((_GL_X.size + 1, n, n)), np.zeros(n), np.zeros(max(nterms, 1))
+    # scratch of _discretize: e^{As} at the m + 1 points, g, the path values, the φ
+    # table of _phi_table and its keys (β_j, h) per state (NaN: not filled yet)
+    m1 = _GL_X.size + 1
+    key = np.full((n, 2), np.nan)
+    return np.zeros((m1, n, n)), np.zeros(n), np.zeros(max(nterms, 1)), np.zeros((m1, n, 5)), key
 
 
 @nb.njit(cache=True)

@@ -1,0 +1,176 @@
+"""The fast filter kernels give the numbers of the kernel they replaced (issue 18).
+
+References
+----------
+* ``tests/data/cdkf_reference.npz``: :func:`carfuse.fusion.cdkf.run_cdkf`'s outputs on
+  main at 4c92ffa, before the kernel was rewritten for speed, with their inputs
+  (``tests/data/make_cdkf_reference.py``): seven cases covering the closed form
+  (continuous and AR(1) tachometer), the series (forced, and chosen per step when
+  β h > 1), A frozen at the interval's start, precomputed F_k/Q_k, the χ² gate with
+  re-admission, NaN gaps and per-step R₂. Tolerance 1e-12 relative (the brief of
+  issue 18): for x per state, relative to its largest magnitude over the run; for P
+  entrywise relative to :math:`\\sqrt{P_{ii}P_{jj}}` (the covariance's own scale); for F
+  relative to 1 (its diagonal); NIS relative; counts exact. The rewrite keeps the
+  order of every floating-point sum, so the differences are in practice 0.
+* ``filterpy.kalman.KalmanFilter`` (Joseph form, joint update) step by step for
+  :func:`carfuse.fusion.kf_kernels.run_kf_dense`: same F_k, Q_k, H, R, seeded random
+  inputs; 1e-10 relative (the sequential scalar update equals the joint one for a
+  diagonal R in exact arithmetic; the two differ by rounding, ~1e-15 per step).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from carfuse.fusion.cdkf import discretize_error_model_sequence, run_cdkf
+from carfuse.fusion.error_model import A_PATTERN
+
+REF = Path(__file__).parent / "data" / "cdkf_reference.npz"
+CASES = {
+    "continuous": {},
+    "ar1": {"odometry_model": "ar1_linear"},
+    "series": {"closed_form": False},
+    "frozen_A": {"average": False},
+    "gate_gaps_r": {"nis_gate": 0.99, "nis_readmit": 3},
+    "fq": {},
+    "long_h": {},
+}
+TOL = 1e-12
+
+
+@pytest.fixture(scope="module")
+def ref():
+    with np.load(REF) as d:
+        return dict(d)
+
+
+def _inputs(ref, name):
+    a = {k[3:]: ref[k] for k in ref if k.startswith("in_")}
+    kw = dict(CASES[name])
+    if name == "gate_gaps_r":
+        a["Y"], a["r_diag"] = a["Y_gate"], a["r_step"]
+    if name == "long_h":
+        a["t"] = a["t"] * 50.0
+    if name == "fq":
+        kw["fq"] = discretize_error_model_sequence(a["t"], a["a_values"], a["S"], a["qd_add"])
+    return a, kw
+
+
+def _keep(N):
+    # the steps whose P and F the reference keeps (make_cdkf_reference.KEEP)
+    return np.r_[np.arange(0, N, 25), N - 1]
+
+
+def _rel_cov(P, Pref):
+    d = np.sqrt(np.abs(np.einsum("...ii->...i", Pref)))
+    scale = d[..., :, None] * d[..., None, :]
+    return float(np.max(np.abs(P - Pref) / np.where(scale > 0, scale, 1.0)))
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_run_cdkf_reproduces_the_frozen_reference(ref, name):
+    a, kw = _inputs(ref, name)
+    r = run_cdkf(
+        a["t"], a["a_values"], A_PATTERN, a["S"], a["C"], a["r_diag"], a["Y"], a["x0"],
+        a["P0"], qd_add=a["qd_add"], **kw,
+    )  # fmt: skip
+    keep = _keep(a["t"].size)
+    for f in ("x_filt", "x_pred"):
+        want = ref[f"{name}__{f}"]
+        scale = np.max(np.abs(want), axis=0)
+        err = np.max(np.abs(getattr(r, f) - want) / np.where(scale > 0, scale, 1.0))
+        assert err <= TOL, (name, f, err)
+    for f in ("P_filt", "P_pred"):
+        err = _rel_cov(getattr(r, f)[keep], ref[f"{name}__{f}"])
+        assert err <= TOL, (name, f, err)
+    assert np.max(np.abs(r.F[keep[:-1]] - ref[f"{name}__F"])) <= TOL
+    want = ref[f"{name}__nis"]
+    np.testing.assert_array_equal(np.isnan(r.nis), np.isnan(want))
+    ok = ~np.isnan(want)
+    assert np.max(np.abs(r.nis[ok] - want[ok]) / np.maximum(np.abs(want[ok]), 1e-300)) <= TOL
+    for f in ("nis_dof", "rejected", "readmitted"):
+        np.testing.assert_array_equal(getattr(r, f), ref[f"{name}__{f}"])
+
+
+def test_the_reference_exercises_every_path(ref):
+    # the gate case rejects and re-admits, the long-h case leaves the closed form
+    assert ref["gate_gaps_r__rejected"].sum() > 0
+    assert ref["gate_gaps_r__readmitted"].sum() > 0
+    assert np.any(ref["gate_gaps_r__nis_dof"] == 0)
+    h = np.diff(ref["in_t"]) * 50.0
+    beta = -ref["in_a_values"][:, A_PATTERN.index((3, 3))]
+    assert np.max(beta[1:] * h) > 1.0
+
+
+def _random_model(rng, N=300, n=11, m=3):
+    # a stable, dense random model: F near the identity, Q, P0 symmetric positive definite
+    F = np.eye(n) + 0.05 * rng.standard_normal((N - 1, n, n))
+    G = rng.standard_normal((N - 1, n, n)) * 0.1
+    Q = G @ np.swapaxes(G, 1, 2) + 1e-4 * np.eye(n)
+    H = rng.standard_normal((m, n))
+    r = rng.uniform(0.05, 0.5, m)
+    Y = rng.standard_normal((N, m))
+    x0 = rng.standard_normal(n)
+    L = rng.standard_normal((n, n))
+    return F, Q, H, r, Y, x0, L @ L.T + np.eye(n)
+
+
+def test_dense_kernel_matches_filterpy_step_by_step():
+    from filterpy.kalman import KalmanFilter
+
+    from carfuse.fusion.kf_kernels import run_kf_dense
+
+    F, Q, H, r, Y, x0, P0 = _random_model(np.random.default_rng(18))
+    xf, Pf = run_kf_dense(F, Q, H, np.diag(r), Y, x0, P0, store_cov=True)
+    kf = KalmanFilter(dim_x=11, dim_z=3)
+    kf.x, kf.P, R = x0.reshape(11, 1).copy(), P0.copy(), np.diag(r)
+    xs, Ps = [], []
+    for k in range(Y.shape[0]):
+        if k > 0:
+            kf.predict(F=F[k - 1], Q=Q[k - 1])
+        kf.update(Y[k][:, None], R=R, H=H)
+        xs.append(kf.x.ravel().copy())
+        Ps.append(kf.P.copy())
+    xs, Ps = np.array(xs), np.array(Ps)
+    assert np.max(np.abs(xf - xs)) <= 1e-10 * np.max(np.abs(xs))
+    assert _rel_cov(Pf, Ps) <= 1e-10
+    # the last covariance alone without store_cov
+    x1, P1 = run_kf_dense(F, Q, H, r, Y, x0, P0)
+    np.testing.assert_array_equal(x1, xf)
+    np.testing.assert_array_equal(P1[0], Pf[-1])
+
+
+def test_dense_kernel_skips_nan_components_like_run_cdkf(ref):
+    # on the frozen paper inputs with F_k, Q_k given, the dense kernel and run_cdkf's
+    # structure-aware one are the same filter: 1e-12 relative (sums in another order)
+    from carfuse.fusion.kf_kernels import run_kf_dense
+
+    a, kw = _inputs(ref, "fq")
+    Y = a["Y"].copy()
+    Y[np.random.default_rng(3).random(Y.shape) < 0.2] = np.nan
+    r = run_cdkf(
+        a["t"], a["a_values"], A_PATTERN, a["S"], a["C"], a["r_diag"], Y, a["x0"], a["P0"],
+        **kw,
+    )  # fmt: skip
+    xf, Pf = run_kf_dense(*kw["fq"], a["C"], a["r_diag"], Y, a["x0"], a["P0"], store_cov=True)
+    scale = np.max(np.abs(r.x_filt), axis=0)
+    assert np.max(np.abs(xf - r.x_filt) / scale) <= 1e-12
+    assert _rel_cov(Pf, r.P_filt) <= 1e-12
+
+
+def test_dense_kernel_bad_inputs_are_named():
+    from carfuse.errors import CarfuseError
+    from carfuse.fusion.kf_kernels import run_kf_dense
+
+    F, Q, H, r, Y, x0, P0 = _random_model(np.random.default_rng(1), N=5)
+    with pytest.raises(CarfuseError, match="'R' must be diagonal"):
+        run_kf_dense(F, Q, H, np.ones((3, 3)), Y, x0, P0)
+    with pytest.raises(CarfuseError, match="'F' must have shape"):
+        run_kf_dense(F[:-1], Q, H, r, Y, x0, P0)
+    with pytest.raises(CarfuseError, match="'Q' has non-finite"):
+        run_kf_dense(F, Q * np.nan, H, r, Y, x0, P0)
+    with pytest.raises(CarfuseError, match="entries > 0"):
+        run_kf_dense(F, Q, H, -r, Y, x0, P0)
