@@ -69,14 +69,18 @@ def _config(sensors_json: str | None):
     return cfg, sens
 
 
-def _best(fn, repeats: int) -> tuple[float, object]:
-    """The shortest wall time of ``repeats`` calls of ``fn`` [s] and the last result."""
-    best, out = np.inf, None
+def _best(fn, repeats: int) -> tuple[tuple[float, float], object]:
+    """The shortest (wall, CPU) times of ``repeats`` calls of ``fn`` [s], the last result.
+
+    CPU time (``time.process_time``) is what this process got: on a machine shared with
+    other jobs the wall time also counts the time it waited for a core."""
+    wall, cpu, out = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    return (wall, cpu), out
 
 
 def _filterpy(F, Q, C, r_diag, Y, x0, P0, repeats: int):
@@ -135,24 +139,27 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
     )
     t_pre, r_pre = _best(lambda: run_cdkf(*first, **kw_n, fq=(F, Q)), repeats)
     t_full, r_full = _best(lambda: run_cdkf(*cd, **kw), repeats)
-    fp = n / t_fp
     print(f"filter throughput, best of {repeats}, one process (ratios: same run)")
-    print(f"{'':58s} {'steps/s':>11s} {'ns/step':>8s} {'x filterpy':>10s} {'|dx_N| vs fp':>12s}")
+    print(
+        f"{'':56s} {'steps/s':>9s} {'x fp':>6s} {'CPU ns/step':>11s} {'x fp':>6s} "
+        f"{'|dx| vs fp':>10s}"
+    )
     rows = [
         ("(a) filterpy KalmanFilter, F_k/Q_k precomputed", n, t_fp, x_fp),
         ("(b) dense kernel run_kf_dense, F_k/Q_k precomputed", n, t_dense, xd[-1]),
-        ("(c) structure-aware run_cdkf(fq=...), F_k/Q_k precomp.", n, t_pre, r_pre.x_filt[-1]),
+        ("(c) structure-aware run_cdkf(fq=...), F_k/Q_k given", n, t_pre, r_pre.x_filt[-1]),
         ("(d) run_cdkf, discretisation of A(t) included", N, t_full, r_full.x_filt[n - 1]),
     ]
-    for name, steps, tt, xN in rows:
-        rate = steps / tt
+    for name, steps, (wall, cpu), xN in rows:
         print(
-            f"{name:58s} {rate:11,.0f} {1e9 / rate:8.0f} {rate / fp:9.1f}x "
-            f"{np.max(np.abs(xN - x_fp)):12.1e}"
+            f"{name:56s} {steps / wall:9,.0f} {t_fp[0] / n * steps / wall:5.1f}x "
+            f"{1e9 * cpu / steps:11,.0f} {t_fp[1] / n * steps / cpu:5.1f}x "
+            f"{np.max(np.abs(xN - x_fp)):10.1e}"
         )
     print(
-        f"  (a)-(c) on the first {n} steps, (d) on all {N}; |dx_N|: max over the state of "
-        f"x_{{N|N}} minus filterpy's at step {n - 1}. Floor (issue 18): (b) >= 20x filterpy"
+        f"  (a)-(c) on the first {n} steps, (d) on all {N}; x fp: steps/s over filterpy's "
+        f"(wall, then CPU time);\n  |dx|: max over the state of x_{{k|k}} minus filterpy's "
+        f"at step {n - 1}. Floor (issue 18): (b) >= 20x filterpy"
     )
 
 

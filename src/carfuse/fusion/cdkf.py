@@ -295,11 +295,12 @@ def _permuted(S, perm):
 
 @nb.njit(cache=True, inline="always")
 def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
-    # F, Q of the interval [t_{k−1}, t_k] into F, Q (v: scratch for A on the pattern).
+    # F, Q of the interval [t_{k−1}, t_k] into F, Q (v: scratch for A on the pattern);
+    # nothing with precomputed F, Q.
     # pre = (use_pre, Fpre, Qpre); em = (fast, st, bmax, sdiag, gx, gw, cfw): the
     # closed form of the model's structure st (carfuse.fusion.closed_form); series =
     # (blocks, Sp, work): the blocked series.
-    use_pre, Fpre, Qpre = pre
+    use_pre = pre[0]
     fast, st, bmax, sdiag, gx, gw, cfw = em
     blocks, Sp, work = series
     n = F.shape[0]
@@ -311,30 +312,28 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
         for z in range(v.size):
             v[z] = vals[k - 1, z]
     if use_pre:
-        for a in range(n):
-            for b in range(n):
-                F[a, b] = Fpre[k - 1, a, b]
-                Q[a, b] = Qpre[k - 1, a, b]
-    elif fast and bmax * h <= 1.0:
+        return  # _predict reads Fpre[k − 1], Qpre[k − 1] in place
+    if fast and bmax * h <= 1.0:
         _discretize(st, v, sdiag, h, F, Q, gx, gw, cfw)
     else:
         perm, bstart, zorder, zstart, lrows, lcols = blocks
         _discretize_blocks(perm, bstart, zorder, zstart, lrows, lcols, v, Sp, h, F, Q, work)
-    if not use_pre:
-        for a in range(n):
-            Q[a, a] += qd_add[k - 1, a]
+    for a in range(n):
+        Q[a, a] += qd_add[k - 1, a]
 
 
 @nb.njit(cache=True)
-def _predict(F, Q, x, P, fi, fc, fv, xn, FP, Pn):
-    # x ← F x (13), P ← F P Fᵀ + Q (14) on F's structural non-zeros (fi, fc: fixed for
+def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
+    # x ← F x (13), P ← F P Fᵀ + Q (14), F = F3[kk], Q = Q3[kk] (the precomputed
+    # sequence, or the interval's own in a (1, n, n) array: no copy, no view), on F's
+    # structural non-zeros (fi, fc: fixed for
     # the run, row-major; see _f_pattern), the upper triangle of P, mirrored. A
     # structural zero that is numerically 0 adds ±0: the sums are those of the
     # non-zeros alone, in the same order
     n = x.size
     nf = fi.size
     for z in range(nf):
-        fv[z] = F[fi[z], fc[z]]
+        fv[z] = F3[kk, fi[z], fc[z]]
     for i in range(n):
         xn[i] = 0.0
     for z in range(nf):
@@ -351,7 +350,7 @@ def _predict(F, Q, x, P, fi, fc, fv, xn, FP, Pn):
             FP[i, b] += f * P[c, b]
     for i in range(n):
         for j in range(i, n):
-            Pn[i, j] = Q[i, j]
+            Pn[i, j] = Q3[kk, i, j]
     for z in range(nf):
         j = fi[z]
         c = fc[z]
@@ -543,8 +542,10 @@ def _cdkf_kernel(
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
     P = P0.copy()
-    F = np.zeros((n, n))
-    Q = np.zeros((n, n))
+    F3 = np.zeros((1, n, n))  # the interval's F, Q (when not precomputed)
+    Q3 = np.zeros((1, n, n))
+    F = F3[0]
+    Q = Q3[0]
     v = np.zeros(nnz)
     fv = np.zeros(fi.size)
     pred_w = (np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
@@ -562,9 +563,10 @@ def _cdkf_kernel(
     for k in range(N):
         if k > 0:
             _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q)
+            Fk, Qk, kk = (Fpre, Qpre, k - 1) if use_pre else (F3, Q3, 0)
             if store_F:
-                _store_mat(Fs, k - 1, F)
-            _predict(F, Q, x, P, fi, fc, fv, pred_w[0], pred_w[1], pred_w[2])
+                _store_mat(Fs, k - 1, Fk[kk])
+            _predict(Fk, Qk, kk, x, P, fi, fc, fv, pred_w[0], pred_w[1], pred_w[2])
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
         if store_cov:

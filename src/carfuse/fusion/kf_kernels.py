@@ -13,7 +13,8 @@ propagation given: the discrete model
 compiled step with ``filterpy.kalman.KalmanFilter`` on the same numbers
 (``benchmarks/bench_fusion.py``): nothing of the model's structure is used — every
 entry of F, Q, H takes part in the products (no structural zero is skipped, unlike
-``run_cdkf``) — only the symmetry of P (one triangle computed, then mirrored).
+``run_cdkf``); the prediction computes F P Fᵀ in full, the update uses the symmetry of
+P (the Joseph form on one triangle, mirrored after each component).
 
 Per step k (k = 0: the update only):
 
@@ -39,34 +40,49 @@ from carfuse.fusion.errors import FusionInputError
 __all__ = ["run_kf_dense"]
 
 
+@nb.njit(cache=True, inline="always")
+def _rows_times(A, k, B, C, i0, i1, init, C0, kc):
+    # C[i, :] = init·C0[kc, i, :] + Σ_c A[k, i, c] B[c, :] for rows i0 ≤ i < i1 (≤ 2 rows
+    # at once: each B[c, :] loaded once for both; the axpy loops of fixed length vectorise)
+    n = B.shape[1]
+    for i in range(i0, i1):
+        for b in range(n):
+            C[i, b] = C0[kc, i, b] if init else 0.0
+    if i1 - i0 == 2:
+        for c in range(B.shape[0]):
+            a0 = A[k, i0, c]
+            a1 = A[k, i0 + 1, c]
+            for b in range(n):
+                bb = B[c, b]
+                C[i0, b] += a0 * bb
+                C[i0 + 1, b] += a1 * bb
+    else:
+        for c in range(B.shape[0]):
+            a0 = A[k, i0, c]
+            for b in range(n):
+                C[i0, b] += a0 * B[c, b]
+
+
 @nb.njit(cache=True)
-def _dense_predict(F, Q, k, x, P, xn, FP, Ft):
-    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense; one triangle
+def _dense_predict(F, Q, k, x, P, xn, FP, FP3, Ft):
+    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense: both products
+    # in full, by pairs of rows (the triangle alone was slower here); FP3: FP as
+    # FP3[0] (a (1, n, n) array, for _rows_times' indexing)
     n = x.size
     for i in range(n):
-        acc = 0.0
+        xn[i] = 0.0
         for c in range(n):
-            acc += F[k, i, c] * x[c]
             Ft[c, i] = F[k, i, c]
-        xn[i] = acc
+    for c in range(n):
+        xc = x[c]
+        for i in range(n):
+            xn[i] += Ft[c, i] * xc
     for i in range(n):
         x[i] = xn[i]
-        for b in range(n):
-            FP[i, b] = 0.0
-        for c in range(n):
-            f = F[k, i, c]
-            for b in range(n):
-                FP[i, b] += f * P[c, b]
-    for i in range(n):
-        for j in range(i, n):
-            P[i, j] = Q[k, i, j]
-        for c in range(n):
-            g = FP[i, c]
-            for j in range(i, n):
-                P[i, j] += g * Ft[c, j]
-    for i in range(n):
-        for j in range(i + 1, n):
-            P[j, i] = P[i, j]
+    for i in range(0, n, 2):
+        _rows_times(F, k, P, FP, i, min(i + 2, n), False, Q, k)
+    for i in range(0, n, 2):
+        _rows_times(FP3, 0, Ft, P, i, min(i + 2, n), True, Q, k)
 
 
 @nb.njit(cache=True)
@@ -112,10 +128,11 @@ def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov):
     x = x0.copy()
     P = P0.copy()
     xn, ph, K, wh = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    FP, Ft = np.zeros((n, n)), np.zeros((n, n))
+    FP3, Ft = np.zeros((1, n, n)), np.zeros((n, n))
+    FP = FP3[0]
     for k in range(N):
         if k > 0:
-            _dense_predict(F, Q, k - 1, x, P, xn, FP, Ft)
+            _dense_predict(F, Q, k - 1, x, P, xn, FP, FP3, Ft)
         _dense_update(H, r, Y[k], x, P, ph, K, wh)
         for a in range(n):
             xf[k, a] = x[a]
