@@ -348,19 +348,24 @@ def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
         f = fv[z]
         for b in range(n):
             FP[i, b] += f * P[c, b]
+    # Pn[j, i] (i ≤ j, lower triangle: contiguous rows) = Q[i, j] + Σ_c FP[i, c] F[j, c]
+    # over row j's non-zeros, with FP transposed into P (free until the end)
     for i in range(n):
-        for j in range(i, n):
-            Pn[i, j] = Q3[kk, i, j]
+        for b in range(n):
+            P[b, i] = FP[i, b]
+    for j in range(n):
+        for i in range(j + 1):
+            Pn[j, i] = Q3[kk, i, j]
     for z in range(nf):
         j = fi[z]
         c = fc[z]
         f = fv[z]
         for i in range(j + 1):
-            Pn[i, j] += FP[i, c] * f
-    for i in range(n):
-        for j in range(i, n):
-            P[i, j] = Pn[i, j]
-            P[j, i] = Pn[i, j]
+            Pn[j, i] += P[c, i] * f
+    for j in range(n):
+        for i in range(j + 1):
+            P[j, i] = Pn[j, i]
+            P[i, j] = Pn[j, i]
 
 
 @nb.njit(cache=True, inline="always")

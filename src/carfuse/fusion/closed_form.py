@@ -109,6 +109,10 @@ class ClosedForm(NamedTuple):
         The longest path from each state (the φ_L it needs).
     tptr : ndarray of int64, shape (n + 1,)
         Where each state's terms start.
+    tpos : ndarray of int64, shape (T,)
+        Where each term's end state is in ``ridx`` (within its start's range).
+    jpos : ndarray of int64, shape (n,)
+        Where each state itself is in ``ridx`` (within its own range).
     """
 
     dz: np.ndarray
@@ -121,6 +125,8 @@ class ClosedForm(NamedTuple):
     diag_cont: np.ndarray
     lmax: np.ndarray
     tptr: np.ndarray
+    tpos: np.ndarray
+    jpos: np.ndarray
 
 
 def _paths(n: int, edges: dict[int, list[tuple[int, int]]]) -> list | None:
@@ -193,6 +199,9 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
         te[k, : len(zs)] = zs
     reach = [{j} | {i for i, jj, _ in paths if jj == j} for j in range(n)]
     rptr = np.cumsum([0] + [len(r) for r in reach]).astype(np.int64)
+    ridx = [i for r in reach for i in sorted(r)]
+    tpos = [int(rptr[j]) + sorted(reach[j]).index(i) for i, j, _ in paths]
+    jpos = [int(rptr[j]) + sorted(reach[j]).index(j) for j in range(n)]
     ar1 = np.zeros(n, dtype=np.int64)
     ar1[list(ar1_states)] = 1
     return ClosedForm(
@@ -202,11 +211,13 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
         te=te,
         ar1=ar1,
         rptr=rptr,
-        ridx=np.array([i for r in reach for i in sorted(r)], dtype=np.int64),
+        ridx=np.array(ridx, dtype=np.int64),
         diag_cont=np.array([dz[j] for j in range(n) if dz[j] >= 0 and not ar1[j]], np.int64),
         lmax=np.array([max([len(p[2]) for p in paths if p[1] == j], default=0) for j in range(n)],
                       dtype=np.int64),
         tptr=np.searchsorted([p[1] for p in paths], np.arange(n + 1)).astype(np.int64),
+        tpos=np.array(tpos, dtype=np.int64),
+        jpos=np.array(jpos, dtype=np.int64),
     )  # fmt: skip
 
 
@@ -215,7 +226,7 @@ def empty_structure(n: int) -> ClosedForm:
     z, zn, zn1 = (np.zeros(k, dtype=np.int64) for k in (0, n, n + 1))
     return ClosedForm(
         dz=-np.ones(n, np.int64), ti=z, tl=z, te=np.zeros((0, MAX_PATH), np.int64),
-        ar1=zn, rptr=zn1, ridx=z, diag_cont=z, lmax=zn, tptr=zn1,
+        ar1=zn, rptr=zn1, ridx=z, diag_cont=z, lmax=zn, tptr=zn1, tpos=z, jpos=zn,
     )  # fmt: skip
 
 
@@ -340,12 +351,14 @@ def _phi_table(st, v, sdiag, h, gx, work):
 @nb.njit(cache=True)
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
-    # e^{As} at the m + 1 points s = h, h·gx[0..m−1] in one pass over the paths; then
-    # Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the continuous noise sources,
-    # each on the states it reaches (upper triangle). The loops are written out here,
-    # not in helpers: a numba call with many array arguments costs ~100 ns.
-    Fs, g, pv, phi, _ = work
-    ti, tl, te, tptr = st.ti, st.tl, st.te, st.tptr
+    # e^{As} at s = h (F) and, for the noise sources' columns only, at the m points
+    # s = h·gx (col[p − 1, r]: the entry of state ridx[r] in the column of the source
+    # whose range holds r); then Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the
+    # continuous noise sources, each on the states it reaches (upper triangle). The
+    # loops are written out here, not in helpers: a numba call with many array
+    # arguments costs ~100 ns.
+    col, g, pv, phi, _ = work
+    ti, tl, te, tptr, tpos, jpos = st.ti, st.tl, st.te, st.tptr, st.tpos, st.jpos
     ar1, rptr, ridx = st.ar1, st.rptr, st.ridx
     n, m = F.shape[0], gx.size
     for t in range(ti.size):  # the products of A's entries along each path
@@ -354,37 +367,39 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
             prod *= v[te[t, e]]
         pv[t] = prod
     _phi_table(st, v, sdiag, h, gx, work)
-    for p in range(m + 1):
-        for j in range(n):
-            if p > 0 and (sdiag[j] == 0.0 or ar1[j] != 0):
-                continue  # the quadrature needs the columns of its noise sources only
-            Fs[p, j, j] = phi[p, j, 0]
-            for t in range(tptr[j], tptr[j + 1]):
-                Fs[p, ti[t], j] = 0.0
-            for t in range(tptr[j], tptr[j + 1]):
-                Fs[p, ti[t], j] += pv[t] * phi[p, j, tl[t]]
     for a in range(n):
         for b in range(n):
-            F[a, b] = Fs[0, a, b]
+            F[a, b] = 0.0
             Q[a, b] = 0.0
+    for j in range(n):
+        F[j, j] = phi[0, j, 0]
+        for t in range(tptr[j], tptr[j + 1]):
+            F[ti[t], j] += pv[t] * phi[0, j, tl[t]]
+        if sdiag[j] == 0.0 or ar1[j] != 0:
+            continue  # the quadrature needs the columns of its noise sources only
+        for p in range(1, m + 1):
+            col[p - 1, jpos[j]] = phi[p, j, 0]
+            for t in range(tptr[j], tptr[j + 1]):
+                col[p - 1, tpos[t]] = 0.0
+            for t in range(tptr[j], tptr[j + 1]):
+                col[p - 1, tpos[t]] += pv[t] * phi[p, j, tl[t]]
     for j in range(n):
         if ar1[j] != 0:
             _ar1_column(st, v, pv, sdiag, h, F, Q, g, j)
-    for p in range(1, m + 1):
-        wk = h * gw[p - 1]
+    for p in range(m):
+        wk = h * gw[p]
         for j in range(n):
             sj = sdiag[j]
             if sj == 0.0 or ar1[j] != 0:
                 continue
             ws = wk * sj
             for r in range(rptr[j], rptr[j + 1]):
-                ia = ridx[r]
-                fa = Fs[p, ia, j]
+                fa = col[p, r]
                 if fa == 0.0:
                     continue
+                ia = ridx[r]
                 for r2 in range(r, rptr[j + 1]):
-                    ib = ridx[r2]
-                    Q[ia, ib] += ws * fa * Fs[p, ib, j]
+                    Q[ia, ridx[r2]] += ws * fa * col[p, r2]
     for a in range(n):
         for b in range(a + 1, n):
             Q[b, a] = Q[a, b]
@@ -392,11 +407,13 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
 
 @nb.njit(cache=True)
 def _work(n, nterms):
-    # scratch of _discretize: e^{As} at the m + 1 points, g, the path values, the φ
-    # table of _phi_table and its keys (β_j, h) per state (NaN: not filled yet)
+    # scratch of _discretize: the noise sources' columns of e^{As} at the m points (by
+    # position in ridx: at most n·n), g, the path values, the φ table of _phi_table and
+    # its keys (β_j, h) per state (NaN: not filled yet)
     m1 = _GL_X.size + 1
     key = np.full((n, 2), np.nan)
-    return np.zeros((m1, n, n)), np.zeros(n), np.zeros(max(nterms, 1)), np.zeros((m1, n, 5)), key
+    col = np.zeros((m1 - 1, n * n))
+    return col, np.zeros(n), np.zeros(max(nterms, 1)), np.zeros((m1, n, 5)), key
 
 
 @nb.njit(cache=True)
