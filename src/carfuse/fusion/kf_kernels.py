@@ -13,8 +13,8 @@ propagation given: the discrete model
 compiled step with ``filterpy.kalman.KalmanFilter`` on the same numbers
 (``benchmarks/bench_fusion.py``): nothing of the model's structure is used — every
 entry of F, Q, H takes part in the products (no structural zero is skipped, unlike
-``run_cdkf``); the prediction computes F P Fᵀ in full, the update uses the symmetry of
-P (the Joseph form on one triangle, mirrored after each component).
+``run_cdkf``), and every product is computed in full (both triangles of P, like
+filterpy; P stays symmetric to rounding).
 
 Per step k (k = 0: the update only):
 
@@ -24,8 +24,9 @@ Per step k (k = 0: the update only):
   :math:`p = P h_i^T`, :math:`s = h_i p + r_i`, :math:`K = p/s`,
   :math:`x ← x + K (y_i - h_i x)`, and P in Joseph form
   :math:`P ← (I - K h_i) P (I - K h_i)^T + r_i K K^T`, written as the rank-1 terms
-  :math:`P - K p^T - w K^T + r_i K K^T`, :math:`w = (I - K h_i) P h_i^T = p - K (s - r_i)`
-  (exact algebra of the product, as in ``run_cdkf``).
+  :math:`P - K p^T - w K^T + r_i K K^T = P - K u^T - w K^T`,
+  :math:`w = (I - K h_i) P h_i^T = p - K (s - r_i)`, :math:`u = p - r_i K` (exact
+  algebra of the product, for any gain K, as in ``run_cdkf``).
 
 Tested against filterpy step by step (``tests/test_fusion_kernel_speed.py``).
 """
@@ -86,8 +87,9 @@ def _dense_predict(F, Q, k, x, P, xn, FP, FP3, Ft):
 
 
 @nb.njit(cache=True)
-def _dense_update(H, r, yk, x, P, ph, K, wh):
-    # the sequential Joseph update (15)–(18) of one step (module docstring), dense h
+def _dense_update(H, r, yk, x, P, ph, K, wh, u):
+    # the sequential Joseph update (15)–(18) of one step (module docstring), dense h,
+    # both triangles of P (two rank-1 terms; no mirroring)
     n = x.size
     for i in range(H.shape[0]):
         yi = yk[i]
@@ -109,15 +111,12 @@ def _dense_update(H, r, yk, x, P, ph, K, wh):
             K[a] = ph[a] / s
             x[a] += K[a] * inn
             wh[a] = ph[a] - K[a] * hp
-        for a in range(n):
+            u[a] = ph[a] - r[i] * K[a]
+        for a in range(n):  # P − K pᵀ + r K Kᵀ − w Kᵀ = P − K uᵀ − w Kᵀ, u = p − r K
             ka = K[a]
             wa = wh[a]
-            rka = r[i] * ka
-            for b in range(a, n):
-                P[a, b] = P[a, b] - ka * ph[b] - wa * K[b] + rka * K[b]
-        for a in range(n):
-            for b in range(a + 1, n):
-                P[b, a] = P[a, b]
+            for b in range(n):
+                P[a, b] = P[a, b] - ka * u[b] - wa * K[b]
 
 
 @nb.njit(cache=True)
@@ -127,13 +126,13 @@ def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov):
     Pf = np.zeros((N if store_cov else 1, n, n))
     x = x0.copy()
     P = P0.copy()
-    xn, ph, K, wh = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    xn, ph, K, wh, u = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
     FP3, Ft = np.zeros((1, n, n)), np.zeros((n, n))
     FP = FP3[0]
     for k in range(N):
         if k > 0:
             _dense_predict(F, Q, k - 1, x, P, xn, FP, FP3, Ft)
-        _dense_update(H, r, Y[k], x, P, ph, K, wh)
+        _dense_update(H, r, Y[k], x, P, ph, K, wh, u)
         for a in range(n):
             xf[k, a] = x[a]
         if store_cov or k == N - 1:
