@@ -177,3 +177,26 @@ def test_dense_kernel_bad_inputs_are_named():
         run_kf_dense(F, Q * np.nan, H, r, Y, x0, P0)
     with pytest.raises(CarfuseError, match="entries > 0"):
         run_kf_dense(F, Q, H, -r, Y, x0, P0)
+
+
+def test_phi_table_cache_follows_beta_and_h(ref):
+    # the closed form keeps φ_L(β_j, ·) across intervals while (β_j, h) repeat: with β
+    # and h changing from one interval to the next (and repeating), the sequence must
+    # equal interval-by-interval calls, each with a fresh table (reference: bit-equal)
+    from carfuse.fusion.cdkf import discretize_error_model
+
+    rng = np.random.default_rng(7)
+    a = {k[3:]: ref[k] for k in ref if k.startswith("in_")}
+    K = 40
+    h = rng.choice([0.01, 0.02, 0.013], K)
+    t = np.r_[0.0, np.cumsum(h)]
+    vals = a["a_values"][: K + 1].copy()
+    for z in (A_PATTERN.index((3, 3)), A_PATTERN.index((10, 10))):
+        vals[:, z] = -rng.choice([0.5, 2.0, 4.6], K + 1)  # β of the tachometer, compass
+    for model in ("continuous", "ar1_linear"):
+        F, Q = discretize_error_model_sequence(t, vals, a["S"], odometry_model=model)
+        for k in range(K):
+            v = 0.5 * (vals[k] + vals[k + 1])
+            Fk, Qk = discretize_error_model(v, a["S"], t[k + 1] - t[k], odometry_model=model)
+            np.testing.assert_array_equal(F[k], Fk)
+            np.testing.assert_array_equal(Q[k], Qk)

@@ -64,7 +64,18 @@ replace the discretisation (the reduced observable filter of a discrete model us
 Oᵀ F O, Oᵀ Q O).
 
 The kernel is compiled with numba (``cache=True``; explicit loops that skip the
-structural zeros of A, F and C). A and Σ₁ of the error model have two decoupled blocks
+structural zeros of A, F and C). F's pattern is fixed once per run (the closure of A's
+pattern, or the union of the given ``fq``'s non-zeros), F P Fᵀ + Q is computed on one
+triangle, the sequential update works on P's upper triangle and mirrors it once per
+step, and the closed form keeps its φ_L(β_j, ·) values while β_j and h repeat: every
+floating-point sum runs in the order of the former per-step kernel, and the outputs
+are bit-identical to it (``tests/test_fusion_kernel_speed.py``, a frozen reference
+from main at 4c92ffa; the gated case amplifies a rounding change of 1e-16 in Q to
+~1e-9 in x, so the order is kept on purpose). Measured speeds:
+``benchmarks/bench_fusion.py``; :func:`carfuse.fusion.kf_kernels.run_kf_dense` is the
+dense kernel on given F_k, Q_k it compares with filterpy.
+
+A and Σ₁ of the error model have two decoupled blocks
 (odometry: δX_o, δY_o, δθ_o, δω₁; accelerometer/compass: the other seven): only the
 measurements couple them, so F and Q are block-diagonal and are computed block by
 block (connected components of the pattern of A and Σ₁, found once per run).

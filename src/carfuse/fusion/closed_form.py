@@ -45,6 +45,11 @@ with :math:`k^2` of the same stationary variance as the Gauss–Markov process
 paper's odometry block this is ``F[θ,ω] = c h (1+a)/2``,
 ``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2`` of :mod:`carfuse.fusion.cdkf`.
 
+The values φ_L(β_j, s) at s = h and at the quadrature points depend on (β_j, h) only:
+the kernels keep them from one interval to the next while those repeat (constant β and
+sampling interval: the exponentials are computed once per run), with the same numbers,
+so F and Q are bit-identical to a fresh computation.
+
 Models outside this shape (a diagonal entry on a state with inputs, a cycle, paths
 longer than :data:`MAX_PATH`, a non-diagonal Σ₁) get ``None`` from
 :func:`closed_form_structure`, and the filter uses its Taylor series.
