@@ -150,10 +150,12 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
         ("(c) structure-aware run_cdkf(fq=...), F_k/Q_k given", n, t_pre, r_pre.x_filt[-1]),
         ("(d) run_cdkf, discretisation of A(t) included", N, t_full, r_full.x_filt[n - 1]),
     ]
+    ratios = []
     for name, steps, (wall, cpu), xN in rows:
+        rw, rc = t_fp[0] / n * steps / wall, t_fp[1] / n * steps / cpu
+        ratios.append(f"{name[:3]} {rw:.1f}x/{rc:.1f}x")
         print(
-            f"{name:56s} {steps / wall:9,.0f} {t_fp[0] / n * steps / wall:5.1f}x "
-            f"{1e9 * cpu / steps:11,.0f} {t_fp[1] / n * steps / cpu:5.1f}x "
+            f"{name:56s} {steps / wall:9,.0f} {rw:5.1f}x {1e9 * cpu / steps:11,.0f} {rc:5.1f}x "
             f"{np.max(np.abs(xN - x_fp)):10.1e}"
         )
     print(
@@ -161,6 +163,7 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
         f"(wall, then CPU time);\n  |dx|: max over the state of x_{{k|k}} minus filterpy's "
         f"at step {n - 1}. Floor (issue 18): (b) >= 20x filterpy"
     )
+    print(f"ratio to filterpy, same run (wall/CPU): {', '.join(ratios[1:])}")
 
 
 def _shard(args):
