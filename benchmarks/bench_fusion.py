@@ -8,8 +8,10 @@ Prints
    :func:`carfuse.fusion.kf_kernels.run_kf_dense`, (c) the structure-aware kernel of
    :func:`carfuse.fusion.cdkf.run_cdkf` given the F_k, Q_k (``fq``), all three on the
    first ``--filterpy-steps`` steps; (d) ``run_cdkf`` on the whole log, its
-   discretisation of A(t) included. Each with its ratio to (a) and the difference of
-   its last state from filterpy's;
+   discretisation of A(t) included. Each with its ratio to (a), by wall and by CPU
+   time (best of ``--repeats``; on a shared machine the wall time also counts the
+   waits for a core, so the CPU ratio is the steadier one), and the difference of its
+   last state from filterpy's;
 2. the wall time of ``--mc-runs`` Monte-Carlo runs of the paper scenario sharded
    over ``--workers`` processes, the MC statistics next to the paper's numbers, the
    NEES consistency and the RTS check.
@@ -17,6 +19,7 @@ Prints
 Usage::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion.py [--quick]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_fusion.py --quick --mc-runs 0
 
 The paper scenario and sensors come from ``config/config.yaml`` unless
 ``--sensors-json`` overrides sensor keys (e.g. '{"accelerometer.white_std": 0.003}'),

@@ -200,3 +200,24 @@ def test_phi_table_cache_follows_beta_and_h(ref):
             Fk, Qk = discretize_error_model(v, a["S"], t[k + 1] - t[k], odometry_model=model)
             np.testing.assert_array_equal(F[k], Fk)
             np.testing.assert_array_equal(Q[k], Qk)
+
+
+def test_f_pattern_holds_every_non_zero_of_F(ref):
+    # the kernel multiplies only F's entries on _f_pattern (the closure of A's pattern):
+    # every F it propagates with (closed form, series with scaling and squaring) must be
+    # exactly zero elsewhere; and the pattern is not everything (it does skip work)
+    from carfuse.fusion.cdkf import _f_pattern
+
+    rows, cols = (np.array(c, dtype=np.int64) for c in zip(*A_PATTERN, strict=True))
+    fi, fc = _f_pattern(rows, cols, 11)
+    on = np.zeros((11, 11), dtype=bool)
+    on[fi, fc] = True
+    assert 11 <= on.sum() < 121 and np.all(np.diag(on))
+    for name in ("continuous", "ar1", "series", "long_h"):
+        a, kw = _inputs(ref, name)
+        r = run_cdkf(
+            a["t"], a["a_values"], A_PATTERN, a["S"], a["C"], a["r_diag"], a["Y"], a["x0"],
+            a["P0"], qd_add=a["qd_add"], **kw,
+        )  # fmt: skip
+        assert np.all(r.F[:, ~on] == 0.0), name
+        assert np.all(np.any(r.F != 0.0, axis=0)[on]), name  # and nothing more
