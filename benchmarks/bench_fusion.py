@@ -72,22 +72,26 @@ def _config(sensors_json: str | None):
     return cfg, sens
 
 
-def _best(fn, repeats: int) -> tuple[tuple[float, float], object]:
-    """The shortest (wall, CPU) times of ``repeats`` calls of ``fn`` [s], the last result.
+def _best(fns, repeats: int) -> list[tuple[tuple[float, float], object]]:
+    """The shortest (wall, CPU) times [s] of ``repeats`` calls of each of ``fns``, with
+    its last result; the calls interleaved (round after round: each function sees the
+    same load, whatever the other jobs of the machine do meanwhile).
 
     CPU time (``time.process_time``) is what this process got: on a machine shared with
     other jobs the wall time also counts the time it waited for a core."""
-    wall, cpu, out = np.inf, np.inf, None
+    best = [[np.inf, np.inf, None] for _ in fns]
     for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        wall = min(wall, time.perf_counter() - t0)
-        cpu = min(cpu, time.process_time() - c0)
-    return (wall, cpu), out
+        for b, fn in zip(best, fns, strict=True):
+            t0, c0 = time.perf_counter(), time.process_time()
+            b[2] = fn()
+            b[0] = min(b[0], time.perf_counter() - t0)
+            b[1] = min(b[1], time.process_time() - c0)
+    return [((w, c), out) for w, c, out in best]
 
 
-def _filterpy(F, Q, C, r_diag, Y, x0, P0, repeats: int):
-    """filterpy ``KalmanFilter`` (Joseph form) over the steps of Y: (best time [s], x_N)."""
+def _filterpy(F, Q, C, r_diag, Y, x0, P0):
+    """filterpy ``KalmanFilter`` (Joseph form) over the steps of Y, as a function
+    returning the last state."""
     from filterpy.kalman import KalmanFilter
 
     R = np.diag(r_diag)
@@ -103,7 +107,7 @@ def _filterpy(F, Q, C, r_diag, Y, x0, P0, repeats: int):
             kf.update(zs[k], R=R, H=C)
         return kf.x.ravel()
 
-    return _best(run, repeats)
+    return run
 
 
 def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int = 3) -> None:
@@ -136,13 +140,16 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
     run_cdkf(*first, **kw_n)
     run_cdkf(*first, **kw_n, fq=(F, Q))
     run_kf_dense(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0)
-    t_fp, x_fp = _filterpy(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0, repeats)
-    t_dense, (xd, _) = _best(
-        lambda: run_kf_dense(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0), repeats
+    (t_fp, x_fp), (t_dense, (xd, _)), (t_pre, r_pre), (t_full, r_full) = _best(
+        [
+            _filterpy(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0),
+            lambda: run_kf_dense(F, Q, pb.C, pb.r_diag, pb.Y[:n], pb.x0, pb.P0),
+            lambda: run_cdkf(*first, **kw_n, fq=(F, Q)),
+            lambda: run_cdkf(*cd, **kw),
+        ],
+        repeats,
     )
-    t_pre, r_pre = _best(lambda: run_cdkf(*first, **kw_n, fq=(F, Q)), repeats)
-    t_full, r_full = _best(lambda: run_cdkf(*cd, **kw), repeats)
-    print(f"filter throughput, best of {repeats}, one process (ratios: same run)")
+    print(f"filter throughput, best of {repeats} (interleaved), one process (ratios: same run)")
     print(
         f"{'':56s} {'steps/s':>9s} {'x fp':>6s} {'CPU ns/step':>11s} {'x fp':>6s} "
         f"{'|dx| vs fp':>10s}"
@@ -268,7 +275,7 @@ def main(argv=None) -> int:
         default=None,
         help="steps of filterpy and of the kernels on precomputed F_k, Q_k (36000; --quick 5000)",
     )
-    ap.add_argument("--repeats", type=int, default=3, help="timings: best of this many")
+    ap.add_argument("--repeats", type=int, default=5, help="timings: best of this many")
     ap.add_argument("--mc-runs", type=int, default=None, help="Monte-Carlo runs (100; --quick 20)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ukf", action="store_true", help="include the UKF in the Monte-Carlo")
