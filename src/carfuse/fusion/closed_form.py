@@ -45,6 +45,11 @@ with :math:`k^2` of the same stationary variance as the Gauss–Markov process
 paper's odometry block this is ``F[θ,ω] = c h (1+a)/2``,
 ``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2`` of :mod:`carfuse.fusion.cdkf`.
 
+The values φ_L(β_j, s) at s = h and at the quadrature points depend on (β_j, h) only:
+the kernels keep them from one interval to the next while those repeat (constant β and
+sampling interval: the exponentials are computed once per run), with the same numbers,
+so F and Q are bit-identical to a fresh computation.
+
 Models outside this shape (a diagonal entry on a state with inputs, a cycle, paths
 longer than :data:`MAX_PATH`, a non-diagonal Σ₁) get ``None`` from
 :func:`closed_form_structure`, and the filter uses its Taylor series.
@@ -109,6 +114,10 @@ class ClosedForm(NamedTuple):
         The longest path from each state (the φ_L it needs).
     tptr : ndarray of int64, shape (n + 1,)
         Where each state's terms start.
+    tpos : ndarray of int64, shape (T,)
+        Where each term's end state is in ``ridx`` (within its start's range).
+    jpos : ndarray of int64, shape (n,)
+        Where each state itself is in ``ridx`` (within its own range).
     """
 
     dz: np.ndarray
@@ -121,6 +130,8 @@ class ClosedForm(NamedTuple):
     diag_cont: np.ndarray
     lmax: np.ndarray
     tptr: np.ndarray
+    tpos: np.ndarray
+    jpos: np.ndarray
 
 
 def _paths(n: int, edges: dict[int, list[tuple[int, int]]]) -> list | None:
@@ -193,6 +204,9 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
         te[k, : len(zs)] = zs
     reach = [{j} | {i for i, jj, _ in paths if jj == j} for j in range(n)]
     rptr = np.cumsum([0] + [len(r) for r in reach]).astype(np.int64)
+    ridx = [i for r in reach for i in sorted(r)]
+    tpos = [int(rptr[j]) + sorted(reach[j]).index(i) for i, j, _ in paths]
+    jpos = [int(rptr[j]) + sorted(reach[j]).index(j) for j in range(n)]
     ar1 = np.zeros(n, dtype=np.int64)
     ar1[list(ar1_states)] = 1
     return ClosedForm(
@@ -202,11 +216,13 @@ def _pack(n, dz, paths, ar1_states) -> ClosedForm:
         te=te,
         ar1=ar1,
         rptr=rptr,
-        ridx=np.array([i for r in reach for i in sorted(r)], dtype=np.int64),
+        ridx=np.array(ridx, dtype=np.int64),
         diag_cont=np.array([dz[j] for j in range(n) if dz[j] >= 0 and not ar1[j]], np.int64),
         lmax=np.array([max([len(p[2]) for p in paths if p[1] == j], default=0) for j in range(n)],
                       dtype=np.int64),
         tptr=np.searchsorted([p[1] for p in paths], np.arange(n + 1)).astype(np.int64),
+        tpos=np.array(tpos, dtype=np.int64),
+        jpos=np.array(jpos, dtype=np.int64),
     )  # fmt: skip
 
 
@@ -215,7 +231,7 @@ def empty_structure(n: int) -> ClosedForm:
     z, zn, zn1 = (np.zeros(k, dtype=np.int64) for k in (0, n, n + 1))
     return ClosedForm(
         dz=-np.ones(n, np.int64), ti=z, tl=z, te=np.zeros((0, MAX_PATH), np.int64),
-        ar1=zn, rptr=zn1, ridx=z, diag_cont=z, lmax=zn, tptr=zn1,
+        ar1=zn, rptr=zn1, ridx=z, diag_cont=z, lmax=zn, tptr=zn1, tpos=z, jpos=zn,
     )  # fmt: skip
 
 
@@ -312,14 +328,42 @@ def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
 
 
 @nb.njit(cache=True)
+def _phi_table(st, v, sdiag, h, gx, work):
+    # φ₀…φ₄(β_j, s) of every state j at s = h (row 0) and s = h·gx (rows 1…m, noise
+    # sources only) into work's table, recomputed only for the j whose (β_j, h) changed
+    # since the last call (β and h are constant over most runs; a hit reuses the very
+    # numbers, so the result is bit-identical): the exponentials were ~60 % of the time
+    _, _, _, phi, key = work
+    dz, ar1, lmax = st.dz, st.ar1, st.lmax
+    for j in range(dz.size):
+        z = dz[j]
+        beta = -v[z] if z >= 0 else 0.0
+        if key[j, 0] == beta and key[j, 1] == h:
+            continue
+        key[j, 0] = beta
+        key[j, 1] = h
+        quad = sdiag[j] != 0.0 and ar1[j] == 0  # the quadrature needs its columns
+        for p in range(gx.size + 1 if quad else 1):
+            s = h if p == 0 else h * gx[p - 1]
+            f0, f1, f2, f3, f4 = _phis(beta, s, lmax[j])
+            phi[p, j, 0] = f0
+            phi[p, j, 1] = f1
+            phi[p, j, 2] = f2
+            phi[p, j, 3] = f3
+            phi[p, j, 4] = f4
+
+
+@nb.njit(cache=True)
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
-    # e^{As} at the m + 1 points s = h, h·gx[0..m−1] in one pass over the paths; then
-    # Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the continuous noise sources,
-    # each on the states it reaches (upper triangle). The loops are written out here,
-    # not in helpers: a numba call with many array arguments costs ~100 ns.
-    Fs, g, pv = work
-    dz, ti, tl, te, tptr, lmax = st.dz, st.ti, st.tl, st.te, st.tptr, st.lmax
+    # e^{As} at s = h (F) and, for the noise sources' columns only, at the m points
+    # s = h·gx (col[p − 1, r]: the entry of state ridx[r] in the column of the source
+    # whose range holds r); then Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the
+    # continuous noise sources, each on the states it reaches (upper triangle). The
+    # loops are written out here, not in helpers: a numba call with many array
+    # arguments costs ~100 ns.
+    col, g, pv, phi, _ = work
+    ti, tl, te, tptr, tpos, jpos = st.ti, st.tl, st.te, st.tptr, st.tpos, st.jpos
     ar1, rptr, ridx = st.ar1, st.rptr, st.ridx
     n, m = F.shape[0], gx.size
     for t in range(ti.size):  # the products of A's entries along each path
@@ -327,42 +371,40 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
         for e in range(tl[t]):
             prod *= v[te[t, e]]
         pv[t] = prod
-    for p in range(m + 1):
-        s = h if p == 0 else h * gx[p - 1]
-        for j in range(n):
-            if p > 0 and (sdiag[j] == 0.0 or ar1[j] != 0):
-                continue  # the quadrature needs the columns of its noise sources only
-            z = dz[j]
-            f0, f1, f2, f3, f4 = _phis(-v[z] if z >= 0 else 0.0, s, lmax[j])
-            Fs[p, j, j] = f0
-            for t in range(tptr[j], tptr[j + 1]):
-                Fs[p, ti[t], j] = 0.0
-            for t in range(tptr[j], tptr[j + 1]):
-                L = tl[t]
-                fl = f1 if L == 1 else (f2 if L == 2 else (f3 if L == 3 else f4))
-                Fs[p, ti[t], j] += pv[t] * fl
+    _phi_table(st, v, sdiag, h, gx, work)
     for a in range(n):
         for b in range(n):
-            F[a, b] = Fs[0, a, b]
+            F[a, b] = 0.0
             Q[a, b] = 0.0
+    for j in range(n):
+        F[j, j] = phi[0, j, 0]
+        for t in range(tptr[j], tptr[j + 1]):
+            F[ti[t], j] += pv[t] * phi[0, j, tl[t]]
+        if sdiag[j] == 0.0 or ar1[j] != 0:
+            continue  # the quadrature needs the columns of its noise sources only
+        for p in range(1, m + 1):
+            col[p - 1, jpos[j]] = phi[p, j, 0]
+            for t in range(tptr[j], tptr[j + 1]):
+                col[p - 1, tpos[t]] = 0.0
+            for t in range(tptr[j], tptr[j + 1]):
+                col[p - 1, tpos[t]] += pv[t] * phi[p, j, tl[t]]
     for j in range(n):
         if ar1[j] != 0:
             _ar1_column(st, v, pv, sdiag, h, F, Q, g, j)
-    for p in range(1, m + 1):
-        wk = h * gw[p - 1]
+    for p in range(m):
+        wk = h * gw[p]
         for j in range(n):
             sj = sdiag[j]
             if sj == 0.0 or ar1[j] != 0:
                 continue
             ws = wk * sj
             for r in range(rptr[j], rptr[j + 1]):
-                ia = ridx[r]
-                fa = Fs[p, ia, j]
+                fa = col[p, r]
                 if fa == 0.0:
                     continue
+                ia = ridx[r]
                 for r2 in range(r, rptr[j + 1]):
-                    ib = ridx[r2]
-                    Q[ia, ib] += ws * fa * Fs[p, ib, j]
+                    Q[ia, ridx[r2]] += ws * fa * col[p, r2]
     for a in range(n):
         for b in range(a + 1, n):
             Q[b, a] = Q[a, b]
@@ -370,8 +412,13 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
 
 @nb.njit(cache=True)
 def _work(n, nterms):
-    # scratch of _discretize: e^{As} at the m + 1 points, g, the path values
-    return np.zeros((_GL_X.size + 1, n, n)), np.zeros(n), np.zeros(max(nterms, 1))
+    # scratch of _discretize: the noise sources' columns of e^{As} at the m points (by
+    # position in ridx: at most n·n), g, the path values, the φ table of _phi_table and
+    # its keys (β_j, h) per state (NaN: not filled yet)
+    m1 = _GL_X.size + 1
+    key = np.full((n, 2), np.nan)
+    col = np.zeros((m1 - 1, n * n))
+    return col, np.zeros(n), np.zeros(max(nterms, 1)), np.zeros((m1, n, 5)), key
 
 
 @nb.njit(cache=True)
