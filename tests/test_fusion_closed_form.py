@@ -84,14 +84,18 @@ def test_random_structures_match_van_loan(seed):
 
 
 def _assembled_models():
+    """Every model error_model assembles: all feature sets less the two it refuses
+    (both gyro roles at once; a gyro scale without a gyro)."""
     for k in range(len(FEATURES) + 1):
         for feats in itertools.combinations(FEATURES, k):
-            if not set(GYRO_FEATURES) <= set(feats):
+            both = set(GYRO_FEATURES) <= set(feats)
+            orphan = "gyro_scale" in feats and not set(GYRO_FEATURES) & set(feats)
+            if not (both or orphan):
                 yield build_model(feats)
 
 
 def test_every_assembled_model_has_the_closed_form_and_it_is_exact():
-    # every model error_model assembles (2^6 feature sets less the excluded pairs) is in
+    # every model error_model assembles (all feature sets less the refused ones) is in
     # the closed form's shape, also with δω₁ as an AR(1); F, Q against Van Loan as above
     rng = np.random.default_rng(1)
     h = 0.048
