@@ -48,7 +48,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 import pandas as pd
@@ -140,6 +140,7 @@ _CHOICES = {
     "nav_method": ("spline", "trapezoid", "euler"),
     "tach_model": ("ar1_linear", "continuous"),
     "linearisation": ("midpoint", "navigation"),
+    "relinearise_at": ("filtered", "smoothed", "likelihood"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -225,6 +226,20 @@ class FusionConfig:
         filter cannot resolve. None: ``relinearise_passes`` passes. A robot whose
         odometry drifts far (large heading errors) needs more passes than the paper's
         run: its position errors' δθ² terms are then not small.
+    relinearise_at : {"filtered", "smoothed", "likelihood"}
+        The estimate ``midpoint`` relinearises at. ``filtered`` (default): the previous
+        pass's filtered estimate (above). ``smoothed``: the whole log's estimate, by
+        Gauss–Newton passes of the smoother (:func:`_relinearised_smoothed`); the
+        filters then run once at the midpoint between the navigation and that
+        estimate. For a run whose start is taken from the log (``initial_state: log``)
+        the compass's first error is a common heading error of both navigations that
+        the filtered estimate learns only seconds later; until then the δω₁·δθ and
+        δθ² terms it leaves out are position-difference errors far above y₁, y₂'s
+        noise, and the filtered passes drift to a wrong fixed point (measured on the
+        family robot 2 of seed 1, :mod:`carfuse.fusion.family`: position RMS 1.7 × the
+        odometry's with ``filtered``). The kf_full of ``smoothed`` is the filter
+        *given the log's linearisation*: it uses the log twice, as the calibration
+        passes do.
     nees_confidence : float
         Two-sided probability of the χ² band (0.95).
     nees_exclude : tuple of str or None
@@ -352,6 +367,7 @@ class FusionConfig:
     linearisation: str = "midpoint"
     relinearise_passes: int = 1
     relinearise_tol: float | None = None
+    relinearise_at: str = "filtered"
     nees_confidence: float = 0.95
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
@@ -1730,7 +1746,12 @@ _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelt
 def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
     """The problem relinearised at the previous pass's filtered estimate
     (``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)`` is the problem at ``x``.
-    The number of rebuilds is recorded on the result as ``relinearise_passes_used``."""
+    The number of rebuilds is recorded on the result as ``relinearise_passes_used``.
+    ``relinearise_at="smoothed"``: :func:`_relinearised_smoothed` instead."""
+    if cfg.relinearise_at == "smoothed":
+        return _relinearised_smoothed(rebuild, cfg)
+    if cfg.relinearise_at == "likelihood":
+        return _relinearised_likelier(problem, rebuild, cfg)
     idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
     prev, used = None, 0
     for _ in range(cfg.relinearise_passes):
@@ -1744,6 +1765,91 @@ def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> Err
         problem, prev, used = rebuild(x), x, used + 1
     problem.relinearise_passes_used = used
     return problem
+
+
+def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cfg) -> np.ndarray:
+    r"""The deterministic part ``s`` of the error states linearised at ``xhat``, shape (N, n).
+
+    The error dynamics are δẊ = φ(δX) = f(nav) − f(nav − δX). Their first-order
+    expansion about the estimate x̂ is φ(x̂) + J (δX − x̂), J = A at the estimated truth
+    nav − x̂ (``jac``, the problem built at 2x̂), and φ(x̂) = A(nav − x̂/2) x̂ to O(x̂³)
+    (the midpoint secant, ``mid``). So δẊ = J δX + u with the known input
+    u = (A(nav − x̂/2) − J) x̂. Its response s (s₀ = 0, s_{k+1} = F_k s_k + ∫ Φ u by the
+    trapezoid rule, F_k the filter's own transition of ``jac``) leaves z = δX − s with
+    the input-free model of ``jac`` and measurements Y − C s (C is linear and exact).
+    """
+    u = np.einsum("kij,kj->ki", mid.dense_A() - jac.dense_A(), xhat)
+    fq = jac.discrete(cfg.average_A)
+    if fq is None:
+        fq = discretize_error_model_sequence(
+            jac.t, jac.a_values, jac.S, None, cfg.average_A, jac.odometry_model, jac.model.pattern
+        )
+    F, h = fq[0], np.diff(jac.t)
+    s = np.zeros_like(u)
+    for k in range(h.size):
+        s[k + 1] = F[k] @ (s[k] + 0.5 * h[k] * u[k]) + 0.5 * h[k] * u[k + 1]
+    return s
+
+
+def _relinearised_smoothed(rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+    """The problem at the midpoint of the navigation and the Gauss–Newton smoothed
+    estimate (``relinearise_at="smoothed"``, see :class:`FusionConfig`).
+
+    Each pass linearises at the previous pass's smoothed estimate x̂ and smooths the
+    model with its deterministic part (:func:`_gauss_newton_shift`): the iterated
+    (Gauss–Newton) RTS smoother, whose fixed point solves the nonlinear smoothing
+    problem to the O(δ³) of the secant. It stops once a pass moves x̂ by at most
+    ``relinearise_tol`` times the smoother's standard deviation, at every instant and on
+    every state A depends on, or after ``relinearise_passes`` passes.
+    """
+    problem = rebuild(None)
+    idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
+    xs, Ps = rts_smooth(run_full_filter(problem, cfg, store=True))
+    used = 1
+    for _ in range(cfg.relinearise_passes):
+        jac = rebuild(2.0 * xs)
+        shift = _gauss_newton_shift(rebuild(xs), jac, xs, cfg)
+        jac.Y = jac.Y - shift @ jac.C.T
+        zs, Ps = rts_smooth(run_full_filter(jac, cfg, store=True))
+        new, used = zs + shift, used + 1
+        sd = np.sqrt(np.maximum(np.einsum("kii->ki", Ps)[:, idx], 0.0))
+        moved = np.abs(new[:, idx] - xs[:, idx])
+        xs = new
+        if cfg.relinearise_tol is not None and np.all(moved <= cfg.relinearise_tol * sd):
+            break
+    problem = rebuild(xs)
+    problem.relinearise_passes_used = used
+    return problem
+
+
+def _neg2_log_likelihood(problem: ErrorStateProblem, cfg: FusionConfig) -> float:
+    r"""−2 log-likelihood of the log's measurements under the problem's linear model,
+    :math:`\sum_k ν_kᵀ S_k^{-1} ν_k + \log\det S_k` (the prediction-error decomposition;
+    ν_k = y_k − C x̂_k⁻, S_k = C P_k⁻ Cᵀ + R₂, missing components left out), up to a
+    constant that is the same for every linearisation of one log.
+    """
+    kf = run_full_filter(problem, cfg, store=True)
+    C, Y = problem.C, problem.Y
+    m = C.shape[0]
+    R = np.broadcast_to(problem.r_diag, (Y.shape[0], m))
+    ok = np.isfinite(Y)
+    nu = np.where(ok, Y - kf.x_pred @ C.T, 0.0)
+    S = np.einsum("ij,kjl,ml->kim", C, kf.P_pred, C) + R[:, :, None] * np.eye(m)
+    both = ok[:, :, None] & ok[:, None, :]
+    S = np.where(both, S, 0.0) + np.where(ok, 0.0, 1.0)[:, :, None] * np.eye(m)
+    q = np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[..., None])[..., 0])
+    return float(np.sum(q + np.linalg.slogdet(S)[1]))
+
+
+def _relinearised_likelier(problem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+    """Of the filtered and the smoothed relinearisations (:func:`_relinearised`,
+    :func:`_relinearised_smoothed`), the one under which the log is the more likely
+    (``relinearise_at="likelihood"``); ``relinearise_passes_used`` counts both."""
+    filt = _relinearised(problem, rebuild, replace(cfg, relinearise_at="filtered"))
+    smooth = _relinearised_smoothed(rebuild, cfg)
+    best = min((filt, smooth), key=lambda p: _neg2_log_likelihood(p, cfg))
+    best.relinearise_passes_used = filt.relinearise_passes_used + smooth.relinearise_passes_used
+    return best
 
 
 def _checked_problem(problem_at, cfg: FusionConfig, need: bool):

@@ -68,7 +68,14 @@ def _noise_model(cfg: Mapping, still, T: float):
 def _fusion_config(cfg: Mapping, start: str = "log") -> dict:
     """The config's estimators section, started from the log at the declared position
     (``start="log"``) or at the scenario's declared pose and speed (``"declared"``:
-    the user knows how the robot starts; for a simulated robot that is its truth)."""
+    the user knows how the robot starts; for a simulated robot that is its truth).
+
+    Started from the log, the filters relinearise at the more likely of the filtered
+    and the whole log's (Gauss–Newton smoothed) estimate (``relinearise_at:
+    likelihood``): the compass's first error is then a common heading error of both
+    navigations that a filtered pass learns only seconds later, and the filtered
+    relinearisation can drift to a wrong fixed point
+    (:class:`carfuse.fusion.estimators.FusionConfig` says what was measured)."""
     ec = dict(cfg["fusion"]["estimators_config"])
     ini = cfg["scenarios"]["paper"].get("initial", {})
     x, y, th = (float(ini.get(k, 0.0)) for k in ("x", "y", "theta"))
@@ -78,6 +85,7 @@ def _fusion_config(cfg: Mapping, start: str = "log") -> dict:
         initial_pose=[x, y, th],
         initial_velocity=None,
         observability=False,
+        relinearise_at="likelihood" if start == "log" else ec.get("relinearise_at", "filtered"),
     )
     if start == "declared":
         from carfuse.model.vehicle import VehicleParams, body_velocity
