@@ -13,7 +13,9 @@ Usage::
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_vehicle_family.py \
         [--robots 20] [--mc 20] [--still-s 1800] [--seed 1]
 
-``--still-s`` shortens the still log of the noise stage (the config's is 1800 s);
+``--relinearise-at`` overrides the family's ``relinearise_at`` (``likelihood`` for a
+log start; ``filtered`` is the config default, the linearisation before issue 13's
+family work). ``--still-s`` shortens the still log of the noise stage (the config's is 1800 s);
 ``--start declared`` starts the navigations at the scenario's declared pose and speed
 instead of the log's first compass/wheel samples.
 """
@@ -59,6 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--still-s", type=float, default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--start", choices=("log", "declared"), default="log")
+    ap.add_argument("--relinearise-at", choices=("filtered", "smoothed", "likelihood"))
     a = ap.parse_args(argv)
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     rows = []
@@ -68,7 +71,8 @@ def main(argv=None) -> int:
         d = describe_robot(base, i, a.seed)
         t1 = time.perf_counter()
         try:
-            s = evaluate_robot(cfg, a.mc, a.still_s, a.start)
+            over = {"relinearise_at": a.relinearise_at} if a.relinearise_at else None
+            s = evaluate_robot(cfg, a.mc, a.still_s, a.start, over)
         except Exception as exc:  # a robot the pipeline refuses is a result, not a crash
             s = {"error": f"{type(exc).__name__}: {exc}"}
         s.update(index=i, rate_hz=d["rate_hz"], wall_s=time.perf_counter() - t1)

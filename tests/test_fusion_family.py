@@ -6,11 +6,10 @@ config/config.yaml), each through simulate → noise → fusion with nothing but
 the issue's (:data:`carfuse.fusion.family.FLOORS`): position RMS ≤ 0.5 × odometry's,
 heading RMS ≤ 0.7 × compass's, ANEES in its 95 % band at ≥ 80 % of the instants.
 The full family (20 robots) is benchmarks/bench_vehicle_family.py. Measured there
-(family seed 1, log start, --mc 20, the default config; identical at 6a0c481 and after
-the gyro-heading/model-check/gap changes, which these gyro-less, gap-free robots do
-not touch): all floors met by robot 19 only (1/20); the ANEES floor by 1/20 (robots 0,
-1, 2: 0.55, 0.67, 0.001 of the instants in the band), the position floors by 11/20
-(kf_full) and 14/20 (rts), the heading floors by 9/20 and 11/20.
+(family seed 1, log start, --mc 20, the default config with the family's
+``relinearise_at: likelihood``): the ANEES floor by 1/20 (robot 12; robots 0, 1, 2:
+0.49, 0.68, 0.001 of the instants in the band), the position floors by 18/20 (kf_full
+and rts), the heading floors by 17/20 and 17/20; all floors by none.
 They are strict xfails: the test turns red when one starts to pass, so that its mark
 is removed. Issue 13 item 3 stays open until they pass.
 """

@@ -1791,7 +1791,7 @@ def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cf
     return s
 
 
-def _relinearised_smoothed(rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorStateProblem:
     """The problem at the midpoint of the navigation and the Gauss–Newton smoothed
     estimate (``relinearise_at="smoothed"``, see :class:`FusionConfig`).
 
@@ -1800,9 +1800,10 @@ def _relinearised_smoothed(rebuild, cfg: FusionConfig) -> ErrorStateProblem:
     (Gauss–Newton) RTS smoother, whose fixed point solves the nonlinear smoothing
     problem to the O(δ³) of the secant. It stops once a pass moves x̂ by at most
     ``relinearise_tol`` times the smoother's standard deviation, at every instant and on
-    every state A depends on, or after ``relinearise_passes`` passes.
+    every state A depends on, or after ``relinearise_passes`` passes. ``start``: the
+    problem whose smoothed estimate the passes start from (default: the navigation's).
     """
-    problem = rebuild(None)
+    problem = rebuild(None) if start is None else start
     idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
     xs, Ps = rts_smooth(run_full_filter(problem, cfg, store=True))
     used = 1

@@ -65,7 +65,7 @@ def _noise_model(cfg: Mapping, still, T: float):
     return NoiseModel.from_sensor_dicts(dicts, T, **cfg["fusion"].get("noise_settings", {}))
 
 
-def _fusion_config(cfg: Mapping, start: str = "log") -> dict:
+def _fusion_config(cfg: Mapping, start: str = "log", overrides: Mapping | None = None) -> dict:
     """The config's estimators section, started from the log at the declared position
     (``start="log"``) or at the scenario's declared pose and speed (``"declared"``:
     the user knows how the robot starts; for a simulated robot that is its truth).
@@ -87,6 +87,7 @@ def _fusion_config(cfg: Mapping, start: str = "log") -> dict:
         observability=False,
         relinearise_at="likelihood" if start == "log" else ec.get("relinearise_at", "filtered"),
     )
+    ec.update(overrides or {})
     if start == "declared":
         from carfuse.model.vehicle import VehicleParams, body_velocity
 
@@ -105,6 +106,7 @@ def evaluate_robot(
     n_mc: int = 20,
     still_duration_s: float | None = None,
     start: str = "log",
+    fusion_overrides: Mapping[str, Any] | None = None,
 ) -> dict:
     """Scores of one robot (module docstring).
 
@@ -119,6 +121,9 @@ def evaluate_robot(
         stage then estimates with the larger standard errors it reports.
     start : {"log", "declared"}
         Where the navigations start (:func:`_fusion_config`).
+    fusion_overrides : mapping, optional
+        ``FusionConfig`` fields set after the family's (comparisons, e.g.
+        ``{"relinearise_at": "filtered"}``).
 
     Returns
     -------
@@ -139,7 +144,7 @@ def evaluate_robot(
     still = simulate(st, vp, cfg["motors"], cfg["sensors"], seed + int(st.get("seed_offset", 1)))
     log = simulate(ev, vp, cfg["motors"], cfg["sensors"], seed + int(ev.get("seed_offset", 0)))
     noise = _noise_model(cfg, still.signals, float(ev["sample_time_s"]))
-    ec = _fusion_config(cfg, start)
+    ec = _fusion_config(cfg, start, fusion_overrides)
     _, m, _ = run_estimators(log.signals, vp, noise, ec)
     out = {
         "odometry_pos_rms_m": _rms2d(m, "odometry"),
