@@ -15,7 +15,9 @@ Usage::
 
 ``--relinearise-at`` overrides the family's ``relinearise_at`` (``likelihood`` for a
 log start; ``filtered`` is the config default, the linearisation before issue 13's
-family work). ``--still-s`` shortens the still log of the noise stage (the config's is 1800 s);
+family work). ``--r-position`` sets ``fusion.noise_settings.r_position_m`` (a
+number [m] or ``derived``). ``--still-s`` shortens the still log of the noise stage
+(the config's is 1800 s);
 ``--start declared`` starts the navigations at the scenario's declared pose and speed
 instead of the log's first compass/wheel samples.
 """
@@ -62,12 +64,16 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--start", choices=("log", "declared"), default="log")
     ap.add_argument("--relinearise-at", choices=("filtered", "smoothed", "likelihood"))
+    ap.add_argument("--r-position", default=None, help="fusion.noise_settings.r_position_m")
     a = ap.parse_args(argv)
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     rows = []
     t0 = time.perf_counter()
     for i in range(a.robots):
         cfg = draw_robot(base, i, a.seed)
+        if a.r_position is not None:
+            rp = a.r_position if a.r_position == "derived" else float(a.r_position)
+            cfg["fusion"]["noise_settings"]["r_position_m"] = rp
         d = describe_robot(base, i, a.seed)
         t1 = time.perf_counter()
         try:

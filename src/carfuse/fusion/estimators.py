@@ -1496,10 +1496,23 @@ def _derive_settings(signals, vehicle, cfg, noise: NoiseModel, nav: NavSolution)
             "fusion.noise_settings: 'derived' measurement noise needs nav_method 'spline'"
         )
     d = derived_measurement_noise(signals, vehicle, cfg, nav)
-    if cfg.initial_state == "log" and "r_position_m" in noise.derived:
+    if _needs_start_remainder(cfg) and "r_position_m" in noise.derived:
         d["r_position_m"] = math.hypot(d["r_position_m"], _start_remainder(nav, noise))
     d = {k: max(v, 1e-12) for k, v in d.items() if k in noise.derived}
     return noise.with_settings(**d), d
+
+
+def _needs_start_remainder(cfg: FusionConfig) -> bool:
+    """Whether y₁, y₂ carry :func:`_start_remainder`: a log start relinearised at the
+    filtered estimate only. Relinearised at the smoothed one (``relinearise_at``
+    ``smoothed`` or ``likelihood``), A is evaluated at the midpoint between the
+    navigation and an estimate that knows the start error, where the δθ² remainder is
+    O(δ³) (:func:`build_error_problem`). Measured on family robot 5 (seed 1, 10
+    Monte-Carlo runs, ``r_position_m: derived``, ``likelihood``): the ANEES inside its
+    band 0.74 of the time with the bound (ANEES/dof 0.72, below the band 26 %), 0.91
+    without it (0.95).
+    """
+    return cfg.initial_state == "log" and cfg.relinearise_at == "filtered"
 
 
 def _start_remainder(nav: NavSolution, noise: NoiseModel) -> float:
