@@ -6,10 +6,11 @@ config/config.yaml), each through simulate → noise → fusion with nothing but
 the issue's (:data:`carfuse.fusion.family.FLOORS`): position RMS ≤ 0.5 × odometry's,
 heading RMS ≤ 0.7 × compass's, ANEES in its 95 % band at ≥ 80 % of the instants.
 The full family (20 robots) is benchmarks/bench_vehicle_family.py. Measured there
-(family seed 1, log start, --mc 20, the default config with the family's
-``relinearise_at: likelihood``): the ANEES floor by 1/20 (robot 12; robots 0, 1, 2:
-0.49, 0.68, 0.001 of the instants in the band), the position floors by 18/20 (kf_full
-and rts), the heading floors by 17/20 and 17/20; all floors by none.
+(family seed 1, log start, --mc 20, the family's derived y₁, y₂ noise and
+``relinearise_at: likelihood``, :mod:`carfuse.fusion.family`): all floors met by
+robots 5 and 9 (2/20); the ANEES floor by 4/20 (robots 0, 1, 2: 0.60, 0.77, 0.70 of
+the instants in the band), the position floors by 18/20 (kf_full) and 19/20 (rts),
+the heading floors by 17/20 and 19/20.
 They are strict xfails: the test turns red when one starts to pass, so that its mark
 is removed. Issue 13 item 3 stays open until they pass.
 """

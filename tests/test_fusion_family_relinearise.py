@@ -2,15 +2,16 @@
 
 Started from the log, the compass's first error is a common heading error of both
 navigations that a filtered pass learns only seconds later. Measured on family seed 1
-(benchmarks/bench_vehicle_family.py, --mc 20): robot 2's kf_full/rts position RMS
-1.70/1.71 × the odometry's with ``relinearise_at: filtered`` (the filtered passes drift
-to a wrong fixed point), 0.136/0.141 with ``likelihood`` (it keeps the Gauss–Newton
-smoothed linearisation); robot 15 the other way round: 0.08/0.05 filtered, 0.70/0.71
-with the smoothed candidate alone, 0.08/0.05 with ``likelihood`` (it keeps the
-filtered one). The floors asserted are the issue's (:data:`carfuse.fusion.family.FLOORS`);
-the still log is shortened to 300 s to keep the test lean (the noise stage then
-estimates with larger standard errors; measured with 300 s: robot 2 0.134/0.140,
-robot 15 0.062/0.025 with ``likelihood``, 0.68/0.68 with the smoothed one alone).
+(benchmarks/bench_vehicle_family.py, --mc 20, r_position_m 1e-7 as in the paper run):
+robot 2's kf_full/rts position RMS 1.70/1.71 × the odometry's with ``relinearise_at:
+filtered`` (the filtered passes drift to a wrong fixed point), 0.136/0.141 with
+``likelihood`` (it keeps the Gauss–Newton smoothed linearisation); robot 15 the other
+way round: 0.08/0.05 filtered, 0.70/0.71 with the smoothed candidate alone, 0.08/0.05
+with ``likelihood`` (it keeps the filtered one). With the family's derived y₁, y₂ noise
+(:func:`carfuse.fusion.family._noise_model`) and ``likelihood``: robot 2 0.224/0.207,
+robot 15 0.105/0.069. The floors asserted are the issue's
+(:data:`carfuse.fusion.family.FLOORS`); the still log is shortened to 300 s to keep the
+test lean (the noise stage then estimates with larger standard errors).
 """
 
 from __future__ import annotations

@@ -7,7 +7,10 @@ stage's library characterises the still log (:func:`carfuse.noise.characterise_s
 the config's ``noise.options``), and the fusion runs on the evaluation log with the
 config's ``fusion`` section, started from the log (``initial_state: log``: heading from
 the compass, speed from the wheels, position where the scenario declares the robot
-starts). Nothing is taken from the truth but the scores.
+starts). Nothing is taken from the truth but the scores. Two settings differ from the
+paper run's, both for every robot: y₁, y₂'s noise is derived from the robot's own log
+(:func:`_noise_model`), and the filters relinearise at the more likely of the
+filtered and the smoothed estimate (:func:`_fusion_config`).
 
 Scores (the floors of issue 13 item 3):
 
@@ -53,7 +56,19 @@ def _rms2d(m: Mapping, est: str) -> float:
 
 
 def _noise_model(cfg: Mapping, still, T: float):
-    """The filter's noise model from the still log, as the noise and fusion stages build it."""
+    """The filter's noise model from the still log, as the noise and fusion stages build it.
+
+    y₁, y₂'s noise is the discretisation error of the robot's own log
+    (``r_position_m: derived``, :func:`carfuse.fusion.estimators.derived_measurement_noise`;
+    issue 13 item 2: derived at the log's rate, not typed): the config's 1e-7 m was
+    measured on the paper run, and a robot sampled at 14–20 Hz or with sharper
+    acceleration kinks integrates its accelerometer with errors of millimetres
+    (family robot 5, noise-free sensors: 5–6 mm RMS in X_a, Y_a), which a 1e-7 m
+    position difference turns into heading information it does not have. Measured on
+    family seed 1 (--mc 20, ``relinearise_at: likelihood``): the ANEES floor met by
+    1/20 robots with 1e-7 m, 4/20 derived; robot 5: ANEES inside its band 0.002 → 0.83
+    of the instants (the heading's filter std 6e-4 rad against an error of 5e-3 rad
+    with 1e-7 m; without y₁, y₂ the heading NEES is in its band 98 % of the time)."""
     from carfuse.fusion.noise_model import NoiseModel
     from carfuse.noise import characterise_signals
     from carfuse.stages.fusion import _first_order
@@ -62,7 +77,8 @@ def _noise_model(cfg: Mapping, still, T: float):
         still, _CHANNELS, options=(cfg.get("noise") or {}).get("options") or None
     )
     dicts = {ch: _first_order(dict(results[ch]), ch) for ch in _CHANNELS}
-    return NoiseModel.from_sensor_dicts(dicts, T, **cfg["fusion"].get("noise_settings", {}))
+    settings = {**cfg["fusion"].get("noise_settings", {}), "r_position_m": "derived"}
+    return NoiseModel.from_sensor_dicts(dicts, T, **settings)
 
 
 def _fusion_config(cfg: Mapping, start: str = "log", overrides: Mapping | None = None) -> dict:
