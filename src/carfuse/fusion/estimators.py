@@ -1510,7 +1510,11 @@ def _needs_start_remainder(cfg: FusionConfig) -> bool:
     O(δ³) (:func:`build_error_problem`). Measured on family robot 5 (seed 1, 10
     Monte-Carlo runs, ``r_position_m: derived``, ``likelihood``): the ANEES inside its
     band 0.74 of the time with the bound (ANEES/dof 0.72, below the band 26 %), 0.91
-    without it (0.95).
+    without it (0.95). On the whole family (seed 1, --mc 20) the two are even: all
+    floors met by 3/20 robots with the bound, 2/20 without; the ANEES floor by 4/20
+    either way (robot 2's kf_full position ratio 0.64 → 0.22 without it, robot 3's
+    ANEES 0.64 → 0.001: at 68 Hz its derived discretisation error is 1.8e-6 m and the
+    bound, 8.9e-5 m, was covering an error the model does not carry).
     """
     return cfg.initial_state == "log" and cfg.relinearise_at == "filtered"
 
