@@ -65,6 +65,13 @@ def main(argv=None) -> int:
     ap.add_argument("--start", choices=("log", "declared"), default="log")
     ap.add_argument("--relinearise-at", choices=("filtered", "smoothed", "likelihood"))
     ap.add_argument("--r-position", default=None, help="fusion.noise_settings.r_position_m")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=YAML",
+        help="a FusionConfig field for every robot, e.g. accel_step_noise=true",
+    )
     a = ap.parse_args(argv)
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     rows = []
@@ -77,7 +84,9 @@ def main(argv=None) -> int:
         d = describe_robot(base, i, a.seed)
         t1 = time.perf_counter()
         try:
-            over = {"relinearise_at": a.relinearise_at} if a.relinearise_at else None
+            over = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
+            if a.relinearise_at:
+                over["relinearise_at"] = a.relinearise_at
             s = evaluate_robot(cfg, a.mc, a.still_s, a.start, over)
         except Exception as exc:  # a robot the pipeline refuses is a result, not a crash
             s = {"error": f"{type(exc).__name__}: {exc}"}
