@@ -13,7 +13,11 @@ Usage::
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_vehicle_family.py \
         [--robots 20] [--mc 20] [--still-s 1800] [--seed 1]
 
-``--still-s`` shortens the still log of the noise stage (the config's is 1800 s);
+``--relinearise-at`` overrides the family's ``relinearise_at`` (``likelihood`` for a
+log start; ``filtered`` is the config default, the linearisation before issue 13's
+family work). ``--r-position`` sets ``fusion.noise_settings.r_position_m`` (a
+number [m] or ``derived``). ``--still-s`` shortens the still log of the noise stage
+(the config's is 1800 s);
 ``--start declared`` starts the navigations at the scenario's declared pose and speed
 instead of the log's first compass/wheel samples.
 """
@@ -59,16 +63,31 @@ def main(argv=None) -> int:
     ap.add_argument("--still-s", type=float, default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--start", choices=("log", "declared"), default="log")
+    ap.add_argument("--relinearise-at", choices=("filtered", "smoothed", "likelihood"))
+    ap.add_argument("--r-position", default=None, help="fusion.noise_settings.r_position_m")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=YAML",
+        help="a FusionConfig field for every robot, e.g. accel_step_noise=true",
+    )
     a = ap.parse_args(argv)
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     rows = []
     t0 = time.perf_counter()
     for i in range(a.robots):
         cfg = draw_robot(base, i, a.seed)
+        if a.r_position is not None:
+            rp = a.r_position if a.r_position == "derived" else float(a.r_position)
+            cfg["fusion"]["noise_settings"]["r_position_m"] = rp
         d = describe_robot(base, i, a.seed)
         t1 = time.perf_counter()
         try:
-            s = evaluate_robot(cfg, a.mc, a.still_s, a.start)
+            over = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
+            if a.relinearise_at:
+                over["relinearise_at"] = a.relinearise_at
+            s = evaluate_robot(cfg, a.mc, a.still_s, a.start, over)
         except Exception as exc:  # a robot the pipeline refuses is a result, not a crash
             s = {"error": f"{type(exc).__name__}: {exc}"}
         s.update(index=i, rate_hz=d["rate_hz"], wall_s=time.perf_counter() - t1)

@@ -6,11 +6,11 @@ config/config.yaml), each through simulate → noise → fusion with nothing but
 the issue's (:data:`carfuse.fusion.family.FLOORS`): position RMS ≤ 0.5 × odometry's,
 heading RMS ≤ 0.7 × compass's, ANEES in its 95 % band at ≥ 80 % of the instants.
 The full family (20 robots) is benchmarks/bench_vehicle_family.py. Measured there
-(family seed 1, log start, --mc 20, the default config; identical at 6a0c481 and after
-the gyro-heading/model-check/gap changes, which these gyro-less, gap-free robots do
-not touch): all floors met by robot 19 only (1/20); the ANEES floor by 1/20 (robots 0,
-1, 2: 0.55, 0.67, 0.001 of the instants in the band), the position floors by 11/20
-(kf_full) and 14/20 (rts), the heading floors by 9/20 and 11/20.
+(family seed 1, log start, --mc 20, the family's derived y₁, y₂ noise and
+``relinearise_at: likelihood``, :mod:`carfuse.fusion.family`): all floors met by
+robots 5 and 9 (2/20); the ANEES floor by 4/20 (robots 0, 1, 2: 0.60, 0.77, 0.70 of
+the instants in the band), the position floors by 18/20 (kf_full) and 19/20 (rts),
+the heading floors by 17/20 and 19/20.
 They are strict xfails: the test turns red when one starts to pass, so that its mark
 is removed. Issue 13 item 3 stays open until they pass.
 """
