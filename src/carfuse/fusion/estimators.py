@@ -89,6 +89,7 @@ from carfuse.fusion.navigation import (
     signal_arrays,
     wrap_angle,
 )
+from carfuse.fusion.nees_kernel import nees  # noqa: F401  (the NEES, one definition; re-exported)
 from carfuse.fusion.noise_model import NoiseModel
 from carfuse.fusion.observability import (
     analyse_observability,
@@ -1091,40 +1092,6 @@ def nees_coordinate_names(model: ErrorStateModel | None = None) -> tuple[str, ..
     """Names of the NEES coordinates of ``model``: :data:`NEES_COORDS`, then its extra states."""
     model = build_model() if model is None else model
     return NEES_COORDS + model.states[N_STATES:]
-
-
-def nees(err: np.ndarray, P: np.ndarray, rel_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised estimation error squared ``eᵀ P⁺ e`` per step, with its degrees of freedom.
-
-    P may be singular (a state known exactly at the start): the NEES uses the
-    pseudo-inverse on the correlation matrix's range and the dof is its rank.
-
-    Parameters
-    ----------
-    err : ndarray, shape (N, n)
-        Estimate minus truth.
-    P : ndarray, shape (N, n, n)
-    rel_tol : float
-        Eigenvalues of the correlation matrix below this (relative) are the null part.
-
-    Returns
-    -------
-    nees : ndarray, shape (N,)
-    dof : ndarray of int, shape (N,)
-    """
-    err = np.asarray(err, float)
-    P = np.asarray(P, float)
-    d = np.sqrt(np.clip(np.einsum("kii->ki", P), 0.0, None))
-    pos = d > 0
-    ds = np.where(pos, d, 1.0)
-    Pc = P / (ds[:, :, None] * ds[:, None, :])
-    Pc = np.where(pos[:, :, None] & pos[:, None, :], Pc, 0.0)
-    es = np.where(pos, err / ds, 0.0)
-    w, V = np.linalg.eigh(Pc)
-    keep = w > rel_tol * np.max(w, axis=1, keepdims=True)
-    proj = np.einsum("kij,ki->kj", V, es)
-    val = np.sum(np.where(keep, proj**2 / np.where(keep, w, 1.0), 0.0), axis=1)
-    return val, keep.sum(axis=1)
 
 
 def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarray, np.ndarray]:
