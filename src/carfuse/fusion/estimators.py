@@ -1390,9 +1390,10 @@ def _calibrate(
         nav = _navigate(sig, vehicle, cfg, model)
         problem_at = _problem_builder(nav, vehicle, noise, cfg, model, bias)
         problem = problem_at()
+        kf = None
         if cfg.linearisation == "midpoint":
-            problem = _relinearised(problem, problem_at, cfg)
-        xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
+            problem, kf = _relinearised(problem, problem_at, cfg)
+        xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True) if kf is None else kf)
         for n in names:
             applied[n] += float(xs[0, model.index[n]])
         sig = _corrected_inputs(signals, applied)
@@ -1694,23 +1695,30 @@ _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelt
                "ddelta_gain")  # fmt: skip
 
 
-def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+def _relinearised(
+    problem: ErrorStateProblem, rebuild, cfg: FusionConfig
+) -> tuple[ErrorStateProblem, KFResult | None]:
     """The problem relinearised at the previous pass's filtered estimate
     (``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)`` is the problem at ``x``.
-    The number of rebuilds is recorded on the result as ``relinearise_passes_used``."""
+    The number of rebuilds is recorded on the result as ``relinearise_passes_used``.
+
+    Returns ``(problem, kf)``: ``kf`` is the full filter's stored run on the returned
+    problem when the last pass converged (the passes store their covariances, the same
+    arithmetic, so the caller need not run it again: issue 18), else None.
+    """
     idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
-    prev, used = None, 0
+    prev, used, kf = None, 0, None
     for _ in range(cfg.relinearise_passes):
-        kf = run_full_filter(problem, cfg, store=False)
+        kf = run_full_filter(problem, cfg, store=True)
         x = kf.x_filt
         if prev is not None and cfg.relinearise_tol is not None:
             sd = np.sqrt(np.maximum(np.diag(kf.P_filt[-1])[idx], 0.0))
             moved = np.max(np.abs(x[:, idx] - prev[:, idx]), axis=0)
             if np.all(moved <= cfg.relinearise_tol * sd):
                 break
-        problem, prev, used = rebuild(x), x, used + 1
+        problem, prev, used, kf = rebuild(x), x, used + 1, None
     problem.relinearise_passes_used = used
-    return problem
+    return problem, kf
 
 
 def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
@@ -1731,12 +1739,13 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
                 p.Y[:, cols] = np.nan
             return p
 
-        problem = without(problem)
+        problem, kf = without(problem), None
         if cfg.linearisation == "midpoint" and need:
-            problem = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
+            problem, kf = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
         if not need:
             return problem, None, drop
-        kf = run_full_filter(problem, cfg, store=True)
+        if kf is None:
+            kf = run_full_filter(problem, cfg, store=True)
         new = {} if drop else _refuted_rows(problem, kf, cfg.model_check_alpha)
         if not new:
             return problem, kf, drop
