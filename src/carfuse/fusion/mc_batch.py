@@ -57,7 +57,7 @@ from carfuse.model.vehicle import VehicleParams
 __all__ = ["ShardTruth", "batched_runs", "navigate_runs"]
 
 #: Runs whose sensors are drawn together (bounds the block's memory: 5 × runs × N floats).
-BLOCK_RUNS = 64
+BLOCK_RUNS = 16
 _SENSORS = ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
 
 
