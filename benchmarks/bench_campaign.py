@@ -24,8 +24,10 @@ numbers, compare within one run; nothing is asserted.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_campaign.py [--runs 1000] [--runs-per-shard 25]
+    .venv/bin/python benchmarks/bench_campaign.py [--runs 1000] [--runs-per-shard N]
         [--cores 2] [--slurm | --no-slurm] [--keep DIR]
+
+``--runs-per-shard`` defaults to two shards per core (:func:`runs_per_shard_for`).
 """
 
 from __future__ import annotations
@@ -89,6 +91,18 @@ def _env() -> dict[str, str]:
     env["PATH"] = f"{SNAKEMAKE.parent}:{env.get('PATH', '/usr/bin:/bin')}"
     env.setdefault("NUMBA_CACHE_DIR", str(REPO / ".venv" / "numba-cache"))
     return env
+
+
+def runs_per_shard_for(runs: int, cores: int, waves: int = 2) -> int:
+    """Runs per shard so that ``runs`` make ``waves`` shards per core (at least 1 run).
+
+    A local shard job costs a fixed ~6 s (Snakemake, imports, the bag, the numba caches;
+    measured, see 1.) beside its runs: fewer, longer jobs waste less, but with one wave
+    a core that another job slows leaves the other idle at the end; two waves per core
+    bound that tail to half a shard. The count depends on the run and core counts only,
+    never on a timing (the results do not depend on the sharding at all: tested).
+    """
+    return max(1, math.ceil(runs / (waves * max(1, cores))))
 
 
 def snakemake(workdir: Path, targets, configs, *args: str) -> tuple[float, str]:
@@ -177,7 +191,12 @@ def slurm_slots() -> int | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000, help="runs of the local campaign")
-    ap.add_argument("--runs-per-shard", type=int, default=25)
+    ap.add_argument(
+        "--runs-per-shard",
+        type=int,
+        default=None,
+        help="default: two shards per core (shards_for_cores)",
+    )
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the in-process timing")
     ap.add_argument("--slurm-runs", type=int, default=40, help="runs of the SLURM campaign")
@@ -197,6 +216,8 @@ def main() -> None:
         help="runs of the merge-memory measurement (0: skip; synthetic shards, see 5.)",
     )
     args = ap.parse_args()
+    if args.runs_per_shard is None:
+        args.runs_per_shard = runs_per_shard_for(args.runs, args.cores)
 
     root = args.keep or Path(tempfile.mkdtemp(prefix="carfuse-bench-campaign-"))
     root.mkdir(parents=True, exist_ok=True)

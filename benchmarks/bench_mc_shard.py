@@ -11,10 +11,15 @@ same seeds: the per-run reference (``batched=False``: ``redraw_sensors`` +
 (:mod:`carfuse.fusion.mc_batch`), and their ratio printed. The machine is shared and
 noisy: compare within one run.
 
+``--breakdown``: one more process of this checkout's batched shard with wall-clock
+timers around the functions where a run's time goes (the filter kernels and their
+Python wrappers, the smoother, the NEES, the navigation splines, the error problem,
+the scoring), printed as ms per run (nested: a caller's time includes its callees').
+
 Usage::
 
     .venv/bin/python benchmarks/bench_mc_shard.py [--runs 20] [--repeat 3]
-        [--baseline-src /work/main/src] [--workdir .]
+        [--baseline-src /work/main/src] [--workdir .] [--breakdown]
 """
 
 from __future__ import annotations
@@ -55,14 +60,99 @@ for path, batched in (("per_run", False), ("batched", True)):
 print(json.dumps(out))
 """
 
+# (module, function) pairs timed by --breakdown; a name a module does not have is skipped.
+_BREAKDOWN = r"""
+import collections, functools, importlib, json, sys, time, yaml
+from carfuse.stages.params import fusion_params
+from carfuse.stages import fusion as sf
+from carfuse.fusion.montecarlo import run_mc_shard
+T, C = collections.Counter(), collections.Counter()
+def wrap(modname, name):
+    mod = importlib.import_module(modname)
+    f = getattr(mod, name, None)
+    if f is None:
+        return None
+    @functools.wraps(f)
+    def g(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            T[name] += time.perf_counter() - t0
+            C[name] += 1
+    for m in list(sys.modules.values()):  # every module that imported the name
+        if getattr(m, "__name__", "").startswith("carfuse") and getattr(m, name, None) is f:
+            setattr(m, name, g)
+    return g
+for spec in sys.argv[2].split(","):
+    wrap(*spec.split(":"))
+p = fusion_params(yaml.safe_load(open("config/config.yaml")))
+sig, _ = sf.read_evaluation_log("results/simulate/paper.mcap", p)
+veh = sf.load_vehicle(p, None)
+noise = sf._noise_model(p, {s: f"results/noise/{s}.json" for s in sf.NOISE_SENSORS}, sig)
+ecfg = dict(p["fusion"]["estimators_config"])
+ecfg["estimators"] = list(p["fusion"]["mc"]["estimators"])
+n = int(sys.argv[1])
+run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True)  # warm-up
+T.clear()
+C.clear()
+t0 = time.perf_counter()
+run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 1, 1 + n, 1, keep_errors=True)
+T["(the shard)"] = time.perf_counter() - t0
+C["(the shard)"] = n
+print(json.dumps({k: [v / n, C[k] / n] for k, v in T.items()}))
+"""
+_TIMED = (
+    "carfuse.fusion.mc_batch:navigate_runs",
+    "carfuse.sim.sensors:redraw_navigation_sensors",
+    "carfuse.fusion.estimators:_full_filters",
+    "carfuse.fusion.estimators:_relinearised",
+    "carfuse.fusion.estimators:build_error_problem",
+    "carfuse.fusion.estimators:run_full_filter",
+    "carfuse.fusion.estimators:_observable_estimate",
+    "carfuse.fusion.estimators:_reduced_fq",
+    "carfuse.fusion.estimators:_refuted_rows",
+    "carfuse.fusion.estimators:nees",
+    "carfuse.fusion.estimators:trajectory_metrics_arrays",
+    "carfuse.fusion.estimators:_consistency",
+    "carfuse.fusion.cdkf:run_cdkf",
+    "carfuse.fusion.cdkf:_cdkf_kernel",
+    "carfuse.fusion.cdkf:rts_smooth",
+    "carfuse.fusion.cdkf:discretize_error_model_sequence",
+    "carfuse.fusion.montecarlo:error_rows",
+    "carfuse.fusion.montecarlo:_accumulate_series",
+)
 
-def per_run(src: Path, runs: int, workdir: Path, tag: str) -> dict[str, float]:
+
+def _env(src: Path, tag: str) -> dict[str, str]:
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
     env["NUMBA_CACHE_DIR"] = f"/tmp/numba-bench-mc-{tag}"
+    return env
+
+
+def breakdown(src: Path, runs: int, workdir: Path) -> None:
+    """Print where a batched run's time goes (ms per run, calls per run)."""
+    res = subprocess.run(
+        [sys.executable, "-c", _BREAKDOWN, str(runs), ",".join(_TIMED)],
+        cwd=workdir,
+        env=_env(src, "this"),
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        sys.stderr.write(res.stderr[-3000:])
+        raise SystemExit(f"the breakdown failed with {src}")
+    t = json.loads(res.stdout.strip().splitlines()[-1])
+    print(f"\nbreakdown of the batched shard ({runs} runs, wall-clock timers, nested):")
+    for k, (ms, calls) in sorted(t.items(), key=lambda kv: -kv[1][0]):
+        print(f"  {k:34s} {1e3 * ms:7.2f} ms per run  ({calls:.2f} calls per run)")
+
+
+def per_run(src: Path, runs: int, workdir: Path, tag: str) -> dict[str, float]:
     res = subprocess.run(
         [sys.executable, "-c", _CODE, str(runs)],
         cwd=workdir,
-        env=env,
+        env=_env(src, tag),
         capture_output=True,
         text=True,
     )
@@ -78,6 +168,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline-src", type=Path, default=None)
     ap.add_argument("--workdir", type=Path, default=REPO)
+    ap.add_argument("--breakdown", action="store_true", help="also time the parts of a run")
     a = ap.parse_args()
     srcs = {"this": REPO / "src"}
     if a.baseline_src is not None:
@@ -98,6 +189,11 @@ def main() -> None:
     if "baseline per_run" in med:
         best = med.get("this batched", med["this per_run"])
         print(f"  this vs baseline: {med['baseline per_run'] / best:.2f}x")
+    if "baseline batched" in med and "this batched" in med:
+        r = med["baseline batched"] / med["this batched"]
+        print(f"  batched, this vs baseline: {r:.2f}x")
+    if a.breakdown:
+        breakdown(REPO / "src", a.runs, a.workdir)
 
 
 if __name__ == "__main__":
