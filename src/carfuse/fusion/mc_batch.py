@@ -17,7 +17,12 @@ estimate, the truth re-aligned per run, the χ² quantiles recomputed). Here:
 
 Same computation, same order of floating-point operations: the rows, the NEES/NIS sums
 and the error arrays equal the per-run path's to the last bit
-(``tests/test_fusion_mc_speed.py``).
+(``tests/test_fusion_mc_batch.py``, ``tests/test_fusion_mc_speed.py``). Both paths share
+what made a run cheaper in issue 18: the NEES by a certified Cholesky solve
+(:mod:`carfuse.fusion.nees_kernel`) and the relinearisation's converged pass reused as
+the final full-filter run.
+
+Where a batched run's time goes: ``benchmarks/bench_mc_shard.py --breakdown``.
 """
 
 from __future__ import annotations
@@ -56,7 +61,9 @@ from carfuse.model.vehicle import VehicleParams
 
 __all__ = ["ShardTruth", "batched_runs", "navigate_runs"]
 
-#: Runs whose sensors are drawn together (bounds the block's memory: 5 × runs × N floats).
+#: Runs whose sensors are drawn and navigated together. The splines then work on
+#: (n_sub·N, runs) arrays: 16 runs (~0.4 MB per array on the paper scenario) measured ~30 %
+#: faster per run than 64 (arrays beyond the caches), and bound the block's memory.
 BLOCK_RUNS = 16
 _SENSORS = ("accel_x", "accel_y", "tachometer", "potentiometer", "compass")
 
