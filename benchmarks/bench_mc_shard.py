@@ -4,10 +4,11 @@ Times :func:`carfuse.fusion.montecarlo.run_mc_shard` (errors kept, as the rule
 ``fusion_mc`` runs it) in fresh processes on the paper scenario of a results
 directory (``results/simulate/paper.mcap`` and the noise models, made by the
 pipeline), after one warm-up run (numba caches, imports), alternating the two
-sources ``--repeat`` times; prints the median seconds per run of each and their
-ratio. Within each process both paths of a source that has them are timed on the
-same seeds: the per-run reference (``batched=False``: ``redraw_sensors`` +
-``run_estimators`` per seed) and the run-batched shard
+sources ``--repeat`` times; prints the median milliseconds per run of each
+(wall-clock, and the process's CPU time, which the other jobs on a shared machine
+disturb less) and their ratios. Within each process both paths of a source that has
+them are timed on the same seeds: the per-run reference (``batched=False``:
+``redraw_sensors`` + ``run_estimators`` per seed) and the run-batched shard
 (:mod:`carfuse.fusion.mc_batch`), and their ratio printed. The machine is shared and
 noisy: compare within one run.
 
@@ -54,9 +55,10 @@ for path, batched in (("per_run", False), ("batched", True)):
     if kw:
         kw["batched"] = batched
     run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True, **kw)  # warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 1, 1 + n, 1, keep_errors=True, **kw)
     out[path] = (time.perf_counter() - t0) / n
+    out[path + " cpu"] = (time.process_time() - c0) / n
 print(json.dumps(out))
 """
 
@@ -181,17 +183,21 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in times.items()}
     for k, v in times.items():
         print(
-            f"{k:>18}: {1e3 * med[k]:7.1f} ms per run (median of {[round(1e3 * x, 1) for x in v]})"
+            f"{k:>22}: {1e3 * med[k]:7.1f} ms per run (median of {[round(1e3 * x, 1) for x in v]})"
         )
-    if "this batched" in med:
-        r = med["this per_run"] / med["this batched"]
-        print(f"  batched vs per-run, same processes: {r:.2f}x  ({a.runs} runs per shard)")
-    if "baseline per_run" in med:
-        best = med.get("this batched", med["this per_run"])
-        print(f"  this vs baseline: {med['baseline per_run'] / best:.2f}x")
-    if "baseline batched" in med and "this batched" in med:
-        r = med["baseline batched"] / med["this batched"]
-        print(f"  batched, this vs baseline: {r:.2f}x")
+    for clock in ("", " cpu"):  # wall-clock, then CPU time (less sensitive to the load)
+        name = "CPU time" if clock else "wall"
+        if f"this batched{clock}" in med:
+            r = med[f"this per_run{clock}"] / med[f"this batched{clock}"]
+            print(f"  {name}: batched vs per-run, same processes: {r:.2f}x  ({a.runs} runs)")
+        if f"baseline per_run{clock}" in med:
+            best = med.get(f"this batched{clock}", med[f"this per_run{clock}"])
+            print(
+                f"  {name}: this vs baseline per-run: {med[f'baseline per_run{clock}'] / best:.2f}x"
+            )
+        if f"baseline batched{clock}" in med and f"this batched{clock}" in med:
+            r = med[f"baseline batched{clock}"] / med[f"this batched{clock}"]
+            print(f"  {name}: batched, this vs baseline: {r:.2f}x")
     if a.breakdown:
         breakdown(REPO / "src", a.runs, a.workdir)
 
