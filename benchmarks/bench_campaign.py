@@ -37,6 +37,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -105,13 +106,26 @@ def runs_per_shard_for(runs: int, cores: int, waves: int = 2) -> int:
     return max(1, math.ceil(runs / (waves * max(1, cores))))
 
 
+#: CPU seconds (user + system) of the last :func:`snakemake` call and every process it
+#: waited for (its jobs), from ``RUSAGE_CHILDREN``: on a shared machine the wall time
+#: moves with the other jobs' load, the CPU time much less.
+LAST_CPU_S = [0.0]
+
+
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def snakemake(workdir: Path, targets, configs, *args: str) -> tuple[float, str]:
-    """Run snakemake in ``workdir``; (wall time [s], output). Exits on failure."""
+    """Run snakemake in ``workdir``; (wall time [s], output). Exits on failure. Its CPU
+    time (with its jobs') is left in :data:`LAST_CPU_S`."""
     cmd = [str(SNAKEMAKE), *targets, "-s", str(REPO / "Snakefile"), "-d", str(workdir), *args]
     cmd += ["--configfile", *map(str, configs)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu()
     res = subprocess.run(cmd, capture_output=True, text=True, env=_env())
     dt = time.perf_counter() - t0
+    LAST_CPU_S[0] = _children_cpu() - c0
     out = res.stdout + res.stderr
     if res.returncode != 0:
         sys.stderr.write(out[-4000:])
@@ -272,6 +286,12 @@ def run(args, root: Path) -> None:
         f"\nlocal campaign, {args.runs} runs in {jobs.get('fusion_mc', 0)} shards of "
         f"{args.runs_per_shard}, --cores {args.cores}: {t_loc:.1f} s wall ({t_loc / 60:.1f} min; "
         f"target < 10 min), {n_jobs} jobs {dict(jobs)}"
+    )
+    cpu = LAST_CPU_S[0]
+    print(
+        f"  CPU time of Snakemake and its jobs: {cpu:.0f} CPU-s ({1e3 * cpu / args.runs:.1f} ms "
+        f"per run), i.e. {cpu / args.cores:.0f} s on {args.cores} otherwise idle cores "
+        f"(load at the end: {os.getloadavg()[0]:.1f})"
     )
     compute = args.runs * t_run + jobs.get("fusion_mc", 0) * t_fixed
     print(
