@@ -24,8 +24,10 @@ numbers, compare within one run; nothing is asserted.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_campaign.py [--runs 1000] [--runs-per-shard 25]
+    .venv/bin/python benchmarks/bench_campaign.py [--runs 1000] [--runs-per-shard N]
         [--cores 2] [--slurm | --no-slurm] [--keep DIR]
+
+``--runs-per-shard`` defaults to two shards per core (:func:`runs_per_shard_for`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -91,13 +94,38 @@ def _env() -> dict[str, str]:
     return env
 
 
+def runs_per_shard_for(runs: int, cores: int, waves: int = 2) -> int:
+    """Runs per shard so that ``runs`` make ``waves`` shards per core (at least 1 run).
+
+    A local shard job costs a fixed ~6 s (Snakemake, imports, the bag, the numba caches;
+    measured, see 1.) beside its runs: fewer, longer jobs waste less, but with one wave
+    a core that another job slows leaves the other idle at the end; two waves per core
+    bound that tail to half a shard. The count depends on the run and core counts only,
+    never on a timing (the results do not depend on the sharding at all: tested).
+    """
+    return max(1, math.ceil(runs / (waves * max(1, cores))))
+
+
+#: CPU seconds (user + system) of the last :func:`snakemake` call and every process it
+#: waited for (its jobs), from ``RUSAGE_CHILDREN``: on a shared machine the wall time
+#: moves with the other jobs' load, the CPU time much less.
+LAST_CPU_S = [0.0]
+
+
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def snakemake(workdir: Path, targets, configs, *args: str) -> tuple[float, str]:
-    """Run snakemake in ``workdir``; (wall time [s], output). Exits on failure."""
+    """Run snakemake in ``workdir``; (wall time [s], output). Exits on failure. Its CPU
+    time (with its jobs') is left in :data:`LAST_CPU_S`."""
     cmd = [str(SNAKEMAKE), *targets, "-s", str(REPO / "Snakefile"), "-d", str(workdir), *args]
     cmd += ["--configfile", *map(str, configs)]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _children_cpu()
     res = subprocess.run(cmd, capture_output=True, text=True, env=_env())
     dt = time.perf_counter() - t0
+    LAST_CPU_S[0] = _children_cpu() - c0
     out = res.stdout + res.stderr
     if res.returncode != 0:
         sys.stderr.write(out[-4000:])
@@ -177,7 +205,12 @@ def slurm_slots() -> int | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000, help="runs of the local campaign")
-    ap.add_argument("--runs-per-shard", type=int, default=25)
+    ap.add_argument(
+        "--runs-per-shard",
+        type=int,
+        default=None,
+        help="default: two shards per core (shards_for_cores)",
+    )
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the in-process timing")
     ap.add_argument("--slurm-runs", type=int, default=40, help="runs of the SLURM campaign")
@@ -197,6 +230,8 @@ def main() -> None:
         help="runs of the merge-memory measurement (0: skip; synthetic shards, see 5.)",
     )
     args = ap.parse_args()
+    if args.runs_per_shard is None:
+        args.runs_per_shard = runs_per_shard_for(args.runs, args.cores)
 
     root = args.keep or Path(tempfile.mkdtemp(prefix="carfuse-bench-campaign-"))
     root.mkdir(parents=True, exist_ok=True)
@@ -251,6 +286,12 @@ def run(args, root: Path) -> None:
         f"\nlocal campaign, {args.runs} runs in {jobs.get('fusion_mc', 0)} shards of "
         f"{args.runs_per_shard}, --cores {args.cores}: {t_loc:.1f} s wall ({t_loc / 60:.1f} min; "
         f"target < 10 min), {n_jobs} jobs {dict(jobs)}"
+    )
+    cpu = LAST_CPU_S[0]
+    print(
+        f"  CPU time of Snakemake and its jobs: {cpu:.0f} CPU-s ({1e3 * cpu / args.runs:.1f} ms "
+        f"per run), i.e. {cpu / args.cores:.0f} s on {args.cores} otherwise idle cores "
+        f"(load at the end: {os.getloadavg()[0]:.1f})"
     )
     compute = args.runs * t_run + jobs.get("fusion_mc", 0) * t_fixed
     print(

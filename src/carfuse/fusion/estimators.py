@@ -89,6 +89,7 @@ from carfuse.fusion.navigation import (
     signal_arrays,
     wrap_angle,
 )
+from carfuse.fusion.nees_kernel import nees  # noqa: F401  (the NEES, one definition; re-exported)
 from carfuse.fusion.noise_model import NoiseModel
 from carfuse.fusion.observability import (
     analyse_observability,
@@ -1198,40 +1199,6 @@ def nees_coordinate_names(model: ErrorStateModel | None = None) -> tuple[str, ..
     return NEES_COORDS + model.states[N_STATES:]
 
 
-def nees(err: np.ndarray, P: np.ndarray, rel_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised estimation error squared ``eᵀ P⁺ e`` per step, with its degrees of freedom.
-
-    P may be singular (a state known exactly at the start): the NEES uses the
-    pseudo-inverse on the correlation matrix's range and the dof is its rank.
-
-    Parameters
-    ----------
-    err : ndarray, shape (N, n)
-        Estimate minus truth.
-    P : ndarray, shape (N, n, n)
-    rel_tol : float
-        Eigenvalues of the correlation matrix below this (relative) are the null part.
-
-    Returns
-    -------
-    nees : ndarray, shape (N,)
-    dof : ndarray of int, shape (N,)
-    """
-    err = np.asarray(err, float)
-    P = np.asarray(P, float)
-    d = np.sqrt(np.clip(np.einsum("kii->ki", P), 0.0, None))
-    pos = d > 0
-    ds = np.where(pos, d, 1.0)
-    Pc = P / (ds[:, :, None] * ds[:, None, :])
-    Pc = np.where(pos[:, :, None] & pos[:, None, :], Pc, 0.0)
-    es = np.where(pos, err / ds, 0.0)
-    w, V = np.linalg.eigh(Pc)
-    keep = w > rel_tol * np.max(w, axis=1, keepdims=True)
-    proj = np.einsum("kij,ki->kj", V, es)
-    val = np.sum(np.where(keep, proj**2 / np.where(keep, w, 1.0), 0.0), axis=1)
-    return val, keep.sum(axis=1)
-
-
 def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Two-sided χ² band of the (run-averaged) NEES/NIS with ``dof`` degrees of freedom.
 
@@ -1528,9 +1495,10 @@ def _calibrate(
         nav = _navigate(sig, vehicle, cfg, model)
         problem_at = _problem_builder(nav, vehicle, noise, cfg, model, bias)
         problem = problem_at()
+        kf = None
         if cfg.linearisation != "navigation":
-            problem = _relinearised(problem, problem_at, cfg)
-        xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True))
+            problem, kf = _relinearised(problem, problem_at, cfg)
+        xs, _ = rts_smooth(run_full_filter(problem, cfg, store=True) if kf is None else kf)
         for n in names:
             applied[n] += float(xs[0, model.index[n]])
         sig = _corrected_inputs(signals, applied)
@@ -1853,28 +1821,36 @@ _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelt
                "ddelta_gain", "dsg", "dsc")  # fmt: skip
 
 
-def _relinearised(problem: ErrorStateProblem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
+def _relinearised(
+    problem: ErrorStateProblem, rebuild, cfg: FusionConfig
+) -> tuple[ErrorStateProblem, KFResult | None]:
     """The problem relinearised at the previous pass's filtered estimate
     (``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)`` is the problem at ``x``.
     The number of rebuilds is recorded on the result as ``relinearise_passes_used``.
-    ``relinearise_at="smoothed"``: :func:`_relinearised_smoothed` instead."""
+    ``relinearise_at="smoothed"``: :func:`_relinearised_smoothed` instead, ``"likelihood"``:
+    :func:`_relinearised_likelier`.
+
+    Returns ``(problem, kf)``: ``kf`` is the full filter's stored run on the returned
+    problem when the last filtered pass converged (the passes store their covariances,
+    the same arithmetic, so the caller need not run it again: issue 18), else None.
+    """
     if cfg.relinearise_at == "smoothed":
-        return _relinearised_smoothed(rebuild, cfg)
+        return _relinearised_smoothed(rebuild, cfg), None
     if cfg.relinearise_at == "likelihood":
-        return _relinearised_likelier(problem, rebuild, cfg)
+        return _relinearised_likelier(problem, rebuild, cfg), None
     idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
-    prev, used = None, 0
+    prev, used, kf = None, 0, None
     for _ in range(cfg.relinearise_passes):
-        kf = run_full_filter(problem, cfg, store=False)
+        kf = run_full_filter(problem, cfg, store=True)
         x = kf.x_filt
         if prev is not None and cfg.relinearise_tol is not None:
             sd = np.sqrt(np.maximum(np.diag(kf.P_filt[-1])[idx], 0.0))
             moved = np.max(np.abs(x[:, idx] - prev[:, idx]), axis=0)
             if np.all(moved <= cfg.relinearise_tol * sd):
                 break
-        problem, prev, used = rebuild(x), x, used + 1
+        problem, prev, used, kf = rebuild(x), x, used + 1, None
     problem.relinearise_passes_used = used
-    return problem
+    return problem, kf
 
 
 def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cfg) -> np.ndarray:
@@ -1956,7 +1932,7 @@ def _relinearised_likelier(problem, rebuild, cfg: FusionConfig) -> ErrorStatePro
     """Of the filtered and the smoothed relinearisations (:func:`_relinearised`,
     :func:`_relinearised_smoothed`), the one under which the log is the more likely
     (``relinearise_at="likelihood"``); ``relinearise_passes_used`` counts both."""
-    filt = _relinearised(problem, rebuild, replace(cfg, relinearise_at="filtered"))
+    filt, _ = _relinearised(problem, rebuild, replace(cfg, relinearise_at="filtered"))
     smooth = _relinearised_smoothed(rebuild, cfg)
     best = min((filt, smooth), key=lambda p: _neg2_log_likelihood(p, cfg))
     best.relinearise_passes_used = filt.relinearise_passes_used + smooth.relinearise_passes_used
@@ -1981,12 +1957,13 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
                 p.Y[:, cols] = np.nan
             return p
 
-        problem = without(problem)
+        problem, kf = without(problem), None
         if cfg.linearisation != "navigation" and need:
-            problem = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
+            problem, kf = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
         if not need:
             return problem, None, drop
-        kf = run_full_filter(problem, cfg, store=True)
+        if kf is None:
+            kf = run_full_filter(problem, cfg, store=True)
         new = {} if drop else _refuted_rows(problem, kf, cfg.model_check_alpha)
         if not new:
             return problem, kf, drop
