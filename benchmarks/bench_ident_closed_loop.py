@@ -13,6 +13,20 @@ and prints the parameters with 95 % intervals and the fit % NRMSE on every other
 (floors: yaw rate >= 80 %, drive >= 80 % on a held-out run). The CSV columns are
 those named in config/f1tenth.yaml; signals are put on the command's time base.
 
+Then the diagnosis of what limits those fits (``--diagnose``, on by default):
+
+* per run, the *self-fit*: each model fitted on that run itself and scored there, the
+  most its structure can explain of that run (a held-out fit cannot exceed it by
+  calibration alone);
+* per run, the share of the moving samples with a longitudinal acceleration
+  ``|dv/dt| > 4 m/s²`` (the speed differentiated, Savitzky–Golay over 0.2 s) and
+  their share of the self-fitted steering model's squared yaw-rate error: where the
+  wheels spin or lock the VESC speed is not the ground speed and the load moves
+  between the axles, which the kinematics (3) do not carry;
+* the drive train of DS5 (the one run with the VESC's own telemetry) from the
+  armature voltage ``DC · VI`` instead of the speed command, fitted on one half of
+  the run and scored on the other, both ways: what the command path loses.
+
 Run::
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_ident_closed_loop.py \
@@ -101,11 +115,87 @@ def _unfollowed(r: dict) -> float:
     return float(np.mean(stalled | capped))
 
 
+#: Longitudinal acceleration [m/s²] above which a sample counts as hard driving (wheel
+#: spin or lock plausible on a 1:10 car; about 0.4 g).
+HARD_ACCEL = 4.0
+
+
+def _accel(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """dv/dt [m/s²] on the grid ``t`` (Savitzky–Golay, quadratic, 0.2 s window)."""
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(t)))
+    return savgol_filter(v, max(5, int(0.2 / dt) | 1), 2, deriv=1, delta=dt)
+
+
+def _self_fits(name: str, r: dict, vehicle) -> str:
+    """The run's own fits (drive order 1, steering friction-limited) and where the
+    steering model's error sits (hard longitudinal acceleration or not)."""
+    drive = fit_speed_loop(r["t"], r["V"], r["vx"], order=1)
+    w = r["vx"] / vehicle.r
+    m = fit_steering_actuator(r["t"], r["delta_cmd"], w, r["yaw"], vehicle, min_speed=0.3)
+    g, _, yaw = predict_yaw_rate(m, r["t"], r["delta_cmd"], w, vehicle)
+    y, v = np.interp(g, r["t"], r["yaw"]), np.interp(g, r["t"], r["vx"])
+    moving = np.abs(v) >= 0.3
+    hard = moving & (np.abs(_accel(g, v)) > HARD_ACCEL)
+    e2 = (y - yaw) ** 2
+    calm = moving & ~hard
+    return (
+        f"{name:5s} {drive['fit_percent']:11.1f} {m['fit_percent']:10.1f}"
+        f" {hard.sum() / moving.sum():9.0%} {e2[hard].sum() / e2[moving].sum():10.0%}"
+        f" {fit_percent(y[calm], yaw[calm]):10.1f}"
+    )
+
+
+def _duty_cycle_drive(folder: Path) -> list[str]:
+    """DS5's drive from the armature voltage (``-DC·VI``: the motor runs backwards),
+    fitted on one half and scored on the other, against the speed command's."""
+    tc, core = _csv(folder / "coreData.csv")
+    run = load_run(folder)
+    out = []
+    for label, t, u, v in (
+        ("armature voltage", tc, -(core["DC"] * core["VI"]).to_numpy(float), None),
+        ("speed command", run["t"], run["V"], run["vx"]),
+    ):
+        if v is None:
+            to, odo = _csv(folder / "odomData.csv")
+            keep = (t >= to[0]) & (t <= to[-1])
+            t, u = t[keep], u[keep]
+            v = np.interp(t, to, odo["vx"].to_numpy(float))
+        first = t < t[0] + 0.5 * (t[-1] - t[0])
+        fits = []
+        for a, b in ((first, ~first), (~first, first)):
+            mdl = fit_speed_loop(t[a], u[a], v[a], order=1)
+            g, vs = predict_speed_loop({**mdl, "v0": v[b][0]}, t[b], u[b])
+            fits.append(fit_percent(np.interp(g, t[b], v[b]), vs))
+        out.append(f"  {label:17s}: held-out half {fits[0]:5.1f} % (2nd), {fits[1]:5.1f} % (1st)")
+    return out
+
+
+def diagnose(runs: dict, vehicle, data: Path) -> None:
+    print(
+        f"\nself-fits (each model fitted on the run itself) and the steering error at hard"
+        f" acceleration (|dv/dt| > {HARD_ACCEL:g} m/s^2):"
+    )
+    print(
+        f"{'run':5s} {'drive o1 %':>11s} {'yaw grip %':>10s} {'hard acc':>9s}"
+        f" {'its err^2':>10s} {'calm yaw %':>10s}"
+    )
+    for name, r in runs.items():
+        print(_self_fits(name, r, vehicle))
+    if (data / "DS5" / "coreData.csv").exists():
+        print("\nDS5 drive train, order 1, fitted on one half of the run, scored on the other:")
+        print("\n".join(_duty_cycle_drive(data / "DS5")))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "f1tenth-frictionmaps"))
     ap.add_argument("--fit", default="DS1", help="run used for estimation")
     ap.add_argument("--json", default=None, help="write the actuator_models artifact data here")
+    ap.add_argument(
+        "--no-diagnose", dest="diagnose", action="store_false", help="skip the diagnosis"
+    )
     args = ap.parse_args()
     data = Path(args.data)
     runs = {p.name: load_run(p) for p in sorted(data.glob("DS*")) if p.is_dir()}
@@ -157,6 +247,8 @@ def main() -> None:
         " > 1 m/s while the car does < 0.2 m/s for >= 0.5 s, or holds > 1.5x the speed"
         " for >= 2 s (a command that did not reach the motor: deadman switch, speed limit)"
     )
+    if args.diagnose:
+        diagnose(runs, vehicle, data)
     if args.json:
         art = actuator_artifact(
             steer["friction_limited"], drives[1], sources=[str(data / args.fit)]

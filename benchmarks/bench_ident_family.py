@@ -71,20 +71,45 @@ def tachometer_noise(sensors: dict, dt: float) -> dict:
     }
 
 
+def ident_scenarios(cfg: dict) -> list[str]:
+    """The scenarios behind ``logs.ident`` (a bag ``results/simulate/<name>.mcap`` is
+    scenario ``<name>``): the benchmark identifies what the pipeline would."""
+    names = [Path(str(p)).stem for p in cfg["logs"]["ident"]]
+    missing = [n for n in names if n not in cfg["scenarios"]]
+    if missing:
+        raise SystemExit(f"logs.ident names {missing}, which are not simulated scenarios")
+    return names
+
+
+def merge(base: dict, over: dict) -> dict:
+    """``over`` merged into ``base`` as Snakemake merges a ``--configfile`` (mappings
+    recursively, lists and scalars replaced)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def identify_robot(cfg: dict, settings: dict | None = None, vehicle=None) -> dict:
-    sc = cfg["scenarios"]["ident"]
     truth = VehicleParams.from_dict(cfg["vehicle"])
-    sim = simulate(sc, truth, cfg["motors"], cfg["sensors"], cfg["seed"], "ident")
+    # the ident scenario from the robot's seed (as before); another log from the seed
+    # moved by the difference of the scenarios' offsets (independent noise and inputs)
+    off0 = int(cfg["scenarios"]["ident"].get("seed_offset", 0))
+    sims = []
+    for n in ident_scenarios(cfg):
+        sc = cfg["scenarios"][n]
+        seed = cfg["seed"] + int(sc.get("seed_offset", 0)) - off0
+        sims.append(simulate(sc, truth, cfg["motors"], cfg["sensors"], seed, n))
     motors = {m: dict(cfg["motors"][m]) for m in ("drive", "steer")}
     s = {
-        **tachometer_noise(cfg["sensors"], float(sc["sample_time_s"])),
+        **tachometer_noise(cfg["sensors"], float(cfg["scenarios"]["ident"]["sample_time_s"])),
         "on_unidentifiable": "warn",
         "output_error": True,
     }
     s.update(settings or {})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return identify_vehicle(sim.signals, motors, vehicle or truth, s)
+        return identify_vehicle([x.signals for x in sims], motors, vehicle or truth, s)
 
 
 def score(result: dict, truth: dict) -> list[dict]:
@@ -188,8 +213,16 @@ def main() -> None:
         "--robots", type=int, nargs="+", help="only these robot indices (diagnosis; not the floor)"
     )
     ap.add_argument("--eps-sensitivity", action="store_true")
+    ap.add_argument(
+        "--overlay",
+        nargs="+",
+        metavar="YAML",
+        help="config files merged into config/config.yaml as snakemake --configfile does",
+    )
     args = ap.parse_args()
     base = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
+    for path in args.overlay or []:
+        base = merge(base, yaml.safe_load(Path(path).read_text()))
     if args.eps_sensitivity:
         eps_sensitivity(base)
         return
