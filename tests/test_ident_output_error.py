@@ -451,3 +451,35 @@ def test_dense_output_covers_each_segments_last_interval_and_leaves_the_outputs(
     s1 = oe.simulate_steer(ths, P.eps_s, u, q1, DT, 64, st, sp, *x0, 0.0, qs)
     assert np.array_equal(s0, s1)
     assert np.all(np.isfinite(qs[:-1])) and np.all(np.isnan(qs[-1]))
+
+
+def test_stribeck_hint_counts_the_time_below_three_stribeck_speeds():
+    """A not-identified drive Stribeck peak gets a hint with the time spent below
+    3 V_s, counted from the drive fit's simulated r ω₁ (the reconstruction outside the
+    segments); an identified peak gets none. Reference by construction: ω₁ = 0.5 rad/s
+    (r ω₁ = 0.025 m/s < 3 × 0.05 m/s) on exactly 250 of 1000 samples at 10 ms = 2.5 s,
+    of which 100 are outside the segments (NaN simulated, reconstruction used)."""
+    from types import SimpleNamespace
+
+    n, dt = 1000, 0.01
+    t = np.arange(n) * dt
+    omega = np.full(n, 10.0)  # 0.5 m/s: far above 3 V_s
+    omega[:250] = 0.5
+    sim = omega.copy()
+    sim[:100] = np.nan  # outside every segment: the reconstruction is used
+    lg = SimpleNamespace(t=t, dt=dt, omega=omega, delta_dot=np.full(n, 1.0))
+    fit = SimpleNamespace(simulated=[sim])
+
+    def entries(identified):
+        return {"identified": identified, "estimate": 0.05}
+
+    result = {
+        "geometry": {"r": 0.05},
+        "rho": {"Fs_d": entries(False), "Fs_s": entries(True)},
+        "shape": {n_: entries(True) for n_ in ("Vs_d", "alpha_d", "Vs_s", "alpha_s")},
+    }
+    hints = oe._stribeck_hints(result, [lg], fit)
+    assert len(hints) == 1 and hints[0].startswith("the drive Stribeck peak")
+    assert "2.5 s of 10.0 s below 3 V_s = 0.15 m/s" in hints[0]
+    result["rho"]["Fs_d"]["identified"] = True
+    assert oe._stribeck_hints(result, [lg], fit) == []

@@ -1672,6 +1672,7 @@ def refine_result(
         at_bound += fit.at_bound
         oe_info[side] = {**fit.info, "at_bound": list(fit.at_bound)}
     _write_identifiability(result, cov, names_all, determined, undetermined, at_bound, oe_info)
+    result["identifiability"]["warnings"] += _stribeck_hints(result, prepared, drive_fit)
     per_log = _traces(prepared, drive_fit, steer_fit)
     if traces is not None:
         traces.extend(per_log)
@@ -1679,6 +1680,49 @@ def refine_result(
         lg_info["output_error_fit_percent_omega"] = tr["fit_percent_omega"]
         lg_info["output_error_fit_percent_delta"] = tr["fit_percent_delta"]
     return result
+
+
+#: A Stribeck peak is seen where the sliding speed is below this many ``V_s``: there
+#: ``e^{-(v/V_s)^α}`` is above ``e^{-3^α}`` (0.05 at α = 1); above it the peak has
+#: decayed into the Coulomb level.
+STRIBECK_SPEEDS = 3.0
+
+
+def _stribeck_hints(result: Mapping, prepared: Sequence, drive: OutputErrorFit) -> list[str]:
+    """What to log when a row type's Stribeck peak (``Fs, Vs, alpha``) is not identified.
+
+    The peak is seen only at sliding speeds ``|v| < 3 V_s``; the hint gives the time the
+    logs spent there (drive: the output-error simulated ``r ω₁``, the reconstruction
+    outside the segments; steering: the reconstructed ``δ̇``). Measured on the default
+    robot (bench_ident_seeds.py): an ident log that crosses zero speed only in
+    transients left ``Fs_d`` +33 % (relative standard error 47 %, correlation −0.99 with
+    the shape); a second log of slow holds both ways determined it to 0.07 %.
+    """
+    out = []
+    r = float(result["geometry"]["r"])
+    for side, sfx, unit in (("drive", "d", "m/s"), ("steer", "s", "rad/s")):
+        names = (f"Fs_{sfx}", f"Vs_{sfx}", f"alpha_{sfx}")
+        entries = [result["rho"].get(n) or result["shape"].get(n) for n in names]
+        if all(e.get("identified") for e in entries) or entries[0].get("reduced_to"):
+            continue
+        vs = float(entries[1]["estimate"])
+        if side == "drive":
+            speeds = [
+                r * np.where(np.isfinite(y), y, lg.omega)
+                for y, lg in zip(drive.simulated, prepared, strict=True)
+            ]
+        else:
+            speeds = [lg.delta_dot for lg in prepared]
+        slow = sum(float(np.sum(np.abs(v) < STRIBECK_SPEEDS * vs)) * lg.dt
+                   for v, lg in zip(speeds, prepared, strict=True))  # fmt: skip
+        total = sum(float(lg.t[-1] - lg.t[0]) for lg in prepared)
+        out.append(
+            f"the {side} Stribeck peak ({', '.join(names)}) is not identified: the logs spend "
+            f"{slow:.1f} s of {total:.1f} s below {STRIBECK_SPEEDS:g} V_s = "
+            f"{STRIBECK_SPEEDS * vs:.3g} {unit}; a log holding the {side} at slow speeds in "
+            "both directions determines it"
+        )
+    return out
 
 
 def _traces(prepared, drive: OutputErrorFit, steer: OutputErrorFit) -> list[dict]:
