@@ -483,3 +483,26 @@ def test_stribeck_hint_counts_the_time_below_three_stribeck_speeds():
     assert "2.5 s of 10.0 s below 3 V_s = 0.15 m/s" in hints[0]
     result["rho"]["Fs_d"]["identified"] = True
     assert oe._stribeck_hints(result, [lg], fit) == []
+
+
+def test_a_peak_whose_shape_sits_at_a_bound_is_not_identified():
+    """Fs of a row type whose V_s or alpha is at a bound is never called identified,
+    whatever its interval (the optimum is no stationary point in the shape), and says
+    which shape parameter it is conditional on; with the shape free it is identified
+    by its relative standard error as before. Reference: the rule itself (the family
+    robot that motivated it reported Fs_d identified at -21 %, z = -19.6)."""
+    from types import SimpleNamespace
+
+    names = ("Fk_d", "Fs_d", "Vs_d")
+    fit = SimpleNamespace(
+        names=names,
+        estimate=np.array([0.02, 0.03, 1.0]),
+        std_error=np.array([1e-5, 1e-5, np.inf]),
+        ci95=np.array([[0.0199, 0.0201], [0.0299, 0.0301], [np.nan, np.nan]]),
+        at_bound=["Vs_d"],
+    )
+    fs = oe._entry(fit, 1, "N m", 0.05)
+    assert not fs["identified"] and fs["conditional_on_bound"] == ["Vs_d"]
+    assert oe._entry(fit, 0, "N m", 0.05)["identified"]  # Fk is not the peak
+    fit.at_bound = []
+    assert oe._entry(fit, 1, "N m", 0.05)["identified"]

@@ -1478,20 +1478,42 @@ def _start(result: Mapping, names: Sequence[str]) -> list[float]:
     return out
 
 
+def _shape_at_bound(name: str, at_bound: Sequence[str]) -> list[str]:
+    """The friction shape parameters at a bound that the peak ``name`` (``Fs_*``) is
+    conditional on (empty for any other parameter).
+
+    The peak ``Fs`` is the height of the Stribeck curve whose width and form are
+    ``(V_s, α)``: with either at a bound the optimum is no stationary point in it, and
+    the interval of ``Fs`` (from the local quadratic model of the cost) is that of the
+    height of a curve of the wrong shape. Measured (bench_ident_family.py with
+    benchmarks/overlays/ident_lowspeed.yaml, robot 3): ``V_s,d`` at its upper bound
+    1 m/s (truth 0.025), ``F_v,d`` driven to 0, and ``F_s,d`` reported identified at
+    −21 % with z = −19.6.
+    """
+    if not name.startswith("Fs_"):
+        return []
+    sfx = name[3:]
+    return [n for n in (f"Vs_{sfx}", f"alpha_{sfx}") if n in at_bound]
+
+
 def _entry(fit: OutputErrorFit, i: int, unit: str, rse_max: float) -> dict:
     est, se = float(fit.estimate[i]), float(fit.std_error[i])
     rse = se / abs(est) if est != 0 and math.isfinite(se) else math.inf
     n = fit.names[i]
-    return {
+    shape_bound = _shape_at_bound(n, fit.at_bound)
+    out = {
         "estimate": est,
         "std_error": se if math.isfinite(se) else None,
         "ci95": [float(fit.ci95[i, 0]), float(fit.ci95[i, 1])] if math.isfinite(se) else None,
         "rel_std_error": rse if math.isfinite(rse) else None,
         "unit": unit,
-        "identified": bool(rse <= rse_max and n not in fit.at_bound),
+        "identified": bool(rse <= rse_max and n not in fit.at_bound and not shape_bound),
         "at_bound": n in fit.at_bound,
         "method": "output_error",
     }
+    if shape_bound:
+        out["conditional_on_bound"] = shape_bound
+    return out
 
 
 def _fill_segments(fit: OutputErrorFit, prepared: Sequence) -> list[np.ndarray]:
@@ -1772,7 +1794,13 @@ def _write_identifiability(result, cov, names, determined, undetermined, at_boun
         parts = []
         for n in ident["not_identified"]:
             e = entries[n]
-            why = "at a bound" if e.get("at_bound") else f"rel. std error {e.get('rel_std_error')}"
+            why = (
+                "at a bound"
+                if e.get("at_bound")
+                else f"its shape {e['conditional_on_bound']} at a bound"
+                if e.get("conditional_on_bound")
+                else f"rel. std error {e.get('rel_std_error')}"
+            )
             parts.append(f"{n} ({why})")
         ident["warnings"].append(
             f"not identified to a relative standard error <= {ident['rse_max']:.3g} "
