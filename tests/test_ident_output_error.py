@@ -451,3 +451,58 @@ def test_dense_output_covers_each_segments_last_interval_and_leaves_the_outputs(
     s1 = oe.simulate_steer(ths, P.eps_s, u, q1, DT, 64, st, sp, *x0, 0.0, qs)
     assert np.array_equal(s0, s1)
     assert np.all(np.isfinite(qs[:-1])) and np.all(np.isnan(qs[-1]))
+
+
+def test_stribeck_hint_counts_the_time_below_three_stribeck_speeds():
+    """A not-identified drive Stribeck peak gets a hint with the time spent below
+    3 V_s, counted from the drive fit's simulated r ω₁ (the reconstruction outside the
+    segments); an identified peak gets none. Reference by construction: ω₁ = 0.5 rad/s
+    (r ω₁ = 0.025 m/s < 3 × 0.05 m/s) on exactly 250 of 1000 samples at 10 ms = 2.5 s,
+    of which 100 are outside the segments (NaN simulated, reconstruction used)."""
+    from types import SimpleNamespace
+
+    n, dt = 1000, 0.01
+    t = np.arange(n) * dt
+    omega = np.full(n, 10.0)  # 0.5 m/s: far above 3 V_s
+    omega[:250] = 0.5
+    sim = omega.copy()
+    sim[:100] = np.nan  # outside every segment: the reconstruction is used
+    lg = SimpleNamespace(t=t, dt=dt, omega=omega, delta_dot=np.full(n, 1.0))
+    fit = SimpleNamespace(simulated=[sim])
+
+    def entries(identified):
+        return {"identified": identified, "estimate": 0.05}
+
+    result = {
+        "geometry": {"r": 0.05},
+        "rho": {"Fs_d": entries(False), "Fs_s": entries(True)},
+        "shape": {n_: entries(True) for n_ in ("Vs_d", "alpha_d", "Vs_s", "alpha_s")},
+    }
+    hints = oe._stribeck_hints(result, [lg], fit)
+    assert len(hints) == 1 and hints[0].startswith("the drive Stribeck peak")
+    assert "2.5 s of 10.0 s below 3 V_s = 0.15 m/s" in hints[0]
+    result["rho"]["Fs_d"]["identified"] = True
+    assert oe._stribeck_hints(result, [lg], fit) == []
+
+
+def test_a_peak_whose_shape_sits_at_a_bound_is_not_identified():
+    """Fs of a row type whose V_s or alpha is at a bound is never called identified,
+    whatever its interval (the optimum is no stationary point in the shape), and says
+    which shape parameter it is conditional on; with the shape free it is identified
+    by its relative standard error as before. Reference: the rule itself (the family
+    robot that motivated it reported Fs_d identified at -21 %, z = -19.6)."""
+    from types import SimpleNamespace
+
+    names = ("Fk_d", "Fs_d", "Vs_d")
+    fit = SimpleNamespace(
+        names=names,
+        estimate=np.array([0.02, 0.03, 1.0]),
+        std_error=np.array([1e-5, 1e-5, np.inf]),
+        ci95=np.array([[0.0199, 0.0201], [0.0299, 0.0301], [np.nan, np.nan]]),
+        at_bound=["Vs_d"],
+    )
+    fs = oe._entry(fit, 1, "N m", 0.05)
+    assert not fs["identified"] and fs["conditional_on_bound"] == ["Vs_d"]
+    assert oe._entry(fit, 0, "N m", 0.05)["identified"]  # Fk is not the peak
+    fit.at_bound = []
+    assert oe._entry(fit, 1, "N m", 0.05)["identified"]

@@ -1478,20 +1478,42 @@ def _start(result: Mapping, names: Sequence[str]) -> list[float]:
     return out
 
 
+def _shape_at_bound(name: str, at_bound: Sequence[str]) -> list[str]:
+    """The friction shape parameters at a bound that the peak ``name`` (``Fs_*``) is
+    conditional on (empty for any other parameter).
+
+    The peak ``Fs`` is the height of the Stribeck curve whose width and form are
+    ``(V_s, α)``: with either at a bound the optimum is no stationary point in it, and
+    the interval of ``Fs`` (from the local quadratic model of the cost) is that of the
+    height of a curve of the wrong shape. Measured (bench_ident_family.py with
+    benchmarks/overlays/ident_lowspeed.yaml, robot 3): ``V_s,d`` at its upper bound
+    1 m/s (truth 0.025), ``F_v,d`` driven to 0, and ``F_s,d`` reported identified at
+    −21 % with z = −19.6.
+    """
+    if not name.startswith("Fs_"):
+        return []
+    sfx = name[3:]
+    return [n for n in (f"Vs_{sfx}", f"alpha_{sfx}") if n in at_bound]
+
+
 def _entry(fit: OutputErrorFit, i: int, unit: str, rse_max: float) -> dict:
     est, se = float(fit.estimate[i]), float(fit.std_error[i])
     rse = se / abs(est) if est != 0 and math.isfinite(se) else math.inf
     n = fit.names[i]
-    return {
+    shape_bound = _shape_at_bound(n, fit.at_bound)
+    out = {
         "estimate": est,
         "std_error": se if math.isfinite(se) else None,
         "ci95": [float(fit.ci95[i, 0]), float(fit.ci95[i, 1])] if math.isfinite(se) else None,
         "rel_std_error": rse if math.isfinite(rse) else None,
         "unit": unit,
-        "identified": bool(rse <= rse_max and n not in fit.at_bound),
+        "identified": bool(rse <= rse_max and n not in fit.at_bound and not shape_bound),
         "at_bound": n in fit.at_bound,
         "method": "output_error",
     }
+    if shape_bound:
+        out["conditional_on_bound"] = shape_bound
+    return out
 
 
 def _fill_segments(fit: OutputErrorFit, prepared: Sequence) -> list[np.ndarray]:
@@ -1672,6 +1694,7 @@ def refine_result(
         at_bound += fit.at_bound
         oe_info[side] = {**fit.info, "at_bound": list(fit.at_bound)}
     _write_identifiability(result, cov, names_all, determined, undetermined, at_bound, oe_info)
+    result["identifiability"]["warnings"] += _stribeck_hints(result, prepared, drive_fit)
     per_log = _traces(prepared, drive_fit, steer_fit)
     if traces is not None:
         traces.extend(per_log)
@@ -1679,6 +1702,49 @@ def refine_result(
         lg_info["output_error_fit_percent_omega"] = tr["fit_percent_omega"]
         lg_info["output_error_fit_percent_delta"] = tr["fit_percent_delta"]
     return result
+
+
+#: A Stribeck peak is seen where the sliding speed is below this many ``V_s``: there
+#: ``e^{-(v/V_s)^α}`` is above ``e^{-3^α}`` (0.05 at α = 1); above it the peak has
+#: decayed into the Coulomb level.
+STRIBECK_SPEEDS = 3.0
+
+
+def _stribeck_hints(result: Mapping, prepared: Sequence, drive: OutputErrorFit) -> list[str]:
+    """What to log when a row type's Stribeck peak (``Fs, Vs, alpha``) is not identified.
+
+    The peak is seen only at sliding speeds ``|v| < 3 V_s``; the hint gives the time the
+    logs spent there (drive: the output-error simulated ``r ω₁``, the reconstruction
+    outside the segments; steering: the reconstructed ``δ̇``). Measured on the default
+    robot (bench_ident_seeds.py): an ident log that crosses zero speed only in
+    transients left ``Fs_d`` +33 % (relative standard error 47 %, correlation −0.99 with
+    the shape); a second log of slow holds both ways determined it to 0.07 %.
+    """
+    out = []
+    r = float(result["geometry"]["r"])
+    for side, sfx, unit in (("drive", "d", "m/s"), ("steer", "s", "rad/s")):
+        names = (f"Fs_{sfx}", f"Vs_{sfx}", f"alpha_{sfx}")
+        entries = [result["rho"].get(n) or result["shape"].get(n) for n in names]
+        if all(e.get("identified") for e in entries) or entries[0].get("reduced_to"):
+            continue
+        vs = float(entries[1]["estimate"])
+        if side == "drive":
+            speeds = [
+                r * np.where(np.isfinite(y), y, lg.omega)
+                for y, lg in zip(drive.simulated, prepared, strict=True)
+            ]
+        else:
+            speeds = [lg.delta_dot for lg in prepared]
+        slow = sum(float(np.sum(np.abs(v) < STRIBECK_SPEEDS * vs)) * lg.dt
+                   for v, lg in zip(speeds, prepared, strict=True))  # fmt: skip
+        total = sum(float(lg.t[-1] - lg.t[0]) for lg in prepared)
+        out.append(
+            f"the {side} Stribeck peak ({', '.join(names)}) is not identified: the logs spend "
+            f"{slow:.1f} s of {total:.1f} s below {STRIBECK_SPEEDS:g} V_s = "
+            f"{STRIBECK_SPEEDS * vs:.3g} {unit}; a log holding the {side} at slow speeds in "
+            "both directions determines it"
+        )
+    return out
 
 
 def _traces(prepared, drive: OutputErrorFit, steer: OutputErrorFit) -> list[dict]:
@@ -1728,7 +1794,13 @@ def _write_identifiability(result, cov, names, determined, undetermined, at_boun
         parts = []
         for n in ident["not_identified"]:
             e = entries[n]
-            why = "at a bound" if e.get("at_bound") else f"rel. std error {e.get('rel_std_error')}"
+            why = (
+                "at a bound"
+                if e.get("at_bound")
+                else f"its shape {e['conditional_on_bound']} at a bound"
+                if e.get("conditional_on_bound")
+                else f"rel. std error {e.get('rel_std_error')}"
+            )
             parts.append(f"{n} ({why})")
         ident["warnings"].append(
             f"not identified to a relative standard error <= {ident['rse_max']:.3g} "
