@@ -54,7 +54,13 @@ pytestmark = [
 # The campaign: 2 noise levels x 2 shards of 10 seeds. Ten seeds keep a shard's
 # script running for a few seconds, long enough to be cancelled mid-run (test 3),
 # and the job count small (the SLURM executor polls squeue every few seconds).
-CAMPAIGN = {"fusion": {"mc": {"n_runs": 20, "runs_per_shard": 10, "noise_scales": [1.0, 2.0]}}}
+# headline: log keeps the headline run (an upstream target) independent of the campaign,
+# so every campaign job (both levels' shards) runs in the tested step, not upstream.
+CAMPAIGN = {
+    "fusion": {
+        "mc": {"n_runs": 20, "runs_per_shard": 10, "noise_scales": [1.0, 2.0], "headline": "log"}
+    }
+}
 LEVELS = (0, 1)
 SHARDS = (0, 1)
 MERGE_OUTPUTS = {
