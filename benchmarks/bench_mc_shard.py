@@ -35,11 +35,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-_CODE = r"""
-import json, sys, time, yaml
-from carfuse.stages.params import fusion_params
-from carfuse.stages import fusion as sf
-from carfuse.fusion.montecarlo import run_mc_shard
+# The paper log, its noise model and the campaign's estimators, as both snippets read them.
+_SETUP = r"""
 p = fusion_params(yaml.safe_load(open("config/config.yaml")))
 sig, _ = sf.read_evaluation_log("results/simulate/paper.mcap", p)
 veh = sf.load_vehicle(p, None)
@@ -47,7 +44,17 @@ noise = sf._noise_model(p, {s: f"results/noise/{s}.json" for s in sf.NOISE_SENSO
 ecfg = dict(p["fusion"]["estimators_config"])
 ecfg["estimators"] = list(p["fusion"]["mc"]["estimators"])
 n = int(sys.argv[1])
-kw = {"batched": False} if "batched" in run_mc_shard.__code__.co_varnames else {}
+"""
+
+_CODE = (
+    r"""
+import json, sys, time, yaml
+from carfuse.stages.params import fusion_params
+from carfuse.stages import fusion as sf
+from carfuse.fusion.montecarlo import run_mc_shard
+"""
+    + _SETUP
+    + r"""kw = {"batched": False} if "batched" in run_mc_shard.__code__.co_varnames else {}
 out = {}
 for path, batched in (("per_run", False), ("batched", True)):
     if batched and not kw:
@@ -61,9 +68,11 @@ for path, batched in (("per_run", False), ("batched", True)):
     out[path + " cpu"] = (time.process_time() - c0) / n
 print(json.dumps(out))
 """
+)
 
 # (module, function) pairs timed by --breakdown; a name a module does not have is skipped.
-_BREAKDOWN = r"""
+_BREAKDOWN = (
+    r"""
 import collections, functools, importlib, json, sys, time, yaml
 from carfuse.stages.params import fusion_params
 from carfuse.stages import fusion as sf
@@ -88,14 +97,9 @@ def wrap(modname, name):
     return g
 for spec in sys.argv[2].split(","):
     wrap(*spec.split(":"))
-p = fusion_params(yaml.safe_load(open("config/config.yaml")))
-sig, _ = sf.read_evaluation_log("results/simulate/paper.mcap", p)
-veh = sf.load_vehicle(p, None)
-noise = sf._noise_model(p, {s: f"results/noise/{s}.json" for s in sf.NOISE_SENSORS}, sig)
-ecfg = dict(p["fusion"]["estimators_config"])
-ecfg["estimators"] = list(p["fusion"]["mc"]["estimators"])
-n = int(sys.argv[1])
-run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True)  # warm-up
+"""
+    + _SETUP
+    + r"""run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, 1, 1, keep_errors=True)  # warm-up
 T.clear()
 C.clear()
 t0 = time.perf_counter()
@@ -104,6 +108,7 @@ T["(the shard)"] = time.perf_counter() - t0
 C["(the shard)"] = n
 print(json.dumps({k: [v / n, C[k] / n] for k, v in T.items()}))
 """
+)
 _TIMED = (
     "carfuse.fusion.mc_batch:navigate_runs",
     "carfuse.sim.sensors:redraw_navigation_sensors",
