@@ -35,6 +35,7 @@ rule motor_id:
         "results/logs/motor_id/{motor}.log",
     wildcard_constraints:
         motor="drive|steer",
+    priority: PRIORITY_UPSTREAM
     conda:
         "../envs/carfuse.yaml"
     resources:

@@ -21,6 +21,7 @@ if config["logs"]["stationary"]:
             metrics="results/noise/metrics.json",
         log:
             "results/logs/noise/noise.log",
+        priority: PRIORITY_NOISE
         conda:
             "../envs/carfuse.yaml"
         resources:

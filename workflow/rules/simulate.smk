@@ -16,6 +16,7 @@ rule simulate:
         "results/logs/simulate/{scenario}.log",
     wildcard_constraints:
         scenario="|".join(SCENARIOS),
+    priority: lambda wc: SCENARIO_PRIORITY[wc.scenario]
     conda:
         "../envs/carfuse.yaml"
     resources:

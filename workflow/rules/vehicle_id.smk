@@ -61,6 +61,7 @@ if VEHICLE_ID_ON:
             metrics="results/vehicle_id/metrics.json",
         log:
             "results/logs/vehicle_id/vehicle_id.log",
+        priority: PRIORITY_UPSTREAM
         conda:
             "../envs/carfuse.yaml"
         resources:
