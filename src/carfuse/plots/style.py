@@ -294,6 +294,10 @@ def save_figure(
                     md["Title"] = title
             with atomic_path(path) as tmp:
                 fig.savefig(tmp, format=fmt, dpi=PNG_DPI, metadata=md)
+            # the first render placed the axes (constrained layout); the other formats
+            # reuse that placement instead of solving the layout again (it was ~40 %
+            # of a figure's drawing time, measured with cProfile on the fusion figures)
+            fig.set_layout_engine("none")
             if fmt != "png" and provenance is not None:
                 write_sidecar(path, provenance)
             written.append(path)
