@@ -35,72 +35,158 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from carfuse.fusion.errors import FusionInputError
 
 __all__ = ["run_kf_dense"]
 
+# The products run on rows padded to W = 4·nv ≥ n entries (nv = ⌈n/4⌉ vectors of 4
+# doubles, one AVX register each), written as LLVM vector code: numba's loop vectoriser
+# leaves loops of 11 iterations scalar (the vector body needs ≥ 16–32), its SLP
+# vectoriser is off by default, and an 11×11 product in plain loops took 500–760 ns
+# here against ~90 ns as below. The padding entries are zero and stay zero (they only
+# ever meet zeros), so every entry of the n×n products is computed exactly as written;
+# ``lanes`` is a tuple of nv floats whose length carries nv into the compiled code.
+_V4 = ir.VectorType(ir.DoubleType(), 4)
 
-@nb.njit(cache=True, inline="always")
-def _rows_times(A, k, B, C, i0, i1, init, C0, kc):
-    # C[i, :] = init·C0[kc, i, :] + Σ_c A[k, i, c] B[c, :] for rows i0 ≤ i < i1 (≤ 2 rows
-    # at once: each B[c, :] loaded once for both; the axpy loops of fixed length vectorise)
-    n = B.shape[1]
-    for i in range(i0, i1):
-        for b in range(n):
-            C[i, b] = C0[kc, i, b] if init else 0.0
-    if i1 - i0 == 2:
-        for c in range(B.shape[0]):
-            a0 = A[k, i0, c]
-            a1 = A[k, i0 + 1, c]
-            for b in range(n):
-                bb = B[c, b]
-                C[i0, b] += a0 * bb
-                C[i0 + 1, b] += a1 * bb
-    else:
-        for c in range(B.shape[0]):
-            a0 = A[k, i0, c]
-            for b in range(n):
-                C[i0, b] += a0 * B[c, b]
+
+def _c_arrays(*tys):
+    return all(
+        isinstance(t, types.Array) and t.dtype == types.float64 and t.layout == "C" for t in tys
+    )
+
+
+def _at(context, builder, aty, aval, idx):
+    # pointer to the flat element idx of a C-contiguous float64 array, and as <4 x double>*
+    p = builder.gep(context.make_array(aty)(context, builder, aval).data, [idx], inbounds=True)
+    return p, builder.bitcast(p, _V4.as_pointer())
+
+
+def _fma(builder, a, b, c):
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(_V4, [_V4] * 3), "llvm.fma.v4f64"
+    )
+    return builder.call(fn, [a, b, c])
+
+
+def _splat(builder, s):
+    v = builder.insert_element(ir.Constant(_V4, ir.Undefined), s, ir.Constant(ir.IntType(32), 0))
+    mask = ir.Constant(ir.VectorType(ir.IntType(32), 4), [0] * 4)
+    return builder.shuffle_vector(v, ir.Constant(_V4, ir.Undefined), mask)
+
+
+@intrinsic
+def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
+    """out[o : o+W] = init[io : io+W] + Σ_{c<n} a[ao+c] · b[c·W : c·W+W] (flat indices,
+    W = 4·len(lanes)); the W sums accumulate in nv vector registers, c in order, each
+    term by one fused multiply-add."""
+    if not (_c_arrays(out, a, b, init) and isinstance(lanes, types.UniTuple)):
+        return None
+    nv = lanes.count
+    sig = types.void(out, o, a, ao, b, init, io, n, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        out_, o_, a_, ao_, b_, init_, io_, n_ = (
+            context.cast(builder, v, t, types.intp) if isinstance(t, types.Integer) else v
+            for v, t in zip(args[:8], ty[:8], strict=True)
+        )
+        acc = []
+        for j in range(nv):
+            v = builder.load(
+                _at(context, builder, ty[5], init_, builder.add(io_, _ip(4 * j)))[1], align=8
+            )
+            acc.append(cgutils.alloca_once_value(builder, v))
+        with cgutils.for_range(builder, n_) as loop:
+            c = loop.index
+            s = builder.load(_at(context, builder, ty[2], a_, builder.add(ao_, c))[0])
+            s = _splat(builder, s)
+            row = builder.mul(c, _ip(4 * nv))
+            for j in range(nv):
+                bv = builder.load(
+                    _at(context, builder, ty[4], b_, builder.add(row, _ip(4 * j)))[1], align=8
+                )
+                builder.store(_fma(builder, s, bv, builder.load(acc[j])), acc[j])
+        for j in range(nv):
+            p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
+            builder.store(builder.load(acc[j]), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _rank2(typingctx, P, K, u, w, n, lanes):
+    """P[a·W : a·W+W] ← (P[a·W : a·W+W] − K[a] u[0:W]) − w[a] K[0:W] for a < n (flat
+    indices, W = 4·len(lanes)), each of the two terms by one fused multiply-add."""
+    if not (_c_arrays(P, K, u, w) and isinstance(lanes, types.UniTuple)):
+        return None
+    nv = lanes.count
+    sig = types.void(P, K, u, w, n, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        P_, K_, u_, w_ = args[:4]
+        n_ = context.cast(builder, args[4], ty[4], types.intp)
+        kv = [
+            builder.load(_at(context, builder, ty[1], K_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        uv = [
+            builder.load(_at(context, builder, ty[2], u_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        with cgutils.for_range(builder, n_) as loop:
+            a = loop.index
+            ka = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[1], K_, a)[0])))
+            wa = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[3], w_, a)[0])))
+            row = builder.mul(a, _ip(4 * nv))
+            for j in range(nv):
+                p = _at(context, builder, ty[0], P_, builder.add(row, _ip(4 * j)))[1]
+                v = _fma(builder, ka, uv[j], builder.load(p, align=8))
+                builder.store(_fma(builder, wa, kv[j], v), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _ip(k):
+    return ir.Constant(ir.IntType(64), k)
 
 
 @nb.njit(cache=True)
-def _dense_predict(F, Q, k, x, P, xn, FP, FP3, Ft):
-    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense: both products
-    # in full, by pairs of rows (the triangle alone was slower here); FP3: FP as
-    # FP3[0] (a (1, n, n) array, for _rows_times' indexing)
-    n = x.size
+def _dense_predict(F, Q, k, x, P, xn, FP, Ft, Qp, Z, lanes):
+    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense, both products
+    # in full: FP = F P row by row, then P = Q + (FP) Fᵀ row by row (Fᵀ and Q copied
+    # into the padded Ft, Qp first); all rows W = Ft.shape[1] wide
+    n = F.shape[1]
+    W = Ft.shape[1]
     for i in range(n):
-        xn[i] = 0.0
         for c in range(n):
             Ft[c, i] = F[k, i, c]
-    for c in range(n):
-        xc = x[c]
-        for i in range(n):
-            xn[i] += Ft[c, i] * xc
+            Qp[i, c] = Q[k, i, c]
+    _rowmac(xn, 0, x, 0, Ft, Z, 0, n, lanes)
+    x[:] = xn
     for i in range(n):
-        x[i] = xn[i]
-    for i in range(0, n, 2):
-        _rows_times(F, k, P, FP, i, min(i + 2, n), False, Q, k)
-    for i in range(0, n, 2):
-        _rows_times(FP3, 0, Ft, P, i, min(i + 2, n), True, Q, k)
+        _rowmac(FP, i * W, F, (k * n + i) * n, P, Z, 0, n, lanes)
+    for i in range(n):
+        _rowmac(P, i * W, FP, i * W, Ft, Qp, i * W, n, lanes)
 
 
 @nb.njit(cache=True)
-def _dense_update(H, r, yk, x, P, ph, K, wh, u):
+def _dense_update(H, r, yk, x, P, ph, K, wh, u, Z, lanes):
     # the sequential Joseph update (15)–(18) of one step (module docstring), dense h,
     # both triangles of P (two rank-1 terms; no mirroring)
-    n = x.size
+    n = H.shape[1]
     for i in range(H.shape[0]):
         yi = yk[i]
         if np.isnan(yi):
             continue
-        for a in range(n):
-            ph[a] = 0.0
-        for c in range(n):
-            hc = H[i, c]
-            for a in range(n):
-                ph[a] += hc * P[c, a]  # P hᵀ (P symmetric)
+        _rowmac(ph, 0, H, i * n, P, Z, 0, n, lanes)  # p = P hᵀ (P symmetric)
         s = r[i]
         inn = yi
         for c in range(n):
@@ -112,34 +198,33 @@ def _dense_update(H, r, yk, x, P, ph, K, wh, u):
             x[a] += K[a] * inn
             wh[a] = ph[a] - K[a] * hp
             u[a] = ph[a] - r[i] * K[a]
-        for a in range(n):  # P − K pᵀ + r K Kᵀ − w Kᵀ = P − K uᵀ − w Kᵀ, u = p − r K
-            ka = K[a]
-            wa = wh[a]
-            for b in range(n):
-                P[a, b] = P[a, b] - ka * u[b] - wa * K[b]
+        _rank2(P, K, u, wh, n, lanes)  # P − K pᵀ + r K Kᵀ − w Kᵀ = P − K uᵀ − w Kᵀ
 
 
 @nb.njit(cache=True)
-def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov):
-    N, n = Y.shape[0], x0.size
+def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov, lanes):
+    N, n, W = Y.shape[0], x0.size, 4 * len(lanes)
     xf = np.zeros((N, n))
     Pf = np.zeros((N if store_cov else 1, n, n))
-    x = x0.copy()
-    P = P0.copy()
-    xn, ph, K, wh, u = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    FP3, Ft = np.zeros((1, n, n)), np.zeros((n, n))
-    FP = FP3[0]
+    x, P = np.zeros(W), np.zeros((n, W))  # padded: the entries ≥ n stay 0
+    x[:n] = x0
+    P[:, :n] = P0
+    xn, ph, K, wh, u, Z = (
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+    )
+    FP, Ft, Qp = np.zeros((n, W)), np.zeros((n, W)), np.zeros((n, W))
     for k in range(N):
         if k > 0:
-            _dense_predict(F, Q, k - 1, x, P, xn, FP, FP3, Ft)
-        _dense_update(H, r, Y[k], x, P, ph, K, wh, u)
-        for a in range(n):
-            xf[k, a] = x[a]
+            _dense_predict(F, Q, k - 1, x, P, xn, FP, Ft, Qp, Z, lanes)
+        _dense_update(H, r, Y[k], x, P, ph, K, wh, u, Z, lanes)
+        xf[k] = x[:n]
         if store_cov or k == N - 1:
-            ci = k if store_cov else 0
-            for a in range(n):
-                for b in range(n):
-                    Pf[ci, a, b] = P[a, b]
+            Pf[k if store_cov else 0] = P[:, :n]
     return xf, Pf
 
 
@@ -204,4 +289,5 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
         raise FusionInputError(f"run_kf_dense: 'R' must be ({m},) or ({m}, {m}) with entries > 0")
     F = _as(F, (N - 1, n, n), "F")
     Q = _as(Q, (N - 1, n, n), "Q")
-    return _dense_kernel(F, Q, H, R, Y, x0, _as(P0, (n, n), "P0"), bool(store_cov))
+    lanes = (0.0,) * (-(-n // 4))  # nv = ⌈n/4⌉ vectors of 4 per padded row
+    return _dense_kernel(F, Q, H, R, Y, x0, _as(P0, (n, n), "P0"), bool(store_cov), lanes)
