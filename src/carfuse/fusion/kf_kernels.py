@@ -66,11 +66,11 @@ def _at(context, builder, aty, aval, idx):
     return p, builder.bitcast(p, _V4.as_pointer())
 
 
-def _fma(builder, a, b, c):
-    fn = cgutils.get_or_insert_function(
-        builder.module, ir.FunctionType(_V4, [_V4] * 3), "llvm.fma.v4f64"
-    )
-    return builder.call(fn, [a, b, c])
+def _muladd(builder, a, b, c):
+    # a·b + c rounded twice, as the plain loops do: a fused multiply-add (one rounding)
+    # was faster by < 10 % but moved the paper model's states 30× farther from a
+    # long-double run of the same filter than filterpy's (7.6e-10 vs 2.4e-11 relative)
+    return builder.fadd(builder.fmul(a, b), c)
 
 
 def _splat(builder, s):
@@ -83,7 +83,7 @@ def _splat(builder, s):
 def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
     """out[o : o+W] = init[io : io+W] + Σ_{c<n} a[ao+c] · b[c·W : c·W+W] (flat indices,
     W = 4·len(lanes)); the W sums accumulate in nv vector registers, c in order, each
-    term by one fused multiply-add."""
+    term one multiply and one add (:func:`_muladd`)."""
     if not (_c_arrays(out, a, b, init) and isinstance(lanes, types.UniTuple)):
         return None
     nv = lanes.count
@@ -110,7 +110,7 @@ def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
                 bv = builder.load(
                     _at(context, builder, ty[4], b_, builder.add(row, _ip(4 * j)))[1], align=8
                 )
-                builder.store(_fma(builder, s, bv, builder.load(acc[j])), acc[j])
+                builder.store(_muladd(builder, s, bv, builder.load(acc[j])), acc[j])
         for j in range(nv):
             p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
             builder.store(builder.load(acc[j]), p, align=8)
@@ -122,7 +122,7 @@ def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
 @intrinsic
 def _rank2(typingctx, P, K, u, w, n, lanes):
     """P[a·W : a·W+W] ← (P[a·W : a·W+W] − K[a] u[0:W]) − w[a] K[0:W] for a < n (flat
-    indices, W = 4·len(lanes)), each of the two terms by one fused multiply-add."""
+    indices, W = 4·len(lanes)), each term one multiply and one add."""
     if not (_c_arrays(P, K, u, w) and isinstance(lanes, types.UniTuple)):
         return None
     nv = lanes.count
@@ -147,8 +147,8 @@ def _rank2(typingctx, P, K, u, w, n, lanes):
             row = builder.mul(a, _ip(4 * nv))
             for j in range(nv):
                 p = _at(context, builder, ty[0], P_, builder.add(row, _ip(4 * j)))[1]
-                v = _fma(builder, ka, uv[j], builder.load(p, align=8))
-                builder.store(_fma(builder, wa, kv[j], v), p, align=8)
+                v = _muladd(builder, ka, uv[j], builder.load(p, align=8))
+                builder.store(_muladd(builder, wa, kv[j], v), p, align=8)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -162,19 +162,26 @@ def _ip(k):
 def _dense_predict(F, Q, k, x, P, xn, FP, Ft, Qp, Z, lanes):
     # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense, both products
     # in full: FP = F P row by row, then P = Q + (FP) Fᵀ row by row (Fᵀ and Q copied
-    # into the padded Ft, Qp first); all rows W = Ft.shape[1] wide
-    n = F.shape[1]
-    W = Ft.shape[1]
+    # into the padded Ft, Qp first); all rows W = Ft.shape[1] wide. Returns
+    # (Σ 0·F[k]_ic, Σ 0·Q[k]_ic): 0, or NaN if an entry is not finite (the input check,
+    # riding on the copy that reads every entry anyway)
+    n, W = F.shape[1], Ft.shape[1]
+    zf = zq = 0.0
     for i in range(n):
         for c in range(n):
-            Ft[c, i] = F[k, i, c]
-            Qp[i, c] = Q[k, i, c]
+            f, q = F[k, i, c], Q[k, i, c]
+            Ft[c, i] = f
+            Qp[i, c] = q
+            zf += 0.0 * f
+            zq += 0.0 * q
     _rowmac(xn, 0, x, 0, Ft, Z, 0, n, lanes)
-    x[:] = xn
+    for i in range(W):
+        x[i] = xn[i]
     for i in range(n):
         _rowmac(FP, i * W, F, (k * n + i) * n, P, Z, 0, n, lanes)
     for i in range(n):
         _rowmac(P, i * W, FP, i * W, Ft, Qp, i * W, n, lanes)
+    return zf, zq
 
 
 @nb.njit(cache=True)
@@ -218,23 +225,34 @@ def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov, lanes):
         np.zeros(W),
     )
     FP, Ft, Qp = np.zeros((n, W)), np.zeros((n, W)), np.zeros((n, W))
+    zf = zq = 0.0
     for k in range(N):
         if k > 0:
-            _dense_predict(F, Q, k - 1, x, P, xn, FP, Ft, Qp, Z, lanes)
+            df, dq = _dense_predict(F, Q, k - 1, x, P, xn, FP, Ft, Qp, Z, lanes)
+            zf += df
+            zq += dq
         _dense_update(H, r, Y[k], x, P, ph, K, wh, u, Z, lanes)
-        xf[k] = x[:n]
+        for a in range(n):
+            xf[k, a] = x[a]
         if store_cov or k == N - 1:
-            Pf[k if store_cov else 0] = P[:, :n]
-    return xf, Pf
+            ci = k if store_cov else 0
+            for a in range(n):
+                for b in range(n):
+                    Pf[ci, a, b] = P[a, b]
+    return xf, Pf, zf == 0.0, zq == 0.0  # F, Q finite
 
 
-def _as(a, shape, name):
+def _as(a, shape, name, finite=True):
     a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
     if shape is not None and a.shape != shape:
         raise FusionInputError(f"run_kf_dense: '{name}' must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a) | (name == "Y")):
-        raise FusionInputError(f"run_kf_dense: '{name}' has non-finite entries")
+    if finite and not np.all(np.isfinite(a)):
+        _nonfinite(name)
     return a
+
+
+def _nonfinite(name):
+    raise FusionInputError(f"run_kf_dense: '{name}' has non-finite entries")
 
 
 def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
@@ -276,7 +294,7 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
     if H.ndim != 2 or H.shape[1] != n:
         raise FusionInputError(f"run_kf_dense: 'H' must have shape (m, {n}), got {H.shape}")
     m = H.shape[0]
-    Y = _as(Y, None, "Y")
+    Y = _as(Y, None, "Y", finite=False)
     if Y.ndim != 2 or Y.shape[1] != m or Y.shape[0] < 1:
         raise FusionInputError(f"run_kf_dense: 'Y' must have shape (N, {m}), got {Y.shape}")
     N = Y.shape[0]
@@ -287,7 +305,14 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
         R = np.ascontiguousarray(np.diag(R))
     if R.shape != (m,) or np.any(R <= 0):
         raise FusionInputError(f"run_kf_dense: 'R' must be ({m},) or ({m}, {m}) with entries > 0")
-    F = _as(F, (N - 1, n, n), "F")
-    Q = _as(Q, (N - 1, n, n), "Q")
+    # F, Q: their finiteness checked in the kernel's pass over them (a separate np.isfinite
+    # pass over (N−1)·n² entries cost as much as the filter)
+    F = _as(F, (N - 1, n, n), "F", finite=False)
+    Q = _as(Q, (N - 1, n, n), "Q", finite=False)
     lanes = (0.0,) * (-(-n // 4))  # nv = ⌈n/4⌉ vectors of 4 per padded row
-    return _dense_kernel(F, Q, H, R, Y, x0, _as(P0, (n, n), "P0"), bool(store_cov), lanes)
+    P0 = _as(P0, (n, n), "P0")
+    xf, Pf, f_ok, q_ok = _dense_kernel(F, Q, H, R, Y, x0, P0, bool(store_cov), lanes)
+    for name, ok in (("F", f_ok), ("Q", q_ok)):
+        if not ok:
+            _nonfinite(name)
+    return xf, Pf
