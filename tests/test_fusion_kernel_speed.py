@@ -106,8 +106,10 @@ def test_the_reference_exercises_every_path(ref):
 
 
 def _random_model(rng, N=300, n=11, m=3):
-    # a stable, dense random model: F near the identity, Q, P0 symmetric positive definite
-    F = np.eye(n) + 0.05 * rng.standard_normal((N - 1, n, n))
+    # a dense random model, F near the identity (the spread of its eigenvalues, ~0.05·√n,
+    # held at n = 11's: else rounding grows with F's powers), Q, P0 symmetric positive
+    # definite
+    F = np.eye(n) + 0.05 * np.sqrt(11 / n) * rng.standard_normal((N - 1, n, n))
     G = rng.standard_normal((N - 1, n, n)) * 0.1
     Q = G @ np.swapaxes(G, 1, 2) + 1e-4 * np.eye(n)
     H = rng.standard_normal((m, n))
@@ -118,15 +120,18 @@ def _random_model(rng, N=300, n=11, m=3):
     return F, Q, H, r, Y, x0, L @ L.T + np.eye(n)
 
 
-def test_dense_kernel_matches_filterpy_step_by_step():
+@pytest.mark.parametrize(("n", "m"), [(11, 3), (4, 2), (17, 1)])
+def test_dense_kernel_matches_filterpy_step_by_step(n, m):
+    # n = 11: the paper's model, rows padded to 12; n = 4: no padding; n = 17: five
+    # vectors of 4 per row, 3 padding entries (the padded entries must stay out of it)
     from filterpy.kalman import KalmanFilter
 
     from carfuse.fusion.kf_kernels import run_kf_dense
 
-    F, Q, H, r, Y, x0, P0 = _random_model(np.random.default_rng(18))
+    F, Q, H, r, Y, x0, P0 = _random_model(np.random.default_rng(18), n=n, m=m)
     xf, Pf = run_kf_dense(F, Q, H, np.diag(r), Y, x0, P0, store_cov=True)
-    kf = KalmanFilter(dim_x=11, dim_z=3)
-    kf.x, kf.P, R = x0.reshape(11, 1).copy(), P0.copy(), np.diag(r)
+    kf = KalmanFilter(dim_x=n, dim_z=m)
+    kf.x, kf.P, R = x0.reshape(n, 1).copy(), P0.copy(), np.diag(r)
     xs, Ps = [], []
     for k in range(Y.shape[0]):
         if k > 0:
@@ -175,6 +180,17 @@ def test_dense_kernel_bad_inputs_are_named():
         run_kf_dense(F[:-1], Q, H, r, Y, x0, P0)
     with pytest.raises(CarfuseError, match="'Q' has non-finite"):
         run_kf_dense(F, Q * np.nan, H, r, Y, x0, P0)
+    # one entry, in the last interval (F, Q are checked in the kernel's pass over them)
+    for name, A, v in (("F", F, np.inf), ("Q", Q, np.nan), ("F", F, -np.inf)):
+        bad = A.copy()
+        bad[-1, 2, 7] = v
+        args = (bad, Q) if name == "F" else (F, bad)
+        with pytest.raises(CarfuseError, match=f"'{name}' has non-finite"):
+            run_kf_dense(*args, H, r, Y, x0, P0)
+    with pytest.raises(CarfuseError, match="'P0' has non-finite"):
+        run_kf_dense(F, Q, H, r, Y, x0, P0 * np.inf)
+    with pytest.raises(CarfuseError, match="at least one state"):
+        run_kf_dense(F[:, :0, :0], Q[:, :0, :0], H[:, :0], r, Y, x0[:0], P0[:0, :0])
     with pytest.raises(CarfuseError, match="entries > 0"):
         run_kf_dense(F, Q, H, -r, Y, x0, P0)
 

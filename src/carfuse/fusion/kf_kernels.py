@@ -290,6 +290,8 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
     """
     x0 = _as(x0, None, "x0").reshape(-1)
     n = x0.size
+    if n < 1:
+        raise FusionInputError("run_kf_dense: 'x0' must have at least one state")
     H = _as(H, None, "H")
     if H.ndim != 2 or H.shape[1] != n:
         raise FusionInputError(f"run_kf_dense: 'H' must have shape (m, {n}), got {H.shape}")
