@@ -1,9 +1,10 @@
 """Benchmark of the fusion stage: filter throughput against filterpy, Monte-Carlo wall time.
 
 Prints
-1. filter steps/s in one process on the paper's 11-state, 3-measurement model along a
-   1-hour 100 Hz kinematic log, with the same F_k, Q_k (the closed form run_cdkf
-   propagates with, ``discretize_error_model_sequence``), C, R for all:
+1. the time per filter step (µs, wall and CPU) in one process on the paper's 11-state,
+   3-measurement model along a 1-hour 100 Hz kinematic log, with the same F_k, Q_k (the
+   closed form run_cdkf propagates with, ``discretize_error_model_sequence``), C, R for
+   all:
    (a) ``filterpy.kalman.KalmanFilter`` (Joseph form), (b) the dense compiled kernel
    :func:`carfuse.fusion.kf_kernels.run_kf_dense`, (c) the structure-aware kernel of
    :func:`carfuse.fusion.cdkf.run_cdkf` given the F_k, Q_k (``fq``), all three on the
@@ -11,7 +12,8 @@ Prints
    discretisation of A(t) included. Each with its ratio to (a), by wall and by CPU
    time (best of ``--repeats``; on a shared machine the wall time also counts the
    waits for a core, so the CPU ratio is the steadier one), and the difference of its
-   last state from filterpy's;
+   last state from filterpy's; and whether (b) meets issue 18's floor (>= 20x filterpy
+   by CPU time);
 2. the wall time of ``--mc-runs`` Monte-Carlo runs of the paper scenario sharded
    over ``--workers`` processes, the MC statistics next to the paper's numbers, the
    NEES consistency and the RTS check.
@@ -111,7 +113,7 @@ def _filterpy(F, Q, C, r_diag, Y, x0, P0):
 
 
 def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int = 3) -> None:
-    """Filter steps/s in one run on one model: filterpy, the dense kernel, the
+    """Time per filter step in one run on one model: filterpy, the dense kernel, the
     structure-aware kernel (both on the same precomputed F_k, Q_k), the full kernel."""
     from carfuse.fusion.kf_kernels import run_kf_dense
 
@@ -151,7 +153,7 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
     )
     print(f"filter throughput, best of {repeats} (interleaved), one process (ratios: same run)")
     print(
-        f"{'':56s} {'steps/s':>9s} {'x fp':>6s} {'CPU ns/step':>11s} {'x fp':>6s} "
+        f"{'':56s} {'wall us/step':>12s} {'x fp':>6s} {'CPU us/step':>11s} {'x fp':>6s} "
         f"{'|dx| vs fp':>10s}"
     )
     rows = [
@@ -163,17 +165,25 @@ def bench_throughput(hours: float, dt: float, fp_steps: int, sens, repeats: int 
     ratios = []
     for name, steps, (wall, cpu), xN in rows:
         rw, rc = t_fp[0] / n * steps / wall, t_fp[1] / n * steps / cpu
-        ratios.append(f"{name[:3]} {rw:.1f}x/{rc:.1f}x")
+        ratios.append((name[:3], rw, rc))
         print(
-            f"{name:56s} {steps / wall:9,.0f} {rw:5.1f}x {1e9 * cpu / steps:11,.0f} {rc:5.1f}x "
-            f"{np.max(np.abs(xN - x_fp)):10.1e}"
+            f"{name:56s} {1e6 * wall / steps:12.3f} {rw:5.1f}x {1e6 * cpu / steps:11.3f} "
+            f"{rc:5.1f}x {np.max(np.abs(xN - x_fp)):10.1e}"
         )
     print(
-        f"  (a)-(c) on the first {n} steps, (d) on all {N}; x fp: steps/s over filterpy's "
-        f"(wall, then CPU time);\n  |dx|: max over the state of x_{{k|k}} minus filterpy's "
-        f"at step {n - 1}. Floor (issue 18): (b) >= 20x filterpy"
+        f"  (a)-(c) on the first {n} steps, (d) on all {N}; x fp: filterpy's time per step over "
+        f"this one's\n  (wall, then CPU time); |dx|: max over the state of x_{{k|k}} minus "
+        f"filterpy's at step {n - 1}"
     )
-    print(f"ratio to filterpy, same run (wall/CPU): {', '.join(ratios[1:])}")
+    print(
+        "ratio to filterpy, same run (wall/CPU): "
+        + ", ".join(f"{k} {rw:.1f}x/{rc:.1f}x" for k, rw, rc in ratios[1:])
+    )
+    rc_b = ratios[1][2]
+    print(
+        f"floor (issue 18): (b) >= 20x filterpy by CPU time: {rc_b:.1f}x, "
+        f"{'met' if rc_b >= 20.0 else 'NOT met'}"
+    )
 
 
 def _shard(args):
