@@ -28,6 +28,16 @@ Per step k (k = 0: the update only):
   :math:`w = (I - K h_i) P h_i^T = p - K (s - r_i)`, :math:`u = p - r_i K` (exact
   algebra of the product, for any gain K, as in ``run_cdkf``).
 
+How it is computed: x, P and the work rows are padded to W = 4⌈n/4⌉ entries (12 for
+the paper's n = 11), the padding zero throughout; the row products
+:math:`C_{i,:} = C^0_{i,:} + \sum_c A_{ic} B_{c,:}` (FP = F P, P = Q + (FP) Fᵀ, F x,
+P hᵀ) and the rank-2 Joseph term run as LLVM vector code over the W entries of a row
+(:func:`_rowmac`, :func:`_rank2`), each sum in the order of c, each term a multiply and
+an add rounded separately (no fused multiply-add, no reassociation): the same
+floating-point operations in the same order as plain loops (measured bit-equal on the
+paper model to the loop version it replaced); an 11×11 product took ~115 ns so
+against ~515 ns as loops (numba 0.68, AMD EPYC Zen 4).
+
 Tested against filterpy step by step (``tests/test_fusion_kernel_speed.py``).
 """
 
@@ -48,7 +58,7 @@ __all__ = ["run_kf_dense"]
 # doubles, one AVX register each), written as LLVM vector code: numba's loop vectoriser
 # leaves loops of 11 iterations scalar (the vector body needs ≥ 16–32), its SLP
 # vectoriser is off by default, and an 11×11 product in plain loops took 500–760 ns
-# here against ~90 ns as below. The padding entries are zero and stay zero (they only
+# here against ~115 ns as below. The padding entries are zero and stay zero (they only
 # ever meet zeros), so every entry of the n×n products is computed exactly as written;
 # ``lanes`` is a tuple of nv floats whose length carries nv into the compiled code.
 _V4 = ir.VectorType(ir.DoubleType(), 4)
