@@ -120,10 +120,11 @@ def _random_model(rng, N=300, n=11, m=3):
     return F, Q, H, r, Y, x0, L @ L.T + np.eye(n)
 
 
-@pytest.mark.parametrize(("n", "m"), [(11, 3), (4, 2), (17, 1)])
+@pytest.mark.parametrize(("n", "m"), [(11, 3), (4, 2), pytest.param(17, 1, marks=pytest.mark.slow)])
 def test_dense_kernel_matches_filterpy_step_by_step(n, m):
     # n = 11: the paper's model, rows padded to 12; n = 4: no padding; n = 17: five
-    # vectors of 4 per row, 3 padding entries (the padded entries must stay out of it)
+    # vectors of 4 per row, 3 padding entries (the padded entries must stay out of it;
+    # slow: ~5 s of compilation on a cold numba cache, each n/4 its own kernel)
     from filterpy.kalman import KalmanFilter
 
     from carfuse.fusion.kf_kernels import run_kf_dense
