@@ -28,6 +28,16 @@ Per step k (k = 0: the update only):
   :math:`w = (I - K h_i) P h_i^T = p - K (s - r_i)`, :math:`u = p - r_i K` (exact
   algebra of the product, for any gain K, as in ``run_cdkf``).
 
+How it is computed: x, P and the work rows are padded to W = 4⌈n/4⌉ entries (12 for
+the paper's n = 11), the padding zero throughout; the row products
+:math:`C_{i,:} = C^0_{i,:} + \sum_c A_{ic} B_{c,:}` (FP = F P, P = Q + (FP) Fᵀ, F x,
+P hᵀ) and the rank-2 Joseph term run as LLVM vector code over the W entries of a row
+(:func:`_rowmac`, :func:`_rank2`), each sum in the order of c, each term a multiply and
+an add rounded separately (no fused multiply-add, no reassociation): the same
+floating-point operations in the same order as plain loops (measured bit-equal on the
+paper model to the loop version it replaced); an 11×11 product took ~115 ns so
+against ~515 ns as loops (numba 0.68, AMD EPYC Zen 4).
+
 Tested against filterpy step by step (``tests/test_fusion_kernel_speed.py``).
 """
 
@@ -35,72 +45,165 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from carfuse.fusion.errors import FusionInputError
 
 __all__ = ["run_kf_dense"]
 
+# The products run on rows padded to W = 4·nv ≥ n entries (nv = ⌈n/4⌉ vectors of 4
+# doubles, one AVX register each), written as LLVM vector code: numba's loop vectoriser
+# leaves loops of 11 iterations scalar (the vector body needs ≥ 16–32), its SLP
+# vectoriser is off by default, and an 11×11 product in plain loops took 500–760 ns
+# here against ~115 ns as below. The padding entries are zero and stay zero (they only
+# ever meet zeros), so every entry of the n×n products is computed exactly as written;
+# ``lanes`` is a tuple of nv floats whose length carries nv into the compiled code.
+_V4 = ir.VectorType(ir.DoubleType(), 4)
 
-@nb.njit(cache=True, inline="always")
-def _rows_times(A, k, B, C, i0, i1, init, C0, kc):
-    # C[i, :] = init·C0[kc, i, :] + Σ_c A[k, i, c] B[c, :] for rows i0 ≤ i < i1 (≤ 2 rows
-    # at once: each B[c, :] loaded once for both; the axpy loops of fixed length vectorise)
-    n = B.shape[1]
-    for i in range(i0, i1):
-        for b in range(n):
-            C[i, b] = C0[kc, i, b] if init else 0.0
-    if i1 - i0 == 2:
-        for c in range(B.shape[0]):
-            a0 = A[k, i0, c]
-            a1 = A[k, i0 + 1, c]
-            for b in range(n):
-                bb = B[c, b]
-                C[i0, b] += a0 * bb
-                C[i0 + 1, b] += a1 * bb
-    else:
-        for c in range(B.shape[0]):
-            a0 = A[k, i0, c]
-            for b in range(n):
-                C[i0, b] += a0 * B[c, b]
+
+def _c_arrays(*tys):
+    return all(
+        isinstance(t, types.Array) and t.dtype == types.float64 and t.layout == "C" for t in tys
+    )
+
+
+def _at(context, builder, aty, aval, idx):
+    # pointer to the flat element idx of a C-contiguous float64 array, and as <4 x double>*
+    p = builder.gep(context.make_array(aty)(context, builder, aval).data, [idx], inbounds=True)
+    return p, builder.bitcast(p, _V4.as_pointer())
+
+
+def _muladd(builder, a, b, c):
+    # a·b + c rounded twice, as the plain loops do: a fused multiply-add (one rounding)
+    # was faster by < 10 % but moved the paper model's states 30× farther from a
+    # long-double run of the same filter than filterpy's (7.6e-10 vs 2.4e-11 relative)
+    return builder.fadd(builder.fmul(a, b), c)
+
+
+def _splat(builder, s):
+    v = builder.insert_element(ir.Constant(_V4, ir.Undefined), s, ir.Constant(ir.IntType(32), 0))
+    mask = ir.Constant(ir.VectorType(ir.IntType(32), 4), [0] * 4)
+    return builder.shuffle_vector(v, ir.Constant(_V4, ir.Undefined), mask)
+
+
+@intrinsic
+def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
+    """out[o : o+W] = init[io : io+W] + Σ_{c<n} a[ao+c] · b[c·W : c·W+W] (flat indices,
+    W = 4·len(lanes)); the W sums accumulate in nv vector registers, c in order, each
+    term one multiply and one add (:func:`_muladd`)."""
+    if not (_c_arrays(out, a, b, init) and isinstance(lanes, types.UniTuple)):
+        return None
+    nv = lanes.count
+    sig = types.void(out, o, a, ao, b, init, io, n, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        out_, o_, a_, ao_, b_, init_, io_, n_ = (
+            context.cast(builder, v, t, types.intp) if isinstance(t, types.Integer) else v
+            for v, t in zip(args[:8], ty[:8], strict=True)
+        )
+        acc = []
+        for j in range(nv):
+            v = builder.load(
+                _at(context, builder, ty[5], init_, builder.add(io_, _ip(4 * j)))[1], align=8
+            )
+            acc.append(cgutils.alloca_once_value(builder, v))
+        with cgutils.for_range(builder, n_) as loop:
+            c = loop.index
+            s = builder.load(_at(context, builder, ty[2], a_, builder.add(ao_, c))[0])
+            s = _splat(builder, s)
+            row = builder.mul(c, _ip(4 * nv))
+            for j in range(nv):
+                bv = builder.load(
+                    _at(context, builder, ty[4], b_, builder.add(row, _ip(4 * j)))[1], align=8
+                )
+                builder.store(_muladd(builder, s, bv, builder.load(acc[j])), acc[j])
+        for j in range(nv):
+            p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
+            builder.store(builder.load(acc[j]), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _rank2(typingctx, P, K, u, w, n, lanes):
+    """P[a·W : a·W+W] ← (P[a·W : a·W+W] − K[a] u[0:W]) − w[a] K[0:W] for a < n (flat
+    indices, W = 4·len(lanes)), each term one multiply and one add."""
+    if not (_c_arrays(P, K, u, w) and isinstance(lanes, types.UniTuple)):
+        return None
+    nv = lanes.count
+    sig = types.void(P, K, u, w, n, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        P_, K_, u_, w_ = args[:4]
+        n_ = context.cast(builder, args[4], ty[4], types.intp)
+        kv = [
+            builder.load(_at(context, builder, ty[1], K_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        uv = [
+            builder.load(_at(context, builder, ty[2], u_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        with cgutils.for_range(builder, n_) as loop:
+            a = loop.index
+            ka = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[1], K_, a)[0])))
+            wa = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[3], w_, a)[0])))
+            row = builder.mul(a, _ip(4 * nv))
+            for j in range(nv):
+                p = _at(context, builder, ty[0], P_, builder.add(row, _ip(4 * j)))[1]
+                v = _muladd(builder, ka, uv[j], builder.load(p, align=8))
+                builder.store(_muladd(builder, wa, kv[j], v), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _ip(k):
+    return ir.Constant(ir.IntType(64), k)
 
 
 @nb.njit(cache=True)
-def _dense_predict(F, Q, k, x, P, xn, FP, FP3, Ft):
-    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense: both products
-    # in full, by pairs of rows (the triangle alone was slower here); FP3: FP as
-    # FP3[0] (a (1, n, n) array, for _rows_times' indexing)
-    n = x.size
+def _dense_predict(F, Q, k, x, P, xn, FP, Ft, Qp, Z, lanes):
+    # x ← F x (13), P ← F P Fᵀ + Q (14) with F = F[k], Q = Q[k], dense, both products
+    # in full: FP = F P row by row, then P = Q + (FP) Fᵀ row by row (Fᵀ and Q copied
+    # into the padded Ft, Qp first); all rows W = Ft.shape[1] wide. Returns
+    # (Σ 0·F[k]_ic, Σ 0·Q[k]_ic): 0, or NaN if an entry is not finite (the input check,
+    # riding on the copy that reads every entry anyway)
+    n, W = F.shape[1], Ft.shape[1]
+    zf = zq = 0.0
     for i in range(n):
-        xn[i] = 0.0
         for c in range(n):
-            Ft[c, i] = F[k, i, c]
-    for c in range(n):
-        xc = x[c]
-        for i in range(n):
-            xn[i] += Ft[c, i] * xc
-    for i in range(n):
+            f, q = F[k, i, c], Q[k, i, c]
+            Ft[c, i] = f
+            Qp[i, c] = q
+            zf += 0.0 * f
+            zq += 0.0 * q
+    _rowmac(xn, 0, x, 0, Ft, Z, 0, n, lanes)
+    for i in range(W):
         x[i] = xn[i]
-    for i in range(0, n, 2):
-        _rows_times(F, k, P, FP, i, min(i + 2, n), False, Q, k)
-    for i in range(0, n, 2):
-        _rows_times(FP3, 0, Ft, P, i, min(i + 2, n), True, Q, k)
+    for i in range(n):
+        _rowmac(FP, i * W, F, (k * n + i) * n, P, Z, 0, n, lanes)
+    for i in range(n):
+        _rowmac(P, i * W, FP, i * W, Ft, Qp, i * W, n, lanes)
+    return zf, zq
 
 
 @nb.njit(cache=True)
-def _dense_update(H, r, yk, x, P, ph, K, wh, u):
+def _dense_update(H, r, yk, x, P, ph, K, wh, u, Z, lanes):
     # the sequential Joseph update (15)–(18) of one step (module docstring), dense h,
     # both triangles of P (two rank-1 terms; no mirroring)
-    n = x.size
+    n = H.shape[1]
     for i in range(H.shape[0]):
         yi = yk[i]
         if np.isnan(yi):
             continue
-        for a in range(n):
-            ph[a] = 0.0
-        for c in range(n):
-            hc = H[i, c]
-            for a in range(n):
-                ph[a] += hc * P[c, a]  # P hᵀ (P symmetric)
+        _rowmac(ph, 0, H, i * n, P, Z, 0, n, lanes)  # p = P hᵀ (P symmetric)
         s = r[i]
         inn = yi
         for c in range(n):
@@ -112,27 +215,33 @@ def _dense_update(H, r, yk, x, P, ph, K, wh, u):
             x[a] += K[a] * inn
             wh[a] = ph[a] - K[a] * hp
             u[a] = ph[a] - r[i] * K[a]
-        for a in range(n):  # P − K pᵀ + r K Kᵀ − w Kᵀ = P − K uᵀ − w Kᵀ, u = p − r K
-            ka = K[a]
-            wa = wh[a]
-            for b in range(n):
-                P[a, b] = P[a, b] - ka * u[b] - wa * K[b]
+        _rank2(P, K, u, wh, n, lanes)  # P − K pᵀ + r K Kᵀ − w Kᵀ = P − K uᵀ − w Kᵀ
 
 
 @nb.njit(cache=True)
-def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov):
-    N, n = Y.shape[0], x0.size
+def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov, lanes):
+    N, n, W = Y.shape[0], x0.size, 4 * len(lanes)
     xf = np.zeros((N, n))
     Pf = np.zeros((N if store_cov else 1, n, n))
-    x = x0.copy()
-    P = P0.copy()
-    xn, ph, K, wh, u = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    FP3, Ft = np.zeros((1, n, n)), np.zeros((n, n))
-    FP = FP3[0]
+    x, P = np.zeros(W), np.zeros((n, W))  # padded: the entries ≥ n stay 0
+    x[:n] = x0
+    P[:, :n] = P0
+    xn, ph, K, wh, u, Z = (
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+        np.zeros(W),
+    )
+    FP, Ft, Qp = np.zeros((n, W)), np.zeros((n, W)), np.zeros((n, W))
+    zf = zq = 0.0
     for k in range(N):
         if k > 0:
-            _dense_predict(F, Q, k - 1, x, P, xn, FP, FP3, Ft)
-        _dense_update(H, r, Y[k], x, P, ph, K, wh, u)
+            df, dq = _dense_predict(F, Q, k - 1, x, P, xn, FP, Ft, Qp, Z, lanes)
+            zf += df
+            zq += dq
+        _dense_update(H, r, Y[k], x, P, ph, K, wh, u, Z, lanes)
         for a in range(n):
             xf[k, a] = x[a]
         if store_cov or k == N - 1:
@@ -140,16 +249,20 @@ def _dense_kernel(F, Q, H, r, Y, x0, P0, store_cov):
             for a in range(n):
                 for b in range(n):
                     Pf[ci, a, b] = P[a, b]
-    return xf, Pf
+    return xf, Pf, zf == 0.0, zq == 0.0  # F, Q finite
 
 
-def _as(a, shape, name):
+def _as(a, shape, name, finite=True):
     a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
     if shape is not None and a.shape != shape:
         raise FusionInputError(f"run_kf_dense: '{name}' must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a) | (name == "Y")):
-        raise FusionInputError(f"run_kf_dense: '{name}' has non-finite entries")
+    if finite and not np.all(np.isfinite(a)):
+        _nonfinite(name)
     return a
+
+
+def _nonfinite(name):
+    raise FusionInputError(f"run_kf_dense: '{name}' has non-finite entries")
 
 
 def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
@@ -187,11 +300,13 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
     """
     x0 = _as(x0, None, "x0").reshape(-1)
     n = x0.size
+    if n < 1:
+        raise FusionInputError("run_kf_dense: 'x0' must have at least one state")
     H = _as(H, None, "H")
     if H.ndim != 2 or H.shape[1] != n:
         raise FusionInputError(f"run_kf_dense: 'H' must have shape (m, {n}), got {H.shape}")
     m = H.shape[0]
-    Y = _as(Y, None, "Y")
+    Y = _as(Y, None, "Y", finite=False)
     if Y.ndim != 2 or Y.shape[1] != m or Y.shape[0] < 1:
         raise FusionInputError(f"run_kf_dense: 'Y' must have shape (N, {m}), got {Y.shape}")
     N = Y.shape[0]
@@ -202,6 +317,14 @@ def run_kf_dense(F, Q, H, R, Y, x0, P0, store_cov: bool = False):
         R = np.ascontiguousarray(np.diag(R))
     if R.shape != (m,) or np.any(R <= 0):
         raise FusionInputError(f"run_kf_dense: 'R' must be ({m},) or ({m}, {m}) with entries > 0")
-    F = _as(F, (N - 1, n, n), "F")
-    Q = _as(Q, (N - 1, n, n), "Q")
-    return _dense_kernel(F, Q, H, R, Y, x0, _as(P0, (n, n), "P0"), bool(store_cov))
+    # F, Q: their finiteness checked in the kernel's pass over them (a separate np.isfinite
+    # pass over (N−1)·n² entries cost as much as the filter)
+    F = _as(F, (N - 1, n, n), "F", finite=False)
+    Q = _as(Q, (N - 1, n, n), "Q", finite=False)
+    lanes = (0.0,) * (-(-n // 4))  # nv = ⌈n/4⌉ vectors of 4 per padded row
+    P0 = _as(P0, (n, n), "P0")
+    xf, Pf, f_ok, q_ok = _dense_kernel(F, Q, H, R, Y, x0, P0, bool(store_cov), lanes)
+    for name, ok in (("F", f_ok), ("Q", q_ok)):
+        if not ok:
+            _nonfinite(name)
+    return xf, Pf
