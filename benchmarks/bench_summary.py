@@ -213,7 +213,7 @@ def bench_fusion() -> None:
         capture_output=True,
         text=True,
     )
-    keys = ("steps/s", "ratio", "Monte-Carlo", "runs in", "wall")
+    keys = ("floor (issue 18)", "ratio", "Monte-Carlo", "runs in", "wall")
     lines = [ln.strip() for ln in res.stdout.splitlines() if any(k in ln for k in keys)]
     note = f"bench_fusion.py --quick ({load()}, rc {res.returncode})"
     ROWS.append(("filterpy", " | ".join(lines[:6]) or res.stderr[-300:], note))
