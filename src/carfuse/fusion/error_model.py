@@ -283,6 +283,8 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "dsg": ("-", "gyro_scale", "gyro scale-factor error s_g: ω_z,m = (1+s_g)ω_z + b_g + w"),
     "dtheta_cs": ("rad", "compass_scale", "the compass error's scale part: δθ̇_cs = s_c θ̇_c"),
     "dsc": ("-", "compass_scale", "scale-factor error s_c of a rate-integrating compass"),
+    "dw_xa": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. x"),
+    "dw_ya": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. y"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
 FEATURES = (
@@ -294,6 +296,7 @@ FEATURES = (
     "gyro_scale",
     "compass_scale",
     "gnss",
+    "accel_sampled",
 )
 #: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
 GYRO_FEATURES = ("gyro_z", "gyro_heading")
@@ -347,6 +350,15 @@ class ErrorStateModel:
         shape), fed by δs_c (``A[θ_cs, s_c] = θ̇_c,m``), entering the mechanisation (28)–(29)
         like δθ_c (``A[V, θ_cs] = A[V, θ_c]``) and y₃ with −1. Without it the rows
         θ_o − θ_c read the compass's scale as the gyro's (``gyro_scale``).
+
+    ``accel_sampled``
+        The accelerometer's white noise as it is sampled and integrated: the states
+        ``dw_xa``, ``dw_ya`` carry the current sample's noise (navigation frame), an
+        AR(1) with a = 0 between samples. They have no entry of A: their discrete
+        dynamics, the velocity's moving-average noise (S1)–(S2) of
+        :mod:`carfuse.fusion.sampled_accel`, is written into F and Q by
+        :func:`carfuse.fusion.sampled_accel.sampled_accel_block`
+        (``FusionConfig.accel_noise: sampled``).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's

@@ -96,6 +96,7 @@ from carfuse.fusion.observability import (
     decomposition_basis,
     spec_null_space,
 )
+from carfuse.fusion.sampled_accel import sampled_accel_block, sampled_prior
 from carfuse.model.vehicle import VehicleParams
 
 __all__ = [
@@ -143,6 +144,7 @@ _CHOICES = {
     "tach_model": ("ar1_linear", "continuous"),
     "linearisation": ("split", "midpoint", "navigation"),
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
+    "accel_noise": ("continuous", "sampled"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -175,6 +177,15 @@ class FusionConfig:
         exact discrete model (:mod:`carfuse.fusion.leapfrog`, which says what it
         gains and why it is not the default); the others integrate the noise as a
         moving average that the continuous model (49) approximates.
+    accel_noise : {"continuous", "sampled"}
+        How the filters model the accelerometer's white noise. ``continuous`` (the
+        default): a white acceleration of PSD r·T on δV (49), plus the position jitter
+        r T⁴/16 in R₂ of y₁, y₂ (:mod:`carfuse.fusion.derived_noise`). ``sampled``: the
+        current sample's noise is carried by two extra states and the velocity's
+        moving-average noise of the trapezoid is modelled exactly
+        (:mod:`carfuse.fusion.sampled_accel`, (S1)–(S2); exact for ``accel_method:
+        trapezoid``, second order for the spline). Not with the ``leapfrog``, which
+        has its own exact model.
     nav_substeps : int
         Sub-steps per sample interval of the spline integration.
     grid_signal : str
@@ -365,6 +376,7 @@ class FusionConfig:
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
     nav_method: str = "spline"
     accel_method: str | None = None
+    accel_noise: str = "continuous"
     nav_substeps: int = 8
     grid_signal: str = "tachometer"
     average_A: bool = True
@@ -419,6 +431,7 @@ class FusionConfig:
             raise FusionConfigError(
                 f"fusion.accel_method: expected one of {ACCEL_METHODS}, got {self.accel_method!r}"
             )
+        _check_accel_noise(self)
         for name, low in _MIN_INT.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -532,6 +545,9 @@ class ErrorStateProblem:
         Set when the accelerometer was mechanised by the leapfrog: the heading it
         rotated by [rad], shape (N,), and the white variances per sample of its two
         axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
+    sampled_accel : (theta_c, (r_x, r_y)) or None
+        Set with ``accel_noise: sampled`` (the model's ``accel_sampled`` states): as
+        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`.
     relinearise_passes_used : int
         How many times A(t) was relinearised (``FusionConfig.relinearise_tol``).
     """
@@ -548,6 +564,7 @@ class ErrorStateProblem:
     odometry_model: str = "continuous"
     model: ErrorStateModel = field(default_factory=build_model)
     leapfrog: tuple | None = None
+    sampled_accel: tuple | None = None
     relinearise_passes_used: int = 0
 
     @property
@@ -568,6 +585,8 @@ class ErrorStateProblem:
         replaced by the leapfrog's exact one (:func:`carfuse.fusion.leapfrog.accel_block`),
         then ``qd_add`` on the diagonal.
         """
+        if self.sampled_accel is not None:
+            return _sampled_discrete(self, average)
         if self.leapfrog is None:
             return None
         A = self.dense_A()
@@ -801,8 +820,14 @@ def build_error_problem(
         S[IVX, IVX] = S[IVY, IVY] = 0.0
         r_diag = np.array(r_diag, float)
         r_diag[..., :2] = noise.r_position_m**2
+    sampled = None
+    if "accel_sampled" in model.features:
+        sampled = _sampled_accel_setup(nav, noise, model, S, r_diag)
+        r_diag, P0 = sampled[2], sampled_prior(P0, nav.theta_c[0], sampled[1], sampled[3])
+        sampled = sampled[:2]
     return ErrorStateProblem(
         leapfrog=leap,
+        sampled_accel=sampled,
         t=nav.t,
         a_values=vals,
         S=S,
@@ -1044,7 +1069,7 @@ def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig):
     tachometer's AR(1) between samples), else None (the reduced continuous model). F
     maps the unobservable span, the position sums, onto itself, so Oᵀ F N = 0 and this
     is exact."""
-    if problem.leapfrog is not None:
+    if problem.leapfrog is not None or problem.sampled_accel is not None:
         F, Q = problem.discrete(cfg.average_A)
     elif problem.odometry_model != "continuous":
         F, Q = discretize_error_model_sequence(
@@ -1615,6 +1640,8 @@ def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel
         feats.add("gyro_scale")  # the gyro's scale factor, with its declared prior
     if cfg.compass_scale_std is not None:
         feats.add("compass_scale")
+    if cfg.accel_noise == "sampled":
+        feats.add("accel_sampled")  # the sample's white noise as states (sampled_accel)
     return build_model(tuple(feats))
 
 
@@ -2174,3 +2201,56 @@ def run_estimators(
     reports["consistency"] = cons
     reports["series"] = series
     return est, metrics, reports
+
+
+# ---------------------------------------------------------------------------------------
+# accel_noise: sampled — the accelerometer's white noise as sampled (issue 17)
+# ---------------------------------------------------------------------------------------
+
+
+def _check_accel_noise(cfg: FusionConfig) -> None:
+    """``accel_noise`` against the mechanisation and ``error_states``."""
+    if cfg.accel_noise == "sampled" and cfg.accel_method == "leapfrog":
+        raise FusionConfigError(
+            "fusion.accel_noise 'sampled' models the trapezoid/spline mechanisation; the "
+            "leapfrog (accel_method: leapfrog) carries its own exact model: use one of them"
+        )
+    if "accel_sampled" in cfg.error_states:
+        raise FusionConfigError(
+            "fusion.error_states: 'accel_sampled' is set by accel_noise: sampled, not listed"
+        )
+
+
+def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateModel, S, r_diag):
+    """Σ₁ without the continuous white acceleration (in place), and
+    ``(theta_c, r_xy, r_diag, iw)``: R₂ of y₁, y₂ the regulariser alone (δX_a is now
+    modelled exactly: no sampling jitter, :mod:`carfuse.fusion.sampled_accel`)."""
+    if nav.accel_method == "leapfrog":
+        raise FusionConfigError("fusion.accel_noise 'sampled' does not apply to the leapfrog")
+    S[IVX, IVX] = S[IVY, IVY] = 0.0
+    r_diag = np.array(r_diag, float)
+    r_diag[..., :2] = noise.r_position_m**2
+    r_xy = (noise.white("accel_x"), noise.white("accel_y"))
+    iw = (model.index["dw_xa"], model.index["dw_ya"])
+    return nav.theta_c, r_xy, r_diag, iw
+
+
+def _sampled_discrete(problem: ErrorStateProblem, average: bool):
+    """F_k, Q_k of a problem with the ``accel_sampled`` states: the closed form of the
+    model (no continuous white acceleration), (S2) written in, then ``qd_add``."""
+    F, Q = discretize_error_model_sequence(
+        problem.t,
+        problem.a_values,
+        problem.S,
+        None,
+        average,
+        problem.odometry_model,
+        problem.model.pattern,
+    )
+    theta_c, r_xy = problem.sampled_accel
+    ix = problem.model.index
+    iw = (ix["dw_xa"], ix["dw_ya"])
+    sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw)
+    idx = np.arange(problem.model.n)
+    Q[:, idx, idx] += problem.qd_add
+    return F, Q
