@@ -25,7 +25,7 @@ def _accel_only(t):
             vals[:, j] = 1.0
     S = np.zeros((m.n, m.n))
     F, Q = discretize_error_model_sequence(t, vals, S, None, True, "continuous", m.pattern)
-    return m, F, Q, (m.index["dw_xa"], m.index["dw_ya"])
+    return m, F, Q, ((m.index["dw_xa"],), (m.index["dw_ya"],))
 
 
 def test_block_by_hand_one_interval():
@@ -37,15 +37,16 @@ def test_block_by_hand_one_interval():
     _, F, Q, iw = _accel_only(t)
     sa.sampled_accel_block(F, Q, t, np.zeros(2), (4.0, 1.0), IP, IV, iw)
     F, Q = F[0], Q[0]
-    assert F[IVX, iw[0]] == pytest.approx(0.05, abs=1e-15)
-    assert F[IY_A, iw[1]] == pytest.approx(0.0025, abs=1e-15)
+    (wx,), (wy,) = iw
+    assert F[IVX, wx] == pytest.approx(0.05, abs=1e-15)
+    assert F[IY_A, wy] == pytest.approx(0.0025, abs=1e-15)
     assert F[IX_A, IVX] == pytest.approx(0.1, abs=1e-15)  # the closed form's h
-    assert np.all(F[list(iw), :] == 0.0)
+    assert np.all(F[[wx, wy], :] == 0.0)
     assert Q[IX_A, IVX] == pytest.approx(4 * 0.0025 * 0.05, rel=1e-14)
     assert Q[IY_A, IY_A] == pytest.approx(0.0025**2, rel=1e-14)
-    assert Q[IVX, iw[0]] == pytest.approx(4 * 0.05, rel=1e-14)
-    assert Q[iw[1], iw[1]] == pytest.approx(1.0, rel=1e-14)
-    assert Q[IX_A, IY_A] == 0.0 and Q[IVX, iw[1]] == 0.0  # diag(4, 1): the axes apart
+    assert Q[IVX, wx] == pytest.approx(4 * 0.05, rel=1e-14)
+    assert Q[wy, wy] == pytest.approx(1.0, rel=1e-14)
+    assert Q[IX_A, IY_A] == 0.0 and Q[IVX, wy] == 0.0  # diag(4, 1): the axes apart
 
 
 def test_block_matches_brute_force_sampled_integration():
@@ -71,7 +72,7 @@ def test_block_matches_brute_force_sampled_integration():
     V = np.concatenate([np.zeros((R, 1, 2)), np.cumsum(0.5 * h * (w[:, 1:] + w[:, :-1]), 1)], 1)
     X = np.concatenate([np.zeros((R, 1, 2)), np.cumsum(0.5 * h * (V[:, 1:] + V[:, :-1]), 1)], 1)
     z = np.concatenate([X[:, -1], V[:, -1], w[:, -1]], axis=1)
-    idx = [IX_A, IY_A, IVX, IVY, *iw]
+    idx = [IX_A, IY_A, IVX, IVY, iw[0][0], iw[1][0]]
     Pm = P[np.ix_(idx, idx)]
     C = np.cov(z.T)
     d = np.sqrt(np.diag(Pm))
@@ -103,9 +104,67 @@ def test_spline_noise_weights_are_the_documented_filter():
         assert dtft == pytest.approx(ref, rel=1e-3)
 
 
+def _spline_responses(T, N=201, j0=100):
+    """The navigation's spline on a unit impulse at j0: one-step δV and δX − T δV_k
+    responses, shape (N−1,) each (the kernel's weights)."""
+    t = np.arange(N) * T
+    e = np.zeros(N)
+    e[j0] = 1.0
+    x, _, vx, _ = mechanise_accelerometer(t, e, np.zeros(N), np.zeros(N), method="spline")
+    return np.diff(vx), np.diff(x) - T * vx[:-1]
+
+
+def _model_responses(kind, T, L=60):
+    """The kernel's causal responses to one ε: δV and δX − TδV_k of steps −1 … L−2."""
+    Fw, va, vb, xa, xb = sa.kernel(kind, T)
+    om = [np.zeros(Fw.shape[0])]
+    om.append(np.eye(Fw.shape[0])[0])  # ε enters ω at its own instant
+    for _ in range(L):
+        om.append(Fw @ om[-1])
+    dv = np.array([va @ a + vb @ b for a, b in zip(om[:-1], om[1:], strict=True)])
+    dx = np.array([xa @ a + xb @ b for a, b in zip(om[:-1], om[1:], strict=True)])
+    return dv, dx
+
+
+def _autocov(u, v, lag):
+    return float(np.sum(u[: u.size - lag] * v[lag:])) if lag >= 0 else _autocov(v, u, -lag)
+
+
+def test_spline_kernel_has_the_splines_second_order_statistics():
+    """Reference: the navigation's spline itself (8 substeps). The joint autocovariances
+    (lags −3…3) of the one-step δV and δX − TδV_k increments of white unit samples,
+    from the spline's impulse response, equal those of the causal kernel (S3) within
+    1e-3 relative to the lag-0 variance (the substep spline's approximation of the
+    cubic); the trapezoid's kernel differs by 25 % (the test can fail)."""
+    T = 0.048
+    sv, sx = _spline_responses(T)
+    for kind, ok in (("spline", True), ("trapezoid", False)):
+        mv, mx = _model_responses(kind, T)
+        worst = 0.0
+        for u_s, v_s, u_m, v_m in ((sv, sv, mv, mv), (sx, sx, mx, mx), (sv, sx, mv, mx)):
+            scale = np.sqrt(_autocov(u_s, u_s, 0) * _autocov(v_s, v_s, 0))
+            for lag in range(-3, 4):
+                d = abs(_autocov(u_s, v_s, lag) - _autocov(u_m, v_m, lag)) / scale
+                worst = max(worst, d)
+        assert (worst < 1e-3) == ok, (kind, worst)
+
+
+def test_spline_prior_is_stationary():
+    """Reference: Π = Fw Π Fwᵀ + e₁e₁ᵀ (1e-12), and n_k = aᵀω_k has unit variance (the
+    all-pass keeps the sample's variance), so W₀ on n."""
+    Fw = sa.kernel("spline", 0.048)[0]
+    Pi = sa.stationary_cov(Fw)
+    e = np.zeros((3, 3))
+    e[0, 0] = 1.0
+    assert np.allclose(Pi, Fw @ Pi @ Fw.T + e, atol=1e-12)
+    r = np.sqrt(3.0) - 2.0
+    a = np.array([-r, 1 + r * r, -r])
+    assert a @ Pi @ a == pytest.approx(1.0, rel=1e-12)
+
+
 def test_prior_and_bad_input():
     """W₀ on the w states, nothing else; bad variances and shapes are refused."""
-    P = sa.sampled_prior(np.eye(13), np.pi / 2, (4.0, 1.0), (11, 12))
+    P = sa.sampled_prior(np.eye(13), np.pi / 2, (4.0, 1.0), ((11,), (12,)))
     assert np.allclose(P[11:, 11:], np.diag([1.0, 4.0]))  # rotated by 90°
     assert np.all(P[:11, 11:] == 0.0) and P[0, 0] == 1.0
     with pytest.raises(FusionInputError, match="r_xy"):
@@ -122,5 +181,9 @@ def test_config_choices():
         FusionConfig(accel_noise="white")
     with pytest.raises(FusionConfigError, match="leapfrog"):
         FusionConfig(accel_noise="sampled", accel_method="leapfrog")
+    with pytest.raises(FusionConfigError, match="euler"):
+        FusionConfig(accel_noise="sampled", nav_method="euler")
     with pytest.raises(FusionConfigError, match="accel_sampled"):
         FusionConfig(error_states=("accel_sampled",))
+    with pytest.raises(FusionInputError, match="kernel"):
+        sa.kernel("euler", 0.1)

@@ -33,8 +33,10 @@ and 0.21 (δX_a, δY_a) of Q — the continuous white acceleration gives the pos
 :math:`r T^4/3` per step where the sampled noise gives none beyond the jitter — so
 the filter stays pessimistic on δV (ANEES ≈ 0.8 n). The exact discrete model
 (δV driven by :math:`T w_{k+1}`, position increment :math:`T\,δV_k`, the jitter as
-e₁, e₂) needs a discrete accelerometer block in :mod:`carfuse.fusion.cdkf`, as
-``tach_model="ar1_linear"`` gives the tachometer.
+e₁, e₂) is :mod:`carfuse.fusion.sampled_accel` (``accel_noise: sampled``): the
+current sample's noise as two states, so this jitter is then part of the state and
+not of R₂. It is exact for the trapezoid; for the spline's wider kernel it is not
+(measured there, issue 17).
 """
 
 from __future__ import annotations

@@ -285,6 +285,12 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "dsc": ("-", "compass_scale", "scale-factor error s_c of a rate-integrating compass"),
     "dw_xa": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. x"),
     "dw_ya": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. y"),
+    "du0_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_k (S3), nav. x"),
+    "du1_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-1}, nav. x"),
+    "du2_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. x"),
+    "du0_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_k (S3), nav. y"),
+    "du1_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-1}, nav. y"),
+    "du2_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. y"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
 FEATURES = (
@@ -297,6 +303,7 @@ FEATURES = (
     "compass_scale",
     "gnss",
     "accel_sampled",
+    "accel_spline",
 )
 #: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
 GYRO_FEATURES = ("gyro_z", "gyro_heading")
@@ -358,7 +365,11 @@ class ErrorStateModel:
         dynamics, the velocity's moving-average noise (S1)–(S2) of
         :mod:`carfuse.fusion.sampled_accel`, is written into F and Q by
         :func:`carfuse.fusion.sampled_accel.sampled_accel_block`
-        (``FusionConfig.accel_noise: sampled``).
+        (``FusionConfig.accel_noise: sampled`` with the trapezoid).
+    ``accel_spline``
+        As ``accel_sampled`` for the spline mechanisation: three states per axis
+        (``du0_*``, ``du1_*``, ``du2_*``), the causal equivalent (S3) of the spline's
+        two-sided noise kernel (:mod:`carfuse.fusion.sampled_accel`).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's

@@ -821,9 +821,10 @@ def build_error_problem(
         r_diag = np.array(r_diag, float)
         r_diag[..., :2] = noise.r_position_m**2
     sampled = None
-    if "accel_sampled" in model.features:
+    if set(_SAMPLED_FEATURE.values()) & set(model.features):
         sampled = _sampled_accel_setup(nav, noise, model, S, r_diag)
-        r_diag, P0 = sampled[2], sampled_prior(P0, nav.theta_c[0], sampled[1], sampled[3])
+        r_diag = sampled[2]
+        P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
         sampled = sampled[:2]
     return ErrorStateProblem(
         leapfrog=leap,
@@ -1640,8 +1641,8 @@ def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel
         feats.add("gyro_scale")  # the gyro's scale factor, with its declared prior
     if cfg.compass_scale_std is not None:
         feats.add("compass_scale")
-    if cfg.accel_noise == "sampled":
-        feats.add("accel_sampled")  # the sample's white noise as states (sampled_accel)
+    if cfg.accel_noise == "sampled":  # the sampled noise's kernel as states (sampled_accel)
+        feats.add(_SAMPLED_FEATURE[cfg.accel_method or cfg.nav_method])
     return build_model(tuple(feats))
 
 
@@ -2208,22 +2209,37 @@ def run_estimators(
 # ---------------------------------------------------------------------------------------
 
 
+#: The model feature of ``accel_noise: sampled`` for each accelerometer mechanisation.
+_SAMPLED_FEATURE = {"trapezoid": "accel_sampled", "spline": "accel_spline"}
+
+
 def _check_accel_noise(cfg: FusionConfig) -> None:
     """``accel_noise`` against the mechanisation and ``error_states``."""
-    if cfg.accel_noise == "sampled" and cfg.accel_method == "leapfrog":
+    method = cfg.accel_method or cfg.nav_method
+    if cfg.accel_noise == "sampled" and method not in _SAMPLED_FEATURE:
         raise FusionConfigError(
-            "fusion.accel_noise 'sampled' models the trapezoid/spline mechanisation; the "
-            "leapfrog (accel_method: leapfrog) carries its own exact model: use one of them"
+            f"fusion.accel_noise 'sampled' models the {' or '.join(_SAMPLED_FEATURE)} "
+            f"mechanisation, not {method!r} (the leapfrog carries its own exact model)"
         )
-    if "accel_sampled" in cfg.error_states:
+    listed = set(_SAMPLED_FEATURE.values()) & set(cfg.error_states)
+    if listed:
         raise FusionConfigError(
-            "fusion.error_states: 'accel_sampled' is set by accel_noise: sampled, not listed"
+            f"fusion.error_states: {sorted(listed)} are set by accel_noise: sampled, not listed"
         )
+
+
+def _sampled_states(model: ErrorStateModel):
+    """``(iw, kind)`` of the model's sampled-noise states (sampled_accel_block's)."""
+    ix = model.index
+    if "accel_spline" in model.features:
+        iw = tuple(tuple(ix[f"du{j}_{a}a"] for j in range(3)) for a in "xy")
+        return iw, "spline"
+    return ((ix["dw_xa"],), (ix["dw_ya"],)), "trapezoid"
 
 
 def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateModel, S, r_diag):
     """Σ₁ without the continuous white acceleration (in place), and
-    ``(theta_c, r_xy, r_diag, iw)``: R₂ of y₁, y₂ the regulariser alone (δX_a is now
+    ``(theta_c, r_xy, r_diag)``: R₂ of y₁, y₂ the regulariser alone (δX_a is now
     modelled exactly: no sampling jitter, :mod:`carfuse.fusion.sampled_accel`)."""
     if nav.accel_method == "leapfrog":
         raise FusionConfigError("fusion.accel_noise 'sampled' does not apply to the leapfrog")
@@ -2231,8 +2247,7 @@ def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateM
     r_diag = np.array(r_diag, float)
     r_diag[..., :2] = noise.r_position_m**2
     r_xy = (noise.white("accel_x"), noise.white("accel_y"))
-    iw = (model.index["dw_xa"], model.index["dw_ya"])
-    return nav.theta_c, r_xy, r_diag, iw
+    return nav.theta_c, r_xy, r_diag
 
 
 def _sampled_discrete(problem: ErrorStateProblem, average: bool):
@@ -2248,9 +2263,8 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         problem.model.pattern,
     )
     theta_c, r_xy = problem.sampled_accel
-    ix = problem.model.index
-    iw = (ix["dw_xa"], ix["dw_ya"])
-    sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw)
+    iw, kind = _sampled_states(problem.model)
+    sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw, kind)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q

@@ -41,15 +41,33 @@ The position rows (46)–(47) then see δX_a exactly: no sampling jitter term
 (:func:`carfuse.fusion.derived_noise.accel_white_position_var`) belongs in their R₂,
 which is the regulariser ``r_position_m``² alone.
 
-Scope. (S1) is exact for ``accel_method: trapezoid``. The default spline
-(:mod:`carfuse.fusion.navigation`) integrates the not-a-knot cubic spline through the
-samples; in the interior its one-step weights on :math:`n_{k+j}` are (measured,
-``tests/test_fusion_sampled_accel.py``) :math:`h(0.567, 0.567)` on :math:`j = 0, 1`
-and :math:`−0.085 h` on :math:`j = −1, 2`, decaying by the factor −0.268 (the spline's
-pole :math:`−2 + \sqrt3`): its frequency response is the trapezoid's times
-:math:`(5 + \cos ω)/(4 + 2\cos ω)`, 1 at ω = 0 and larger above. (S2) is then the
-second-order-accurate model of the spline's noise (exact at low frequency), not an
-exact one.
+The spline. The default mechanisation (:mod:`carfuse.fusion.navigation`) integrates
+the not-a-knot cubic spline through the samples. In the interior (uniform h) the
+spline's integral over a step is :math:`\tfrac{h}{2}(n_k + n_{k+1}) − \tfrac{h^3}{24}
+(M_k + M_{k+1})` and its weighted integral :math:`∫(t_{k+1} − t)\,s\,dt = h^2(\tfrac{n_k}{3}
++ \tfrac{n_{k+1}}{6}) − \tfrac{h^4}{6}(\tfrac{2}{15} M_k + \tfrac{7}{60} M_{k+1})`, with the
+spline's second derivatives :math:`M_{k−1} + 4M_k + M_{k+1} = \tfrac{6}{h^2}(n_{k−1} − 2n_k
++ n_{k+1})`: M depends on *future* samples (two-sided, ratio
+:math:`ρ = \sqrt3 − 2`), so no causal model in :math:`n` exists. The frequency response
+of the velocity step is the trapezoid's times :math:`(5 + \cos ω)/(4 + 2\cos ω)` (1 at
+ω = 0, 2 at ω = π; one-step variance 0.658 r h² against the trapezoid's 0.5). But the
+filter needs only the joint second-order statistics: with the causal all-pass
+:math:`A(q) = (q − ρ)/(1 − ρq)` (q the delay) the pair :math:`(n, M) = (A, GA)\,ε`, ε white
+of the same covariance, has exactly the distribution of the spline's, and
+:math:`GA = c\,(1 − q)^2/(1 − ρq)^2`, :math:`c = 6|ρ|/h^2`, is causal. Hence the states
+:math:`ω_k = (u_k, u_{k−1}, u_{k−2})` per axis with
+
+.. math::
+
+    u_{k+1} = 2ρ\,u_k − ρ^2 u_{k−1} + ε_{k+1},\qquad
+    n_k = −ρ u_k + (1 + ρ^2) u_{k−1} − ρ u_{k−2},\qquad
+    M_k = c\,(u_k − 2u_{k−1} + u_{k−2})                                      (S3)
+
+and the step's δV and δX_a increments are the linear forms of :math:`(ω_k, ω_{k+1})`
+above (:func:`kernel`); the prior of ω is its stationary covariance ⊗ W₀. It is exact
+for the interior of a uniformly sampled log (the not-a-knot ends differ over the first
+and last few samples, by 0.27 per sample; non-uniform steps use the step's own h);
+:func:`kernel` with ``"trapezoid"`` is (S2) itself (one state per axis, :math:`u = n`).
 """
 
 from __future__ import annotations
@@ -58,7 +76,47 @@ import numpy as np
 
 from carfuse.fusion.errors import FusionInputError
 
-__all__ = ["rotated_white", "sampled_accel_block", "sampled_prior"]
+__all__ = ["KERNEL_STATES", "kernel", "rotated_white", "sampled_accel_block", "sampled_prior"]
+
+#: States per axis of each mechanisation's noise kernel.
+KERNEL_STATES = {"trapezoid": 1, "spline": 3}
+_RHO = np.sqrt(3.0) - 2.0  # the cubic spline's pole
+
+
+def kernel(kind: str, h: float):
+    """The noise kernel of one step of length h [s] (module docstring).
+
+    Returns
+    -------
+    Fw : ndarray, shape (d, d)
+        ω_{k+1} = Fw ω_k + e₁ ε_{k+1}.
+    va, vb, xa, xb : ndarray, shape (d,)
+        δV_{k+1} − δV_k = vaᵀω_k + vbᵀω_{k+1}; δX_{k+1} − δX_k − h δV_k = xaᵀω_k + xbᵀω_{k+1}
+        (the noise parts; per axis).
+    """
+    if kind == "trapezoid":  # (S1): u = n, white
+        one = np.ones(1)
+        v, x = 0.5 * h * one, 0.25 * h * h * one
+        return np.zeros((1, 1)), v, v.copy(), x, x.copy()
+    if kind != "spline":
+        raise FusionInputError(f"sampled accelerometer noise: no kernel for {kind!r}")
+    r = _RHO
+    a = np.array([-r, 1.0 + r * r, -r])  # n_k = aᵀ ω_k (S3)
+    b = np.array([1.0, -2.0, 1.0]) * 6.0 * abs(r) / (h * h)  # M_k = bᵀ ω_k
+    Fw = np.array([[2.0 * r, -r * r, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    v = 0.5 * h * a - h**3 / 24.0 * b
+    xa = h * h / 3.0 * a - h**4 / 6.0 * (2.0 / 15.0) * b
+    xb = h * h / 6.0 * a - h**4 / 6.0 * (7.0 / 60.0) * b
+    return Fw, v, v.copy(), xa, xb
+
+
+def stationary_cov(Fw: np.ndarray) -> np.ndarray:
+    """Stationary covariance Π = Fw Π Fwᵀ + e₁e₁ᵀ of the kernel's states (unit ε), (d, d)."""
+    d = Fw.shape[0]
+    e = np.zeros((d, d))
+    e[0, 0] = 1.0
+    vec = np.linalg.solve(np.eye(d * d) - np.kron(Fw, Fw), e.reshape(-1))
+    return vec.reshape(d, d)
 
 
 def rotated_white(theta_c, r_xy) -> np.ndarray:
@@ -83,22 +141,27 @@ def rotated_white(theta_c, r_xy) -> np.ndarray:
     return W
 
 
-def sampled_accel_block(F, Q, t, theta_c, r_xy, ipos=(4, 5), ivel=(6, 7), iw=(11, 12)):
-    """Write the sampled accelerometer noise (S2) into F, Q (in place; returned).
+def sampled_accel_block(
+    F, Q, t, theta_c, r_xy, ipos=(4, 5), ivel=(6, 7), iw=((11,), (12,)), kind="trapezoid"
+):
+    """Write the sampled accelerometer noise (S2)/(S3) into F, Q (in place; returned).
 
     Parameters
     ----------
     F, Q : ndarray, shape (N−1, n, n)
-        The closed-form discretisation of the model with the w states and without the
-        continuous white acceleration (module docstring).
+        The closed-form discretisation of the model with the kernel's states and without
+        the continuous white acceleration (module docstring).
     t : array_like, shape (N,)
         Sample times [s].
     theta_c : array_like, shape (N,)
         Heading of the mechanisation (21) [rad].
     r_xy : (float, float)
         White variance per sample of the two body axes [(m/s²)²].
-    ipos, ivel, iw : pairs of int
-        Indices of δX_a, δY_a; δV_x, δV_y; w_x, w_y.
+    ipos, ivel : pairs of int
+        Indices of δX_a, δY_a and δV_x, δV_y.
+    iw : pair of sequences of int
+        The kernel's states of the x and the y axis (``KERNEL_STATES[kind]`` each).
+    kind : {"trapezoid", "spline"}
 
     Returns
     -------
@@ -110,27 +173,38 @@ def sampled_accel_block(F, Q, t, theta_c, r_xy, ipos=(4, 5), ivel=(6, 7), iw=(11
             f"sampled accelerometer noise: F, Q must have {h.size} intervals, got "
             f"{F.shape[0]} and {Q.shape[0]}"
         )
-    ip, iv, ww = list(ipos), list(ivel), list(iw)
-    W = rotated_white(theta_c, r_xy)[1:]  # the fresh sample w_{k+1} of each interval
-    F[:, ww, :] = 0.0  # w_{k+1} is new: nothing of the old state carries over
-    for a, b in zip(iv, ww, strict=True):
-        F[:, a, b] = 0.5 * h  # (S1) δV gets h/2 w_k
-    for a, b in zip(ip, ww, strict=True):
-        F[:, a, b] = 0.25 * h * h  # (S1) δX_a gets h²/4 w_k
-    blk = ip + iv + ww
-    g = np.stack([0.25 * h * h, 0.5 * h, np.ones_like(h)], axis=1)  # (N−1, 3)
-    G = np.einsum("ka,kb->kab", g, g)  # g gᵀ per interval
-    Q[np.ix_(np.arange(h.size), blk, blk)] += np.einsum("kab,kij->kaibj", G, W).reshape(
-        h.size, 6, 6
-    )
+    W = rotated_white(theta_c, r_xy)[1:]  # the fresh ε_{k+1} of each interval
+    ws = [list(w) for w in iw]
+    for k in range(h.size):
+        Fw, va, vb, xa, xb = kernel(kind, float(h[k]))
+        fv, fx = va + vb @ Fw, xa + xb @ Fw
+        g = {}
+        for ax in range(2):
+            w = ws[ax]
+            Fk = F[k]
+            Fk[w, :] = 0.0
+            Fk[np.ix_(w, w)] = Fw
+            Fk[ivel[ax], w] = fv  # δV: vaᵀω_k + vbᵀ(Fw ω_k + e₁ε)
+            Fk[ipos[ax], w] = fx
+            g[ax] = {ipos[ax]: xb[0], ivel[ax]: vb[0], w[0]: 1.0}  # how ε_{k+1} enters
+        for a in range(2):
+            for b in range(2):
+                for i, gi in g[a].items():
+                    for j, gj in g[b].items():
+                        Q[k, i, j] += gi * gj * W[k, a, b]
     return F, Q
 
 
-def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=(11, 12)) -> np.ndarray:
-    """P₀ with the first sample's noise :math:`W_0` on the w states (a copy), (n, n)."""
+def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind="trapezoid"):
+    """P₀ with the kernel's stationary covariance ⊗ W₀ on its states (a copy), (n, n)."""
     P = np.array(P0, dtype=float)
-    ww = list(iw)
-    P[ww, :] = 0.0
-    P[:, ww] = 0.0
-    P[np.ix_(ww, ww)] = rotated_white([theta_c0], r_xy)[0]
+    ws = [list(w) for w in iw]
+    allw = ws[0] + ws[1]
+    P[allw, :] = 0.0
+    P[:, allw] = 0.0
+    Pi = stationary_cov(kernel(kind, 1.0)[0])
+    W0 = rotated_white([theta_c0], r_xy)[0]
+    for a in range(2):
+        for b in range(2):
+            P[np.ix_(ws[a], ws[b])] = Pi * W0[a, b]
     return P
