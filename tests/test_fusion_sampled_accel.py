@@ -187,3 +187,42 @@ def test_config_choices():
         FusionConfig(error_states=("accel_sampled",))
     with pytest.raises(FusionInputError, match="kernel"):
         sa.kernel("euler", 0.1)
+
+
+@pytest.mark.parametrize("method", ["spline", "trapezoid"])
+def test_problem_carries_the_kernel_and_its_innovations_are_consistent(method):
+    """Reference: the χ² distribution of the NIS. On a 12 s kinematic log (its own
+    sensor model as the noise model, position regulariser 1e-7 m, the navigations
+    started at the truth), accel_noise: sampled
+    builds the model with the mechanisation's kernel (6 states for the spline, 2 for
+    the trapezoid), no continuous white acceleration and R₂ of y₁, y₂ the regulariser
+    alone; the full filter's mean NIS over the run lies within 4 standard errors
+    (sqrt(2·3/K)) of its 3 degrees of freedom. The trapezoid's kernel on the spline's
+    navigation gives 4.1 on this log, 18.7 on the paper scenario (the test can fail)."""
+    from carfuse.fusion import estimators as E
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
+    from carfuse.model.vehicle import VehicleParams
+
+    T = 0.048
+    sensors = {
+        "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
+                          "bias_init": {"x": 0.0, "y": 0.0}},
+        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": T},
+        "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
+        "potentiometer": {"white_std": 0.0},
+    }  # fmt: skip
+    vp = VehicleParams()
+    log = kinematic_log(vp, KinematicProfile(), 12.0, T, sensors, seed=5)
+    noise = NoiseModel.from_sim_sensors(sensors, T, r_position_m=1e-7)
+    cfg = E.FusionConfig(
+        estimators=("kf_full",), accel_noise="sampled", accel_method=method, initial_state="truth"
+    )
+    model = E._model_for(log, noise, cfg)
+    assert model.n == (17 if method == "spline" else 13)
+    nav = E._navigate(log, vp, cfg, model)
+    prob = E.build_error_problem(nav, vp, noise, cfg, None, model)
+    assert prob.S[IVX, IVX] == 0.0 and np.allclose(prob.r_diag[:2], 1e-14)
+    kf = E.run_full_filter(prob, cfg)
+    nis = kf.nis[1:][kf.nis_dof[1:] == 3]
+    assert abs(nis.mean() - 3.0) < 4 * np.sqrt(6.0 / nis.size), nis.mean()

@@ -68,6 +68,40 @@ above (:func:`kernel`); the prior of ω is its stationary covariance ⊗ W₀. I
 for the interior of a uniformly sampled log (the not-a-knot ends differ over the first
 and last few samples, by 0.27 per sample; non-uniform steps use the step's own h);
 :func:`kernel` with ``"trapezoid"`` is (S2) itself (one state per axis, :math:`u = n`).
+
+What it gains, and why it is not the default (issue 17; the ``paper`` scenario, 100
+Monte-Carlo runs of the batched shard, base seed 1, the noise stage's sensor models,
+``estimators_config`` of ``config/config.yaml`` otherwise; per instant, k = 0…416,
+against the two-sided 95 % band of χ²(100·n)/100; NEES on the 4 dof δθ_o, δω₁, δV):
+
+=========================================  ========  ========  ========  =========
+``accel_noise``, other settings            ANEES kf  ANEES rts ANIS in   ANIS mean
+=========================================  ========  ========  ========  =========
+continuous (default)                        0.180     0.077     0.739     2.675
+continuous, ``tach_model: continuous``      0.151     0.014     0.585     2.581
+sampled (spline kernel (S3))                0.127     0.005     0.813     3.205
+sampled, ``tach_model: continuous``         0.799     0.089     0.916     2.874
+sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
+sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
+trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
+=========================================  ========  ========  ========  =========
+
+The noise model is right: with the spline's kernel the smallest-variance NEES
+direction (δθ_o with δV, the one y₁, y₂ pin down) goes from z² = 0.51 (the continuous
+model 2× pessimistic) to 1.32, and the innovations become consistent, but only with
+the tachometer spline-interpolated (``tach_model: continuous``): with ``ar1_linear``
+the odometry's linear-interpolation integration error (≈4e-6 m per step, see
+:mod:`carfuse.fusion.leapfrog`) is larger than what the now exact accelerometer side
+leaves in y₁, y₂, so the NIS rises to 3.2. What remains (30 runs, sampled + tach
+continuous): kf_full per-direction z² [1.32, 1.03, 1.12, 0.65] (smallest variance
+first; 0.65 is δω₁, the continuous tachometer model pessimistic), rts [3.10, 1.04,
+1.36, 0.56], ANEES median 4.1 (kf) and 6.1 (rts, over-confident throughout); the
+same with every navigation's deterministic integration error (noise-free
+navigation minus truth) removed: unchanged (4.12, 6.08), so it is not the
+integration error of the mechanisation. The tachometer's own sampling (an AR(1)
+sequence spline-interpolated, modelled as a continuous Gauss–Markov process) is the
+next mismatch of the same kind as this module's, and the floors (ANEES in band ≥ 0.9
+for kf_full and rts) are not met: ``accel_noise`` stays ``continuous`` by default.
 """
 
 from __future__ import annotations
