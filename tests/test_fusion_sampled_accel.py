@@ -187,6 +187,9 @@ def test_config_choices():
         FusionConfig(error_states=("accel_sampled",))
     with pytest.raises(FusionInputError, match="kernel"):
         sa.kernel("euler", 0.1)
+    assert FusionConfig(accel_noise="sampled", tach_model="sampled").tach_model == "sampled"
+    with pytest.raises(FusionConfigError, match="needs accel_noise"):
+        FusionConfig(tach_model="sampled")
 
 
 @pytest.mark.parametrize("method", ["spline", "trapezoid"])
@@ -226,3 +229,45 @@ def test_problem_carries_the_kernel_and_its_innovations_are_consistent(method):
     kf = E.run_full_filter(prob, cfg)
     nis = kf.nis[1:][kf.nis_dof[1:] == 3]
     assert abs(nis.mean() - 3.0) < 4 * np.sqrt(6.0 / nis.size), nis.mean()
+
+
+def test_tach_block_matches_brute_force_spline_of_ar1_samples():
+    """Reference: a brute-force Monte-Carlo of the odometry's integration: R = 6000
+    seeded AR(1) tachometer errors (a = 0.8 at T = 0.048 s, the paper's), stationary,
+    the not-a-knot spline through them integrated exactly (scipy's antiderivatives),
+    K = 10 steps from the 100th sample (the interior), with constant (40)–(42)
+    coefficients A₃₄ = 2, A₁₄ = 0.5, A₁₃ = 1.5. The sample covariance of (δX_o, δθ_o,
+    δω₁) must equal the block's P_K within 5·sqrt((P_aa P_bb + P_ab²)/R)."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.model.sensor_error import ar1_to_gm
+
+    h, K, R, N, j0 = 0.048, 10, 6000, 160, 100
+    beta, q = ar1_to_gm(0.8, 0.0242, h)
+    a, k2 = 0.8, 0.0242
+    c, b, p = 2.0, 0.5, 1.5
+    F = np.tile(np.eye(7), (K, 1, 1))
+    Q = np.zeros((K, 7, 7))
+    F[:, 0, 2] = p * h  # the closed form's δX_o ← δθ_o
+    coeffs = np.tile([c, b, p, 0.0, 0.0], (K, 1))
+    sa.sampled_tach_block(F, Q, np.arange(K + 1) * h, coeffs, beta, q, 3, (4, 5, 6), (0, 1, 2))
+    P = sa.sampled_tach_prior(np.zeros((7, 7)), beta, q, h, 3, (4, 5, 6))
+    for k in range(K):
+        P = F[k] @ P @ F[k].T + Q[k]
+    rng = np.random.default_rng(23)
+    d = np.empty((N, R))
+    d[0] = rng.standard_normal(R) * np.sqrt(k2 / (1 - a * a))
+    e = rng.standard_normal((N, R)) * np.sqrt(k2)
+    for i in range(1, N):
+        d[i] = a * d[i - 1] + e[i]
+    t = np.arange(N) * h
+    cs = CubicSpline(t, d)
+    D1, D2 = cs.antiderivative(), cs.antiderivative(2)
+    t0, tK = t[j0], t[j0 + K]
+    th = c * (D1(tK) - D1(t0))
+    X = b * (D1(tK) - D1(t0)) + p * c * (D2(tK) - D2(t0) - D1(t0) * (tK - t0))
+    C = np.cov(np.stack([X, th, d[j0 + K]]))
+    Pm = P[np.ix_([0, 2, 3], [0, 2, 3])]
+    s = np.sqrt(np.diag(Pm))
+    assert np.all(np.abs(C - Pm) <= 5 * np.sqrt((np.outer(s, s) ** 2 + Pm**2) / R))
+    assert P[3, 3] == pytest.approx(k2 / (1 - a * a), rel=1e-12)  # δω₁ stays stationary

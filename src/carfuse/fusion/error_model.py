@@ -291,6 +291,9 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "du0_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_k (S3), nav. y"),
     "du1_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-1}, nav. y"),
     "du2_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. y"),
+    "dv0_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_k (sampled_accel)"),
+    "dv1_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-1}"),
+    "dv2_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-2}"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
 FEATURES = (
@@ -304,6 +307,7 @@ FEATURES = (
     "gnss",
     "accel_sampled",
     "accel_spline",
+    "tach_spline",
 )
 #: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
 GYRO_FEATURES = ("gyro_z", "gyro_heading")
@@ -370,6 +374,10 @@ class ErrorStateModel:
         As ``accel_sampled`` for the spline mechanisation: three states per axis
         (``du0_*``, ``du1_*``, ``du2_*``), the causal equivalent (S3) of the spline's
         two-sided noise kernel (:mod:`carfuse.fusion.sampled_accel`).
+    ``tach_spline``
+        The tachometer's AR(1) samples through the odometry's spline, likewise: three
+        states ``dv*_w`` whose output is δω₁ (``tach_model: sampled``,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's

@@ -65,6 +65,7 @@ from carfuse.fusion.error_model import (
     ITH_O,
     IVX,
     IVY,
+    IW,
     IX_A,
     IX_O,
     IY_A,
@@ -96,7 +97,12 @@ from carfuse.fusion.observability import (
     decomposition_basis,
     spec_null_space,
 )
-from carfuse.fusion.sampled_accel import sampled_accel_block, sampled_prior
+from carfuse.fusion.sampled_accel import (
+    sampled_accel_block,
+    sampled_prior,
+    sampled_tach_block,
+    sampled_tach_prior,
+)
 from carfuse.model.vehicle import VehicleParams
 
 __all__ = [
@@ -141,7 +147,7 @@ _CHOICES = {
     "initial_state": ("log", "truth", "declared"),
     "start_position": ("declared", "reference"),
     "nav_method": ("spline", "trapezoid", "euler"),
-    "tach_model": ("ar1_linear", "continuous"),
+    "tach_model": ("ar1_linear", "continuous", "sampled"),
     "linearisation": ("split", "midpoint", "navigation"),
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
     "accel_noise": ("continuous", "sampled"),
@@ -355,7 +361,7 @@ class FusionConfig:
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
         filters (see :func:`_calibrate`); 0: the filters alone.
-    tach_model : {"ar1_linear", "continuous"}
+    tach_model : {"ar1_linear", "continuous", "sampled"}
         The filter's model of the tachometer error δω₁ (43) and, with it, how the
         odometry integrates the tachometer. ``continuous``: the Gauss–Markov process in
         continuous time, odometry through the spline of the samples. ``ar1_linear``:
@@ -371,6 +377,10 @@ class FusionConfig:
         kf_observable Y RMS error 0.0084 → 0.0096 m. Hence the default stays
         ``continuous``. With the compass error made negligible ``ar1_linear`` pins
         δω₁ 4× better (MSE 0.024 → 0.005 (rad/s)²), which is why it is kept.
+        ``sampled`` (with ``accel_noise: sampled``): the AR(1) samples through the
+        odometry's spline, exactly (three kernel states whose output is δω₁,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); measured worse
+        than ``continuous`` there (:mod:`carfuse.fusion.sampled_accel`).
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -821,11 +831,19 @@ def build_error_problem(
         r_diag = np.array(r_diag, float)
         r_diag[..., :2] = noise.r_position_m**2
     sampled = None
+    odometry_model = cfg.tach_model
     if set(_SAMPLED_FEATURE.values()) & set(model.features):
         sampled = _sampled_accel_setup(nav, noise, model, S, r_diag)
         r_diag = sampled[2]
         P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
-        sampled = sampled[:2]
+        tach = None
+        if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
+            tach = (noise.beta("tachometer"), noise.q("tachometer"))
+            S[IW, IW] = 0.0
+            h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
+            P0 = sampled_tach_prior(P0, *tach, h0, IW, _tach_states(model))
+            odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
+        sampled = (*sampled[:2], tach)
     return ErrorStateProblem(
         leapfrog=leap,
         sampled_accel=sampled,
@@ -838,7 +856,7 @@ def build_error_problem(
         Y=Y,
         x0=np.zeros(model.n),
         P0=P0,
-        odometry_model=cfg.tach_model,
+        odometry_model=odometry_model,
         model=model,
     )
 
@@ -1643,6 +1661,8 @@ def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel
         feats.add("compass_scale")
     if cfg.accel_noise == "sampled":  # the sampled noise's kernel as states (sampled_accel)
         feats.add(_SAMPLED_FEATURE[cfg.accel_method or cfg.nav_method])
+    if cfg.tach_model == "sampled":
+        feats.add("tach_spline")
     return build_model(tuple(feats))
 
 
@@ -2221,7 +2241,14 @@ def _check_accel_noise(cfg: FusionConfig) -> None:
             f"fusion.accel_noise 'sampled' models the {' or '.join(_SAMPLED_FEATURE)} "
             f"mechanisation, not {method!r} (the leapfrog carries its own exact model)"
         )
-    listed = set(_SAMPLED_FEATURE.values()) & set(cfg.error_states)
+    if cfg.tach_model == "sampled" and cfg.accel_noise != "sampled":
+        raise FusionConfigError(
+            "fusion.tach_model 'sampled' (the tachometer's spline kernel) needs "
+            "accel_noise: sampled (both are written into the filter's discrete F, Q)"
+        )
+    if cfg.tach_model == "sampled" and cfg.nav_method != "spline":
+        raise FusionConfigError("fusion.tach_model 'sampled' models the spline odometry")
+    listed = ({*_SAMPLED_FEATURE.values(), "tach_spline"}) & set(cfg.error_states)
     if listed:
         raise FusionConfigError(
             f"fusion.error_states: {sorted(listed)} are set by accel_noise: sampled, not listed"
@@ -2250,6 +2277,11 @@ def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateM
     return nav.theta_c, r_xy, r_diag
 
 
+def _tach_states(model: ErrorStateModel) -> tuple[int, int, int]:
+    """Indices of the tachometer kernel's states ``dv0_w, dv1_w, dv2_w``."""
+    return tuple(model.index[f"dv{j}_w"] for j in range(3))
+
+
 def _sampled_discrete(problem: ErrorStateProblem, average: bool):
     """F_k, Q_k of a problem with the ``accel_sampled`` states: the closed form of the
     model (no continuous white acceleration), (S2) written in, then ``qd_add``."""
@@ -2262,9 +2294,17 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         problem.odometry_model,
         problem.model.pattern,
     )
-    theta_c, r_xy = problem.sampled_accel
+    theta_c, r_xy, tach = problem.sampled_accel
     iw, kind = _sampled_states(problem.model)
     sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw, kind)
+    if tach is not None:
+        pat = problem.model.pattern
+        cols = [pat.index(rc) for rc in ((ITH_O, IW), (IX_O, IW), (IX_O, ITH_O), (IY_O, IW),
+                                         (IY_O, ITH_O))]  # fmt: skip
+        v = problem.a_values[:, cols]
+        v = 0.5 * (v[1:] + v[:-1]) if average else v[:-1]
+        rows = (IX_O, IY_O, ITH_O)
+        sampled_tach_block(F, Q, problem.t, v, *tach, IW, _tach_states(problem.model), rows)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q

@@ -84,7 +84,14 @@ sampled, ``tach_model: continuous``         0.799     0.089     0.916     2.874
 sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
 sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
 trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
+sampled, ``tach_model: sampled``            0.156     0.000     0.700     3.316
 =========================================  ========  ========  ========  =========
+
+``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
+the AR(1) samples through the odometry's spline, exact against a brute-force
+Monte-Carlo for constant coefficients): it is *worse* (last row), so the continuous
+tachometer model's pessimism on δω₁ (z² 0.65) was masking a further error in the
+odometry's propagation, which is not the sampling of either sensor.
 
 The noise model is right: with the spline's kernel the smallest-variance NEES
 direction (δθ_o with δV, the one y₁, y₂ pin down) goes from z² = 0.51 (the continuous
@@ -98,10 +105,9 @@ first; 0.65 is δω₁, the continuous tachometer model pessimistic), rts [3.10,
 1.36, 0.56], ANEES median 4.1 (kf) and 6.1 (rts, over-confident throughout); the
 same with every navigation's deterministic integration error (noise-free
 navigation minus truth) removed: unchanged (4.12, 6.08), so it is not the
-integration error of the mechanisation. The tachometer's own sampling (an AR(1)
-sequence spline-interpolated, modelled as a continuous Gauss–Markov process) is the
-next mismatch of the same kind as this module's, and the floors (ANEES in band ≥ 0.9
-for kf_full and rts) are not met: ``accel_noise`` stays ``continuous`` by default.
+integration error of the mechanisation, nor (table, last row) the tachometer's
+sampling. The floors (ANEES in band ≥ 0.9 for kf_full and rts) are not met:
+``accel_noise`` stays ``continuous`` by default.
 """
 
 from __future__ import annotations
@@ -109,16 +115,29 @@ from __future__ import annotations
 import numpy as np
 
 from carfuse.fusion.errors import FusionInputError
+from carfuse.model.sensor_error import gm_to_ar1
 
-__all__ = ["KERNEL_STATES", "kernel", "rotated_white", "sampled_accel_block", "sampled_prior"]
+__all__ = [
+    "KERNEL_STATES",
+    "kernel",
+    "rotated_white",
+    "sampled_accel_block",
+    "sampled_prior",
+    "sampled_tach_block",
+    "sampled_tach_prior",
+]
 
 #: States per axis of each mechanisation's noise kernel.
 KERNEL_STATES = {"trapezoid": 1, "spline": 3}
 _RHO = np.sqrt(3.0) - 2.0  # the cubic spline's pole
 
 
-def kernel(kind: str, h: float):
+def kernel(kind: str, h: float, pole: float = 0.0):
     """The noise kernel of one step of length h [s] (module docstring).
+
+    ``pole``: the sampled sequence is the AR(1) :math:`d_{k+1} = a\\,d_k + ε` (a = pole;
+    0 for white samples) instead of white: its spline kernel (S3) has the AR part
+    :math:`(1 − aq)(1 − ρq)^2` (the tachometer of :func:`sampled_tach_block`).
 
     Returns
     -------
@@ -137,7 +156,9 @@ def kernel(kind: str, h: float):
     r = _RHO
     a = np.array([-r, 1.0 + r * r, -r])  # n_k = aᵀ ω_k (S3)
     b = np.array([1.0, -2.0, 1.0]) * 6.0 * abs(r) / (h * h)  # M_k = bᵀ ω_k
-    Fw = np.array([[2.0 * r, -r * r, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    a1 = float(pole)  # (1 − a q)(1 − 2ρq + ρ²q²): the companion of the three roots
+    c = (a1 + 2.0 * r, -(2.0 * a1 * r + r * r), a1 * r * r)
+    Fw = np.array([list(c), [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     v = 0.5 * h * a - h**3 / 24.0 * b
     xa = h * h / 3.0 * a - h**4 / 6.0 * (2.0 / 15.0) * b
     xb = h * h / 6.0 * a - h**4 / 6.0 * (7.0 / 60.0) * b
@@ -241,4 +262,85 @@ def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind
     for a in range(2):
         for b in range(2):
             P[np.ix_(ws[a], ws[b])] = Pi * W0[a, b]
+    return P
+
+
+def _tach_forms(h, beta, q):
+    """The tachometer's kernel over one step: Fw, the forms of d_{k+1}, ∫S[d] and
+    ∫(t_{k+1} − t)S[d] (each as (F-row on v, noise gain)), for its AR(1) at h."""
+    a, k2 = gm_to_ar1(beta, q, h)
+    k = np.sqrt(k2)
+    Fw, va, vb, xa, xb = kernel("spline", h, pole=a)
+    r = _RHO
+    dvec = k * np.array([-r, 1.0 + r * r, -r])  # d_k = k aᵀ v_k (S3)
+    e1 = np.eye(3)[0]
+    forms = {
+        "d": (dvec @ Fw, dvec[0]),
+        "int": (k * (va + vb @ Fw), k * vb[0]),
+        "int2": (k * (xa + xb @ Fw), k * xb[0]),
+    }
+    return Fw, forms, e1
+
+
+def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
+    """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
+
+    The odometry integrates the spline through the sampled wheel rate, whose error
+    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent carries the
+    states v (3, :func:`kernel` with the AR(1)'s pole) and δω₁ = d_k is their output.
+    With A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
+    :math:`A_{14}∫S[d] + A_{13}A_{34}∫(t_{k+1} − t)S[d]` (the paths of (40)–(42)).
+
+    Parameters
+    ----------
+    F, Q : ndarray, shape (N−1, n, n)
+        The closed form with no tachometer noise (Σ₁ of δω₁ zero), in place.
+    t : array_like, shape (N,)
+    coeffs : ndarray, shape (N−1, 5)
+        Per step (A₃₄, A₁₄, A₁₃, A₂₄, A₂₃) as the filter averages them.
+    beta, q : float
+        The tachometer's Gauss–Markov β [1/s] and PSD [(rad/s)²/s].
+    iw_state : int
+        Index of δω₁.
+    iv : sequence of 3 int
+        The kernel's states.
+    rows : (int, int, int)
+        Indices of δX_o, δY_o, δθ_o.
+    """
+    h = np.diff(np.asarray(t, float))
+    ix, iy, ith = rows
+    iv = list(iv)
+    for k in range(h.size):
+        Fw, fm, e1 = _tach_forms(float(h[k]), beta, q)
+        a34, a14, a13, a24, a23 = coeffs[k]
+        Fk = F[k]
+        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ is the kernel's output, not a source
+        Fk[iw_state, :] = 0.0
+        Fk[iv, :] = 0.0
+        Fk[np.ix_(iv, iv)] = Fw
+        g = {iv[0]: 1.0}
+        for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
+            Fk[row, iv] += c1 * fm["int"][0] + c2 * fm["int2"][0]
+            g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
+        Fk[iw_state, iv] = fm["d"][0]
+        g[iw_state] = fm["d"][1]
+        for i, gi in g.items():
+            for j, gj in g.items():
+                Q[k, i, j] += gi * gj
+    return F, Q
+
+
+def sampled_tach_prior(P0, beta, q, h, iw_state, iv):
+    """P₀ with the stationary (v, δω₁) of :func:`sampled_tach_block` (a copy), (n, n)."""
+    Fw, fm, _ = _tach_forms(h, beta, q)
+    a, k2 = gm_to_ar1(beta, q, h)
+    dvec = np.sqrt(k2) * np.array([-_RHO, 1.0 + _RHO * _RHO, -_RHO])
+    Pi = stationary_cov(Fw)
+    P = np.array(P0, dtype=float)
+    iv = list(iv)
+    P[iv, :] = 0.0
+    P[:, iv] = 0.0
+    P[np.ix_(iv, iv)] = Pi
+    P[iw_state, iv] = P[iv, iw_state] = dvec @ Pi
+    P[iw_state, iw_state] = dvec @ Pi @ dvec  # = the AR(1)'s stationary variance
     return P
