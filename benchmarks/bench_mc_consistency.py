@@ -34,6 +34,11 @@ _DEFAULT_SETTINGS = (
     {"accel_noise": "sampled", "tach_model": "continuous"},
     {"accel_noise": "sampled", "tach_model": "continuous", "linearisation": "split"},
     {"accel_noise": "sampled", "tach_model": "sampled"},
+    {"accel_noise": "sampled", "tach_model": "continuous", "relinearise_at": "smoothed"},
+    {"accel_noise": "sampled", "tach_model": "continuous", "relinearise_at": "likelihood"},
+    {"accel_noise": "sampled", "tach_model": "continuous", "linearisation": "navigation"},
+    {"accel_noise": "sampled", "tach_model": "continuous", "average_A": False},
+    {"relinearise_at": "smoothed"},
 )
 
 

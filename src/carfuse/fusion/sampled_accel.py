@@ -85,7 +85,18 @@ sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
 sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
 trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
 sampled, ``tach_model: sampled``            0.156     0.000     0.700     3.316
+sampled, tach cont., ``relinearise_at:``
+``smoothed`` (tol 0.1 or 0.01: the same)    0.875     0.276     0.904     2.844
+… ``relinearise_at: likelihood``            0.871     0.249     0.902     2.841
+… ``linearisation: navigation``             0.031     0.000     0.612     3.358
+… ``average_A: false``                      0.005     0.000     0.118     4.441
+continuous, ``relinearise_at: smoothed``    0.173     0.072     0.736     2.675
 =========================================  ========  ========  ========  =========
+
+(``benchmarks/bench_mc_consistency.py`` prints these rows.) Once the noise is modelled
+exactly, the linearisation point is what decides: A along the navigation (the
+paper's) leaves the ANEES median at 42, the midpoint at the filtered estimate 4.16,
+at the smoothed one 3.93 (kf_full; rts 5.02 against the band [3.46, 4.57]).
 
 ``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
 the AR(1) samples through the odometry's spline, exact against a brute-force
