@@ -96,7 +96,9 @@ continuous, ``relinearise_at: smoothed``    0.173     0.072     0.736     2.675
 (``benchmarks/bench_mc_consistency.py`` prints these rows.) Once the noise is modelled
 exactly, the linearisation point is what decides: A along the navigation (the
 paper's) leaves the ANEES median at 42, the midpoint at the filtered estimate 4.16,
-at the smoothed one 3.93 (kf_full; rts 5.02 against the band [3.46, 4.57]).
+at the smoothed one 3.93 (kf_full; rts 5.02 against the band [3.46, 4.57]). Its
+per-direction z² (30 runs): kf_full [1.14, 1.02, 1.06, 0.65], rts [1.72, 1.06,
+1.19, 0.57] (smallest variance first; 0.65/0.57 is δω₁).
 
 ``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
 the AR(1) samples through the odometry's spline, exact against a brute-force
