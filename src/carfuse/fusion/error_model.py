@@ -283,6 +283,17 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "dsg": ("-", "gyro_scale", "gyro scale-factor error s_g: ω_z,m = (1+s_g)ω_z + b_g + w"),
     "dtheta_cs": ("rad", "compass_scale", "the compass error's scale part: δθ̇_cs = s_c θ̇_c"),
     "dsc": ("-", "compass_scale", "scale-factor error s_c of a rate-integrating compass"),
+    "dw_xa": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. x"),
+    "dw_ya": ("m/s^2", "accel_sampled", "white noise of the current accelerometer sample, nav. y"),
+    "du0_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_k (S3), nav. x"),
+    "du1_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-1}, nav. x"),
+    "du2_xa": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. x"),
+    "du0_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_k (S3), nav. y"),
+    "du1_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-1}, nav. y"),
+    "du2_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. y"),
+    "dv0_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_k (sampled_accel)"),
+    "dv1_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-1}"),
+    "dv2_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-2}"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
 FEATURES = (
@@ -294,6 +305,9 @@ FEATURES = (
     "gyro_scale",
     "compass_scale",
     "gnss",
+    "accel_sampled",
+    "accel_spline",
+    "tach_spline",
 )
 #: The features that use the yaw-rate gyro (they carry its bias state ``dbg``).
 GYRO_FEATURES = ("gyro_z", "gyro_heading")
@@ -347,6 +361,23 @@ class ErrorStateModel:
         shape), fed by δs_c (``A[θ_cs, s_c] = θ̇_c,m``), entering the mechanisation (28)–(29)
         like δθ_c (``A[V, θ_cs] = A[V, θ_c]``) and y₃ with −1. Without it the rows
         θ_o − θ_c read the compass's scale as the gyro's (``gyro_scale``).
+
+    ``accel_sampled``
+        The accelerometer's white noise as it is sampled and integrated: the states
+        ``dw_xa``, ``dw_ya`` carry the current sample's noise (navigation frame), an
+        AR(1) with a = 0 between samples. They have no entry of A: their discrete
+        dynamics, the velocity's moving-average noise (S1)–(S2) of
+        :mod:`carfuse.fusion.sampled_accel`, is written into F and Q by
+        :func:`carfuse.fusion.sampled_accel.sampled_accel_block`
+        (``FusionConfig.accel_noise: sampled`` with the trapezoid).
+    ``accel_spline``
+        As ``accel_sampled`` for the spline mechanisation: three states per axis
+        (``du0_*``, ``du1_*``, ``du2_*``), the causal equivalent (S3) of the spline's
+        two-sided noise kernel (:mod:`carfuse.fusion.sampled_accel`).
+    ``tach_spline``
+        The tachometer's AR(1) samples through the odometry's spline, likewise: three
+        states ``dv*_w`` whose output is δω₁ (``tach_model: sampled``,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's

@@ -65,6 +65,7 @@ from carfuse.fusion.error_model import (
     ITH_O,
     IVX,
     IVY,
+    IW,
     IX_A,
     IX_O,
     IY_A,
@@ -95,6 +96,12 @@ from carfuse.fusion.observability import (
     analyse_observability,
     decomposition_basis,
     spec_null_space,
+)
+from carfuse.fusion.sampled_accel import (
+    sampled_accel_block,
+    sampled_prior,
+    sampled_tach_block,
+    sampled_tach_prior,
 )
 from carfuse.model.vehicle import VehicleParams
 
@@ -140,9 +147,10 @@ _CHOICES = {
     "initial_state": ("log", "truth", "declared"),
     "start_position": ("declared", "reference"),
     "nav_method": ("spline", "trapezoid", "euler"),
-    "tach_model": ("ar1_linear", "continuous"),
+    "tach_model": ("ar1_linear", "continuous", "sampled"),
     "linearisation": ("split", "midpoint", "navigation"),
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
+    "accel_noise": ("continuous", "sampled"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -175,6 +183,15 @@ class FusionConfig:
         exact discrete model (:mod:`carfuse.fusion.leapfrog`, which says what it
         gains and why it is not the default); the others integrate the noise as a
         moving average that the continuous model (49) approximates.
+    accel_noise : {"continuous", "sampled"}
+        How the filters model the accelerometer's white noise. ``continuous`` (the
+        default): a white acceleration of PSD r·T on δV (49), plus the position jitter
+        r T⁴/16 in R₂ of y₁, y₂ (:mod:`carfuse.fusion.derived_noise`). ``sampled``: the
+        current sample's noise is carried by two extra states and the velocity's
+        moving-average noise of the trapezoid is modelled exactly
+        (:mod:`carfuse.fusion.sampled_accel`, (S1)–(S2); exact for ``accel_method:
+        trapezoid``, second order for the spline). Not with the ``leapfrog``, which
+        has its own exact model.
     nav_substeps : int
         Sub-steps per sample interval of the spline integration.
     grid_signal : str
@@ -344,7 +361,7 @@ class FusionConfig:
         Passes that estimate the constant calibration states (wheel scale, steering
         offset/gain) over the whole log and apply them to the inputs before the final
         filters (see :func:`_calibrate`); 0: the filters alone.
-    tach_model : {"ar1_linear", "continuous"}
+    tach_model : {"ar1_linear", "continuous", "sampled"}
         The filter's model of the tachometer error δω₁ (43) and, with it, how the
         odometry integrates the tachometer. ``continuous``: the Gauss–Markov process in
         continuous time, odometry through the spline of the samples. ``ar1_linear``:
@@ -360,11 +377,16 @@ class FusionConfig:
         kf_observable Y RMS error 0.0084 → 0.0096 m. Hence the default stays
         ``continuous``. With the compass error made negligible ``ar1_linear`` pins
         δω₁ 4× better (MSE 0.024 → 0.005 (rad/s)²), which is why it is kept.
+        ``sampled`` (with ``accel_noise: sampled``): the AR(1) samples through the
+        odometry's spline, exactly (three kernel states whose output is δω₁,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); measured worse
+        than ``continuous`` there (:mod:`carfuse.fusion.sampled_accel`).
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
     nav_method: str = "spline"
     accel_method: str | None = None
+    accel_noise: str = "continuous"
     nav_substeps: int = 8
     grid_signal: str = "tachometer"
     average_A: bool = True
@@ -419,6 +441,7 @@ class FusionConfig:
             raise FusionConfigError(
                 f"fusion.accel_method: expected one of {ACCEL_METHODS}, got {self.accel_method!r}"
             )
+        _check_accel_noise(self)
         for name, low in _MIN_INT.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -532,6 +555,9 @@ class ErrorStateProblem:
         Set when the accelerometer was mechanised by the leapfrog: the heading it
         rotated by [rad], shape (N,), and the white variances per sample of its two
         axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
+    sampled_accel : (theta_c, (r_x, r_y)) or None
+        Set with ``accel_noise: sampled`` (the model's ``accel_sampled`` states): as
+        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`.
     relinearise_passes_used : int
         How many times A(t) was relinearised (``FusionConfig.relinearise_tol``).
     """
@@ -548,6 +574,7 @@ class ErrorStateProblem:
     odometry_model: str = "continuous"
     model: ErrorStateModel = field(default_factory=build_model)
     leapfrog: tuple | None = None
+    sampled_accel: tuple | None = None
     relinearise_passes_used: int = 0
 
     @property
@@ -568,6 +595,8 @@ class ErrorStateProblem:
         replaced by the leapfrog's exact one (:func:`carfuse.fusion.leapfrog.accel_block`),
         then ``qd_add`` on the diagonal.
         """
+        if self.sampled_accel is not None:
+            return _sampled_discrete(self, average)
         if self.leapfrog is None:
             return None
         A = self.dense_A()
@@ -801,8 +830,23 @@ def build_error_problem(
         S[IVX, IVX] = S[IVY, IVY] = 0.0
         r_diag = np.array(r_diag, float)
         r_diag[..., :2] = noise.r_position_m**2
+    sampled = None
+    odometry_model = cfg.tach_model
+    if set(_SAMPLED_FEATURE.values()) & set(model.features):
+        sampled = _sampled_accel_setup(nav, noise, model, S, r_diag)
+        r_diag = sampled[2]
+        P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
+        tach = None
+        if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
+            tach = (noise.beta("tachometer"), noise.q("tachometer"))
+            S[IW, IW] = 0.0
+            h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
+            P0 = sampled_tach_prior(P0, *tach, h0, IW, _tach_states(model))
+            odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
+        sampled = (*sampled[:2], tach)
     return ErrorStateProblem(
         leapfrog=leap,
+        sampled_accel=sampled,
         t=nav.t,
         a_values=vals,
         S=S,
@@ -812,7 +856,7 @@ def build_error_problem(
         Y=Y,
         x0=np.zeros(model.n),
         P0=P0,
-        odometry_model=cfg.tach_model,
+        odometry_model=odometry_model,
         model=model,
     )
 
@@ -1044,7 +1088,7 @@ def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig):
     tachometer's AR(1) between samples), else None (the reduced continuous model). F
     maps the unobservable span, the position sums, onto itself, so Oᵀ F N = 0 and this
     is exact."""
-    if problem.leapfrog is not None:
+    if problem.leapfrog is not None or problem.sampled_accel is not None:
         F, Q = problem.discrete(cfg.average_A)
     elif problem.odometry_model != "continuous":
         F, Q = discretize_error_model_sequence(
@@ -1615,6 +1659,10 @@ def _model_for(signals, noise: NoiseModel, cfg: FusionConfig) -> ErrorStateModel
         feats.add("gyro_scale")  # the gyro's scale factor, with its declared prior
     if cfg.compass_scale_std is not None:
         feats.add("compass_scale")
+    if cfg.accel_noise == "sampled":  # the sampled noise's kernel as states (sampled_accel)
+        feats.add(_SAMPLED_FEATURE[cfg.accel_method or cfg.nav_method])
+    if cfg.tach_model == "sampled":
+        feats.add("tach_spline")
     return build_model(tuple(feats))
 
 
@@ -2174,3 +2222,89 @@ def run_estimators(
     reports["consistency"] = cons
     reports["series"] = series
     return est, metrics, reports
+
+
+# ---------------------------------------------------------------------------------------
+# accel_noise: sampled — the accelerometer's white noise as sampled (issue 17)
+# ---------------------------------------------------------------------------------------
+
+
+#: The model feature of ``accel_noise: sampled`` for each accelerometer mechanisation.
+_SAMPLED_FEATURE = {"trapezoid": "accel_sampled", "spline": "accel_spline"}
+
+
+def _check_accel_noise(cfg: FusionConfig) -> None:
+    """``accel_noise`` against the mechanisation and ``error_states``."""
+    method = cfg.accel_method or cfg.nav_method
+    if cfg.accel_noise == "sampled" and method not in _SAMPLED_FEATURE:
+        raise FusionConfigError(
+            f"fusion.accel_noise 'sampled' models the {' or '.join(_SAMPLED_FEATURE)} "
+            f"mechanisation, not {method!r} (the leapfrog carries its own exact model)"
+        )
+    if cfg.tach_model == "sampled" and cfg.accel_noise != "sampled":
+        raise FusionConfigError(
+            "fusion.tach_model 'sampled' (the tachometer's spline kernel) needs "
+            "accel_noise: sampled (both are written into the filter's discrete F, Q)"
+        )
+    if cfg.tach_model == "sampled" and cfg.nav_method != "spline":
+        raise FusionConfigError("fusion.tach_model 'sampled' models the spline odometry")
+    listed = ({*_SAMPLED_FEATURE.values(), "tach_spline"}) & set(cfg.error_states)
+    if listed:
+        raise FusionConfigError(
+            f"fusion.error_states: {sorted(listed)} are set by accel_noise: sampled, not listed"
+        )
+
+
+def _sampled_states(model: ErrorStateModel):
+    """``(iw, kind)`` of the model's sampled-noise states (sampled_accel_block's)."""
+    ix = model.index
+    if "accel_spline" in model.features:
+        iw = tuple(tuple(ix[f"du{j}_{a}a"] for j in range(3)) for a in "xy")
+        return iw, "spline"
+    return ((ix["dw_xa"],), (ix["dw_ya"],)), "trapezoid"
+
+
+def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateModel, S, r_diag):
+    """Σ₁ without the continuous white acceleration (in place), and
+    ``(theta_c, r_xy, r_diag)``: R₂ of y₁, y₂ the regulariser alone (δX_a is now
+    modelled exactly: no sampling jitter, :mod:`carfuse.fusion.sampled_accel`)."""
+    if nav.accel_method == "leapfrog":
+        raise FusionConfigError("fusion.accel_noise 'sampled' does not apply to the leapfrog")
+    S[IVX, IVX] = S[IVY, IVY] = 0.0
+    r_diag = np.array(r_diag, float)
+    r_diag[..., :2] = noise.r_position_m**2
+    r_xy = (noise.white("accel_x"), noise.white("accel_y"))
+    return nav.theta_c, r_xy, r_diag
+
+
+def _tach_states(model: ErrorStateModel) -> tuple[int, int, int]:
+    """Indices of the tachometer kernel's states ``dv0_w, dv1_w, dv2_w``."""
+    return tuple(model.index[f"dv{j}_w"] for j in range(3))
+
+
+def _sampled_discrete(problem: ErrorStateProblem, average: bool):
+    """F_k, Q_k of a problem with the ``accel_sampled`` states: the closed form of the
+    model (no continuous white acceleration), (S2) written in, then ``qd_add``."""
+    F, Q = discretize_error_model_sequence(
+        problem.t,
+        problem.a_values,
+        problem.S,
+        None,
+        average,
+        problem.odometry_model,
+        problem.model.pattern,
+    )
+    theta_c, r_xy, tach = problem.sampled_accel
+    iw, kind = _sampled_states(problem.model)
+    sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw, kind)
+    if tach is not None:
+        pat = problem.model.pattern
+        cols = [pat.index(rc) for rc in ((ITH_O, IW), (IX_O, IW), (IX_O, ITH_O), (IY_O, IW),
+                                         (IY_O, ITH_O))]  # fmt: skip
+        v = problem.a_values[:, cols]
+        v = 0.5 * (v[1:] + v[:-1]) if average else v[:-1]
+        rows = (IX_O, IY_O, ITH_O)
+        sampled_tach_block(F, Q, problem.t, v, *tach, IW, _tach_states(problem.model), rows)
+    idx = np.arange(problem.model.n)
+    Q[:, idx, idx] += problem.qd_add
+    return F, Q

@@ -1,0 +1,359 @@
+r"""The accelerometer's white noise as it is *sampled* and integrated (issue 17).
+
+Why. The mechanisation (21), (30)–(31) integrates the samples :math:`a_{m,k}` of the
+specific force. The error model (49) of SPEC §7 lets the white part of
+:math:`δa` drive δV as *continuous* white noise of PSD :math:`rT` (r: its variance per
+sample, T the sample time), so over one step the model gives δV an increment of
+variance :math:`rT^2` that is independent of every other step's. The trapezoid (and,
+to first order, the spline: see *Scope*) instead puts each sample's noise
+:math:`n_k` into two consecutive increments,
+
+.. math::
+
+    δV_{k+1} = δV_k + \tfrac{h}{2}(w_k + w_{k+1}) + …, \qquad
+    δX_{a,k+1} = δX_{a,k} + h\,δV_k + \tfrac{h^2}{4}(w_k + w_{k+1}) + …        (S1)
+
+with :math:`w_k = R(θ_{c,k})\,n_k` the sample's noise rotated to the navigation frame
+by the heading of (21) (:math:`h = t_{k+1} − t_k`; "…" the deterministic parts of
+(28)–(31): the bias and compass-error columns, unchanged). The velocity noise is a
+moving average MA(1), not white: its one-step variance is :math:`rh^2/2`, half the
+continuous model's, and consecutive increments are correlated (+½).
+
+The exact discrete model. Carry the current sample's noise as two extra states
+:math:`w = (w_x, w_y)` (``dw_xa``, ``dw_ya``: an AR(1) with a = 0 between samples, as
+the tachometer's :math:`d_k` of ``tach_model: ar1_linear``). Over the interval
+:math:`[t_k, t_{k+1}]` the fresh sample :math:`w_{k+1}` is the process noise and (S1)
+becomes, on the accelerometer block (δX_a, δY_a; δV_x, δV_y; w_x, w_y):
+
+.. math::
+
+    F_k = F^{(14)}_k + \begin{bmatrix} 0 & 0 & \tfrac{h^2}{4} I \\ 0 & 0 & \tfrac{h}{2} I
+          \\ 0 & 0 & -I \end{bmatrix}\ \text{(columns of } w\text{)}, \qquad
+    Q_k = Q^{(14)}_k + g g^T ⊗ W_{k+1},\quad g = (\tfrac{h^2}{4}, \tfrac{h}{2}, 1)  (S2)
+
+where :math:`F^{(14)}, Q^{(14)}` are the closed-form discretisation of (13)–(14)
+(:mod:`carfuse.fusion.closed_form`) of the 13-state model with *no* continuous white
+acceleration (Σ₁'s δV entries 0; the w states have no entry of A, so
+:math:`F^{(14)}` is the identity on them and the −I makes :math:`F[w, w] = 0`), and
+:math:`W_k = R(θ_{c,k})\,\mathrm{diag}(r_x, r_y)\,R(θ_{c,k})^T`. The prior of w is
+:math:`W_0` (the first sample's noise, not yet integrated, independent of the rest).
+The position rows (46)–(47) then see δX_a exactly: no sampling jitter term
+(:func:`carfuse.fusion.derived_noise.accel_white_position_var`) belongs in their R₂,
+which is the regulariser ``r_position_m``² alone.
+
+The spline. The default mechanisation (:mod:`carfuse.fusion.navigation`) integrates
+the not-a-knot cubic spline through the samples. In the interior (uniform h) the
+spline's integral over a step is :math:`\tfrac{h}{2}(n_k + n_{k+1}) − \tfrac{h^3}{24}
+(M_k + M_{k+1})` and its weighted integral :math:`∫(t_{k+1} − t)\,s\,dt = h^2(\tfrac{n_k}{3}
++ \tfrac{n_{k+1}}{6}) − \tfrac{h^4}{6}(\tfrac{2}{15} M_k + \tfrac{7}{60} M_{k+1})`, with the
+spline's second derivatives :math:`M_{k−1} + 4M_k + M_{k+1} = \tfrac{6}{h^2}(n_{k−1} − 2n_k
++ n_{k+1})`: M depends on *future* samples (two-sided, ratio
+:math:`ρ = \sqrt3 − 2`), so no causal model in :math:`n` exists. The frequency response
+of the velocity step is the trapezoid's times :math:`(5 + \cos ω)/(4 + 2\cos ω)` (1 at
+ω = 0, 2 at ω = π; one-step variance 0.658 r h² against the trapezoid's 0.5). But the
+filter needs only the joint second-order statistics: with the causal all-pass
+:math:`A(q) = (q − ρ)/(1 − ρq)` (q the delay) the pair :math:`(n, M) = (A, GA)\,ε`, ε white
+of the same covariance, has exactly the distribution of the spline's, and
+:math:`GA = c\,(1 − q)^2/(1 − ρq)^2`, :math:`c = 6|ρ|/h^2`, is causal. Hence the states
+:math:`ω_k = (u_k, u_{k−1}, u_{k−2})` per axis with
+
+.. math::
+
+    u_{k+1} = 2ρ\,u_k − ρ^2 u_{k−1} + ε_{k+1},\qquad
+    n_k = −ρ u_k + (1 + ρ^2) u_{k−1} − ρ u_{k−2},\qquad
+    M_k = c\,(u_k − 2u_{k−1} + u_{k−2})                                      (S3)
+
+and the step's δV and δX_a increments are the linear forms of :math:`(ω_k, ω_{k+1})`
+above (:func:`kernel`); the prior of ω is its stationary covariance ⊗ W₀. It is exact
+for the interior of a uniformly sampled log (the not-a-knot ends differ over the first
+and last few samples, by 0.27 per sample; non-uniform steps use the step's own h);
+:func:`kernel` with ``"trapezoid"`` is (S2) itself (one state per axis, :math:`u = n`).
+
+What it gains, and why it is not the default (issue 17; the ``paper`` scenario, 100
+Monte-Carlo runs of the batched shard, base seed 1, the noise stage's sensor models,
+``estimators_config`` of ``config/config.yaml`` otherwise; per instant, k = 0…416,
+against the two-sided 95 % band of χ²(100·n)/100; NEES on the 4 dof δθ_o, δω₁, δV):
+
+=========================================  ========  ========  ========  =========
+``accel_noise``, other settings            ANEES kf  ANEES rts ANIS in   ANIS mean
+=========================================  ========  ========  ========  =========
+continuous (default)                        0.180     0.077     0.739     2.675
+continuous, ``tach_model: continuous``      0.151     0.014     0.585     2.581
+sampled (spline kernel (S3))                0.127     0.005     0.813     3.205
+sampled, ``tach_model: continuous``         0.799     0.089     0.916     2.874
+sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
+sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
+trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
+sampled, ``tach_model: sampled``            0.156     0.000     0.700     3.316
+sampled, tach cont., ``relinearise_at:``
+``smoothed`` (tol 0.1 or 0.01: the same)    0.875     0.276     0.904     2.844
+… ``relinearise_at: likelihood``            0.871     0.249     0.902     2.841
+… ``linearisation: navigation``             0.031     0.000     0.612     3.358
+… ``average_A: false``                      0.005     0.000     0.118     4.441
+continuous, ``relinearise_at: smoothed``    0.173     0.072     0.736     2.675
+=========================================  ========  ========  ========  =========
+
+(``benchmarks/bench_mc_consistency.py`` prints these rows.) Once the noise is modelled
+exactly, the linearisation point is what decides: A along the navigation (the
+paper's) leaves the ANEES median at 42, the midpoint at the filtered estimate 4.16,
+at the smoothed one 3.93 (kf_full; rts 5.02 against the band [3.46, 4.57]). Its
+per-direction z² (30 runs): kf_full [1.14, 1.02, 1.06, 0.65], rts [1.72, 1.06,
+1.19, 0.57] (smallest variance first; 0.65/0.57 is δω₁).
+
+``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
+the AR(1) samples through the odometry's spline, exact against a brute-force
+Monte-Carlo for constant coefficients): it is *worse* (last row), so the continuous
+tachometer model's pessimism on δω₁ (z² 0.65) was masking a further error in the
+odometry's propagation, which is not the sampling of either sensor.
+
+The noise model is right: with the spline's kernel the smallest-variance NEES
+direction (δθ_o with δV, the one y₁, y₂ pin down) goes from z² = 0.51 (the continuous
+model 2× pessimistic) to 1.32, and the innovations become consistent, but only with
+the tachometer spline-interpolated (``tach_model: continuous``): with ``ar1_linear``
+the odometry's linear-interpolation integration error (≈4e-6 m per step, see
+:mod:`carfuse.fusion.leapfrog`) is larger than what the now exact accelerometer side
+leaves in y₁, y₂, so the NIS rises to 3.2. What remains (30 runs, sampled + tach
+continuous): kf_full per-direction z² [1.32, 1.03, 1.12, 0.65] (smallest variance
+first; 0.65 is δω₁, the continuous tachometer model pessimistic), rts [3.10, 1.04,
+1.36, 0.56], ANEES median 4.1 (kf) and 6.1 (rts, over-confident throughout); the
+same with every navigation's deterministic integration error (noise-free
+navigation minus truth) removed: unchanged (4.12, 6.08), so it is not the
+integration error of the mechanisation, nor (table, last row) the tachometer's
+sampling. The floors (ANEES in band ≥ 0.9 for kf_full and rts) are not met:
+``accel_noise`` stays ``continuous`` by default.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from carfuse.fusion.errors import FusionInputError
+from carfuse.model.sensor_error import gm_to_ar1
+
+__all__ = [
+    "KERNEL_STATES",
+    "kernel",
+    "rotated_white",
+    "sampled_accel_block",
+    "sampled_prior",
+    "sampled_tach_block",
+    "sampled_tach_prior",
+]
+
+#: States per axis of each mechanisation's noise kernel.
+KERNEL_STATES = {"trapezoid": 1, "spline": 3}
+_RHO = np.sqrt(3.0) - 2.0  # the cubic spline's pole
+
+
+def kernel(kind: str, h: float, pole: float = 0.0):
+    """The noise kernel of one step of length h [s] (module docstring).
+
+    ``pole``: the sampled sequence is the AR(1) :math:`d_{k+1} = a\\,d_k + ε` (a = pole;
+    0 for white samples) instead of white: its spline kernel (S3) has the AR part
+    :math:`(1 − aq)(1 − ρq)^2` (the tachometer of :func:`sampled_tach_block`).
+
+    Returns
+    -------
+    Fw : ndarray, shape (d, d)
+        ω_{k+1} = Fw ω_k + e₁ ε_{k+1}.
+    va, vb, xa, xb : ndarray, shape (d,)
+        δV_{k+1} − δV_k = vaᵀω_k + vbᵀω_{k+1}; δX_{k+1} − δX_k − h δV_k = xaᵀω_k + xbᵀω_{k+1}
+        (the noise parts; per axis).
+    """
+    if kind == "trapezoid":  # (S1): u = n, white
+        one = np.ones(1)
+        v, x = 0.5 * h * one, 0.25 * h * h * one
+        return np.zeros((1, 1)), v, v.copy(), x, x.copy()
+    if kind != "spline":
+        raise FusionInputError(f"sampled accelerometer noise: no kernel for {kind!r}")
+    r = _RHO
+    a = np.array([-r, 1.0 + r * r, -r])  # n_k = aᵀ ω_k (S3)
+    b = np.array([1.0, -2.0, 1.0]) * 6.0 * abs(r) / (h * h)  # M_k = bᵀ ω_k
+    a1 = float(pole)  # (1 − a q)(1 − 2ρq + ρ²q²): the companion of the three roots
+    c = (a1 + 2.0 * r, -(2.0 * a1 * r + r * r), a1 * r * r)
+    Fw = np.array([list(c), [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    v = 0.5 * h * a - h**3 / 24.0 * b
+    xa = h * h / 3.0 * a - h**4 / 6.0 * (2.0 / 15.0) * b
+    xb = h * h / 6.0 * a - h**4 / 6.0 * (7.0 / 60.0) * b
+    return Fw, v, v.copy(), xa, xb
+
+
+def stationary_cov(Fw: np.ndarray) -> np.ndarray:
+    """Stationary covariance Π = Fw Π Fwᵀ + e₁e₁ᵀ of the kernel's states (unit ε), (d, d)."""
+    d = Fw.shape[0]
+    e = np.zeros((d, d))
+    e[0, 0] = 1.0
+    vec = np.linalg.solve(np.eye(d * d) - np.kron(Fw, Fw), e.reshape(-1))
+    return vec.reshape(d, d)
+
+
+def rotated_white(theta_c, r_xy) -> np.ndarray:
+    """Covariance :math:`W = R(θ)\\,\\mathrm{diag}(r_x, r_y)\\,R(θ)^T` per sample, (N, 2, 2).
+
+    Parameters
+    ----------
+    theta_c : array_like, shape (N,)
+        The heading the mechanisation (21) rotated by [rad].
+    r_xy : (float, float)
+        White variance per sample of the body x and y accelerometer [(m/s²)²].
+    """
+    th = np.atleast_1d(np.asarray(theta_c, float))
+    rx, ry = (float(v) for v in r_xy)
+    if not (np.isfinite(rx) and np.isfinite(ry) and rx >= 0.0 and ry >= 0.0):
+        raise FusionInputError(f"sampled accelerometer noise: r_xy must be finite, >= 0: {r_xy!r}")
+    c, s = np.cos(th), np.sin(th)
+    W = np.empty((th.size, 2, 2))
+    W[:, 0, 0] = c * c * rx + s * s * ry
+    W[:, 1, 1] = s * s * rx + c * c * ry
+    W[:, 0, 1] = W[:, 1, 0] = c * s * (rx - ry)
+    return W
+
+
+def sampled_accel_block(
+    F, Q, t, theta_c, r_xy, ipos=(4, 5), ivel=(6, 7), iw=((11,), (12,)), kind="trapezoid"
+):
+    """Write the sampled accelerometer noise (S2)/(S3) into F, Q (in place; returned).
+
+    Parameters
+    ----------
+    F, Q : ndarray, shape (N−1, n, n)
+        The closed-form discretisation of the model with the kernel's states and without
+        the continuous white acceleration (module docstring).
+    t : array_like, shape (N,)
+        Sample times [s].
+    theta_c : array_like, shape (N,)
+        Heading of the mechanisation (21) [rad].
+    r_xy : (float, float)
+        White variance per sample of the two body axes [(m/s²)²].
+    ipos, ivel : pairs of int
+        Indices of δX_a, δY_a and δV_x, δV_y.
+    iw : pair of sequences of int
+        The kernel's states of the x and the y axis (``KERNEL_STATES[kind]`` each).
+    kind : {"trapezoid", "spline"}
+
+    Returns
+    -------
+    F, Q
+    """
+    h = np.diff(np.asarray(t, float))
+    if F.shape[0] != h.size or Q.shape != F.shape:
+        raise FusionInputError(
+            f"sampled accelerometer noise: F, Q must have {h.size} intervals, got "
+            f"{F.shape[0]} and {Q.shape[0]}"
+        )
+    W = rotated_white(theta_c, r_xy)[1:]  # the fresh ε_{k+1} of each interval
+    ws = [list(w) for w in iw]
+    for k in range(h.size):
+        Fw, va, vb, xa, xb = kernel(kind, float(h[k]))
+        fv, fx = va + vb @ Fw, xa + xb @ Fw
+        g = {}
+        for ax in range(2):
+            w = ws[ax]
+            Fk = F[k]
+            Fk[w, :] = 0.0
+            Fk[np.ix_(w, w)] = Fw
+            Fk[ivel[ax], w] = fv  # δV: vaᵀω_k + vbᵀ(Fw ω_k + e₁ε)
+            Fk[ipos[ax], w] = fx
+            g[ax] = {ipos[ax]: xb[0], ivel[ax]: vb[0], w[0]: 1.0}  # how ε_{k+1} enters
+        for a in range(2):
+            for b in range(2):
+                for i, gi in g[a].items():
+                    for j, gj in g[b].items():
+                        Q[k, i, j] += gi * gj * W[k, a, b]
+    return F, Q
+
+
+def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind="trapezoid"):
+    """P₀ with the kernel's stationary covariance ⊗ W₀ on its states (a copy), (n, n)."""
+    P = np.array(P0, dtype=float)
+    ws = [list(w) for w in iw]
+    allw = ws[0] + ws[1]
+    P[allw, :] = 0.0
+    P[:, allw] = 0.0
+    Pi = stationary_cov(kernel(kind, 1.0)[0])
+    W0 = rotated_white([theta_c0], r_xy)[0]
+    for a in range(2):
+        for b in range(2):
+            P[np.ix_(ws[a], ws[b])] = Pi * W0[a, b]
+    return P
+
+
+def _tach_forms(h, beta, q):
+    """The tachometer's kernel over one step: Fw, the forms of d_{k+1}, ∫S[d] and
+    ∫(t_{k+1} − t)S[d] (each as (F-row on v, noise gain)), for its AR(1) at h."""
+    a, k2 = gm_to_ar1(beta, q, h)
+    k = np.sqrt(k2)
+    Fw, va, vb, xa, xb = kernel("spline", h, pole=a)
+    r = _RHO
+    dvec = k * np.array([-r, 1.0 + r * r, -r])  # d_k = k aᵀ v_k (S3)
+    e1 = np.eye(3)[0]
+    forms = {
+        "d": (dvec @ Fw, dvec[0]),
+        "int": (k * (va + vb @ Fw), k * vb[0]),
+        "int2": (k * (xa + xb @ Fw), k * xb[0]),
+    }
+    return Fw, forms, e1
+
+
+def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
+    """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
+
+    The odometry integrates the spline through the sampled wheel rate, whose error
+    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent carries the
+    states v (3, :func:`kernel` with the AR(1)'s pole) and δω₁ = d_k is their output.
+    With A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
+    :math:`A_{14}∫S[d] + A_{13}A_{34}∫(t_{k+1} − t)S[d]` (the paths of (40)–(42)).
+
+    Parameters
+    ----------
+    F, Q : ndarray, shape (N−1, n, n)
+        The closed form with no tachometer noise (Σ₁ of δω₁ zero), in place.
+    t : array_like, shape (N,)
+    coeffs : ndarray, shape (N−1, 5)
+        Per step (A₃₄, A₁₄, A₁₃, A₂₄, A₂₃) as the filter averages them.
+    beta, q : float
+        The tachometer's Gauss–Markov β [1/s] and PSD [(rad/s)²/s].
+    iw_state : int
+        Index of δω₁.
+    iv : sequence of 3 int
+        The kernel's states.
+    rows : (int, int, int)
+        Indices of δX_o, δY_o, δθ_o.
+    """
+    h = np.diff(np.asarray(t, float))
+    ix, iy, ith = rows
+    iv = list(iv)
+    for k in range(h.size):
+        Fw, fm, e1 = _tach_forms(float(h[k]), beta, q)
+        a34, a14, a13, a24, a23 = coeffs[k]
+        Fk = F[k]
+        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ is the kernel's output, not a source
+        Fk[iw_state, :] = 0.0
+        Fk[iv, :] = 0.0
+        Fk[np.ix_(iv, iv)] = Fw
+        g = {iv[0]: 1.0}
+        for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
+            Fk[row, iv] += c1 * fm["int"][0] + c2 * fm["int2"][0]
+            g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
+        Fk[iw_state, iv] = fm["d"][0]
+        g[iw_state] = fm["d"][1]
+        for i, gi in g.items():
+            for j, gj in g.items():
+                Q[k, i, j] += gi * gj
+    return F, Q
+
+
+def sampled_tach_prior(P0, beta, q, h, iw_state, iv):
+    """P₀ with the stationary (v, δω₁) of :func:`sampled_tach_block` (a copy), (n, n)."""
+    Fw, fm, _ = _tach_forms(h, beta, q)
+    a, k2 = gm_to_ar1(beta, q, h)
+    dvec = np.sqrt(k2) * np.array([-_RHO, 1.0 + _RHO * _RHO, -_RHO])
+    Pi = stationary_cov(Fw)
+    P = np.array(P0, dtype=float)
+    iv = list(iv)
+    P[iv, :] = 0.0
+    P[:, iv] = 0.0
+    P[np.ix_(iv, iv)] = Pi
+    P[iw_state, iv] = P[iv, iw_state] = dvec @ Pi
+    P[iw_state, iw_state] = dvec @ Pi @ dvec  # = the AR(1)'s stationary variance
+    return P
