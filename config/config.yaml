@@ -277,6 +277,11 @@ fusion:
                                # stops after 2-3 passes; family robot 3 (heading error 0.08 rad) needs 10
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
+    accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples
+                               # (sampled: carfuse.fusion.sampled_accel, +6 states). 100 MC runs of `paper`
+                               # (benchmarks/bench_mc_consistency.py): sampled with tach_model continuous and
+                               # relinearise_at smoothed gives kf_full ANEES in band 0.875, rts 0.276, ANIS 0.904
+                               # (default 0.180 / 0.077 / 0.739) at 5x the cost; the floors (0.9) are not met
     accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its
                                # drop and start are 10-sample ramps), and on white noise alone the term's
                                # max(0, e^2 - 5r) h^2/12 is > 0 on average: measured ANEES 0.77 -> 0.83 n without it.

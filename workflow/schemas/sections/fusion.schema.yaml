@@ -29,6 +29,8 @@ properties:
       nav_substeps: {type: integer, minimum: 1, default: 8}
       linearisation: {enum: [navigation, midpoint, split], default: midpoint}
       relinearise_at: {enum: [filtered, smoothed, likelihood], default: filtered}
+      tach_model: {enum: [ar1_linear, continuous, sampled], default: continuous}
+      accel_noise: {enum: [continuous, sampled], default: continuous}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
       relinearise_tol: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
       accel_step_noise: {type: boolean, default: true}
