@@ -123,14 +123,21 @@ _NO_DENSE4 = np.zeros((1, 1, 4))
 
 _NULL_RTOL = 1e-10  # information eigenvalue below this × the largest: not determined at all
 
+# The kernels are compiled with ``error_model="numpy"``: a division by zero gives
+# inf/NaN (which the residual turns into a large cost, :meth:`_Problem.residual`)
+# instead of raising, so numba needs no zero test before each division. Every finite
+# result is bit-identical to the default model's; on the default ident log it made
+# simulate_steer 28 % and the drive sensitivities 14 % faster
+# (benchmarks/bench_vehicle_id_stage.py).
 
-@numba.njit(cache=True)
+
+@numba.njit(cache=True, error_model="numpy")
 def _stribeck(v, Fk, Fs, Fv, Vs, alpha, eps):
     e = math.exp(-(abs(v / Vs) ** alpha))
     return (Fk + (Fs - Fk) * e) * math.tanh(v / eps) + Fv * v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
     """Scalar, compiled mirror of :func:`carfuse.model.vehicle.accelerations` (drive row).
 
@@ -153,19 +160,19 @@ def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
     return (tau - n6 * w * dd - th[3] * w * abs(w) - fr) / n5
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steer_rate(d, wd, w1, tau, th, eps):
     fr = _stribeck(wd, th[3], th[4], th[5], th[6], th[7], eps)  # F_s (8)
     n4 = th[1] * math.sin(d) * math.cos(d) * w1 * abs(w1)  # N4 ω1|ω1| (8)
     return (tau - n4 - th[2] * d - fr) / th[0]  # (6)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _lerp(x, k, f):
     return x[k] + f * (x[k + 1] - x[k])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hermite(q, k, f, dt, c=0):
     """Input ``c`` at sample ``k`` + fraction ``f`` from its dense samples ``q``.
 
@@ -189,13 +196,67 @@ def _hermite(q, k, f, dt, c=0):
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steer_in(delta, ddelta, qd, k, f, dt):
     """The drive model's ``δ, δ̇`` at sample ``k`` + fraction ``f``: from the steering
     simulation's dense samples ``qd`` (N, M+1, 4) when given, else linear."""
     if qd.shape[0] == delta.size:
         return _hermite(qd, k, f, dt, 0), _hermite(qd, k, f, dt, 1)
     return _lerp(delta, k, f), _lerp(ddelta, k, f)
+
+
+#: Columns of the drive's input geometry (:func:`drive_geometry`).
+_GEO_G, _GEO_GD, _GEO_H, _GEO_DH, _GEO_H2, _GEO_HD, _GEO_DD = range(7)
+#: A placeholder for :func:`simulate_drive`'s ``geo`` argument ("compute it").
+_NO_GEO = np.zeros((1, 1, 7))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def drive_geometry(delta, ddelta, qd, dt, n_sub, geom):
+    """The drive model's input-only terms at every RK4 point, shape (N, 2 n_sub + 1, 7).
+
+    The drive rate (5), (7) depends on ``δ`` only through ``sin δ, cos δ`` in ``N5,
+    N6``; ``δ, δ̇`` are inputs (:func:`_steer_in`), so these terms do not change with
+    the parameters or the state and are computed once per fit instead of at each of
+    the ``4 n_sub`` rate evaluations per sample of every simulation. Point ``j`` of
+    interval ``k`` is the fraction ``f = (j // 2 + 0.5 (j % 2)) / n_sub`` of the
+    interval (the RK4 stages' ``f0, f1, f2``, computed as the kernels compute them, so
+    the values are bit-identical to computing them in place). Columns: ``G = g1² + g2²``,
+    ``GD = g1 g1' + g2 g2'``, ``h``, ``h'``, ``h²``, ``h h'`` and ``δ̇`` (the names of
+    :func:`_drive_rate`). The last sample's row (never integrated) is zero.
+    """
+    L, a, b = geom[1], geom[2], geom[3]
+    n = delta.size
+    out = np.zeros((n, 2 * n_sub + 1, 7))
+    wb = a + b
+    for k in range(n - 1):
+        for j in range(2 * n_sub + 1):
+            i = j // 2
+            f = (i + 0.5) / n_sub if j % 2 == 1 else i / n_sub
+            d, dd = _steer_in(delta, ddelta, qd, k, f, dt)
+            s, c = math.sin(d), math.cos(d)
+            g1 = c + L * s / (2 * wb)
+            g2 = b * s / wb
+            h = s / wb
+            dg1 = -s + L * c / (2 * wb)
+            dg2 = b * c / wb
+            dh = c / wb
+            o = out[k, j]
+            o[0], o[1], o[2], o[3] = g1 * g1 + g2 * g2, g1 * dg1 + g2 * dg2, h, dh
+            o[4], o[5], o[6] = h * h, h * dh, dd
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _drive_rate_geo(w, gk, tau, th, eps, r):
+    """:func:`_drive_rate` with the input geometry ``gk`` (a row of
+    :func:`drive_geometry`): the same operations in the same order."""
+    r2 = r * r
+    G, GD, h, dh, dd = gk[0], gk[1], gk[2], gk[3], gk[6]
+    n5 = th[0] * r2 * G + th[1] * r2 * h * h + th[2]  # N5 (5)
+    n6 = th[0] * r2 * GD + th[1] * r2 * h * dh  # N6 (5)
+    fr = _stribeck(r * w, th[4], th[5], th[6], th[7], th[8], eps)  # F_d (7)
+    return (tau - n6 * w * dd - th[3] * w * abs(w) - fr) / n5
 
 
 def omega1_linear(omega1: np.ndarray, dt: float) -> np.ndarray:
@@ -231,16 +292,16 @@ def _dense_or_linear(q: np.ndarray, xs: Sequence[np.ndarray], dt: float) -> np.n
     return np.where(bad[:, None, None], chord, q)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _armature(u, cur, speed, mp):
     """(10): ``L İ = V − R I − K_b n ω`` for ``mp = (R, L, K_b, K_m, n)`` [A/s]."""
     return (u - mp[0] * cur - mp[2] * mp[4] * speed) / mp[1]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def simulate_drive(
     th, eps, geom, u, delta, ddelta, dt, n_sub, starts, stops, w0, mp, i0, cur, lin=1.0,
-    dense=_NO_DENSE, qd=_NO_DENSE4,
+    dense=_NO_DENSE, qd=_NO_DENSE4, geo=_NO_GEO,
 ):  # fmt: skip
     """ω₁ of (5), (7) per segment by RK4 with ``n_sub`` steps per sample [rad/s].
 
@@ -256,8 +317,12 @@ def simulate_drive(
     every integrated interval (:func:`_hermite`; the steering's ω₁ input), the last
     interval of each segment (up to the next one's start) included. ``qd`` of shape
     (N, M+1, 4), when given, is ``δ, δ̇`` between samples (:func:`_steer_in`).
+    ``geo``, when given, is :func:`drive_geometry` of these inputs and ``n_sub``
+    (computed here otherwise).
     """
-    r, L, a, b = geom[0], geom[1], geom[2], geom[3]
+    r = geom[0]
+    if geo.shape[0] != u.size:
+        geo = drive_geometry(delta, ddelta, qd, dt, n_sub, geom)
     volt = mp[1] > 0.0
     keep = dense.shape[0] == u.size
     gain = mp[3] * mp[4]
@@ -272,41 +337,39 @@ def simulate_drive(
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
                 u0, u1, u2 = _lerp(u, k, lin * f0), _lerp(u, k, lin * f1), _lerp(u, k, lin * f2)
-                d0, e0 = _steer_in(delta, ddelta, qd, k, f0, dt)
-                d1, e1 = _steer_in(delta, ddelta, qd, k, f1, dt)
-                d2, e2 = _steer_in(delta, ddelta, qd, k, f2, dt)
+                g0, g1, g2 = geo[k, 2 * i], geo[k, 2 * i + 1], geo[k, 2 * i + 2]
                 if volt:
-                    k1 = _drive_rate(w, d0, e0, gain * c, th, eps, r, L, a, b)
+                    k1 = _drive_rate_geo(w, g0, gain * c, th, eps, r)
                     l1 = _armature(u0, c, w, mp)
                     wa, ca = w + 0.5 * h * k1, c + 0.5 * h * l1
-                    k2 = _drive_rate(wa, d1, e1, gain * ca, th, eps, r, L, a, b)
+                    k2 = _drive_rate_geo(wa, g1, gain * ca, th, eps, r)
                     l2 = _armature(u1, ca, wa, mp)
                     wb_, cb = w + 0.5 * h * k2, c + 0.5 * h * l2
-                    k3 = _drive_rate(wb_, d1, e1, gain * cb, th, eps, r, L, a, b)
+                    k3 = _drive_rate_geo(wb_, g1, gain * cb, th, eps, r)
                     l3 = _armature(u1, cb, wb_, mp)
                     wc, cc = w + h * k3, c + h * l3
-                    k4 = _drive_rate(wc, d2, e2, gain * cc, th, eps, r, L, a, b)
+                    k4 = _drive_rate_geo(wc, g2, gain * cc, th, eps, r)
                     l4 = _armature(u2, cc, wc, mp)
                     c = c + h / 6.0 * (l1 + 2 * l2 + 2 * l3 + l4)
                 else:
-                    k1 = _drive_rate(w, d0, e0, u0, th, eps, r, L, a, b)
-                    k2 = _drive_rate(w + 0.5 * h * k1, d1, e1, u1, th, eps, r, L, a, b)
-                    k3 = _drive_rate(w + 0.5 * h * k2, d1, e1, u1, th, eps, r, L, a, b)
-                    k4 = _drive_rate(w + h * k3, d2, e2, u2, th, eps, r, L, a, b)
+                    k1 = _drive_rate_geo(w, g0, u0, th, eps, r)
+                    k2 = _drive_rate_geo(w + 0.5 * h * k1, g1, u1, th, eps, r)
+                    k3 = _drive_rate_geo(w + 0.5 * h * k2, g1, u1, th, eps, r)
+                    k4 = _drive_rate_geo(w + h * k3, g2, u2, th, eps, r)
                 if keep:
                     dense[k, i, 0], dense[k, i, 1] = w, k1
                 w = w + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             if keep:  # the interval's end, with the rate of the input at its end
                 t_end = gain * c if volt else _lerp(u, k, 1.0)
                 dense[k, n_sub, 0] = w
-                dense[k, n_sub, 1] = _drive_rate(w, d2, e2, t_end, th, eps, r, L, a, b)
+                dense[k, n_sub, 1] = _drive_rate_geo(w, geo[k, 2 * n_sub], t_end, th, eps, r)
             if k + 1 < stops[j]:  # else the next segment's first sample
                 out[k + 1] = w
                 cur[k + 1] = c
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steer_all(d, wd, c, u, v, th, eps, mp, volt):
     """Rates of ``(δ, ω_δ, I_s)`` for (6), (8) and (10) (torque input when not ``volt``)."""
     tau = mp[3] * mp[4] * c if volt else u
@@ -314,7 +377,7 @@ def _steer_all(d, wd, c, u, v, th, eps, mp, volt):
     return wd, _steer_rate(d, wd, v, tau, th, eps), di
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def simulate_steer(
     th, eps, u, omega1, dt, n_sub, starts, stops, d0s, wd0s, mp, i0, lin=1.0, dense=_NO_DENSE4
 ):  # fmt: skip
@@ -372,7 +435,7 @@ def simulate_steer(
 # --------------------------------------------------------------------------- sensitivities
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stribeck_grad(v, Fk, Fs, Fv, Vs, alpha, eps, g):
     """:func:`_stribeck` with its partials: ``g[:] = ∂F/∂(Fk, Fs, Fv, Vs, α, ε)``.
 
@@ -396,21 +459,27 @@ def _stribeck_grad(v, Fk, Fs, Fv, Vs, alpha, eps, g):
     return A * T + Fv * v, A * sech2 / eps + (Fs - Fk) * de_T + Fv
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _drive_jac(x, d, dd, u, th, eps, geom, mp, volt, f, A, B, g):
     """Rates ``f`` of ``x = (ω₁, I_d)`` ((5), (7), (10)) with ``A = ∂f/∂x``, ``B = ∂f/∂θ``.
 
     Same model as :func:`_drive_rate` / :func:`_armature`; with ``volt`` false the
     input ``u`` is the torque and the current's rate is 0.
     """
-    r, L, a, b = geom[0], geom[1], geom[2], geom[3]
-    w, c = x[0], x[1]
+    L, a, b = geom[1], geom[2], geom[3]
     wb = a + b
     s, co = math.sin(d), math.cos(d)
     g1, g2, h = co + L * s / (2 * wb), b * s / wb, s / wb
     dg1, dg2, dh = -s + L * co / (2 * wb), b * co / wb, co / wb
-    r2 = r * r
     G, H2, GD, HD = g1 * g1 + g2 * g2, h * h, g1 * dg1 + g2 * dg2, h * dh
+    _drive_jac_terms(x, G, H2, GD, HD, dd, u, th, eps, geom[0], mp, volt, f, A, B, g)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _drive_jac_terms(x, G, H2, GD, HD, dd, u, th, eps, r, mp, volt, f, A, B, g):
+    """:func:`_drive_jac` from the input geometry (:func:`drive_geometry`'s columns)."""
+    w, c = x[0], x[1]
+    r2 = r * r
     n5 = th[0] * r2 * G + th[1] * r2 * H2 + th[2]
     n6 = th[0] * r2 * GD + th[1] * r2 * HD
     gain = mp[3] * mp[4]
@@ -438,7 +507,7 @@ def _drive_jac(x, d, dd, u, th, eps, geom, mp, volt, f, A, B, g):
         B[1, i] = 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _steer_jac(x, w1, u, th, eps, mp, volt, f, A, B, g):
     """Rates of ``x = (δ, ω_δ, I_s)`` ((6), (8), (10)), ``A = ∂f/∂x``, ``B = ∂f/∂θ``.
 
@@ -482,19 +551,23 @@ def _steer_jac(x, w1, u, th, eps, mp, volt, f, A, B, g):
             A[2, i] = 0.0
 
 
-@numba.njit(cache=True)
-def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin, q, dt):
+@numba.njit(cache=True, error_model="numpy")
+def _rates(side, x, k, fr, u, in1, in2, th, eps, geom, mp, volt, f, A, B, g, lin, q, dt, geo, j):
     """The side's rates at sample ``k`` + fraction ``fr`` (``u`` held when ``lin`` is 0;
-    the steering's ω₁ from its dense samples ``q``, :func:`_hermite`)."""
+    the steering's ω₁ from its dense samples ``q``, :func:`_hermite`; the drive's
+    input geometry from ``geo[k, j]``, :func:`drive_geometry`)."""
     uu = _lerp(u, k, lin * fr)
     if side == 0:
-        d, e = _steer_in(in1, in2, q, k, fr, dt)
-        _drive_jac(x, d, e, uu, th, eps, geom, mp, volt, f, A, B, g)
+        gk = geo[k, j]
+        _drive_jac_terms(
+            x, gk[_GEO_G], gk[_GEO_H2], gk[_GEO_GD], gk[_GEO_HD], gk[_GEO_DD], uu, th, eps,
+            geom[0], mp, volt, f, A, B, g,
+        )  # fmt: skip
     else:
         _steer_jac(x, _hermite(q, k, fr, dt), uu, th, eps, mp, volt, f, A, B, g)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _jacobian_stack(side, th, eps, geom, u, in1, in2, xs, mp):
     """``∂f/∂x`` of the side's rates at every sample ``k`` (state ``xs[k]``), (N, nx, nx)."""
     nx = xs.shape[1]
@@ -511,7 +584,7 @@ def _jacobian_stack(side, th, eps, geom, u, in1, in2, xs, mp):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _stage(x, S, h, kx, KS, xo, So):
     """``xo = x + h kx``, ``So = S + h KS``."""
     for i in range(x.size):
@@ -520,22 +593,27 @@ def _stage(x, S, h, kx, KS, xo, So):
             So[i, j] = S[i, j] + h * KS[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _sens_rate(A, B, S, KS):
     """``KS = A S + [B, 0]``: the rate of the sensitivities (parameters, then states)."""
     nx, ncol, p = S.shape[0], S.shape[1], B.shape[1]
     for i in range(nx):
-        for j in range(ncol):
-            acc = B[i, j] if j < p else 0.0
-            for m in range(nx):
-                acc += A[i, m] * S[m, j]
-            KS[i, j] = acc
+        # column loops innermost (they vectorise); each entry still sums B, then the
+        # terms m = 0 .. nx-1 in that order: the same rounding as a dot product per entry
+        for j in range(p):
+            KS[i, j] = B[i, j]
+        for j in range(p, ncol):
+            KS[i, j] = 0.0
+        for m in range(nx):
+            a = A[i, m]
+            for j in range(ncol):
+                KS[i, j] += a * S[m, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def simulate_sens(
     side, th, eps, geom, u, in1, in2, dt, n_sub, starts, stops, x0, mp, i0, Y, D, lin=1.0,
-    q=_NO_DENSE,
+    q=_NO_DENSE, geo=_NO_GEO,
 ):  # fmt: skip
     """Outputs and their exact derivatives of the RK4 recursion (forward mode).
 
@@ -548,8 +626,11 @@ def simulate_sens(
     ``θ`` (p) and the segment's initial state (n0). The same RK4 scheme as
     :func:`simulate_drive` / :func:`simulate_steer` with the sensitivity equations
     ``Ṡ = A S + B`` carried through every stage, so ``D`` is the derivative of the
-    discrete ``Y`` (no truncation mismatch with the residual).
+    discrete ``Y`` (no truncation mismatch with the residual). ``geo``: the drive's
+    :func:`drive_geometry` (computed here when not given).
     """
+    if side == 0 and geo.shape[0] != u.size:
+        geo = drive_geometry(in1, in2, q, dt, n_sub, geom)
     nx = 2 if side == 0 else 3
     n0 = x0.shape[1]
     p = th.size
@@ -577,23 +658,27 @@ def simulate_sens(
             for i in range(n_sub):
                 f0, f1, f2 = i / n_sub, (i + 0.5) / n_sub, (i + 1.0) / n_sub
                 _rates(
-                    side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g, lin, q, dt
-                )
+                    side, x, k, f0, u, in1, in2, th, eps, geom, mp, volt, k1, A, B, g, lin, q, dt,
+                    geo, 2 * i,
+                )  # fmt: skip
                 _sens_rate(A, B, S, K1)
                 _stage(x, S, 0.5 * h, k1, K1, xa, Sa)
                 _rates(
-                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g, lin, q, dt
-                )
+                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k2, A, B, g, lin, q, dt,
+                    geo, 2 * i + 1,
+                )  # fmt: skip
                 _sens_rate(A, B, Sa, K2)
                 _stage(x, S, 0.5 * h, k2, K2, xa, Sa)
                 _rates(
-                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g, lin, q, dt
-                )
+                    side, xa, k, f1, u, in1, in2, th, eps, geom, mp, volt, k3, A, B, g, lin, q, dt,
+                    geo, 2 * i + 1,
+                )  # fmt: skip
                 _sens_rate(A, B, Sa, K3)
                 _stage(x, S, h, k3, K3, xa, Sa)
                 _rates(
-                    side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g, lin, q, dt
-                )
+                    side, xa, k, f2, u, in1, in2, th, eps, geom, mp, volt, k4, A, B, g, lin, q, dt,
+                    geo, 2 * i + 2,
+                )  # fmt: skip
                 _sens_rate(A, B, Sa, K4)
                 for m in range(nx):
                     x[m] += h / 6.0 * (k1[m] + 2 * k2[m] + 2 * k3[m] + k4[m])
@@ -804,7 +889,7 @@ class _Problem:
                 y = simulate_drive(
                     th, self.eps, self.geom, u, lg.delta, lg.delta_dot, lg.dt,
                     self.n_sub, st, sp, x0.copy(), self.mp, np.ascontiguousarray(i0), cur,
-                    self.lin, q1, self.delta_q[q],
+                    self.lin, q1, self.delta_q[q], self._geometry(q),
                 )  # fmt: skip
                 self.last_current[q] = cur
                 if dense is not None:
@@ -904,8 +989,26 @@ class _Problem:
             np.ascontiguousarray(in1, dtype=float), np.ascontiguousarray(in2, dtype=float),
             lg.dt, self.n_sub, st, sp, x0, self.mp, i0, Y, D, self.lin,
             self.omega1_q[q] if self.side == "steer" else self.delta_q[q],
+            self._geometry(q) if self.side == "drive" else _NO_GEO,
         )  # fmt: skip
         return D
+
+    def _geometry(self, q: int) -> np.ndarray:
+        """:func:`drive_geometry` of log ``q`` for the current ``n_sub`` and ``δ, δ̇``
+        input, kept until either changes (``delta_q`` is replaced, not edited in place,
+        by :func:`_input_jacobian`)."""
+        cache = self.__dict__.setdefault("_geo_cache", {})
+        key = (self.n_sub, self.delta_q[q])
+        hit = cache.get(q)
+        if hit is None or hit[0] != key[0] or hit[1] is not key[1]:
+            lg = self.logs[q]
+            geo = drive_geometry(
+                np.ascontiguousarray(lg.delta, dtype=float),
+                np.ascontiguousarray(lg.delta_dot, dtype=float),
+                self.delta_q[q], lg.dt, self.n_sub, self.geom,
+            )  # fmt: skip
+            hit = cache[q] = (key[0], key[1], geo)
+        return hit[2]
 
     def jacobian_fd(self, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """Forward-difference Jacobian, the segments' initial states perturbed together.
@@ -1183,13 +1286,46 @@ def motor_electrics_cov(model: Mapping) -> np.ndarray | None:
 _FTOL_VAR = 1e-3
 
 
-def _solve(prob: _Problem, z0, lo, hi, max_nfev: int):
-    """Bounded Gauss–Newton (``trf``) on the whitened residual, analytic Jacobian."""
+def _solve(prob: _Problem, z0, lo, hi, max_nfev: int, warm=None):
+    """Bounded Gauss–Newton (``trf``) on the whitened residual, analytic Jacobian.
+
+    ``warm``: what is known at a point (a previous :func:`_solve` result, whose
+    ``fun`` and ``jac`` are at its ``x``; or a :class:`_Known`): reused for the first
+    evaluation there instead of simulating again (the same numbers), only when the
+    point is bit-identical.
+    """
     n = prob.n_out * sum(int(np.sum(sp - st)) for st, sp in prob.segs)
+    fun, jac = prob.residual, prob.jacobian
+    if warm is not None:
+        fun = _reuse_at(warm.x, warm.fun, fun)
+        if warm.jac is not None:
+            jac = _reuse_at(warm.x, warm.jac, jac)
     return least_squares(
-        prob.residual, z0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
+        fun, z0, jac=jac, bounds=(lo, hi), method="trf",
         x_scale="jac", max_nfev=max_nfev, xtol=1e-10, ftol=2.0 * _FTOL_VAR / n, gtol=1e-10,
     )  # fmt: skip
+
+
+@dataclass
+class _Known:
+    """The residual ``fun`` (and the Jacobian ``jac``, or None) already computed at ``x``."""
+
+    x: np.ndarray
+    fun: np.ndarray
+    jac: np.ndarray | None
+
+
+def _reuse_at(z_known: np.ndarray, value: np.ndarray, f):
+    """``f``, except that its first call at exactly ``z_known`` returns a copy of ``value``."""
+    pending = [True]
+
+    def g(z, *args):
+        if pending[0] and np.array_equal(z, z_known):
+            pending[0] = False
+            return np.array(value, dtype=float, copy=True)
+        return f(z, *args)
+
+    return g
 
 
 #: Friction-shape starts tried besides the equation error's: ``(V_s, α)`` at these
@@ -1203,22 +1339,28 @@ _SHAPE_STARTS = ((0.5, 0.5), (0.25, 0.5))
 _START_NFEV = 10
 
 
-def _multi_start(prob: _Problem, z0, lo, hi, max_nfev: int):
+def _multi_start(prob: _Problem, z0, lo, hi, max_nfev: int, r0=None):
     """:func:`_solve` from ``z0`` and from the shape starts :data:`_SHAPE_STARTS` (the
     other unknowns as in ``z0``); the lowest cost after :data:`_START_NFEV` evaluations
-    is continued to convergence (deterministic)."""
+    is continued to convergence (deterministic). ``r0``: the residual at ``z0`` when
+    known (reused, not simulated again)."""
+    known = None if r0 is None else _Known(z0, r0, None)
     vs = [i for i, n in enumerate(prob.names) if n.startswith("Vs_")]
     al = [i for i, n in enumerate(prob.names) if n.startswith("alpha_")]
     idx = vs[:1] + al[:1]
     if len(idx) < 2 or not np.all(np.isfinite(np.r_[lo[idx], hi[idx]])):
-        return _solve(prob, z0, lo, hi, max_nfev)
+        return _solve(prob, z0, lo, hi, max_nfev, known)
     starts = [z0]
     for fr in _SHAPE_STARTS:
         z = z0.copy()
         z[idx] = lo[idx] + np.asarray(fr) * (hi[idx] - lo[idx])
         starts.append(z)
-    best = min((_solve(prob, z, lo, hi, _START_NFEV) for z in starts), key=lambda r: r.cost)
-    return best if best.status != 0 else _solve(prob, best.x, lo, hi, max_nfev)
+    best = min(
+        (_solve(prob, z, lo, hi, _START_NFEV, known if i == 0 else None)
+         for i, z in enumerate(starts)),
+        key=lambda r: r.cost,
+    )  # fmt: skip
+    return best if best.status != 0 else _solve(prob, best.x, lo, hi, max_nfev, warm=best)
 
 
 def _input_response(prob: _Problem, z: np.ndarray, cov_log: np.ndarray) -> list:
@@ -1342,6 +1484,7 @@ def fit_output_error(
     input_hold: str = "zoh",
     input_dirs: Sequence | None = None,
     delta_dense: Sequence[np.ndarray] | None = None,
+    input_response: bool = True,
 ) -> OutputErrorFit:
     """Output-error fit of one row type (module docstring).
 
@@ -1400,6 +1543,10 @@ def fit_output_error(
     delta_dense : sequence of ndarray, optional
         Drive only: per log, ``δ, δ̇`` between samples from a steering fit
         (:func:`_steer_dense`) instead of the reconstruction linear between samples.
+    input_response : bool
+        Compute ``input_dirs`` (:func:`_input_response`, two simulations per
+        parameter direction); False when no other fit will use them (the result's
+        ``input_dirs`` is then None).
 
     Returns
     -------
@@ -1423,8 +1570,9 @@ def fit_output_error(
     z0 = prob.pack(th0, _initial_states(side, prob.logs, prob.segs))
     lo, hi = _bounds(prob, z0.size, shape_bounds)
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
-    cost0 = 0.5 * float(np.sum(prob.residual(z0) ** 2))
-    sol = _multi_start(prob, z0, lo, hi, max_nfev)
+    r0 = prob.residual(z0)
+    cost0 = 0.5 * float(np.sum(r0**2))
+    sol = _multi_start(prob, z0, lo, hi, max_nfev, r0)
     if _substeps(prob.stiffness(prob.theta(sol.x)), dt, 1.0) > prob.n_sub:
         # the optimum is stiffer than the start: h ρ > 1 there; refit with h ρ ≤ 0.5
         prob.n_sub = prob._n_sub(prob.theta(sol.x))
@@ -1445,7 +1593,7 @@ def fit_output_error(
     se, ci, cov_rel = _errors(prob, th, cov, names, bound)
     info = _fit_info(prob, sol, cost0, groups, seg, lag, std, a)
     dense = []
-    dirs = _input_response(prob, sol.x, cov_rel)
+    dirs = _input_response(prob, sol.x, cov_rel) if input_response else None
     return OutputErrorFit(
         names=names,
         estimate=th,
@@ -1575,10 +1723,11 @@ def _inertia_floor(start: list, names, side: str, motors) -> None:
 
 def _side_fitter(result, prepared, vehicle, s, motors, noise):
     """``fit(side, start=None, **inputs) -> (OutputErrorFit, names)``
-    with the settings ``s`` (start: the equation error's, :func:`_start`)."""
+    with the settings ``s`` (start: the equation error's, :func:`_start`; ``last``:
+    no later fit uses this one's ``input_dirs``, so they are not computed)."""
     from carfuse.ident.vehicle import motor_electrics
 
-    def fit(side, start=None, omega1=None, input_dirs=None, delta_dense=None):
+    def fit(side, start=None, omega1=None, input_dirs=None, delta_dense=None, last=False):
         names = OE_DRIVE if side == "drive" else OE_STEER
         eps = vehicle.eps_d if side == "drive" else vehicle.eps_s
         use_voltage = getattr(s, f"oe_voltage_input_{side}")
@@ -1599,6 +1748,7 @@ def _side_fitter(result, prepared, vehicle, s, motors, noise):
             motor_cov=_side_motor_cov(motors, side) if use_voltage else None,
             shape_bounds=bounds, omega1=omega1, step_threshold=s.step_threshold,
             input_hold=s.oe_input_hold, input_dirs=input_dirs, delta_dense=delta_dense,
+            input_response=not last,
         )  # fmt: skip
         return f, names
 
@@ -1674,6 +1824,7 @@ def refine_result(
         start=restart,
         delta_dense=_steer_dense(steer_fit, prepared),
         input_dirs=steer_fit.input_dirs,
+        last=True,  # no fit after this one uses its input_dirs
     )
     for side, fit, names in (("drive", drive_fit, drive_names), ("steer", steer_fit, steer_names)):
         for i, n in enumerate(names):

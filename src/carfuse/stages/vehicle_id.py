@@ -227,6 +227,14 @@ def _settings(params: Mapping[str, Any], tachometer_noise, logger) -> dict[str, 
     return settings
 
 
+#: At most this many points per curve of the stage's time-series figures (evenly
+#: strided). Why 5000: the figures are 8-10 in wide at 150 dpi (carfuse.plots.style),
+#: about 1100 pixel columns per axis, so 5000 points still put more than four in each
+#: column (a 60 s log at 100 Hz, 6001 samples, is drawn with every second sample);
+#: drawing and embedding the points is what the figures' CPU time grows with.
+FIGURE_MAX_POINTS = 5000
+
+
 def _figures(result, first_log, models, validation, traces, out_figures, prov) -> None:
     """Draw and save the stage's figures (those named in ``out_figures``).
 
@@ -242,15 +250,16 @@ def _figures(result, first_log, models, validation, traces, out_figures, prov) -
         plot_torque_fit,
     )
 
+    n = FIGURE_MAX_POINTS
     with plot_style():
         figs = {
-            "torques": plot_torque_fit(predict_torques(result, first_log, models)),
+            "torques": plot_torque_fit(predict_torques(result, first_log, models), max_points=n),
             "identifiability": plot_identifiability(result),
         }
         if validation is not None:
-            figs["resimulation"] = plot_resimulation(validation)
+            figs["resimulation"] = plot_resimulation(validation, max_points=n)
         if traces:
-            figs["output_error"] = plot_output_error(traces)
+            figs["output_error"] = plot_output_error(traces, max_points=n)
         for key, fig in figs.items():
             if key in out_figures:
                 save_png_and_pdf(fig, out_figures[key], prov, f"vehicle id: {key}")
