@@ -506,3 +506,97 @@ def test_a_peak_whose_shape_sits_at_a_bound_is_not_identified():
     assert oe._entry(fit, 0, "N m", 0.05)["identified"]  # Fk is not the peak
     fit.at_bound = []
     assert oe._entry(fit, 1, "N m", 0.05)["identified"]
+
+
+def _geometry_points(n_sub):
+    """The RK4 stage fractions of one interval in :func:`oe.drive_geometry`'s order."""
+    return [(j // 2 + 0.5) / n_sub if j % 2 else (j // 2) / n_sub for j in range(2 * n_sub + 1)]
+
+
+@pytest.mark.parametrize("dense_delta", [False, True])
+def test_drive_rates_from_the_precomputed_geometry_are_bit_identical(dense_delta):
+    """The drive rate and its Jacobian from drive_geometry's rows against the in-place
+    formulas (_drive_rate, _drive_jac) at every RK4 point of random intervals, with δ
+    linear between samples and from a dense (Hermite) steering input. Reference: the
+    in-place kernels; tolerance 0 (exact equality): the geometry path performs the
+    same floating-point operations in the same order, which is what keeps the fit's
+    results unchanged by the precomputation."""
+    rng = np.random.default_rng(7)
+    n, n_sub = 40, 5
+    t, d, dd, _ = _inputs(n)
+    qd = oe._NO_DENSE4
+    if dense_delta:
+        qd = np.ascontiguousarray(rng.normal(0.0, 0.2, (n, n_sub + 1, 4)))
+    geom = np.array([P.r, P.L, P.a, P.b])
+    geo = oe.drive_geometry(d, dd, qd, DT, n_sub, geom)
+    th = np.array([getattr(P, k) for k in oe.OE_DRIVE])
+    mp = np.array([1.0, 1e-3, 0.01, 0.02, 10.0])
+    f0, A0, B0, g0 = np.zeros(2), np.zeros((2, 2)), np.zeros((2, 9)), np.zeros(6)
+    f1, A1, B1, g1 = np.zeros(2), np.zeros((2, 2)), np.zeros((2, 9)), np.zeros(6)
+    fr = _geometry_points(n_sub)
+    for k in rng.integers(0, n - 1, 6):
+        for j, f in enumerate(fr):
+            w, tau, x = rng.normal(0, 5), rng.normal(0, 0.1), rng.normal(0, [5.0, 0.5])
+            di, ei = oe._steer_in(d, dd, qd, int(k), f, DT)
+            ref = oe._drive_rate(w, di, ei, tau, th, P.eps_d, *geom)
+            assert oe._drive_rate_geo(w, geo[k, j], tau, th, P.eps_d, P.r) == ref
+            oe._drive_jac(x, di, ei, tau, th, P.eps_d, geom, mp, True, f0, A0, B0, g0)
+            gk = geo[k, j]
+            oe._drive_jac_terms(x, gk[0], gk[4], gk[1], gk[5], gk[6], tau, th, P.eps_d,
+                                P.r, mp, True, f1, A1, B1, g1)  # fmt: skip
+            assert np.array_equal(f0, f1) and np.array_equal(A0, A1) and np.array_equal(B0, B1)
+
+
+def test_drive_geometry_cache_follows_the_steering_input(short_run):
+    """_Problem keeps one drive_geometry per log and recomputes it when ``delta_q`` is
+    replaced (as _input_jacobian does): the residual with a new dense δ input equals
+    that of a problem built with it (exactly: the same computation), differs from the
+    one before, and the old input gives the old residual back."""
+    cfg, truth, signals = short_run
+    prob, z = _problems(cfg, signals, truth)["drive"]
+    lg = prob.logs[0]
+    r_before = prob.residual(z)
+    empty = np.full((lg.t.size, prob.n_sub + 1, 4), np.nan)
+    dq = oe._dense_or_linear(empty, [1.05 * lg.delta, lg.delta_dot], lg.dt)
+    old = prob.delta_q
+    prob.delta_q = [dq]
+    r_new = prob.residual(z)
+    fresh = oe._Problem("drive", [lg], prob.theta(z), prob.eps, prob.geom, prob.noise, 300,
+                        prob.mp, None, 10.0, delta_dense=[dq])  # fmt: skip
+    fresh.n_sub = prob.n_sub
+    assert np.array_equal(r_new, fresh.residual(z))
+    assert not np.array_equal(r_new, r_before)
+    prob.delta_q = old
+    assert np.array_equal(prob.residual(z), r_before)
+
+
+def test_warm_continuation_is_bit_identical_and_saves_an_evaluation(short_run):
+    """_solve continued from a previous result with ``warm`` (the multi-start's
+    continuation) against the same continuation without it: identical x, cost and
+    Jacobian (exact equality: the reused residual and Jacobian are the ones
+    least_squares returned at that point), with one residual and one Jacobian
+    evaluation fewer."""
+    cfg, truth, signals = short_run
+    prob, z = _problems(cfg, signals, truth, seconds=4.0)["drive"]
+    lo, hi = oe._bounds(prob, z.size, None)
+    z = np.clip(z, lo + 1e-9, hi - 1e-9)
+    first = oe._solve(prob, z, lo, hi, 3)
+    calls = {"residual": 0, "jacobian": 0}
+    res, jac = prob.residual, prob.jacobian
+
+    def counted(name, f):
+        def g(x):
+            calls[name] += 1
+            return f(x)
+
+        return g
+
+    prob.residual, prob.jacobian = counted("residual", res), counted("jacobian", jac)
+    cold = oe._solve(prob, first.x, lo, hi, 4)
+    n_cold = dict(calls)
+    calls.update(residual=0, jacobian=0)
+    warm = oe._solve(prob, first.x, lo, hi, 4, warm=first)
+    assert np.array_equal(cold.x, warm.x) and cold.cost == warm.cost
+    assert np.array_equal(cold.jac, warm.jac)
+    assert calls["residual"] == n_cold["residual"] - 1
+    assert calls["jacobian"] == n_cold["jacobian"] - 1
