@@ -16,6 +16,13 @@ The first repeat of a version includes numba's compilation when its cache is col
 ``--profile N`` prints the N largest cumulative entries of cProfile instead.
 ``--compare A B`` compares two ``params.json``/``metrics.json`` directories value by
 value (largest relative change per key).
+
+``--kernels OLD_SRC`` times the output-error kernels alone (more stable than the
+whole stage on a shared machine): the arguments of the first call of each kernel in
+one run of this checkout's stage are recorded, then both versions' kernels run on
+them (median of 7 calls, process CPU) and their outputs are compared bit for bit::
+
+    .venv/bin/python benchmarks/bench_vehicle_id_stage.py --kernels /work/main/src
 """
 
 from __future__ import annotations
@@ -125,6 +132,90 @@ def compare(a: Path, b: Path) -> None:
             print(f"  !=  {k}: {va!r} -> {vb!r}")
 
 
+_KERNELS = ("simulate_drive", "simulate_steer", "sens0", "sens1")
+#: Positional arguments of each kernel before this version's ``geo`` (the drive's
+#: precomputed input geometry), so an older version can be called on the same inputs.
+_N_ARGS = {"simulate_drive": 17, "simulate_steer": 14, "sens0": 18, "sens1": 18}
+
+
+def capture_kernel_args(path: Path) -> None:
+    """Run the stage once, pickling the arguments of each kernel's first call."""
+    import pickle
+
+    import carfuse.ident.output_error as oe
+
+    cap: dict = {}
+    for name in ("simulate_drive", "simulate_steer", "simulate_sens"):
+        f = getattr(oe, name)
+
+        def g(*a, _f=f, _n=name):
+            key = f"sens{a[0]}" if _n == "simulate_sens" else _n
+            cap.setdefault(key, pickle.dumps(a))
+            return _f(*a)
+
+        setattr(oe, name, g)
+    run_stage(Path(tempfile.mkdtemp(prefix="bench_vid_")))
+    path.write_bytes(pickle.dumps(cap))
+
+
+def time_kernels(path: Path) -> None:
+    """Print ``key ms sha`` per recorded kernel call for the ``carfuse`` on sys.path."""
+    import hashlib
+    import pickle
+
+    import numpy as np
+
+    import carfuse.ident.output_error as oe
+
+    cap = pickle.loads(path.read_bytes())
+    for key in _KERNELS:
+        a = list(pickle.loads(cap[key]))
+        name = key if key.startswith("simulate_") else "simulate_sens"
+        fn = getattr(oe, name)
+        n = _N_ARGS[key]
+        has_geo = hasattr(oe, "drive_geometry") and key in ("simulate_drive", "sens0")
+        a = a[:n]
+        geo_ms = 0.0
+        if has_geo:  # this version's drive geometry, computed once per fit: timed apart
+            o = 0 if key == "simulate_drive" else 1  # simulate_sens has `side` first
+            delta, ddelta, dt, n_sub, geom = a[4 + o], a[5 + o], a[6 + o], a[7 + o], a[2 + o]
+            oe.drive_geometry(delta, ddelta, a[n - 1], dt, n_sub, geom)  # load from the cache
+            t0 = time.process_time()
+            geo = oe.drive_geometry(delta, ddelta, a[n - 1], dt, n_sub, geom)
+            geo_ms = 1e3 * (time.process_time() - t0)
+            a = [*a, geo]
+        ts, out = [], None
+        for _ in range(8):
+            b = [x.copy() if isinstance(x, np.ndarray) else x for x in a]
+            t0 = time.process_time()
+            r = fn(*b)
+            ts.append(time.process_time() - t0)
+            out = [r, *[x for x in b[:n] if isinstance(x, np.ndarray)]]
+        sha = hashlib.sha256(b"".join(np.ascontiguousarray(x).tobytes() for x in out))
+        print(f"{key} {1e3 * float(np.median(ts[1:])):.1f} {geo_ms:.1f} {sha.hexdigest()[:16]}")
+
+
+def compare_kernels(old_src: str) -> None:
+    """Record the kernel inputs with this checkout, then time both versions on them."""
+    path = Path(tempfile.mkdtemp(prefix="bench_vid_")) / "kernels.pkl"
+    capture_kernel_args(path)
+    rows = {}
+    for label, src in (("old", os.path.abspath(old_src)), ("new", str(ROOT / "src"))):
+        env = {**os.environ, "PYTHONPATH": src}
+        r = subprocess.run([sys.executable, __file__, "--time-kernels", str(path)], env=env,
+                           capture_output=True, text=True, check=True)  # fmt: skip
+        rows[label] = {ln.split()[0]: ln.split()[1:] for ln in r.stdout.splitlines()}
+    print(f"{'kernel':16s} {'old ms':>8s} {'new ms':>8s} {'ratio':>6s}  bit-identical")
+    for key in _KERNELS:
+        (t_old, _, h_old), (t_new, _, h_new) = rows["old"][key], rows["new"][key]
+        print(f"{key:16s} {float(t_old):8.1f} {float(t_new):8.1f} "
+              f"{float(t_old) / float(t_new):6.2f}  {h_old == h_new}")  # fmt: skip
+    print(
+        "new: drive_geometry once per fit (and per new dense delta input): "
+        f"{rows['new']['simulate_drive'][1]} ms"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--src", action="append", help="a checkout's src (repeatable)")
@@ -132,7 +223,15 @@ def main() -> None:
     ap.add_argument("--profile", type=int, default=0)
     ap.add_argument("--out", help="output directory (one run, this process)")
     ap.add_argument("--compare", nargs=2, metavar=("A", "B"))
+    ap.add_argument("--kernels", metavar="OLD_SRC")
+    ap.add_argument("--time-kernels", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.kernels:
+        compare_kernels(a.kernels)
+        return
+    if a.time_kernels:
+        time_kernels(Path(a.time_kernels))
+        return
     if a.compare:
         compare(Path(a.compare[0]), Path(a.compare[1]))
         return
