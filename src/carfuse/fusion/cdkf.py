@@ -83,6 +83,7 @@ block (connected components of the pattern of A and Σ₁, found once per run).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -765,10 +766,22 @@ def _checked_ar1(where: str, odometry_model: str) -> bool:
 
 def _odometry_structure(pattern, S, ar1: bool):
     """The closed form's structure of (``pattern``, ``S``), the tachometer error δω₁ an
-    AR(1) between samples when ``ar1``, or None (not in the closed form's shape)."""
+    AR(1) between samples when ``ar1``, or None (not in the closed form's shape).
+
+    It depends on the pattern, S's non-zero pattern and ``ar1`` only: kept for the last
+    few (every run of a Monte-Carlo shard asks for the same; the kernels only read it).
+    """
     if S.shape[0] <= IW:
         return None
-    return closed_form_structure(pattern, S, (IW,) if ar1 else ())
+    key = (tuple((int(i), int(j)) for i, j in pattern), S.shape, (S != 0.0).tobytes(), ar1)
+    if key not in _CF_STRUCTURES:
+        if len(_CF_STRUCTURES) >= 8:
+            _CF_STRUCTURES.pop(next(iter(_CF_STRUCTURES)))
+        _CF_STRUCTURES[key] = closed_form_structure(pattern, S, (IW,) if ar1 else ())
+    return _CF_STRUCTURES[key]
+
+
+_CF_STRUCTURES: dict = {}
 
 
 def _structure(pattern, S, closed_form: bool, odometry_model: str, has_fq: bool):
@@ -782,6 +795,42 @@ def _structure(pattern, S, closed_form: bool, odometry_model: str, has_fq: bool)
             "diagonal S) and closed_form=True"
         )
     return st
+
+
+def _run_structure(rows, cols, S, closed_form: bool, odometry_model: str, fq):
+    """What :func:`run_cdkf` derives from the model's structure alone: the blocks
+    (:func:`_blocks`), the closed form's structure (:func:`_structure`, or None), F's
+    pattern without ``fq`` (:func:`_f_pattern`, else None) and the structure the kernel
+    takes (the closed form's, or :func:`~carfuse.fusion.closed_form.empty_structure`).
+
+    They depend only on A's pattern, S's non-zero pattern and the options, which every
+    run of a Monte-Carlo shard shares (issue 18): kept for the last few structures,
+    keyed on exactly those (the arrays are only read by the kernel).
+    """
+    _checked_ar1("run_cdkf", odometry_model)
+    key = (
+        rows.tobytes(),
+        cols.tobytes(),
+        S.shape[0],
+        (S != 0.0).tobytes(),
+        closed_form,
+        odometry_model,
+        fq is not None,
+    )
+    hit = _STRUCTURES.get(key)
+    if hit is None:
+        n = S.shape[0]
+        pattern = list(zip(rows.tolist(), cols.tolist(), strict=True))
+        st = _structure(pattern, S, closed_form, odometry_model, fq is not None)
+        fpat = None if fq is not None else _f_pattern(rows, cols, n)
+        if len(_STRUCTURES) >= 8:
+            _STRUCTURES.pop(next(iter(_STRUCTURES)))
+        kst = empty_structure(n) if st is None else st  # the kernel's argument
+        hit = _STRUCTURES[key] = (_blocks(rows, cols, S, n), st, fpat, kst)
+    return hit
+
+
+_STRUCTURES: dict = {}
 
 
 def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -798,11 +847,17 @@ def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     return Fpre, Qpre
 
 
+@functools.lru_cache(maxsize=16)
+def _chi2_1(p: float) -> float:
+    """The χ²₁ quantile of ``p`` (remembered: every run of a shard asks for the same)."""
+    return float(chi2.ppf(p, 1))
+
+
 def _gate_threshold(nis_gate: float, nis_readmit: int) -> float:
     """The χ²₁ quantile of ``nis_gate`` on ν²/s (inf for 1: no gate); both options checked."""
     if not 0.0 < nis_gate <= 1.0:
         raise FusionInputError(f"run_cdkf: nis_gate must be in (0, 1], got {nis_gate!r}")
-    gate = math.inf if nis_gate == 1.0 else float(chi2.ppf(nis_gate, 1))
+    gate = math.inf if nis_gate == 1.0 else _chi2_1(float(nis_gate))
     if isinstance(nis_readmit, bool) or not isinstance(nis_readmit, int) or nis_readmit < 0:
         raise FusionInputError(
             f"run_cdkf: nis_readmit must be an integer >= 0, got {nis_readmit!r}"
@@ -897,9 +952,8 @@ def run_cdkf(
         t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add
     )
     n = x0.size
-    blocks = _blocks(rows, cols, S, n)
-    st = _structure(pattern, S, bool(closed_form), odometry_model, fq is not None)
     Fpre, Qpre = _checked_fq(fq, t.size, n)
+    blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
     xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
         t,
@@ -918,13 +972,13 @@ def run_cdkf(
         average,
         blocks,
         st is not None,
-        empty_structure(n) if st is None else st,
+        kst,
         fq is not None,
         Fpre,
         Qpre,
         gate,
         int(nis_readmit),
-        *_f_pattern(rows, cols, n, Fpre if fq is not None else None),
+        *(fpat if fq is None else _f_pattern(rows, cols, n, Fpre)),
     )
     return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
 
@@ -1080,21 +1134,92 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     return xs, Ps
 
 
+#: The RTS pass solves with P_{k+1|k} where its computed eigenvalues pass
+#: ``w_min > 1e-12 w_max`` (else the pseudo-inverse). A Cholesky factor L certifies that
+#: test without the eigendecomposition when ``tr(P) ‖L⁻¹‖²_F ≤ RTS_CERT``: tr P ≥ λ_max
+#: and ‖L⁻¹‖²_F ≥ 1/λ_min(L Lᵀ), so λ_min/λ_max ≥ 1/RTS_CERT = 1e-11 for L Lᵀ; the
+#: factorisation's backward error (≲ n² ε λ_max ≈ 1.3e-14 λ_max for n = 11) and the
+#: eigensolver's (same order) move that ratio by ~3e-14, far from the 1e-12 threshold,
+#: so the certified steps are exactly those the eigenvalue test sends to the solve.
+#: Uncertified steps take the eigenvalue test itself.
+RTS_CERT = 1e11
+
+
+@nb.njit(cache=True)
+def _rts_solvable(Pp, L, Li):
+    """Whether ``_rts_pass`` solves with ``Pp`` (its eigenvalue test: λ_min > 1e-12 λ_max),
+    by the Cholesky certificate (:data:`RTS_CERT`) when it holds, else the eigenvalues;
+    L, Li: (n, n) scratch."""
+    n = Pp.shape[0]
+    tr = 0.0
+    good = True
+    for j in range(n):
+        tr += Pp[j, j]
+        s = Pp[j, j]
+        for m in range(j):
+            s -= L[j, m] * L[j, m]
+        if not s > 0.0:
+            good = False
+            break
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = Pp[i, j]
+            for m in range(j):
+                s -= L[i, m] * L[j, m]
+            L[i, j] = s / L[j, j]
+    if good:
+        fro = 0.0
+        for c in range(n):  # L⁻¹ by forward substitution, column c; ‖L⁻¹‖²_F
+            for i in range(c, n):
+                s = 1.0 if i == c else 0.0
+                for m in range(c, i):
+                    s -= L[i, m] * Li[m, c]
+                Li[i, c] = s / L[i, i]
+                fro += Li[i, c] * Li[i, c]
+        if tr * fro <= RTS_CERT:
+            return True
+    w = np.linalg.eigvalsh(Pp)
+    return w[0] > 1e-12 * w[-1]
+
+
 @nb.njit(cache=True)
 def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
     # the backward pass of rts_smooth on xs, Ps (holding the filtered values), in place,
     # each gain made at its step (no (N, n, n) arrays of gains: 0.7 GB per hour of
     # 100 Hz log): Gᵀ = P_{k+1|k}⁻¹ F_k P_{k|k}; a singular prediction (a discrete Q of
     # low rank, e.g. the AR(1) odometry model in its first steps) takes the
-    # pseudo-inverse, the smoother on P's range
+    # pseudo-inverse, the smoother on P's range. The products are numba's BLAS calls
+    # written into buffers (np.dot with out: the same calls, no allocation per step)
+    n = xs.shape[1]
+    FP = np.empty((n, n))
+    Gt = np.empty((n, n))
+    D = np.empty((n, n))
+    GD = np.empty((n, n))
+    Pk = np.empty((n, n))
+    L = np.zeros((n, n))
+    Li = np.zeros((n, n))
+    dv = np.empty(n)
+    gv = np.empty(n)
     for k in range(xs.shape[0] - 2, -1, -1):
         Pp = P_pred[k + 1]
-        FP = F[k] @ P_filt[k]
-        w = np.linalg.eigvalsh(Pp)
-        if w[0] > 1e-12 * w[-1]:
-            G = np.ascontiguousarray(np.linalg.solve(Pp, FP).T)
+        np.dot(F[k], P_filt[k], FP)
+        if _rts_solvable(Pp, L, Li):
+            X = np.linalg.solve(Pp, FP)
         else:
-            G = np.ascontiguousarray((np.linalg.pinv(Pp, rcond=1e-12) @ FP).T)
-        xs[k] = xs[k] + G @ (xs[k + 1] - x_pred[k + 1])
-        Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ np.ascontiguousarray(G.T)
-        Ps[k] = 0.5 * (Pk + Pk.T)
+            X = np.linalg.pinv(Pp, rcond=1e-12) @ FP
+        G = np.ascontiguousarray(X.T)
+        for a in range(n):
+            dv[a] = xs[k + 1, a] - x_pred[k + 1, a]
+            for b in range(n):
+                D[a, b] = Ps[k + 1, a, b] - P_pred[k + 1, a, b]
+                Gt[a, b] = X[a, b]
+        np.dot(G, dv, gv)
+        np.dot(G, D, GD)
+        np.dot(GD, Gt, Pk)
+        for a in range(n):
+            xs[k, a] = xs[k, a] + gv[a]
+            for b in range(n):
+                Pk[a, b] = Ps[k, a, b] + Pk[a, b]
+        for a in range(n):
+            for b in range(n):
+                Ps[k, a, b] = 0.5 * (Pk[a, b] + Pk[b, a])

@@ -1,0 +1,98 @@
+"""The RTS pass of :func:`carfuse.fusion.cdkf.rts_smooth` (issue 18 speed-up).
+
+References:
+
+* the eigenvalue test the pass made at every step (``λ_min > 1e-12 λ_max`` of the
+  computed eigenvalues of P_{k+1|k}: solve, else the pseudo-inverse): the Cholesky
+  certificate (:data:`carfuse.fusion.cdkf.RTS_CERT`) must take the same branch on
+  every matrix, exactly (a branch is a discrete decision: no tolerance);
+* the former pass (main at 179ec19, copied below, uncached): allocated products and
+  the eigenvalue test at every step. The new pass makes the same BLAS/LAPACK calls
+  on the same operands, so the smoothed states and covariances are equal to the
+  last bit.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import pytest
+
+from carfuse.fusion.cdkf import RTS_CERT, KFResult, _rts_solvable, rts_smooth
+
+
+@nb.njit(cache=True)  # compiling it takes ~10–40 s: cached, and the test marked slow
+def _former_rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
+    for k in range(xs.shape[0] - 2, -1, -1):
+        Pp = P_pred[k + 1]
+        FP = F[k] @ P_filt[k]
+        w = np.linalg.eigvalsh(Pp)
+        if w[0] > 1e-12 * w[-1]:
+            G = np.ascontiguousarray(np.linalg.solve(Pp, FP).T)
+        else:
+            G = np.ascontiguousarray((np.linalg.pinv(Pp, rcond=1e-12) @ FP).T)
+        xs[k] = xs[k] + G @ (xs[k + 1] - x_pred[k + 1])
+        Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ np.ascontiguousarray(G.T)
+        Ps[k] = 0.5 * (Pk + Pk.T)
+
+
+def _spd(rng, n, ratio, rank=None):
+    """A symmetric PSD matrix with eigenvalues log-spaced from 1 down to ``ratio`` (the
+    last ``n − rank`` set to 0), in a random orthonormal basis, scaled by a random
+    magnitude; exactly symmetric (as the filter stores P)."""
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    w = np.logspace(0.0, np.log10(ratio), n)
+    if rank is not None:
+        w[rank:] = 0.0
+    P = (Q * w) @ Q.T * 10.0 ** rng.uniform(-6, 3)
+    return 0.5 * (P + P.T)
+
+
+def test_certificate_takes_the_eigenvalue_tests_branch():
+    """2,000 matrices, 11×11, condition numbers log-uniform over 1e6–1e16 (around the
+    certificate's 1e11 and the test's 1e12) plus singular ones: the same branch."""
+    rng = np.random.default_rng(18)
+    n = 11
+    L, Li = np.zeros((n, n)), np.zeros((n, n))
+    certified = 0
+    for i in range(2000):
+        rank = int(rng.integers(1, n)) if i % 10 == 0 else None
+        P = _spd(rng, n, 10.0 ** -rng.uniform(6, 16), rank)
+        w = np.linalg.eigvalsh(P)
+        assert _rts_solvable(P, L, Li) == (w[0] > 1e-12 * w[-1]), i
+        try:
+            c = np.linalg.cholesky(P)
+            certified += np.trace(P) * np.sum(np.linalg.inv(c) ** 2) <= RTS_CERT
+        except np.linalg.LinAlgError:
+            pass
+    assert certified > 500  # the certificate is exercised, not only the fallback
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n_singular", [0, 6])
+def test_rts_pass_equals_the_former_pass_to_the_last_bit(n_singular):
+    """A run of 60 steps, 11 states, the first ``n_singular`` predictions of rank 4
+    (the pseudo-inverse branch), the others of condition 1e3–1e13 (both branches of
+    the certificate and of the test)."""
+    rng = np.random.default_rng(7 + n_singular)
+    N, n = 60, 11
+    Pp = np.stack(
+        [_spd(rng, n, 10.0 ** -rng.uniform(3, 13), 4 if k < n_singular else None) for k in range(N)]
+    )
+    Pf = 0.8 * Pp
+    F = np.eye(n) + 0.05 * rng.normal(size=(N - 1, n, n))
+    res = KFResult(
+        np.arange(N) * 0.05,
+        rng.normal(size=(N, n)),
+        rng.normal(size=(N, n)),
+        Pf,
+        Pp,
+        F,
+        np.zeros(N),
+        np.zeros(N, int),
+    )
+    xs, Ps = rts_smooth(res)
+    xr, Pr = res.x_filt.copy(), res.P_filt.copy()
+    _former_rts_pass(F, Pf, res.x_pred, Pp, xr, Pr)
+    np.testing.assert_array_equal(xs, xr)
+    np.testing.assert_array_equal(Ps, Pr)
