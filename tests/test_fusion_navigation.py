@@ -106,3 +106,25 @@ def test_bad_signals_are_named(clean):
         navigate(clean, VP, method="rk45")
     with pytest.raises(FusionInputError, match="prefilter returned"):
         navigate(clean, VP, prefilter=lambda t, ax, ay: (ax[:-1], ay))
+
+
+def test_cumulative_integral_equals_the_splines_evaluation_to_the_last_bit():
+    """:func:`cumulative_integral` reads the antiderivative's values at its breakpoints
+    from the coefficients; reference: ``CubicSpline(t, f).antiderivative()(t)`` (the
+    former code), equal to the last bit (sign of zeros included) on 1-D and (N, R)
+    samples, uneven steps, all-zero and negative-zero inputs."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.fusion.navigation import cumulative_integral
+
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        n = int(rng.integers(4, 600))
+        t = np.cumsum(rng.uniform(1e-3, 0.1, n))
+        f = rng.normal(size=(n, 3)) if trial % 2 else rng.normal(size=n) * 10.0 ** (trial - 6)
+        if trial == 4:
+            f[:] = -0.0
+        ref = CubicSpline(t, f).antiderivative()(t) - 0.0
+        got = cumulative_integral(t, f)
+        np.testing.assert_array_equal(got, ref)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))

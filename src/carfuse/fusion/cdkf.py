@@ -507,17 +507,21 @@ def _store_mat(out, k, P):
 @nb.njit(cache=True)
 def _outputs(N, n, store_cov, store_F):
     # the kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
-    # they are not stored)
+    # they are not stored). Arrays the kernel writes in full are not zeroed first
+    # (xf, xp, Pf and dof at every step; Pp, Fs when stored: ~1 MB per stored run of
+    # the paper scenario); the placeholders stay zeros
     nc = N if store_cov else 1
     nF = (N - 1 if N > 1 else 1) if store_F else 1
+    Pp = np.empty((nc, n, n)) if store_cov else np.zeros((nc, n, n))
+    Fs = np.empty((nF, n, n)) if store_F and N > 1 else np.zeros((nF, n, n))
     return (
-        np.zeros((N, n)),
-        np.zeros((N, n)),
-        np.zeros((nc, n, n)),
-        np.zeros((nc, n, n)),
-        np.zeros((nF, n, n)),
+        np.empty((N, n)),
+        np.empty((N, n)),
+        np.empty((nc, n, n)),
+        Pp,
+        Fs,
         np.full(N, np.nan),
-        np.zeros(N, dtype=np.int64),
+        np.empty(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
     )

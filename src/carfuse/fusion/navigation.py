@@ -207,7 +207,26 @@ def cumulative_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray:
     """
     if t.size < 4:
         return np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (f[1:] + f[:-1]))])
-    return CubicSpline(t, f).antiderivative()(t) - 0.0
+    c = CubicSpline(t, f).antiderivative().c  # (K, N − 1, ...): interval i from t_i
+    # its values at the breakpoints, as PPoly.__call__ computes them (each t_i in
+    # interval i, t_{N−1} at the end of the last): the same sums in the same order,
+    # bit-identical, without the interval search (issue 18)
+    head = _ppoly_value(c, 0.0)
+    tail = _ppoly_value(c[:, -1:], t[-1] - t[-2])
+    return np.concatenate([head, tail]) - 0.0
+
+
+def _ppoly_value(c: np.ndarray, s) -> np.ndarray:
+    """Σ_k c[K−1−k] sᵏ summed as scipy's ``PPoly`` evaluates one point (``res += c z``,
+    ``z *= s``, low order first); ``c`` of shape (K, ...), ``s`` the offset in the
+    interval."""
+    K = c.shape[0]
+    res, z = 0.0, 1.0
+    for kp in range(K):
+        res = res + c[K - kp - 1] * z * 1.0
+        if kp < K - 1:
+            z = z * s
+    return res
 
 
 def _check_method(method: str, n_sub: int) -> None:
