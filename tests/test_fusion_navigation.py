@@ -109,22 +109,53 @@ def test_bad_signals_are_named(clean):
 
 
 def test_cumulative_integral_equals_the_splines_evaluation_to_the_last_bit():
-    """:func:`cumulative_integral` reads the antiderivative's values at its breakpoints
-    from the coefficients; reference: ``CubicSpline(t, f).antiderivative()(t)`` (the
-    former code), equal to the last bit (sign of zeros included) on 1-D and (N, R)
-    samples, uneven steps, all-zero and negative-zero inputs."""
+    """:func:`cumulative_integral` (the compiled spline arithmetic of
+    :mod:`carfuse.fusion.spline_integral`, and the coefficient read-out of its scipy
+    fallback); reference: ``CubicSpline(t, f).antiderivative()(t)`` (the former code),
+    equal to the last bit (sign of zeros included) on 1-D and (N, R) samples, N from 4
+    (the smallest not-a-knot system) to 3,000, even and uneven steps, magnitudes
+    1e-8–1e4, all-zero and negative-zero inputs."""
     from scipy.interpolate import CubicSpline
 
-    from carfuse.fusion.navigation import cumulative_integral
+    from carfuse.fusion import navigation
+    from carfuse.fusion.spline_integral import cumulative_spline_integral
 
     rng = np.random.default_rng(11)
-    for trial in range(12):
-        n = int(rng.integers(4, 600))
-        t = np.cumsum(rng.uniform(1e-3, 0.1, n))
-        f = rng.normal(size=(n, 3)) if trial % 2 else rng.normal(size=n) * 10.0 ** (trial - 6)
+    for trial in range(16):
+        n = 4 if trial == 0 else int(rng.integers(4, 3000))
+        t = np.cumsum(rng.uniform(1e-3, 0.1, n)) if trial % 3 else np.linspace(0.0, 20.0, n)
+        f = rng.normal(size=(n, 3)) if trial % 2 else rng.normal(size=n)
+        f = f * 10.0 ** rng.uniform(-8, 4)
         if trial == 4:
             f[:] = -0.0
         ref = CubicSpline(t, f).antiderivative()(t) - 0.0
-        got = cumulative_integral(t, f)
-        np.testing.assert_array_equal(got, ref)
-        np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))
+        assert cumulative_spline_integral(t, f) is not None  # the compiled path
+        for got in (navigation.cumulative_integral(t, f), _scipy_fallback(t, f)):
+            np.testing.assert_array_equal(got, ref)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))
+
+
+def _scipy_fallback(t, f):
+    """:func:`cumulative_integral` with the compiled path switched off."""
+    from carfuse.fusion import navigation
+
+    keep = navigation.cumulative_spline_integral
+    navigation.cumulative_spline_integral = lambda t, f: None
+    try:
+        return navigation.cumulative_integral(t, f)
+    finally:
+        navigation.cumulative_spline_integral = keep
+
+
+def test_cumulative_integral_leaves_non_finite_samples_to_scipy():
+    """A NaN sample: the compiled path declines and scipy's own error comes through,
+    as before."""
+    from carfuse.fusion.navigation import cumulative_integral
+    from carfuse.fusion.spline_integral import cumulative_spline_integral
+
+    t = np.arange(6.0)
+    f = np.arange(6.0)
+    f[2] = np.nan
+    assert cumulative_spline_integral(t, f) is None
+    with pytest.raises(ValueError, match="finite"):
+        cumulative_integral(t, f)

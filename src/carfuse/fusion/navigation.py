@@ -52,6 +52,7 @@ from scipy.interpolate import CubicSpline
 
 from carfuse.fusion.errors import FusionInputError
 from carfuse.fusion.leapfrog import leapfrog_mechanise
+from carfuse.fusion.spline_integral import cumulative_spline_integral
 from carfuse.model.vehicle import VehicleParams, kinematic_factors, pose_rates
 
 __all__ = [
@@ -202,11 +203,17 @@ def _fine_grid(t: np.ndarray, n_sub: int) -> np.ndarray:
 def cumulative_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Cumulative integral of samples ``f(t)`` by the not-a-knot cubic spline through them.
 
-    Returns an array of the same shape as ``t``, starting at 0. Fourth-order accurate
-    for smooth ``f``.
+    Returns an array of the shape of ``f``, starting at 0. Fourth-order accurate
+    for smooth ``f``. Computed by :func:`carfuse.fusion.spline_integral.
+    cumulative_spline_integral` (the spline's own arithmetic, compiled: bit-identical to
+    ``CubicSpline(t, f).antiderivative()(t)``), or by scipy where that does not apply
+    (a non-finite sample).
     """
     if t.size < 4:
         return np.concatenate([[0.0], np.cumsum(0.5 * np.diff(t) * (f[1:] + f[:-1]))])
+    out = cumulative_spline_integral(t, f)  # the same, compiled (bit-identical)
+    if out is not None:
+        return out - 0.0
     c = CubicSpline(t, f).antiderivative().c  # (K, N − 1, ...): interval i from t_i
     # its values at the breakpoints, as PPoly.__call__ computes them (each t_i in
     # interval i, t_{N−1} at the end of the last): the same sums in the same order,
