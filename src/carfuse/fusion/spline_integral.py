@@ -66,20 +66,22 @@ def _knot_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @nb.njit(cache=True)
 def _integral_at_knots(x, y, s, fac, out):
-    # out[i, j] = the antiderivative of column j's spline at x[i] (module docstring)
+    # out[i, j] = the antiderivative of column j's spline at x[i] (module docstring);
+    # the columns side by side (contiguous rows), each column's operations in order
     n, R = y.shape
-    for j in range(R):
-        const = 0.0  # the first interval's constant term (np.zeros)
-        for i in range(n - 1):
-            h = x[i + 1] - x[i]
+    const = np.zeros(R)  # each column's constant term in interval i (np.zeros at i = 0)
+    for i in range(n - 1):
+        h = x[i + 1] - x[i]
+        for j in range(R):
             m = (y[i + 1, j] - y[i, j]) / h
             tau = (s[i, j] + s[i + 1, j] - 2 * m) / h
             a0 = (tau / h) / fac[0]
             a1 = ((m - s[i, j]) / h - tau) / fac[1]
             a2 = s[i, j] / fac[2]
             a3 = y[i, j] / fac[3]
+            c = const[j]
             z = 0.0  # the value at x[i]: offset 0 in interval i
-            v = 0.0 + const * 1.0 * 1.0
+            v = 0.0 + c * 1.0 * 1.0
             v = v + a3 * z * 1.0
             z = z * 0.0
             v = v + a2 * z * 1.0
@@ -88,7 +90,7 @@ def _integral_at_knots(x, y, s, fac, out):
             z = z * 0.0
             out[i, j] = v + a0 * z * 1.0
             z = 1.0  # the value at x[i+1] from interval i: the next constant
-            v = 0.0 + const * z * 1.0
+            v = 0.0 + c * z * 1.0
             z = z * h
             v = v + a3 * z * 1.0
             z = z * h
@@ -96,8 +98,9 @@ def _integral_at_knots(x, y, s, fac, out):
             z = z * h
             v = v + a1 * z * 1.0
             z = z * h
-            const = v + a0 * z * 1.0
-        out[n - 1, j] = const  # x[N−1] is evaluated in the last interval, at its end
+            const[j] = v + a0 * z * 1.0
+    for j in range(R):
+        out[n - 1, j] = const[j]  # x[N−1] is evaluated in the last interval, at its end
 
 
 def cumulative_spline_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray | None:
