@@ -90,7 +90,6 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 from scipy.linalg import expm
-from scipy.stats import chi2
 
 from carfuse.fusion.closed_form import (
     _GL_W,
@@ -853,7 +852,10 @@ def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=16)
 def _chi2_1(p: float) -> float:
-    """The χ²₁ quantile of ``p`` (remembered: every run of a shard asks for the same)."""
+    """The χ²₁ quantile of ``p`` (remembered: every run of a shard asks for the same;
+    scipy.stats imported here, not with the module: ~0.6 s of a job's start)."""
+    from scipy.stats import chi2
+
     return float(chi2.ppf(p, 1))
 
 

@@ -52,7 +52,6 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
 from carfuse.fusion.cdkf import (
     KFResult,
@@ -1221,6 +1220,8 @@ def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarra
 def _chi2_quantiles(dofs: tuple[float, ...], a: float) -> tuple[np.ndarray, np.ndarray]:
     """χ²(a) and χ²(1 − a) quantiles of the degrees of freedom ``dofs`` (cached: the
     runs of a Monte-Carlo shard ask for the same few); read-only arrays."""
+    from scipy.stats import chi2  # here: importing scipy.stats costs a job ~0.6 s (issue 18)
+
     uk = np.asarray(dofs, float)
     lo, hi = chi2.ppf(a, uk), chi2.ppf(1.0 - a, uk)
     lo.setflags(write=False)
