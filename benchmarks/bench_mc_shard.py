@@ -125,6 +125,8 @@ _TIMED = (
     "carfuse.fusion.cdkf:run_cdkf",
     "carfuse.fusion.cdkf:_cdkf_kernel",
     "carfuse.fusion.cdkf:rts_smooth",
+    "carfuse.fusion.cdkf:_checked_arrays",
+    "carfuse.fusion.navigation:cumulative_integral",
     "carfuse.fusion.cdkf:discretize_error_model_sequence",
     "carfuse.fusion.montecarlo:error_rows",
     "carfuse.fusion.montecarlo:_accumulate_series",
