@@ -1122,7 +1122,9 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     """Rauch–Tung–Striebel smoother of a :func:`run_cdkf` run (stored P and F needed).
 
     ``G_k = P_{k|k} F_kᵀ P_{k+1|k}⁻¹``, ``x_{k|N} = x_{k|k} + G_k (x_{k+1|N} − x_{k+1|k})``,
-    ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``.
+    ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``; a singular
+    P_{k+1|k} (computed eigenvalues λ_min ≤ 1e-12 λ_max) takes the pseudo-inverse,
+    the test made by a Cholesky certificate where it holds (:data:`RTS_CERT`).
 
     Returns
     -------
