@@ -1149,7 +1149,8 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
 #: factorisation's backward error (≲ n² ε λ_max ≈ 1.3e-14 λ_max for n = 11) and the
 #: eigensolver's (same order) move that ratio by ~3e-14, far from the 1e-12 threshold,
 #: so the certified steps are exactly those the eigenvalue test sends to the solve.
-#: Uncertified steps take the eigenvalue test itself.
+#: Uncertified steps take the eigenvalue test itself. (P_{k+1|k} is exactly symmetric, as
+#: :func:`run_cdkf` stores it: the factorisation reads its lower triangle.)
 RTS_CERT = 1e11
 
 
