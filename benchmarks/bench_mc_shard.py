@@ -12,6 +12,9 @@ them are timed on the same seeds: the per-run reference (``batched=False``:
 (:mod:`carfuse.fusion.mc_batch`), and their ratio printed. The machine is shared and
 noisy: compare within one run.
 
+``--identity``: instead of timing, one shard of ``--runs`` seeds in each source, its
+outputs (the rows and series JSON, the error array) compared by SHA-256 digest.
+
 ``--breakdown``: one more process of this checkout's batched shard with wall-clock
 timers around the functions where a run's time goes (the filter kernels and their
 Python wrappers, the smoother, the NEES, the navigation splines, the error problem,
@@ -20,7 +23,7 @@ the scoring), printed as ms per run (nested: a caller's time includes its callee
 Usage::
 
     .venv/bin/python benchmarks/bench_mc_shard.py [--runs 20] [--repeat 3]
-        [--baseline-src /work/main/src] [--workdir .] [--breakdown]
+        [--baseline-src /work/main/src] [--workdir .] [--breakdown] [--identity]
 """
 
 from __future__ import annotations
@@ -133,6 +136,47 @@ _TIMED = (
 )
 
 
+# --identity: one shard's outputs (JSON-able part sorted, error array bytes) as a digest.
+_IDENTITY = (
+    r"""
+import hashlib, json, sys, yaml
+from carfuse.stages.params import fusion_params
+from carfuse.stages import fusion as sf
+from carfuse.fusion.montecarlo import run_mc_shard
+"""
+    + _SETUP
+    + r"""res = run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, n, 1, keep_errors=True)
+err = res.pop("errors")
+print(json.dumps({
+    "json": hashlib.sha256(json.dumps(res, sort_keys=True).encode()).hexdigest(),
+    "errors": hashlib.sha256(err.values.tobytes() + err.t.tobytes()).hexdigest(),
+    "shape": list(err.values.shape),
+}))
+"""
+)
+
+
+def identity(srcs: dict[str, Path], runs: int, workdir: Path) -> None:
+    """Print whether the sources' shard outputs (seeds [0, runs)) are byte-identical."""
+    out = {}
+    for k, src in srcs.items():
+        res = subprocess.run(
+            [sys.executable, "-c", _IDENTITY, str(runs)],
+            cwd=workdir,
+            env=_env(src, k),
+            capture_output=True,
+            text=True,
+        )
+        if res.returncode != 0:
+            sys.stderr.write(res.stderr[-3000:])
+            raise SystemExit(f"the shard failed with {src}")
+        out[k] = json.loads(res.stdout.strip().splitlines()[-1])
+        print(f"  {k}: shard digest json {out[k]['json'][:16]}, errors {out[k]['errors'][:16]}")
+    if len(out) == 2:
+        same = out["this"] == out["baseline"]
+        print(f"  shard outputs ({runs} seeds) byte-identical to the baseline: {same}")
+
+
 def _env(src: Path, tag: str) -> dict[str, str]:
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
     env["NUMBA_CACHE_DIR"] = f"/tmp/numba-bench-mc-{tag}"
@@ -178,10 +222,18 @@ def main() -> None:
     ap.add_argument("--baseline-src", type=Path, default=None)
     ap.add_argument("--workdir", type=Path, default=REPO)
     ap.add_argument("--breakdown", action="store_true", help="also time the parts of a run")
+    ap.add_argument(
+        "--identity",
+        action="store_true",
+        help="only compare one shard's outputs (--runs seeds) with the baseline's, byte by byte",
+    )
     a = ap.parse_args()
     srcs = {"this": REPO / "src"}
     if a.baseline_src is not None:
         srcs["baseline"] = a.baseline_src
+    if a.identity:
+        identity(srcs, a.runs, a.workdir)
+        return
     times: dict[str, list[float]] = {}
     for _ in range(a.repeat):
         for k, src in srcs.items():
