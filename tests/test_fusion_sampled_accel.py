@@ -246,12 +246,12 @@ def test_tach_block_matches_brute_force_spline_of_ar1_samples():
     beta, q = ar1_to_gm(0.8, 0.0242, h)
     a, k2 = 0.8, 0.0242
     c, b, p = 2.0, 0.5, 1.5
-    F = np.tile(np.eye(7), (K, 1, 1))
-    Q = np.zeros((K, 7, 7))
+    F = np.tile(np.eye(6), (K, 1, 1))
+    Q = np.zeros((K, 6, 6))
     F[:, 0, 2] = p * h  # the closed form's δX_o ← δθ_o
     coeffs = np.tile([c, b, p, 0.0, 0.0], (K, 1))
-    sa.sampled_tach_block(F, Q, np.arange(K + 1) * h, coeffs, beta, q, 3, (4, 5, 6), (0, 1, 2))
-    P = sa.sampled_tach_prior(np.zeros((7, 7)), beta, q, h, 3, (4, 5, 6))
+    sa.sampled_tach_block(F, Q, np.arange(K + 1) * h, coeffs, beta, q, 3, (4, 5), (0, 1, 2))
+    P = sa.sampled_tach_prior(np.zeros((6, 6)), beta, q, h, 3, (4, 5))
     for k in range(K):
         P = F[k] @ P @ F[k].T + Q[k]
     rng = np.random.default_rng(23)
@@ -271,3 +271,25 @@ def test_tach_block_matches_brute_force_spline_of_ar1_samples():
     s = np.sqrt(np.diag(Pm))
     assert np.all(np.abs(C - Pm) <= 5 * np.sqrt((np.outer(s, s) ** 2 + Pm**2) / R))
     assert P[3, 3] == pytest.approx(k2 / (1 - a * a), rel=1e-12)  # δω₁ stays stationary
+
+
+def test_tach_kernel_covariance_has_no_singular_direction():
+    """The basis z = (δω₁, v_k, v_{k−1}) of :func:`sampled_tach_block` carries δω₁ as a
+    coordinate, not as an output beside three kernel states (which makes the covariance
+    exactly singular: δω₁ − k aᵀv ≡ 0, measured min-eigenvalue/max ~1e-17, so the
+    smoother's P_{k+1|k}⁻¹ fell back to a pseudo-inverse at every step). Reference: the
+    stationary z-block and the one-step prediction from it; bound: the smallest
+    eigenvalue of their correlation matrices ≥ 1e-3 (an algebraic property of the
+    basis: with the redundant fourth state it is 0 to rounding, ≤ 1e-15)."""
+    from carfuse.model.sensor_error import ar1_to_gm
+
+    h = 0.048
+    beta, q = ar1_to_gm(0.8, 0.0242, h)
+    P = sa.sampled_tach_prior(np.zeros((6, 6)), beta, q, h, 3, (4, 5))
+    F, Q = np.tile(np.eye(6), (1, 1, 1)), np.zeros((1, 6, 6))
+    sa.sampled_tach_block(F, Q, [0.0, h], np.array([[2.0, 0.5, 1.5, 0.0, 0.0]]), beta, q, 3,
+                          (4, 5), (0, 1, 2))  # fmt: skip
+    for M in (P, F[0] @ P @ F[0].T + Q[0]):
+        z = M[3:, 3:]
+        d = np.sqrt(np.diag(z))
+        assert np.linalg.eigvalsh(z / np.outer(d, d))[0] >= 1e-3

@@ -293,7 +293,6 @@ EXTRA_STATES: dict[str, tuple[str, str, str]] = {
     "du2_ya": ("m/s^2", "accel_spline", "spline noise kernel state u_{k-2}, nav. y"),
     "dv0_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_k (sampled_accel)"),
     "dv1_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-1}"),
-    "dv2_w": ("rad/s", "tach_spline", "tachometer spline kernel state v_{k-2}"),
 }
 #: Optional features of the assembled model (keys of :func:`build_model`).
 FEATURES = (
@@ -375,8 +374,8 @@ class ErrorStateModel:
         (``du0_*``, ``du1_*``, ``du2_*``), the causal equivalent (S3) of the spline's
         two-sided noise kernel (:mod:`carfuse.fusion.sampled_accel`).
     ``tach_spline``
-        The tachometer's AR(1) samples through the odometry's spline, likewise: three
-        states ``dv*_w`` whose output is δω₁ (``tach_model: sampled``,
+        The tachometer's AR(1) samples through the odometry's spline, likewise: with
+        δω₁ the kernel's other two states ``dv0_w``, ``dv1_w`` (δω₁ its output) (``tach_model: sampled``,
         :func:`carfuse.fusion.sampled_accel.sampled_tach_block`).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is

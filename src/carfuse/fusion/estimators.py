@@ -2277,9 +2277,9 @@ def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateM
     return nav.theta_c, r_xy, r_diag
 
 
-def _tach_states(model: ErrorStateModel) -> tuple[int, int, int]:
-    """Indices of the tachometer kernel's states ``dv0_w, dv1_w, dv2_w``."""
-    return tuple(model.index[f"dv{j}_w"] for j in range(3))
+def _tach_states(model: ErrorStateModel) -> tuple[int, int]:
+    """Indices of the tachometer kernel's states ``dv0_w, dv1_w`` (with δω₁ its basis z)."""
+    return tuple(model.index[f"dv{j}_w"] for j in range(2))
 
 
 def _sampled_discrete(problem: ErrorStateProblem, average: bool):

@@ -279,29 +279,39 @@ def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind
 
 
 def _tach_forms(h, beta, q):
-    """The tachometer's kernel over one step: Fw, the forms of d_{k+1}, ∫S[d] and
-    ∫(t_{k+1} − t)S[d] (each as (F-row on v, noise gain)), for its AR(1) at h."""
+    """The tachometer's kernel over one step in the coordinates z = (δω₁, v_k, v_{k−1})
+    (:func:`sampled_tach_block`): Fz, the forms of ∫S[d] and ∫(t_{k+1} − t)S[d] (each as
+    (F-row on z, noise gain)) and the noise gain g_z of z, for its AR(1) at h."""
     a, k2 = gm_to_ar1(beta, q, h)
     k = np.sqrt(k2)
     Fw, va, vb, xa, xb = kernel("spline", h, pole=a)
-    r = _RHO
-    dvec = k * np.array([-r, 1.0 + r * r, -r])  # d_k = k aᵀ v_k (S3)
-    e1 = np.eye(3)[0]
+    Tinv = np.linalg.inv(_tach_basis(k))  # v = T⁻¹ z
     forms = {
-        "d": (dvec @ Fw, dvec[0]),
-        "int": (k * (va + vb @ Fw), k * vb[0]),
-        "int2": (k * (xa + xb @ Fw), k * xb[0]),
+        "int": (k * (va + vb @ Fw) @ Tinv, k * vb[0]),
+        "int2": (k * (xa + xb @ Fw) @ Tinv, k * xb[0]),
     }
-    return Fw, forms, e1
+    T = _tach_basis(k)
+    return T @ Fw @ Tinv, forms, T[:, 0]
+
+
+def _tach_basis(k: float) -> np.ndarray:
+    """T with z = T v: z = (d_k, v_k, v_{k−1}), d_k = k aᵀv_k of (S3), (3, 3); invertible
+    (the coefficient of v_{k−2} in d_k is −kρ ≠ 0)."""
+    r = _RHO
+    return np.array([[-k * r, k * (1.0 + r * r), -k * r], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
 def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
     """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
 
     The odometry integrates the spline through the sampled wheel rate, whose error
-    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent carries the
-    states v (3, :func:`kernel` with the AR(1)'s pole) and δω₁ = d_k is their output.
-    With A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
+    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent (S3) has three
+    states v = (v_k, v_{k−1}, v_{k−2}) (:func:`kernel` with the AR(1)'s pole) and
+    δω₁ = d_k = k aᵀv_k is their output. The filter carries them in the basis
+    z = (δω₁, v_k, v_{k−1}) (:func:`_tach_basis`): δω₁ is itself a coordinate, so the
+    covariance has no exactly singular direction (the four states (δω₁, v) would have
+    one, δω₁ − k aᵀv ≡ 0, on which the smoother's gain P_{k+1|k}⁻¹ is undefined). With
+    A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
     :math:`A_{14}∫S[d] + A_{13}A_{34}∫(t_{k+1} − t)S[d]` (the paths of (40)–(42)).
 
     Parameters
@@ -315,28 +325,27 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
         The tachometer's Gauss–Markov β [1/s] and PSD [(rad/s)²/s].
     iw_state : int
         Index of δω₁.
-    iv : sequence of 3 int
-        The kernel's states.
+    iv : sequence of 2 int
+        The kernel's states v_k, v_{k−1}.
     rows : (int, int, int)
         Indices of δX_o, δY_o, δθ_o.
     """
     h = np.diff(np.asarray(t, float))
     ix, iy, ith = rows
-    iv = list(iv)
+    iz = [int(iw_state), *(int(i) for i in iv)]
+    if len(iz) != 3:
+        raise FusionInputError(f"sampled tachometer: iv must name 2 states, got {iv!r}")
     for k in range(h.size):
-        Fw, fm, e1 = _tach_forms(float(h[k]), beta, q)
+        Fz, fm, gz = _tach_forms(float(h[k]), beta, q)
         a34, a14, a13, a24, a23 = coeffs[k]
         Fk = F[k]
-        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ is the kernel's output, not a source
-        Fk[iw_state, :] = 0.0
-        Fk[iv, :] = 0.0
-        Fk[np.ix_(iv, iv)] = Fw
-        g = {iv[0]: 1.0}
+        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ enters through the kernel's forms
+        Fk[iz, :] = 0.0
+        Fk[np.ix_(iz, iz)] = Fz
+        g = dict(zip(iz, gz, strict=True))
         for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
-            Fk[row, iv] += c1 * fm["int"][0] + c2 * fm["int2"][0]
+            Fk[row, iz] += c1 * fm["int"][0] + c2 * fm["int2"][0]
             g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
-        Fk[iw_state, iv] = fm["d"][0]
-        g[iw_state] = fm["d"][1]
         for i, gi in g.items():
             for j, gj in g.items():
                 Q[k, i, j] += gi * gj
@@ -344,16 +353,14 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
 
 
 def sampled_tach_prior(P0, beta, q, h, iw_state, iv):
-    """P₀ with the stationary (v, δω₁) of :func:`sampled_tach_block` (a copy), (n, n)."""
-    Fw, fm, _ = _tach_forms(h, beta, q)
+    """P₀ with the stationary z = (δω₁, v_k, v_{k−1}) of :func:`sampled_tach_block`
+    (T Π Tᵀ, Π the kernel's stationary covariance; a copy), (n, n)."""
     a, k2 = gm_to_ar1(beta, q, h)
-    dvec = np.sqrt(k2) * np.array([-_RHO, 1.0 + _RHO * _RHO, -_RHO])
-    Pi = stationary_cov(Fw)
+    Fw = kernel("spline", h, pole=a)[0]
+    T = _tach_basis(np.sqrt(k2))
+    iz = [int(iw_state), *(int(i) for i in iv)]
     P = np.array(P0, dtype=float)
-    iv = list(iv)
-    P[iv, :] = 0.0
-    P[:, iv] = 0.0
-    P[np.ix_(iv, iv)] = Pi
-    P[iw_state, iv] = P[iv, iw_state] = dvec @ Pi
-    P[iw_state, iw_state] = dvec @ Pi @ dvec  # = the AR(1)'s stationary variance
+    P[iz, :] = 0.0
+    P[:, iz] = 0.0
+    P[np.ix_(iz, iz)] = T @ stationary_cov(Fw) @ T.T  # P[δω₁, δω₁]: the AR(1)'s variance
     return P
