@@ -375,8 +375,8 @@ class ErrorStateModel:
         two-sided noise kernel (:mod:`carfuse.fusion.sampled_accel`).
     ``tach_spline``
         The tachometer's AR(1) samples through the odometry's spline, likewise: with
-        δω₁ the kernel's other two states ``dv0_w``, ``dv1_w`` (δω₁ its output) (``tach_model: sampled``,
-        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`).
+        δω₁ (its output) the kernel's other two states ``dv0_w``, ``dv1_w``
+        (``tach_model: sampled``, :func:`carfuse.fusion.sampled_accel.sampled_tach_block`).
 
     With no feature the model is exactly the paper's: :attr:`pattern` is
     :data:`A_PATTERN` and :attr:`C` is :func:`measurement_matrix` (so the filter's
