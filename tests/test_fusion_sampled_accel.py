@@ -293,3 +293,66 @@ def test_tach_kernel_covariance_has_no_singular_direction():
         z = M[3:, 3:]
         d = np.sqrt(np.diag(z))
         assert np.linalg.eigvalsh(z / np.outer(d, d))[0] >= 1e-3
+
+
+def _odometry_step_residuals(dev_on: bool):
+    """Per-step residuals of the navigation's exact linear response to a tachometer error
+    (finite difference at 1e-3 of the paper's AR(1): second-order terms 1e-3 smaller)
+    against the block's averaged-coefficient forms (plus ``tach_step_deviation``)."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.fusion.navigation import dead_reckon_odometry
+    from carfuse.model.vehicle import VehicleParams, pose_rates
+
+    vp, h, N, R = VehicleParams(), 0.048, 200, 20
+    t = np.arange(N) * h
+    w, dl = 20.0 + 5.0 * np.sin(0.9 * t), 0.3 * np.sin(0.7 * t)  # turning, speeding up
+    rng = np.random.default_rng(11)
+    d = np.empty((N, R))
+    d[0] = rng.standard_normal(R) * np.sqrt(0.0242 / 0.36)
+    for i in range(1, N):
+        d[i] = 0.8 * d[i - 1] + rng.standard_normal(R) * np.sqrt(0.0242)
+    d *= 1e-3
+    x0, y0, th0 = dead_reckon_odometry(t, w, dl, vp, (0.0, 0.0, 0.3))
+    x1, y1, th1 = dead_reckon_odometry(
+        t, w[:, None] + d, np.repeat(dl[:, None], R, 1), vp, (0.0, 0.0, 0.3)
+    )
+    ex, ey, et = x1 - x0[:, None], y1 - y0[:, None], th1 - th0[:, None]
+    xd, yd, thd = pose_rates(vp, th0, dl, 1.0)
+    a14, a24, a34, a13, a23 = xd, yd, thd * np.ones(N), -w * yd, w * xd
+    av = lambda v: (0.5 * (v[1:] + v[:-1]))[:, None]  # noqa: E731
+    cs = CubicSpline(t, d)
+    D1, D2 = cs.antiderivative(), cs.antiderivative(2)
+    i1 = D1(t[1:]) - D1(t[:-1])
+    i2 = D2(t[1:]) - D2(t[:-1]) - D1(t[:-1]) * h
+    res = [
+        et[1:] - et[:-1] - av(a34) * i1,
+        ex[1:] - ex[:-1] - av(a13) * h * et[:-1] - av(a14) * i1 - av(a13) * av(a34) * i2,
+        ey[1:] - ey[:-1] - av(a23) * h * et[:-1] - av(a24) * i1 - av(a23) * av(a34) * i2,
+    ]
+    if dev_on:
+        dev = sa.tach_step_deviation(t, w, dl, th0, vp)
+        M = cs(t, 2)
+        basis = np.stack([d[:-1], d[1:], M[:-1], M[1:]], -1)
+        res = [r - np.einsum("kj,krj->kr", dev[:, i], basis) for i, r in enumerate(res)]
+    return [float(np.sqrt(np.mean(r[5:-5] ** 2))) for r in res]  # the interior
+
+
+def test_tach_step_deviation_captures_the_coefficients_variation_within_a_step():
+    """Reference: the navigation's own linear response (``dead_reckon_odometry`` with and
+    without a seeded AR(1) tachometer error). The heading is linear in ω and free of
+    θ, so with the deviation weights its residual is quadrature only (Simpson on 32
+    sub-intervals against the navigation's 8-sub-step spline rule): bound 1e-3 of the
+    averaged forms' residual. X, Y keep the closed form's Ā₁₃h on the prior heading error
+    (not the tachometer's): bound half the averaged forms' residual (measured ~1/5)."""
+    before, after = _odometry_step_residuals(False), _odometry_step_residuals(True)
+    assert after[0] <= 1e-3 * before[0], (before, after)
+    assert after[1] <= 0.5 * before[1] and after[2] <= 0.5 * before[2], (before, after)
+
+
+def test_tach_step_deviation_rejects_bad_grids():
+    from carfuse.model.vehicle import VehicleParams
+
+    with pytest.raises(FusionInputError, match="even m"):
+        sa.tach_step_deviation(np.arange(10.0), np.ones(10), np.zeros(10), np.zeros(10),
+                               VehicleParams(), m=3)  # fmt: skip

@@ -102,6 +102,7 @@ from carfuse.fusion.sampled_accel import (
     sampled_prior,
     sampled_tach_block,
     sampled_tach_prior,
+    tach_step_deviation,
 )
 from carfuse.model.vehicle import VehicleParams
 
@@ -838,10 +839,12 @@ def build_error_problem(
         P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
         tach = None
         if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
-            tach = (noise.beta("tachometer"), noise.q("tachometer"))
+            # the navigation's path, for the coefficients' variation within a step
+            path = (nav.omega_m, nav.delta_m, nav.theta_o, vehicle)
+            tach = (noise.beta("tachometer"), noise.q("tachometer"), path)
             S[IW, IW] = 0.0
             h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
-            P0 = sampled_tach_prior(P0, *tach, h0, IW, _tach_states(model))
+            P0 = sampled_tach_prior(P0, *tach[:2], h0, IW, _tach_states(model))
             odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
         sampled = (*sampled[:2], tach)
     return ErrorStateProblem(
@@ -2304,7 +2307,9 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         v = problem.a_values[:, cols]
         v = 0.5 * (v[1:] + v[:-1]) if average else v[:-1]
         rows = (IX_O, IY_O, ITH_O)
-        sampled_tach_block(F, Q, problem.t, v, *tach, IW, _tach_states(problem.model), rows)
+        dev = tach_step_deviation(problem.t, *tach[2], average=average)
+        iv = _tach_states(problem.model)
+        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q

@@ -138,6 +138,7 @@ __all__ = [
     "sampled_prior",
     "sampled_tach_block",
     "sampled_tach_prior",
+    "tach_step_deviation",
 ]
 
 #: States per axis of each mechanisation's noise kernel.
@@ -281,16 +282,26 @@ def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind
 def _tach_forms(h, beta, q):
     """The tachometer's kernel over one step in the coordinates z = (δω₁, v_k, v_{k−1})
     (:func:`sampled_tach_block`): Fz, the forms of ∫S[d] and ∫(t_{k+1} − t)S[d] (each as
-    (F-row on z, noise gain)) and the noise gain g_z of z, for its AR(1) at h."""
+    (F-row on z, noise gain)), the noise gain g_z of z, and the forms of the step's spline
+    values n_k, n_{k+1} and second derivatives M_k, M_{k+1} of d (same layout, under
+    ``"n0", "n1", "M0", "M1"``), for its AR(1) at h."""
     a, k2 = gm_to_ar1(beta, q, h)
     k = np.sqrt(k2)
     Fw, va, vb, xa, xb = kernel("spline", h, pole=a)
-    Tinv = np.linalg.inv(_tach_basis(k))  # v = T⁻¹ z
+    T = _tach_basis(k)
+    Tinv = np.linalg.inv(T)  # v = T⁻¹ z
+    r = _RHO
+    an = k * np.array([-r, 1.0 + r * r, -r])  # d_k = aₙᵀ v_k (S3)
+    bm = k * np.array([1.0, -2.0, 1.0]) * 6.0 * abs(r) / (h * h)  # M_k = bₘᵀ v_k
+    zero = 0.0
     forms = {
         "int": (k * (va + vb @ Fw) @ Tinv, k * vb[0]),
         "int2": (k * (xa + xb @ Fw) @ Tinv, k * xb[0]),
+        "n0": (an @ Tinv, zero),
+        "n1": (an @ Fw @ Tinv, an[0]),
+        "M0": (bm @ Tinv, zero),
+        "M1": (bm @ Fw @ Tinv, bm[0]),
     }
-    T = _tach_basis(k)
     return T @ Fw @ Tinv, forms, T[:, 0]
 
 
@@ -301,7 +312,7 @@ def _tach_basis(k: float) -> np.ndarray:
     return np.array([[-k * r, k * (1.0 + r * r), -k * r], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
-def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
+def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None):
     """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
 
     The odometry integrates the spline through the sampled wheel rate, whose error
@@ -329,9 +340,17 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
         The kernel's states v_k, v_{k−1}.
     rows : (int, int, int)
         Indices of δX_o, δY_o, δθ_o.
+    dev : ndarray, shape (N−1, 3, 4), optional
+        The within-step variation of the coefficients (:func:`tach_step_deviation`):
+        per step, for δθ_o, δX_o, δY_o, the weights of n_k, n_{k+1}, M_k, M_{k+1} that
+        the averaged forms above miss (added to the rows exactly as they are).
     """
     h = np.diff(np.asarray(t, float))
     ix, iy, ith = rows
+    if dev is not None and np.shape(dev) != (h.size, 3, 4):
+        raise FusionInputError(
+            f"sampled tachometer: dev must have shape {(h.size, 3, 4)}, got {np.shape(dev)}"
+        )
     iz = [int(iw_state), *(int(i) for i in iv)]
     if len(iz) != 3:
         raise FusionInputError(f"sampled tachometer: iv must name 2 states, got {iv!r}")
@@ -346,6 +365,11 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
         for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
             Fk[row, iz] += c1 * fm["int"][0] + c2 * fm["int2"][0]
             g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
+        if dev is not None:
+            for row, wk in zip((ith, ix, iy), dev[k], strict=True):
+                for wj, key in zip(wk, ("n0", "n1", "M0", "M1"), strict=True):
+                    Fk[row, iz] += wj * fm[key][0]
+                    g[row] += wj * fm[key][1]
         for i, gi in g.items():
             for j, gj in g.items():
                 Q[k, i, j] += gi * gj
@@ -364,3 +388,78 @@ def sampled_tach_prior(P0, beta, q, h, iw_state, iv):
     P[:, iz] = 0.0
     P[np.ix_(iz, iz)] = T @ stationary_cov(Fw) @ T.T  # P[δω₁, δω₁]: the AR(1)'s variance
     return P
+
+
+def tach_step_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
+    r"""What the averaged coefficients of :func:`sampled_tach_block` miss within a step.
+
+    The odometry (1)–(3) is linear in ω, so the tachometer error's spline S[d] moves
+    the heading by exactly :math:`∫A_{34}(τ)S(τ)dτ` over a step and X_o by
+    :math:`∫c_X(τ)S(τ)dτ`, :math:`c_X(τ) = A_{14}(τ) + A_{34}(τ)∫_τ^{t_{k+1}}A_{13}`
+    (likewise Y_o with A₂₄, A₂₃), with :math:`A_{34} = ∂θ̇/∂ω`, :math:`A_{14} = ∂Ẋ/∂ω`,
+    :math:`A_{13} = ∂Ẋ/∂θ = −Ẏ` along the navigation's path. The block takes them
+    constant (Ā: the average of the step's end values, or the start value), i.e.
+    :math:`c̄_X(τ) = Ā_{14} + Ā_{13}Ā_{34}(t_{k+1} − τ)`. On the step the spline is
+    :math:`S = (1 − s)n_k + s\,n_{k+1} + \tfrac{h^2}{6}[((1 − s)^3 − (1 − s))M_k +
+    (s^3 − s)M_{k+1}]`, s = (τ − t_k)/h, so the missed part is the four weights
+    :math:`∫(c − c̄)\,b_j\,dτ` of (n_k, n_{k+1}, M_k, M_{k+1}) (Simpson on m
+    sub-intervals; the inner integral by the trapezoid on the same grid).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times [s].
+    omega, delta, theta : array_like, shape (N,)
+        Measured wheel rate [rad/s], steering angle [rad] and the odometry heading
+        [rad] at the samples (spline-interpolated in between, as the navigation does).
+    vehicle : VehicleParams
+    average : bool
+        Whether the block's coefficients are the step's end-value average.
+    m : int
+        Even number of sub-intervals per step.
+
+    Returns
+    -------
+    ndarray, shape (N−1, 3, 4)
+        Rows δθ_o, δX_o, δY_o; columns n_k, n_{k+1}, M_k, M_{k+1}.
+    """
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.model.vehicle import pose_rates
+
+    t = np.asarray(t, float)
+    if t.size < 4 or m < 2 or m % 2:
+        raise FusionInputError("tach_step_deviation needs >= 4 samples and an even m >= 2")
+    h = np.diff(t)[:, None]
+    s = np.linspace(0.0, 1.0, m + 1)[None, :]
+    tau = t[:-1, None] + s * h  # (N−1, m+1)
+    w = CubicSpline(t, np.asarray(omega, float))(tau)
+    xd1, yd1, thd1 = pose_rates(
+        vehicle, CubicSpline(t, np.asarray(theta, float))(tau),
+        CubicSpline(t, np.asarray(delta, float))(tau), 1.0,
+    )  # fmt: skip
+    a34 = thd1 * np.ones_like(tau)
+    out = np.empty((t.size - 1, 3, 4))
+    basis = (1.0 - s, s, h * h / 6.0 * ((1.0 - s) ** 3 - (1.0 - s)), h * h / 6.0 * (s**3 - s))
+    simpson = np.ones(m + 1)
+    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
+    simpson = simpson[None, :] * h / (3.0 * m)
+    for r, (a_w, a_th) in enumerate(((None, None), (xd1, -w * yd1), (yd1, w * xd1))):
+        if a_w is None:
+            c, cbar = a34, _step_level(a34, average)
+        else:
+            seg = 0.5 * (a_th[:, 1:] + a_th[:, :-1]) * (h / m)
+            inner = np.concatenate([np.cumsum(seg[:, ::-1], 1)[:, ::-1], 0 * seg[:, :1]], 1)
+            c = a_w + a34 * inner
+            cbar = (
+                _step_level(a_w, average)
+                + _step_level(a_th, average) * _step_level(a34, average) * (1.0 - s) * h
+            )
+        for j, b in enumerate(basis):
+            out[:, r, j] = np.sum((c - cbar) * b * simpson, axis=1)
+    return out
+
+
+def _step_level(v: np.ndarray, average: bool) -> np.ndarray:
+    """The block's constant coefficient of each step from its sub-grid values, (N−1, 1)."""
+    return 0.5 * (v[:, :1] + v[:, -1:]) if average else v[:, :1]
