@@ -6,7 +6,8 @@ made by the pipeline), runs the Monte-Carlo shard (:func:`run_mc_shard`, batched
 base seed 1) for each setting (a JSON of ``FusionConfig`` fields over the config's
 ``estimators_config``) and prints, per setting: the fraction of the instants whose
 ANEES (kf_full, rts; 4 dof) and ANIS (kf_full, 3 dof) lie in their two-sided 95 %
-χ² band of ``--runs`` runs, the ANIS mean, and the ANEES median over k ≥ 10.
+χ² band of ``--runs`` runs, the ANIS mean, the ANEES median over k ≥ 10, and the
+in-band fractions of kf_observable's ANEES and ANIS (the issue's other floors).
 
 Usage::
 
@@ -87,7 +88,10 @@ def _row(cfg, sim, vp, noise, setting: dict, runs: int) -> str:
         f"{json.dumps(setting):70s} {m[f'{p}.kf_full.anees_in_bounds_fraction']:8.3f} "
         f"{m[f'{p}.rts.anees_in_bounds_fraction']:8.3f} "
         f"{m[f'{p}.kf_full.anis_in_bounds_fraction']:8.3f} {m[f'{p}.kf_full.anis_time_mean']:8.3f} "
-        f"{med['kf_full']:7.2f} {med['rts']:7.2f} {time.perf_counter() - t0:6.1f}"
+        f"{med['kf_full']:7.2f} {med['rts']:7.2f} "
+        f"{m.get(f'{p}.kf_observable.anees_in_bounds_fraction', np.nan):8.3f} "
+        f"{m.get(f'{p}.kf_observable.anis_in_bounds_fraction', np.nan):8.3f} "
+        f"{time.perf_counter() - t0:6.1f}"
     )
 
 
@@ -98,8 +102,9 @@ def main() -> None:
     ap.add_argument("--setting", action="append", type=json.loads)
     a = ap.parse_args()
     cfg, sim, vp, noise = _setup(a.noise_dir)
-    print(f"{'setting':70s} {'ANEESkf':>8s} {'ANEESrts':>8s} {'ANIS_in':>8s} {'ANIS_mu':>8s} "
-          f"{'med_kf':>7s} {'med_rts':>7s} {'wall_s':>6s}")  # fmt: skip
+    cols = ("ANEESkf", "ANEESrts", "ANIS_in", "ANIS_mu", "med_kf", "med_rts", "ANEESobs")
+    head = " ".join(f"{c:>{7 if c.startswith('med') else 8}s}" for c in cols)
+    print(f"{'setting':70s} {head} {'ANISobs':>8s} {'wall_s':>6s}")
     for s in a.setting or _DEFAULT_SETTINGS:
         print(_row(cfg, sim, vp, noise, s, a.runs), flush=True)
 

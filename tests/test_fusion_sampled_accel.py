@@ -295,7 +295,7 @@ def test_tach_kernel_covariance_has_no_singular_direction():
         assert np.linalg.eigvalsh(z / np.outer(d, d))[0] >= 1e-3
 
 
-def _odometry_step_residuals(dev_on: bool):
+def _odometry_step_residuals(dev_on: bool, heading_on: bool = False):
     """Per-step residuals of the navigation's exact linear response to a tachometer error
     (finite difference at 1e-3 of the paper's AR(1): second-order terms 1e-3 smaller)
     against the block's averaged-coefficient forms (plus ``tach_step_deviation``)."""
@@ -335,6 +335,9 @@ def _odometry_step_residuals(dev_on: bool):
         M = cs(t, 2)
         basis = np.stack([d[:-1], d[1:], M[:-1], M[1:]], -1)
         res = [r - np.einsum("kj,krj->kr", dev[:, i], basis) for i, r in enumerate(res)]
+    if heading_on:
+        dfh = sa.heading_column_deviation(t, w, dl, th0, vp)
+        res[1:] = [r - dfh[:, j, None] * et[:-1] for j, r in enumerate(res[1:])]
     return [float(np.sqrt(np.mean(r[5:-5] ** 2))) for r in res]  # the interior
 
 
@@ -350,9 +353,21 @@ def test_tach_step_deviation_captures_the_coefficients_variation_within_a_step()
     assert after[1] <= 0.5 * before[1] and after[2] <= 0.5 * before[2], (before, after)
 
 
+def test_heading_column_deviation_removes_the_closed_forms_trapezoid_error():
+    """Reference as above. With the heading column's exact ∫A₁₃ (``heading_column_
+    deviation``) too, what is left of X, Y is quadrature and the O(1e-3) second-order
+    terms of the finite difference: bound 0.05 of the averaged forms' residual
+    (measured 0.009)."""
+    before, after = _odometry_step_residuals(False), _odometry_step_residuals(True, True)
+    assert after[1] <= 0.05 * before[1] and after[2] <= 0.05 * before[2], (before, after)
+
+
 def test_tach_step_deviation_rejects_bad_grids():
     from carfuse.model.vehicle import VehicleParams
 
+    with pytest.raises(FusionInputError, match="even m"):
+        sa.heading_column_deviation(np.arange(3.0), np.ones(3), np.zeros(3), np.zeros(3),
+                                    VehicleParams())  # fmt: skip
     with pytest.raises(FusionInputError, match="even m"):
         sa.tach_step_deviation(np.arange(10.0), np.ones(10), np.zeros(10), np.zeros(10),
                                VehicleParams(), m=3)  # fmt: skip

@@ -139,6 +139,7 @@ __all__ = [
     "sampled_tach_block",
     "sampled_tach_prior",
     "tach_step_deviation",
+    "heading_column_deviation",
 ]
 
 #: States per axis of each mechanisation's noise kernel.
@@ -312,7 +313,7 @@ def _tach_basis(k: float) -> np.ndarray:
     return np.array([[-k * r, k * (1.0 + r * r), -k * r], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
-def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None):
+def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None, dF_heading=None):
     """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
 
     The odometry integrates the spline through the sampled wheel rate, whose error
@@ -344,6 +345,8 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None):
         The within-step variation of the coefficients (:func:`tach_step_deviation`):
         per step, for δθ_o, δX_o, δY_o, the weights of n_k, n_{k+1}, M_k, M_{k+1} that
         the averaged forms above miss (added to the rows exactly as they are).
+    dF_heading : ndarray, shape (N−1, 2), optional
+        Added to F[δX_o, δθ_o], F[δY_o, δθ_o] (:func:`heading_column_deviation`).
     """
     h = np.diff(np.asarray(t, float))
     ix, iy, ith = rows
@@ -365,6 +368,9 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None):
         for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
             Fk[row, iz] += c1 * fm["int"][0] + c2 * fm["int2"][0]
             g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
+        if dF_heading is not None:
+            Fk[ix, ith] += dF_heading[k, 0]
+            Fk[iy, ith] += dF_heading[k, 1]
         if dev is not None:
             for row, wk in zip((ith, ix, iy), dev[k], strict=True):
                 for wj, key in zip(wk, ("n0", "n1", "M0", "M1"), strict=True):
@@ -423,27 +429,9 @@ def tach_step_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
     ndarray, shape (N−1, 3, 4)
         Rows δθ_o, δX_o, δY_o; columns n_k, n_{k+1}, M_k, M_{k+1}.
     """
-    from scipy.interpolate import CubicSpline
-
-    from carfuse.model.vehicle import pose_rates
-
-    t = np.asarray(t, float)
-    if t.size < 4 or m < 2 or m % 2:
-        raise FusionInputError("tach_step_deviation needs >= 4 samples and an even m >= 2")
-    h = np.diff(t)[:, None]
-    s = np.linspace(0.0, 1.0, m + 1)[None, :]
-    tau = t[:-1, None] + s * h  # (N−1, m+1)
-    w = CubicSpline(t, np.asarray(omega, float))(tau)
-    xd1, yd1, thd1 = pose_rates(
-        vehicle, CubicSpline(t, np.asarray(theta, float))(tau),
-        CubicSpline(t, np.asarray(delta, float))(tau), 1.0,
-    )  # fmt: skip
-    a34 = thd1 * np.ones_like(tau)
-    out = np.empty((t.size - 1, 3, 4))
+    h, s, simpson, (w, xd1, yd1, a34) = _odometry_subgrid(t, omega, delta, theta, vehicle, m)
+    out = np.empty((h.size, 3, 4))
     basis = (1.0 - s, s, h * h / 6.0 * ((1.0 - s) ** 3 - (1.0 - s)), h * h / 6.0 * (s**3 - s))
-    simpson = np.ones(m + 1)
-    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
-    simpson = simpson[None, :] * h / (3.0 * m)
     for r, (a_w, a_th) in enumerate(((None, None), (xd1, -w * yd1), (yd1, w * xd1))):
         if a_w is None:
             c, cbar = a34, _step_level(a34, average)
@@ -458,6 +446,55 @@ def tach_step_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
         for j, b in enumerate(basis):
             out[:, r, j] = np.sum((c - cbar) * b * simpson, axis=1)
     return out
+
+
+def heading_column_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
+    r"""What the closed form's F[δX_o, δθ_o] = Ā₁₃h (F[δY_o, δθ_o] = Ā₂₃h) misses.
+
+    The closed form (13)–(14) with A constant over the step gives δX_o the increment
+    Ā₁₃h δθ_o,k from the heading error at the step's start; the odometry integrates
+    :math:`∫A_{13}(τ)dτ\,δθ_{o,k}`, A₁₃ = ∂Ẋ/∂θ = −Ẏ along its path (A₂₃ = Ẋ). The
+    difference (the trapezoid's error on a turning path, ~h³Y⃛/12 per unit heading
+    error) is a deterministic F entry; Simpson on m sub-intervals, the path as
+    :func:`tach_step_deviation` interpolates it. Not written into the filter: measured
+    (``tach_model: sampled``, 15 runs of ``paper``) it makes the kf_full ANEES median
+    worse (4.61 → 4.72; δθ_o's z² 1.33 → 1.48) though the smoother's better (15.7 →
+    13.9): some other unmodelled term of the heading path compensates it (issue 17).
+
+    Returns
+    -------
+    ndarray, shape (N−1, 2)
+        Per step, to add to F[δX_o, δθ_o] and F[δY_o, δθ_o] [m/rad].
+    """
+    h, _, simpson, (w, xd1, yd1, _) = _odometry_subgrid(t, omega, delta, theta, vehicle, m)
+    out = np.empty((h.size, 2))
+    for j, a in enumerate((-w * yd1, w * xd1)):
+        out[:, j] = np.sum(a * simpson, axis=1) - _step_level(a, average)[:, 0] * h[:, 0]
+    return out
+
+
+def _odometry_subgrid(t, omega, delta, theta, vehicle, m):
+    """h (N−1, 1), s (1, m+1), Simpson weights (N−1, m+1) [s] and, on the sub-grid,
+    ω and the rates per unit ω: ∂Ẋ/∂ω, ∂Ẏ/∂ω, ∂θ̇/∂ω (the navigation's spline path)."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.model.vehicle import pose_rates
+
+    t = np.asarray(t, float)
+    if t.size < 4 or m < 2 or m % 2:
+        raise FusionInputError("the odometry sub-grid needs >= 4 samples and an even m >= 2")
+    h = np.diff(t)[:, None]
+    s = np.linspace(0.0, 1.0, m + 1)[None, :]
+    tau = t[:-1, None] + s * h  # (N−1, m+1)
+    w = CubicSpline(t, np.asarray(omega, float))(tau)
+    xd1, yd1, thd1 = pose_rates(
+        vehicle, CubicSpline(t, np.asarray(theta, float))(tau),
+        CubicSpline(t, np.asarray(delta, float))(tau), 1.0,
+    )  # fmt: skip
+    simpson = np.ones(m + 1)
+    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
+    simpson = simpson[None, :] * h / (3.0 * m)
+    return h, s, simpson, (w, xd1, yd1, thd1 * np.ones_like(tau))
 
 
 def _step_level(v: np.ndarray, average: bool) -> np.ndarray:
