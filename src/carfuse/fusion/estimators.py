@@ -379,9 +379,11 @@ class FusionConfig:
         ``continuous``. With the compass error made negligible ``ar1_linear`` pins
         δω₁ 4× better (MSE 0.024 → 0.005 (rad/s)²), which is why it is kept.
         ``sampled`` (with ``accel_noise: sampled``): the AR(1) samples through the
-        odometry's spline, exactly (three kernel states whose output is δω₁,
-        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); measured worse
-        than ``continuous`` there (:mod:`carfuse.fusion.sampled_accel`).
+        odometry's spline, exactly (δω₁ and two kernel states, with the
+        coefficients' variation within a step,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); 100 runs of
+        ``paper``: ANIS in band 0.945 (``continuous`` 0.916), kf_full ANEES 0.655
+        (0.799), rts 0.038 (0.089) (:mod:`carfuse.fusion.sampled_accel`).
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS

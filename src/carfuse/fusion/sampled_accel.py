@@ -84,7 +84,9 @@ sampled, ``tach_model: continuous``         0.799     0.089     0.916     2.874
 sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
 sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
 trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
-sampled, ``tach_model: sampled``            0.156     0.000     0.700     3.316
+sampled, ``tach_model: sampled`` (before)   0.156     0.000     0.700     3.316
+sampled, ``tach_model: sampled`` (now)      0.655     0.038     0.945     3.022
+… and ``relinearise_at: smoothed``          0.794     0.065     0.945     3.000
 sampled, tach cont., ``relinearise_at:``
 ``smoothed`` (tol 0.1 or 0.01: the same)    0.875     0.276     0.904     2.844
 … ``relinearise_at: likelihood``            0.871     0.249     0.902     2.841
@@ -102,9 +104,28 @@ per-direction z² (30 runs): kf_full [1.14, 1.02, 1.06, 0.65], rts [1.72, 1.06,
 
 ``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
 the AR(1) samples through the odometry's spline, exact against a brute-force
-Monte-Carlo for constant coefficients): it is *worse* (last row), so the continuous
-tachometer model's pessimism on δω₁ (z² 0.65) was masking a further error in the
-odometry's propagation, which is not the sampling of either sensor.
+Monte-Carlo for constant coefficients). It was *worse* than the continuous model
+(row "before") because the coefficients (40)–(42) are not constant over a step: the
+odometry is linear in ω, so the tachometer error moves the heading by exactly
+∫A₃₄(τ)S[d](τ)dτ, and with A₃₄ (the steering) and A₁₄ (the heading) varying within the
+0.048 s step, the averaged forms Ā∫S[d] leave a per-step residual of 9e-7 rad and
+1e-6 m (measured along the ``paper`` path in the linear regime), 10× the y₁, y₂
+regulariser 1e-7 m: the filter trusted a propagation that was wrong in exactly the
+combination y₁, y₂ pin down. :func:`tach_step_deviation` writes the missing weights of
+(n_k, n_{k+1}, M_k, M_{k+1}) into the block (heading residual 8000× smaller, X/Y 10×;
+the test ``test_tach_step_deviation_*``), which gives the rows "now": the innovations
+are consistent (per-row z² 0.99, 1.00, 1.00; NIS mean 3.01, 10 runs), ANIS in band
+0.945. What is left is over-confidence in the states (15 runs: kf_full diag z²
+δθ_o 1.33, δω₁ 1.05, δV 1.23; rts per-direction [4.7, 1.1, 1.7, 1.2], ANEES median 15.7):
+the smoother carries information through the dynamics in the direction y₁, y₂ pin
+down to 1e-7 m, so every per-step model error above that size shows there first. One
+is the closed form's Ā₁₃h on the heading column (:func:`heading_column_deviation`,
+the rest of the X/Y residual, 10× smaller with it); written in it moved kf_full's
+median 4.61 → 4.72 and rts 15.7 → 13.9 (15 runs), so it is not used; the product terms
+δω₁·δθ_o of (40)–(41) (≈ r δω δθ h ≈ 6e-7 m per step at the filter's own P) are the
+next candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
+v_{k−2}) made P exactly singular; it is gone (:func:`_tach_basis`), which changed no
+number (the smoother's pseudo-inverse had handled it).
 
 The noise model is right: with the spline's kernel the smallest-variance NEES
 direction (δθ_o with δV, the one y₁, y₂ pin down) goes from z² = 0.51 (the continuous
