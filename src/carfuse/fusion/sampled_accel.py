@@ -122,8 +122,8 @@ down to 1e-7 m, so every per-step model error above that size shows there first.
 is the closed form's Ā₁₃h on the heading column (:func:`heading_column_deviation`,
 the rest of the X/Y residual, 10× smaller with it); written in it moved kf_full's
 median 4.61 → 4.72 and rts 15.7 → 13.9 (15 runs), so it is not used; the product terms
-δω₁·δθ_o of (40)–(41) (≈ r δω δθ h ≈ 6e-7 m per step at the filter's own P) are the
-next candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
+δω₁·δθ_o of (40)–(41) (std ∂²Ẋ/∂ω∂θ·h·(P_ωω P_θθ + P_ωθ²)^½ at the filter's own P:
+median 4.7e-8 m per step, p90 7e-8, one run; time-correlated) are the next candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
 v_{k−2}) made P exactly singular; it is gone (:func:`_tach_basis`), which changed no
 number (the smoother's pseudo-inverse had handled it).
 
