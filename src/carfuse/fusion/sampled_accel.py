@@ -123,7 +123,8 @@ is the closed form's Ā₁₃h on the heading column (:func:`heading_column_devi
 the rest of the X/Y residual, 10× smaller with it); written in it moved kf_full's
 median 4.61 → 4.72 and rts 15.7 → 13.9 (15 runs), so it is not used; the product terms
 δω₁·δθ_o of (40)–(41) (std ∂²Ẋ/∂ω∂θ·h·(P_ωω P_θθ + P_ωθ²)^½ at the filter's own P:
-median 4.7e-8 m per step, p90 7e-8, one run; time-correlated) are the next candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
+median 4.7e-8 m per step, p90 7e-8, one run; time-correlated) are the next
+candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
 v_{k−2}) made P exactly singular; it is gone (:func:`_tach_basis`), which changed no
 number (the smoother's pseudo-inverse had handled it).
 
