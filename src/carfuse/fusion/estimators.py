@@ -101,6 +101,7 @@ from carfuse.fusion.sampled_accel import (
     sampled_prior,
     sampled_tach_block,
     sampled_tach_prior,
+    tach_step_deviation,
 )
 from carfuse.model.vehicle import VehicleParams
 
@@ -377,9 +378,11 @@ class FusionConfig:
         ``continuous``. With the compass error made negligible ``ar1_linear`` pins
         δω₁ 4× better (MSE 0.024 → 0.005 (rad/s)²), which is why it is kept.
         ``sampled`` (with ``accel_noise: sampled``): the AR(1) samples through the
-        odometry's spline, exactly (three kernel states whose output is δω₁,
-        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); measured worse
-        than ``continuous`` there (:mod:`carfuse.fusion.sampled_accel`).
+        odometry's spline, exactly (δω₁ and two kernel states, with the
+        coefficients' variation within a step,
+        :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); 100 runs of
+        ``paper``: ANIS in band 0.945 (``continuous`` 0.916), kf_full ANEES 0.655
+        (0.799), rts 0.038 (0.089) (:mod:`carfuse.fusion.sampled_accel`).
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -837,10 +840,12 @@ def build_error_problem(
         P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
         tach = None
         if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
-            tach = (noise.beta("tachometer"), noise.q("tachometer"))
+            # the navigation's path, for the coefficients' variation within a step
+            path = (nav.omega_m, nav.delta_m, nav.theta_o, vehicle)
+            tach = (noise.beta("tachometer"), noise.q("tachometer"), path)
             S[IW, IW] = 0.0
             h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
-            P0 = sampled_tach_prior(P0, *tach, h0, IW, _tach_states(model))
+            P0 = sampled_tach_prior(P0, *tach[:2], h0, IW, _tach_states(model))
             odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
         sampled = (*sampled[:2], tach)
     return ErrorStateProblem(
@@ -2278,9 +2283,9 @@ def _sampled_accel_setup(nav: NavSolution, noise: NoiseModel, model: ErrorStateM
     return nav.theta_c, r_xy, r_diag
 
 
-def _tach_states(model: ErrorStateModel) -> tuple[int, int, int]:
-    """Indices of the tachometer kernel's states ``dv0_w, dv1_w, dv2_w``."""
-    return tuple(model.index[f"dv{j}_w"] for j in range(3))
+def _tach_states(model: ErrorStateModel) -> tuple[int, int]:
+    """Indices of the tachometer kernel's states ``dv0_w, dv1_w`` (with δω₁ its basis z)."""
+    return tuple(model.index[f"dv{j}_w"] for j in range(2))
 
 
 def _sampled_discrete(problem: ErrorStateProblem, average: bool):
@@ -2305,7 +2310,9 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         v = problem.a_values[:, cols]
         v = 0.5 * (v[1:] + v[:-1]) if average else v[:-1]
         rows = (IX_O, IY_O, ITH_O)
-        sampled_tach_block(F, Q, problem.t, v, *tach, IW, _tach_states(problem.model), rows)
+        dev = tach_step_deviation(problem.t, *tach[2], average=average)
+        iv = _tach_states(problem.model)
+        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q

@@ -84,7 +84,9 @@ sampled, ``tach_model: continuous``         0.799     0.089     0.916     2.874
 sampled, tach continuous, ``split``         0.300     0.024     0.909     2.907
 sampled, trapezoid, tach continuous         0.005     0.000     0.847     2.973
 trapezoid kernel (S2) on the spline         0.002     0.000     0.000     18.72
-sampled, ``tach_model: sampled``            0.156     0.000     0.700     3.316
+sampled, ``tach_model: sampled`` (before)   0.156     0.000     0.700     3.316
+sampled, ``tach_model: sampled`` (now)      0.655     0.038     0.945     3.022
+… and ``relinearise_at: smoothed``          0.794     0.065     0.945     3.000
 sampled, tach cont., ``relinearise_at:``
 ``smoothed`` (tol 0.1 or 0.01: the same)    0.875     0.276     0.904     2.844
 … ``relinearise_at: likelihood``            0.871     0.249     0.902     2.841
@@ -102,9 +104,29 @@ per-direction z² (30 runs): kf_full [1.14, 1.02, 1.06, 0.65], rts [1.72, 1.06,
 
 ``tach_model: sampled`` treats the tachometer the same way (:func:`sampled_tach_block`:
 the AR(1) samples through the odometry's spline, exact against a brute-force
-Monte-Carlo for constant coefficients): it is *worse* (last row), so the continuous
-tachometer model's pessimism on δω₁ (z² 0.65) was masking a further error in the
-odometry's propagation, which is not the sampling of either sensor.
+Monte-Carlo for constant coefficients). It was *worse* than the continuous model
+(row "before") because the coefficients (40)–(42) are not constant over a step: the
+odometry is linear in ω, so the tachometer error moves the heading by exactly
+∫A₃₄(τ)S[d](τ)dτ, and with A₃₄ (the steering) and A₁₄ (the heading) varying within the
+0.048 s step, the averaged forms Ā∫S[d] leave a per-step residual of 9e-7 rad and
+1e-6 m (measured along the ``paper`` path in the linear regime), 10× the y₁, y₂
+regulariser 1e-7 m: the filter trusted a propagation that was wrong in exactly the
+combination y₁, y₂ pin down. :func:`tach_step_deviation` writes the missing weights of
+(n_k, n_{k+1}, M_k, M_{k+1}) into the block (heading residual 8000× smaller, X/Y 10×;
+the test ``test_tach_step_deviation_*``), which gives the rows "now": the innovations
+are consistent (per-row z² 0.99, 1.00, 1.00; NIS mean 3.01, 10 runs), ANIS in band
+0.945. What is left is over-confidence in the states (15 runs: kf_full diag z²
+δθ_o 1.33, δω₁ 1.05, δV 1.23; rts per-direction [4.7, 1.1, 1.7, 1.2], ANEES median 15.7):
+the smoother carries information through the dynamics in the direction y₁, y₂ pin
+down to 1e-7 m, so every per-step model error above that size shows there first. One
+is the closed form's Ā₁₃h on the heading column (:func:`heading_column_deviation`,
+the rest of the X/Y residual, 10× smaller with it); written in it moved kf_full's
+median 4.61 → 4.72 and rts 15.7 → 13.9 (15 runs), so it is not used; the product terms
+δω₁·δθ_o of (40)–(41) (std ∂²Ẋ/∂ω∂θ·h·(P_ωω P_θθ + P_ωθ²)^½ at the filter's own P:
+median 4.7e-8 m per step, p90 7e-8, one run; time-correlated) are the next
+candidate. The redundant fourth tachometer state (δω₁ beside v_k, v_{k−1},
+v_{k−2}) made P exactly singular; it is gone (:func:`_tach_basis`), which changed no
+number (the smoother's pseudo-inverse had handled it).
 
 The noise model is right: with the spline's kernel the smallest-variance NEES
 direction (δθ_o with δV, the one y₁, y₂ pin down) goes from z² = 0.51 (the continuous
@@ -138,6 +160,8 @@ __all__ = [
     "sampled_prior",
     "sampled_tach_block",
     "sampled_tach_prior",
+    "tach_step_deviation",
+    "heading_column_deviation",
 ]
 
 #: States per axis of each mechanisation's noise kernel.
@@ -279,29 +303,49 @@ def sampled_prior(P0: np.ndarray, theta_c0: float, r_xy, iw=((11,), (12,)), kind
 
 
 def _tach_forms(h, beta, q):
-    """The tachometer's kernel over one step: Fw, the forms of d_{k+1}, ∫S[d] and
-    ∫(t_{k+1} − t)S[d] (each as (F-row on v, noise gain)), for its AR(1) at h."""
+    """The tachometer's kernel over one step in the coordinates z = (δω₁, v_k, v_{k−1})
+    (:func:`sampled_tach_block`): Fz, the forms of ∫S[d] and ∫(t_{k+1} − t)S[d] (each as
+    (F-row on z, noise gain)), the noise gain g_z of z, and the forms of the step's spline
+    values n_k, n_{k+1} and second derivatives M_k, M_{k+1} of d (same layout, under
+    ``"n0", "n1", "M0", "M1"``), for its AR(1) at h."""
     a, k2 = gm_to_ar1(beta, q, h)
     k = np.sqrt(k2)
     Fw, va, vb, xa, xb = kernel("spline", h, pole=a)
+    T = _tach_basis(k)
+    Tinv = np.linalg.inv(T)  # v = T⁻¹ z
     r = _RHO
-    dvec = k * np.array([-r, 1.0 + r * r, -r])  # d_k = k aᵀ v_k (S3)
-    e1 = np.eye(3)[0]
+    an = k * np.array([-r, 1.0 + r * r, -r])  # d_k = aₙᵀ v_k (S3)
+    bm = k * np.array([1.0, -2.0, 1.0]) * 6.0 * abs(r) / (h * h)  # M_k = bₘᵀ v_k
+    zero = 0.0
     forms = {
-        "d": (dvec @ Fw, dvec[0]),
-        "int": (k * (va + vb @ Fw), k * vb[0]),
-        "int2": (k * (xa + xb @ Fw), k * xb[0]),
+        "int": (k * (va + vb @ Fw) @ Tinv, k * vb[0]),
+        "int2": (k * (xa + xb @ Fw) @ Tinv, k * xb[0]),
+        "n0": (an @ Tinv, zero),
+        "n1": (an @ Fw @ Tinv, an[0]),
+        "M0": (bm @ Tinv, zero),
+        "M1": (bm @ Fw @ Tinv, bm[0]),
     }
-    return Fw, forms, e1
+    return T @ Fw @ Tinv, forms, T[:, 0]
 
 
-def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
+def _tach_basis(k: float) -> np.ndarray:
+    """T with z = T v: z = (d_k, v_k, v_{k−1}), d_k = k aᵀv_k of (S3), (3, 3); invertible
+    (the coefficient of v_{k−2} in d_k is −kρ ≠ 0)."""
+    r = _RHO
+    return np.array([[-k * r, k * (1.0 + r * r), -k * r], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows, dev=None, dF_heading=None):
     """The tachometer's AR(1) samples through the spline (S3), written into F, Q.
 
     The odometry integrates the spline through the sampled wheel rate, whose error
-    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent carries the
-    states v (3, :func:`kernel` with the AR(1)'s pole) and δω₁ = d_k is their output.
-    With A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
+    :math:`d_k` is the AR(1) (43) at the samples; its causal equivalent (S3) has three
+    states v = (v_k, v_{k−1}, v_{k−2}) (:func:`kernel` with the AR(1)'s pole) and
+    δω₁ = d_k = k aᵀv_k is their output. The filter carries them in the basis
+    z = (δω₁, v_k, v_{k−1}) (:func:`_tach_basis`): δω₁ is itself a coordinate, so the
+    covariance has no exactly singular direction (the four states (δω₁, v) would have
+    one, δω₁ − k aᵀv ≡ 0, on which the smoother's gain P_{k+1|k}⁻¹ is undefined). With
+    A averaged over the step, δθ_o gains :math:`A_{34}∫S[d]`, δX_o (δY_o)
     :math:`A_{14}∫S[d] + A_{13}A_{34}∫(t_{k+1} − t)S[d]` (the paths of (40)–(42)).
 
     Parameters
@@ -315,28 +359,45 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
         The tachometer's Gauss–Markov β [1/s] and PSD [(rad/s)²/s].
     iw_state : int
         Index of δω₁.
-    iv : sequence of 3 int
-        The kernel's states.
+    iv : sequence of 2 int
+        The kernel's states v_k, v_{k−1}.
     rows : (int, int, int)
         Indices of δX_o, δY_o, δθ_o.
+    dev : ndarray, shape (N−1, 3, 4), optional
+        The within-step variation of the coefficients (:func:`tach_step_deviation`):
+        per step, for δθ_o, δX_o, δY_o, the weights of n_k, n_{k+1}, M_k, M_{k+1} that
+        the averaged forms above miss (added to the rows exactly as they are).
+    dF_heading : ndarray, shape (N−1, 2), optional
+        Added to F[δX_o, δθ_o], F[δY_o, δθ_o] (:func:`heading_column_deviation`).
     """
     h = np.diff(np.asarray(t, float))
     ix, iy, ith = rows
-    iv = list(iv)
+    if dev is not None and np.shape(dev) != (h.size, 3, 4):
+        raise FusionInputError(
+            f"sampled tachometer: dev must have shape {(h.size, 3, 4)}, got {np.shape(dev)}"
+        )
+    iz = [int(iw_state), *(int(i) for i in iv)]
+    if len(iz) != 3:
+        raise FusionInputError(f"sampled tachometer: iv must name 2 states, got {iv!r}")
     for k in range(h.size):
-        Fw, fm, e1 = _tach_forms(float(h[k]), beta, q)
+        Fz, fm, gz = _tach_forms(float(h[k]), beta, q)
         a34, a14, a13, a24, a23 = coeffs[k]
         Fk = F[k]
-        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ is the kernel's output, not a source
-        Fk[iw_state, :] = 0.0
-        Fk[iv, :] = 0.0
-        Fk[np.ix_(iv, iv)] = Fw
-        g = {iv[0]: 1.0}
+        Fk[[ix, iy, ith], iw_state] = 0.0  # δω₁ enters through the kernel's forms
+        Fk[iz, :] = 0.0
+        Fk[np.ix_(iz, iz)] = Fz
+        g = dict(zip(iz, gz, strict=True))
         for row, c1, c2 in ((ith, a34, 0.0), (ix, a14, a13 * a34), (iy, a24, a23 * a34)):
-            Fk[row, iv] += c1 * fm["int"][0] + c2 * fm["int2"][0]
+            Fk[row, iz] += c1 * fm["int"][0] + c2 * fm["int2"][0]
             g[row] = c1 * fm["int"][1] + c2 * fm["int2"][1]
-        Fk[iw_state, iv] = fm["d"][0]
-        g[iw_state] = fm["d"][1]
+        if dF_heading is not None:
+            Fk[ix, ith] += dF_heading[k, 0]
+            Fk[iy, ith] += dF_heading[k, 1]
+        if dev is not None:
+            for row, wk in zip((ith, ix, iy), dev[k], strict=True):
+                for wj, key in zip(wk, ("n0", "n1", "M0", "M1"), strict=True):
+                    Fk[row, iz] += wj * fm[key][0]
+                    g[row] += wj * fm[key][1]
         for i, gi in g.items():
             for j, gj in g.items():
                 Q[k, i, j] += gi * gj
@@ -344,16 +405,120 @@ def sampled_tach_block(F, Q, t, coeffs, beta, q, iw_state, iv, rows):
 
 
 def sampled_tach_prior(P0, beta, q, h, iw_state, iv):
-    """P₀ with the stationary (v, δω₁) of :func:`sampled_tach_block` (a copy), (n, n)."""
-    Fw, fm, _ = _tach_forms(h, beta, q)
+    """P₀ with the stationary z = (δω₁, v_k, v_{k−1}) of :func:`sampled_tach_block`
+    (T Π Tᵀ, Π the kernel's stationary covariance; a copy), (n, n)."""
     a, k2 = gm_to_ar1(beta, q, h)
-    dvec = np.sqrt(k2) * np.array([-_RHO, 1.0 + _RHO * _RHO, -_RHO])
-    Pi = stationary_cov(Fw)
+    Fw = kernel("spline", h, pole=a)[0]
+    T = _tach_basis(np.sqrt(k2))
+    iz = [int(iw_state), *(int(i) for i in iv)]
     P = np.array(P0, dtype=float)
-    iv = list(iv)
-    P[iv, :] = 0.0
-    P[:, iv] = 0.0
-    P[np.ix_(iv, iv)] = Pi
-    P[iw_state, iv] = P[iv, iw_state] = dvec @ Pi
-    P[iw_state, iw_state] = dvec @ Pi @ dvec  # = the AR(1)'s stationary variance
+    P[iz, :] = 0.0
+    P[:, iz] = 0.0
+    P[np.ix_(iz, iz)] = T @ stationary_cov(Fw) @ T.T  # P[δω₁, δω₁]: the AR(1)'s variance
     return P
+
+
+def tach_step_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
+    r"""What the averaged coefficients of :func:`sampled_tach_block` miss within a step.
+
+    The odometry (1)–(3) is linear in ω, so the tachometer error's spline S[d] moves
+    the heading by exactly :math:`∫A_{34}(τ)S(τ)dτ` over a step and X_o by
+    :math:`∫c_X(τ)S(τ)dτ`, :math:`c_X(τ) = A_{14}(τ) + A_{34}(τ)∫_τ^{t_{k+1}}A_{13}`
+    (likewise Y_o with A₂₄, A₂₃), with :math:`A_{34} = ∂θ̇/∂ω`, :math:`A_{14} = ∂Ẋ/∂ω`,
+    :math:`A_{13} = ∂Ẋ/∂θ = −Ẏ` along the navigation's path. The block takes them
+    constant (Ā: the average of the step's end values, or the start value), i.e.
+    :math:`c̄_X(τ) = Ā_{14} + Ā_{13}Ā_{34}(t_{k+1} − τ)`. On the step the spline is
+    :math:`S = (1 − s)n_k + s\,n_{k+1} + \tfrac{h^2}{6}[((1 − s)^3 − (1 − s))M_k +
+    (s^3 − s)M_{k+1}]`, s = (τ − t_k)/h, so the missed part is the four weights
+    :math:`∫(c − c̄)\,b_j\,dτ` of (n_k, n_{k+1}, M_k, M_{k+1}) (Simpson on m
+    sub-intervals; the inner integral by the trapezoid on the same grid).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times [s].
+    omega, delta, theta : array_like, shape (N,)
+        Measured wheel rate [rad/s], steering angle [rad] and the odometry heading
+        [rad] at the samples (spline-interpolated in between, as the navigation does).
+    vehicle : VehicleParams
+    average : bool
+        Whether the block's coefficients are the step's end-value average.
+    m : int
+        Even number of sub-intervals per step.
+
+    Returns
+    -------
+    ndarray, shape (N−1, 3, 4)
+        Rows δθ_o, δX_o, δY_o; columns n_k, n_{k+1}, M_k, M_{k+1}.
+    """
+    h, s, simpson, (w, xd1, yd1, a34) = _odometry_subgrid(t, omega, delta, theta, vehicle, m)
+    out = np.empty((h.size, 3, 4))
+    basis = (1.0 - s, s, h * h / 6.0 * ((1.0 - s) ** 3 - (1.0 - s)), h * h / 6.0 * (s**3 - s))
+    for r, (a_w, a_th) in enumerate(((None, None), (xd1, -w * yd1), (yd1, w * xd1))):
+        if a_w is None:
+            c, cbar = a34, _step_level(a34, average)
+        else:
+            seg = 0.5 * (a_th[:, 1:] + a_th[:, :-1]) * (h / m)
+            inner = np.concatenate([np.cumsum(seg[:, ::-1], 1)[:, ::-1], 0 * seg[:, :1]], 1)
+            c = a_w + a34 * inner
+            cbar = (
+                _step_level(a_w, average)
+                + _step_level(a_th, average) * _step_level(a34, average) * (1.0 - s) * h
+            )
+        for j, b in enumerate(basis):
+            out[:, r, j] = np.sum((c - cbar) * b * simpson, axis=1)
+    return out
+
+
+def heading_column_deviation(t, omega, delta, theta, vehicle, average=True, m=32):
+    r"""What the closed form's F[δX_o, δθ_o] = Ā₁₃h (F[δY_o, δθ_o] = Ā₂₃h) misses.
+
+    The closed form (13)–(14) with A constant over the step gives δX_o the increment
+    Ā₁₃h δθ_o,k from the heading error at the step's start; the odometry integrates
+    :math:`∫A_{13}(τ)dτ\,δθ_{o,k}`, A₁₃ = ∂Ẋ/∂θ = −Ẏ along its path (A₂₃ = Ẋ). The
+    difference (the trapezoid's error on a turning path, ~h³Y⃛/12 per unit heading
+    error) is a deterministic F entry; Simpson on m sub-intervals, the path as
+    :func:`tach_step_deviation` interpolates it. Not written into the filter: measured
+    (``tach_model: sampled``, 15 runs of ``paper``) it makes the kf_full ANEES median
+    worse (4.61 → 4.72; δθ_o's z² 1.33 → 1.48) though the smoother's better (15.7 →
+    13.9): some other unmodelled term of the heading path compensates it (issue 17).
+
+    Returns
+    -------
+    ndarray, shape (N−1, 2)
+        Per step, to add to F[δX_o, δθ_o] and F[δY_o, δθ_o] [m/rad].
+    """
+    h, _, simpson, (w, xd1, yd1, _) = _odometry_subgrid(t, omega, delta, theta, vehicle, m)
+    out = np.empty((h.size, 2))
+    for j, a in enumerate((-w * yd1, w * xd1)):
+        out[:, j] = np.sum(a * simpson, axis=1) - _step_level(a, average)[:, 0] * h[:, 0]
+    return out
+
+
+def _odometry_subgrid(t, omega, delta, theta, vehicle, m):
+    """h (N−1, 1), s (1, m+1), Simpson weights (N−1, m+1) [s] and, on the sub-grid,
+    ω and the rates per unit ω: ∂Ẋ/∂ω, ∂Ẏ/∂ω, ∂θ̇/∂ω (the navigation's spline path)."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.model.vehicle import pose_rates
+
+    t = np.asarray(t, float)
+    if t.size < 4 or m < 2 or m % 2:
+        raise FusionInputError("the odometry sub-grid needs >= 4 samples and an even m >= 2")
+    h = np.diff(t)[:, None]
+    s = np.linspace(0.0, 1.0, m + 1)[None, :]
+    tau = t[:-1, None] + s * h  # (N−1, m+1)
+    w = CubicSpline(t, np.asarray(omega, float))(tau)
+    xd1, yd1, thd1 = pose_rates(
+        vehicle, CubicSpline(t, np.asarray(theta, float))(tau),
+        CubicSpline(t, np.asarray(delta, float))(tau), 1.0,
+    )  # fmt: skip
+    simpson = np.ones(m + 1)
+    simpson[1:-1:2], simpson[2:-1:2] = 4.0, 2.0
+    simpson = simpson[None, :] * h / (3.0 * m)
+    return h, s, simpson, (w, xd1, yd1, thd1 * np.ones_like(tau))
+
+
+def _step_level(v: np.ndarray, average: bool) -> np.ndarray:
+    """The block's constant coefficient of each step from its sub-grid values, (N−1, 1)."""
+    return 0.5 * (v[:, :1] + v[:, -1:]) if average else v[:, :1]
