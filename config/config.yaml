@@ -279,9 +279,11 @@ fusion:
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples
                                # (sampled: carfuse.fusion.sampled_accel, +6 states). 100 MC runs of `paper`
-                               # (benchmarks/bench_mc_consistency.py): sampled with tach_model continuous and
-                               # relinearise_at smoothed gives kf_full ANEES in band 0.875, rts 0.276, ANIS 0.904
-                               # (default 0.180 / 0.077 / 0.739) at 5x the cost; the floors (0.9) are not met
+                               # (benchmarks/bench_mc_consistency.py), fraction of instants in the 95 % band,
+                               # ANEES kf_full / rts, ANIS: default 0.180 / 0.077 / 0.739; sampled + tach_model
+                               # continuous + relinearise_at smoothed 0.875 / 0.276 / 0.904; sampled + tach_model
+                               # sampled + smoothed 0.794 / 0.065 / 0.945; at ~5x the cost. Issue 17's floors (all
+                               # >= 0.9) are not met by any setting (the smoother stays over-confident), so not default
     accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its
                                # drop and start are 10-sample ramps), and on white noise alone the term's
                                # max(0, e^2 - 5r) h^2/12 is > 0 on average: measured ANEES 0.77 -> 0.83 n without it.
