@@ -13,7 +13,10 @@ them are timed on the same seeds: the per-run reference (``batched=False``:
 noisy: compare within one run.
 
 ``--identity``: instead of timing, one shard of ``--runs`` seeds in each source, its
-outputs (the rows and series JSON, the error array) compared by SHA-256 digest.
+outputs (the rows and series JSON, the error array) compared by SHA-256 digest, and
+(with a baseline) the largest relative difference |a − b|/max(|a|, |b|) of the error
+array and of each JSON output (its worst entry named): the size of a change that
+moves rounding.
 
 ``--breakdown``: one more process of this checkout's batched shard with wall-clock
 timers around the functions where a run's time goes (the filter kernels and their
@@ -34,7 +37,10 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -147,6 +153,9 @@ from carfuse.fusion.montecarlo import run_mc_shard
     + _SETUP
     + r"""res = run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, n, 1, keep_errors=True)
 err = res.pop("errors")
+if len(sys.argv) > 2:  # the outputs themselves, for the relative differences
+    import numpy as np
+    np.savez(sys.argv[2], values=err.values, t=err.t, json=json.dumps(res, sort_keys=True))
 print(json.dumps({
     "json": hashlib.sha256(json.dumps(res, sort_keys=True).encode()).hexdigest(),
     "errors": hashlib.sha256(err.values.tobytes() + err.t.tobytes()).hexdigest(),
@@ -157,24 +166,74 @@ print(json.dumps({
 
 
 def identity(srcs: dict[str, Path], runs: int, workdir: Path) -> None:
-    """Print whether the sources' shard outputs (seeds [0, runs)) are byte-identical."""
-    out = {}
-    for k, src in srcs.items():
-        res = subprocess.run(
-            [sys.executable, "-c", _IDENTITY, str(runs)],
-            cwd=workdir,
-            env=_env(src, k),
-            capture_output=True,
-            text=True,
-        )
-        if res.returncode != 0:
-            sys.stderr.write(res.stderr[-3000:])
-            raise SystemExit(f"the shard failed with {src}")
-        out[k] = json.loads(res.stdout.strip().splitlines()[-1])
-        print(f"  {k}: shard digest json {out[k]['json'][:16]}, errors {out[k]['errors'][:16]}")
+    """Print whether the sources' shard outputs (seeds [0, runs)) are byte-identical
+    and, with two sources, the largest relative difference of each output."""
+    out, saved = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, src in srcs.items():
+            path = Path(tmp) / f"{k}.npz"
+            res = subprocess.run(
+                [sys.executable, "-c", _IDENTITY, str(runs), str(path)],
+                cwd=workdir,
+                env=_env(src, k),
+                capture_output=True,
+                text=True,
+            )
+            if res.returncode != 0:
+                sys.stderr.write(res.stderr[-3000:])
+                raise SystemExit(f"the shard failed with {src}")
+            out[k] = json.loads(res.stdout.strip().splitlines()[-1])
+            with np.load(path) as z:
+                saved[k] = (z["values"], z["t"], json.loads(str(z["json"])))
+            print(f"  {k}: shard digest json {out[k]['json'][:16]}, errors {out[k]['errors'][:16]}")
     if len(out) == 2:
         same = out["this"] == out["baseline"]
         print(f"  shard outputs ({runs} seeds) byte-identical to the baseline: {same}")
+        _print_rel_diffs(saved["this"], saved["baseline"])
+
+
+def _leaves(obj, prefix=""):
+    # (path, number) of every numeric leaf of a JSON-able tree
+    if isinstance(obj, dict):
+        for k in sorted(obj):
+            yield from _leaves(obj[k], f"{prefix}/{k}")
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            yield from _leaves(v, f"{prefix}[{i}]")
+    elif isinstance(obj, bool | type(None) | str):
+        return
+    else:
+        yield prefix, float(obj)
+
+
+def _rel(a, b) -> np.ndarray:
+    # |a − b| / max(|a|, |b|), 0 where both are equal (NaN = NaN included)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.abs(a - b) / np.maximum(np.abs(a), np.abs(b))
+    return np.where((a == b) | (np.isnan(a) & np.isnan(b)), 0.0, d)
+
+
+def _print_rel_diffs(this, base) -> None:
+    """The largest relative difference of the error array and of each JSON output (by
+    its top-level key, its worst leaf named)."""
+    e, eb = this[0], base[0]
+    scale = np.nanmax(np.abs(eb).reshape(-1, eb.shape[-1]), axis=0)  # per error component
+    print(f"  error array: max relative difference {np.max(_rel(e, eb)):.3g} per entry, "
+          f"{np.nanmax(np.abs(e - eb) / scale):.3g} of its component's largest |value| "
+          f"(times: {np.max(_rel(this[1], base[1])):.3g})")  # fmt: skip
+    la, lb = dict(_leaves(this[2])), dict(_leaves(base[2]))
+    if la.keys() != lb.keys():
+        print(f"  JSON outputs differ in their keys: {sorted(la.keys() ^ lb.keys())[:5]}")
+        return
+    worst: dict[str, tuple[float, str]] = {}
+    for k in la:
+        top = k.split("/")[1].split("[")[0]
+        r = float(_rel(la[k], lb[k]))
+        if r >= worst.get(top, (-1.0, ""))[0]:
+            worst[top] = (r, k)
+    for top, (r, k) in sorted(worst.items()):
+        print(f"  {top:>24}: max relative difference {r:.3g}  ({k})")
 
 
 def _env(src: Path, tag: str) -> dict[str, str]:
