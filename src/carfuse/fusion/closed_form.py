@@ -328,12 +328,14 @@ def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
 
 
 @nb.njit(cache=True)
-def _phi_table(st, v, sdiag, h, gx, work):
+def _phi_table(st, v, sdiag, h, gx, gw, work):
     # φ₀…φ₄(β_j, s) of every state j at s = h (row 0) and s = h·gx (rows 1…m, noise
-    # sources only) into work's table, recomputed only for the j whose (β_j, h) changed
-    # since the last call (β and h are constant over most runs; a hit reuses the very
-    # numbers, so the result is bit-identical): the exponentials were ~60 % of the time
-    _, _, _, phi, key = work
+    # sources only) into work's table, and the noise sources' quadrature Gram matrices
+    # G[j, L₁, L₂] = Σ_p gw_p φ_{L₁}(β_j, h·gx_p) φ_{L₂}(β_j, h·gx_p); recomputed only for
+    # the j whose (β_j, h) changed since the last call (β and h are constant over most
+    # runs; a hit reuses the very numbers, so the result is bit-identical): the
+    # exponentials were ~60 % of the time
+    _, phi, key, G = work
     dz, ar1, lmax = st.dz, st.ar1, st.lmax
     for j in range(dz.size):
         z = dz[j]
@@ -351,27 +353,37 @@ def _phi_table(st, v, sdiag, h, gx, work):
             phi[p, j, 2] = f2
             phi[p, j, 3] = f3
             phi[p, j, 4] = f4
+        if quad:
+            for a in range(5):
+                for b in range(5):
+                    acc = 0.0
+                    for p in range(gx.size):
+                        acc += gw[p] * phi[p + 1, j, a] * phi[p + 1, j, b]
+                    G[j, a, b] = acc
 
 
 @nb.njit(cache=True)
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
-    # e^{As} at s = h (F) and, for the noise sources' columns only, at the m points
-    # s = h·gx (col[p − 1, r]: the entry of state ridx[r] in the column of the source
-    # whose range holds r); then Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by Gauss–Legendre over the
-    # continuous noise sources, each on the states it reaches (upper triangle). The
-    # loops are written out here, not in helpers: a numba call with many array
-    # arguments costs ~100 ns.
-    col, g, pv, phi, _ = work
+    # F: e^{Ah} from the paths' products pv and φ_L(β_j, h). Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by
+    # Gauss–Legendre over the continuous noise sources j, each on the states it reaches
+    # (upper triangle): the entry of e^{As} on a path t from j is pv_t φ_{L_t}(β_j, s)
+    # (the source itself: φ₀), so the quadrature of a product of two is
+    # pv_{t₁} pv_{t₂} h Σ_p gw_p φ_{L₁} φ_{L₂} = pv_{t₁} pv_{t₂} h G[j, L₁, L₂] (exact
+    # algebra; G of _phi_table, kept while β_j and h repeat) — the sum over the m points
+    # is done once per (β_j, h), not per interval and entry. The loops are written out
+    # here, not in helpers: a numba call with many array arguments costs ~100 ns.
+    g, phi, _, G = work
+    pv = g[F.shape[0] :]
     ti, tl, te, tptr, tpos, jpos = st.ti, st.tl, st.te, st.tptr, st.tpos, st.jpos
-    ar1, rptr, ridx = st.ar1, st.rptr, st.ridx
-    n, m = F.shape[0], gx.size
+    ar1, ridx = st.ar1, st.ridx
+    n = F.shape[0]
     for t in range(ti.size):  # the products of A's entries along each path
         prod = 1.0
         for e in range(tl[t]):
             prod *= v[te[t, e]]
         pv[t] = prod
-    _phi_table(st, v, sdiag, h, gx, work)
+    _phi_table(st, v, sdiag, h, gx, gw, work)
     for a in range(n):
         for b in range(n):
             F[a, b] = 0.0
@@ -380,31 +392,26 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
         F[j, j] = phi[0, j, 0]
         for t in range(tptr[j], tptr[j + 1]):
             F[ti[t], j] += pv[t] * phi[0, j, tl[t]]
-        if sdiag[j] == 0.0 or ar1[j] != 0:
-            continue  # the quadrature needs the columns of its noise sources only
-        for p in range(1, m + 1):
-            col[p - 1, jpos[j]] = phi[p, j, 0]
-            for t in range(tptr[j], tptr[j + 1]):
-                col[p - 1, tpos[t]] = 0.0
-            for t in range(tptr[j], tptr[j + 1]):
-                col[p - 1, tpos[t]] += pv[t] * phi[p, j, tl[t]]
     for j in range(n):
         if ar1[j] != 0:
             _ar1_column(st, v, pv, sdiag, h, F, Q, g, j)
-    for p in range(m):
-        wk = h * gw[p]
-        for j in range(n):
-            sj = sdiag[j]
-            if sj == 0.0 or ar1[j] != 0:
+    for j in range(n):
+        sj = sdiag[j]
+        if sj == 0.0 or ar1[j] != 0:
+            continue
+        ws = h * sj
+        t0, t1 = tptr[j], tptr[j + 1]
+        for q1 in range(t0 - 1, t1):  # q = t0 − 1: the source itself (L = 0, factor 1)
+            c1, l1, r1 = (1.0, 0, jpos[j]) if q1 < t0 else (pv[q1], tl[q1], tpos[q1])
+            if c1 == 0.0:
                 continue
-            ws = wk * sj
-            for r in range(rptr[j], rptr[j + 1]):
-                fa = col[p, r]
-                if fa == 0.0:
-                    continue
-                ia = ridx[r]
-                for r2 in range(r, rptr[j + 1]):
-                    Q[ia, ridx[r2]] += ws * fa * col[p, r2]
+            ia = ridx[r1]
+            for q2 in range(t0 - 1, t1):
+                c2, l2, r2 = (1.0, 0, jpos[j]) if q2 < t0 else (pv[q2], tl[q2], tpos[q2])
+                # upper triangle (ridx ascending in j's range); two paths ending at the
+                # same state: both orders, as the double sum has them
+                if r2 >= r1:
+                    Q[ia, ridx[r2]] += ws * (c1 * c2 * G[j, l1, l2])
     for a in range(n):
         for b in range(a + 1, n):
             Q[b, a] = Q[a, b]
@@ -412,13 +419,12 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
 
 @nb.njit(cache=True)
 def _work(n, nterms):
-    # scratch of _discretize: the noise sources' columns of e^{As} at the m points (by
-    # position in ridx: at most n·n), g, the path values, the φ table of _phi_table and
-    # its keys (β_j, h) per state (NaN: not filled yet)
+    # scratch of _discretize: g (n) followed by the path values (nterms), the φ table
+    # of _phi_table, its keys (β_j, h) per state (NaN: not filled yet) and the
+    # quadrature Gram matrices G (n, 5, 5)
     m1 = _GL_X.size + 1
     key = np.full((n, 2), np.nan)
-    col = np.zeros((m1 - 1, n * n))
-    return col, np.zeros(n), np.zeros(max(nterms, 1)), np.zeros((m1, n, 5)), key
+    return np.zeros(n + max(nterms, 1)), np.zeros((m1, n, 5)), key, np.zeros((n, 5, 5))
 
 
 @nb.njit(cache=True)
