@@ -1117,6 +1117,23 @@ def _recomputed_y(t: np.ndarray, dx: np.ndarray, a_y: np.ndarray) -> np.ndarray:
     return dx
 
 
+def _reduced_qd(qd_add: np.ndarray, O: np.ndarray) -> np.ndarray:
+    """The diagonal of Oᵀ diag(q_k) O per interval, shape (N−1, r), for the extra
+    process noise ``qd_add`` (N−1, n); raises if that matrix is not diagonal. All zero
+    (the usual case): zero, without the (N−1, r, n) products."""
+    if not np.any(qd_add):
+        return np.zeros((qd_add.shape[0], O.shape[1]))
+    qd1 = (O.T[None, :, :] * qd_add[:, None, :]) @ O  # Oᵀ diag(q_k) O
+    r = O.shape[1]
+    off = np.max(np.abs(qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]), initial=0.0)
+    if off > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
+        raise FusionInputError(
+            "run_observable_filter: the extra process noise is not diagonal in the decomposed "
+            "coordinates; this decomposition basis is not supported"
+        )
+    return np.einsum("kii->ki", qd1).copy()
+
+
 def run_observable_filter(
     problem: ErrorStateProblem,
     null_basis: np.ndarray,
@@ -1145,18 +1162,13 @@ def run_observable_filter(
     a3_max = float(np.max(np.abs(Nb.T @ AT[:, :, r:])))
     a_y = A[:, 1, :].copy()  # the row of (41) that (64) needs; A itself is freed below
     del A, AT  # (N, n, n) each: not held through the filter run (peak memory)
-    pat = [(i, j) for i in range(r) for j in range(r) if np.any(A1[:, i, j] != 0.0)]
-    vals = np.stack([A1[:, i, j] for i, j in pat], axis=1)
+    # A₁'s structural non-zeros in row-major order (one pass over A1, not one per entry)
+    pi, pj = np.nonzero(np.any(A1 != 0.0, axis=0))
+    pat = list(zip(pi.tolist(), pj.tolist(), strict=True))
+    vals = np.ascontiguousarray(A1[:, pi, pj])
     del A1
     S1 = O.T @ problem.S @ O
-    qd1 = (O.T[None, :, :] * problem.qd_add[:, None, :]) @ O  # Oᵀ diag(q_k) O
-    off = np.max(np.abs(qd1 - np.einsum("kii->ki", qd1)[:, :, None] * np.eye(r)[None]), initial=0.0)
-    if off > 1e-12 * max(1e-300, float(np.max(np.abs(qd1)))):
-        raise FusionInputError(
-            "run_observable_filter: the extra process noise is not diagonal in the decomposed "
-            "coordinates; this decomposition basis is not supported"
-        )
-    qd1 = np.einsum("kii->ki", qd1).copy()
+    qd1 = _reduced_qd(problem.qd_add, O)
     C1 = problem.C @ O  # (63)
     fq = _reduced_fq(problem, O, cfg)
     kf = run_cdkf(
