@@ -6,10 +6,12 @@ References:
   computed eigenvalues of P_{k+1|k}: solve, else the pseudo-inverse): the Cholesky
   certificate (:data:`carfuse.fusion.cdkf.RTS_CERT`) must take the same branch on
   every matrix, exactly (a branch is a discrete decision: no tolerance);
-* the former pass (main at 179ec19, copied below, uncached): allocated products and
-  the eigenvalue test at every step. The new pass makes the same BLAS/LAPACK calls
-  on the same operands, so the smoothed states and covariances are equal to the
-  last bit.
+* the former pass (main at 179ec19, copied below): allocated products and the
+  eigenvalue test at every step, its solve of a certified step
+  (``_rts_branch == 2``) being the Cholesky solve ``_chol_solve`` the pass now makes
+  there (itself tested against LAPACK's LU solve below). The pass makes the same
+  calls on the same operands, so the smoothed states and covariances are equal to
+  the last bit.
 """
 
 from __future__ import annotations
@@ -18,16 +20,28 @@ import numba as nb
 import numpy as np
 import pytest
 
-from carfuse.fusion.cdkf import RTS_CERT, KFResult, _rts_solvable, rts_smooth
+from carfuse.fusion.cdkf import (
+    RTS_CERT,
+    KFResult,
+    _chol_solve,
+    _rts_branch,
+    _rts_solvable,
+    rts_smooth,
+)
 
 
 @nb.njit(cache=True)  # compiling it takes ~10–40 s: cached, and the test marked slow
 def _former_rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
+    n = xs.shape[1]
+    L, Li, Xc = np.zeros((n, n)), np.zeros((n, n)), np.empty((n, n))
     for k in range(xs.shape[0] - 2, -1, -1):
         Pp = P_pred[k + 1]
         FP = F[k] @ P_filt[k]
         w = np.linalg.eigvalsh(Pp)
-        if w[0] > 1e-12 * w[-1]:
+        if _rts_branch(Pp, L, Li) == 2:  # certified: the Cholesky solve
+            _chol_solve(L, FP, Xc)
+            G = np.ascontiguousarray(Xc.T)
+        elif w[0] > 1e-12 * w[-1]:
             G = np.ascontiguousarray(np.linalg.solve(Pp, FP).T)
         else:
             G = np.ascontiguousarray((np.linalg.pinv(Pp, rcond=1e-12) @ FP).T)
@@ -96,3 +110,26 @@ def test_rts_pass_equals_the_former_pass_to_the_last_bit(n_singular):
     _former_rts_pass(F, Pf, res.x_pred, Pp, xr, Pr)
     np.testing.assert_array_equal(xs, xr)
     np.testing.assert_array_equal(Ps, Pr)
+
+
+def test_cholesky_solve_matches_lapack_within_its_conditioning():
+    """``_chol_solve`` on 300 certified 11×11 SPD matrices (condition 1e0–1e11) against
+    ``np.linalg.solve`` (LAPACK LU): both backward stable, so each differs from the
+    exact X by ≲ c n ε κ ‖X‖; the bound taken is 4 n ε κ (n = 11) on the largest
+    entry, relative to the largest |X|."""
+    rng = np.random.default_rng(31)
+    n = 11
+    L, Li, X = np.zeros((n, n)), np.zeros((n, n)), np.empty((n, n))
+    worst = 0.0
+    for _ in range(300):
+        P = _spd(rng, n, 10.0 ** -rng.uniform(0, 11))
+        if _rts_branch(P, L, Li) != 2:
+            continue
+        B = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3)
+        _chol_solve(L, B, X)
+        ref = np.linalg.solve(P, B)
+        w = np.linalg.eigvalsh(P)
+        err = np.max(np.abs(X - ref)) / np.max(np.abs(ref))
+        assert err <= 4 * n * np.finfo(float).eps * (w[-1] / w[0]), err
+        worst = max(worst, err)
+    assert worst > 0.0  # a different algorithm: some rounding differs (not the LU itself)

@@ -1124,7 +1124,9 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     ``G_k = P_{k|k} F_kᵀ P_{k+1|k}⁻¹``, ``x_{k|N} = x_{k|k} + G_k (x_{k+1|N} − x_{k+1|k})``,
     ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``; a singular
     P_{k+1|k} (computed eigenvalues λ_min ≤ 1e-12 λ_max) takes the pseudo-inverse,
-    the test made by a Cholesky certificate where it holds (:data:`RTS_CERT`).
+    the test made by a Cholesky certificate where it holds (:data:`RTS_CERT`); a
+    certified step solves with that Cholesky factor (forward and back substitution),
+    the others by LU (LAPACK).
 
     Returns
     -------
@@ -1159,6 +1161,14 @@ def _rts_solvable(Pp, L, Li):
     """Whether ``_rts_pass`` solves with ``Pp`` (its eigenvalue test: λ_min > 1e-12 λ_max),
     by the Cholesky certificate (:data:`RTS_CERT`) when it holds, else the eigenvalues;
     L, Li: (n, n) scratch."""
+    return _rts_branch(Pp, L, Li) > 0
+
+
+@nb.njit(cache=True)
+def _rts_branch(Pp, L, Li):
+    """The branch of ``_rts_pass`` for ``Pp``: 2 certified (:data:`RTS_CERT`; L holds
+    the Cholesky factor of Pp, the solve uses it), 1 the eigenvalue test passes
+    (λ_min > 1e-12 λ_max: LU solve), 0 the pseudo-inverse; L, Li: (n, n) scratch."""
     n = Pp.shape[0]
     tr = 0.0
     good = True
@@ -1186,9 +1196,34 @@ def _rts_solvable(Pp, L, Li):
                 Li[i, c] = s / L[i, i]
                 fro += Li[i, c] * Li[i, c]
         if tr * fro <= RTS_CERT:
-            return True
+            return 2
     w = np.linalg.eigvalsh(Pp)
-    return w[0] > 1e-12 * w[-1]
+    return 1 if w[0] > 1e-12 * w[-1] else 0
+
+
+@nb.njit(cache=True)
+def _chol_solve(L, B, X):
+    """X = (L Lᵀ)⁻¹ B by forward then back substitution, all columns at once (row
+    operations on contiguous rows); L lower triangular (n, n), B and X (n, m)."""
+    n, m = B.shape
+    for i in range(n):  # L Y = B
+        for c in range(m):
+            X[i, c] = B[i, c]
+        for q in range(i):
+            lq = L[i, q]
+            for c in range(m):
+                X[i, c] -= lq * X[q, c]
+        d = L[i, i]
+        for c in range(m):
+            X[i, c] /= d
+    for i in range(n - 1, -1, -1):  # Lᵀ X = Y
+        for q in range(i + 1, n):
+            lq = L[q, i]
+            for c in range(m):
+                X[i, c] -= lq * X[q, c]
+        d = L[i, i]
+        for c in range(m):
+            X[i, c] /= d
 
 
 @nb.njit(cache=True)
@@ -1197,7 +1232,9 @@ def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
     # each gain made at its step (no (N, n, n) arrays of gains: 0.7 GB per hour of
     # 100 Hz log): Gᵀ = P_{k+1|k}⁻¹ F_k P_{k|k}; a singular prediction (a discrete Q of
     # low rank, e.g. the AR(1) odometry model in its first steps) takes the
-    # pseudo-inverse, the smoother on P's range. The products are numba's BLAS calls
+    # pseudo-inverse, the smoother on P's range; a certified step (_rts_branch == 2) solves
+    # with the Cholesky factor the certificate made (~1 µs against ~4 µs for numba's LU
+    # solve, n = 11). The products are numba's BLAS calls
     # written into buffers (np.dot with out: the same calls, no allocation per step)
     n = xs.shape[1]
     FP = np.empty((n, n))
@@ -1207,12 +1244,17 @@ def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
     Pk = np.empty((n, n))
     L = np.zeros((n, n))
     Li = np.zeros((n, n))
+    Xc = np.empty((n, n))
     dv = np.empty(n)
     gv = np.empty(n)
     for k in range(xs.shape[0] - 2, -1, -1):
         Pp = P_pred[k + 1]
         np.dot(F[k], P_filt[k], FP)
-        if _rts_solvable(Pp, L, Li):
+        branch = _rts_branch(Pp, L, Li)
+        if branch == 2:  # certified: the Cholesky factor already made
+            _chol_solve(L, FP, Xc)
+            X = Xc
+        elif branch == 1:
             X = np.linalg.solve(Pp, FP)
         else:
             X = np.linalg.pinv(Pp, rcond=1e-12) @ FP
