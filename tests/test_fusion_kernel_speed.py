@@ -11,7 +11,14 @@ References
   issue 18): for x per state, relative to its largest magnitude over the run; for P
   entrywise relative to :math:`\\sqrt{P_{ii}P_{jj}}` (the covariance's own scale); for F
   relative to 1 (its diagonal); NIS relative; counts exact. The rewrite keeps the
-  order of every floating-point sum, so the differences are in practice 0.
+  order of every floating-point sum, so the differences are in practice 0 — except
+  the closed form's Q, since computed by per-source Gram matrices (exact algebra,
+  ~1e-16 relative rounding): the gated case with re-admission amplifies rounding of Q
+  up to ~1e9-fold (random symmetric 1e-16 relative perturbations of Q, four draws, on
+  the code before that change with precomputed F, Q: x_filt moved by up to 9.6e-10
+  of the states' scale, P by up to 1.1e-8 of its own, the NIS by up to 9.2e-8
+  relative), so that case is held to 1e-6, ~10× the largest (:data:`TOL_CASE`); its
+  counts (rejected, re-admitted) stay exact.
 * ``filterpy.kalman.KalmanFilter`` (Joseph form, joint update) step by step for
   :func:`carfuse.fusion.kf_kernels.run_kf_dense`: same F_k, Q_k, H, R, seeded random
   inputs; 1e-10 relative (the sequential scalar update equals the joint one for a
@@ -39,6 +46,8 @@ CASES = {
     "long_h": {},
 }
 TOL = 1e-12
+#: the gated case's tolerance: its measured sensitivity to rounding of Q (docstring)
+TOL_CASE = {"gate_gaps_r": 1e-6}
 
 
 @pytest.fixture(scope="module")
@@ -78,19 +87,20 @@ def test_run_cdkf_reproduces_the_frozen_reference(ref, name):
         a["P0"], qd_add=a["qd_add"], **kw,
     )  # fmt: skip
     keep = _keep(a["t"].size)
+    tol = TOL_CASE.get(name, TOL)
     for f in ("x_filt", "x_pred"):
         want = ref[f"{name}__{f}"]
         scale = np.max(np.abs(want), axis=0)
         err = np.max(np.abs(getattr(r, f) - want) / np.where(scale > 0, scale, 1.0))
-        assert err <= TOL, (name, f, err)
+        assert err <= tol, (name, f, err)
     for f in ("P_filt", "P_pred"):
         err = _rel_cov(getattr(r, f)[keep], ref[f"{name}__{f}"])
-        assert err <= TOL, (name, f, err)
-    assert np.max(np.abs(r.F[keep[:-1]] - ref[f"{name}__F"])) <= TOL
+        assert err <= tol, (name, f, err)
+    assert np.max(np.abs(r.F[keep[:-1]] - ref[f"{name}__F"])) <= tol
     want = ref[f"{name}__nis"]
     np.testing.assert_array_equal(np.isnan(r.nis), np.isnan(want))
     ok = ~np.isnan(want)
-    assert np.max(np.abs(r.nis[ok] - want[ok]) / np.maximum(np.abs(want[ok]), 1e-300)) <= TOL
+    assert np.max(np.abs(r.nis[ok] - want[ok]) / np.maximum(np.abs(want[ok]), 1e-300)) <= tol
     for f in ("nis_dof", "rejected", "readmitted"):
         np.testing.assert_array_equal(getattr(r, f), ref[f"{name}__{f}"])
 
