@@ -102,6 +102,7 @@ from carfuse.fusion.closed_form import _work as _cf_work
 from carfuse.fusion.closed_form import discretize as _cf_discretize
 from carfuse.fusion.error_model import A_PATTERN, IW
 from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.nees_kernel import cholesky_lower, inv_lower_fro2
 
 __all__ = [
     "KFResult",
@@ -1171,32 +1172,10 @@ def _rts_branch(Pp, L, Li):
     (λ_min > 1e-12 λ_max: LU solve), 0 the pseudo-inverse; L, Li: (n, n) scratch."""
     n = Pp.shape[0]
     tr = 0.0
-    good = True
     for j in range(n):
         tr += Pp[j, j]
-        s = Pp[j, j]
-        for m in range(j):
-            s -= L[j, m] * L[j, m]
-        if not s > 0.0:
-            good = False
-            break
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = Pp[i, j]
-            for m in range(j):
-                s -= L[i, m] * L[j, m]
-            L[i, j] = s / L[j, j]
-    if good:
-        fro = 0.0
-        for c in range(n):  # L⁻¹ by forward substitution, column c; ‖L⁻¹‖²_F
-            for i in range(c, n):
-                s = 1.0 if i == c else 0.0
-                for m in range(c, i):
-                    s -= L[i, m] * Li[m, c]
-                Li[i, c] = s / L[i, i]
-                fro += Li[i, c] * Li[i, c]
-        if tr * fro <= RTS_CERT:
-            return 2
+    if cholesky_lower(Pp, L, n) and tr * inv_lower_fro2(L, Li, n) <= RTS_CERT:
+        return 2
     w = np.linalg.eigvalsh(Pp)
     return 1 if w[0] > 1e-12 * w[-1] else 0
 

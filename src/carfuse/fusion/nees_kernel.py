@@ -90,6 +90,41 @@ def nees_eigh(
 
 
 @nb.njit(cache=True)
+def cholesky_lower(A, L, r):
+    """L (lower, column by column) with L Lᵀ = A[:r, :r], reading A's lower triangle;
+    False (L left partial) where a pivot is not > 0. Shared with the RTS pass's
+    certificate (:func:`carfuse.fusion.cdkf._rts_branch`)."""
+    for j in range(r):
+        s = A[j, j]
+        for m in range(j):
+            s -= L[j, m] * L[j, m]
+        if not s > 0.0:
+            return False
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, r):
+            s = A[i, j]
+            for m in range(j):
+                s -= L[i, m] * L[j, m]
+            L[i, j] = s / L[j, j]
+    return True
+
+
+@nb.njit(cache=True)
+def inv_lower_fro2(L, Li, r):
+    """‖L⁻¹‖²_F of the lower-triangular L[:r, :r]; L⁻¹ by forward substitution, column
+    by column, into Li's lower triangle."""
+    fro = 0.0
+    for c in range(r):
+        for i in range(c, r):
+            s = 1.0 if i == c else 0.0
+            for m in range(c, i):
+                s -= L[i, m] * Li[m, c]
+            Li[i, c] = s / L[i, i]
+            fro += Li[i, c] * Li[i, c]
+    return fro
+
+
+@nb.njit(cache=True)
 def _nees_cholesky(err, P, rel_tol, max_cond):
     """Per step: ``‖L⁻¹ e_s‖²`` on the coordinates of positive variance, their number
     (the dof), and whether the certificate holds (module docstring); value and dof are
@@ -100,6 +135,7 @@ def _nees_cholesky(err, P, rel_tol, max_cond):
     ok = np.zeros(N, dtype=np.bool_)
     L = np.zeros((n, n))
     Li = np.zeros((n, n))
+    Pc = np.zeros((n, n))
     d = np.zeros(n)
     z = np.zeros(n)
     idx = np.zeros(n, dtype=np.int64)
@@ -116,29 +152,12 @@ def _nees_cholesky(err, P, rel_tol, max_cond):
                 good = False
         if not good:
             continue
-        for j in range(r):  # Cholesky of P_c, column by column (lower)
-            s = P[k, idx[j], idx[j]] / (d[j] * d[j])
-            for m in range(j):
-                s -= L[j, m] * L[j, m]
-            if not s > 0.0:
-                good = False
-                break
-            L[j, j] = np.sqrt(s)
-            for i in range(j + 1, r):
-                s = P[k, idx[i], idx[j]] / (d[i] * d[j])
-                for m in range(j):
-                    s -= L[i, m] * L[j, m]
-                L[i, j] = s / L[j, j]
-        if not good:
+        for j in range(r):  # P_c = D⁺ P D⁺ on those coordinates (lower triangle)
+            for i in range(j, r):
+                Pc[i, j] = P[k, idx[i], idx[j]] / (d[i] * d[j])
+        if not cholesky_lower(Pc, L, r):
             continue
-        fro = 0.0
-        for c in range(r):  # L⁻¹ by forward substitution, column c; ‖L⁻¹‖²_F
-            for i in range(r):
-                s = 1.0 if i == c else 0.0
-                for m in range(c, i):
-                    s -= L[i, m] * Li[m, c]
-                Li[i, c] = s / L[i, i] if i >= c else 0.0
-                fro += Li[i, c] * Li[i, c]
+        fro = inv_lower_fro2(L, Li, r)
         if r > 0 and not (1.0 / fro > 2.0 * rel_tol * r and r * fro <= max_cond):
             continue
         acc = 0.0

@@ -137,6 +137,22 @@ def _stribeck(v, Fk, Fs, Fv, Vs, alpha, eps):
     return (Fk + (Fs - Fk) * e) * math.tanh(v / eps) + Fv * v
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _geometry(d, L, wb, b):
+    """The steering geometry of (5) at δ = ``d``: ``g1, g2, h`` and their δ-derivatives
+    ``dg1, dg2, dh`` (``wb = a + b``); one definition for :func:`_drive_rate`,
+    :func:`_drive_jac` and :func:`drive_geometry`."""
+    s, c = math.sin(d), math.cos(d)
+    return (
+        c + L * s / (2 * wb),
+        b * s / wb,
+        s / wb,
+        -s + L * c / (2 * wb),
+        b * c / wb,
+        c / wb,
+    )
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
     """Scalar, compiled mirror of :func:`carfuse.model.vehicle.accelerations` (drive row).
@@ -145,14 +161,7 @@ def _drive_rate(w, d, dd, tau, th, eps, r, L, a, b):
     numba cannot compile, and the fit calls this ~1e7 times; the kernels are tested
     against ``accelerations`` (tests/test_ident_output_error.py).
     """
-    wb = a + b
-    s, c = math.sin(d), math.cos(d)
-    g1 = c + L * s / (2 * wb)
-    g2 = b * s / wb
-    h = s / wb
-    dg1 = -s + L * c / (2 * wb)
-    dg2 = b * c / wb
-    dh = c / wb
+    g1, g2, h, dg1, dg2, dh = _geometry(d, L, a + b, b)
     r2 = r * r
     n5 = th[0] * r2 * (g1 * g1 + g2 * g2) + th[1] * r2 * h * h + th[2]  # N5 (5)
     n6 = th[0] * r2 * (g1 * dg1 + g2 * dg2) + th[1] * r2 * h * dh  # N6 (5)
@@ -234,13 +243,7 @@ def drive_geometry(delta, ddelta, qd, dt, n_sub, geom):
             i = j // 2
             f = (i + 0.5) / n_sub if j % 2 == 1 else i / n_sub
             d, dd = _steer_in(delta, ddelta, qd, k, f, dt)
-            s, c = math.sin(d), math.cos(d)
-            g1 = c + L * s / (2 * wb)
-            g2 = b * s / wb
-            h = s / wb
-            dg1 = -s + L * c / (2 * wb)
-            dg2 = b * c / wb
-            dh = c / wb
+            g1, g2, h, dg1, dg2, dh = _geometry(d, L, wb, b)
             o = out[k, j]
             o[0], o[1], o[2], o[3] = g1 * g1 + g2 * g2, g1 * dg1 + g2 * dg2, h, dh
             o[4], o[5], o[6] = h * h, h * dh, dd
@@ -467,10 +470,7 @@ def _drive_jac(x, d, dd, u, th, eps, geom, mp, volt, f, A, B, g):
     input ``u`` is the torque and the current's rate is 0.
     """
     L, a, b = geom[1], geom[2], geom[3]
-    wb = a + b
-    s, co = math.sin(d), math.cos(d)
-    g1, g2, h = co + L * s / (2 * wb), b * s / wb, s / wb
-    dg1, dg2, dh = -s + L * co / (2 * wb), b * co / wb, co / wb
+    g1, g2, h, dg1, dg2, dh = _geometry(d, L, a + b, b)
     G, H2, GD, HD = g1 * g1 + g2 * g2, h * h, g1 * dg1 + g2 * dg2, h * dh
     _drive_jac_terms(x, G, H2, GD, HD, dd, u, th, eps, geom[0], mp, volt, f, A, B, g)
 
