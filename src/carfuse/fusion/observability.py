@@ -25,9 +25,11 @@ unobservable, whatever the trajectory.
 
 Implementation (long logs): the recursion is compiled (:func:`_recursion_blocks`, the
 weights of ``numpy.gradient``) and run in batches of instants with margins; the ranks,
-singular values and null spaces of a batch come from stacked LAPACK calls (for the
-recursion, the SVD of R in Ms = QR), the principal angles from a batched form of
-``scipy.linalg.subspace_angles``'s algorithm, and the Gramians from each block of one
+singular values and null spaces of a batch come from LAPACK (for the recursion one
+dgesvd per instant without the left vectors, :func:`_right_svd`; for the Gramians the
+stacked eigh), the largest principal angles from a batched form of
+``scipy.linalg.subspace_angles``'s algorithm, its SVDs only at the instants where the
+maximum can be (:func:`_max_principal_angle`), and the Gramians from each block of one
 stride once (Horner over a window's blocks). The tests hold each piece to the
 per-instant computation it replaced (:func:`observability_matrix`,
 :func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost on a
@@ -42,8 +44,11 @@ Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 
 from __future__ import annotations
 
+import ctypes
+
 import numba as nb
 import numpy as np
+from numba.extending import get_cython_function_address
 
 from carfuse.fusion.error_model import N_STATES, STATE_NAMES
 from carfuse.fusion.errors import FusionInputError
@@ -399,14 +404,76 @@ def transformed_system(t, T_seq, A_seq, C):
     return Ti @ A_seq @ T_seq - Ti @ Tdot, C @ T_seq
 
 
+def _lapack_dgesvd():
+    """LAPACK's dgesvd (scipy's cython_lapack) as a ctypes function, for
+    :func:`_right_svd` (an argument there, so that numba caches the kernel)."""
+    addr = get_cython_function_address("scipy.linalg.cython_lapack", "dgesvd")
+    return ctypes.CFUNCTYPE(None, *([ctypes.c_void_p] * 14))(addr)
+
+
+_DGESVD = _lapack_dgesvd()
+
+
+@nb.njit(cache=True)
+def _right_svd(gesvd, M, sv, V):
+    # singular values and right singular vectors of each M[k] (r, n), r ≥ n, by dgesvd with
+    # JOBU = 'N' (no left vectors; for r ≥ 1.6 n it works on R of M = QR itself):
+    # sv[k] descending, V[k][:, i] the i-th right vector (columns of V = rows of Vᵀ)
+    K, r, n = M.shape
+    a = np.empty((n, r))  # column-major r × n
+    s, u, vt = np.empty(n), np.empty(1), np.empty((n, n))
+    info = np.zeros(1, np.int32)
+    jobu, jobvt = np.array([ord("N")], np.int8), np.array([ord("A")], np.int8)
+    dims = np.array([r, n, r, 1, n, -1], np.int32)  # m, n, lda, ldu, ldvt, lwork
+    query = np.empty(1)
+    gesvd(jobu.ctypes, jobvt.ctypes, dims[0:].ctypes, dims[1:].ctypes, a.ctypes,
+          dims[2:].ctypes, s.ctypes, u.ctypes, dims[3:].ctypes, vt.ctypes, dims[4:].ctypes,
+          query.ctypes, dims[5:].ctypes, info.ctypes)  # fmt: skip
+    dims[5] = int(query[0])
+    work = np.empty(dims[5])
+    for k in range(K):
+        for i in range(r):
+            for j in range(n):
+                a[j, i] = M[k, i, j]
+        gesvd(jobu.ctypes, jobvt.ctypes, dims[0:].ctypes, dims[1:].ctypes, a.ctypes,
+              dims[2:].ctypes, s.ctypes, u.ctypes, dims[3:].ctypes, vt.ctypes,
+              dims[4:].ctypes, work.ctypes, dims[5:].ctypes, info.ctypes)  # fmt: skip
+        if info[0] != 0:
+            return k  # no convergence at M[k]
+        for i in range(n):
+            sv[k, i] = s[i]
+            for j in range(n):
+                V[k, i, j] = vt[i, j]  # column-major Vᵀ read row-major: V
+    return -1
+
+
 # Instants per batch of the analysis: bounds the memory of the stacked matrices (a chunk
 # of the recursion holds ~ chunk · p · m · n floats, 6 MB for the paper's 11 states).
 _CHUNK = 2048
 
 
-def _batched_rank(M, scale, tol: float, gram: bool):
+def _right_singular(Ms):
+    """Singular values (K, n) and right singular vectors (K, n, n) of a stack ``Ms``
+    (K, r, n), r ≥ n, by :func:`_right_svd`."""
+    if not np.isfinite(Ms).all():
+        raise FusionInputError("analyse_observability: the observability matrix is not finite")
+    K, _, n = Ms.shape
+    sv, V = np.empty((K, n)), np.empty((K, n, n))
+    bad = _right_svd(_DGESVD, np.ascontiguousarray(Ms), sv, V)
+    if bad >= 0:
+        raise FusionInputError(f"analyse_observability: the SVD did not converge (instant {bad})")
+    return sv, V
+
+
+def _batched_rank(M, scale, tol: float, gram: bool, stacked_svd: bool = False):
     """:func:`rank_and_nullspace` over a stack ``M`` of shape (K, r, n) (or (K, n, n)
     Gramians), in LAPACK's stacked calls.
+
+    A matrix stack with r ≥ n takes one dgesvd call per matrix without the left vectors
+    (:func:`_right_svd`), unless ``stacked_svd``: then numpy's stacked QR and SVD (gesdd,
+    with the left vectors). Both give the same singular values here (to the last bit,
+    measured on the 0.1-hour log's 36,000 instants) and right vectors equal to round-off
+    (≤ 1e-15, their null spaces within 7e-16 rad); :func:`_right_svd` costs about 2/3.
 
     Returns
     -------
@@ -423,6 +490,8 @@ def _batched_rank(M, scale, tol: float, gram: bool):
         w, V = np.linalg.eigh(0.5 * (Ms + np.swapaxes(Ms, 1, 2)))
         sv = np.sqrt(np.clip(w[:, ::-1], 0.0, None))
         V = V[:, :, ::-1]
+    elif r >= n and not stacked_svd:
+        sv, V = _right_singular(M * D)
     else:
         Ms = M * D
         if r > n:  # the same singular values and right vectors as those of R in Ms = QR
@@ -448,12 +517,44 @@ def _max_principal_angles(A, B):
     ``scipy.linalg.subspace_angles`` (cosines from the singular values of AᵀB, small
     angles from the sines, the singular values of B − A AᵀB), batched.
     """
-    AtB = np.einsum("iu,kiv->kuv", A, B)
+    return _angles_of(*_angle_products(A, B))
+
+
+def _angle_products(A, B):
+    """AᵀB[k], shape (K, u, u), and B[k] − A AᵀB[k], shape (K, n, u)."""
+    AtB = A.T @ B  # stacked matmul: ~5× a 3-index einsum's loops on (2048, 11, 2)
+    return AtB, B - A @ AtB
+
+
+def _angles_of(AtB, Bp):
+    """:func:`_max_principal_angles` from :func:`_angle_products`, shape (K,)."""
     sigma = np.linalg.svd(AtB, compute_uv=False)
-    Bp = B - np.einsum("iu,kuv->kiv", A, AtB)
     mu = np.arcsin(np.clip(np.linalg.svd(Bp, compute_uv=False), -1.0, 1.0))
     theta = np.where(sigma**2 >= 0.5, mu, np.arccos(np.clip(sigma[:, ::-1], -1.0, 1.0)))
     return theta.max(axis=1)
+
+
+#: Relative margin of :func:`_max_principal_angle`'s selection, far above the rounding of
+#: a Frobenius norm and of a singular value (a few ε = 2.2e-16 relative each).
+_ANGLE_MARGIN = 1e-8
+
+
+def _max_principal_angle(A, B) -> float:
+    """``_max_principal_angles(A, B).max()``, the same value to the last bit, with the SVDs
+    only at the instants where the maximum can be.
+
+    With Bp = B − A AᵀB (orthonormal A, B of u columns), the sines of the angles are the
+    singular values of Bp, so ‖Bp‖_F/√u ≤ sin θ_max = ‖Bp‖₂ ≤ ‖Bp‖_F. Where ‖Bp‖²_F ≤ 0.4
+    every cosine σ² = 1 − sin² ≥ 0.6 (the sine branch of :func:`_angles_of`, θ_max =
+    arcsin ‖Bp‖₂); such an instant cannot hold the maximum when its ‖Bp‖_F is below
+    max_k ‖Bp_k‖_F / √u (less :data:`_ANGLE_MARGIN`, for the rounding of both sides).
+    The others (the candidates, a few per batch where all angles are round-off, measured
+    3 of 2048) take :func:`_angles_of` on the same products, matrix by matrix as before.
+    """
+    AtB, Bp = _angle_products(A, B)
+    f = np.sqrt(np.einsum("kiv,kiv->k", Bp, Bp))
+    cand = (f >= f.max() / np.sqrt(B.shape[2]) * (1.0 - _ANGLE_MARGIN)) | (f * f > 0.4)
+    return float(_angles_of(AtB[cand], Bp[cand]).max())
 
 
 class _NullTracker:
@@ -475,9 +576,9 @@ class _NullTracker:
         if self.ref is None or len(self.dims) > 1:
             return
         for _, Q in nulls.values():
-            self.angle_ref = max(self.angle_ref, float(_max_principal_angles(self.ref, Q).max()))
+            self.angle_ref = max(self.angle_ref, _max_principal_angle(self.ref, Q))
             if self.spec is not None and Q.shape[2] == self.spec.shape[1]:
-                a = float(_max_principal_angles(self.spec, Q).max())
+                a = _max_principal_angle(self.spec, Q)
                 self.angle_spec = max(self.angle_spec, a)
 
 
@@ -511,7 +612,9 @@ def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec, every: in
     (51)–(53) at every instant but the one-sided ends of the finite differences,
     batch by batch (each batch's recursion, compiled, with a margin of p samples each
     side, so its finite differences are those of the whole run; the same recursion as
-    :func:`observability_matrix`, the reference the tests hold it to)."""
+    :func:`observability_matrix`, the reference the tests hold it to). The reported
+    null-space basis, at the first instant, comes from numpy's SVD (``stacked_svd``), as
+    before :func:`_right_svd` served the others."""
     n = A_seq.shape[1]
     p = n if n_blocks is None else int(n_blocks)
     # the ends of np.gradient are one-sided; skip the p outermost samples each side
@@ -528,6 +631,8 @@ def _recursion_section(t, A_seq, C, n_blocks, scale, tol, names, spec, every: in
         # normalise each block: growth through the finite differences is not information
         norms = np.linalg.norm(Qo, axis=(2, 3), keepdims=True)
         Qn = (Qo / np.where(norms > 0, norms, 1.0)).reshape(part.size, -1, n)
+        if lo == 0:  # the reported basis (the reference of the angles) by numpy's SVD
+            tracker.add(_batched_rank(Qn[:1], scale, tol, False, stacked_svd=True)[2], 1)
         r, sv, nulls = _batched_rank(Qn, scale, tol, gram=False)
         ranks.append(r)
         svs.append(sv)
