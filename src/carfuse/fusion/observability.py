@@ -32,9 +32,10 @@ stacked eigh), the largest principal angles from a batched form of
 maximum can be (:func:`_max_principal_angle`), and the Gramians from each block of one
 stride once (Horner over a window's blocks). The tests hold each piece to the
 per-instant computation it replaced (:func:`observability_matrix`,
-:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost on a
-1-hour 100 Hz log (``benchmarks/bench_long_log.py``): about 11–16 s of CPU, most of it
-the recursion's SVD per instant (``recursion_every`` thins it), against 225 s before.
+:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost: 1.45× less
+CPU than the stacked numpy SVDs before (``benchmarks/bench_observability.py`` on a
+0.1-hour 100 Hz log, 1.06 s against 1.54 s), about half of it the recursion's dgesvd per
+instant (``recursion_every`` thins it); 225 s per hour before the batching.
 
 Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
 :math:`O` of its orthogonal complement, :math:`T = [O, N]`, :math:`Z = T^{-1} δX` and
@@ -704,8 +705,9 @@ def analyse_observability(
     recursion_every : int
         Evaluate the recursion's rank at every ``recursion_every``-th instant (default
         every instant). Its SVD per instant is the analysis's main cost on long logs
-        (about 30 µs each on this machine: ~11 s per hour of a 100 Hz log); a rank drop
-        shorter than ``recursion_every`` samples can then be missed.
+        (one dgesvd, 24–28 µs each measured on this machine while other jobs ran: up to
+        ~10 s per hour of a 100 Hz log); a rank drop shorter than ``recursion_every``
+        samples can then be missed.
 
     Returns
     -------
