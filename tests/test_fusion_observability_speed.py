@@ -47,6 +47,17 @@ def test_max_principal_angle_of_identical_spans():
     assert got == obs._max_principal_angles(A, B).max() and got < 1e-15
 
 
+def test_max_principal_angle_does_not_skip_a_nan():
+    """A non-finite basis is not dropped by the selection: it reaches the SVD, which
+    refuses it as the per-instant computation does."""
+    A = np.linalg.qr(np.random.default_rng(4).normal(size=(11, 2)))[0]
+    B = np.broadcast_to(A, (5, 11, 2)).copy()
+    B[3, 0, 0] = np.nan
+    for fn in (obs._max_principal_angles, obs._max_principal_angle):
+        with pytest.raises(np.linalg.LinAlgError):
+            fn(A, B)
+
+
 def test_right_singular_equals_numpy_qr_and_svd():
     """One dgesvd per instant against numpy's stacked QR + SVD (the former route), on
     rank-deficient 33 × 11 stacks (a column pair summing to zero: the structural null

@@ -554,7 +554,8 @@ def _max_principal_angle(A, B) -> float:
     """
     AtB, Bp = _angle_products(A, B)
     f = np.sqrt(np.einsum("kiv,kiv->k", Bp, Bp))
-    cand = (f >= f.max() / np.sqrt(B.shape[2]) * (1.0 - _ANGLE_MARGIN)) | (f * f > 0.4)
+    thr = f.max() / np.sqrt(B.shape[2]) * (1.0 - _ANGLE_MARGIN)
+    cand = ~(f < thr) | (f * f > 0.4)  # a NaN stays a candidate (the maximum is NaN)
     return float(_angles_of(AtB[cand], Bp[cand]).max())
 
 
