@@ -32,9 +32,10 @@ stacked eigh), the largest principal angles from a batched form of
 maximum can be (:func:`_max_principal_angle`), and the Gramians from each block of one
 stride once (Horner over a window's blocks). The tests hold each piece to the
 per-instant computation it replaced (:func:`observability_matrix`,
-:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost: 1.45× less
-CPU than the stacked numpy SVDs before (``benchmarks/bench_observability.py`` on a
-0.1-hour 100 Hz log, 1.06 s against 1.54 s), about half of it the recursion's dgesvd per
+:func:`rank_and_nullspace`, ``subspace_angles``, the window-by-window sum). Cost: 1.17–1.45×
+less CPU than the stacked numpy SVDs before (two runs of
+``benchmarks/bench_observability.py`` on a 0.1-hour 100 Hz log, 1.06–1.07 s against
+1.25–1.54 s, other jobs on the machine), about half of it the recursion's dgesvd per
 instant (``recursion_every`` thins it); 225 s per hour before the batching.
 
 Decomposition: with an orthonormal basis :math:`N` of the unobservable space and
