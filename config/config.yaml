@@ -272,9 +272,10 @@ fusion:
                                # rts 0.08 -> 0.68; but on the robot family (bench_vehicle_family --robots 20 --mc 20)
                                # robots 8, 9, 12, 15 get worse (e.g. 15: position ratio 0.08 -> 0.38), so not the default
     relinearise_passes: 10     # at most (a compute bound): a robot whose odometry drifts far needs several
-    relinearise_tol: 0.1       # stop once a pass moves A's linearisation point by < 0.1 sigma of the filter
-                               # (what is left is second order, (0.1 sigma)^2); measured: the paper run
-                               # stops after 2-3 passes; family robot 3 (heading error 0.08 rad) needs 10
+    relinearise_tol: 0.1       # stop once a pass moves A's linearisation point by < 0.1 sigma, RMS over the
+                               # log's instants of each instant's own sigma (the MSE it leaves: +tol^2 = 1 %)
+    relinearise_method: fixed_point  # filtered passes: fixed_point (A at the previous pass's midpoint) or
+                               # gauss_newton (iterated filter, FusionConfig.relinearise_method)
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples

@@ -150,6 +150,7 @@ _CHOICES = {
     "tach_model": ("ar1_linear", "continuous", "sampled"),
     "linearisation": ("split", "midpoint", "navigation"),
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
+    "relinearise_method": ("fixed_point", "gauss_newton"),
     "accel_noise": ("continuous", "sampled"),
 }
 #: FusionConfig integer settings and their least value.
@@ -246,13 +247,27 @@ class FusionConfig:
         Extra passes for ``midpoint`` (≥ 1): exactly this many, or, with
         ``relinearise_tol``, at most this many.
     relinearise_tol : float or None
-        Stop relinearising once a pass moves the linearisation point by less than
-        ``relinearise_tol`` times the filter's own standard deviation (at the run's end)
-        on every state A depends on (δθ_o, δω₁, δa_x, δa_y, δθ_c and the calibration
-        states): the linearisation error left is then second order in a change the
-        filter cannot resolve. None: ``relinearise_passes`` passes. A robot whose
-        odometry drifts far (large heading errors) needs more passes than the paper's
-        run: its position errors' δθ² terms are then not small.
+        Stop relinearising once a pass moves the linearisation point, at every instant,
+        by at most ``relinearise_tol`` times that instant's own standard deviation of the
+        estimate (the filter's σ_{k|k}, the smoother's σ_{k|N}) on every state A depends
+        on (δθ_o, δω₁, δa_x, δa_y, δθ_c and the calibration states): the linearisation
+        error left is then second order in a change the estimate cannot resolve, and
+        the verdict does not depend on the log's length
+        (:func:`_relinearise_converged`). None: ``relinearise_passes`` passes. A robot
+        whose odometry drifts far (large heading errors) needs more passes than the
+        paper's run: its position errors' δθ² terms are then not small.
+    relinearise_method : {"fixed_point", "gauss_newton"}
+        How ``relinearise_at: filtered`` (and the filtered leg of ``likelihood``)
+        iterates. ``fixed_point`` (default): each pass runs the filter with A at the
+        midpoint of the navigation and the previous pass's filtered estimate; its error
+        contracts only linearly (measured on a kinematic 100 Hz log: ~0.8–0.9 per
+        pass on the common heading δθ_o + δθ_c, which the compass does not see, on
+        0.02–0.25 h alike), so a long log exhausts ``relinearise_passes``.
+        ``gauss_newton``: each pass linearises at the previous filtered estimate
+        with the Jacobian and the deterministic input of the expansion
+        (:func:`_gauss_newton_passes`, the iterated filter, still causal), whose error
+        contracts superlinearly; the filters then run once at the midpoint of the
+        navigation and its estimate. ``smoothed`` always iterates by Gauss–Newton.
     relinearise_at : {"filtered", "smoothed", "likelihood"}
         The estimate ``midpoint`` relinearises at. ``filtered`` (default): the previous
         pass's filtered estimate (above). ``smoothed``: the whole log's estimate, by
@@ -411,6 +426,7 @@ class FusionConfig:
     relinearise_passes: int = 1
     relinearise_tol: float | None = None
     relinearise_at: str = "filtered"
+    relinearise_method: str = "fixed_point"
     nees_confidence: float = 0.95
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
@@ -1890,33 +1906,85 @@ _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelt
 def _relinearised(
     problem: ErrorStateProblem, rebuild, cfg: FusionConfig
 ) -> tuple[ErrorStateProblem, KFResult | None]:
-    """The problem relinearised at the previous pass's filtered estimate
-    (``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)`` is the problem at ``x``.
-    The number of rebuilds is recorded on the result as ``relinearise_passes_used``.
-    ``relinearise_at="smoothed"``: :func:`_relinearised_smoothed` instead, ``"likelihood"``:
-    :func:`_relinearised_likelier`.
+    """The problem relinearised at the filtered estimate (``relinearise_at="filtered"``,
+    ``relinearise_method``, ``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)``
+    is the problem at ``x``. ``relinearise_at="smoothed"``:
+    :func:`_relinearised_smoothed` instead, ``"likelihood"``:
+    :func:`_relinearised_likelier`. The number of relinearisations is recorded on the
+    result as ``relinearise_passes_used``.
 
     Returns ``(problem, kf)``: ``kf`` is the full filter's stored run on the returned
-    problem when the last filtered pass converged (the passes store their covariances,
-    the same arithmetic, so the caller need not run it again: issue 18), else None.
+    problem when the passes made it (so the caller need not run it again: issue 18),
+    else None.
     """
     if cfg.relinearise_at == "smoothed":
-        return _relinearised_smoothed(rebuild, cfg), None
+        return _relinearised_smoothed(rebuild, cfg, problem), None
     if cfg.relinearise_at == "likelihood":
         return _relinearised_likelier(problem, rebuild, cfg), None
-    idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
+    if cfg.relinearise_method == "gauss_newton":
+        x, used = _gauss_newton_passes(rebuild, cfg, problem, smooth=False)
+        problem = rebuild(x)
+        problem.relinearise_passes_used = used
+        return problem, run_full_filter(problem, cfg, store=True)
+    idx = _lin_indices(problem)
     prev, used, kf = None, 0, None
     for _ in range(cfg.relinearise_passes):
         kf = run_full_filter(problem, cfg, store=True)
         x = kf.x_filt
-        if prev is not None and cfg.relinearise_tol is not None:
-            sd = np.sqrt(np.maximum(np.diag(kf.P_filt[-1])[idx], 0.0))
-            moved = np.max(np.abs(x[:, idx] - prev[:, idx]), axis=0)
-            if np.all(moved <= cfg.relinearise_tol * sd):
-                break
+        if prev is not None and _relinearise_converged(x, prev, kf.P_filt, idx, cfg):
+            break
         problem, prev, used, kf = rebuild(x), x, used + 1, None
     problem.relinearise_passes_used = used
     return problem, kf
+
+
+def _lin_indices(problem: ErrorStateProblem) -> list[int]:
+    """Indices of :data:`_LIN_STATES` in the problem's model."""
+    return [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
+
+
+def relinearise_moves(new: np.ndarray, old: np.ndarray, P: np.ndarray, idx) -> np.ndarray:
+    r"""A pass's change of the linearisation point in each instant's own standard
+    deviations, :math:`|x^{new}_{k,i} - x^{old}_{k,i}| / σ_{k,i}`, shape (N, len(idx)).
+
+    ``new``, ``old``: the estimates of two consecutive passes, shape (N, n); ``P``: the
+    covariances of ``new``, shape (N, n, n) (the filter's P_{k|k} or the smoother's
+    P_{k|N}); ``idx``: the states A depends on (:data:`_LIN_STATES`). A state known
+    exactly at an instant (σ = 0, e.g. a zero prior at the first instant) that did not
+    move counts 0; one that moved counts ∞.
+    """
+    moved = np.abs(new[:, idx] - old[:, idx])
+    sd = np.sqrt(np.maximum(np.einsum("kii->ki", P)[:, idx], 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = moved / sd
+    return np.where(moved == 0.0, 0.0, r)
+
+
+def _relinearise_converged(new, old, P, idx, cfg: FusionConfig) -> bool:
+    r"""The convergence test of the relinearisation passes (``relinearise_tol``).
+
+    Converged when, on every state A depends on, the root mean square over the log's
+    instants of the pass's change in that instant's own standard deviations
+    (:func:`relinearise_moves`: the filter's σ_{k|k} or the smoother's σ_{k|N}) is at
+    most ``relinearise_tol``:
+
+    .. math:: \Big(\tfrac1N \sum_k (Δ_{k,i}/σ_{k,i})^2\Big)^{1/2} ≤ \mathrm{tol}.
+
+    Why: stopping one pass early leaves the estimate off by about the pass's change
+    Δ_k (at the passes' superlinear rate, less), and a bias Δ_k adds Δ_k² to the
+    estimate's mean squared error σ_k²: the test bounds the mean relative increase, the
+    NEES inflation per state, by tol² (1 % at 0.1). It is intensive: a longer log of
+    the same kind adds instants of the same kind to the mean (the former test divided
+    the largest change anywhere by the filter's σ at the log's *end*, which shrinks as
+    the log grows, and a maximum over instants grows with their number where a few
+    instants sit on the iteration's floor: measured, the Gauss–Newton smoother's δω₁
+    on a 0.1 h kinematic log keeps ~2 % of its instants moving by 0.1–0.4 σ from pass
+    3 on while the median move is 1e-4 σ). ``relinearise_tol=None``: never converged.
+    """
+    if cfg.relinearise_tol is None:
+        return False
+    r = relinearise_moves(new, old, P, idx)
+    return bool(np.all(np.sqrt(np.mean(r * r, axis=0)) <= cfg.relinearise_tol))
 
 
 def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cfg) -> np.ndarray:
@@ -1943,35 +2011,57 @@ def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cf
     return s
 
 
-def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorStateProblem:
-    """The problem at the midpoint of the navigation and the Gauss–Newton smoothed
-    estimate (``relinearise_at="smoothed"``, see :class:`FusionConfig`).
+def _estimate(problem: ErrorStateProblem, cfg: FusionConfig, smooth: bool):
+    """The full filter's (``smooth=False``) or the RTS smoother's estimate and
+    covariances of ``problem``, shapes (N, n), (N, n, n)."""
+    kf = run_full_filter(problem, cfg, store=True)
+    return rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
 
-    Each pass linearises at the previous pass's smoothed estimate x̂ and smooths the
-    model with its deterministic part (:func:`_gauss_newton_shift`): the iterated
-    (Gauss–Newton) RTS smoother, whose fixed point solves the nonlinear smoothing
-    problem to the O(δ³) of the secant. It stops once a pass moves x̂ by at most
-    ``relinearise_tol`` times the smoother's standard deviation, at every instant and on
-    every state A depends on, or after ``relinearise_passes`` passes. ``start``: the
-    problem whose smoothed estimate the passes start from (default: the navigation's).
+
+def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
+    r"""Gauss–Newton passes of the filter (``smooth=False``) or the smoother: the
+    linearisation point x̂ and the number of passes made.
+
+    Each pass linearises the error dynamics at the previous pass's estimate x̂ (the
+    Jacobian at the estimated truth plus the deterministic input of
+    :func:`_gauss_newton_shift`) and estimates again: the iterated filter (its x̂_k
+    uses the data up to t_k only) or the iterated (Gauss–Newton) RTS smoother, whose
+    fixed point solves the nonlinear estimation problem to the O(δ³) of the secant.
+    Unlike the plain fixed point of :func:`_relinearised` (A at the midpoint of the
+    previous estimate), whose change of the linearisation point feeds back with half the
+    secant's gain (measured: a linear rate of ~0.8–0.9 per pass on the poorly observed
+    common heading δθ_o + δθ_c, on any log length), the passes' error contracts
+    superlinearly. Stops by :func:`_relinearise_converged` (each instant's own σ) or
+    after ``relinearise_passes`` passes. ``start``: the problem whose estimate the passes
+    start from (the navigation's).
     """
-    problem = rebuild(None) if start is None else start
-    idx = [problem.model.index[s] for s in _LIN_STATES if s in problem.model.index]
-    xs, Ps = rts_smooth(run_full_filter(problem, cfg, store=True))
-    used = 1
+    idx = _lin_indices(start)
+    xs, _ = _estimate(start, cfg, smooth)
+    used = 0
     for _ in range(cfg.relinearise_passes):
         jac = rebuild(2.0 * xs)
         shift = _gauss_newton_shift(rebuild(xs), jac, xs, cfg)
         jac.Y = jac.Y - shift @ jac.C.T
-        zs, Ps = rts_smooth(run_full_filter(jac, cfg, store=True))
+        zs, Ps = _estimate(jac, cfg, smooth)
         new, used = zs + shift, used + 1
-        sd = np.sqrt(np.maximum(np.einsum("kii->ki", Ps)[:, idx], 0.0))
-        moved = np.abs(new[:, idx] - xs[:, idx])
+        done = _relinearise_converged(new, xs, Ps, idx, cfg)
         xs = new
-        if cfg.relinearise_tol is not None and np.all(moved <= cfg.relinearise_tol * sd):
+        if done:
             break
+    return xs, used
+
+
+def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorStateProblem:
+    """The problem at the midpoint of the navigation and the Gauss–Newton smoothed
+    estimate (``relinearise_at="smoothed"``, see :class:`FusionConfig`;
+    :func:`_gauss_newton_passes` with the smoother). ``start``: the problem whose
+    smoothed estimate the passes start from (default: the navigation's).
+    ``relinearise_passes_used`` counts the smoother's runs (the first one included).
+    """
+    start = rebuild(None) if start is None else start
+    xs, used = _gauss_newton_passes(rebuild, cfg, start, smooth=True)
     problem = rebuild(xs)
-    problem.relinearise_passes_used = used
+    problem.relinearise_passes_used = used + 1
     return problem
 
 

@@ -29,6 +29,7 @@ properties:
       nav_substeps: {type: integer, minimum: 1, default: 8}
       linearisation: {enum: [navigation, midpoint, split], default: midpoint}
       relinearise_at: {enum: [filtered, smoothed, likelihood], default: filtered}
+      relinearise_method: {enum: [fixed_point, gauss_newton], default: fixed_point}
       tach_model: {enum: [ar1_linear, continuous, sampled], default: continuous}
       accel_noise: {enum: [continuous, sampled], default: continuous}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
