@@ -50,6 +50,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 
+import numba as nb
 import numpy as np
 import pandas as pd
 
@@ -1998,16 +1999,33 @@ def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cf
     trapezoid rule, F_k the filter's own transition of ``jac``) leaves z = δX − s with
     the input-free model of ``jac`` and measurements Y − C s (C is linear and exact).
     """
-    u = np.einsum("kij,kj->ki", mid.dense_A() - jac.dense_A(), xhat)
+    d = mid.a_values - jac.a_values
+    u = np.zeros_like(xhat)
+    for j, (r, c) in enumerate(jac.model.pattern):  # (A(nav − x̂/2) − J) x̂ on A's pattern
+        u[:, r] += d[:, j] * xhat[:, c]
     fq = jac.discrete(cfg.average_A)
     if fq is None:
         fq = discretize_error_model_sequence(
             jac.t, jac.a_values, jac.S, None, cfg.average_A, jac.odometry_model, jac.model.pattern
         )
-    F, h = fq[0], np.diff(jac.t)
-    s = np.zeros_like(u)
-    for k in range(h.size):
-        s[k + 1] = F[k] @ (s[k] + 0.5 * h[k] * u[k]) + 0.5 * h[k] * u[k + 1]
+    return _forced_response(np.ascontiguousarray(fq[0]), np.diff(jac.t), u)
+
+
+@nb.njit(cache=True)
+def _forced_response(F, h, u):  # pragma: no cover (compiled)
+    """s₀ = 0, s_{k+1} = F_k (s_k + h_k u_k/2) + h_k u_{k+1}/2 (the trapezoid rule of
+    :func:`_gauss_newton_shift`); F (N−1, n, n), h (N−1,) [s], u (N, n); returns s (N, n)."""
+    N, n = u.shape
+    s = np.zeros((N, n))
+    w = np.empty(n)
+    for k in range(N - 1):
+        for i in range(n):
+            w[i] = s[k, i] + 0.5 * h[k] * u[k, i]
+        for i in range(n):
+            acc = 0.5 * h[k] * u[k + 1, i]
+            for j in range(n):
+                acc += F[k, i, j] * w[j]
+            s[k + 1, i] = acc
     return s
 
 
