@@ -93,16 +93,18 @@ class _Stop(Exception):
 def _passes(problem, rebuild, cfg, name: str, n: int):
     """Per-pass (rms, max, former) statistics of one iteration, n passes."""
     idx, smooth = E._lin_indices(problem), name == "smoothed"
-    x, _ = E._estimate(problem, cfg, smooth)
+    kf = E.run_full_filter(problem, cfg, store=True)
+    x = E.rts_smooth(kf)[0] if smooth else kf.x_filt
     rows = []
-    for _ in range(n):
+    for _ in range(n):  # the passes of E._relinearised / E._gauss_newton_passes
         if name == "fixed_point":
             new, P = E._estimate(rebuild(x), cfg, False)
         else:
             jac = rebuild(2.0 * x)
-            shift = E._gauss_newton_shift(rebuild(x), jac, x, cfg)
+            shift = E._gauss_newton_shift(rebuild(x), jac, x, cfg, kf.F)
             jac.Y = jac.Y - shift @ jac.C.T
-            z, P = E._estimate(jac, cfg, smooth)
+            kf = E.run_full_filter(jac, cfg, store=True)
+            z, P = E.rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
             new = z + shift
         r = E.relinearise_moves(new, x, P, idx)
         sd_end = np.sqrt(np.maximum(np.diag(P[-1])[idx], 0.0))

@@ -274,8 +274,12 @@ fusion:
     relinearise_passes: 10     # at most (a compute bound): a robot whose odometry drifts far needs several
     relinearise_tol: 0.1       # stop once a pass moves A's linearisation point by < 0.1 sigma, RMS over the
                                # log's instants of each instant's own sigma (the MSE it leaves: +tol^2 = 1 %)
-    relinearise_method: fixed_point  # filtered passes: fixed_point (A at the previous pass's midpoint) or
-                               # gauss_newton (iterated filter, FusionConfig.relinearise_method)
+    relinearise_method: gauss_newton  # filtered passes: the iterated (Gauss-Newton) filter, still causal; or
+                               # fixed_point (A at the previous pass's midpoint; contracts only ~0.6-0.9 per pass
+                               # on long logs). Measured (benchmarks/bench_relinearise.py --accuracy): 0.1 h
+                               # kinematic log kf_full position RMS x/y 0.039/0.045 m against 0.47/0.52 m, 4 passes
+                               # against 10 (the cap, unconverged); 100 MC runs of `paper` ANEES in band kf 0.177
+                               # (0.180), rts 0.072 (0.077), ANIS 0.739 (0.739), 2.0 passes per run (2.47)
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples

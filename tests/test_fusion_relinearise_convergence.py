@@ -134,3 +134,11 @@ def test_gauss_newton_count_is_recorded(monkeypatch):
     cfg = _cfg(relinearise_method="gauss_newton")
     used = _passes(60.0, 1, cfg)
     assert used == len(calls) and 1 <= used < cfg.relinearise_passes
+
+
+def test_relinearise_method_is_checked():
+    """A method outside the two is refused with the field's name."""
+    assert FusionConfig().relinearise_method == "fixed_point"
+    assert FusionConfig(relinearise_method="gauss_newton").relinearise_method == "gauss_newton"
+    with pytest.raises(E.FusionConfigError, match="relinearise_method"):
+        FusionConfig(relinearise_method="newton")

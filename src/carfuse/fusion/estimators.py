@@ -1988,7 +1988,9 @@ def _relinearise_converged(new, old, P, idx, cfg: FusionConfig) -> bool:
     return bool(np.all(np.sqrt(np.mean(r * r, axis=0)) <= cfg.relinearise_tol))
 
 
-def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cfg) -> np.ndarray:
+def _gauss_newton_shift(
+    mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cfg, F=None
+) -> np.ndarray:
     r"""The deterministic part ``s`` of the error states linearised at ``xhat``, shape (N, n).
 
     The error dynamics are δẊ = φ(δX) = f(nav) − f(nav − δX). Their first-order
@@ -1998,17 +2000,22 @@ def _gauss_newton_shift(mid: ErrorStateProblem, jac: ErrorStateProblem, xhat, cf
     u = (A(nav − x̂/2) − J) x̂. Its response s (s₀ = 0, s_{k+1} = F_k s_k + ∫ Φ u by the
     trapezoid rule, F_k the filter's own transition of ``jac``) leaves z = δX − s with
     the input-free model of ``jac`` and measurements Y − C s (C is linear and exact).
+    ``F``, shape (N−1, n, n): transitions to use instead of ``jac``'s own (computed
+    when None).
     """
     d = mid.a_values - jac.a_values
     u = np.zeros_like(xhat)
     for j, (r, c) in enumerate(jac.model.pattern):  # (A(nav − x̂/2) − J) x̂ on A's pattern
         u[:, r] += d[:, j] * xhat[:, c]
-    fq = jac.discrete(cfg.average_A)
-    if fq is None:
-        fq = discretize_error_model_sequence(
-            jac.t, jac.a_values, jac.S, None, cfg.average_A, jac.odometry_model, jac.model.pattern
-        )
-    return _forced_response(np.ascontiguousarray(fq[0]), np.diff(jac.t), u)
+    if F is None:
+        fq = jac.discrete(cfg.average_A)
+        if fq is None:
+            fq = discretize_error_model_sequence(
+                jac.t, jac.a_values, jac.S, None, cfg.average_A, jac.odometry_model,
+                jac.model.pattern,
+            )  # fmt: skip
+        F = fq[0]
+    return _forced_response(np.ascontiguousarray(F), np.diff(jac.t), u)
 
 
 @nb.njit(cache=True)
@@ -2052,15 +2059,23 @@ def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
     superlinearly. Stops by :func:`_relinearise_converged` (each instant's own σ) or
     after ``relinearise_passes`` passes. ``start``: the problem whose estimate the passes
     start from (the navigation's).
+
+    The deterministic part is propagated with the transitions F_k of the previous
+    filter run (the first pass: ``start``'s) instead of discretising each pass's
+    Jacobian model once more (as costly as a filter run): they differ from the pass's
+    own by O(change of x̂), so the fixed point is the same and the decomposition exact
+    there (measured: the same passes and, to 4 digits, the same kf_full/rts RMS on a
+    0.1 h kinematic log and on 100 Monte-Carlo runs of ``paper``).
     """
     idx = _lin_indices(start)
-    xs, _ = _estimate(start, cfg, smooth)
-    used = 0
+    kf = run_full_filter(start, cfg, store=True)
+    xs, used = rts_smooth(kf)[0] if smooth else kf.x_filt, 0
     for _ in range(cfg.relinearise_passes):
         jac = rebuild(2.0 * xs)
-        shift = _gauss_newton_shift(rebuild(xs), jac, xs, cfg)
+        shift = _gauss_newton_shift(rebuild(xs), jac, xs, cfg, kf.F)
         jac.Y = jac.Y - shift @ jac.C.T
-        zs, Ps = _estimate(jac, cfg, smooth)
+        kf = run_full_filter(jac, cfg, store=True)
+        zs, Ps = rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
         new, used = zs + shift, used + 1
         done = _relinearise_converged(new, xs, Ps, idx, cfg)
         xs = new
