@@ -9,8 +9,10 @@ References:
   that closed form to 1e-12 (rounding of a mean of ≤ 10⁴ squares);
 * length independence: a log of the same kind twice as long (kinematic runs, seeds
   1–3) needs the same number of passes (integers, exact);
-* the recorded count: ``relinearise_passes_used`` equals the number of Gauss–Newton
-  passes the iteration made (counted on ``_gauss_newton_shift``).
+* the recorded count: the metric equals the number of Gauss–Newton passes the
+  iteration made (counted on ``_gauss_newton_shift``);
+* the stopped point against the fixed point (the point after all passes, no
+  tolerance): within the tolerance, as the test claims.
 """
 
 from __future__ import annotations
@@ -106,8 +108,7 @@ def test_verdict_is_the_same_on_a_log_repeated_twice():
 
 
 def _passes(duration: float, seed: int, cfg: FusionConfig) -> int:
-    sig = kinematic_log(VP, KinematicProfile(), duration, T, synthetic.SENSORS, seed=seed)
-    noise = NoiseModel.from_sim_sensors(synthetic.SENSORS, T)
+    sig, noise = _setup(duration, seed, cfg)
     model = _model_for(sig, noise, cfg)
     pa = _problem_builder(_navigate(sig, VP, cfg, model), VP, noise, cfg, model, None)
     problem, _ = _relinearised(pa(), pa, cfg)
@@ -125,15 +126,42 @@ def test_same_passes_on_a_log_twice_as_long(kw):
         assert _passes(60.0, seed, cfg) == _passes(120.0, seed, cfg) < cfg.relinearise_passes
 
 
-def test_gauss_newton_count_is_recorded(monkeypatch):
-    """``relinearise_passes_used`` is the number of Gauss–Newton passes made (each
-    pass builds one deterministic input), fewer than the cap."""
+def _setup(duration: float, seed: int, cfg: FusionConfig):
+    sig = kinematic_log(VP, KinematicProfile(), duration, T, synthetic.SENSORS, seed=seed)
+    noise = NoiseModel.from_sim_sensors(synthetic.SENSORS, T)
+    return sig, noise
+
+
+def test_recorded_count_is_the_passes_made(monkeypatch):
+    """``fusion.kf_full.relinearise_passes`` of :func:`run_estimators` is the number of
+    Gauss–Newton passes made (each pass builds one deterministic input)."""
     calls = []
     orig = E._gauss_newton_shift
     monkeypatch.setattr(E, "_gauss_newton_shift", lambda *a: calls.append(1) or orig(*a))
+    sig, noise = _setup(60.0, 1, _cfg())
+    ecfg = dict(_cfg(relinearise_method="gauss_newton", estimators=("kf_full",)).to_dict())
+    metrics = E.run_estimators(sig, VP, noise, ecfg)[1]
+    used = metrics["fusion.kf_full.relinearise_passes"]
+    assert used == len(calls) and 1 <= used < ecfg["relinearise_passes"]
+
+
+def test_stopped_passes_are_within_tol_of_the_fixed_point():
+    """Reference: the Gauss–Newton point after all 8 passes (no tolerance; measured on
+    this log: pass 2 moves it by 2.1e-3 σ RMS, pass 3 by 2.7e-5 σ, the later ones by
+    < 1e-6 σ). The point the test stopped at (pass 2) is within ``relinearise_tol`` of
+    it, RMS over the instants in each instant's σ."""
     cfg = _cfg(relinearise_method="gauss_newton")
-    used = _passes(60.0, 1, cfg)
-    assert used == len(calls) and 1 <= used < cfg.relinearise_passes
+    sig, noise = _setup(60.0, 2, cfg)
+    model = _model_for(sig, noise, cfg)
+    pa = _problem_builder(_navigate(sig, VP, cfg, model), VP, noise, cfg, model, None)
+    x_stop, used = E._gauss_newton_passes(pa, cfg, pa(), smooth=False)
+    full = FusionConfig.from_dict({**cfg.to_dict(), "relinearise_tol": None,
+                                   "relinearise_passes": 8})  # fmt: skip
+    x_ref, n_ref = E._gauss_newton_passes(pa, full, pa(), smooth=False)
+    assert n_ref == 8 and used < 8
+    P = E.run_full_filter(pa(x_ref), cfg, store=True).P_filt
+    r = relinearise_moves(x_stop, x_ref, P, E._lin_indices(pa()))
+    assert np.all(np.sqrt(np.mean(r * r, axis=0)) <= cfg.relinearise_tol)
 
 
 def test_relinearise_method_is_checked():
