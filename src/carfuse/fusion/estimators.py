@@ -259,16 +259,21 @@ class FusionConfig:
         paper's run: its position errors' δθ² terms are then not small.
     relinearise_method : {"fixed_point", "gauss_newton"}
         How ``relinearise_at: filtered`` (and the filtered leg of ``likelihood``)
-        iterates. ``fixed_point`` (default): each pass runs the filter with A at the
-        midpoint of the navigation and the previous pass's filtered estimate; its error
-        contracts only linearly (measured on a kinematic 100 Hz log: ~0.8–0.9 per
-        pass on the common heading δθ_o + δθ_c, which the compass does not see, on
-        0.02–0.25 h alike), so a long log exhausts ``relinearise_passes``.
-        ``gauss_newton``: each pass linearises at the previous filtered estimate
-        with the Jacobian and the deterministic input of the expansion
-        (:func:`_gauss_newton_passes`, the iterated filter, still causal), whose error
-        contracts superlinearly; the filters then run once at the midpoint of the
-        navigation and its estimate. ``smoothed`` always iterates by Gauss–Newton.
+        iterates. ``fixed_point`` (this class's default): each pass runs the filter with
+        A at the midpoint of the navigation and the previous pass's filtered estimate;
+        its error contracts only linearly (measured on a kinematic 100 Hz log: RMS
+        change per pass ×0.6–0.9 on the common heading δθ_o + δθ_c, which the compass
+        does not see; ×0.04 on the 20 s paper run), so a long log exhausts
+        ``relinearise_passes``. ``gauss_newton`` (``config/config.yaml``'s): each pass
+        linearises at the previous filtered estimate with the Jacobian and the
+        deterministic input of the expansion (:func:`_gauss_newton_passes`, the iterated
+        filter, still causal), whose error contracts superlinearly; the filters then run
+        once at the midpoint of the navigation and its estimate. Measured on the 0.1 h
+        log (``benchmarks/bench_relinearise.py --accuracy``): kf_full position RMS
+        0.039/0.045 m in 4 passes, against 0.47/0.52 m after the 10-pass cap and
+        0.081/0.092 m at the fixed point's own convergence (27 passes).
+        ``smoothed`` always iterates by Gauss–Newton. ``relinearise_passes_used``
+        counts the Gauss–Newton passes (the fixed point: the rebuilds).
     relinearise_at : {"filtered", "smoothed", "likelihood"}
         The estimate ``midpoint`` relinearises at. ``filtered`` (default): the previous
         pass's filtered estimate (above). ``smoothed``: the whole log's estimate, by
