@@ -279,7 +279,9 @@ fusion:
                                # on long logs). Measured (benchmarks/bench_relinearise.py --accuracy): 0.1 h
                                # kinematic log kf_full position RMS x/y 0.039/0.045 m against 0.47/0.52 m, 4 passes
                                # against 10 (the cap, unconverged); 100 MC runs of `paper` ANEES in band kf 0.177
-                               # (0.180), rts 0.072 (0.077), ANIS 0.739 (0.739), 2.0 passes per run (2.47)
+                               # (0.180), rts 0.072 (0.077), ANIS 0.739 (0.739), 2.0 passes per run (2.47).
+                               # relinearise_at: likelihood keeps the fixed point as its filtered candidate
+                               # (family robot 15: the Gauss-Newton one loses the pick to the smoothed point)
     tach_model: ar1_linear     # the tachometer error as sampled (AR(1), linear in between): the odometry's
                                # one-step error is then what the model says (measured: 0.78 of it with continuous)
     accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples

@@ -258,9 +258,10 @@ class FusionConfig:
         whose odometry drifts far (large heading errors) needs more passes than the
         paper's run: its position errors' δθ² terms are then not small.
     relinearise_method : {"fixed_point", "gauss_newton"}
-        How ``relinearise_at: filtered`` (and the filtered leg of ``likelihood``)
-        iterates. ``fixed_point`` (this class's default): each pass runs the filter with
-        A at the midpoint of the navigation and the previous pass's filtered estimate;
+        How ``relinearise_at: filtered`` iterates (``likelihood``'s filtered candidate is
+        always the fixed point: :func:`_relinearised_likelier` says why).
+        ``fixed_point`` (this class's default): each pass runs the filter with A at the
+        midpoint of the navigation and the previous pass's filtered estimate;
         its error contracts only linearly (measured on a kinematic 100 Hz log: RMS
         change per pass ×0.6–0.9 on the common heading δθ_o + δθ_c, which the compass
         does not see; ×0.04 on the 20 s paper run), so a long log exhausts
@@ -2125,8 +2126,13 @@ def _neg2_log_likelihood(problem: ErrorStateProblem, cfg: FusionConfig) -> float
 def _relinearised_likelier(problem, rebuild, cfg: FusionConfig) -> ErrorStateProblem:
     """Of the filtered and the smoothed relinearisations (:func:`_relinearised`,
     :func:`_relinearised_smoothed`), the one under which the log is the more likely
-    (``relinearise_at="likelihood"``); ``relinearise_passes_used`` counts both."""
-    filt, _ = _relinearised(problem, rebuild, replace(cfg, relinearise_at="filtered"))
+    (``relinearise_at="likelihood"``); ``relinearise_passes_used`` counts both. The
+    filtered candidate is the fixed point whatever ``relinearise_method`` says: on a
+    log start its Gauss–Newton filtered point can be the less likely one where the fixed
+    point is the more likely (measured: family robot 15 of seed 1, 300 s still log, the
+    pick then falls to the smoothed point, kf_full position ratio 0.63 against 0.083)."""
+    filt_cfg = replace(cfg, relinearise_at="filtered", relinearise_method="fixed_point")
+    filt, _ = _relinearised(problem, rebuild, filt_cfg)
     smooth = _relinearised_smoothed(rebuild, cfg)
     best = min((filt, smooth), key=lambda p: _neg2_log_likelihood(p, cfg))
     best.relinearise_passes_used = filt.relinearise_passes_used + smooth.relinearise_passes_used
