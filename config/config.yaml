@@ -287,7 +287,8 @@ fusion:
     accel_noise: continuous    # the accelerometer's white noise as continuous (default) or as the integrated samples
                                # (sampled: carfuse.fusion.sampled_accel, +6 states). 100 MC runs of `paper`
                                # (benchmarks/bench_mc_consistency.py), fraction of instants in the 95 % band,
-                               # ANEES kf_full / rts, ANIS: default 0.180 / 0.077 / 0.739; sampled + tach_model
+                               # ANEES kf_full / rts, ANIS: default 0.177 / 0.072 / 0.739 (fixed_point: 0.180 / 0.077 /
+                               # 0.739, measured before relinearise_method gauss_newton); sampled + tach_model
                                # continuous + relinearise_at smoothed 0.875 / 0.276 / 0.904; sampled + tach_model
                                # sampled + smoothed 0.794 / 0.065 / 0.945; at ~5x the cost. Issue 17's floors (all
                                # >= 0.9) are not met by any setting (the smoother stays over-confident), so not default

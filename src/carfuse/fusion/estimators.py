@@ -248,12 +248,12 @@ class FusionConfig:
         Extra passes for ``midpoint`` (≥ 1): exactly this many, or, with
         ``relinearise_tol``, at most this many.
     relinearise_tol : float or None
-        Stop relinearising once a pass moves the linearisation point, at every instant,
-        by at most ``relinearise_tol`` times that instant's own standard deviation of the
-        estimate (the filter's σ_{k|k}, the smoother's σ_{k|N}) on every state A depends
-        on (δθ_o, δω₁, δa_x, δa_y, δθ_c and the calibration states): the linearisation
-        error left is then second order in a change the estimate cannot resolve, and
-        the verdict does not depend on the log's length
+        Stop relinearising once a pass moves the linearisation point by at most
+        ``relinearise_tol`` in each instant's own standard deviations of the estimate
+        (the filter's σ_{k|k}, the smoother's σ_{k|N}), root mean square over the log's
+        instants, on every state A depends on (δθ_o, δω₁, δa_x, δa_y, δθ_c and the
+        calibration states): stopping then adds at most tol² to the estimate's mean
+        squared error, and the verdict does not depend on the log's length
         (:func:`_relinearise_converged`). None: ``relinearise_passes`` passes. A robot
         whose odometry drifts far (large heading errors) needs more passes than the
         paper's run: its position errors' δθ² terms are then not small.
@@ -2040,13 +2040,6 @@ def _forced_response(F, h, u):  # pragma: no cover (compiled)
                 acc += F[k, i, j] * w[j]
             s[k + 1, i] = acc
     return s
-
-
-def _estimate(problem: ErrorStateProblem, cfg: FusionConfig, smooth: bool):
-    """The full filter's (``smooth=False``) or the RTS smoother's estimate and
-    covariances of ``problem``, shapes (N, n), (N, n, n)."""
-    kf = run_full_filter(problem, cfg, store=True)
-    return rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
 
 
 def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
