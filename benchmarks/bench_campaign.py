@@ -25,7 +25,7 @@ numbers, compare within one run; nothing is asserted.
 Usage::
 
     .venv/bin/python benchmarks/bench_campaign.py [--runs 1000] [--runs-per-shard N]
-        [--cores 2] [--slurm | --no-slurm] [--keep DIR]
+        [--cores 2] [--slope-runs 200] [--slurm | --no-slurm] [--keep DIR]
 
 ``--runs-per-shard`` defaults to two shards per core (:func:`runs_per_shard_for`).
 """
@@ -138,6 +138,52 @@ def job_count(out: str) -> dict[str, int]:
     return {ln.split()[0]: int(ln.split()[1]) for ln in m.group(1).splitlines()} if m else {}
 
 
+_STAMP = re.compile(r"^\[(\w{3} \w{3} +\d+ \d\d:\d\d:\d\d \d{4})\]$")
+
+
+def job_walls(out: str) -> list[dict]:
+    """Each job of a Snakemake output: rule, wildcards, start and end [s] from the first
+    stamp (Snakemake stamps to the second, so each figure is +- 1 s), in start order."""
+    t0 = now = None
+    jobs: dict[int, dict] = {}
+    pending = None
+    for line in out.splitlines():
+        m = _STAMP.match(line.strip())
+        if m:
+            now = time.mktime(time.strptime(m.group(1), "%a %b %d %H:%M:%S %Y"))
+            t0 = now if t0 is None else t0
+            continue
+        s = line.strip()
+        if m := re.match(r"^(?:local)?rule (\w+):$", s):
+            pending = {"rule": m.group(1), "wildcards": "", "start": now - t0}
+        elif pending is not None and (m := re.match(r"^jobid: (\d+)$", s)):
+            jobs[int(m.group(1))] = pending
+        elif pending is not None and s.startswith("wildcards: "):
+            pending["wildcards"] = s[len("wildcards: ") :]
+        elif m := re.match(r"^Finished jobid: (\d+)", s):
+            if int(m.group(1)) in jobs:
+                jobs[int(m.group(1))]["end"] = now - t0
+    return sorted((j for j in jobs.values() if "end" in j), key=lambda j: j["start"])
+
+
+def print_job_walls(out: str) -> None:
+    """The per-job wall breakdown of a campaign (from Snakemake's own stamps)."""
+    rows = job_walls(out)
+    if not rows:
+        print("  (no job stamps in Snakemake's output)")
+        return
+    print("  per job (Snakemake's stamps, +-1 s; start/end from its first stamp):")
+    for j in rows:
+        print(
+            f"    {j['rule']:22s} {j['wildcards'][:28]:28s} {j['start']:6.0f} -> {j['end']:6.0f} s"
+            f"  {j['end'] - j['start']:6.0f} s"
+        )
+    by: dict[str, float] = {}
+    for j in rows:
+        by[j["rule"]] = by.get(j["rule"], 0.0) + j["end"] - j["start"]
+    print("  job-seconds per rule: " + ", ".join(f"{r} {v:.0f} s" for r, v in by.items()))
+
+
 def requested(out: str, rule: str) -> tuple[str, str]:
     """(mem_mb, runtime) that Snakemake printed for the first job of ``rule``."""
     m = re.search(rf"\n(?:local)?rule {rule}:\n(?:.*\n)*?\s+resources: (.*)\n", out)
@@ -221,7 +267,11 @@ def main() -> None:
     g.add_argument("--no-slurm", action="store_true", help="skip the SLURM part")
     ap.add_argument("--keep", type=Path, help="work in this directory and keep it")
     ap.add_argument(
-        "--large-shard", type=int, default=None, help="seeds of the larger timed shard (4 x per)"
+        "--slope-runs",
+        type=int,
+        default=200,
+        help="seeds of the larger timed shard of 1. (the slope's second point; the "
+        "per-run cost does not depend on the shard size, so a few hundred suffice)",
     )
     ap.add_argument(
         "--merge-runs",
@@ -252,7 +302,7 @@ def run(args, root: Path) -> None:
 
     # 1. A shard job's computation, in fresh processes, at two sizes.
     params = fusion_params(up, [big])
-    small_n, large_n = 5, args.large_shard or 4 * args.runs_per_shard
+    small_n, large_n = 5, max(6, args.slope_runs)
     walls: dict[int, list[float]] = {small_n: [], large_n: []}
     rss: dict[int, float] = {}
     for _ in range(args.repeats):
@@ -287,6 +337,7 @@ def run(args, root: Path) -> None:
         f"{args.runs_per_shard}, --cores {args.cores}: {t_loc:.1f} s wall ({t_loc / 60:.1f} min; "
         f"target < 10 min), {n_jobs} jobs {dict(jobs)}"
     )
+    print_job_walls(out)
     cpu = LAST_CPU_S[0]
     print(
         f"  CPU time of Snakemake and its jobs: {cpu:.0f} CPU-s ({1e3 * cpu / args.runs:.1f} ms "
