@@ -232,16 +232,10 @@ def run_mc_shard(
         )
     rows: list[dict] = []
     series: dict[str, dict] = {}
-    errors: list[np.ndarray] = []
-    err_names: list[str] | None = None
+    errors = _ShardErrors(int(s1) - int(s0), int(s0)) if keep_errors else None
     for s, run in runs:
-        if keep_errors:
-            names, arr = error_rows(run.poses, run.truth)
-            if err_names is None:
-                err_names, err_t = names, run.t
-            elif names != err_names or arr.shape != errors[0].shape:
-                raise FusionInputError(f"run_mc_shard: seed {s} has other estimates than seed {s0}")
-            errors.append(arr)
+        if errors is not None:
+            errors.add(s, run)
         row = {"seed": s}
         row.update({k[len(pf) :]: v for k, v in run.metrics.items() if k.startswith(pf)})
         rows.append(row)
@@ -251,10 +245,40 @@ def run_mc_shard(
             if isinstance(acc[k], np.ndarray):
                 acc[k] = acc[k].tolist()
     out = {"s0": int(s0), "s1": int(s1), "rows": rows, "series": series}
-    if keep_errors:
-        vals = np.stack(errors) if errors else np.zeros((0, 0, 0, 3), np.float32)
-        out["errors"] = ErrorArrays(tuple(err_names or ()), err_t if errors else np.zeros(0), vals)
+    if errors is not None:
+        out["errors"] = errors.arrays()
     return out
+
+
+class _ShardErrors:
+    """The error series of a shard's runs (:func:`error_rows`), written run by run into
+    one preallocated float32 array of shape (runs, estimators, N, 3) (no per-run array
+    and no stacking copy of the shard's errors)."""
+
+    def __init__(self, n_runs: int, s0: int):
+        self.n_runs, self.s0, self.k = n_runs, s0, 0
+        self.names: list[str] | None = None
+        self.t = np.zeros(0)
+        self.values = np.zeros((0, 0, 0, 3), np.float32)
+
+    def add(self, s: int, run: RunOutput) -> None:
+        names = list(run.poses) if run.truth is not None else []
+        n = len(next(iter(run.poses.values()))[0]) if names else 0
+        if self.names is None:
+            self.names, self.t = names, run.t
+            self.values = np.empty((self.n_runs, len(names), n, 3), np.float32)
+        elif names != self.names or n != self.values.shape[2]:
+            raise FusionInputError(
+                f"run_mc_shard: seed {s} has other estimates than seed {self.s0}"
+            )
+        if names:
+            error_rows(run.poses, run.truth, out=self.values[self.k])
+        self.k += 1
+
+    def arrays(self) -> ErrorArrays:
+        if self.k == 0:
+            return ErrorArrays((), np.zeros(0), np.zeros((0, 0, 0, 3), np.float32))
+        return ErrorArrays(tuple(self.names or ()), self.t, self.values[: self.k])
 
 
 @dataclass
@@ -340,7 +364,9 @@ def _accumulate_series(series: dict, run_series: Mapping, t: np.ndarray) -> None
             elif not np.array_equal(acc[f"{key}_dof"], dof):
                 # dof differ between runs (e.g. a gap): keep the smallest, mark it
                 acc[f"{key}_dof"] = np.minimum(acc[f"{key}_dof"], dof)
-            acc[f"{key}_sum"] = acc[f"{key}_sum"] + v
+            if acc[f"{key}_sum"].shape != v.shape:
+                raise FusionInputError(f"run_mc_shard: {name}.{key} changes length between runs")
+            np.add(acc[f"{key}_sum"], v, out=acc[f"{key}_sum"])  # the same sums, in place
         acc["n"] += 1
 
 
@@ -381,15 +407,17 @@ class ErrorArrays:
         elif self.path is None or self.runs < 0:
             raise FusionInputError("ErrorArrays: needs values, or a path and the run count")
 
-    def block(self, j: int, a: int, b: int, c: int) -> np.ndarray:
-        """``values[:, j, a:b, c]`` as float64 (runs × instants), from the file through a
-        fresh map when the values are not in memory (the pages read do not stay
-        resident after the block)."""
+    def block(self, j: int, a: int, b: int, c: int | None = None) -> np.ndarray:
+        """``values[:, j, a:b, c]`` as float64 (runs × instants), or with ``c`` None every
+        component, ``values[:, j, a:b, :]`` (runs × instants × 3: one contiguous slab
+        per run); from the file through a fresh map when the values are not in memory
+        (the pages read do not stay resident after the block)."""
+        key = (slice(None), j, slice(a, b)) + (() if c is None else (c,))
         if self.values is not None:
-            return np.asarray(self.values[:, j, a:b, c], float)
+            return np.asarray(self.values[key], float)
         m = np.load(self.path, mmap_mode="r")
         try:
-            return np.array(m[:, j, a:b, c], dtype=float)
+            return np.array(m[key], dtype=float)
         finally:
             m._mmap.close()
 
@@ -454,19 +482,25 @@ def run_errors(estimates: Mapping[str, pd.DataFrame]) -> tuple[list[str], np.nda
     return error_rows(poses, truth)
 
 
-def error_rows(poses: Mapping[str, tuple], truth: Mapping | None) -> tuple[list[str], np.ndarray]:
+def error_rows(
+    poses: Mapping[str, tuple], truth: Mapping | None, out: np.ndarray | None = None
+) -> tuple[list[str], np.ndarray]:
     """:func:`run_errors` of arrays: ``poses`` name → (x, y, theta), ``truth`` with
-    ``truth_x, truth_y, truth_theta`` (None: nothing is scored)."""
-    names, out = [], []
-    if truth is not None:
-        tru = [truth[k] for k in ("truth_x", "truth_y", "truth_theta")]
-        for name, (x, y, th) in poses.items():
-            dth = np.angle(np.exp(1j * (th - tru[2])))
-            names.append(name)
-            out.append(np.column_stack([x - tru[0], y - tru[1], dth]))
-    if not out:
-        return names, np.zeros((0, 0, 3), np.float32)
-    return names, np.stack(out).astype(np.float32)
+    ``truth_x, truth_y, truth_theta`` (None: nothing is scored); ``out``, optional, a
+    float32 array of shape (len(poses), N, 3) to write into (the float64 differences
+    rounded to float32 on assignment, as ``astype`` rounds them)."""
+    if truth is None or not poses:
+        return [], np.zeros((0, 0, 3), np.float32)
+    tru = [truth[k] for k in ("truth_x", "truth_y", "truth_theta")]
+    names = list(poses)
+    if out is None:
+        n = len(next(iter(poses.values()))[0])
+        out = np.empty((len(names), n, 3), np.float32)
+    for k, (x, y, th) in enumerate(poses.values()):
+        out[k, :, 0] = x - tru[0]
+        out[k, :, 1] = y - tru[1]
+        out[k, :, 2] = np.angle(np.exp(1j * (th - tru[2])))
+    return names, out
 
 
 def _quantile_tags(quantiles) -> list[str]:
@@ -480,9 +514,10 @@ def mc_envelopes(
 
     Exact quantiles (linear interpolation, as :func:`numpy.quantile`) of ``|error|``
     over every run with a finite value. Streams: the shards' arrays may be
-    memory-mapped (:meth:`ErrorArrays.load`); one block of instants of one component
-    of one estimator over all runs (at most ``max_block_bytes`` in float64) is in
-    memory at a time.
+    memory-mapped (:meth:`ErrorArrays.load`); one block of instants of one estimator
+    (its three components) over all runs (at most ``max_block_bytes`` in float64) is in
+    memory at a time, each shard's slab of it read once, the runs of an instant
+    contiguous for the selection.
 
     Parameters
     ----------
@@ -504,32 +539,51 @@ def mc_envelopes(
             raise FusionInputError("mc_envelopes: shards disagree on the estimators or instants")
     n_runs = sum(e.runs for e in errors)
     tags = _quantile_tags(quantiles)
-    step = max(1, int(max_block_bytes // (8 * n_runs)))
+    n_c = len(ERROR_COMPONENTS)
+    step = max(1, int(max_block_bytes // (8 * n_runs * n_c)))
     frames = []
     for j in np.argsort(np.asarray(names, dtype=object), kind="stable"):
+        res = np.full((n_c, len(quantiles), t.size), np.nan)
+        for a in range(0, t.size, step):
+            b = min(a + step, t.size)
+            v = _abs_block(errors, j, a, b, n_runs)
+            for c in range(n_c):
+                res[c][:, a:b] = _row_quantiles(v[c], quantiles)
         row: dict = {"estimator": names[j], "t": t, "n_runs": np.full(t.size, n_runs)}
         for c, q in enumerate(ERROR_COMPONENTS):
-            res = np.full((len(quantiles), t.size), np.nan)
-            for a in range(0, t.size, step):
-                b = min(a + step, t.size)
-                v = np.abs(np.concatenate([e.block(j, a, b, c) for e in errors]))
-                res[:, a:b] = _column_quantiles(v, quantiles)
-            for tag, r in zip(tags, res, strict=True):
+            for tag, r in zip(tags, res[c], strict=True):
                 row[f"err_{q}_{tag}"] = r
         frames.append(pd.DataFrame(row))
     return pd.concat(frames, ignore_index=True)
 
 
-def _column_quantiles(v: np.ndarray, quantiles) -> np.ndarray:
-    """Quantiles of each column of ``v`` (runs × instants) over its finite values, NaN
-    for a column without any; shape (len(quantiles), columns)."""
+def _abs_block(errors: Sequence[ErrorArrays], j: int, a: int, b: int, n_runs: int) -> np.ndarray:
+    """``|error|`` of estimator ``j`` at instants ``[a, b)`` over every shard's runs, as
+    one C-contiguous float64 array of shape (components, b − a, runs): each instant's
+    runs side by side for the selection, each shard's slab read once."""
+    v = np.empty((len(ERROR_COMPONENTS), b - a, n_runs))
+    r0 = 0
+    for e in errors:
+        v[:, :, r0 : r0 + e.runs] = e.block(j, a, b).transpose(2, 1, 0)
+        r0 += e.runs
+    return np.abs(v, out=v)
+
+
+def _row_quantiles(v: np.ndarray, quantiles) -> np.ndarray:
+    """Quantiles of each row of ``v`` (instants × runs) over its finite values, NaN for
+    a row without any; shape (len(quantiles), rows). The same numbers as
+    :func:`numpy.quantile` of each row's finite values (linear interpolation between
+    the same order statistics, whatever the layout)."""
     fin = np.isfinite(v)
-    out = np.full((len(quantiles), v.shape[1]), np.nan)
-    full = fin.all(axis=0)
+    out = np.full((len(quantiles), v.shape[0]), np.nan)
+    full = fin.all(axis=1)
+    if full.all():
+        out[:] = np.quantile(v, quantiles, axis=1)
+        return out
     if full.any():
-        out[:, full] = np.quantile(v[:, full], quantiles, axis=0)
-    for i in np.flatnonzero(~full & fin.any(axis=0)):
-        out[:, i] = np.quantile(v[fin[:, i], i], quantiles)
+        out[:, full] = np.quantile(v[full], quantiles, axis=1)
+    for i in np.flatnonzero(~full & fin.any(axis=1)):
+        out[:, i] = np.quantile(v[i, fin[i]], quantiles)
     return out
 
 
