@@ -182,6 +182,13 @@ def print_job_walls(out: str) -> None:
     for j in rows:
         by[j["rule"]] = by.get(j["rule"], 0.0) + j["end"] - j["start"]
     print("  job-seconds per rule: " + ", ".join(f"{r} {v:.0f} s" for r, v in by.items()))
+    shard_end = max((j["end"] for j in rows if j["rule"] == "fusion_mc"), default=None)
+    if shard_end is not None:
+        end = max(j["end"] for j in rows)
+        print(
+            f"  shards done at {shard_end:.0f} s, the campaign at {end:.0f} s: a serial tail of "
+            f"{end - shard_end:.0f} s after the last shard (the jobs that wait for every shard)"
+        )
 
 
 def requested(out: str, rule: str) -> tuple[str, str]:
