@@ -79,7 +79,7 @@ def test_the_typical_draw_is_the_campaign_member_it_names(tmp_path):
     shard = run_mc_shard(truth, VP, noise, cfg, sensors, 0, 12, base_seed=5)
     path = write_json_artifact(tmp_path / "shard_0.json", "mc_shard", shard, provenance("t"))
     params = {"fusion": {"mc": {"base_seed": 5}}, "sensors": sensors}
-    drawn, head = _typical_draw(truth, [path], params, "fusion.x")
+    drawn, head, _ = _typical_draw(truth, [path], params, "fusion.x")
     index, c = head["fusion.x.headline.mc_index"], head["fusion.x.headline.centrality"]
     row = next(r for r in shard["rows"] if r["seed"] == index)
     _, metrics, _ = run_estimators(drawn, VP, noise, cfg)

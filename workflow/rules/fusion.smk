@@ -190,10 +190,12 @@ if FUSION_ON and int(MC["n_runs"]) > 0:
                 "results/fusion/mc/level{{level}}/shard_{shard}_errors.npy",
                 shard=MC_SHARDS,
             ),
-            # the headline run, placed in the distribution (level 0 only)
+            # the headline run, placed in the distribution (level 0 only). A typical
+            # headline (a draw of this campaign) places itself, in rule fusion: the merge
+            # then runs beside it instead of after it (issue 18).
             single=lambda wc: (
                 [f"results/fusion/metrics/run_{PRIMARY_RUN}.json"]
-                if int(wc.level) == 0
+                if int(wc.level) == 0 and not HEADLINE_SHARDS
                 else []
             ),
         output:

@@ -585,15 +585,18 @@ def run_fusion(
         signals, repairs = read_evaluation_log(bag, params, prefix)
         vehicle = load_vehicle(params, vehicle_path)
         noise = _noise_model(params, noise_paths, signals)
-        headline = {}
+        headline, table = {}, None
         if mc_shards:
-            signals, headline = _typical_draw(signals, mc_shards, params, prefix)
+            signals, headline, table = _typical_draw(signals, mc_shards, params, prefix)
             logger.info("headline: Monte-Carlo run %d (centrality %.3f)", *headline.values())
         ecfg = {**fcfg["estimators_config"], "metric_prefix": prefix}
         est, metrics, reports = run_estimators(signals, vehicle, noise, ecfg)
         metrics.update(score_run(est, signals, vehicle.r, prefix))
         metrics.update(repairs)
         metrics.update(headline)
+        if table is not None:  # where the headline falls in its campaign (here, not in the
+            # merge, so that the merge need not wait for this run: issue 18)
+            metrics.update(_headline_quantiles(metrics, table, fcfg["mc"], prefix))
         inputs = [bag, *noise_paths.values(), *mc_shards]
         inputs += [vehicle_path] if vehicle_path else []
         prov = provenance("fusion", inputs, {**params, "run": run})
@@ -636,8 +639,20 @@ def nominal_level(mc: Mapping[str, Any]) -> int:
     return scales.index(1.0)
 
 
-def _typical_draw(signals, mc_shards, params, prefix: str) -> tuple[dict, dict]:
-    """The primary run's log redrawn with the seed of the campaign's most central run."""
+def _headline_quantiles(metrics, table: pd.DataFrame, mc, prefix: str) -> dict[str, float]:
+    """``<level prefix>.mc.*_headline_quantile`` of the headline run's ``metrics`` in the
+    nominal level's per-seed ``table`` (:func:`carfuse.fusion.montecarlo.headline_quantiles`;
+    the level's prefix as the merge names it: ``fusion`` for level 0)."""
+    from carfuse.fusion.montecarlo import headline_quantiles
+
+    level = nominal_level(mc)
+    mc_prefix = "fusion" if level == 0 else f"fusion.level{level}"
+    return headline_quantiles(metrics, table, prefix=mc_prefix, single_prefix=prefix)
+
+
+def _typical_draw(signals, mc_shards, params, prefix: str) -> tuple[dict, dict, pd.DataFrame]:
+    """The primary run's log redrawn with the seed of the campaign's most central run, the
+    headline metrics and the campaign's per-seed table (one row per run)."""
     from carfuse.fusion.headline import typical_run
     from carfuse.fusion.montecarlo import redraw_sensors, seed_for, shard_table
 
@@ -646,10 +661,14 @@ def _typical_draw(signals, mc_shards, params, prefix: str) -> tuple[dict, dict]:
     index, centrality = typical_run(table, headline_columns())
     mc = params["fusion"]["mc"]
     drawn = redraw_sensors(signals, params["sensors"], seed_for(int(mc["base_seed"]), index))
-    return drawn, {
-        f"{prefix}.headline.mc_index": index,
-        f"{prefix}.headline.centrality": centrality,
-    }
+    return (
+        drawn,
+        {
+            f"{prefix}.headline.mc_index": index,
+            f"{prefix}.headline.centrality": centrality,
+        },
+        table,
+    )
 
 
 def _nees_table(est: Mapping[str, pd.DataFrame], reports: Mapping) -> pd.DataFrame:
