@@ -504,12 +504,15 @@ def _store_mat(out, k, P):
             out[k, a, b] = P[a, b]
 
 
-@nb.njit(cache=True)
-def _outputs(N, n, store_cov, store_F):
-    # the kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
-    # they are not stored). Arrays the kernel writes in full are not zeroed first
-    # (xf, xp, Pf and dof at every step; Pp, Fs when stored: ~1 MB per stored run of
-    # the paper scenario); the placeholders stay zeros
+def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
+    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
+    they are not stored), allocated here by numpy, not in the kernel: numpy asks the
+    kernel for transparent huge pages on large arrays (``madvise``), so the first
+    writes of a stored run (3 kB per step of the 11-state model, ~105 MB for 0.1 h of
+    100 Hz log) fault 2 MB pages instead of 4 kB ones; measured here, filling 105 MB
+    took ~16 ms so against ~70 ms from numba's allocator, ~1.5 µs per filter step.
+    Arrays the kernel writes in full are not zeroed first (xf, xp, Pf and dof at
+    every step; Pp, Fs when stored); the placeholders stay zeros."""
     nc = N if store_cov else 1
     nF = (N - 1 if N > 1 else 1) if store_F else 1
     Pp = np.empty((nc, n, n)) if store_cov else np.zeros((nc, n, n))
@@ -553,12 +556,14 @@ def _cdkf_kernel(
     readmit,
     fi,
     fc,
+    outs,
 ):
+    # outs: the arrays of _outputs, filled here
     N = t.size
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _outputs(N, n, store_cov, store_F)
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = outs
     # per row: consecutive rejections, accepted at the previous step, at this step
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
@@ -603,7 +608,6 @@ def _cdkf_kernel(
             _store_mat(Pf, ci, P)
     if not store_cov:
         _store_mat(Pf, 0, P)
-    return xf, xp, Pf, Pp, Fs, nis, dof, rej, readm
 
 
 @dataclass
@@ -962,7 +966,8 @@ def run_cdkf(
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
+    outs = _outputs(t.size, n, bool(store_cov), bool(store_F))
+    _cdkf_kernel(
         t,
         rows,
         cols,
@@ -986,8 +991,9 @@ def run_cdkf(
         gate,
         int(nis_readmit),
         *(fpat if fq is None else _f_pattern(rows, cols, n, Fpre)),
+        outs,
     )
-    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
+    return KFResult(t, *outs)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
