@@ -46,9 +46,10 @@ paper's odometry block this is ``F[θ,ω] = c h (1+a)/2``,
 ``F[X,ω] = p c h² (2+a)/6 + q h (1+a)/2`` of :mod:`carfuse.fusion.cdkf`.
 
 The values φ_L(β_j, s) at s = h and at the quadrature points depend on (β_j, h) only:
-the kernels keep them from one interval to the next while those repeat (constant β and
-sampling interval: the exponentials are computed once per run), with the same numbers,
-so F and Q are bit-identical to a fresh computation.
+the kernels keep them, in a small cache indexed by h (:data:`N_SLOTS`: a log's intervals
+take a few values that differ in their last bits), while those repeat (constant β: the
+exponentials are computed about once per distinct interval and run), with the same
+numbers, so F and Q are bit-identical to a fresh computation.
 
 Models outside this shape (a diagonal entry on a state with inputs, a cycle, paths
 longer than :data:`MAX_PATH`, a non-diagonal Σ₁) get ``None`` from
@@ -291,7 +292,7 @@ def _phis(beta, s, lmax):
     return f0, f1, f2, f3, f4
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
     # an AR(1)-between-samples source j: its column of F and k² g gᵀ into Q (module
     # docstring); g: scratch (n,)
@@ -327,15 +328,34 @@ def _ar1_column(st, v, pv, sdiag, h, F, Q, g, j):
             Q[ia, ridx[r2]] += k2 * g[ia] * g[ridx[r2]]
 
 
-@nb.njit(cache=True)
-def _phi_table(st, v, sdiag, h, gx, gw, work):
+#: Slots of the kernels' cache of φ tables and Gram matrices (a power of 2): the
+#: sampling intervals of a log, ``h = t[k] − t[k−1]``, take a handful of values that
+#: differ in their last bits (the rounding of the time stamps: 17 distinct values over
+#: the 36,000 steps of 0.1 h at 100 Hz, 10 over the paper's 417), so one table kept for
+#: the last h missed at ~55 % of the steps and the exponentials took ~1 µs of the
+#: ~1.8 µs of a discretisation; with the slots, a run recomputes each distinct (β, h)
+#: about once (17 recomputations on that log). Slot by :func:`_slot`.
+N_SLOTS = 64
+
+
+@nb.njit(cache=True, inline="always")
+def _slot(h):
+    # the cache slot of an interval h > 0: Fibonacci hashing of its 53-bit mantissa
+    # (the top 6 bits of M·⌊2⁶⁴/φ⌋ mod 2⁶⁴). The intervals of a log differ by multiples
+    # of ulp(t), i.e. in the mantissa's middle bits with the low ones all zero, so its
+    # low bits alone would put them all into one slot
+    m, _ = math.frexp(h)
+    mant = np.uint64(m * 9007199254740992.0)  # m ∈ [0.5, 1): M ∈ [2⁵², 2⁵³)
+    return int((mant * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(58))
+
+
+@nb.njit(cache=True, inline="always")
+def _phi_table(st, v, sdiag, h, gx, gw, phi, key, G):
     # φ₀…φ₄(β_j, s) of every state j at s = h (row 0) and s = h·gx (rows 1…m, noise
-    # sources only) into work's table, and the noise sources' quadrature Gram matrices
+    # sources only) into the table phi, and the noise sources' quadrature Gram matrices
     # G[j, L₁, L₂] = Σ_p gw_p φ_{L₁}(β_j, h·gx_p) φ_{L₂}(β_j, h·gx_p); recomputed only for
-    # the j whose (β_j, h) changed since the last call (β and h are constant over most
-    # runs; a hit reuses the very numbers, so the result is bit-identical): the
-    # exponentials were ~60 % of the time
-    _, phi, key, G = work
+    # the j whose key (β_j, h) differs from what the table (one cache slot) holds (a
+    # hit reuses the very numbers, so the result is bit-identical)
     dz, ar1, lmax = st.dz, st.ar1, st.lmax
     for j in range(dz.size):
         z = dz[j]
@@ -362,7 +382,7 @@ def _phi_table(st, v, sdiag, h, gx, gw, work):
                     G[j, a, b] = acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # F = e^{Ā h} and Q over one interval (module docstring); work = _work(...).
     # F: e^{Ah} from the paths' products pv and φ_L(β_j, h). Q = ∫₀ʰ F(s) Σ₁ F(s)ᵀ ds by
@@ -373,7 +393,10 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
     # algebra; G of _phi_table, kept while β_j and h repeat) — the sum over the m points
     # is done once per (β_j, h), not per interval and entry. The loops are written out
     # here, not in helpers: a numba call with many array arguments costs ~100 ns.
-    g, phi, _, G = work
+    g, phis, keys, Gs = work
+    sl = _slot(h)  # this h's tables (β and h repeat over most runs)
+    phi = phis[sl]
+    G = Gs[sl]
     pv = g[F.shape[0] :]
     ti, tl, te, tptr, tpos, jpos = st.ti, st.tl, st.te, st.tptr, st.tpos, st.jpos
     ar1, ridx = st.ar1, st.ridx
@@ -383,7 +406,7 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
         for e in range(tl[t]):
             prod *= v[te[t, e]]
         pv[t] = prod
-    _phi_table(st, v, sdiag, h, gx, gw, work)
+    _phi_table(st, v, sdiag, h, gx, gw, phi, keys[sl], G)
     for a in range(n):
         for b in range(n):
             F[a, b] = 0.0
@@ -419,12 +442,15 @@ def _discretize(st, v, sdiag, h, F, Q, gx, gw, work):
 
 @nb.njit(cache=True)
 def _work(n, nterms):
-    # scratch of _discretize: g (n) followed by the path values (nterms), the φ table
-    # of _phi_table, its keys (β_j, h) per state (NaN: not filled yet) and the
+    # scratch of _discretize: g (n) followed by the path values (nterms), and per cache
+    # slot (N_SLOTS, see _slot) the φ table of _phi_table, its keys (β_j, h) per state
+    # (NaN: not filled yet; the tables are only read once their key is set) and the
     # quadrature Gram matrices G (n, 5, 5)
     m1 = _GL_X.size + 1
-    key = np.full((n, 2), np.nan)
-    return np.zeros(n + max(nterms, 1)), np.zeros((m1, n, 5)), key, np.zeros((n, 5, 5))
+    key = np.full((N_SLOTS, n, 2), np.nan)
+    phi = np.empty((N_SLOTS, m1, n, 5))
+    G = np.empty((N_SLOTS, n, 5, 5))
+    return np.zeros(n + max(nterms, 1)), phi, key, G
 
 
 @nb.njit(cache=True)
