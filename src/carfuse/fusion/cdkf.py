@@ -334,7 +334,7 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
         Q[a, a] += qd_add[k - 1, a]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
     # x ← F x (13), P ← F P Fᵀ + Q (14), F = F3[kk], Q = Q3[kk] (the precomputed
     # sequence, or the interval's own in a (1, n, n) array: no copy, no view), on F's
@@ -489,14 +489,14 @@ def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K,
     return nis_k, d
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _store_vec(out, k, x):
     # out[k] = x (explicit loop: numba's slice assignment is the slower generic path)
     for a in range(x.size):
         out[k, a] = x[a]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _store_mat(out, k, P):
     # out[k] = P (explicit loop, as _store_vec)
     for a in range(P.shape[0]):
@@ -709,8 +709,52 @@ def _f64(a, shape, name):
     return a
 
 
+@nb.njit(cache=True)
+def _not_finite(a):
+    # whether a (any shape, C-contiguous) has a non-finite entry
+    for v in a.ravel():
+        if not math.isfinite(v):
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _value_fault(t, Y, r, rd, vals, S, P0, H, x0, qd):
+    # the value checks of _checked_arrays in one compiled pass (~100 numpy calls, ~60 µs
+    # a run_cdkf call, were ~5 % of a Monte-Carlo run): rd ← r broadcast to Y's shape,
+    # 1 where Y is NaN; returns 0 (all good), 1 (t not finite or not strictly
+    # increasing), 2 (rd not finite or ≤ 0), 3 + i (the i-th of vals, S, P0, H, x0, qd
+    # has a non-finite entry), the first fault in that order
+    for k in range(t.size):
+        if not math.isfinite(t[k]) or (k > 0 and not t[k] - t[k - 1] > 0.0):
+            return 1
+    N, m = Y.shape
+    rf = r.ravel()
+    per_step = r.ndim == 2
+    bad = False
+    for k in range(N):
+        for i in range(m):
+            ri = rf[k * m + i] if per_step else rf[i]
+            v = 1.0 if np.isnan(Y[k, i]) else ri
+            rd[k, i] = v
+            bad |= not (math.isfinite(v) and v > 0.0)
+    if bad:
+        return 2
+    for i, arr in enumerate((vals, S, P0, H)):
+        if _not_finite(arr):
+            return 3 + i
+    if _not_finite(x0):
+        return 7
+    if _not_finite(qd):
+        return 8
+    return 0
+
+
 def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tuple:
     """:func:`run_cdkf`'s arrays as contiguous float64 (int64 pattern), shapes checked.
+
+    The shapes are checked here, the values in one compiled pass
+    (:func:`_value_fault`).
 
     Returns
     -------
@@ -727,7 +771,7 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     """
     t = _f64(t, None, "t").reshape(-1)
     N = t.size
-    if N < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if N < 1:
         raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
     rows = np.array([p[0] for p in pattern], dtype=np.int64)
     cols = np.array([p[1] for p in pattern], dtype=np.int64)
@@ -746,21 +790,17 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     r_diag = _f64(r_diag, None, "r_diag")
     if r_diag.shape not in ((m,), (N, m)):
         raise FusionInputError(f"run_cdkf: 'r_diag' must have shape {(m,)} or {(N, m)}")
-    r_diag = np.ascontiguousarray(np.where(np.isnan(Y), 1.0, np.broadcast_to(r_diag, (N, m))))
-    if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
-        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
     qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
-    for name, arr in (
-        ("a_values", vals),
-        ("S", S),
-        ("P0", P0),
-        ("H", H),
-        ("x0", x0),
-        ("qd_add", qd),
-    ):
-        if not np.all(np.isfinite(arr)):
-            raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
-    return t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd
+    rd = np.empty((N, m))
+    fault = _value_fault(t, Y, r_diag, rd, vals, S, P0, H, x0, qd)
+    if fault == 1:
+        raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
+    if fault == 2:
+        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
+    if fault >= 3:
+        name = ("a_values", "S", "P0", "H", "x0", "qd_add")[fault - 3]
+        raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
+    return t, rows, cols, vals, S, H, rd, Y, x0, P0, qd
 
 
 def _checked_ar1(where: str, odometry_model: str) -> bool:
