@@ -102,6 +102,7 @@ from carfuse.fusion.closed_form import _work as _cf_work
 from carfuse.fusion.closed_form import discretize as _cf_discretize
 from carfuse.fusion.error_model import A_PATTERN, IW
 from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.kf_kernels import _rank3, _sprowmac
 from carfuse.fusion.nees_kernel import cholesky_lower, inv_lower_fro2
 
 __all__ = [
@@ -335,14 +336,17 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
 
 
 @nb.njit(cache=True, inline="always")
-def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
+def _predict(F3, Q3, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes):
     # x ← F x (13), P ← F P Fᵀ + Q (14), F = F3[kk], Q = Q3[kk] (the precomputed
     # sequence, or the interval's own in a (1, n, n) array: no copy, no view), on F's
-    # structural non-zeros (fi, fc: fixed for
-    # the run, row-major; see _f_pattern), the upper triangle of P, mirrored. A
-    # structural zero that is numerically 0 adds ±0: the sums are those of the
-    # non-zeros alone, in the same order
+    # structural non-zeros (fi, fc: fixed for the run, row-major, row i's at
+    # frs[i]:frs[i+1]; see _f_pattern), P mirrored from its lower triangle. P, FP, Pn,
+    # Qt: rows padded to W = 4·len(lanes) (zeros past n), the row products by the
+    # vector intrinsic _sprowmac (each sum over the non-zeros alone, in their order, one
+    # multiply and one add per term: the numbers of the former scalar loops, whose
+    # structural zeros added ±0 to nothing)
     n = x.size
+    W = P.shape[1]
     nf = fi.size
     for z in range(nf):
         fv[z] = F3[kk, fi[z], fc[z]]
@@ -352,28 +356,19 @@ def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
         xn[fi[z]] += fv[z] * x[fc[z]]
     for i in range(n):
         x[i] = xn[i]
-        for b in range(n):
-            FP[i, b] = 0.0
-    for z in range(nf):
-        i = fi[z]
-        c = fc[z]
-        f = fv[z]
-        for b in range(n):
-            FP[i, b] += f * P[c, b]
+    for i in range(n):  # FP = F P, row by row
+        _sprowmac(FP, i * W, fv, frs[i], frs[i + 1], fc, P, Z, 0, lanes)
     # Pn[j, i] (i ≤ j, lower triangle: contiguous rows) = Q[i, j] + Σ_c FP[i, c] F[j, c]
-    # over row j's non-zeros, with FP transposed into P (free until the end)
+    # over row j's non-zeros, with FP transposed into P (free until the end) and Q's
+    # upper triangle as Qt's rows (the entries i > j are computed and not used)
     for i in range(n):
         for b in range(n):
             P[b, i] = FP[i, b]
     for j in range(n):
-        for i in range(j + 1):
-            Pn[j, i] = Q3[kk, i, j]
-    for z in range(nf):
-        j = fi[z]
-        c = fc[z]
-        f = fv[z]
-        for i in range(j + 1):
-            Pn[j, i] += P[c, i] * f
+        for i in range(n):
+            Qt[j, i] = Q3[kk, i, j]
+    for j in range(n):
+        _sprowmac(Pn, j * W, fv, frs[j], frs[j + 1], fc, P, Qt, j * W, lanes)
     for j in range(n):
         for i in range(j + 1):
             P[j, i] = Pn[j, i]
@@ -408,7 +403,7 @@ def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
     # and h P hᵀ then scale by (1 + λ)). P: upper triangle.
     if not inn * inn > gate * s:
         return 0, s
-    n = ph.size
+    n = P.shape[0]  # ph may be padded
     hp0 = s - ri
     other = 0  # other components accepted now or at the previous step
     for j in range(streak.size):
@@ -428,11 +423,13 @@ def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
 
 
 @nb.njit(cache=True, inline="always")
-def _joseph_update(x, P, ph, inn, s, ri, K, wh):
+def _joseph_update(x, P, ph, inn, s, ri, K, wh, rk, lanes):
     # K = P hᵀ/s, x ← x + K ν (17); Joseph form of (18): W = (I − K h) P,
     # P ← W (I − K h)ᵀ + r K Kᵀ, with W hᵀ = ph − K (h ph) = ph − K (s − r) (exact
-    # algebra, no product needed): three rank-1 terms on the upper triangle of P (the
-    # caller mirrors it once per step)
+    # algebra, no product needed): three rank-1 terms,
+    # P[a, b] ← ((P[a, b] − K_a ph_b) − w_a K_b) + (r K_a) K_b, by rows of W entries
+    # (_rank3; ph, K, rk padded with zeros). Only P's upper triangle is current (the
+    # caller mirrors it once per step): the lower one is computed, not used
     n = x.size
     for a in range(n):
         K[a] = ph[a] / s
@@ -440,19 +437,18 @@ def _joseph_update(x, P, ph, inn, s, ri, K, wh):
     hp = s - ri
     for a in range(n):
         wh[a] = ph[a] - K[a] * hp
-    for a in range(n):
-        ka = K[a]
-        wa = wh[a]
-        rka = ri * ka
-        for b in range(a, n):
-            P[a, b] = P[a, b] - ka * ph[b] - wa * K[b] + rka * K[b]
+        rk[a] = ri * K[a]
+    _rank3(P, K, ph, wh, rk, n, lanes)
 
 
 @nb.njit(cache=True, inline="always")
-def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm):
+def _update(
+    k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rk, lanes, rej, readm
+):
     # the sequential update (15)–(18) of step k over the components of Y[k] (NaN:
     # skipped); H by rows (hstart, hcol, hval); istate = (streak, accp, accn) of the
-    # gate, rows of one (3, m) int array; scratch ph, K, wh. P is worked on its upper
+    # gate, rows of one (3, m) int array; scratch ph, K, wh, rk (padded as P's rows,
+    # lanes: see _joseph_update). P is worked on its upper
     # triangle and mirrored at the end. Returns the NIS and its degrees of freedom.
     # (Arrays passed one by one, not in tuples: each tuple of arrays cost ~100 ns.)
     streak = istate[0]
@@ -478,7 +474,7 @@ def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K,
             readm[k] += 1
         streak[i] = 0
         accn[i] = 1
-        _joseph_update(x, P, ph, inn, s, ri, K, wh)
+        _joseph_update(x, P, ph, inn, s, ri, K, wh, rk, lanes)
         nis_k += inn * inn / s
         d += 1
     if d > 0:
@@ -498,9 +494,9 @@ def _store_vec(out, k, x):
 
 @nb.njit(cache=True, inline="always")
 def _store_mat(out, k, P):
-    # out[k] = P (explicit loop, as _store_vec)
-    for a in range(P.shape[0]):
-        for b in range(P.shape[1]):
+    # out[k] = P[:n, :n] (explicit loop, as _store_vec; P may be padded)
+    for a in range(out.shape[1]):
+        for b in range(out.shape[2]):
             out[k, a, b] = P[a, b]
 
 
@@ -557,8 +553,10 @@ def _cdkf_kernel(
     fi,
     fc,
     outs,
+    lanes,
 ):
-    # outs: the arrays of _outputs, filled here
+    # outs: the arrays of _outputs, filled here; lanes: ⌈n/4⌉ floats (their number
+    # carries the padded row width W = 4·len(lanes) into the compiled code)
     N = t.size
     n = x0.size
     m = H.shape[0]
@@ -567,17 +565,26 @@ def _cdkf_kernel(
     # per row: consecutive rejections, accepted at the previous step, at this step
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
-    P = P0.copy()
+    W = 4 * len(lanes)  # P and the row work arrays padded to W ≥ n (zeros past n)
+    P = np.zeros((n, W))
+    for a in range(n):
+        for b in range(n):
+            P[a, b] = P0[a, b]
     F3 = np.zeros((1, n, n))  # the interval's F, Q (when not precomputed)
     Q3 = np.zeros((1, n, n))
     F = F3[0]
     Q = Q3[0]
     v = np.zeros(nnz)
     fv = np.zeros(fi.size)
-    pred_w = (np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
-    ph = np.zeros(n)
-    K = np.zeros(n)
-    wh = np.zeros(n)
+    frs = np.zeros(n + 1, dtype=np.int64)  # F's pattern by rows (fi row-major)
+    for z in range(fi.size):
+        frs[fi[z] + 1] += 1
+    for i in range(n):
+        frs[i + 1] += frs[i]
+    xn = np.zeros(n)
+    FP, Pn, Qt = np.zeros((n, W)), np.zeros((n, W)), np.zeros((n, W))
+    Z = np.zeros(W)
+    ph, K, wh, rk = np.zeros(W), np.zeros(W), np.zeros(W), np.zeros(W)
     hstart, hcol, hval = _sparse_rows(H)
     sdiag = np.zeros(n)
     for a in range(n):
@@ -592,13 +599,30 @@ def _cdkf_kernel(
             Fk, Qk, kk = (Fpre, Qpre, k - 1) if use_pre else (F3, Q3, 0)
             if store_F:
                 _store_mat(Fs, k - 1, Fk[kk])
-            _predict(Fk, Qk, kk, x, P, fi, fc, fv, pred_w[0], pred_w[1], pred_w[2])
+            _predict(Fk, Qk, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes)
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
         if store_cov:
             _store_mat(Pp, ci, P)
         nis_k, d = _update(
-            k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm
+            k,
+            x,
+            P,
+            Y,
+            rdiag,
+            hstart,
+            hcol,
+            hval,
+            gate,
+            readmit,
+            istate,
+            ph,
+            K,
+            wh,
+            rk,
+            lanes,
+            rej,
+            readm,
         )
         if d > 0:
             nis[k] = nis_k
@@ -1032,6 +1056,7 @@ def run_cdkf(
         int(nis_readmit),
         *(fpat if fq is None else _f_pattern(rows, cols, n, Fpre)),
         outs,
+        (0.0,) * (-(-n // 4)),
     )
     return KFResult(t, *outs)
 

@@ -164,6 +164,87 @@ def _rank2(typingctx, P, K, u, w, n, lanes):
     return sig, codegen
 
 
+@intrinsic
+def _sprowmac(typingctx, out, o, fv, z0, z1, fc, b, init, io, lanes):
+    """out[o : o+W] = init[io : io+W] + Σ_{z0≤z<z1} fv[z] · b[fc[z]·W : fc[z]·W+W]
+    (flat indices, W = 4·len(lanes)): :func:`_rowmac` over the structural non-zeros
+    (fv, fc) of one row of a sparse matrix, z in order, each term one multiply and one
+    add — the sum of the non-zeros alone, in their order (``cdkf._predict``)."""
+    ok = _c_arrays(out, fv, b, init) and isinstance(lanes, types.UniTuple)
+    if not (ok and isinstance(fc, types.Array) and isinstance(fc.dtype, types.Integer)):
+        return None
+    nv = lanes.count
+    sig = types.void(out, o, fv, z0, z1, fc, b, init, io, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        out_, o_, fv_, z0_, z1_, fc_, b_, init_, io_ = (
+            context.cast(builder, v, t, types.intp) if isinstance(t, types.Integer) else v
+            for v, t in zip(args[:9], ty[:9], strict=True)
+        )
+        fca = context.make_array(ty[5])(context, builder, fc_)
+        acc = []
+        for j in range(nv):
+            v = builder.load(
+                _at(context, builder, ty[7], init_, builder.add(io_, _ip(4 * j)))[1], align=8
+            )
+            acc.append(cgutils.alloca_once_value(builder, v))
+        with cgutils.for_range_slice(builder, z0_, z1_, _ip(1), inc=True) as (z, _):
+            s = _splat(builder, builder.load(_at(context, builder, ty[2], fv_, z)[0]))
+            c = builder.load(builder.gep(fca.data, [z], inbounds=True))
+            c = context.cast(builder, c, ty[5].dtype, types.intp)
+            row = builder.mul(c, _ip(4 * nv))
+            for j in range(nv):
+                bv = builder.load(
+                    _at(context, builder, ty[6], b_, builder.add(row, _ip(4 * j)))[1], align=8
+                )
+                builder.store(_muladd(builder, s, bv, builder.load(acc[j])), acc[j])
+        for j in range(nv):
+            p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
+            builder.store(builder.load(acc[j]), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _rank3(typingctx, P, K, u, w, rk, n, lanes):
+    """P[a·W : a·W+W] ← ((P[a·W : a·W+W] − K[a] u[0:W]) − w[a] K[0:W]) + rk[a] K[0:W]
+    for a < n (flat indices, W = 4·len(lanes)), each term one multiply and one add: the
+    Joseph update of ``cdkf._joseph_update`` row by row, in its order."""
+    if not (_c_arrays(P, K, u, w, rk) and isinstance(lanes, types.UniTuple)):
+        return None
+    nv = lanes.count
+    sig = types.void(P, K, u, w, rk, n, lanes)
+
+    def codegen(context, builder, sig, args):
+        ty = sig.args
+        P_, K_, u_, w_, rk_ = args[:5]
+        n_ = context.cast(builder, args[5], ty[5], types.intp)
+        kv = [
+            builder.load(_at(context, builder, ty[1], K_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        uv = [
+            builder.load(_at(context, builder, ty[2], u_, _ip(4 * j))[1], align=8)
+            for j in range(nv)
+        ]
+        with cgutils.for_range(builder, n_) as loop:
+            a = loop.index
+            ka = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[1], K_, a)[0])))
+            wa = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[3], w_, a)[0])))
+            ra = _splat(builder, builder.load(_at(context, builder, ty[4], rk_, a)[0]))
+            row = builder.mul(a, _ip(4 * nv))
+            for j in range(nv):
+                p = _at(context, builder, ty[0], P_, builder.add(row, _ip(4 * j)))[1]
+                v = _muladd(builder, ka, uv[j], builder.load(p, align=8))
+                v = _muladd(builder, wa, kv[j], v)
+                builder.store(_muladd(builder, ra, kv[j], v), p, align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 def _ip(k):
     return ir.Constant(ir.IntType(64), k)
 
