@@ -67,7 +67,11 @@ The kernel is compiled with numba (``cache=True``; explicit loops that skip the
 structural zeros of A, F and C). F's pattern is fixed once per run (the closure of A's
 pattern, or the union of the given ``fq``'s non-zeros), F P Fᵀ + Q is computed on one
 triangle, the sequential update works on P's upper triangle and mirrors it once per
-step, and the closed form keeps its φ_L(β_j, ·) values while β_j and h repeat: every
+step, the row products of both run as LLVM vector code on rows padded to
+4⌈n/4⌉ (:func:`carfuse.fusion.kf_kernels._sprowmac`, ``_rank3``: each term one multiply
+and one add, in the order of the scalar loops), the closed form keeps its φ_L(β_j, ·)
+values per distinct (β_j, h) (:data:`carfuse.fusion.closed_form.N_SLOTS`), and the
+outputs are allocated by numpy (huge pages for the stored P, F): every
 floating-point sum runs in the order of the former per-step kernel, and the outputs
 are bit-identical to it (``tests/test_fusion_kernel_speed.py``, a frozen reference
 from main at 4c92ffa; the gated case amplifies a rounding change of 1e-16 in Q to
