@@ -173,3 +173,27 @@ def test_run_cdkf_closed_form_agrees_with_its_series_on_an_assembled_model():
     scale = np.max(np.abs(b.x_filt))
     assert np.max(np.abs(a.x_filt - b.x_filt)) <= 1e-9 * scale
     assert np.max(np.abs(a.P_filt - b.P_filt)) <= 1e-9 * np.max(np.abs(b.P_filt))
+
+
+@pytest.mark.parametrize("ar1", [False, True])
+def test_cached_tables_give_the_numbers_of_a_fresh_computation(ar1):
+    # The sequence discretisation keeps the φ tables of each (β, h) in N_SLOTS slots
+    # indexed by a hash of h. Reference: each interval discretised alone (a fresh
+    # cache), exact equality required — a hit must reuse the very numbers. The
+    # intervals revisit 100 values a few ulps apart (more than the slots: collisions
+    # evict) in a random order, and β of the model's Gauss–Markov sources changes for
+    # the last third (same h, other β: the key must miss).
+    rng = np.random.default_rng(5)
+    model = next(m for m in _assembled_models() if m.n >= 11)
+    S = np.diag(rng.random(model.n))
+    st = closed_form_structure(model.pattern, S, (IW,) if ar1 else ())
+    hs = np.nextafter(0.01, 1.0) + np.arange(100) * 3 * np.spacing(0.01)
+    h = hs[rng.integers(0, hs.size, size=600)]
+    v = rng.normal(size=(h.size, len(model.pattern)))
+    diag = [z for z, (i, j) in enumerate(model.pattern) if i == j]
+    v[:, diag] = -0.7
+    v[400:, diag] = -0.9
+    F, Q = discretize(st, v, np.diag(S), h)
+    for k in range(h.size):
+        Fk, Qk = discretize(st, v[k], np.diag(S), h[k])
+        assert np.array_equal(F[k], Fk) and np.array_equal(Q[k], Qk), k

@@ -248,3 +248,57 @@ def test_f_pattern_holds_every_non_zero_of_F(ref):
         )  # fmt: skip
         assert np.all(r.F[:, ~on] == 0.0), name
         assert np.all(np.any(r.F != 0.0, axis=0)[on]), name  # and nothing more
+
+
+def test_vector_row_products_are_the_scalar_loops_bit_for_bit():
+    # kf_kernels._sprowmac and _rank3 (run_cdkf's predict and Joseph update) against the
+    # plain loops they replaced, on seeded random rows padded to W = 12 (n = 11):
+    # exact equality — the same multiplies and adds in the same order, no fused
+    # multiply-add, so no tolerance applies. Sparse rows with an empty row included.
+    import numba as nb
+
+    from carfuse.fusion.kf_kernels import _rank3, _sprowmac
+
+    @nb.njit
+    def vec(fv, fc, frs, B, init, K, u, w, rk, P, lanes):
+        n, W = B.shape[0], B.shape[1]
+        out = np.zeros((n, W))
+        for i in range(n):
+            _sprowmac(out, i * W, fv, frs[i], frs[i + 1], fc, B, init, i * W, lanes)
+        _rank3(P, K, u, w, rk, n, lanes)
+        return out
+
+    @nb.njit
+    def loops(fv, fc, frs, B, init, K, u, w, rk, P, n):
+        out = np.zeros((n, n))
+        for i in range(n):
+            for b in range(n):
+                out[i, b] = init[i, b]
+            for z in range(frs[i], frs[i + 1]):
+                for b in range(n):
+                    out[i, b] += fv[z] * B[fc[z], b]
+        for a in range(n):
+            for b in range(n):
+                P[a, b] = P[a, b] - K[a] * u[b] - w[a] * K[b] + rk[a] * K[b]
+        return out
+
+    rng = np.random.default_rng(11)
+    n, W = 11, 12
+    for _ in range(20):
+        mask = rng.random((n, n)) < 0.35
+        mask[3] = False  # an empty row
+        fi, fc = np.nonzero(mask)
+        frs = np.searchsorted(fi, np.arange(n + 1)).astype(np.int64)
+        fv = rng.standard_normal(fi.size) * 10.0 ** rng.integers(-8, 3, fi.size)
+        B, init, P = (np.zeros((n, W)) for _ in range(3))
+        B[:, :n] = rng.standard_normal((n, n))
+        init[:, :n] = rng.standard_normal((n, n)) * 1e-3
+        P[:, :n] = rng.standard_normal((n, n))
+        K, u, w, rk = (np.zeros(W) for _ in range(4))
+        for a in (K, u, w, rk):
+            a[:n] = rng.standard_normal(n)
+        Pv, Pl = P.copy(), P[:, :n].copy()
+        ov = vec(fv, fc.astype(np.int64), frs, B, init, K, u, w, rk, Pv, (0.0,) * 3)
+        ol = loops(fv, fc.astype(np.int64), frs, B, init, K, u, w, rk, Pl, n)
+        assert np.array_equal(ov[:, :n], ol) and np.array_equal(Pv[:, :n], Pl)
+        assert not np.any(ov[:, n:]) and not np.any(Pv[:, n:])  # the padding stays 0
