@@ -1060,7 +1060,7 @@ def run_cdkf(
         int(nis_readmit),
         *(fpat if fq is None else _f_pattern(rows, cols, n, Fpre)),
         outs,
-        (0.0,) * (-(-n // 4)),
+        (0.0,) * max(1, -(-n // 4)),  # ⌈n/4⌉ vectors of 4 per padded row
     )
     return KFResult(t, *outs)
 
