@@ -67,7 +67,11 @@ The kernel is compiled with numba (``cache=True``; explicit loops that skip the
 structural zeros of A, F and C). F's pattern is fixed once per run (the closure of A's
 pattern, or the union of the given ``fq``'s non-zeros), F P Fᵀ + Q is computed on one
 triangle, the sequential update works on P's upper triangle and mirrors it once per
-step, and the closed form keeps its φ_L(β_j, ·) values while β_j and h repeat: every
+step, the row products of both run as LLVM vector code on rows padded to
+4⌈n/4⌉ (:func:`carfuse.fusion.kf_kernels._sprowmac`, ``_rank3``: each term one multiply
+and one add, in the order of the scalar loops), the closed form keeps its φ_L(β_j, ·)
+values per distinct (β_j, h) (:data:`carfuse.fusion.closed_form.N_SLOTS`), and the
+outputs are allocated by numpy (huge pages for the stored P, F): every
 floating-point sum runs in the order of the former per-step kernel, and the outputs
 are bit-identical to it (``tests/test_fusion_kernel_speed.py``, a frozen reference
 from main at 4c92ffa; the gated case amplifies a rounding change of 1e-16 in Q to
@@ -102,6 +106,7 @@ from carfuse.fusion.closed_form import _work as _cf_work
 from carfuse.fusion.closed_form import discretize as _cf_discretize
 from carfuse.fusion.error_model import A_PATTERN, IW
 from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.kf_kernels import _rank3, _sprowmac
 from carfuse.fusion.nees_kernel import cholesky_lower, inv_lower_fro2
 
 __all__ = [
@@ -334,15 +339,18 @@ def _interval_fq(k, t, vals, qd_add, average, pre, em, series, v, F, Q):
         Q[a, a] += qd_add[k - 1, a]
 
 
-@nb.njit(cache=True)
-def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
+@nb.njit(cache=True, inline="always")
+def _predict(F3, Q3, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes):
     # x ← F x (13), P ← F P Fᵀ + Q (14), F = F3[kk], Q = Q3[kk] (the precomputed
     # sequence, or the interval's own in a (1, n, n) array: no copy, no view), on F's
-    # structural non-zeros (fi, fc: fixed for
-    # the run, row-major; see _f_pattern), the upper triangle of P, mirrored. A
-    # structural zero that is numerically 0 adds ±0: the sums are those of the
-    # non-zeros alone, in the same order
+    # structural non-zeros (fi, fc: fixed for the run, row-major, row i's at
+    # frs[i]:frs[i+1]; see _f_pattern), P mirrored from its lower triangle. P, FP, Pn,
+    # Qt: rows padded to W = 4·len(lanes) (zeros past n), the row products by the
+    # vector intrinsic _sprowmac (each sum over the non-zeros alone, in their order, one
+    # multiply and one add per term: the numbers of the former scalar loops, whose
+    # structural zeros added ±0 to nothing)
     n = x.size
+    W = P.shape[1]
     nf = fi.size
     for z in range(nf):
         fv[z] = F3[kk, fi[z], fc[z]]
@@ -352,28 +360,19 @@ def _predict(F3, Q3, kk, x, P, fi, fc, fv, xn, FP, Pn):
         xn[fi[z]] += fv[z] * x[fc[z]]
     for i in range(n):
         x[i] = xn[i]
-        for b in range(n):
-            FP[i, b] = 0.0
-    for z in range(nf):
-        i = fi[z]
-        c = fc[z]
-        f = fv[z]
-        for b in range(n):
-            FP[i, b] += f * P[c, b]
+    for i in range(n):  # FP = F P, row by row
+        _sprowmac(FP, i * W, fv, frs[i], frs[i + 1], fc, P, Z, 0, lanes)
     # Pn[j, i] (i ≤ j, lower triangle: contiguous rows) = Q[i, j] + Σ_c FP[i, c] F[j, c]
-    # over row j's non-zeros, with FP transposed into P (free until the end)
+    # over row j's non-zeros, with FP transposed into P (free until the end) and Q's
+    # upper triangle as Qt's rows (the entries i > j are computed and not used)
     for i in range(n):
         for b in range(n):
             P[b, i] = FP[i, b]
     for j in range(n):
-        for i in range(j + 1):
-            Pn[j, i] = Q3[kk, i, j]
-    for z in range(nf):
-        j = fi[z]
-        c = fc[z]
-        f = fv[z]
-        for i in range(j + 1):
-            Pn[j, i] += P[c, i] * f
+        for i in range(n):
+            Qt[j, i] = Q3[kk, i, j]
+    for j in range(n):
+        _sprowmac(Pn, j * W, fv, frs[j], frs[j + 1], fc, P, Qt, j * W, lanes)
     for j in range(n):
         for i in range(j + 1):
             P[j, i] = Pn[j, i]
@@ -408,7 +407,7 @@ def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
     # and h P hᵀ then scale by (1 + λ)). P: upper triangle.
     if not inn * inn > gate * s:
         return 0, s
-    n = ph.size
+    n = P.shape[0]  # ph may be padded
     hp0 = s - ri
     other = 0  # other components accepted now or at the previous step
     for j in range(streak.size):
@@ -428,11 +427,13 @@ def _gate(i, inn, s, ri, gate, readmit, streak, accp, accn, P, ph):
 
 
 @nb.njit(cache=True, inline="always")
-def _joseph_update(x, P, ph, inn, s, ri, K, wh):
+def _joseph_update(x, P, ph, inn, s, ri, K, wh, rk, lanes):
     # K = P hᵀ/s, x ← x + K ν (17); Joseph form of (18): W = (I − K h) P,
     # P ← W (I − K h)ᵀ + r K Kᵀ, with W hᵀ = ph − K (h ph) = ph − K (s − r) (exact
-    # algebra, no product needed): three rank-1 terms on the upper triangle of P (the
-    # caller mirrors it once per step)
+    # algebra, no product needed): three rank-1 terms,
+    # P[a, b] ← ((P[a, b] − K_a ph_b) − w_a K_b) + (r K_a) K_b, by rows of W entries
+    # (_rank3; ph, K, rk padded with zeros). Only P's upper triangle is current (the
+    # caller mirrors it once per step): the lower one is computed, not used
     n = x.size
     for a in range(n):
         K[a] = ph[a] / s
@@ -440,19 +441,18 @@ def _joseph_update(x, P, ph, inn, s, ri, K, wh):
     hp = s - ri
     for a in range(n):
         wh[a] = ph[a] - K[a] * hp
-    for a in range(n):
-        ka = K[a]
-        wa = wh[a]
-        rka = ri * ka
-        for b in range(a, n):
-            P[a, b] = P[a, b] - ka * ph[b] - wa * K[b] + rka * K[b]
+        rk[a] = ri * K[a]
+    _rank3(P, K, ph, wh, rk, n, lanes)
 
 
 @nb.njit(cache=True, inline="always")
-def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm):
+def _update(
+    k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rk, lanes, rej, readm
+):
     # the sequential update (15)–(18) of step k over the components of Y[k] (NaN:
     # skipped); H by rows (hstart, hcol, hval); istate = (streak, accp, accn) of the
-    # gate, rows of one (3, m) int array; scratch ph, K, wh. P is worked on its upper
+    # gate, rows of one (3, m) int array; scratch ph, K, wh, rk (padded as P's rows,
+    # lanes: see _joseph_update). P is worked on its upper
     # triangle and mirrored at the end. Returns the NIS and its degrees of freedom.
     # (Arrays passed one by one, not in tuples: each tuple of arrays cost ~100 ns.)
     streak = istate[0]
@@ -478,7 +478,7 @@ def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K,
             readm[k] += 1
         streak[i] = 0
         accn[i] = 1
-        _joseph_update(x, P, ph, inn, s, ri, K, wh)
+        _joseph_update(x, P, ph, inn, s, ri, K, wh, rk, lanes)
         nis_k += inn * inn / s
         d += 1
     if d > 0:
@@ -489,27 +489,30 @@ def _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K,
     return nis_k, d
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _store_vec(out, k, x):
     # out[k] = x (explicit loop: numba's slice assignment is the slower generic path)
     for a in range(x.size):
         out[k, a] = x[a]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _store_mat(out, k, P):
-    # out[k] = P (explicit loop, as _store_vec)
-    for a in range(P.shape[0]):
-        for b in range(P.shape[1]):
+    # out[k] = P[:n, :n] (explicit loop, as _store_vec; P may be padded)
+    for a in range(out.shape[1]):
+        for b in range(out.shape[2]):
             out[k, a, b] = P[a, b]
 
 
-@nb.njit(cache=True)
-def _outputs(N, n, store_cov, store_F):
-    # the kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
-    # they are not stored). Arrays the kernel writes in full are not zeroed first
-    # (xf, xp, Pf and dof at every step; Pp, Fs when stored: ~1 MB per stored run of
-    # the paper scenario); the placeholders stay zeros
+def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
+    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
+    they are not stored), allocated here by numpy, not in the kernel: numpy asks the
+    kernel for transparent huge pages on large arrays (``madvise``), so the first
+    writes of a stored run (3 kB per step of the 11-state model, ~105 MB for 0.1 h of
+    100 Hz log) fault 2 MB pages instead of 4 kB ones; measured here, filling 105 MB
+    took ~16 ms so against ~70 ms from numba's allocator, ~1.5 µs per filter step.
+    Arrays the kernel writes in full are not zeroed first (xf, xp, Pf and dof at
+    every step; Pp, Fs when stored); the placeholders stay zeros."""
     nc = N if store_cov else 1
     nF = (N - 1 if N > 1 else 1) if store_F else 1
     Pp = np.empty((nc, n, n)) if store_cov else np.zeros((nc, n, n))
@@ -553,26 +556,39 @@ def _cdkf_kernel(
     readmit,
     fi,
     fc,
+    outs,
+    lanes,
 ):
+    # outs: the arrays of _outputs, filled here; lanes: ⌈n/4⌉ floats (their number
+    # carries the padded row width W = 4·len(lanes) into the compiled code)
     N = t.size
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _outputs(N, n, store_cov, store_F)
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = outs
     # per row: consecutive rejections, accepted at the previous step, at this step
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
-    P = P0.copy()
+    W = 4 * len(lanes)  # P and the row work arrays padded to W ≥ n (zeros past n)
+    P = np.zeros((n, W))
+    for a in range(n):
+        for b in range(n):
+            P[a, b] = P0[a, b]
     F3 = np.zeros((1, n, n))  # the interval's F, Q (when not precomputed)
     Q3 = np.zeros((1, n, n))
     F = F3[0]
     Q = Q3[0]
     v = np.zeros(nnz)
     fv = np.zeros(fi.size)
-    pred_w = (np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
-    ph = np.zeros(n)
-    K = np.zeros(n)
-    wh = np.zeros(n)
+    frs = np.zeros(n + 1, dtype=np.int64)  # F's pattern by rows (fi row-major)
+    for z in range(fi.size):
+        frs[fi[z] + 1] += 1
+    for i in range(n):
+        frs[i + 1] += frs[i]
+    xn = np.zeros(n)
+    FP, Pn, Qt = np.zeros((n, W)), np.zeros((n, W)), np.zeros((n, W))
+    Z = np.zeros(W)
+    ph, K, wh, rk = np.zeros(W), np.zeros(W), np.zeros(W), np.zeros(W)
     hstart, hcol, hval = _sparse_rows(H)
     sdiag = np.zeros(n)
     for a in range(n):
@@ -587,13 +603,30 @@ def _cdkf_kernel(
             Fk, Qk, kk = (Fpre, Qpre, k - 1) if use_pre else (F3, Q3, 0)
             if store_F:
                 _store_mat(Fs, k - 1, Fk[kk])
-            _predict(Fk, Qk, kk, x, P, fi, fc, fv, pred_w[0], pred_w[1], pred_w[2])
+            _predict(Fk, Qk, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes)
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
         if store_cov:
             _store_mat(Pp, ci, P)
         nis_k, d = _update(
-            k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate, ph, K, wh, rej, readm
+            k,
+            x,
+            P,
+            Y,
+            rdiag,
+            hstart,
+            hcol,
+            hval,
+            gate,
+            readmit,
+            istate,
+            ph,
+            K,
+            wh,
+            rk,
+            lanes,
+            rej,
+            readm,
         )
         if d > 0:
             nis[k] = nis_k
@@ -603,7 +636,6 @@ def _cdkf_kernel(
             _store_mat(Pf, ci, P)
     if not store_cov:
         _store_mat(Pf, 0, P)
-    return xf, xp, Pf, Pp, Fs, nis, dof, rej, readm
 
 
 @dataclass
@@ -705,8 +737,52 @@ def _f64(a, shape, name):
     return a
 
 
+@nb.njit(cache=True)
+def _not_finite(a):
+    # whether a (any shape, C-contiguous) has a non-finite entry
+    for v in a.ravel():
+        if not math.isfinite(v):
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _value_fault(t, Y, r, rd, vals, S, P0, H, x0, qd):
+    # the value checks of _checked_arrays in one compiled pass (~100 numpy calls, ~60 µs
+    # a run_cdkf call, were ~5 % of a Monte-Carlo run): rd ← r broadcast to Y's shape,
+    # 1 where Y is NaN; returns 0 (all good), 1 (t not finite or not strictly
+    # increasing), 2 (rd not finite or ≤ 0), 3 + i (the i-th of vals, S, P0, H, x0, qd
+    # has a non-finite entry), the first fault in that order
+    for k in range(t.size):
+        if not math.isfinite(t[k]) or (k > 0 and not t[k] - t[k - 1] > 0.0):
+            return 1
+    N, m = Y.shape
+    rf = r.ravel()
+    per_step = r.ndim == 2
+    bad = False
+    for k in range(N):
+        for i in range(m):
+            ri = rf[k * m + i] if per_step else rf[i]
+            v = 1.0 if np.isnan(Y[k, i]) else ri
+            rd[k, i] = v
+            bad |= not (math.isfinite(v) and v > 0.0)
+    if bad:
+        return 2
+    for i, arr in enumerate((vals, S, P0, H)):
+        if _not_finite(arr):
+            return 3 + i
+    if _not_finite(x0):
+        return 7
+    if _not_finite(qd):
+        return 8
+    return 0
+
+
 def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tuple:
     """:func:`run_cdkf`'s arrays as contiguous float64 (int64 pattern), shapes checked.
+
+    The shapes are checked here, the values in one compiled pass
+    (:func:`_value_fault`).
 
     Returns
     -------
@@ -723,7 +799,7 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     """
     t = _f64(t, None, "t").reshape(-1)
     N = t.size
-    if N < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+    if N < 1:
         raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
     rows = np.array([p[0] for p in pattern], dtype=np.int64)
     cols = np.array([p[1] for p in pattern], dtype=np.int64)
@@ -742,21 +818,17 @@ def _checked_arrays(t, a_values, pattern, S, H, r_diag, Y, x0, P0, qd_add) -> tu
     r_diag = _f64(r_diag, None, "r_diag")
     if r_diag.shape not in ((m,), (N, m)):
         raise FusionInputError(f"run_cdkf: 'r_diag' must have shape {(m,)} or {(N, m)}")
-    r_diag = np.ascontiguousarray(np.where(np.isnan(Y), 1.0, np.broadcast_to(r_diag, (N, m))))
-    if np.any(~np.isfinite(r_diag)) or np.any(r_diag <= 0):
-        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
     qd = np.zeros((max(N - 1, 1), n)) if qd_add is None else _f64(qd_add, (N - 1, n), "qd_add")
-    for name, arr in (
-        ("a_values", vals),
-        ("S", S),
-        ("P0", P0),
-        ("H", H),
-        ("x0", x0),
-        ("qd_add", qd),
-    ):
-        if not np.all(np.isfinite(arr)):
-            raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
-    return t, rows, cols, vals, S, H, r_diag, Y, x0, P0, qd
+    rd = np.empty((N, m))
+    fault = _value_fault(t, Y, r_diag, rd, vals, S, P0, H, x0, qd)
+    if fault == 1:
+        raise FusionInputError("run_cdkf: 't' must be finite and strictly increasing")
+    if fault == 2:
+        raise FusionInputError("run_cdkf: 'r_diag' must be finite and > 0")
+    if fault >= 3:
+        name = ("a_values", "S", "P0", "H", "x0", "qd_add")[fault - 3]
+        raise FusionInputError(f"run_cdkf: '{name}' has non-finite entries")
+    return t, rows, cols, vals, S, H, rd, Y, x0, P0, qd
 
 
 def _checked_ar1(where: str, odometry_model: str) -> bool:
@@ -962,7 +1034,8 @@ def run_cdkf(
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = _cdkf_kernel(
+    outs = _outputs(t.size, n, bool(store_cov), bool(store_F))
+    _cdkf_kernel(
         t,
         rows,
         cols,
@@ -986,8 +1059,10 @@ def run_cdkf(
         gate,
         int(nis_readmit),
         *(fpat if fq is None else _f_pattern(rows, cols, n, Fpre)),
+        outs,
+        (0.0,) * max(1, -(-n // 4)),  # ⌈n/4⌉ vectors of 4 per padded row
     )
-    return KFResult(t, xf, xp, Pf, Pp, Fs, nis, dof, rej, readm)
+    return KFResult(t, *outs)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:
