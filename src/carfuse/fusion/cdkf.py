@@ -531,34 +531,9 @@ def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
 
 
 @nb.njit(cache=True)
-def _cdkf_kernel(
-    t,
-    rows,
-    cols,
-    vals,
-    S,
-    qd_add,
-    H,
-    rdiag,
-    Y,
-    x0,
-    P0,
-    store_cov,
-    store_F,
-    average,
-    blocks,
-    fast,
-    st,
-    use_pre,
-    Fpre,
-    Qpre,
-    gate,
-    readmit,
-    fi,
-    fc,
-    outs,
-    lanes,
-):
+def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov, store_F,
+                 average, blocks, fast, st, use_pre, Fpre, Qpre, gate, readmit, fi, fc,
+                 outs, lanes):  # fmt: skip
     # outs: the arrays of _outputs, filled here; lanes: ⌈n/4⌉ floats (their number
     # carries the padded row width W = 4·len(lanes) into the compiled code)
     N = t.size
@@ -608,26 +583,8 @@ def _cdkf_kernel(
         _store_vec(xp, k, x)
         if store_cov:
             _store_mat(Pp, ci, P)
-        nis_k, d = _update(
-            k,
-            x,
-            P,
-            Y,
-            rdiag,
-            hstart,
-            hcol,
-            hval,
-            gate,
-            readmit,
-            istate,
-            ph,
-            K,
-            wh,
-            rk,
-            lanes,
-            rej,
-            readm,
-        )
+        nis_k, d = _update(k, x, P, Y, rdiag, hstart, hcol, hval, gate, readmit, istate,
+                           ph, K, wh, rk, lanes, rej, readm)  # fmt: skip
         if d > 0:
             nis[k] = nis_k
         dof[k] = d
