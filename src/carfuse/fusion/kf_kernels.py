@@ -105,12 +105,7 @@ def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
             context.cast(builder, v, t, types.intp) if isinstance(t, types.Integer) else v
             for v, t in zip(args[:8], ty[:8], strict=True)
         )
-        acc = []
-        for j in range(nv):
-            v = builder.load(
-                _at(context, builder, ty[5], init_, builder.add(io_, _ip(4 * j)))[1], align=8
-            )
-            acc.append(cgutils.alloca_once_value(builder, v))
+        acc = _acc_init(context, builder, ty[5], init_, io_, nv)
         with cgutils.for_range(builder, n_) as loop:
             c = loop.index
             s = builder.load(_at(context, builder, ty[2], a_, builder.add(ao_, c))[0])
@@ -121,9 +116,7 @@ def _rowmac(typingctx, out, o, a, ao, b, init, io, n, lanes):
                     _at(context, builder, ty[4], b_, builder.add(row, _ip(4 * j)))[1], align=8
                 )
                 builder.store(_muladd(builder, s, bv, builder.load(acc[j])), acc[j])
-        for j in range(nv):
-            p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
-            builder.store(builder.load(acc[j]), p, align=8)
+        _acc_store(context, builder, ty[0], out_, o_, acc, nv)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -142,14 +135,8 @@ def _rank2(typingctx, P, K, u, w, n, lanes):
         ty = sig.args
         P_, K_, u_, w_ = args[:4]
         n_ = context.cast(builder, args[4], ty[4], types.intp)
-        kv = [
-            builder.load(_at(context, builder, ty[1], K_, _ip(4 * j))[1], align=8)
-            for j in range(nv)
-        ]
-        uv = [
-            builder.load(_at(context, builder, ty[2], u_, _ip(4 * j))[1], align=8)
-            for j in range(nv)
-        ]
+        kv = _vectors(context, builder, ty[1], K_, nv)
+        uv = _vectors(context, builder, ty[2], u_, nv)
         with cgutils.for_range(builder, n_) as loop:
             a = loop.index
             ka = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[1], K_, a)[0])))
@@ -183,12 +170,7 @@ def _sprowmac(typingctx, out, o, fv, z0, z1, fc, b, init, io, lanes):
             for v, t in zip(args[:9], ty[:9], strict=True)
         )
         fca = context.make_array(ty[5])(context, builder, fc_)
-        acc = []
-        for j in range(nv):
-            v = builder.load(
-                _at(context, builder, ty[7], init_, builder.add(io_, _ip(4 * j)))[1], align=8
-            )
-            acc.append(cgutils.alloca_once_value(builder, v))
+        acc = _acc_init(context, builder, ty[7], init_, io_, nv)
         with cgutils.for_range_slice(builder, z0_, z1_, _ip(1), inc=True) as (z, _):
             s = _splat(builder, builder.load(_at(context, builder, ty[2], fv_, z)[0]))
             c = builder.load(builder.gep(fca.data, [z], inbounds=True))
@@ -199,9 +181,7 @@ def _sprowmac(typingctx, out, o, fv, z0, z1, fc, b, init, io, lanes):
                     _at(context, builder, ty[6], b_, builder.add(row, _ip(4 * j)))[1], align=8
                 )
                 builder.store(_muladd(builder, s, bv, builder.load(acc[j])), acc[j])
-        for j in range(nv):
-            p = _at(context, builder, ty[0], out_, builder.add(o_, _ip(4 * j)))[1]
-            builder.store(builder.load(acc[j]), p, align=8)
+        _acc_store(context, builder, ty[0], out_, o_, acc, nv)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -221,14 +201,8 @@ def _rank3(typingctx, P, K, u, w, rk, n, lanes):
         ty = sig.args
         P_, K_, u_, w_, rk_ = args[:5]
         n_ = context.cast(builder, args[5], ty[5], types.intp)
-        kv = [
-            builder.load(_at(context, builder, ty[1], K_, _ip(4 * j))[1], align=8)
-            for j in range(nv)
-        ]
-        uv = [
-            builder.load(_at(context, builder, ty[2], u_, _ip(4 * j))[1], align=8)
-            for j in range(nv)
-        ]
+        kv = _vectors(context, builder, ty[1], K_, nv)
+        uv = _vectors(context, builder, ty[2], u_, nv)
         with cgutils.for_range(builder, n_) as loop:
             a = loop.index
             ka = _splat(builder, builder.fneg(builder.load(_at(context, builder, ty[1], K_, a)[0])))
@@ -247,6 +221,27 @@ def _rank3(typingctx, P, K, u, w, rk, n, lanes):
 
 def _ip(k):
     return ir.Constant(ir.IntType(64), k)
+
+
+def _acc_init(context, builder, ty, init, io, nv):
+    """Codegen: nv stack accumulators holding the vectors init[io + 4j : io + 4j + 4]."""
+    acc = []
+    for j in range(nv):
+        v = builder.load(_at(context, builder, ty, init, builder.add(io, _ip(4 * j)))[1], align=8)
+        acc.append(cgutils.alloca_once_value(builder, v))
+    return acc
+
+
+def _acc_store(context, builder, ty, out, o, acc, nv):
+    """Codegen: out[o + 4j : o + 4j + 4] ← the accumulators of :func:`_acc_init`."""
+    for j in range(nv):
+        p = _at(context, builder, ty, out, builder.add(o, _ip(4 * j)))[1]
+        builder.store(builder.load(acc[j]), p, align=8)
+
+
+def _vectors(context, builder, ty, arr, nv):
+    """Codegen: the nv vectors arr[4j : 4j + 4], loaded."""
+    return [builder.load(_at(context, builder, ty, arr, _ip(4 * j))[1], align=8) for j in range(nv)]
 
 
 @nb.njit(cache=True)

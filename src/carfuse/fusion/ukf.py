@@ -86,6 +86,7 @@ import pandas as pd
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from carfuse.fusion.errors import FusionInputError
+from carfuse.fusion.nees_kernel import cholesky_lower
 from carfuse.model.sensor_error import ar1_k2, ar1_to_gm, gm_to_ar1, stationary_var_gm
 from carfuse.model.vehicle import VehicleParams, pose_rates, specific_force
 
@@ -917,23 +918,9 @@ def _hx_point(x, geo, out):
 
 @nb.njit(cache=True)
 def _chol(A, L):
-    # lower Cholesky factor of A into L; False if A is not positive definite
-    n = A.shape[0]
+    # lower Cholesky factor of A into L (zero above); False if A is not positive definite
     L[:, :] = 0.0
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / d
-    return True
+    return cholesky_lower(A, L, A.shape[0])
 
 
 @nb.njit(cache=True)
