@@ -193,3 +193,17 @@ def test_first_order_keeps_variance_and_zero_frequency_density():
     # Already first order: unchanged, nothing said.
     tach = SensorError.from_ar1(0.8, 0.0242, 0.048)
     assert tach.first_order(20.0) == (tach, "")
+
+
+def test_ar1_recursion_is_bitwise_lfilter():
+    """The compiled AR(1) recursion of (32) against scipy.signal.lfilter (reference),
+    tolerance 0: the same operations in the same order (see its docstring)."""
+    from scipy.signal import lfilter
+
+    from carfuse.model._recursions import ar1_filter
+
+    rng = np.random.default_rng(32)
+    for a in (0.0, 0.5, -0.7, 0.8, 1.0 - 1e-9):
+        for n in (0, 1, 2, 417, 20000):
+            u = rng.standard_normal(n) * rng.uniform(1e-6, 10.0)
+            assert np.array_equal(ar1_filter(a, u), lfilter([1.0], [1.0, -a], u))

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
+from carfuse.chi2 import chi2_ppf
 from carfuse.fusion.errors import FusionConfigError
 from carfuse.logs import find_still_segments
 
@@ -155,7 +155,7 @@ def still_gyro_bias(
         raise FusionConfigError("fusion: the gyro bias prior needs a variance > 0")
     m, v = _segments(signals, max_wheel_rate, white_var)
     keep = np.ones(m.size, bool)
-    thr = chi2.ppf(gate, 1) if gate < 1.0 else np.inf
+    thr = chi2_ppf(gate, 1) if gate < 1.0 else np.inf
     while keep.sum() > 1 and np.isfinite(thr):
         nis = np.full(m.size, -np.inf)
         for j in np.flatnonzero(keep):

@@ -723,12 +723,12 @@ def _ar1_series(
     a: float, k2: float, mean: float, std: float, rng: np.random.Generator, n: int
 ) -> np.ndarray:
     """``d_0 = mean + std·e_0``, ``d_i = a d_{i-1} + k e_i`` (32), shape (n,)."""
-    from scipy.signal import lfilter
+    from carfuse.model._recursions import ar1_filter  # numba, loaded on first use
 
     e = rng.standard_normal(n)
     drive = math.sqrt(k2) * e
     drive[0] = mean + std * e[0]
-    return lfilter([1.0], [1.0, -a], drive)
+    return ar1_filter(float(a), drive)
 
 
 def _ramp_series(

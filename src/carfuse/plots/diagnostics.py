@@ -31,8 +31,8 @@ import matplotlib
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from scipy import stats
 
+from carfuse import chi2
 from carfuse.plots.style import ESTIMATORS, PlotInputError, band_kwargs, line_kwargs, new_figure
 
 __all__ = [
@@ -299,9 +299,8 @@ def chi2_band(dof: float, level: float = 0.95, n_runs: int = 1) -> tuple[float, 
         raise PlotInputError(
             f"chi2_band: need dof > 0, n_runs >= 1, 0 < level < 1; got {dof}, {n_runs}, {level}"
         )
-    a = (1.0 - level) / 2.0
-    k = n_runs * dof
-    return float(stats.chi2.ppf(a, k) / n_runs), float(stats.chi2.ppf(1.0 - a, k) / n_runs)
+    lo, hi = chi2.chi2_band(dof, level, n_runs)  # the one definition of the band
+    return float(lo), float(hi)
 
 
 def nees_in_band_fraction(values: np.ndarray, band: tuple[float, float]) -> float:
