@@ -3,16 +3,18 @@
 On the ``paper`` scenario of ``config/config.yaml`` (simulated here with the config's
 seed) and the noise stage's sensor models of a results directory (``--noise-dir``,
 made by the pipeline), runs the Monte-Carlo shard (:func:`run_mc_shard`, batched,
-base seed 1) for each setting (a JSON of ``FusionConfig`` fields over the config's
-``estimators_config``) and prints, per setting: the fraction of the instants whose
-ANEES (kf_full, rts; 4 dof) and ANIS (kf_full, 3 dof) lie in their two-sided 95 %
-χ² band of ``--runs`` runs, the ANIS mean, the ANEES median over k ≥ 10, and the
-in-band fractions of kf_observable's ANEES and ANIS (the issue's other floors).
+base seed ``--base-seed``, default 1) for each setting (a JSON of ``FusionConfig``
+fields over the config's ``estimators_config``) and prints, per setting: the fraction
+of the instants whose ANEES (kf_full, rts; 4 dof) and ANIS (kf_full, 3 dof) lie in
+their two-sided 95 % χ² band of ``--runs`` runs, the ANIS mean, the ANEES median over
+k ≥ 10, and the in-band fractions of kf_observable's ANEES and ANIS (the issue's other floors).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_mc_consistency.py [--runs 100]
+    .venv/bin/python benchmarks/bench_mc_consistency.py [--runs 100] [--base-seed 1]
         [--noise-dir results/noise] [--setting '{"accel_noise": "sampled"}' ...]
+
+``wall_s`` is the setting's wall time for all runs (its cost per run: wall_s / runs).
 
 Without ``--setting`` the settings of :mod:`carfuse.fusion.sampled_accel`'s table.
 """
@@ -68,7 +70,7 @@ def _setup(noise_dir: str):
     return cfg, sim, vp, noise
 
 
-def _row(cfg, sim, vp, noise, setting: dict, runs: int) -> str:
+def _row(cfg, sim, vp, noise, setting: dict, runs: int, base_seed: int = 1) -> str:
     from carfuse.fusion.montecarlo import aggregate_mc, consistency_series, run_mc_shard
 
     fc = {
@@ -77,7 +79,7 @@ def _row(cfg, sim, vp, noise, setting: dict, runs: int) -> str:
         **setting,
     }
     t0 = time.perf_counter()
-    sh = run_mc_shard(sim.signals, vp, noise, fc, cfg["sensors"], 0, runs, 1)
+    sh = run_mc_shard(sim.signals, vp, noise, fc, cfg["sensors"], 0, runs, base_seed)
     m, _ = aggregate_mc([sh])
     cs = consistency_series([sh])
     med = {
@@ -98,6 +100,7 @@ def _row(cfg, sim, vp, noise, setting: dict, runs: int) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)
+    ap.add_argument("--base-seed", type=int, default=1, help="the shard's base seed")
     ap.add_argument("--noise-dir", default="results/noise")
     ap.add_argument("--setting", action="append", type=json.loads)
     a = ap.parse_args()
@@ -106,7 +109,7 @@ def main() -> None:
     head = " ".join(f"{c:>{7 if c.startswith('med') else 8}s}" for c in cols)
     print(f"{'setting':70s} {head} {'ANISobs':>8s} {'wall_s':>6s}")
     for s in a.setting or _DEFAULT_SETTINGS:
-        print(_row(cfg, sim, vp, noise, s, a.runs), flush=True)
+        print(_row(cfg, sim, vp, noise, s, a.runs, a.base_seed), flush=True)
 
 
 if __name__ == "__main__":
