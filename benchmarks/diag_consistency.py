@@ -13,6 +13,9 @@ over ``estimators_config``), per Monte-Carlo run of base seed ``--base-seed``:
     eigen-directions of the estimate's covariance (smallest variance first; 1 if
     consistent) and the ANEES median in 12 time segments. If the oracle rows are
     consistent, the linearisation (the product terms δω₁·δθ_o) is the model error.
+    ``rts_eq``: the smoother with its gain solved on the correlation matrix
+    (:func:`carfuse.fusion.rts_reference.rts_equilibrated`), not the library's
+    pseudo-inverse of P itself.
 ``--mode selfsim``
     The data drawn from the filter's *own* linear model (F_k, Q_k, C, R₂, x₀, P₀ of
     run 0's final problem, ``--runs`` draws, seeded): any inconsistency left is the
@@ -66,6 +69,13 @@ def _runs(cfg, sim, vp, noise, fc, runs: int, base_seed: int):
         yield problem, kf, problem_at, dxt, M
 
 
+def _pinv_steps(kf) -> int:
+    """Steps where rts_smooth's test (λ_min ≤ 1e-12 λ_max of P_{k+1|k}) takes the
+    pseudo-inverse."""
+    lam = np.linalg.eigvalsh(kf.P_pred[1:])
+    return int(np.sum(lam[:, 0] <= 1e-12 * lam[:, -1]))
+
+
 def _nees_z2(x, P, truth, M):
     """NEES (N,) and the z² per eigen-direction of P in M's coordinates (N, d)."""
     from carfuse.fusion.nees_kernel import nees
@@ -95,22 +105,28 @@ def oracle(cfg, sim, vp, noise, fc, runs: int, base_seed: int) -> None:
     """``--mode oracle`` (module docstring)."""
     from carfuse.fusion.cdkf import rts_smooth
     from carfuse.fusion.estimators import run_full_filter
+    from carfuse.fusion.rts_reference import rts_equilibrated
 
     out: dict[str, tuple[list, list]] = {}
-    dof = 0
+    dof, pinv = 0, []
     for _, kf, problem_at, dxt, M in _runs(cfg, sim, vp, noise, fc, runs, base_seed):
         kfo = run_full_filter(problem_at(np.nan_to_num(dxt)), fc, store=True)
+        pinv.append(_pinv_steps(kf))
         ests = {
             "kf": (kf.x_filt, kf.P_filt),
             "rts": rts_smooth(kf),
+            "rts_eq": rts_equilibrated(kf),
             "kf_oracle": (kfo.x_filt, kfo.P_filt),
             "rts_oracle": rts_smooth(kfo),
+            "rts_eq_orac": rts_equilibrated(kfo),
         }
         for name, (x, P) in ests.items():
             v, z2 = _nees_z2(x, P, dxt, M)
             out.setdefault(name, ([], []))[0].append(v)
             out[name][1].append(z2)
         dof = M.shape[1]
+    steps = kf.F.shape[0]
+    print(f"rts_smooth's pseudo-inverse steps per run: median {np.median(pinv):.0f} of {steps}")
     for name, (v, z2) in out.items():
         print(_summary(name, v, z2, dof), flush=True)
 
@@ -119,6 +135,7 @@ def selfsim(cfg, sim, vp, noise, fc, runs: int, base_seed: int) -> None:
     """``--mode selfsim`` (module docstring)."""
     from carfuse.fusion.cdkf import rts_smooth
     from carfuse.fusion.estimators import run_full_filter
+    from carfuse.fusion.rts_reference import rts_equilibrated
 
     problem, _, _, dxt, M = next(_runs(cfg, sim, vp, noise, fc, 1, base_seed))
     F, Q = problem.discrete(fc.average_A)
@@ -127,7 +144,7 @@ def selfsim(cfg, sim, vp, noise, fc, runs: int, base_seed: int) -> None:
     L0 = _sqrt_psd(problem.P0)
     R = np.broadcast_to(problem.r_diag, problem.Y.shape)
     rng = np.random.default_rng(base_seed)
-    out: dict[str, tuple[list, list]] = {"kf": ([], []), "rts": ([], [])}
+    out: dict[str, tuple[list, list]] = {"kf": ([], []), "rts": ([], []), "rts_eq": ([], [])}
     for _ in range(runs):
         x = np.empty((N, n))
         x[0] = problem.x0 + L0 @ rng.standard_normal(n)
@@ -137,7 +154,8 @@ def selfsim(cfg, sim, vp, noise, fc, runs: int, base_seed: int) -> None:
         y = x @ problem.C.T + np.sqrt(R) * rng.standard_normal(R.shape)
         p.Y = np.where(np.isfinite(problem.Y), y, np.nan)
         kf = run_full_filter(p, fc, store=True)
-        for name, (xe, P) in {"kf": (kf.x_filt, kf.P_filt), "rts": rts_smooth(kf)}.items():
+        ests = {"kf": (kf.x_filt, kf.P_filt), "rts": rts_smooth(kf), "rts_eq": rts_equilibrated(kf)}
+        for name, (xe, P) in ests.items():
             v, z2 = _nees_z2(xe, P, x, M)
             out[name][0].append(v)
             out[name][1].append(z2)

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 from carfuse.fusion import estimators as E
-from carfuse.fusion.cdkf import rts_smooth
+from carfuse.fusion.cdkf import KFResult, rts_smooth
 from carfuse.fusion.nees_kernel import nees
 from carfuse.fusion.noise_model import NoiseModel
+from carfuse.fusion.rts_reference import rts_equilibrated
 from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
 from carfuse.model.vehicle import VehicleParams
 
@@ -65,7 +66,7 @@ def selfsim_nees(request):
     R = np.broadcast_to(problem.r_diag, problem.Y.shape)
     N, n = problem.Y.shape[0], problem.n
     rng = np.random.default_rng(20261220)
-    out = {"kf": [], "rts": [], "rts_small": []}
+    out = {"kf": [], "rts": [], "rts_small": [], "rts_eq_small": []}
     for _ in range(40):
         x = np.empty((N, n))
         x[0] = problem.x0 + L0 @ rng.standard_normal(n)
@@ -77,9 +78,10 @@ def selfsim_nees(request):
         xs, Ps = rts_smooth(kf)
         for name, (xe, P) in (("kf", (kf.x_filt, kf.P_filt)), ("rts", (xs, Ps))):
             out[name].append(nees((xe - x) @ M, M.T @ P @ M)[0][10:].mean())
-        w, V = np.linalg.eigh((M.T @ Ps @ M)[10:])  # k = 0: P is singular in that direction
-        z = np.einsum("kj,kj->k", V[:, :, 0], ((xs - x) @ M)[10:])  # smallest variance
-        out["rts_small"].append(np.mean(z * z / w[:, 0]))
+        for name, (xe, P) in (("rts_small", (xs, Ps)), ("rts_eq_small", rts_equilibrated(kf))):
+            w, V = np.linalg.eigh((M.T @ P @ M)[10:])  # k = 0: P is singular there
+            z = np.einsum("kj,kj->k", V[:, :, 0], ((xe - x) @ M)[10:])  # smallest variance
+            out[name].append(np.mean(z * z / w[:, 0]))
     return {k: np.asarray(v) for k, v in out.items()}, M.shape[1], request.param
 
 
@@ -95,6 +97,42 @@ def test_own_model_nees_has_its_degrees_of_freedom(selfsim_nees, name):
     assert abs(v.mean() - dof) < 5.0 * se, (v.mean(), se)
 
 
+def test_equilibrated_smoother_smallest_direction_is_consistent(selfsim_nees):
+    """Reference: z² = 1 in the smallest-variance direction, as below, for the smoother
+    whose gain is solved on the correlation matrix (:mod:`carfuse.fusion.rts_reference`):
+    it holds for both tachometer models (measured 0.97 ± 0.03 with ``sampled``, where
+    the library smoother gives 0.74); bound 5 standard errors of the 40 draws."""
+    v = selfsim_nees[0]["rts_eq_small"]
+    se = v.std(ddof=1) / np.sqrt(v.size)
+    assert abs(v.mean() - 1.0) < 5.0 * se, (v.mean(), se)
+
+
+def test_equilibrated_smoother_is_the_rts_smoother_when_well_conditioned():
+    """Reference: :func:`rts_smooth` itself on a well-conditioned 3-state model (a seeded
+    random stable F, Q = I/10, one position-like row; its Cholesky-certified solve, no
+    pseudo-inverse): the same gains in exact arithmetic, so x_s and P_s agree to
+    rounding (bound 1e-10 relative to their size; the solves differ only in order)."""
+    rng = np.random.default_rng(4)
+    n, N = 3, 60
+    F = np.tile(0.9 * np.eye(n) + 0.05 * rng.standard_normal((n, n)), (N - 1, 1, 1))
+    Q, C, R = 0.1 * np.eye(n), np.array([[1.0, 0.0, 0.5]]), np.array([[0.04]])
+    x, P = np.zeros(n), np.eye(n)
+    xf, xp, Pf, Pp = (np.empty((N, n)), np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n)))
+    for k in range(N):
+        if k:
+            x, P = F[k - 1] @ x, F[k - 1] @ P @ F[k - 1].T + Q
+        xp[k], Pp[k] = x, P
+        K = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
+        x = x + K @ (rng.standard_normal(1) - C @ x)
+        P = (np.eye(n) - K @ C) @ P
+        P = 0.5 * (P + P.T)
+        xf[k], Pf[k] = x, P
+    kf = KFResult(np.arange(N) * 0.1, xf, xp, Pf, Pp, F, np.zeros(N), np.ones(N, int))
+    (xa, Pa), (xb, Pb) = rts_smooth(kf), rts_equilibrated(kf)
+    assert np.max(np.abs(xa - xb)) <= 1e-10 * np.max(np.abs(xa))
+    assert np.max(np.abs(Pa - Pb)) <= 1e-10 * np.max(np.abs(Pa))
+
+
 def test_own_model_smallest_direction_is_consistent(selfsim_nees, request):
     """Reference: z² = 1 in the smoother's smallest-variance direction (the one the
     position rows pin to 1e-7 m, over-confident by 2.6–8× on the ``paper`` runs); the
@@ -102,9 +140,12 @@ def test_own_model_smallest_direction_is_consistent(selfsim_nees, request):
 
     With ``tach_model: sampled`` the smoother is *pessimistic* there on its own model
     (measured z² 0.74 ± 0.02, the filter 0.99 ± 0.02; with ``continuous`` 0.96 ± 0.02):
-    a numerical loss of the smoother on the tachometer kernel's model (its F rows of
-    the kernel are not invertible), the opposite sign of the ``paper`` runs'
-    over-confidence, so not its cause (issue 17; xfail, strict)."""
+    a numerical loss: ``rts_smooth`` takes the pseudo-inverse of P_{k+1|k} by an
+    eigenvalue-ratio test on P itself, not scale-invariant, which fires at every step
+    of this model and drops the direction the position rows pin down (the equilibrated
+    solve above is consistent). On the ``paper`` runs the loss *hides* part of the
+    model error (the equilibrated smoother's z² there is 13.4, the library's 8.1;
+    issue 17; xfail, strict)."""
     if selfsim_nees[2] == "sampled":
         request.applymarker(pytest.mark.xfail(strict=True, reason="smoother pessimistic"))
     v = selfsim_nees[0]["rts_small"]
