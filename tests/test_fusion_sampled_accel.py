@@ -371,3 +371,117 @@ def test_tach_step_deviation_rejects_bad_grids():
     with pytest.raises(FusionInputError, match="even m"):
         sa.tach_step_deviation(np.arange(10.0), np.ones(10), np.zeros(10), np.zeros(10),
                                VehicleParams(), m=3)  # fmt: skip
+
+
+def _secant_step_residuals(at: str):
+    """Per-step residuals (δθ_o, δX_o, δY_o) of the navigation's full, nonlinear
+    response to the paper's AR(1) tachometer error (a turning, speeding-up path), against
+    the block's forms with tach_step_deviation and heading_column_deviation, every
+    coefficient along the path ``at``: "measured" (the navigation's) or "midpoint"
+    (measured minus half the error: the secant of :func:`build_error_problem`)."""
+    from scipy.interpolate import CubicSpline
+
+    from carfuse.fusion.navigation import dead_reckon_odometry
+    from carfuse.model.vehicle import VehicleParams, pose_rates
+
+    vp, h, N, R = VehicleParams(), 0.048, 200, 20
+    t = np.arange(N) * h
+    w, dl = 20.0 + 5.0 * np.sin(0.9 * t), 0.3 * np.sin(0.7 * t)
+    rng = np.random.default_rng(11)
+    d = np.empty((N, R))
+    d[0] = rng.standard_normal(R) * np.sqrt(0.0242 / 0.36)
+    for i in range(1, N):
+        d[i] = 0.8 * d[i - 1] + rng.standard_normal(R) * np.sqrt(0.0242)
+    x0, y0, th0 = dead_reckon_odometry(t, w, dl, vp, (0.0, 0.0, 0.3))
+    x1, y1, th1 = dead_reckon_odometry(
+        t, w[:, None] + d, np.repeat(dl[:, None], R, 1), vp, (0.0, 0.0, 0.3)
+    )
+    ex, ey, et = x1 - x0[:, None], y1 - y0[:, None], th1 - th0[:, None]
+    cs = CubicSpline(t, d)
+    D1, D2, M = cs.antiderivative(), cs.antiderivative(2), cs(t, 2)
+    i1 = D1(t[1:]) - D1(t[:-1])
+    i2 = D2(t[1:]) - D2(t[:-1]) - D1(t[:-1]) * h
+    basis = np.stack([d[:-1], d[1:], M[:-1], M[1:]], -1)
+    half = 1.0 if at == "measured" else 0.5
+    res = [[], [], []]
+    for j in range(R):
+        wj, thj = w + half * d[:, j], th1[:, j] - half * et[:, j]
+        xd, yd, thd = pose_rates(vp, thj, dl, 1.0)
+        a = (thd * np.ones(N), xd, -wj * yd, yd, wj * xd)  # A34, A14, A13, A24, A23
+        av = [0.5 * (v[1:] + v[:-1]) for v in a]
+        dev = sa.tach_step_deviation(t, wj, dl, thj, vp)
+        dfh = sa.heading_column_deviation(t, wj, dl, thj, vp)
+        lin = np.einsum("krj,kj->kr", dev, basis[:, j])
+        step = np.diff(np.column_stack([et[:, j], ex[:, j], ey[:, j]]), axis=0)
+        res[0].append(step[:, 0] - av[0] * i1[:, j] - lin[:, 0])
+        for r, (c_w, c_th) in ((1, (av[1], av[2])), (2, (av[3], av[4]))):
+            col = (c_th * h + dfh[:, r - 1]) * et[:-1, j]
+            res[r].append(step[:, r] - col - c_w * i1[:, j] - c_th * av[0] * i2[:, j] - lin[:, r])
+    return [float(np.sqrt(np.mean(np.asarray(r)[:, 5:-5] ** 2))) for r in res]
+
+
+def test_within_step_forms_along_the_secant_path_leave_third_order_only():
+    """Reference: the navigation's own nonlinear response to the full-size AR(1)
+        tachometer error (``dead_reckon_odometry`` with and without it). Along the
+        measured path the forms leave the product δω₁·δθ_o at twice the secant's weight
+        (the measured rate's spline carries the noise's curvature): measured X/Y residual
+    X
+        (``heading_column: exact``) what is left is third order: bound 0.05 of it (measured
+        ~0.01); the heading is linear in ω either way (its residual is quadrature)."""
+    meas, mid = _secant_step_residuals("measured"), _secant_step_residuals("midpoint")
+    assert meas[1] > 1e-6 and meas[2] > 1e-6, meas
+    assert mid[1] <= 0.05 * meas[1] and mid[2] <= 0.05 * meas[2], (meas, mid)
+    assert mid[0] <= 1e-9, mid
+
+
+def test_heading_column_option_and_errors():
+    """``heading_column`` choices and its precondition (the sampled model's discrete F)."""
+    assert FusionConfig(accel_noise="sampled", heading_column="exact").heading_column == "exact"
+    assert FusionConfig().heading_column == "averaged"
+    with pytest.raises(FusionConfigError, match="heading_column"):
+        FusionConfig(heading_column="exact")
+    with pytest.raises(FusionConfigError, match="heading_column"):
+        FusionConfig(accel_noise="sampled", heading_column="trapezoid")
+
+
+@pytest.mark.parametrize("tach", ["sampled", "continuous"])
+def test_heading_column_exact_is_written_along_the_linearisation_path(tach):
+    """Reference: :func:`sa.heading_column_deviation` of the linearisation point's path
+    (θ_o − δθ̂/2, ω₁ − δω̂/2, δ) itself. With ``heading_column: exact`` the discrete
+    F[δX_o, δθ_o], F[δY_o, δθ_o] exceed the averaged model's by exactly it (to rounding,
+    1e-12 of the column), and along the navigation's path instead the difference
+    would be off by more than 10 % (the test can fail: the midpoint removes half the
+    tachometer noise, whose spline curvature dominates the deviation)."""
+    from carfuse.fusion import estimators as E
+    from carfuse.fusion.error_model import ITH_O, IX_O, IY_O
+    from carfuse.fusion.noise_model import NoiseModel
+    from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
+    from carfuse.model.vehicle import VehicleParams
+
+    T = 0.048
+    sensors = {
+        "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
+                          "bias_init": {"x": 0.0, "y": 0.0}},
+        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": T},
+        "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
+        "potentiometer": {"white_std": 0.0},
+    }  # fmt: skip
+    vp = VehicleParams()
+    log = kinematic_log(vp, KinematicProfile(), 6.0, T, sensors, seed=2)
+    noise = NoiseModel.from_sim_sensors(sensors, T, r_position_m=1e-7)
+    F = {}
+    for hc in ("averaged", "exact"):
+        cfg = E.FusionConfig(estimators=("kf_full",), accel_noise="sampled", tach_model=tach,
+                             initial_state="truth", heading_column=hc)  # fmt: skip
+        model = E._model_for(log, noise, cfg)
+        nav = E._navigate(log, vp, cfg, model)
+        dx = np.nan_to_num(E.true_error_states(nav, log, model))  # the log's own errors
+        F[hc] = E.build_error_problem(nav, vp, noise, cfg, dx, model).discrete(True)[0]
+    pt = E._linearisation_point(nav, model, dx)
+    ref = sa.heading_column_deviation(nav.t, pt["omega_m"], pt["delta_m"], pt["theta_o"], vp)
+    along_nav = sa.heading_column_deviation(nav.t, nav.omega_m, nav.delta_m, nav.theta_o, vp)
+    for j, row in enumerate((IX_O, IY_O)):
+        got = F["exact"][:, row, ITH_O] - F["averaged"][:, row, ITH_O]
+        scale = np.max(np.abs(F["averaged"][:, row, ITH_O]))
+        assert np.max(np.abs(got - ref[:, j])) <= 1e-12 * scale
+        assert np.max(np.abs(along_nav[:, j] - ref[:, j])) > 0.1 * np.max(np.abs(ref[:, j]))

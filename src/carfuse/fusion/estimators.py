@@ -98,6 +98,7 @@ from carfuse.fusion.observability import (
     spec_null_space,
 )
 from carfuse.fusion.sampled_accel import (
+    heading_column_deviation,
     sampled_accel_block,
     sampled_prior,
     sampled_tach_block,
@@ -153,6 +154,7 @@ _CHOICES = {
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
     "relinearise_method": ("fixed_point", "gauss_newton"),
     "accel_noise": ("continuous", "sampled"),
+    "heading_column": ("averaged", "exact"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -405,6 +407,17 @@ class FusionConfig:
         :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); 100 runs of
         ``paper``: ANIS in band 0.945 (``continuous`` 0.916), kf_full ANEES 0.655
         (0.799), rts 0.038 (0.089) (:mod:`carfuse.fusion.sampled_accel`).
+    heading_column : {"averaged", "exact"}
+        With ``accel_noise: sampled`` only. ``averaged`` (default): the odometry's
+        heading column F[δX_o, δθ_o] = Ā₁₃h of the closed form, and the tachometer's
+        within-step weights (``tach_model: sampled``) along the navigation's path.
+        ``exact``: the column's within-step variation
+        (:func:`carfuse.fusion.sampled_accel.heading_column_deviation`) written in, and
+        both it and the tachometer's weights evaluated along the *linearisation
+        point's* path (θ_o, ω₁, δ of :func:`_linearisation_point`, as A itself): the
+        measured wheel rate's spline carries the tachometer noise's curvature, so the
+        navigation's path puts the product δω₁·δθ_o into the column at twice the
+        secant's weight (:mod:`carfuse.fusion.sampled_accel`, "Within a step").
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -438,6 +451,7 @@ class FusionConfig:
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
+    heading_column: str = "averaged"
     error_states: tuple[str, ...] = ()
     gyro: str = "heading"
     nis_gate: float = 1.0
@@ -580,9 +594,11 @@ class ErrorStateProblem:
         Set when the accelerometer was mechanised by the leapfrog: the heading it
         rotated by [rad], shape (N,), and the white variances per sample of its two
         axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
-    sampled_accel : (theta_c, (r_x, r_y)) or None
+    sampled_accel : (theta_c, (r_x, r_y), tach, heading_path) or None
         Set with ``accel_noise: sampled`` (the model's ``accel_sampled`` states): as
-        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`.
+        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`;
+        ``tach`` (β, q, path) with ``tach_model: sampled``, ``heading_path`` (ω₁, δ,
+        θ_o, vehicle) with ``heading_column: exact`` (else None).
     relinearise_passes_used : int
         How many times A(t) was relinearised (``FusionConfig.relinearise_tol``).
     """
@@ -863,14 +879,14 @@ def build_error_problem(
         P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
         tach = None
         if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
-            # the navigation's path, for the coefficients' variation within a step
-            path = (nav.omega_m, nav.delta_m, nav.theta_o, vehicle)
+            path = _step_path(nav, model, vehicle, cfg, dx_lin)
             tach = (noise.beta("tachometer"), noise.q("tachometer"), path)
             S[IW, IW] = 0.0
             h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
             P0 = sampled_tach_prior(P0, *tach[:2], h0, IW, _tach_states(model))
             odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
-        sampled = (*sampled[:2], tach)
+        hc = _step_path(nav, model, vehicle, cfg, dx_lin) if cfg.heading_column == "exact" else None
+        sampled = (*sampled[:2], tach, hc)
     return ErrorStateProblem(
         leapfrog=leap,
         sampled_accel=sampled,
@@ -886,6 +902,16 @@ def build_error_problem(
         odometry_model=odometry_model,
         model=model,
     )
+
+
+def _step_path(nav: NavSolution, model: ErrorStateModel, vehicle, cfg: FusionConfig, dx_lin):
+    """``(ω₁, δ, θ_o, vehicle)`` at the samples, the path along which the within-step
+    variation of the odometry's coefficients is taken: the navigation's, or with
+    ``heading_column: exact`` the linearisation point's (FusionConfig)."""
+    if cfg.heading_column != "exact":
+        return nav.omega_m, nav.delta_m, nav.theta_o, vehicle
+    pt = _linearisation_point(nav, model, dx_lin)
+    return pt["omega_m"], pt["delta_m"], pt["theta_o"], vehicle
 
 
 def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None:
@@ -2391,6 +2417,11 @@ def _check_accel_noise(cfg: FusionConfig) -> None:
             "fusion.tach_model 'sampled' (the tachometer's spline kernel) needs "
             "accel_noise: sampled (both are written into the filter's discrete F, Q)"
         )
+    if cfg.heading_column == "exact" and cfg.accel_noise != "sampled":
+        raise FusionConfigError(
+            "fusion.heading_column 'exact' needs accel_noise: sampled (it is written "
+            "into the filter's discrete F)"
+        )
     if cfg.tach_model == "sampled" and cfg.nav_method != "spline":
         raise FusionConfigError("fusion.tach_model 'sampled' models the spline odometry")
     listed = ({*_SAMPLED_FEATURE.values(), "tach_spline"}) & set(cfg.error_states)
@@ -2439,9 +2470,15 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         problem.odometry_model,
         problem.model.pattern,
     )
-    theta_c, r_xy, tach = problem.sampled_accel
+    theta_c, r_xy, tach, hc_path = problem.sampled_accel
     iw, kind = _sampled_states(problem.model)
     sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw, kind)
+    dfh = None  # heading_column: exact
+    if hc_path is not None:
+        dfh = heading_column_deviation(problem.t, *hc_path, average=average)
+    if tach is None and dfh is not None:
+        F[:, IX_O, ITH_O] += dfh[:, 0]
+        F[:, IY_O, ITH_O] += dfh[:, 1]
     if tach is not None:
         pat = problem.model.pattern
         cols = [pat.index(rc) for rc in ((ITH_O, IW), (IX_O, IW), (IX_O, ITH_O), (IY_O, IW),
@@ -2451,7 +2488,7 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         rows = (IX_O, IY_O, ITH_O)
         dev = tach_step_deviation(problem.t, *tach[2], average=average)
         iv = _tach_states(problem.model)
-        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev)
+        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev, dfh)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q

@@ -143,6 +143,53 @@ navigation minus truth) removed: unchanged (4.12, 6.08), so it is not the
 integration error of the mechanisation, nor (table, last row) the tachometer's
 sampling. The floors (ANEES in band ≥ 0.9 for kf_full and rts) are not met:
 ``accel_noise`` stays ``continuous`` by default.
+
+Within a step (``heading_column: exact``; session 7, measured with the filtered
+relinearisation by Gauss–Newton, ``config/config.yaml``'s, 100 runs, base seed 1; the
+default rows are unchanged by it: 0.177 / 0.072 / 0.739). The weights of
+:func:`tach_step_deviation` and :func:`heading_column_deviation` depend on the path
+(ω₁, θ_o) they are taken along. Along the navigation's, ω₁ is the *measured* rate,
+whose spline carries the tachometer noise's curvature (M_k ~ 6|ρ|σ/h²); A₁₃ = −ω Ẏ/ω is
+linear in ω, so the error dynamics' secant needs A₁₃ at the midpoint rate ω_m − δω₁/2,
+and the navigation's path puts the product δω₁·δθ_o into the heading column at twice
+the secant's weight: on a turning path with the paper's AR(1) error the forms leave
+6e-6–8e-6 m per step along the measured path and 3e-8 m along the midpoint one
+(``test_within_step_forms_along_the_secant_path_leave_third_order_only``). That is why
+the heading column alone, along the navigation, made things worse (above). Along the
+linearisation point's path, both written in:
+
+=========================================================  ======  =======  =====  =====
+setting (all ``accel_noise: sampled``), 100 runs            kf      rts      ANIS   s/run
+=========================================================  ======  =======  =====  =====
+tach continuous                                             0.847   0.101    0.911  0.77
+tach continuous, smoothed                                   0.878   0.273    0.904  0.58
+tach sampled, smoothed                                      0.794   0.065    0.945  1.07
+tach sampled, smoothed, ``heading_column: exact``           0.918   0.204    0.942  0.90
+tach continuous, smoothed, ``heading_column: exact``        0.614   0.060    0.902  0.27
+=========================================================  ======  =======  =====  =====
+
+(kf_observable equals kf_full in every row; base seed 2, tach sampled, smoothed,
+exact: see ``benchmarks/bench_mc_consistency.py --base-seed 2``; s/run is the row's wall
+time over 100 runs on a loaded 2-core machine.) With the tachometer continuous the
+column is worse, since its δω₁ enters without the within-step weights. Four of issue
+17's five floors are met by the fourth row; the smoother's is not. Diagnosis
+(``benchmarks/diag_consistency.py``, 20–30 runs): (i) the smoother's numerics:
+:func:`carfuse.fusion.cdkf.rts_smooth` takes the pseudo-inverse of P_{k+1|k} at all
+416 steps (its test λ_min ≤ 1e-12 λ_max is on the raw, mixed-unit P) and hides part
+of the over-confidence; with the gain solved on the correlation matrix
+(:mod:`carfuse.fusion.rts_reference`) the smallest-direction z² of the fourth row is
+5.4 (library 3.2). (ii) With A linearised at the midpoint of the navigation and the
+*true* error state (an oracle), the same smoother gives z² 1.32 and ANEES in band 0.80
+(library 0.91): what is left is the final problem's linearisation at the smoothed
+estimate, whose error is first order in the estimate's error ε (−½H(δ̂)ε of the
+secant: the midpoint path's tachometer curvature is that of the estimate, not of the
+truth). A Gauss–Newton final pass with the deterministic input integrated by the
+trapezoid (as :func:`carfuse.fusion.estimators._gauss_newton_shift`) is worse (z² 37):
+its input misses the same within-step curvature. Neither the compass column's
+within-step variation (the accelerometer side's twin, exact against the
+mechanisation's finite difference: no change, 0.151 → 0.149) nor the compass, the
+accelerometer bias or the product terms alone account for it; switching the
+tachometer's noise down 10× makes the smoother pessimistic (z² 0.26).
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ properties:
       relinearise_method: {enum: [fixed_point, gauss_newton], default: fixed_point}
       tach_model: {enum: [ar1_linear, continuous, sampled], default: continuous}
       accel_noise: {enum: [continuous, sampled], default: continuous}
+      heading_column: {enum: [averaged, exact], default: averaged}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
       relinearise_tol: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
       accel_step_noise: {type: boolean, default: true}
