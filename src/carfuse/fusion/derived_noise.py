@@ -37,15 +37,42 @@ e₁, e₂) is :mod:`carfuse.fusion.sampled_accel` (``accel_noise: sampled``): t
 current sample's noise as two states, so this jitter is then part of the state and
 not of R₂. It is exact for the trapezoid; for the spline's wider kernel it is not
 (measured there, issue 17).
+
+The odometry's secant at an estimate (``linearisation_noise: derived``)
+    The filters take A at the midpoint :math:`x_m − \hat δ/2` of the navigation and an
+    estimated truth (``build_error_problem``'s ``dx_lin``). For the odometry rates
+    :math:`f = (Ẋ, Ẏ)` of (1)–(2), bilinear in ω and a function of θ, the error rate is
+    :math:`φ(δ) = f(x_m) − f(x_m − δ) = A(x_m − δ/2)δ + O(δ^3)`, so with
+    :math:`δ = \hat δ + ε` (ε the estimate's error) the model's rate is off by
+
+    .. math::
+
+        φ(δ) − A(x_m − \hat δ/2)δ = −\tfrac12 H[ε, \hat δ] − \tfrac12 H[ε, ε] + O(δ^3),
+        \quad H[ε, \hat δ] = f_{θθ}\hat δ_θ ε_θ + f_{θω}(\hat δ_ω ε_θ + \hat δ_θ ε_ω)  (D1)
+
+    (:math:`f_{θω} = ∂A_{14}/∂θ = −A_{24}` for Ẋ, :math:`A_{14}` for Ẏ;
+    :math:`f_{θθ} = −Ẋ = −A_{23}`, :math:`−Ẏ = A_{13}`): first order in ε, with the
+    estimate's own error. Its variance per step, at the estimate's covariance P (the
+    smoother's, ε ~ N(0, P)),
+    :math:`\tfrac{h^2}{4} g^T P_{(θ,ω)} g`, :math:`g = (f_{θθ}\hat δ_θ + f_{θω}\hat δ_ω,\;
+    f_{θω}\hat δ_θ)`, enters Q of δX_o, δY_o (the steps' end values averaged; the
+    second-order ½H[ε, ε] and ε's correlation over the tachometer's correlation time
+    left out). On ``paper`` with the tachometer's AR(1) unresolved
+    (:math:`P_{ωω}` ~ its variance) and δθ_o ~ 0.02 rad it is ~1.6e-7 m per step,
+    above the 1e-7 m the position rows trust: the smoother, which carries that
+    information through the dynamics, was over-confident by 3× in exactly that
+    direction (:mod:`carfuse.fusion.sampled_accel`, "Within a step").
 """
 
 from __future__ import annotations
 
 import math
 
-from carfuse.fusion.errors import FusionConfigError
+import numpy as np
 
-__all__ = ["accel_white_position_var"]
+from carfuse.fusion.errors import FusionConfigError, FusionInputError
+
+__all__ = ["accel_white_position_var", "odometry_secant_residual_var"]
 
 
 def accel_white_position_var(r_white: float, sample_time_s: float) -> float:
@@ -79,3 +106,48 @@ def accel_white_position_var(r_white: float, sample_time_s: float) -> float:
             f"accel_white_position_var: sample_time_s must be finite and > 0, got {T!r}"
         )
     return r * T**4 / 16.0
+
+
+def odometry_secant_residual_var(A_vals, pattern, t, xhat, P, idx) -> np.ndarray:
+    """Per-step variance of (D1) on δX_o and δY_o (module docstring), shape (N−1, 2).
+
+    Parameters
+    ----------
+    A_vals : ndarray, shape (N, nnz)
+        A(t_k) at the linearisation point, on ``pattern``.
+    pattern : sequence of (row, col)
+        A's pattern (``ErrorStateModel.pattern``).
+    t : array_like, shape (N,)
+        Sample times [s].
+    xhat, P : ndarray, shapes (N, n), (N, n, n)
+        The estimate the problem is linearised at and its covariance.
+    idx : (int, int, int, int)
+        Indices of δX_o, δY_o, δθ_o, δω₁.
+
+    Returns
+    -------
+    ndarray, shape (N−1, 2)
+        [m²] per interval, to add to Q of δX_o, δY_o.
+    """
+    ix, iy, ith, iw = (int(i) for i in idx)
+    t = np.asarray(t, float)
+    x, P = np.asarray(xhat, float), np.asarray(P, float)
+    N = t.size
+    if x.shape[0] != N or P.shape[0] != N or A_vals.shape[0] != N:
+        raise FusionInputError(
+            f"odometry_secant_residual_var: {N} samples, got x {x.shape}, P {P.shape}, "
+            f"A {A_vals.shape}"
+        )
+    col = {rc: j for j, rc in enumerate(pattern)}
+    a13, a23 = A_vals[:, col[(ix, ith)]], A_vals[:, col[(iy, ith)]]
+    a14, a24 = A_vals[:, col[(ix, iw)]], A_vals[:, col[(iy, iw)]]
+    dth, dw = x[:, ith], x[:, iw]
+    Ptt, Pww, Ptw = P[:, ith, ith], P[:, iw, iw], P[:, ith, iw]
+    out = np.empty((N - 1, 2))
+    # (40)–(41): Ẋ = A₂₃, Ẏ = −A₁₃, so f_θθ = (−A₂₃, A₁₃); f_θω = (−A₂₄, A₁₄)
+    for j, (f_tt, f_tw) in enumerate(((-a23, -a24), (a13, a14))):
+        g_t = f_tt * dth + f_tw * dw  # coefficient of ε_θ
+        g_w = f_tw * dth  # coefficient of ε_ω
+        v = 0.25 * (g_t * g_t * Ptt + g_w * g_w * Pww + 2.0 * g_t * g_w * Ptw)
+        out[:, j] = 0.5 * (v[1:] + v[:-1]) * np.diff(t) ** 2
+    return out

@@ -60,6 +60,7 @@ from carfuse.fusion.cdkf import (
     rts_smooth,
     run_cdkf,
 )
+from carfuse.fusion.derived_noise import odometry_secant_residual_var
 from carfuse.fusion.error_model import (
     FEATURES,
     ITH_O,
@@ -155,6 +156,7 @@ _CHOICES = {
     "relinearise_method": ("fixed_point", "gauss_newton"),
     "accel_noise": ("continuous", "sampled"),
     "heading_column": ("averaged", "exact"),
+    "linearisation_noise": ("none", "derived"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -418,6 +420,13 @@ class FusionConfig:
         measured wheel rate's spline carries the tachometer noise's curvature, so the
         navigation's path puts the product δω₁·δθ_o into the column at twice the
         secant's weight (:mod:`carfuse.fusion.sampled_accel`, "Within a step").
+    linearisation_noise : {"none", "derived"}
+        With ``relinearise_at: smoothed`` (or ``likelihood``'s smoothed candidate).
+        ``derived``: the final problem's Q of δX_o, δY_o gets the variance of the
+        odometry secant's error at the smoothed estimate, first order in the
+        estimate's own error, from the smoother's covariance
+        (:func:`carfuse.fusion.derived_noise.odometry_secant_residual_var`, (D1)); one
+        more filter and smoother run. ``none`` (default): no such term.
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -452,6 +461,7 @@ class FusionConfig:
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
     heading_column: str = "averaged"
+    linearisation_noise: str = "none"
     error_states: tuple[str, ...] = ()
     gyro: str = "heading"
     nis_gate: float = 1.0
@@ -2119,8 +2129,24 @@ def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorState
     start = rebuild(None) if start is None else start
     xs, used = _gauss_newton_passes(rebuild, cfg, start, smooth=True)
     problem = rebuild(xs)
+    if cfg.linearisation_noise == "derived":
+        _add_secant_noise(problem, xs, cfg)
+        used += 1
     problem.relinearise_passes_used = used + 1
     return problem
+
+
+def _add_secant_noise(problem: ErrorStateProblem, xs: np.ndarray, cfg: FusionConfig) -> None:
+    """``linearisation_noise: derived``: Q of δX_o, δY_o plus (D1) of
+    :mod:`carfuse.fusion.derived_noise` at the estimate ``xs`` the problem is
+    linearised at, with the covariance of its own smoother (in place)."""
+    Ps = rts_smooth(run_full_filter(problem, cfg, store=True))[1]
+    q = odometry_secant_residual_var(
+        problem.a_values, problem.model.pattern, problem.t, xs, Ps, (IX_O, IY_O, ITH_O, IW)
+    )
+    problem.qd_add = problem.qd_add.copy()
+    problem.qd_add[:, IX_O] += q[:, 0]
+    problem.qd_add[:, IY_O] += q[:, 1]
 
 
 def _neg2_log_likelihood(problem: ErrorStateProblem, cfg: FusionConfig) -> float:
@@ -2416,6 +2442,14 @@ def _check_accel_noise(cfg: FusionConfig) -> None:
         raise FusionConfigError(
             "fusion.tach_model 'sampled' (the tachometer's spline kernel) needs "
             "accel_noise: sampled (both are written into the filter's discrete F, Q)"
+        )
+    if cfg.linearisation_noise == "derived" and (
+        cfg.relinearise_at == "filtered" or cfg.linearisation == "navigation"
+    ):
+        raise FusionConfigError(
+            "fusion.linearisation_noise 'derived' needs relinearise_at: smoothed or "
+            "likelihood and a relinearised linearisation (the smoother's covariance at "
+            "the linearisation point)"
         )
     if cfg.heading_column == "exact" and cfg.accel_noise != "sampled":
         raise FusionConfigError(

@@ -33,6 +33,7 @@ properties:
       tach_model: {enum: [ar1_linear, continuous, sampled], default: continuous}
       accel_noise: {enum: [continuous, sampled], default: continuous}
       heading_column: {enum: [averaged, exact], default: averaged}
+      linearisation_noise: {enum: [none, derived], default: none}
       relinearise_passes: {type: integer, minimum: 1, default: 1}
       relinearise_tol: {type: ["number", "null"], exclusiveMinimum: 0, default: null}
       accel_step_noise: {type: boolean, default: true}
