@@ -420,13 +420,18 @@ class FusionConfig:
         measured wheel rate's spline carries the tachometer noise's curvature, so the
         navigation's path puts the product δω₁·δθ_o into the column at twice the
         secant's weight (:mod:`carfuse.fusion.sampled_accel`, "Within a step").
+        Measured (100 runs of ``paper``, base seeds 1 and 2, with ``tach_model:
+        sampled``, ``relinearise_at: smoothed``): ANEES in band kf_full 0.918 / 0.914
+        (averaged: 0.794), rts 0.204 / 0.118, ANIS 0.942 / 0.947.
     linearisation_noise : {"none", "derived"}
         With ``relinearise_at: smoothed`` (or ``likelihood``'s smoothed candidate).
         ``derived``: the final problem's Q of δX_o, δY_o gets the variance of the
         odometry secant's error at the smoothed estimate, first order in the
         estimate's own error, from the smoother's covariance
         (:func:`carfuse.fusion.derived_noise.odometry_secant_residual_var`, (D1)); one
-        more filter and smoother run. ``none`` (default): no such term.
+        more filter and smoother run. ``none`` (default): no such term. Measured with
+        ``heading_column: exact`` as above: rts 0.204 → 0.827 (seed 2: 0.118 → 0.748),
+        kf_full 0.938 / 0.945, ANIS 0.952 / 0.947.
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS

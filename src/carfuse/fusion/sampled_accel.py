@@ -165,14 +165,26 @@ tach continuous                                             0.847   0.101    0.9
 tach continuous, smoothed                                   0.878   0.273    0.904  0.58
 tach sampled, smoothed                                      0.794   0.065    0.945  1.07
 tach sampled, smoothed, ``heading_column: exact``           0.918   0.204    0.942  0.90
+… base seed 2                                               0.914   0.118    0.947  1.95
 tach continuous, smoothed, ``heading_column: exact``        0.614   0.060    0.902  0.27
+tach sampled, smoothed, exact, ``linearisation_noise:``
+``derived``                                                 0.938   0.827    0.952  1.33
+… base seed 2                                               0.945   0.748    0.947  1.10
 =========================================================  ======  =======  =====  =====
 
-(kf_observable equals kf_full in every row; base seed 2, tach sampled, smoothed,
-exact: see ``benchmarks/bench_mc_consistency.py --base-seed 2``; s/run is the row's wall
-time over 100 runs on a loaded 2-core machine.) With the tachometer continuous the
-column is worse, since its δω₁ enters without the within-step weights. Four of issue
-17's five floors are met by the fourth row; the smoother's is not. Diagnosis
+(kf_observable equals kf_full in every row; ``benchmarks/bench_mc_consistency.py
+--base-seed N``; s/run is the row's wall time over 100 runs on a loaded 2-core machine,
+so only a rough cost.) With the tachometer continuous the column is worse, since its
+δω₁ enters without the within-step weights. Four of issue 17's five floors (ANEES of
+kf_full and kf_observable, both ANIS) are met by the ``exact`` rows at both seeds; the
+smoother's is not. ``linearisation_noise: derived`` (:mod:`carfuse.fusion.derived_noise`,
+(D1)) is the next step of the diagnosis below: the final problem's secant at the
+smoothed estimate has an error first order in the estimate's own error, whose variance
+it adds to Q of δX_o, δY_o (white per step, from the smoother's covariance); the
+smoother's in-band fraction goes 0.204 → 0.827 (0.118 → 0.748), still under 0.9:
+treated as independent noise, an error correlated with the estimate's own error makes
+the smallest direction pessimistic (z² 0.44, 30 runs; the end of the log 2.6 against
+the band's 3.46). Diagnosis
 (``benchmarks/diag_consistency.py``, 20–30 runs): (i) the smoother's numerics:
 :func:`carfuse.fusion.cdkf.rts_smooth` takes the pseudo-inverse of P_{k+1|k} at all
 416 steps (its test λ_min ≤ 1e-12 λ_max is on the raw, mixed-unit P) and hides part
