@@ -170,6 +170,8 @@ tach continuous, smoothed, ``heading_column: exact``        0.614   0.060    0.9
 tach sampled, smoothed, exact, ``linearisation_noise:``
 ``derived``                                                 0.938   0.827    0.952  1.33
 … base seed 2                                               0.945   0.748    0.947  1.10
+tach sampled, smoothed, ``derived`` (column averaged)       0.885   0.329    0.954  0.91
+tach continuous, smoothed, ``derived``                      0.722   0.767    0.830  0.31
 =========================================================  ======  =======  =====  =====
 
 (kf_observable equals kf_full in every row; ``benchmarks/bench_mc_consistency.py
