@@ -60,6 +60,7 @@ from carfuse.fusion.cdkf import (
     rts_smooth,
     run_cdkf,
 )
+from carfuse.fusion.derived_noise import odometry_secant_residual_var
 from carfuse.fusion.error_model import (
     FEATURES,
     ITH_O,
@@ -98,6 +99,7 @@ from carfuse.fusion.observability import (
     spec_null_space,
 )
 from carfuse.fusion.sampled_accel import (
+    heading_column_deviation,
     sampled_accel_block,
     sampled_prior,
     sampled_tach_block,
@@ -153,6 +155,8 @@ _CHOICES = {
     "relinearise_at": ("filtered", "smoothed", "likelihood"),
     "relinearise_method": ("fixed_point", "gauss_newton"),
     "accel_noise": ("continuous", "sampled"),
+    "heading_column": ("averaged", "exact"),
+    "linearisation_noise": ("none", "derived"),
 }
 #: FusionConfig integer settings and their least value.
 _MIN_INT = {
@@ -405,6 +409,29 @@ class FusionConfig:
         :func:`carfuse.fusion.sampled_accel.sampled_tach_block`); 100 runs of
         ``paper``: ANIS in band 0.945 (``continuous`` 0.916), kf_full ANEES 0.655
         (0.799), rts 0.038 (0.089) (:mod:`carfuse.fusion.sampled_accel`).
+    heading_column : {"averaged", "exact"}
+        With ``accel_noise: sampled`` only. ``averaged`` (default): the odometry's
+        heading column F[δX_o, δθ_o] = Ā₁₃h of the closed form, and the tachometer's
+        within-step weights (``tach_model: sampled``) along the navigation's path.
+        ``exact``: the column's within-step variation
+        (:func:`carfuse.fusion.sampled_accel.heading_column_deviation`) written in, and
+        both it and the tachometer's weights evaluated along the *linearisation
+        point's* path (θ_o, ω₁, δ of :func:`_linearisation_point`, as A itself): the
+        measured wheel rate's spline carries the tachometer noise's curvature, so the
+        navigation's path puts the product δω₁·δθ_o into the column at twice the
+        secant's weight (:mod:`carfuse.fusion.sampled_accel`, "Within a step").
+        Measured (100 runs of ``paper``, base seeds 1 and 2, with ``tach_model:
+        sampled``, ``relinearise_at: smoothed``): ANEES in band kf_full 0.918 / 0.914
+        (averaged: 0.794), rts 0.204 / 0.118, ANIS 0.942 / 0.947.
+    linearisation_noise : {"none", "derived"}
+        With ``relinearise_at: smoothed`` (or ``likelihood``'s smoothed candidate).
+        ``derived``: the final problem's Q of δX_o, δY_o gets the variance of the
+        odometry secant's error at the smoothed estimate, first order in the
+        estimate's own error, from the smoother's covariance
+        (:func:`carfuse.fusion.derived_noise.odometry_secant_residual_var`, (D1)); one
+        more filter and smoother run. ``none`` (default): no such term. Measured with
+        ``heading_column: exact`` as above: rts 0.204 → 0.827 (seed 2: 0.118 → 0.748),
+        kf_full 0.938 / 0.945, ANIS 0.952 / 0.947.
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS
@@ -438,6 +465,8 @@ class FusionConfig:
     nees_exclude: tuple[str, ...] | None = None
     metric_prefix: str = "fusion"
     tach_model: str = "continuous"
+    heading_column: str = "averaged"
+    linearisation_noise: str = "none"
     error_states: tuple[str, ...] = ()
     gyro: str = "heading"
     nis_gate: float = 1.0
@@ -580,9 +609,11 @@ class ErrorStateProblem:
         Set when the accelerometer was mechanised by the leapfrog: the heading it
         rotated by [rad], shape (N,), and the white variances per sample of its two
         axes [(m/s²)²]; the filters then propagate by :meth:`discrete`.
-    sampled_accel : (theta_c, (r_x, r_y)) or None
+    sampled_accel : (theta_c, (r_x, r_y), tach, heading_path) or None
         Set with ``accel_noise: sampled`` (the model's ``accel_sampled`` states): as
-        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`.
+        ``leapfrog``, for :func:`carfuse.fusion.sampled_accel.sampled_accel_block`;
+        ``tach`` (β, q, path) with ``tach_model: sampled``, ``heading_path`` (ω₁, δ,
+        θ_o, vehicle) with ``heading_column: exact`` (else None).
     relinearise_passes_used : int
         How many times A(t) was relinearised (``FusionConfig.relinearise_tol``).
     """
@@ -863,14 +894,14 @@ def build_error_problem(
         P0 = sampled_prior(P0, nav.theta_c[0], sampled[1], *_sampled_states(model))
         tach = None
         if "tach_spline" in model.features:  # δω₁ is the tachometer kernel's output
-            # the navigation's path, for the coefficients' variation within a step
-            path = (nav.omega_m, nav.delta_m, nav.theta_o, vehicle)
+            path = _step_path(nav, model, vehicle, cfg, dx_lin)
             tach = (noise.beta("tachometer"), noise.q("tachometer"), path)
             S[IW, IW] = 0.0
             h0 = float(nav.t[1] - nav.t[0]) if nav.t.size > 1 else noise.sample_time_s
             P0 = sampled_tach_prior(P0, *tach[:2], h0, IW, _tach_states(model))
             odometry_model = "continuous"  # the closed form's part; the kernel is F, Q
-        sampled = (*sampled[:2], tach)
+        hc = _step_path(nav, model, vehicle, cfg, dx_lin) if cfg.heading_column == "exact" else None
+        sampled = (*sampled[:2], tach, hc)
     return ErrorStateProblem(
         leapfrog=leap,
         sampled_accel=sampled,
@@ -886,6 +917,16 @@ def build_error_problem(
         odometry_model=odometry_model,
         model=model,
     )
+
+
+def _step_path(nav: NavSolution, model: ErrorStateModel, vehicle, cfg: FusionConfig, dx_lin):
+    """``(ω₁, δ, θ_o, vehicle)`` at the samples, the path along which the within-step
+    variation of the odometry's coefficients is taken: the navigation's, or with
+    ``heading_column: exact`` the linearisation point's (FusionConfig)."""
+    if cfg.heading_column != "exact":
+        return nav.omega_m, nav.delta_m, nav.theta_o, vehicle
+    pt = _linearisation_point(nav, model, dx_lin)
+    return pt["omega_m"], pt["delta_m"], pt["theta_o"], vehicle
 
 
 def _gap_noise(nav: NavSolution, model: ErrorStateModel, qd: np.ndarray) -> None:
@@ -2093,8 +2134,24 @@ def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorState
     start = rebuild(None) if start is None else start
     xs, used = _gauss_newton_passes(rebuild, cfg, start, smooth=True)
     problem = rebuild(xs)
+    if cfg.linearisation_noise == "derived":
+        _add_secant_noise(problem, xs, cfg)
+        used += 1
     problem.relinearise_passes_used = used + 1
     return problem
+
+
+def _add_secant_noise(problem: ErrorStateProblem, xs: np.ndarray, cfg: FusionConfig) -> None:
+    """``linearisation_noise: derived``: Q of δX_o, δY_o plus (D1) of
+    :mod:`carfuse.fusion.derived_noise` at the estimate ``xs`` the problem is
+    linearised at, with the covariance of its own smoother (in place)."""
+    Ps = rts_smooth(run_full_filter(problem, cfg, store=True))[1]
+    q = odometry_secant_residual_var(
+        problem.a_values, problem.model.pattern, problem.t, xs, Ps, (IX_O, IY_O, ITH_O, IW)
+    )
+    problem.qd_add = problem.qd_add.copy()
+    problem.qd_add[:, IX_O] += q[:, 0]
+    problem.qd_add[:, IY_O] += q[:, 1]
 
 
 def _neg2_log_likelihood(problem: ErrorStateProblem, cfg: FusionConfig) -> float:
@@ -2391,6 +2448,19 @@ def _check_accel_noise(cfg: FusionConfig) -> None:
             "fusion.tach_model 'sampled' (the tachometer's spline kernel) needs "
             "accel_noise: sampled (both are written into the filter's discrete F, Q)"
         )
+    if cfg.linearisation_noise == "derived" and (
+        cfg.relinearise_at == "filtered" or cfg.linearisation == "navigation"
+    ):
+        raise FusionConfigError(
+            "fusion.linearisation_noise 'derived' needs relinearise_at: smoothed or "
+            "likelihood and a relinearised linearisation (the smoother's covariance at "
+            "the linearisation point)"
+        )
+    if cfg.heading_column == "exact" and cfg.accel_noise != "sampled":
+        raise FusionConfigError(
+            "fusion.heading_column 'exact' needs accel_noise: sampled (it is written "
+            "into the filter's discrete F)"
+        )
     if cfg.tach_model == "sampled" and cfg.nav_method != "spline":
         raise FusionConfigError("fusion.tach_model 'sampled' models the spline odometry")
     listed = ({*_SAMPLED_FEATURE.values(), "tach_spline"}) & set(cfg.error_states)
@@ -2439,9 +2509,15 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         problem.odometry_model,
         problem.model.pattern,
     )
-    theta_c, r_xy, tach = problem.sampled_accel
+    theta_c, r_xy, tach, hc_path = problem.sampled_accel
     iw, kind = _sampled_states(problem.model)
     sampled_accel_block(F, Q, problem.t, theta_c, r_xy, (IX_A, IY_A), (IVX, IVY), iw, kind)
+    dfh = None  # heading_column: exact
+    if hc_path is not None:
+        dfh = heading_column_deviation(problem.t, *hc_path, average=average)
+    if tach is None and dfh is not None:
+        F[:, IX_O, ITH_O] += dfh[:, 0]
+        F[:, IY_O, ITH_O] += dfh[:, 1]
     if tach is not None:
         pat = problem.model.pattern
         cols = [pat.index(rc) for rc in ((ITH_O, IW), (IX_O, IW), (IX_O, ITH_O), (IY_O, IW),
@@ -2451,7 +2527,7 @@ def _sampled_discrete(problem: ErrorStateProblem, average: bool):
         rows = (IX_O, IY_O, ITH_O)
         dev = tach_step_deviation(problem.t, *tach[2], average=average)
         iv = _tach_states(problem.model)
-        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev)
+        sampled_tach_block(F, Q, problem.t, v, *tach[:2], IW, iv, rows, dev, dfh)
     idx = np.arange(problem.model.n)
     Q[:, idx, idx] += problem.qd_add
     return F, Q
