@@ -54,6 +54,7 @@ import numba as nb
 import numpy as np
 import pandas as pd
 
+from carfuse.chi2 import chi2_band  # re-exported: the one definition of the band
 from carfuse.fusion.cdkf import (
     KFResult,
     discretize_error_model_sequence,
@@ -1321,37 +1322,6 @@ def nees_coordinate_names(model: ErrorStateModel | None = None) -> tuple[str, ..
     """Names of the NEES coordinates of ``model``: :data:`NEES_COORDS`, then its extra states."""
     model = build_model() if model is None else model
     return NEES_COORDS + model.states[N_STATES:]
-
-
-def chi2_band(dof, confidence: float = 0.95, n_runs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Two-sided χ² band of the (run-averaged) NEES/NIS with ``dof`` degrees of freedom.
-
-    For the average over ``n_runs`` independent runs, ``n_runs·NEES`` is χ² with
-    ``n_runs·dof`` degrees of freedom.
-    """
-    dof = np.asarray(dof, float)
-    a = 0.5 * (1.0 - confidence)
-    k = n_runs * dof
-    # the quantiles of the few distinct dof values, spread back (element-wise the same)
-    uk, inv = np.unique(np.maximum(k, 1), return_inverse=True)
-    qlo, qhi = _chi2_quantiles(tuple(uk.tolist()), a)
-    with np.errstate(invalid="ignore"):
-        lo = np.where(k > 0, (qlo / n_runs)[inv].reshape(k.shape), np.nan)
-        hi = np.where(k > 0, (qhi / n_runs)[inv].reshape(k.shape), np.nan)
-    return lo, hi
-
-
-@functools.lru_cache(maxsize=256)
-def _chi2_quantiles(dofs: tuple[float, ...], a: float) -> tuple[np.ndarray, np.ndarray]:
-    """χ²(a) and χ²(1 − a) quantiles of the degrees of freedom ``dofs`` (cached: the
-    runs of a Monte-Carlo shard ask for the same few); read-only arrays."""
-    from scipy.stats import chi2  # here: importing scipy.stats costs a job ~0.6 s (issue 18)
-
-    uk = np.asarray(dofs, float)
-    lo, hi = chi2.ppf(a, uk), chi2.ppf(1.0 - a, uk)
-    lo.setflags(write=False)
-    hi.setflags(write=False)
-    return lo, hi
 
 
 def in_band_fraction(values, dof, confidence: float = 0.95, n_runs: int = 1) -> float:

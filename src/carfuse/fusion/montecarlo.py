@@ -640,7 +640,7 @@ def consistency_series(shards: Sequence[Mapping], confidence: float = 0.95) -> p
     >>> df[["t", "nees", "dof", "nis", "n_runs"]].to_numpy().tolist()
     [[0.0, 4.0, 4.0, 3.0, 2.0], [0.1, 4.5, 4.0, 2.5, 2.0]]
     """
-    from carfuse.fusion.estimators import chi2_band
+    from carfuse.chi2 import chi2_band
 
     frames = []
     for name, m in sorted(_merge_series(shards).items()):
