@@ -504,9 +504,10 @@ def _store_mat(out, k, P):
             out[k, a, b] = P[a, b]
 
 
-def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
-    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
-    they are not stored), allocated here by numpy, not in the kernel: numpy asks the
+def _outputs(N: int, n: int, store_cov: bool, store_F: bool, store_Q: bool = False) -> tuple:
+    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm, Qs (one P, one F when
+    they are not stored; Qs of shape (N−1, n, n) when stored, else (0, n, n): the
+    kernel stores Q_k when it has room), allocated here by numpy, not in the kernel: numpy asks the
     kernel for transparent huge pages on large arrays (``madvise``), so the first
     writes of a stored run (3 kB per step of the 11-state model, ~105 MB for 0.1 h of
     100 Hz log) fault 2 MB pages instead of 4 kB ones; measured here, filling 105 MB
@@ -527,6 +528,7 @@ def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
         np.empty(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
+        np.empty((N - 1 if store_Q else 0, n, n)),
     )
 
 
@@ -540,7 +542,8 @@ def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov,
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = outs
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm, Qs = outs
+    store_Q = Qs.shape[0] > 0
     # per row: consecutive rejections, accepted at the previous step, at this step
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
@@ -578,6 +581,8 @@ def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov,
             Fk, Qk, kk = (Fpre, Qpre, k - 1) if use_pre else (F3, Q3, 0)
             if store_F:
                 _store_mat(Fs, k - 1, Fk[kk])
+            if store_Q:
+                _store_mat(Qs, k - 1, Qk[kk])
             _predict(Fk, Qk, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes)
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
@@ -616,6 +621,9 @@ class KFResult:
         Number of measurement components the χ² gate rejected at each step.
     readmitted : ndarray of int, shape (N,)
         Number of components re-admitted at each step (``nis_readmit``).
+    Q : ndarray, shape (N−1, n, n), or None
+        Process noise Q_k of each interval as propagated (``qd_add`` included), when
+        ``store_Q``.
     """
 
     t: np.ndarray
@@ -628,6 +636,7 @@ class KFResult:
     nis_dof: np.ndarray
     rejected: np.ndarray | None = None
     readmitted: np.ndarray | None = None
+    Q: np.ndarray | None = None
 
 
 def _blocks(rows, cols, S, n):
@@ -916,6 +925,7 @@ def run_cdkf(
     store_F: bool = True,
     average: bool = True,
     closed_form: bool = True,
+    store_Q: bool = False,
     odometry_model: str = "continuous",
     fq: tuple[np.ndarray, np.ndarray] | None = None,
     nis_gate: float = 1.0,
@@ -946,6 +956,8 @@ def run_cdkf(
         Extra diagonal discrete process noise per interval.
     store_cov, store_F : bool
         Keep every P (needed for the smoother and NEES) and every F (smoother).
+    store_Q : bool
+        Keep every Q_k too (``KFResult.Q``; 1 kB per step of an 11-state model).
     average : bool
         Average A over each interval (True) or freeze it at the interval's start.
     closed_form : bool
@@ -991,7 +1003,7 @@ def run_cdkf(
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
-    outs = _outputs(t.size, n, bool(store_cov), bool(store_F))
+    outs = _outputs(t.size, n, bool(store_cov), bool(store_F), bool(store_Q))
     _cdkf_kernel(
         t,
         rows,
@@ -1019,7 +1031,8 @@ def run_cdkf(
         outs,
         (0.0,) * max(1, -(-n // 4)),  # ⌈n/4⌉ vectors of 4 per padded row
     )
-    return KFResult(t, *outs)
+    *kept, Qs = outs
+    return KFResult(t, *kept, Q=Qs if store_Q else None)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:

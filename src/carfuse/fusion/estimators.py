@@ -1032,8 +1032,15 @@ def true_error_states_aligned(
     return out
 
 
-def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool = True) -> KFResult:
-    """The continuous–discrete filter on the full error model, every measurement NIS-gated."""
+def run_full_filter(
+    problem: ErrorStateProblem, cfg: FusionConfig, store: bool = True, store_q: bool = False
+) -> KFResult:
+    """The continuous–discrete filter on the full error model, every measurement NIS-gated.
+
+    ``store``: keep every P and F (the smoother, the NEES); ``store_q``: every Q_k too
+    (``KFResult.Q``, for :func:`run_observable_filter` on the same problem: 1 kB per
+    step of the 11-state model, asked by the Monte-Carlo shard only).
+    """
     return run_cdkf(
         problem.t,
         problem.a_values,
@@ -1047,6 +1054,7 @@ def run_full_filter(problem: ErrorStateProblem, cfg: FusionConfig, store: bool =
         qd_add=problem.qd_add,
         store_cov=store,
         store_F=store,
+        store_Q=store_q,
         average=cfg.average_A,
         odometry_model=problem.odometry_model,
         fq=problem.discrete(cfg.average_A),
@@ -1110,14 +1118,27 @@ def _trapz_cum(t: np.ndarray, f: np.ndarray, f0) -> np.ndarray:
     return np.asarray(f0)[None, :] + np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(inc, 0)])
 
 
-def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig):
+def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig, full_kf=None):
     """F₁ = Oᵀ F O, Q₁ = Oᵀ Q O per interval for a discrete model (leapfrog, or the
     tachometer's AR(1) between samples), else None (the reduced continuous model). F
     maps the unobservable span, the position sums, onto itself, so Oᵀ F N = 0 and this
-    is exact."""
-    if problem.leapfrog is not None or problem.sampled_accel is not None:
+    is exact.
+
+    ``full_kf``: the full filter's run on this very problem (:func:`run_full_filter`)
+    with its F_k and Q_k stored: those are this discretisation (the same function of
+    the same A, Σ₁ and extra noise), taken instead of discretising once more (issue
+    18); otherwise, or when it stored no Q, discretised here.
+    """
+    discrete = problem.leapfrog is not None or problem.sampled_accel is not None
+    if not discrete and problem.odometry_model == "continuous":
+        return None
+    N = problem.t.size
+    Q = None if full_kf is None else full_kf.Q
+    if Q is not None and N > 1 and Q.shape[0] == N - 1 and full_kf.F.shape[0] == N - 1:
+        F = full_kf.F
+    elif discrete:
         F, Q = problem.discrete(cfg.average_A)
-    elif problem.odometry_model != "continuous":
+    else:
         F, Q = discretize_error_model_sequence(
             problem.t,
             problem.a_values,
@@ -1127,8 +1148,6 @@ def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig):
             problem.odometry_model,
             problem.model.pattern,
         )
-    else:
-        return None
     return O.T @ F @ O, O.T @ Q @ O
 
 
@@ -1166,6 +1185,7 @@ def run_observable_filter(
     problem: ErrorStateProblem,
     null_basis: np.ndarray,
     cfg: FusionConfig,
+    full_kf: KFResult | None = None,
 ) -> ObservableFilterResult:
     """The paper's observable-subsystem filter (54)–(65) with a constant T.
 
@@ -1175,6 +1195,10 @@ def run_observable_filter(
     null_basis : ndarray, shape (11, u)
         Orthonormal basis of the (constant) unobservable subspace.
     cfg : FusionConfig
+    full_kf : KFResult, optional
+        The full filter's run on ``problem`` with its F_k, Q_k stored
+        (:func:`run_full_filter` with ``store_q``): the reduced model's discretisation
+        is taken from it (:func:`_reduced_fq`); the same numbers as without it.
     """
     T = _decomposition(np.asarray(null_basis, float))
     n = problem.n
@@ -1198,7 +1222,7 @@ def run_observable_filter(
     S1 = O.T @ problem.S @ O
     qd1 = _reduced_qd(problem.qd_add, O)
     C1 = problem.C @ O  # (63)
-    fq = _reduced_fq(problem, O, cfg)
+    fq = _reduced_fq(problem, O, cfg, full_kf)
     kf = run_cdkf(
         problem.t,
         vals,
@@ -1776,8 +1800,9 @@ def _typical_r(problem: ErrorStateProblem) -> np.ndarray:
     return np.nanmedian(np.where(np.isnan(problem.Y), np.nan, r), axis=0)
 
 
-def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):
-    """``kf_observable``: (54)–(65) on the structural (or found) null space."""
+def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true, full_kf=None):
+    """``kf_observable``: (54)–(65) on the structural (or found) null space; ``full_kf``:
+    see :func:`run_observable_filter`."""
     n = problem.n
     nb_source = "argument"
     if null_basis is None:
@@ -1791,7 +1816,7 @@ def _observable_estimate(problem, obs_rep, null_basis, cfg, M, dx_true):
         ):
             null_basis = np.asarray(rec["null_space_basis"]).T
             nb_source = "observability_recursion"
-    ores = run_observable_filter(problem, np.asarray(null_basis, float), cfg)
+    ores = run_observable_filter(problem, np.asarray(null_basis, float), cfg, full_kf)
     s = {"nis": ores.kf.nis, "nis_dof": ores.kf.nis_dof, "nis_rejected": ores.kf.rejected}
     if dx_true is not None:
         r = ores.z1.shape[1]
@@ -1911,7 +1936,7 @@ _LIN_STATES = ("dtheta_o", "domega1", "dax", "day", "dtheta_c", "dscale", "ddelt
 
 
 def _relinearised(
-    problem: ErrorStateProblem, rebuild, cfg: FusionConfig
+    problem: ErrorStateProblem, rebuild, cfg: FusionConfig, keep_q: bool = False
 ) -> tuple[ErrorStateProblem, KFResult | None]:
     """The problem relinearised at the filtered estimate (``relinearise_at="filtered"``,
     ``relinearise_method``, ``relinearise_passes``, ``relinearise_tol``); ``rebuild(x)``
@@ -1922,7 +1947,7 @@ def _relinearised(
 
     Returns ``(problem, kf)``: ``kf`` is the full filter's stored run on the returned
     problem when the passes made it (so the caller need not run it again: issue 18),
-    else None.
+    else None; ``keep_q``: that run stores its Q_k (:func:`run_full_filter`).
     """
     if cfg.relinearise_at == "smoothed":
         return _relinearised_smoothed(rebuild, cfg, problem), None
@@ -1932,11 +1957,11 @@ def _relinearised(
         x, used = _gauss_newton_passes(rebuild, cfg, problem, smooth=False)
         problem = rebuild(x)
         problem.relinearise_passes_used = used
-        return problem, run_full_filter(problem, cfg, store=True)
+        return problem, run_full_filter(problem, cfg, store=True, store_q=keep_q)
     idx = _lin_indices(problem)
     prev, used, kf = None, 0, None
     for _ in range(cfg.relinearise_passes):
-        kf = run_full_filter(problem, cfg, store=True)
+        kf = run_full_filter(problem, cfg, store=True, store_q=keep_q)
         x = kf.x_filt
         if prev is not None and _relinearise_converged(x, prev, kf.P_filt, idx, cfg):
             break
@@ -2007,9 +2032,9 @@ def _gauss_newton_shift(
     trapezoid rule, F_k the filter's own transition of ``jac``) leaves z = δX − s with
     the input-free model of ``jac`` and measurements Y − C s (C is linear and exact).
     ``F``, shape (N−1, n, n): transitions to use instead of ``jac``'s own (computed
-    when None).
+    when None). ``mid`` may be given as its ``a_values`` alone, shape (N, nnz).
     """
-    d = mid.a_values - jac.a_values
+    d = (mid if isinstance(mid, np.ndarray) else mid.a_values) - jac.a_values
     u = np.zeros_like(xhat)
     for j, (r, c) in enumerate(jac.model.pattern):  # (A(nav − x̂/2) − J) x̂ on A's pattern
         u[:, r] += d[:, j] * xhat[:, c]
@@ -2069,9 +2094,11 @@ def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
     idx = _lin_indices(start)
     kf = run_full_filter(start, cfg, store=True)
     xs, used = rts_smooth(kf)[0] if smooth else kf.x_filt, 0
+    mid_at = getattr(rebuild, "a_values_at", None)  # A alone (the midpoint needs no more)
     for _ in range(cfg.relinearise_passes):
         jac = rebuild(2.0 * xs)
-        shift = _gauss_newton_shift(rebuild(xs), jac, xs, cfg, kf.F)
+        mid = rebuild(xs) if mid_at is None else mid_at(xs)
+        shift = _gauss_newton_shift(mid, jac, xs, cfg, kf.F)
         jac.Y = jac.Y - shift @ jac.C.T
         kf = run_full_filter(jac, cfg, store=True)
         zs, Ps = rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
@@ -2132,11 +2159,12 @@ def _relinearised_likelier(problem, rebuild, cfg: FusionConfig) -> ErrorStatePro
     return best
 
 
-def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
+def _checked_problem(problem_at, cfg: FusionConfig, need: bool, keep_q: bool = False):
     """The (relinearised) problem and its full filter, without the refuted rows.
 
     The filter runs on every row; rows :func:`_refuted_rows` refutes are set missing
-    and the problem is rebuilt (and relinearised) once without them.
+    and the problem is rebuilt (and relinearised) once without them. ``keep_q``: the
+    returned filter run stores its Q_k (:func:`run_full_filter`).
     Returns ``(problem, kf, refuted)``.
     """
     drop: dict[str, float] = {}
@@ -2150,13 +2178,17 @@ def _checked_problem(problem_at, cfg: FusionConfig, need: bool):
                 p.Y[:, cols] = np.nan
             return p
 
+        def rebuild(x, without=without):
+            return without(problem_at(x))
+
+        rebuild.a_values_at = getattr(problem_at, "a_values_at", None)  # rows change Y only
         problem, kf = without(problem), None
         if cfg.linearisation != "navigation" and need:
-            problem, kf = _relinearised(problem, lambda x: without(problem_at(x)), cfg)
+            problem, kf = _relinearised(problem, rebuild, cfg, keep_q)
         if not need:
             return problem, None, drop
         if kf is None:
-            kf = run_full_filter(problem, cfg, store=True)
+            kf = run_full_filter(problem, cfg, store=True, store_q=keep_q)
         new = {} if drop else _refuted_rows(problem, kf, cfg.model_check_alpha)
         if not new:
             return problem, kf, drop
@@ -2181,29 +2213,49 @@ def _gyro_bias_prior(signals, noise: NoiseModel, cfg: FusionConfig, model: Error
 
 def _problem_builder(nav, vehicle, noise, cfg, model, bias):
     """``problem_at(dx_lin=None)``: the error problem, its start prior coupled to the log
-    start (``initial_state="log"``) and the gyro bias's prior from the still parts."""
+    start (``initial_state="log"``) and the gyro bias's prior from the still parts.
+
+    Only A(t) depends on the linearisation point (:func:`build_error_problem` passes
+    ``dx_lin`` to :func:`_a_values_at` alone): the rest (Σ₁, R₂, y, P₀, the extra
+    noise) is assembled at the first call and every later problem is that one with its
+    own ``a_values`` (issue 18: 6 problems per Monte-Carlo run). The problems share
+    those arrays, which nothing writes in place (a caller that changes one rebinds
+    it, as :func:`_checked_problem` does ``Y``); ``problem_at.a_values_at(dx_lin)`` is
+    A's values alone, shape (N, nnz).
+    """
+    base: list[ErrorStateProblem] = []
+    mdl = build_model() if model is None else model
+
+    def a_values_at(dx_lin):
+        return _a_values_at(nav, mdl, vehicle, noise, cfg, dx_lin)
 
     def problem_at(dx_lin=None):
-        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, model)
+        if base:
+            return replace(base[0], a_values=a_values_at(dx_lin), relinearise_passes_used=0)
+        p = build_error_problem(nav, vehicle, noise, cfg, dx_lin, mdl)
         if cfg.initial_state == "log":
             p.P0 = _log_prior_coupling(p.P0, nav, vehicle)
         if bias is not None:
-            i = model.index["dbg"]
+            i = mdl.index["dbg"]
             p.x0 = p.x0.copy()
             p.x0[i] = bias.mean  # δb_g = measured − true rate = the bias
             p.P0 = p.P0.copy()
             p.P0[i, :] = p.P0[:, i] = 0.0
             p.P0[i, i] = bias.var
+        base.append(replace(p))
         return p
 
+    problem_at.a_values_at = a_values_at
     return problem_at
 
 
-def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports, frame=None):
+def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, reports, frame=None,
+                  keep_q=False):  # fmt: skip
     """kf_full and rts on the assembled model (relinearised), their NEES/NIS series and
     the calibration estimates; fills ``est`` and ``reports``. ``frame(t, nav, dx, truth)``
     makes an estimate of the error-state estimate ``dx`` (default :func:`_error_frame`;
-    the Monte-Carlo shard keeps the arrays).
+    the Monte-Carlo shard keeps the arrays). ``keep_q``: the returned filter run stores
+    its Q_k, for :func:`run_observable_filter` (``full_kf``) on the returned problem.
 
     Returns ``(problem, kf, series, metrics)``.
     """
@@ -2217,7 +2269,8 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
 
     kf, series, metrics = None, {}, {}
     need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
-    problem, kf, refuted = _checked_problem(problem_at, cfg, need_kf or "kf_observable" in want)
+    need = need_kf or "kf_observable" in want
+    problem, kf, refuted = _checked_problem(problem_at, cfg, need, keep_q)
     for name, v in refuted.items():  # "X_o-X_a" -> "x_o_minus_x_a"
         key = name.replace("-", "_minus_").lower()
         metrics[f"{pf}.model_check.{key}.mean_nis"] = v

@@ -233,13 +233,14 @@ def _one_run(sig, nav, shared: ShardTruth, vehicle, noise, cfg: FusionConfig, mo
     excl = _nees_exclusions(cfg, noise, model, dx_true)
     M = nees_coordinates(excl, model)
     dxs: dict[str, np.ndarray] = {}
-    problem, _, series, metrics_cal = _full_filters(
-        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, dxs, {}, frame=_keep_dx
+    obs = "kf_observable" in want  # its reduced model from the full run's F, Q (issue 18)
+    problem, kf, series, metrics_cal = _full_filters(
+        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, dxs, {}, _keep_dx, obs
     )
     for name, dx in dxs.items():  # kf_full, rts: X̂ = X_o − δX̂_o (as _error_frame)
         poses[name] = (nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2])
-    if "kf_observable" in want:
-        ores, s, _ = _observable_estimate(problem, None, None, cfg, M, dx_true)
+    if obs:
+        ores, s, _ = _observable_estimate(problem, None, None, cfg, M, dx_true, kf)
         dx = ores.dx
         poses["kf_observable"] = (nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2])
         series["kf_observable"] = s
