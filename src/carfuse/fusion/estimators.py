@@ -2035,9 +2035,8 @@ def _gauss_newton_shift(
     when None). ``mid`` may be given as its ``a_values`` alone, shape (N, nnz).
     """
     d = (mid if isinstance(mid, np.ndarray) else mid.a_values) - jac.a_values
-    u = np.zeros_like(xhat)
-    for j, (r, c) in enumerate(jac.model.pattern):  # (A(nav − x̂/2) − J) x̂ on A's pattern
-        u[:, r] += d[:, j] * xhat[:, c]
+    rc = np.array(jac.model.pattern, dtype=np.int64).reshape(-1, 2)
+    u = _pattern_product(rc[:, 0].copy(), rc[:, 1].copy(), d, np.asarray(xhat, float))
     if F is None:
         fq = jac.discrete(cfg.average_A)
         if fq is None:
@@ -2047,6 +2046,19 @@ def _gauss_newton_shift(
             )  # fmt: skip
         F = fq[0]
     return _forced_response(np.ascontiguousarray(F), np.diff(jac.t), u)
+
+
+@nb.njit(cache=True)
+def _pattern_product(rows, cols, d, x):  # pragma: no cover (compiled)
+    """u_k = D_k x_k for D_k given on a pattern (entry j at (rows[j], cols[j]): d[k, j]),
+    summed in the pattern's order from zero; d (N, nnz), x (N, n); returns u (N, n).
+    (The loop ``u[:, r] += d[:, j] * x[:, c]`` over the pattern, one pass.)"""
+    N, n = x.shape
+    u = np.zeros((N, n))
+    for k in range(N):
+        for j in range(rows.size):
+            u[k, rows[j]] += d[k, j] * x[k, cols[j]]
+    return u
 
 
 @nb.njit(cache=True)
@@ -2264,8 +2276,10 @@ def _full_filters(nav, vehicle, noise, cfg, model, nees_of, calib, truth, est, r
     frame = _error_frame if frame is None else frame
     problem_at = _problem_builder(nav, vehicle, noise, cfg, model, reports.get("gyro_bias"))
 
+    dx_true0 = None if dx_true is None else np.nan_to_num(dx_true)  # once for both
+
     def nees_full(dx_est, P):
-        return nees((dx_est - np.nan_to_num(dx_true)) @ M, M.T @ P @ M)
+        return nees((dx_est - dx_true0) @ M, M.T @ P @ M)
 
     kf, series, metrics = None, {}, {}
     need_kf = bool(want & {"kf_full", "rts"}) or cfg.observability
