@@ -52,7 +52,7 @@ from scipy.interpolate import CubicSpline
 
 from carfuse.fusion.errors import FusionInputError
 from carfuse.fusion.leapfrog import leapfrog_mechanise
-from carfuse.fusion.spline_integral import cumulative_spline_integral
+from carfuse.fusion.spline_integral import cumulative_spline_integral, spline_values
 from carfuse.model.vehicle import VehicleParams, kinematic_factors, pose_rates
 
 __all__ = [
@@ -247,7 +247,14 @@ def _interp_inputs(t, arrays, n_sub):
     tf = _fine_grid(t, n_sub)
     if t.size < 4:
         return tf, [np.interp(tf, t, a) for a in arrays]
-    return tf, [CubicSpline(t, a)(tf) for a in arrays]
+    return tf, [_spline_at(t, a, tf) for a in arrays]
+
+
+def _spline_at(t: np.ndarray, f: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``CubicSpline(t, f)(x)``: compiled where :func:`carfuse.fusion.spline_integral.
+    spline_values` applies (bit-identical, issue 18), else scipy's."""
+    out = spline_values(t, f, x)
+    return CubicSpline(t, f)(x) if out is None else out
 
 
 def _interp_columns(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:

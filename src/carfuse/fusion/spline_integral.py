@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import solve_banded
 from scipy.special import poch
 
-__all__ = ["cumulative_spline_integral"]
+__all__ = ["cumulative_spline_integral", "spline_values"]
 
 # PPoly.antiderivative's divisors of a cubic's coefficients (highest order first)
 _FACTOR = np.asarray(poch(np.arange(4, 0, -1), 1), dtype=np.float64)
@@ -103,6 +103,83 @@ def _integral_at_knots(x, y, s, fac, out):
         out[n - 1, j] = const[j]  # x[N−1] is evaluated in the last interval, at its end
 
 
+@nb.njit(cache=True)
+def _values_at(x, y, s, xe, out):
+    # out[p, j] = column j's spline at xe[p], as CubicSpline(x, y)(xe) computes it
+    # (CubicHermiteSpline's coefficients, PPoly's interval search and sum; module
+    # docstring); the coefficients of each interval computed once
+    n, R = y.shape
+    c0 = np.empty((n - 1, R))
+    c1 = np.empty((n - 1, R))
+    for i in range(n - 1):
+        h = x[i + 1] - x[i]
+        for j in range(R):
+            m = (y[i + 1, j] - y[i, j]) / h
+            tau = (s[i, j] + s[i + 1, j] - 2 * m) / h
+            c0[i, j] = tau / h
+            c1[i, j] = (m - s[i, j]) / h - tau
+    for p in range(xe.size):
+        v = xe[p]
+        # PPoly's interval: x[i] <= v < x[i+1], the last one closed (v == x[n−1]),
+        # clamped at both ends (extrapolation)
+        i = np.searchsorted(x, v, side="right") - 1
+        i = min(max(i, 0), n - 2)
+        d = v - x[i]
+        for j in range(R):
+            z = 1.0
+            r = 0.0 + y[i, j] * z * 1.0
+            z = z * d
+            r = r + s[i, j] * z * 1.0
+            z = z * d
+            r = r + c1[i, j] * z * 1.0
+            z = z * d
+            out[p, j] = r + c0[i, j] * z * 1.0
+
+
+def _spline_input(t, f) -> tuple | None:
+    # (t, f as (N, R)) when the compiled paths apply (module docstring), else None
+    t = np.asarray(t)
+    f = np.asarray(f)
+    if t.dtype != np.float64 or f.dtype != np.float64 or t.ndim != 1 or f.ndim not in (1, 2):
+        return None
+    if t.size < 4 or f.shape[0] != t.size or f.size == 0:
+        return None
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(np.diff(t) > 0)):
+        return None
+    return np.ascontiguousarray(t), np.ascontiguousarray(f.reshape(t.size, -1))
+
+
+def spline_values(t: np.ndarray, f: np.ndarray, x: np.ndarray) -> np.ndarray | None:
+    """``CubicSpline(t, f)(x)`` (not-a-knot), bit-identical: the knot slopes of
+    :func:`_knot_slopes`, then per interval ``CubicHermiteSpline``'s coefficients and
+    per point ``PPoly``'s evaluation (its interval, half-open but the last, and its sum
+    ``res += c z``, ``z *= s``, low order first), compiled.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Strictly increasing knots.
+    f : ndarray, shape (N,) or (N, R)
+    x : ndarray, shape (M,)
+        Finite points (outside [t₀, t_{N−1}]: the end polynomials, as scipy extrapolates).
+
+    Returns
+    -------
+    ndarray, shape (M,) or (M, R), or None where this path does not apply (as
+    :func:`cumulative_spline_integral`; or ``x`` not a finite float64 vector): the
+    caller then uses scipy.
+    """
+    ty = _spline_input(t, f)
+    x = np.asarray(x)
+    if ty is None or x.dtype != np.float64 or x.ndim != 1 or not np.all(np.isfinite(x)):
+        return None
+    t, y = ty
+    s = np.ascontiguousarray(_knot_slopes(t, y))
+    out = np.empty((x.size, y.shape[1]))
+    _values_at(t, y, s, np.ascontiguousarray(x), out)
+    return out.reshape((x.size, *np.shape(f)[1:]))
+
+
 def cumulative_spline_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray | None:
     """``CubicSpline(t, f).antiderivative()(t)``, bit-identical (module docstring).
 
@@ -118,16 +195,11 @@ def cumulative_spline_integral(t: np.ndarray, f: np.ndarray) -> np.ndarray | Non
     non-finite sample, ``t`` not strictly increasing, other dtypes or shapes): the
     caller then uses scipy.
     """
-    t = np.asarray(t)
+    ty = _spline_input(t, f)
+    if ty is None:
+        return None
+    t, y = ty
     f = np.asarray(f)
-    if t.dtype != np.float64 or f.dtype != np.float64 or t.ndim != 1 or f.ndim not in (1, 2):
-        return None
-    if t.size < 4 or f.shape[0] != t.size or f.size == 0:
-        return None
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(f)) and np.all(np.diff(t) > 0)):
-        return None
-    t = np.ascontiguousarray(t)
-    y = np.ascontiguousarray(f.reshape(t.size, -1))
     s = _knot_slopes(t, f).reshape(y.shape)
     out = np.empty_like(y)
     _integral_at_knots(t, y, np.ascontiguousarray(s), _FACTOR, out)
