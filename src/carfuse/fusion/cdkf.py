@@ -532,6 +532,31 @@ def _outputs(N: int, n: int, store_cov: bool, store_F: bool, store_Q: bool = Fal
     )
 
 
+def _reused_outputs(out, N: int, n: int, store_cov: bool, store_F: bool, store_Q: bool):
+    """The arrays of an earlier result ``out`` (:class:`KFResult`) as the kernel's outputs
+    when they have exactly the shapes :func:`_outputs` would allocate (else None): the
+    ones the kernel does not write in full reset (NIS NaN, counts zero; the placeholders
+    of unstored P or F were never written), the rest overwritten by the run."""
+    Q = out.Q if out.Q is not None else np.empty((0, n, n))
+    arrs = (out.x_filt, out.x_pred, out.P_filt, out.P_pred, out.F, out.nis, out.nis_dof,
+            out.rejected, out.readmitted, Q)  # fmt: skip
+    nc = N if store_cov else 1
+    nF = (N - 1 if N > 1 else 1) if store_F else 1
+    shapes = ((N, n), (N, n), (nc, n, n), (nc, n, n), (nF, n, n), (N,), (N,), (N,), (N,),
+              (N - 1 if store_Q else 0, n, n))  # fmt: skip
+    for a, shp in zip(arrs, shapes, strict=True):
+        if a is None or a.shape != shp or not a.flags.c_contiguous or not a.flags.writeable:
+            return None
+    if not (store_F and N > 1) and np.any(out.F):
+        return None  # a placeholder F is zeros
+    if not store_cov and np.any(out.P_pred):
+        return None
+    out.nis.fill(np.nan)
+    out.rejected.fill(0)
+    out.readmitted.fill(0)
+    return arrs
+
+
 @nb.njit(cache=True)
 def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov, store_F,
                  average, blocks, fast, st, use_pre, Fpre, Qpre, gate, readmit, fi, fc,
@@ -926,6 +951,7 @@ def run_cdkf(
     average: bool = True,
     closed_form: bool = True,
     store_Q: bool = False,
+    out: KFResult | None = None,
     odometry_model: str = "continuous",
     fq: tuple[np.ndarray, np.ndarray] | None = None,
     nis_gate: float = 1.0,
@@ -958,6 +984,12 @@ def run_cdkf(
         Keep every P (needed for the smoother and NEES) and every F (smoother).
     store_Q : bool
         Keep every Q_k too (``KFResult.Q``; 1 kB per step of an 11-state model).
+    out : KFResult, optional
+        An earlier result whose arrays this run may overwrite (used when their shapes
+        are those of this run's outputs, else ignored): the returned result then shares
+        them and ``out``'s contents are gone. Repeated runs on one log (the
+        Gauss–Newton passes) then write into arrays already mapped and in cache
+        instead of fresh ones (issue 18); the numbers are the same.
     average : bool
         Average A over each interval (True) or freeze it at the interval's start.
     closed_form : bool
@@ -1003,7 +1035,9 @@ def run_cdkf(
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
-    outs = _outputs(t.size, n, bool(store_cov), bool(store_F), bool(store_Q))
+    flags = (bool(store_cov), bool(store_F), bool(store_Q))
+    outs = None if out is None else _reused_outputs(out, t.size, n, *flags)
+    outs = _outputs(t.size, n, *flags) if outs is None else outs
     _cdkf_kernel(
         t,
         rows,

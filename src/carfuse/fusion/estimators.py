@@ -1033,13 +1033,18 @@ def true_error_states_aligned(
 
 
 def run_full_filter(
-    problem: ErrorStateProblem, cfg: FusionConfig, store: bool = True, store_q: bool = False
+    problem: ErrorStateProblem,
+    cfg: FusionConfig,
+    store: bool = True,
+    store_q: bool = False,
+    out: KFResult | None = None,
 ) -> KFResult:
     """The continuous–discrete filter on the full error model, every measurement NIS-gated.
 
     ``store``: keep every P and F (the smoother, the NEES); ``store_q``: every Q_k too
     (``KFResult.Q``, for :func:`run_observable_filter` on the same problem: 1 kB per
-    step of the 11-state model, asked by the Monte-Carlo shard only).
+    step of the 11-state model, asked by the Monte-Carlo shard only); ``out``: an
+    earlier run whose arrays this one overwrites (:func:`carfuse.fusion.cdkf.run_cdkf`).
     """
     return run_cdkf(
         problem.t,
@@ -1060,6 +1065,7 @@ def run_full_filter(
         fq=problem.discrete(cfg.average_A),
         nis_gate=cfg.nis_gate,
         nis_readmit=cfg.nis_readmit_after,
+        out=out,
     )
 
 
@@ -2105,14 +2111,17 @@ def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
     """
     idx = _lin_indices(start)
     kf = run_full_filter(start, cfg, store=True)
-    xs, used = rts_smooth(kf)[0] if smooth else kf.x_filt, 0
+    # a copy: each pass's filter run overwrites the previous one's arrays (below)
+    xs, used = rts_smooth(kf)[0] if smooth else kf.x_filt.copy(), 0
     mid_at = getattr(rebuild, "a_values_at", None)  # A alone (the midpoint needs no more)
     for _ in range(cfg.relinearise_passes):
         jac = rebuild(2.0 * xs)
         mid = rebuild(xs) if mid_at is None else mid_at(xs)
         shift = _gauss_newton_shift(mid, jac, xs, cfg, kf.F)
         jac.Y = jac.Y - shift @ jac.C.T
-        kf = run_full_filter(jac, cfg, store=True)
+        # into the previous run's arrays (read for the last time by the shift above:
+        # the same numbers, arrays already mapped and in cache; issue 18)
+        kf = run_full_filter(jac, cfg, store=True, out=kf)
         zs, Ps = rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
         new, used = zs + shift, used + 1
         done = _relinearise_converged(new, xs, Ps, idx, cfg)
