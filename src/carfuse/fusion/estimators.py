@@ -1960,10 +1960,11 @@ def _relinearised(
     if cfg.relinearise_at == "likelihood":
         return _relinearised_likelier(problem, rebuild, cfg), None
     if cfg.relinearise_method == "gauss_newton":
-        x, used = _gauss_newton_passes(rebuild, cfg, problem, smooth=False)
+        x, used, last = _gauss_newton_run(rebuild, cfg, problem, False, keep_q)
         problem = rebuild(x)
         problem.relinearise_passes_used = used
-        return problem, run_full_filter(problem, cfg, store=True, store_q=keep_q)
+        # into the last pass's arrays (nothing reads them any more)
+        return problem, run_full_filter(problem, cfg, store=True, store_q=keep_q, out=last)
     idx = _lin_indices(problem)
     prev, used, kf = None, 0, None
     for _ in range(cfg.relinearise_passes):
@@ -2109,8 +2110,18 @@ def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
     there (measured: the same passes and, to 4 digits, the same kf_full/rts RMS on a
     0.1 h kinematic log and on 100 Monte-Carlo runs of ``paper``).
     """
+    return _gauss_newton_run(rebuild, cfg, start, smooth)[:2]
+
+
+def _gauss_newton_run(rebuild, cfg: FusionConfig, start, smooth: bool, keep_q: bool = False):
+    """:func:`_gauss_newton_passes`, and its last filter run (whose arrays nothing reads
+    any more: a next run may write into them, ``run_full_filter(out=...)``); the runs
+    store their Q_k with ``keep_q`` (the shapes of the caller's final run).
+
+    Returns ``(x̂, passes, kf)``.
+    """
     idx = _lin_indices(start)
-    kf = run_full_filter(start, cfg, store=True)
+    kf = run_full_filter(start, cfg, store=True, store_q=keep_q)
     # a copy: each pass's filter run overwrites the previous one's arrays (below)
     xs, used = rts_smooth(kf)[0] if smooth else kf.x_filt.copy(), 0
     mid_at = getattr(rebuild, "a_values_at", None)  # A alone (the midpoint needs no more)
@@ -2121,14 +2132,14 @@ def _gauss_newton_passes(rebuild, cfg: FusionConfig, start, smooth: bool):
         jac.Y = jac.Y - shift @ jac.C.T
         # into the previous run's arrays (read for the last time by the shift above:
         # the same numbers, arrays already mapped and in cache; issue 18)
-        kf = run_full_filter(jac, cfg, store=True, out=kf)
+        kf = run_full_filter(jac, cfg, store=True, store_q=keep_q, out=kf)
         zs, Ps = rts_smooth(kf) if smooth else (kf.x_filt, kf.P_filt)
         new, used = zs + shift, used + 1
         done = _relinearise_converged(new, xs, Ps, idx, cfg)
         xs = new
         if done:
             break
-    return xs, used
+    return xs, used, kf
 
 
 def _relinearised_smoothed(rebuild, cfg: FusionConfig, start=None) -> ErrorStateProblem:
