@@ -19,8 +19,15 @@ Same computation, same order of floating-point operations: the rows, the NEES/NI
 and the error arrays equal the per-run path's to the last bit
 (``tests/test_fusion_mc_batch.py``, ``tests/test_fusion_mc_speed.py``). Both paths share
 what made a run cheaper in issue 18: the NEES by a certified Cholesky solve
-(:mod:`carfuse.fusion.nees_kernel`) and the relinearisation's converged pass reused as
-the final full-filter run.
+(:mod:`carfuse.fusion.nees_kernel`), the relinearisation's converged pass reused as
+the final full-filter run, the error problem's parts that do not depend on the
+linearisation point built once per run (``_problem_builder``), the filter runs of the
+Gauss–Newton passes and the final one written into one set of arrays
+(``run_cdkf(out=...)``), the navigation's input splines compiled
+(:func:`carfuse.fusion.spline_integral.spline_values`). The shard alone also has the
+final full-filter run keep its Q_k, from which the observable filter takes its reduced
+F, Q instead of discretising the model once more (``run_estimators`` does not: on a
+long log that would hold 1 kB per step).
 
 Where a batched run's time goes: ``benchmarks/bench_mc_shard.py --breakdown``.
 """
