@@ -16,7 +16,8 @@ noisy: compare within one run.
 outputs (the rows and series JSON, the error array) compared by SHA-256 digest, and
 (with a baseline) the largest relative difference |a − b|/max(|a|, |b|) of the error
 array and of each JSON output (its worst entry named): the size of a change that
-moves rounding.
+moves rounding. Both paths: the run-batched shard, then the per-run reference
+(``run_estimators`` per seed, the fusion stage's own function).
 
 ``--breakdown``: one more process of this checkout's batched shard with wall-clock
 timers around the functions where a run's time goes (the filter kernels and their
@@ -151,7 +152,8 @@ from carfuse.stages import fusion as sf
 from carfuse.fusion.montecarlo import run_mc_shard
 """
     + _SETUP
-    + r"""res = run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, n, 1, keep_errors=True)
+    + r"""kw = {"batched": sys.argv[3] == "batched"} if len(sys.argv) > 3 else {}
+res = run_mc_shard(sig, veh, noise, ecfg, p["sensors"], 0, n, 1, keep_errors=True, **kw)
 err = res.pop("errors")
 if len(sys.argv) > 2:  # the outputs themselves, for the relative differences
     import numpy as np
@@ -166,14 +168,21 @@ print(json.dumps({
 
 
 def identity(srcs: dict[str, Path], runs: int, workdir: Path) -> None:
-    """Print whether the sources' shard outputs (seeds [0, runs)) are byte-identical
-    and, with two sources, the largest relative difference of each output."""
+    """Print whether the sources' shard outputs (seeds [0, runs)), of the batched and of
+    the per-run path, are byte-identical and, with two sources, the largest relative
+    difference of each output."""
+    for path in ("batched", "per_run"):
+        print(f"{path}:")
+        _identity(srcs, runs, workdir, path)
+
+
+def _identity(srcs: dict[str, Path], runs: int, workdir: Path, mode: str) -> None:
     out, saved = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for k, src in srcs.items():
             path = Path(tmp) / f"{k}.npz"
             res = subprocess.run(
-                [sys.executable, "-c", _IDENTITY, str(runs), str(path)],
+                [sys.executable, "-c", _IDENTITY, str(runs), str(path), mode],
                 cwd=workdir,
                 env=_env(src, k),
                 capture_output=True,
