@@ -544,8 +544,11 @@ def _reused_outputs(out, N: int, n: int, store_cov: bool, store_F: bool, store_Q
     nF = (N - 1 if N > 1 else 1) if store_F else 1
     shapes = ((N, n), (N, n), (nc, n, n), (nc, n, n), (nF, n, n), (N,), (N,), (N,), (N,),
               (N - 1 if store_Q else 0, n, n))  # fmt: skip
-    for a, shp in zip(arrs, shapes, strict=True):
-        if a is None or a.shape != shp or not a.flags.c_contiguous or not a.flags.writeable:
+    for i, (a, shp) in enumerate(zip(arrs, shapes, strict=True)):
+        dtype = np.int64 if i in (6, 7, 8) else np.float64
+        if a is None or a.shape != shp or a.dtype != dtype:
+            return None
+        if not (a.flags.c_contiguous and a.flags.writeable):
             return None
     if not (store_F and N > 1) and np.any(out.F):
         return None  # a placeholder F is zeros
@@ -950,12 +953,12 @@ def run_cdkf(
     store_F: bool = True,
     average: bool = True,
     closed_form: bool = True,
-    store_Q: bool = False,
-    out: KFResult | None = None,
     odometry_model: str = "continuous",
     fq: tuple[np.ndarray, np.ndarray] | None = None,
     nis_gate: float = 1.0,
     nis_readmit: int = 0,
+    store_Q: bool = False,
+    out: KFResult | None = None,
 ) -> KFResult:
     """Run the continuous–discrete Kalman filter (13)–(18).
 
@@ -982,14 +985,6 @@ def run_cdkf(
         Extra diagonal discrete process noise per interval.
     store_cov, store_F : bool
         Keep every P (needed for the smoother and NEES) and every F (smoother).
-    store_Q : bool
-        Keep every Q_k too (``KFResult.Q``; 1 kB per step of an 11-state model).
-    out : KFResult, optional
-        An earlier result whose arrays this run may overwrite (used when their shapes
-        are those of this run's outputs, else ignored): the returned result then shares
-        them and ``out``'s contents are gone. Repeated runs on one log (the
-        Gauss–Newton passes) then write into arrays already mapped and in cache
-        instead of fresh ones (issue 18); the numbers are the same.
     average : bool
         Average A over each interval (True) or freeze it at the interval's start.
     closed_form : bool
@@ -1023,6 +1018,15 @@ def run_cdkf(
         one of two redundant sensors), while a filter whose model has drifted away
         from every sensor (all rejected) is pulled back; isolated outliers (shorter
         runs) stay rejected.
+    store_Q : bool
+        Keep every Q_k too (``KFResult.Q``; 1 kB per step of an 11-state model).
+    out : KFResult, optional
+        An earlier result whose arrays this run may overwrite (used when their shapes
+        and types are those of this run's outputs, else ignored; none of them may be
+        an input of this run): the returned result then shares them and ``out``'s
+        contents are gone. Repeated runs on one log (the Gauss–Newton passes) then
+        write into arrays already mapped and in cache instead of fresh ones (issue
+        18); the numbers are the same.
 
     Returns
     -------

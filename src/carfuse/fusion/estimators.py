@@ -1131,9 +1131,12 @@ def _reduced_fq(problem: ErrorStateProblem, O: np.ndarray, cfg: FusionConfig, fu
     is exact.
 
     ``full_kf``: the full filter's run on this very problem (:func:`run_full_filter`)
-    with its F_k and Q_k stored: those are this discretisation (the same function of
-    the same A, Σ₁ and extra noise), taken instead of discretising once more (issue
-    18); otherwise, or when it stored no Q, discretised here.
+    with its F_k and Q_k stored, taken instead of discretising once more (issue 18);
+    otherwise, or when it stored no Q, discretised here. They are the same numbers
+    (the filter's closed form of the same A, Σ₁ and extra noise, or ``discrete``'s),
+    except on an interval where a decay rate β of the model has β h > 1: the filter
+    then propagates by the series (:func:`carfuse.fusion.cdkf.run_cdkf`), and the
+    reduced model follows the full filter's propagation instead of the closed form's.
     """
     discrete = problem.leapfrog is not None or problem.sampled_accel is not None
     if not discrete and problem.odometry_model == "continuous":
