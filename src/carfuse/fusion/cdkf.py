@@ -504,9 +504,10 @@ def _store_mat(out, k, P):
             out[k, a, b] = P[a, b]
 
 
-def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
-    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm (one P, one F when
-    they are not stored), allocated here by numpy, not in the kernel: numpy asks the
+def _outputs(N: int, n: int, store_cov: bool, store_F: bool, store_Q: bool = False) -> tuple:
+    """The kernel's outputs xf, xp, Pf, Pp, Fs, nis, dof, rej, readm, Qs (one P, one F when
+    they are not stored; Qs of shape (N−1, n, n) when stored, else (0, n, n): the
+    kernel stores Q_k when it has room), allocated here by numpy, not in the kernel: numpy asks the
     kernel for transparent huge pages on large arrays (``madvise``), so the first
     writes of a stored run (3 kB per step of the 11-state model, ~105 MB for 0.1 h of
     100 Hz log) fault 2 MB pages instead of 4 kB ones; measured here, filling 105 MB
@@ -527,7 +528,36 @@ def _outputs(N: int, n: int, store_cov: bool, store_F: bool) -> tuple:
         np.empty(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
         np.zeros(N, dtype=np.int64),
+        np.empty((N - 1 if store_Q else 0, n, n)),
     )
+
+
+def _reused_outputs(out, N: int, n: int, store_cov: bool, store_F: bool, store_Q: bool):
+    """The arrays of an earlier result ``out`` (:class:`KFResult`) as the kernel's outputs
+    when they have exactly the shapes :func:`_outputs` would allocate (else None): the
+    ones the kernel does not write in full reset (NIS NaN, counts zero; the placeholders
+    of unstored P or F were never written), the rest overwritten by the run."""
+    Q = out.Q if out.Q is not None else np.empty((0, n, n))
+    arrs = (out.x_filt, out.x_pred, out.P_filt, out.P_pred, out.F, out.nis, out.nis_dof,
+            out.rejected, out.readmitted, Q)  # fmt: skip
+    nc = N if store_cov else 1
+    nF = (N - 1 if N > 1 else 1) if store_F else 1
+    shapes = ((N, n), (N, n), (nc, n, n), (nc, n, n), (nF, n, n), (N,), (N,), (N,), (N,),
+              (N - 1 if store_Q else 0, n, n))  # fmt: skip
+    for i, (a, shp) in enumerate(zip(arrs, shapes, strict=True)):
+        dtype = np.int64 if i in (6, 7, 8) else np.float64
+        if a is None or a.shape != shp or a.dtype != dtype:
+            return None
+        if not (a.flags.c_contiguous and a.flags.writeable):
+            return None
+    if not (store_F and N > 1) and np.any(out.F):
+        return None  # a placeholder F is zeros
+    if not store_cov and np.any(out.P_pred):
+        return None
+    out.nis.fill(np.nan)
+    out.rejected.fill(0)
+    out.readmitted.fill(0)
+    return arrs
 
 
 @nb.njit(cache=True)
@@ -540,7 +570,8 @@ def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov,
     n = x0.size
     m = H.shape[0]
     nnz = rows.size
-    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm = outs
+    xf, xp, Pf, Pp, Fs, nis, dof, rej, readm, Qs = outs
+    store_Q = Qs.shape[0] > 0
     # per row: consecutive rejections, accepted at the previous step, at this step
     istate = np.zeros((3, m), dtype=np.int64)
     x = x0.copy()
@@ -578,6 +609,8 @@ def _cdkf_kernel(t, rows, cols, vals, S, qd_add, H, rdiag, Y, x0, P0, store_cov,
             Fk, Qk, kk = (Fpre, Qpre, k - 1) if use_pre else (F3, Q3, 0)
             if store_F:
                 _store_mat(Fs, k - 1, Fk[kk])
+            if store_Q:
+                _store_mat(Qs, k - 1, Qk[kk])
             _predict(Fk, Qk, kk, x, P, fi, fc, frs, fv, xn, FP, Pn, Qt, Z, lanes)
         ci = k if store_cov else 0
         _store_vec(xp, k, x)
@@ -616,6 +649,9 @@ class KFResult:
         Number of measurement components the χ² gate rejected at each step.
     readmitted : ndarray of int, shape (N,)
         Number of components re-admitted at each step (``nis_readmit``).
+    Q : ndarray, shape (N−1, n, n), or None
+        Process noise Q_k of each interval as propagated (``qd_add`` included), when
+        ``store_Q``.
     """
 
     t: np.ndarray
@@ -628,6 +664,7 @@ class KFResult:
     nis_dof: np.ndarray
     rejected: np.ndarray | None = None
     readmitted: np.ndarray | None = None
+    Q: np.ndarray | None = None
 
 
 def _blocks(rows, cols, S, n):
@@ -920,6 +957,8 @@ def run_cdkf(
     fq: tuple[np.ndarray, np.ndarray] | None = None,
     nis_gate: float = 1.0,
     nis_readmit: int = 0,
+    store_Q: bool = False,
+    out: KFResult | None = None,
 ) -> KFResult:
     """Run the continuous–discrete Kalman filter (13)–(18).
 
@@ -979,6 +1018,15 @@ def run_cdkf(
         one of two redundant sensors), while a filter whose model has drifted away
         from every sensor (all rejected) is pulled back; isolated outliers (shorter
         runs) stay rejected.
+    store_Q : bool
+        Keep every Q_k too (``KFResult.Q``; 1 kB per step of an 11-state model).
+    out : KFResult, optional
+        An earlier result whose arrays this run may overwrite (used when their shapes
+        and types are those of this run's outputs, else ignored; none of them may be
+        an input of this run): the returned result then shares them and ``out``'s
+        contents are gone. Repeated runs on one log (the Gauss–Newton passes) then
+        write into arrays already mapped and in cache instead of fresh ones (issue
+        18); the numbers are the same.
 
     Returns
     -------
@@ -991,7 +1039,9 @@ def run_cdkf(
     Fpre, Qpre = _checked_fq(fq, t.size, n)
     blocks, st, fpat, kst = _run_structure(rows, cols, S, bool(closed_form), odometry_model, fq)
     gate = _gate_threshold(nis_gate, nis_readmit)
-    outs = _outputs(t.size, n, bool(store_cov), bool(store_F))
+    flags = (bool(store_cov), bool(store_F), bool(store_Q))
+    outs = None if out is None else _reused_outputs(out, t.size, n, *flags)
+    outs = _outputs(t.size, n, *flags) if outs is None else outs
     _cdkf_kernel(
         t,
         rows,
@@ -1019,7 +1069,8 @@ def run_cdkf(
         outs,
         (0.0,) * max(1, -(-n // 4)),  # ⌈n/4⌉ vectors of 4 per padded row
     )
-    return KFResult(t, *outs)
+    *kept, Qs = outs
+    return KFResult(t, *kept, Q=Qs if store_Q else None)
 
 
 def discretize(A, S, h: float) -> tuple[np.ndarray, np.ndarray]:

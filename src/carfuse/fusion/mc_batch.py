@@ -19,8 +19,15 @@ Same computation, same order of floating-point operations: the rows, the NEES/NI
 and the error arrays equal the per-run path's to the last bit
 (``tests/test_fusion_mc_batch.py``, ``tests/test_fusion_mc_speed.py``). Both paths share
 what made a run cheaper in issue 18: the NEES by a certified Cholesky solve
-(:mod:`carfuse.fusion.nees_kernel`) and the relinearisation's converged pass reused as
-the final full-filter run.
+(:mod:`carfuse.fusion.nees_kernel`), the relinearisation's converged pass reused as
+the final full-filter run, the error problem's parts that do not depend on the
+linearisation point built once per run (``_problem_builder``), the filter runs of the
+Gauss–Newton passes and the final one written into one set of arrays
+(``run_cdkf(out=...)``), the navigation's input splines compiled
+(:func:`carfuse.fusion.spline_integral.spline_values`). The shard alone also has the
+final full-filter run keep its Q_k, from which the observable filter takes its reduced
+F, Q instead of discretising the model once more (``run_estimators`` does not: on a
+long log that would hold 1 kB per step).
 
 Where a batched run's time goes: ``benchmarks/bench_mc_shard.py --breakdown``.
 """
@@ -233,13 +240,14 @@ def _one_run(sig, nav, shared: ShardTruth, vehicle, noise, cfg: FusionConfig, mo
     excl = _nees_exclusions(cfg, noise, model, dx_true)
     M = nees_coordinates(excl, model)
     dxs: dict[str, np.ndarray] = {}
-    problem, _, series, metrics_cal = _full_filters(
-        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, dxs, {}, frame=_keep_dx
+    obs = "kf_observable" in want  # its reduced model from the full run's F, Q (issue 18)
+    problem, kf, series, metrics_cal = _full_filters(
+        nav, vehicle, noise, cfg, model, (dx_true, M), {}, None, dxs, {}, _keep_dx, obs
     )
     for name, dx in dxs.items():  # kf_full, rts: X̂ = X_o − δX̂_o (as _error_frame)
         poses[name] = (nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2])
-    if "kf_observable" in want:
-        ores, s, _ = _observable_estimate(problem, None, None, cfg, M, dx_true)
+    if obs:
+        ores, s, _ = _observable_estimate(problem, None, None, cfg, M, dx_true, kf)
         dx = ores.dx
         poses["kf_observable"] = (nav.x_o - dx[:, 0], nav.y_o - dx[:, 1], nav.theta_o - dx[:, 2])
         series["kf_observable"] = s
