@@ -133,21 +133,19 @@ def test_equilibrated_smoother_is_the_rts_smoother_when_well_conditioned():
     assert np.max(np.abs(Pa - Pb)) <= 1e-10 * np.max(np.abs(Pa))
 
 
-def test_own_model_smallest_direction_is_consistent(selfsim_nees, request):
+def test_own_model_smallest_direction_is_consistent(selfsim_nees):
     """Reference: z² = 1 in the smoother's smallest-variance direction (the one the
     position rows pin to 1e-7 m, over-confident by 2.6–8× on the ``paper`` runs); the
     bound, 5 standard errors of the 40 independent draws' time-means.
 
-    With ``tach_model: sampled`` the smoother is *pessimistic* there on its own model
-    (measured z² 0.74 ± 0.02, the filter 0.99 ± 0.02; with ``continuous`` 0.96 ± 0.02):
-    a numerical loss: ``rts_smooth`` takes the pseudo-inverse of P_{k+1|k} by an
-    eigenvalue-ratio test on P itself, not scale-invariant, which fires at every step
-    of this model and drops the direction the position rows pin down (the equilibrated
-    solve above is consistent). On the ``paper`` runs the loss *hides* part of the
-    model error (the equilibrated smoother's z² there is 13.4, the library's 8.1;
-    issue 17; xfail, strict)."""
-    if selfsim_nees[2] == "sampled":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="smoother pessimistic"))
+    With ``tach_model: sampled`` the smoother was *pessimistic* there on its own model
+    (measured z² 0.74 ± 0.02, the filter 0.99 ± 0.02; with ``continuous`` 0.96 ± 0.02)
+    while ``rts_smooth`` took the pseudo-inverse of P_{k+1|k} by an eigenvalue-ratio
+    test on P itself, not scale-invariant, which fired at every step of this model and
+    dropped the direction the position rows pin down. It now solves on the correlation
+    matrix (as the equilibrated reference above). On the ``paper`` runs that loss had
+    *hidden* part of the model error (the equilibrated smoother's z² there 13.4, the
+    former library's 8.1; issue 17)."""
     v = selfsim_nees[0]["rts_small"]
     se = v.std(ddof=1) / np.sqrt(v.size)
     assert abs(v.mean() - 1.0) < 5.0 * se, (v.mean(), se)

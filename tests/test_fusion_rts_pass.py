@@ -6,12 +6,15 @@ References:
   computed eigenvalues of P_{k+1|k}: solve, else the pseudo-inverse): the Cholesky
   certificate (:data:`carfuse.fusion.cdkf.RTS_CERT`) must take the same branch on
   every matrix, exactly (a branch is a discrete decision: no tolerance);
-* the former pass (main at 179ec19, copied below): allocated products and the
-  eigenvalue test at every step, its solve of a certified step
-  (``_rts_branch == 2``) being the Cholesky solve ``_chol_solve`` the pass now makes
-  there (itself tested against LAPACK's LU solve below). The pass makes the same
-  calls on the same operands, so the smoothed states and covariances are equal to
-  the last bit.
+* the pass written plainly (below): allocated products, the equilibration
+  C = D⁻¹ P_{k+1|k} D⁻¹ by whole-array operations and the eigenvalue test at every
+  step, its solve of a certified step (``_rts_branch == 2``) being the Cholesky solve
+  ``_chol_solve`` (itself tested against LAPACK's LU solve below). The pass makes the
+  same calls on the same operands, so the smoothed states and covariances are equal
+  to the last bit;
+* the independent numpy smoother :func:`carfuse.fusion.rts_reference.rts_equilibrated`
+  (eigendecomposition of C at every step) on covariances whose states' scales span
+  eight decades, where the former test on P itself took the pseudo-inverse.
 """
 
 from __future__ import annotations
@@ -28,23 +31,30 @@ from carfuse.fusion.cdkf import (
     _rts_solvable,
     rts_smooth,
 )
+from carfuse.fusion.rts_reference import rts_equilibrated
 
 
 @nb.njit(cache=True)  # compiling it takes ~10–40 s: cached, and the test marked slow
-def _former_rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
+def _reference_rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
+    # the pass written plainly: allocated products, the equilibration by whole-array
+    # operations and the eigenvalue test at every step
     n = xs.shape[1]
     L, Li, Xc = np.zeros((n, n)), np.zeros((n, n)), np.empty((n, n))
     for k in range(xs.shape[0] - 2, -1, -1):
         Pp = P_pred[k + 1]
-        FP = F[k] @ P_filt[k]
-        w = np.linalg.eigvalsh(Pp)
-        if _rts_branch(Pp, L, Li) == 2:  # certified: the Cholesky solve
+        v = np.diag(Pp).copy()
+        sd = np.where(v > 0.0, np.sqrt(np.maximum(v, 0.0)), 1.0)
+        C = Pp / np.outer(sd, sd)
+        FP = (F[k] @ P_filt[k]) / sd.reshape(-1, 1)
+        w = np.linalg.eigvalsh(C)
+        if _rts_branch(C, L, Li) == 2:  # certified: the Cholesky solve
             _chol_solve(L, FP, Xc)
-            G = np.ascontiguousarray(Xc.T)
+            X = Xc.copy()
         elif w[0] > 1e-12 * w[-1]:
-            G = np.ascontiguousarray(np.linalg.solve(Pp, FP).T)
+            X = np.linalg.solve(C, FP)
         else:
-            G = np.ascontiguousarray((np.linalg.pinv(Pp, rcond=1e-12) @ FP).T)
+            X = np.linalg.pinv(C, rcond=1e-12) @ FP
+        G = np.ascontiguousarray((X / sd.reshape(-1, 1)).T)
         xs[k] = xs[k] + G @ (xs[k + 1] - x_pred[k + 1])
         Pk = Ps[k] + (G @ (Ps[k + 1] - P_pred[k + 1])) @ np.ascontiguousarray(G.T)
         Ps[k] = 0.5 * (Pk + Pk.T)
@@ -84,7 +94,7 @@ def test_certificate_takes_the_eigenvalue_tests_branch():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("n_singular", [0, 6])
-def test_rts_pass_equals_the_former_pass_to_the_last_bit(n_singular):
+def test_rts_pass_equals_the_reference_pass_to_the_last_bit(n_singular):
     """A run of 60 steps, 11 states, the first ``n_singular`` predictions of rank 4
     (the pseudo-inverse branch), the others of condition 1e3–1e13 (both branches of
     the certificate and of the test)."""
@@ -107,7 +117,7 @@ def test_rts_pass_equals_the_former_pass_to_the_last_bit(n_singular):
     )
     xs, Ps = rts_smooth(res)
     xr, Pr = res.x_filt.copy(), res.P_filt.copy()
-    _former_rts_pass(F, Pf, res.x_pred, Pp, xr, Pr)
+    _reference_rts_pass(F, Pf, res.x_pred, Pp, xr, Pr)
     np.testing.assert_array_equal(xs, xr)
     np.testing.assert_array_equal(Ps, Pr)
 
@@ -133,3 +143,40 @@ def test_cholesky_solve_matches_lapack_within_its_conditioning():
         assert err <= 4 * n * np.finfo(float).eps * (w[-1] / w[0]), err
         worst = max(worst, err)
     assert worst > 0.0  # a different algorithm: some rounding differs (not the LU itself)
+
+
+def test_mixed_scales_solve_like_the_equilibrated_reference():
+    """A consistent run whose states' scales D span 1e-7–1e1 (the position rows'
+    1e-14 m² beside the position sums' 1e-2 m²): P_{k|k} = D C_k D (C_k a correlation
+    matrix of condition 1e1–1e3), F_k = D (I + 0.05 R_k) D⁻¹, P_{k+1|k} = F_k P_{k|k}
+    F_kᵀ + D C'_k D / 10. P's own eigenvalue ratio is far below 1e-12, C's is not.
+    Reference: ``rts_equilibrated``, the same gain by C's eigendecomposition; both
+    backward stable on C, so they agree to ~n ε κ(C) per step (≲ 1e-12 relative); the
+    bound 1e-9 in each state's own scale."""
+    rng = np.random.default_rng(170)
+    N, n = 30, 11
+    d = 10.0 ** np.linspace(-7.0, 1.0, n)
+    DD = np.outer(d, d)
+
+    def corr():
+        C = _spd(rng, n, 10.0 ** -rng.uniform(1, 3))
+        s = np.sqrt(np.diag(C))
+        return C / np.outer(s, s)
+
+    Pf = np.stack([corr() * DD for _ in range(N)])
+    Pf = 0.5 * (Pf + Pf.transpose(0, 2, 1))
+    F = np.stack([(np.eye(n) + 0.05 * rng.normal(size=(n, n))) * DD / d**2 for _ in range(N - 1)])
+    Pp = np.empty_like(Pf)
+    Pp[0] = Pf[0] / 0.8
+    for k in range(N - 1):
+        P = F[k] @ Pf[k] @ F[k].T + 0.1 * corr() * DD
+        Pp[k + 1] = 0.5 * (P + P.T)
+    w = np.linalg.eigvalsh(Pp[1])
+    assert w[0] < 1e-12 * w[-1]  # the case the former test sent to the pseudo-inverse
+    res = KFResult(
+        np.arange(N) * 0.05, rng.normal(size=(N, n)) * d, rng.normal(size=(N, n)) * d,
+        Pf, Pp, F, np.zeros(N), np.zeros(N, int),
+    )  # fmt: skip
+    (xa, Pa), (xb, Pb) = rts_smooth(res), rts_equilibrated(res)
+    assert np.max(np.abs(xa - xb) / d) <= 1e-9
+    assert np.max(np.abs(Pa - Pb) / DD) <= 1e-9

@@ -95,6 +95,7 @@ import numba as nb
 import numpy as np
 from scipy.linalg import expm
 
+from carfuse.chi2 import chi2_ppf
 from carfuse.fusion.closed_form import (
     _GL_W,
     _GL_X,
@@ -919,11 +920,8 @@ def _checked_fq(fq, N: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=16)
 def _chi2_1(p: float) -> float:
-    """The χ²₁ quantile of ``p`` (remembered: every run of a shard asks for the same;
-    scipy.stats imported here, not with the module: ~0.6 s of a job's start)."""
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(p, 1))
+    """The χ²₁ quantile of ``p`` (remembered: every run of a shard asks for the same)."""
+    return chi2_ppf(p, 1)
 
 
 def _gate_threshold(nis_gate: float, nis_readmit: int) -> float:
@@ -1206,11 +1204,20 @@ def rts_smooth(res: KFResult) -> tuple[np.ndarray, np.ndarray]:
     """Rauch–Tung–Striebel smoother of a :func:`run_cdkf` run (stored P and F needed).
 
     ``G_k = P_{k|k} F_kᵀ P_{k+1|k}⁻¹``, ``x_{k|N} = x_{k|k} + G_k (x_{k+1|N} − x_{k+1|k})``,
-    ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``; a singular
-    P_{k+1|k} (computed eigenvalues λ_min ≤ 1e-12 λ_max) takes the pseudo-inverse,
-    the test made by a Cholesky certificate where it holds (:data:`RTS_CERT`); a
-    certified step solves with that Cholesky factor (forward and back substitution),
-    the others by LU (LAPACK).
+    ``P_{k|N} = P_{k|k} + G_k (P_{k+1|N} − P_{k+1|k}) G_kᵀ``. The gain is solved on
+    the correlation matrix C = D⁻¹ P_{k+1|k} D⁻¹ (D the standard deviations; a state
+    of zero variance keeps d = 1): G_k = P_{k|k} F_kᵀ D⁻¹ C⁻¹ D⁻¹, the same matrix in
+    exact arithmetic. Why: the singularity test must not depend on the states' units.
+    On P itself, λ_min ≤ 1e-12 λ_max fires wherever the covariance mixes the growing
+    position sums (~1e-2 m²) with the differences the position rows pin to ~1e-14 m²
+    (24 of 416 steps of ``paper``, all 416 with ``accel_noise: sampled``), and the
+    pseudo-inverse then drops exactly the best-known direction: on data drawn from its
+    own model the smoother was pessimistic there (z² 0.74 ± 0.02;
+    ``tests/test_fusion_consistency_selfsim.py``, issue 17). A C singular in its own
+    right (computed eigenvalues λ_min ≤ 1e-12 λ_max: a direction fixed exactly) takes
+    the pseudo-inverse; the test is made by a Cholesky certificate where it holds
+    (:data:`RTS_CERT`), and a certified step solves with that factor (forward and back
+    substitution), the others by LU (LAPACK).
 
     Returns
     -------
@@ -1242,9 +1249,9 @@ RTS_CERT = 1e11
 
 @nb.njit(cache=True)
 def _rts_solvable(Pp, L, Li):
-    """Whether ``_rts_pass`` solves with ``Pp`` (its eigenvalue test: λ_min > 1e-12 λ_max),
-    by the Cholesky certificate (:data:`RTS_CERT`) when it holds, else the eigenvalues;
-    L, Li: (n, n) scratch."""
+    """Whether ``_rts_pass`` solves with the (equilibrated) matrix ``Pp`` (its eigenvalue
+    test: λ_min > 1e-12 λ_max), by the Cholesky certificate (:data:`RTS_CERT`) when it
+    holds, else the eigenvalues; L, Li: (n, n) scratch."""
     return _rts_branch(Pp, L, Li) > 0
 
 
@@ -1289,6 +1296,21 @@ def _chol_solve(L, B, X):
 
 
 @nb.njit(cache=True)
+def _equilibrate(Pp, FP, C, sd):  # pragma: no cover (compiled)
+    """C = D⁻¹ Pp D⁻¹ and FP ← D⁻¹ FP in place, D = diag(sd), sd the standard deviations
+    of Pp (1 where a variance is not positive); all (n, n) but sd (n,). C is exactly
+    symmetric when Pp is (the product sd_a·sd_b commutes)."""
+    n = Pp.shape[0]
+    for a in range(n):
+        v = Pp[a, a]
+        sd[a] = math.sqrt(v) if v > 0.0 else 1.0
+    for a in range(n):
+        for b in range(n):
+            C[a, b] = Pp[a, b] / (sd[a] * sd[b])
+            FP[a, b] = FP[a, b] / sd[a]
+
+
+@nb.njit(cache=True)
 def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
     # the backward pass of rts_smooth on xs, Ps (holding the filtered values), in place,
     # each gain made at its step (no (N, n, n) arrays of gains: 0.7 GB per hour of
@@ -1309,17 +1331,22 @@ def _rts_pass(F, P_filt, x_pred, P_pred, xs, Ps):
     Xc = np.empty((n, n))
     dv = np.empty(n)
     gv = np.empty(n)
+    C = np.empty((n, n))
+    sd = np.empty(n)
     for k in range(xs.shape[0] - 2, -1, -1):
-        Pp = P_pred[k + 1]
         np.dot(F[k], P_filt[k], FP)
-        branch = _rts_branch(Pp, L, Li)
+        _equilibrate(P_pred[k + 1], FP, C, sd)  # C = D⁻¹ P D⁻¹, FP ← D⁻¹ F P
+        branch = _rts_branch(C, L, Li)
         if branch == 2:  # certified: the Cholesky factor already made
             _chol_solve(L, FP, Xc)
             X = Xc
         elif branch == 1:
-            X = np.linalg.solve(Pp, FP)
+            X = np.linalg.solve(C, FP)
         else:
-            X = np.linalg.pinv(Pp, rcond=1e-12) @ FP
+            X = np.linalg.pinv(C, rcond=1e-12) @ FP
+        for a in range(n):  # X ← D⁻¹ X = P_{k+1|k}⁻¹ F P_{k|k}
+            for b in range(n):
+                X[a, b] = X[a, b] / sd[a]
         G = np.ascontiguousarray(X.T)
         for a in range(n):
             dv[a] = xs[k + 1, a] - x_pred[k + 1, a]
