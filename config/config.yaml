@@ -296,9 +296,10 @@ fusion:
                                # variation, along the linearisation point's path (FusionConfig.heading_column)
     linearisation_noise: none  # derived (with relinearise_at smoothed): Q of dX_o, dY_o plus the odometry secant's
                                # error at the smoothed estimate, (D1) of carfuse.fusion.derived_noise. With sampled +
-                               # tach_model sampled + smoothed + heading_column exact, 100 MC runs, base seeds 1 / 2:
-                               # ANEES kf_full 0.938 / 0.945, rts 0.827 / 0.748, ANIS 0.952 / 0.947, at ~60x the
-                               # default's cost per run (1.1-1.3 s against 0.019 s): the rts floor still unmet
+                               # tach_model sampled + smoothed + heading_column exact, 100 MC runs, base seed 1:
+                               # ANEES kf_full 0.573, rts 0.062, ANIS 0.947 (0.938 / 0.827 / 0.952 with the former
+                               # smoother, whose pseudo-inverse hid the over-confidence), at ~60x the default's cost
+                               # per run (1.1-1.4 s against 0.019 s): not default
     accel_step_noise: false    # the sampling error of specific-force jumps: the paper scenario has none (its
                                # drop and start are 10-sample ramps), and on white noise alone the term's
                                # max(0, e^2 - 5r) h^2/12 is > 0 on average: measured ANEES 0.77 -> 0.83 n without it.

@@ -191,4 +191,10 @@ def test_mc_with_the_headline_seed_reproduces_the_headline_run(default_config):
     _, m2, _ = run_estimators(again, vp, nm, ecfg)
     assert m1.keys() == m2.keys()
     for k in m1:
-        assert m2[k] == pytest.approx(m1[k], rel=1e-9, abs=1e-15), k
+        # a NEES inverts its estimator's covariance, whose variances span ~12 decades
+        # here (the position rows' ~1e-14 m² beside the position sums' ~1e-2 m²; the
+        # smoother keeps that direction since its gain is solved unit-free), so the
+        # redraw's 1e-12 reassociation moves it by up to ~κ·1e-12: measured 1.4e-8 on
+        # rts.nees_mean, every other metric ≤ 2e-12
+        rel = 1e-6 if ".nees" in k else 1e-9
+        assert m2[k] == pytest.approx(m1[k], rel=rel, abs=1e-15), k

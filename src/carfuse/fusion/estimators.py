@@ -431,8 +431,12 @@ class FusionConfig:
         estimate's own error, from the smoother's covariance
         (:func:`carfuse.fusion.derived_noise.odometry_secant_residual_var`, (D1)); one
         more filter and smoother run. ``none`` (default): no such term. Measured with
-        ``heading_column: exact`` as above: rts 0.204 → 0.827 (seed 2: 0.118 → 0.748),
-        kf_full 0.938 / 0.945, ANIS 0.952 / 0.947.
+        ``heading_column: exact`` as above, with the former smoother (its
+        singularity test on the raw P): rts 0.204 → 0.827 (seed 2: 0.118 → 0.748),
+        kf_full 0.938 / 0.945, ANIS 0.952 / 0.947; with the smoother's gain on the
+        correlation matrix (:func:`carfuse.fusion.cdkf.rts_smooth`, as now) 0.573 /
+        0.062 / 0.947 (seed 1): the former's lost direction had hidden the
+        over-confidence (:mod:`carfuse.fusion.sampled_accel`).
     """
 
     estimators: tuple[str, ...] = _DEFAULT_ESTIMATORS

@@ -170,13 +170,20 @@ tach continuous, smoothed, ``heading_column: exact``        0.614   0.060    0.9
 tach sampled, smoothed, exact, ``linearisation_noise:``
 ``derived``                                                 0.938   0.827    0.952  1.33
 … base seed 2                                               0.945   0.748    0.947  1.10
+… base seed 1, the unit-free RTS gain (below)               0.573   0.062    0.947  1.41
 tach sampled, smoothed, ``derived`` (column averaged)       0.885   0.329    0.954  0.91
 tach continuous, smoothed, ``derived``                      0.722   0.767    0.830  0.31
 =========================================================  ======  =======  =====  =====
 
 (kf_observable equals kf_full in every row; ``benchmarks/bench_mc_consistency.py
 --base-seed N``; s/run is the row's wall time over 100 runs on a loaded 2-core machine,
-so only a rough cost.) With the tachometer continuous the column is worse, since its
+so only a rough cost.) Every row but the one marked was measured while
+:func:`carfuse.fusion.cdkf.rts_smooth` still made its singularity test on the raw P
+(the pseudo-inverse at every step of these models, (i) below); with the gain solved on
+the correlation matrix, as it is now, the ``derived`` row falls to 0.573 / 0.062 /
+0.947: the former smoother's lost direction had hidden the over-confidence that the
+derived term appeared to offset, and the smoother and the relinearisation at its
+estimate both see it now. With the tachometer continuous the column is worse, since its
 δω₁ enters without the within-step weights. Four of issue 17's five floors (ANEES of
 kf_full and kf_observable, both ANIS) are met by the ``exact`` rows at both seeds; the
 smoother's is not. ``linearisation_noise: derived`` (:mod:`carfuse.fusion.derived_noise`,
