@@ -16,6 +16,7 @@ import copy
 
 import numpy as np
 import pytest
+from test_fusion_sampled_accel import PAPER_SENSORS, PAPER_T
 
 from carfuse.fusion import estimators as E
 from carfuse.fusion.cdkf import KFResult, rts_smooth
@@ -25,14 +26,7 @@ from carfuse.fusion.rts_reference import rts_equilibrated
 from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
 from carfuse.model.vehicle import VehicleParams
 
-T = 0.048
-SENSORS = {
-    "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
-                      "bias_init": {"x": 0.0, "y": 0.0}},
-    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": T},
-    "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
-    "potentiometer": {"white_std": 0.0},
-}  # fmt: skip
+T, SENSORS = PAPER_T, PAPER_SENSORS  # the paper's sample time and sensor noise
 
 
 def _sqrt_psd(A):

@@ -28,6 +28,17 @@ def _accel_only(t):
     return m, F, Q, ((m.index["dw_xa"],), (m.index["dw_ya"],))
 
 
+#: The paper's sample time [s] and sensor noise (§9), for the kinematic logs below.
+PAPER_T = 0.048
+PAPER_SENSORS = {
+    "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
+                      "bias_init": {"x": 0.0, "y": 0.0}},
+    "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": PAPER_T},
+    "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
+    "potentiometer": {"white_std": 0.0},
+}  # fmt: skip
+
+
 def test_block_by_hand_one_interval():
     """Reference: (S2) written out by hand for h = 0.1 s, heading 0, r = (4, 1):
     F[V, w] = h/2 = 0.05, F[X_a, w] = h²/4 = 0.0025, F[w, ·] = 0; Q = g gᵀ ⊗ diag(4, 1)
@@ -207,14 +218,7 @@ def test_problem_carries_the_kernel_and_its_innovations_are_consistent(method):
     from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
     from carfuse.model.vehicle import VehicleParams
 
-    T = 0.048
-    sensors = {
-        "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
-                          "bias_init": {"x": 0.0, "y": 0.0}},
-        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": T},
-        "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
-        "potentiometer": {"white_std": 0.0},
-    }  # fmt: skip
+    T, sensors = PAPER_T, PAPER_SENSORS
     vp = VehicleParams()
     log = kinematic_log(vp, KinematicProfile(), 12.0, T, sensors, seed=5)
     noise = NoiseModel.from_sim_sensors(sensors, T, r_position_m=1e-7)
@@ -458,14 +462,7 @@ def test_heading_column_exact_is_written_along_the_linearisation_path(tach):
     from carfuse.fusion.synthetic import KinematicProfile, kinematic_log
     from carfuse.model.vehicle import VehicleParams
 
-    T = 0.048
-    sensors = {
-        "accelerometer": {"white_std": 0.003, "bias_rw_density": 5e-5,
-                          "bias_init": {"x": 0.0, "y": 0.0}},
-        "tachometer": {"a": 0.8, "k2": 0.0242, "reference_dt_s": T},
-        "compass": {"beta_per_s": 1.0, "stationary_std": 0.0065},
-        "potentiometer": {"white_std": 0.0},
-    }  # fmt: skip
+    T, sensors = PAPER_T, PAPER_SENSORS
     vp = VehicleParams()
     log = kinematic_log(vp, KinematicProfile(), 6.0, T, sensors, seed=2)
     noise = NoiseModel.from_sim_sensors(sensors, T, r_position_m=1e-7)
